@@ -1,0 +1,149 @@
+"""Asymmetric circle-grid board: (row, col) → board-frame millimetres, corner names, SVG.
+
+Board frame: origin at circle A = (row 0, col 0), x along a row (increasing col), y along
+increasing row, z out of the printed face (right-handed). OpenCV layout: pattern size
+``(cols, rows)``, centre (r, c) at ``((2c + r mod 2)·spacing, r·spacing, 0)``, point index
+``r·cols + c`` (the order ``cv2.findCirclesGrid`` returns).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import numpy as np
+
+from .errors import InvalidInputError
+
+Polarity = Literal["dark_on_light", "light_on_dark"]
+CORNER_NAMES = ("A", "B", "C", "D")
+
+
+@dataclass(frozen=True)
+class Board:
+    """Printed board geometry. ``spacing_mm`` is the row pitch (half the in-row pitch)."""
+
+    cols: int = 4
+    rows: int = 11
+    spacing_mm: float = 12.0
+    diameter_mm: float = 9.0
+    polarity: Polarity = "dark_on_light"
+    pattern: Literal["asymmetric_circles"] = "asymmetric_circles"
+
+    def __post_init__(self) -> None:
+        check_board(self)
+
+    @property
+    def pattern_size(self) -> tuple[int, int]:
+        """OpenCV ``patternSize`` = (points per row, rows)."""
+        return (self.cols, self.rows)
+
+    @property
+    def count(self) -> int:
+        return self.cols * self.rows
+
+    @property
+    def neighbour_distance_mm(self) -> float:
+        """Distance between neighbouring circles in one row (2 × spacing)."""
+        return 2.0 * self.spacing_mm
+
+    def index(self, row: int, col: int) -> int:
+        """Point index of circle (row, col); raises for circles not on the board."""
+        if not (0 <= row < self.rows and 0 <= col < self.cols):
+            raise InvalidInputError(
+                f"circle (row {row}, col {col}) is not on a {self.rows}×{self.cols} board",
+                hint=f"rows are 0..{self.rows - 1}, cols 0..{self.cols - 1}",
+                row=row,
+                col=col,
+            )
+        return row * self.cols + col
+
+    def row_col(self, index: int) -> tuple[int, int]:
+        return divmod(int(index), self.cols)
+
+    def corner_row_col(self, corner: str) -> tuple[int, int]:
+        """A=(0,0), B=(0,cols-1), C=(rows-1,0), D=(rows-1,cols-1)."""
+        table = {
+            "A": (0, 0),
+            "B": (0, self.cols - 1),
+            "C": (self.rows - 1, 0),
+            "D": (self.rows - 1, self.cols - 1),
+        }
+        key = str(corner).upper()
+        if key not in table:
+            raise InvalidInputError(
+                f"unknown corner {corner!r}", hint="corners are A, B, C, D", corner=corner
+            )
+        return table[key]
+
+    def corner_index(self, corner: str) -> int:
+        return self.index(*self.corner_row_col(corner))
+
+    def corner_name(self, index: int) -> str | None:
+        """The corner letter of a point index, or None for an inner circle."""
+        for name in CORNER_NAMES:
+            if self.corner_index(name) == index:
+                return name
+        return None
+
+    def points_mm(self) -> np.ndarray:
+        """All centres in the board frame, (rows·cols, 3) mm, in point-index order."""
+        r, c = np.divmod(np.arange(self.count), self.cols)
+        return np.stack(
+            [(2 * c + r % 2) * self.spacing_mm, r * self.spacing_mm, np.zeros(self.count)], axis=1
+        ).astype(float)
+
+    def extent_mm(self) -> tuple[float, float]:
+        """Width (x) and height (y) of the circles' bounding box including the circles, mm."""
+        p = self.points_mm()
+        return (
+            float(p[:, 0].max() - p[:, 0].min() + self.diameter_mm),
+            float(p[:, 1].max() - p[:, 1].min() + self.diameter_mm),
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Board:
+        allowed = {"cols", "rows", "spacing_mm", "diameter_mm", "polarity", "pattern"}
+        unknown = set(d) - allowed
+        if unknown:
+            raise InvalidInputError(
+                f"unknown board field(s): {sorted(unknown)}", hint=f"allowed: {sorted(allowed)}"
+            )
+        return cls(**d)
+
+
+def check_board(board: Board) -> Board:
+    """Validate board parameters; raises InvalidInputError naming the bad field."""
+    if board.pattern != "asymmetric_circles":
+        raise InvalidInputError(
+            f"board pattern {board.pattern!r} is not supported",
+            hint="only 'asymmetric_circles' boards are supported",
+            field="pattern",
+        )
+    for name in ("cols", "rows"):
+        v = getattr(board, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 2 or v > 64:
+            raise InvalidInputError(
+                f"board {name} must be an integer 2..64, got {v!r}", field=name
+            )
+    for name in ("spacing_mm", "diameter_mm"):
+        v = getattr(board, name)
+        if not isinstance(v, int | float) or not np.isfinite(v) or v <= 0 or v > 1000:
+            raise InvalidInputError(f"board {name} must be in (0, 1000] mm, got {v!r}", field=name)
+    # neighbours along the diagonal are spacing·√2 apart: circles must not touch
+    if board.diameter_mm >= board.spacing_mm * np.sqrt(2):
+        raise InvalidInputError(
+            f"circles of {board.diameter_mm} mm overlap at spacing {board.spacing_mm} mm",
+            hint="the diameter must be smaller than spacing·√2 (diagonal neighbour distance)",
+            field="diameter_mm",
+        )
+    if board.polarity not in ("dark_on_light", "light_on_dark"):
+        raise InvalidInputError(
+            f"board polarity {board.polarity!r} is unknown",
+            hint="use 'dark_on_light' or 'light_on_dark'",
+            field="polarity",
+        )
+    return board

@@ -1,0 +1,129 @@
+"""In-memory calibration session: board, touches and stations (what a bundle holds).
+
+Frames and units: ``Touch.base`` is the touched circle centre in the base frame (mm);
+``Station.tcp`` is the TCP in the base frame (mm) when the capture was taken;
+``Station.cloud`` is the organized cloud in the camera frame, (H, W, 3) float32 mm, NaN = invalid;
+``Station.image`` is (H, W) or (H, W, 3), uint8 or uint16, same H×W as the cloud.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .board import Board
+from .errors import InvalidInputError
+
+
+def check_point3(value, *, name: str) -> np.ndarray:
+    """Coerce a 3-vector of finite floats (mm); raises InvalidInputError naming ``name``."""
+    try:
+        p = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(
+            f"{name} must be three numbers [x, y, z] in mm, got {value!r}", field=name
+        ) from None
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise InvalidInputError(
+            f"{name} must be three finite numbers [x, y, z] in mm, got {value!r}", field=name
+        )
+    return p
+
+
+def check_cloud(cloud, *, name: str = "cloud") -> np.ndarray:
+    """Validate an organized cloud: (H, W, 3) float, camera frame mm. Returns float32."""
+    c = np.asarray(cloud)
+    if c.ndim != 3 or c.shape[2] != 3:
+        raise InvalidInputError(
+            f"{name} must be an organized cloud of shape (H, W, 3), got {c.shape}",
+            hint="save one XYZ per pixel, same height and width as the image",
+            actual_shape=list(c.shape),
+        )
+    if not np.issubdtype(c.dtype, np.floating):
+        raise InvalidInputError(f"{name} must be float (mm), got dtype {c.dtype}")
+    c = c.astype(np.float32, copy=False)
+    if not np.isfinite(c).all(axis=2).any():
+        raise InvalidInputError(f"{name} has no valid point (all NaN)", hint="re-capture")
+    return c
+
+
+def check_image(image, *, name: str = "image") -> np.ndarray:
+    """Validate an image: (H, W), (H, W, 1), (H, W, 3) or (H, W, 4); uint8 or uint16."""
+    im = np.asarray(image)
+    if im.ndim == 3 and im.shape[2] == 1:
+        im = im[:, :, 0]
+    if im.ndim not in (2, 3) or (im.ndim == 3 and im.shape[2] not in (3, 4)):
+        raise InvalidInputError(
+            f"{name} must be gray (H, W) or colour (H, W, 3), got shape {im.shape}",
+            actual_shape=list(im.shape),
+        )
+    if im.dtype not in (np.uint8, np.uint16):
+        raise InvalidInputError(f"{name} must be 8- or 16-bit, got dtype {im.dtype}")
+    return im
+
+
+@dataclass
+class Touch:
+    """A circle centre touched with the TCP: base-frame mm. ``circle`` is (row, col)."""
+
+    base: np.ndarray
+    circle: tuple[int, int]
+    corner: str | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"base": [float(v) for v in self.base]}
+        if self.corner:
+            d["corner"] = self.corner
+        else:
+            d["circle"] = list(self.circle)
+        return d
+
+
+@dataclass
+class Station:
+    """One capture: TCP (base mm), camera image and organized cloud (camera mm)."""
+
+    name: str
+    tcp: np.ndarray
+    cloud: np.ndarray
+    image: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.tcp = check_point3(self.tcp, name=f"station {self.name} tcp")
+        self.cloud = check_cloud(self.cloud, name=f"station {self.name} cloud")
+        if self.image is not None:
+            self.image = check_image(self.image, name=f"station {self.name} image")
+            if self.image.shape[:2] != self.cloud.shape[:2]:
+                h, w = self.image.shape[:2]
+                ch, cw = self.cloud.shape[:2]
+                raise InvalidInputError(
+                    f"station {self.name}: image is {w}×{h} but cloud is {cw}×{ch} (W×H)",
+                    hint="image and organized cloud must come from the same capture",
+                    station=self.name,
+                )
+
+
+@dataclass
+class Session:
+    """A calibration session: board, calibration touches/stations, optional verification."""
+
+    board: Board = field(default_factory=Board)
+    touches: list[Touch] = field(default_factory=list)
+    stations: list[Station] = field(default_factory=list)
+    verification_touches: list[Touch] = field(default_factory=list)
+    verification_stations: list[Station] = field(default_factory=list)
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def make_touch(self, base, *, corner: str | None = None, circle=None) -> Touch:
+        """Build a Touch from a corner letter or a (row, col), validated against the board."""
+        if corner is not None:
+            rc = self.board.corner_row_col(corner)
+            return Touch(check_point3(base, name=f"touch {corner}"), rc, corner.upper())
+        if circle is None or len(circle) != 2:
+            raise InvalidInputError("a touch needs 'corner' (A–D) or 'circle' [row, col]")
+        r, c = int(circle[0]), int(circle[1])
+        self.board.index(r, c)
+        return Touch(check_point3(base, name=f"touch ({r}, {c})"), (r, c), self.board.corner_name(
+            self.board.index(r, c)))
