@@ -1,0 +1,635 @@
+"""Session bundles: a folder or .zip with ``session.json`` at its root (docs/session-format.md).
+
+Reading validates everything and collects every problem with its JSON path
+(``calibration.stations[1].tcp: must be three numbers [x, y, z] in mm, got [1, 2]``) into one
+:class:`InvalidInputError` (field ``problems``). Zip bundles are checked member by member
+(path escape, count, total size, compression ratio) before any member is decompressed;
+members are read in memory, nothing is extracted to disk.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import zipfile
+import zlib
+from datetime import datetime
+from pathlib import Path, PurePosixPath
+from typing import Any, Literal
+
+import numpy as np
+
+from ..board import Board
+from ..errors import CalibError, InvalidInputError, TooLargeError
+from ..session import Session, Station, Touch
+from .clouds import load_cloud, write_npy, write_npz
+from .images import encode_png, image_from_intensity, load_image
+from .intrinsics import intrinsics_from, intrinsics_problems
+from .limits import (
+    MAX_BUNDLE_BYTES,
+    MAX_BUNDLE_FILES,
+    MAX_COMPRESSION_RATIO,
+    RATIO_CHECK_MIN_BYTES,
+)
+
+FORMAT = "gantrycal.session"
+VERSION = 1
+TOP_KEYS = ("format", "version", "units", "board", "meta", "camera", "calibration",
+            "verification")
+SECTION_KEYS = ("touches", "stations")
+TOUCH_KEYS = ("corner", "circle", "base")
+STATION_KEYS = ("name", "tcp", "image", "cloud", "units", "camera")
+META_STRINGS = ("robot_id", "camera_id", "operator", "created")
+
+
+# --------------------------------------------------------------------------- sources
+
+
+def _path_problem(rel) -> str | None:
+    """Why ``rel`` is not a safe relative path inside the bundle, or None."""
+    if not isinstance(rel, str) or not rel:
+        return f"must be a relative file path (string), got {rel!r}"
+    if "\\" in rel:
+        return f"use forward slashes in paths, got {rel!r}"
+    if rel.startswith("/") or re.match(r"^[A-Za-z]:", rel):
+        return f"must be relative to session.json, got the absolute path {rel!r}"
+    if ".." in PurePosixPath(rel).parts:
+        return f"must stay inside the bundle ('..' is not allowed), got {rel!r}"
+    return None
+
+
+def _member_problem(name: str) -> str | None:
+    n = name.replace("\\", "/")
+    if n.startswith("/") or re.match(r"^[A-Za-z]:", n):
+        return "is an absolute path"
+    if ".." in PurePosixPath(n).parts:
+        return "escapes the bundle ('..')"
+    return None
+
+
+class _FolderSource:
+    def __init__(self, root: Path) -> None:
+        self.root = root.resolve()
+        self.label = str(root)
+
+    def read(self, rel: str) -> bytes:
+        p = (self.root / rel).resolve()
+        if not p.is_relative_to(self.root):
+            raise InvalidInputError(f"{rel}: resolves outside the bundle folder (symlink?)",
+                                    file=rel)
+        if not p.is_file():
+            raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
+                                    hint="paths in session.json are relative to session.json")
+        return p.read_bytes()
+
+
+class _ZipSource:
+    def __init__(self, data: bytes, label: str, *, max_total_bytes: int, max_files: int,
+                 max_ratio: float) -> None:
+        self.label = label
+        try:
+            self.zf = zipfile.ZipFile(io.BytesIO(data))
+            infos = self.zf.infolist()
+        except (zipfile.BadZipFile, OSError) as e:
+            raise InvalidInputError(f"{label}: not a valid zip file ({e})",
+                                    hint="zip the bundle folder again", file=label) from None
+        if len(infos) > max_files:
+            raise TooLargeError(
+                f"{label}: {len(infos)} members, more than the limit of {max_files}",
+                hint="a session bundle has session.json plus one image and cloud per station",
+                file=label, members=len(infos), max_files=max_files,
+            )
+        total = 0
+        for info in infos:
+            why = _member_problem(info.filename)
+            if why:
+                raise InvalidInputError(
+                    f"{label}: member {info.filename!r} {why}; refused (zip-slip)",
+                    hint="zip the bundle folder with relative paths only",
+                    file=label, member=info.filename,
+                )
+            if info.flag_bits & 0x1:
+                raise InvalidInputError(f"{label}: member {info.filename!r} is encrypted",
+                                        file=label, member=info.filename)
+            total += info.file_size
+            ratio = info.file_size / max(info.compress_size, 1)
+            if info.file_size > RATIO_CHECK_MIN_BYTES and ratio > max_ratio:
+                raise TooLargeError(
+                    f"{label}: member {info.filename!r} would expand {ratio:.0f}× "
+                    f"({info.compress_size:,} → {info.file_size:,} bytes), more than the "
+                    f"limit of {max_ratio:.0f}× (zip bomb?)",
+                    hint="real images and clouds compress far less; rebuild the zip",
+                    file=label, member=info.filename, ratio=ratio,
+                )
+        if total > max_total_bytes:
+            raise TooLargeError(
+                f"{label}: {total:,} bytes uncompressed, more than the limit of "
+                f"{max_total_bytes:,}",
+                hint="split the session or decimate the clouds",
+                file=label, total_bytes=total, max_total_bytes=max_total_bytes,
+            )
+        self.infos = {i.filename.replace("\\", "/"): i for i in infos if not i.is_dir()}
+        self.prefix = ""
+        if "session.json" not in self.infos:
+            tops = [n for n in self.infos if n.endswith("/session.json") and n.count("/") == 1]
+            if len(tops) == 1:  # zipped folder: one top-level directory holding the bundle
+                self.prefix = tops[0][: -len("session.json")]
+
+    def read(self, rel: str) -> bytes:
+        info = self.infos.get(self.prefix + str(PurePosixPath(rel)))
+        if info is None:
+            raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
+                                    hint="paths in session.json are relative to session.json")
+        try:
+            return self.zf.read(info)  # zipfile stops at the declared size and checks the CRC
+        except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as e:
+            raise InvalidInputError(f"{rel}: corrupt zip member ({e})", file=rel) from None
+
+
+def _open_source(path, **caps) -> _ZipSource | _FolderSource:
+    if isinstance(path, bytes | bytearray | memoryview):
+        return _ZipSource(bytes(path), "<zip bytes>", **caps)
+    p = Path(path)
+    if p.is_dir():
+        return _FolderSource(p)
+    if p.is_file() and p.name == "session.json":
+        return _FolderSource(p.parent)
+    if p.is_file():
+        if p.stat().st_size > caps["max_total_bytes"]:
+            raise TooLargeError(f"{p.name}: {p.stat().st_size:,} bytes is over the limit",
+                                file=str(p))
+        return _ZipSource(p.read_bytes(), p.name, **caps)
+    raise InvalidInputError(f"{p}: no such bundle (folder or .zip)", file=str(p),
+                            hint="give the folder holding session.json, or a .zip of it")
+
+
+# --------------------------------------------------------------------------- reading
+
+
+class _Problems:
+    def __init__(self) -> None:
+        self.items: list[dict[str, str]] = []
+
+    def add(self, path: str, message: str, hint: str = "") -> None:
+        item = {"path": path, "message": message}
+        if hint:
+            item["hint"] = hint
+        self.items.append(item)
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _point3(v, path: str, probs: _Problems) -> np.ndarray | None:
+    if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
+        return np.array(v, dtype=float)
+    probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}")
+    return None
+
+
+def _units(v, path: str, probs: _Problems) -> str | None:
+    if v in ("mm", "m"):
+        return v
+    probs.add(path, f"must be \"mm\" or \"m\", got {json.dumps(v)}")
+    return None
+
+
+def _unknown(d: dict, allowed, path: str, probs: _Problems) -> None:
+    for key in sorted(set(d) - set(allowed)):
+        probs.add(f"{path}.{key}" if path else key,
+                  f"unknown key; allowed: {', '.join(allowed)}")
+
+
+def _parse_board(d, probs: _Problems) -> Board | None:
+    if not isinstance(d, dict):
+        probs.add("board", f"must be an object {{pattern, cols, rows, spacing_mm, diameter_mm, "
+                           f"polarity}}, got {json.dumps(d)}")
+        return None
+    allowed = ("pattern", "cols", "rows", "spacing_mm", "diameter_mm", "polarity")
+    _unknown(d, allowed, "board", probs)
+    missing = [k for k in ("cols", "rows", "spacing_mm", "diameter_mm") if k not in d]
+    for k in missing:
+        probs.add(f"board.{k}", "missing")
+    if missing:
+        return None
+    try:
+        return Board(**{k: d[k] for k in allowed if k in d})
+    except InvalidInputError as e:
+        field = e.fields.get("field")
+        probs.add(f"board.{field}" if field else "board", e.message, e.hint)
+        return None
+
+
+def _parse_meta(d, probs: _Problems) -> dict:
+    if not isinstance(d, dict):
+        probs.add("meta", f"must be an object, got {json.dumps(d)}")
+        return {}
+    for key in META_STRINGS:
+        if key in d and not isinstance(d[key], str):
+            probs.add(f"meta.{key}", f"must be a string, got {json.dumps(d[key])}")
+    if isinstance(d.get("created"), str):
+        try:
+            datetime.fromisoformat(d["created"])
+        except ValueError:
+            probs.add("meta.created", f"must be an ISO 8601 date, e.g. \"2026-12-13T10:00:00\", "
+                                      f"got {json.dumps(d['created'])}")
+    if "tolerance_mm" in d and not (_is_number(d["tolerance_mm"]) and d["tolerance_mm"] > 0):
+        probs.add("meta.tolerance_mm", f"must be a positive number (mm), got "
+                                       f"{json.dumps(d['tolerance_mm'])}")
+    return d
+
+
+def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) -> list[Touch]:
+    if not isinstance(lst, list):
+        probs.add(path, f"must be a list of touches, got {json.dumps(lst)}")
+        return []
+    out = []
+    for i, t in enumerate(lst):
+        p = f"{path}[{i}]"
+        if not isinstance(t, dict):
+            probs.add(p, f"must be an object {{\"corner\" or \"circle\", \"base\"}}, got "
+                         f"{json.dumps(t)}")
+            continue
+        _unknown(t, TOUCH_KEYS, p, probs)
+        base = _point3(t.get("base"), f"{p}.base", probs) if "base" in t else None
+        if "base" not in t:
+            probs.add(f"{p}.base", "missing: the touched circle centre [x, y, z] in base mm")
+        corner, circle = t.get("corner"), t.get("circle")
+        if corner is not None and circle is not None:
+            probs.add(p, "give either \"corner\" or \"circle\", not both")
+            continue
+        if corner is None and circle is None:
+            probs.add(p, "needs \"corner\" (A–D) or \"circle\" [row, col]")
+            continue
+        if circle is not None and not (
+            isinstance(circle, list) and len(circle) == 2
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in circle)
+        ):
+            probs.add(f"{p}.circle", f"must be two integers [row, col], got {json.dumps(circle)}")
+            continue
+        if base is None or session is None:
+            continue
+        try:
+            out.append(session.make_touch(base, corner=corner, circle=circle))
+        except InvalidInputError as e:
+            probs.add(f"{p}.corner" if corner is not None else f"{p}.circle", e.message, e.hint)
+    return out
+
+
+def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[Station]:
+    if not isinstance(lst, list) or not lst:
+        probs.add(path, f"must be a non-empty list of stations, got {json.dumps(lst)[:80]}")
+        return []
+    out, seen = [], set()
+    for i, s in enumerate(lst):
+        p = f"{path}[{i}]"
+        if not isinstance(s, dict):
+            probs.add(p, f"must be an object {{name, tcp, image, cloud}}, got {json.dumps(s)}")
+            continue
+        n_before = len(probs.items)
+        _unknown(s, STATION_KEYS, p, probs)
+        name = s.get("name")
+        if not isinstance(name, str) or not name.strip():
+            probs.add(f"{p}.name", f"must be a non-empty string, got {json.dumps(name)}")
+        elif name in seen:
+            probs.add(f"{p}.name", f"duplicate station name {name!r}")
+        else:
+            seen.add(name)
+        tcp = _point3(s.get("tcp"), f"{p}.tcp", probs)
+        units = _units(s["units"], f"{p}.units", probs) if "units" in s else ctx["units"]
+        camera = ctx["camera"]
+        if "camera" in s:
+            cam_probs = intrinsics_problems(s["camera"], f"{p}.camera")
+            for cp, cm in cam_probs:
+                probs.add(cp, cm)
+            camera = None if cam_probs else intrinsics_from(s["camera"])
+        for key in ("image", "cloud"):
+            if key in s:
+                why = _path_problem(s[key])
+                if why:
+                    probs.add(f"{p}.{key}", why)
+        if "cloud" not in s:
+            probs.add(f"{p}.cloud", "missing: the organized cloud file of this station")
+        if len(probs.items) > n_before or units is None:
+            continue
+        image = None
+        if "image" in s:
+            try:
+                image = load_image(src.read(s["image"]), name=s["image"])
+            except CalibError as e:
+                probs.add(f"{p}.image", e.message, e.hint)
+                continue
+        try:
+            cloud = load_cloud(src.read(s["cloud"]), name=s["cloud"], units=units,
+                               intrinsics=camera,
+                               image_shape=None if image is None else image.shape[:2])
+        except CalibError as e:
+            probs.add(f"{p}.cloud", e.message, e.hint)
+            continue
+        if image is None:
+            try:
+                image = image_from_intensity(cloud)
+            except CalibError:
+                probs.add(f"{p}.image", "no image given and the cloud has no intensity channel",
+                          "add \"image\": \"<file>.png\" to the station")
+                continue
+        try:
+            out.append(Station(name=name, tcp=tcp, cloud=cloud.xyz, image=image))
+        except InvalidInputError as e:
+            probs.add(p, e.message, e.hint)
+    return out
+
+
+def _parse_section(d, path: str, ctx: dict, session, src, probs: _Problems):
+    if not isinstance(d, dict):
+        probs.add(path, f"must be an object {{touches, stations}}, got {json.dumps(d)[:80]}")
+        return [], []
+    _unknown(d, SECTION_KEYS, path, probs)
+    if "touches" not in d:
+        probs.add(f"{path}.touches", "missing: a list of touched circles (may be empty)")
+    touches = _parse_touches(d.get("touches", []), f"{path}.touches", session, probs)
+    stations = _parse_stations(d.get("stations"), f"{path}.stations", ctx, src, probs)
+    return touches, stations
+
+
+def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
+    """Validate a parsed ``session.json`` and load its files from ``src`` (has ``read(rel)``).
+
+    Raises
+    ------
+    InvalidInputError
+        One error listing every problem; ``fields["problems"]`` = [{"path", "message"}, …].
+    """
+    probs = _Problems()
+    if not isinstance(doc, dict):
+        probs.add("", f"session.json must hold a JSON object, got {type(doc).__name__}")
+        _raise(probs, label)
+    _unknown(doc, TOP_KEYS, "", probs)
+    if doc.get("format") != FORMAT:
+        probs.add("format", f"must be \"{FORMAT}\", got {json.dumps(doc.get('format'))}")
+    version = doc.get("version")
+    if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
+        probs.add("version", f"must be {VERSION} (this reader's version), got "
+                             f"{json.dumps(version)}")
+    units = _units(doc.get("units", "mm"), "units", probs) or "mm"
+    board = _parse_board(doc.get("board"), probs) if "board" in doc else None
+    if "board" not in doc:
+        probs.add("board", "missing: {pattern, cols, rows, spacing_mm, diameter_mm, polarity}")
+    meta = _parse_meta(doc.get("meta", {}), probs)
+    camera = None
+    if "camera" in doc:
+        cam_probs = intrinsics_problems(doc["camera"], "camera")
+        for cp, cm in cam_probs:
+            probs.add(cp, cm)
+        camera = None if cam_probs else intrinsics_from(doc["camera"])
+    ctx = {"units": units, "camera": camera}
+    session = Session(board=board, meta=dict(meta)) if board is not None else None
+    if "calibration" not in doc:
+        probs.add("calibration", "missing: {\"touches\": [...], \"stations\": [...]}")
+    else:
+        t, s = _parse_section(doc["calibration"], "calibration", ctx, session, src, probs)
+        if session is not None:
+            session.touches, session.stations = t, s
+    if "verification" in doc:
+        t, s = _parse_section(doc["verification"], "verification", ctx, session, src, probs)
+        if session is not None:
+            session.verification_touches, session.verification_stations = t, s
+    if probs.items:
+        _raise(probs, label)
+    return session
+
+
+def _raise(probs: _Problems, label: str):
+    n = len(probs.items)
+    lines = "\n".join(f"- {p['path'] or '(top level)'}: {p['message']}" for p in probs.items)
+    raise InvalidInputError(
+        f"{label}: {n} problem{'s' if n > 1 else ''} in the session bundle:\n{lines}",
+        hint="fix each listed entry (see docs/session-format.md)",
+        problems=probs.items,
+    )
+
+
+def read_bundle(
+    path: str | Path | bytes,
+    *,
+    max_total_bytes: int = MAX_BUNDLE_BYTES,
+    max_files: int = MAX_BUNDLE_FILES,
+    max_ratio: float = MAX_COMPRESSION_RATIO,
+) -> Session:
+    """Read a session bundle: a folder, a ``session.json`` path, a ``.zip`` path or zip bytes.
+
+    Returns
+    -------
+    Session
+        Clouds in camera mm (float32, NaN = invalid), images as loaded (BGR for colour);
+        ``meta`` is the bundle's ``meta`` object. A station without an image gets its
+        cloud's intensity channel as image.
+
+    Raises
+    ------
+    InvalidInputError
+        Every problem of session.json and its files, each with its JSON path
+        (``fields["problems"]``); unsafe zip members (path escape) and paths.
+    TooLargeError
+        Zip over ``max_total_bytes`` uncompressed or ``max_files`` members, or a member
+        expanding more than ``max_ratio`` times.
+    """
+    src = _open_source(path, max_total_bytes=max_total_bytes, max_files=max_files,
+                       max_ratio=max_ratio)
+    label = "session.json" if isinstance(src, _ZipSource) else str(Path(src.label) /
+                                                                    "session.json")
+    try:
+        raw = src.read("session.json")
+    except InvalidInputError:
+        raise InvalidInputError(
+            f"{src.label}: no session.json at the root of the bundle",
+            hint="the bundle is a folder (or zip) with session.json at its top level",
+            file=src.label,
+        ) from None
+    try:
+        doc = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InvalidInputError(f"{label}: not valid JSON ({e})",
+                                hint="check commas and quotes; the file must be UTF-8",
+                                file=label) from None
+    return parse_session(doc, src, label=label)
+
+
+def read_ground_truth(path: str | Path | bytes) -> dict | None:
+    """The bundle's ``ground_truth.json`` (simulated sessions) or None when absent."""
+    src = _open_source(path, max_total_bytes=MAX_BUNDLE_BYTES, max_files=MAX_BUNDLE_FILES,
+                       max_ratio=MAX_COMPRESSION_RATIO)
+    try:
+        raw = src.read("ground_truth.json")
+    except InvalidInputError:
+        return None
+    return json.loads(raw.decode("utf-8"))
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"{type(o).__name__} is not JSON serializable")
+
+
+def _safe_stem(name: str, used: set[str]) -> str:
+    stem = re.sub(r"[^A-Za-z0-9._-]", "_", name).strip(".") or "station"
+    out, k = stem, 1
+    while out.lower() in used:
+        k += 1
+        out = f"{stem}_{k}"
+    used.add(out.lower())
+    return out
+
+
+def bundle_files(
+    session: Session,
+    *,
+    ground_truth: dict | None = None,
+    cloud_format: Literal["npy", "npz"] = "npy",
+) -> dict[str, bytes]:
+    """Every file of the bundle of ``session``: relative path → bytes (session.json first)."""
+    if cloud_format not in ("npy", "npz"):
+        raise InvalidInputError(f"cloud_format {cloud_format!r} is not supported",
+                                hint="use 'npy' (fast) or 'npz'")
+    files: dict[str, bytes] = {}
+
+    def stations(lst: list[Station], folder: str) -> list[dict]:
+        out, used = [], set()
+        for st in lst:
+            if st.image is None:
+                raise InvalidInputError(
+                    f"station {st.name} has no image; a bundle stores one per station",
+                    hint="set Station.image (e.g. image_from_intensity of the cloud)",
+                    station=st.name,
+                )
+            stem = _safe_stem(st.name, used)
+            img, cld = f"{folder}/{stem}.png", f"{folder}/{stem}.{cloud_format}"
+            files[img] = encode_png(st.image)
+            files[cld] = write_npy(st.cloud) if cloud_format == "npy" else write_npz(st.cloud)
+            out.append({"name": st.name, "tcp": [float(v) for v in st.tcp],
+                        "image": img, "cloud": cld})
+        return out
+
+    doc: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "units": "mm",
+        "board": session.board.to_dict(),
+        "meta": session.meta,
+        "calibration": {"touches": [t.to_dict() for t in session.touches],
+                        "stations": stations(session.stations, "cal")},
+    }
+    if session.verification_stations or session.verification_touches:
+        doc["verification"] = {
+            "touches": [t.to_dict() for t in session.verification_touches],
+            "stations": stations(session.verification_stations, "verify"),
+        }
+    text = json.dumps(doc, indent=2, default=_json_default, allow_nan=False)
+    files = {"session.json": (text + "\n").encode(), **files}
+    if ground_truth is not None:
+        gt = json.dumps(ground_truth, indent=2, default=_json_default)
+        files["ground_truth.json"] = (gt + "\n").encode()
+    return files
+
+
+def _zip_bytes(files: dict[str, bytes]) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        for rel, data in files.items():
+            # arrays and PNGs barely compress (noise): store them, deflate the JSON only
+            method = zipfile.ZIP_DEFLATED if rel.endswith(".json") else zipfile.ZIP_STORED
+            zf.writestr(rel, data, compress_type=method)
+    return buf.getvalue()
+
+
+def write_bundle(
+    session: Session,
+    path: str | Path,
+    *,
+    ground_truth: dict | None = None,
+    cloud_format: Literal["npy", "npz"] = "npy",
+) -> Path:
+    """Write ``session`` as a bundle folder, or a zip when ``path`` ends in ``.zip``.
+
+    Layout: ``session.json``, ``cal/<station>.png`` + ``.npy`` (float32 mm), ``verify/…``
+    for verification stations, ``ground_truth.json`` when given. ``read_bundle`` of the
+    result equals ``session`` (arrays bit-identical when invalid points are NaN).
+
+    Raises
+    ------
+    InvalidInputError
+        A station without an image; unsupported ``cloud_format``; meta that is not JSON.
+    """
+    files = bundle_files(session, ground_truth=ground_truth, cloud_format=cloud_format)
+    p = Path(path)
+    if p.suffix.lower() == ".zip":
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(_zip_bytes(files))
+        return p
+    for rel, data in files.items():
+        target = p / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+    return p
+
+
+def bundle_to_zip_bytes(
+    session: Session,
+    *,
+    ground_truth: dict | None = None,
+    cloud_format: Literal["npy", "npz"] = "npy",
+) -> bytes:
+    """The zip bundle of ``session`` as bytes (for downloads)."""
+    return _zip_bytes(bundle_files(session, ground_truth=ground_truth, cloud_format=cloud_format))
+
+
+# --------------------------------------------------------------------------- comparison
+
+
+def _arrays_identical(a, b) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+def session_differences(a: Session, b: Session) -> list[str]:
+    """What differs between two sessions (arrays compared bit for bit); empty if equal."""
+    out = []
+    if a.board != b.board:
+        out.append(f"board: {a.board} != {b.board}")
+    if a.meta != b.meta:
+        out.append(f"meta: {a.meta} != {b.meta}")
+    for label, ta, tb in (("touches", a.touches, b.touches),
+                          ("verification_touches", a.verification_touches,
+                           b.verification_touches)):
+        if len(ta) != len(tb):
+            out.append(f"{label}: {len(ta)} != {len(tb)}")
+            continue
+        for i, (x, y) in enumerate(zip(ta, tb, strict=True)):
+            if (not _arrays_identical(x.base, y.base) or tuple(x.circle) != tuple(y.circle)
+                    or x.corner != y.corner):
+                out.append(f"{label}[{i}]: {x} != {y}")
+    for label, sa, sb in (("stations", a.stations, b.stations),
+                          ("verification_stations", a.verification_stations,
+                           b.verification_stations)):
+        if len(sa) != len(sb):
+            out.append(f"{label}: {len(sa)} != {len(sb)}")
+            continue
+        for i, (x, y) in enumerate(zip(sa, sb, strict=True)):
+            if x.name != y.name:
+                out.append(f"{label}[{i}].name: {x.name!r} != {y.name!r}")
+            for attr in ("tcp", "cloud", "image"):
+                if not _arrays_identical(getattr(x, attr), getattr(y, attr)):
+                    out.append(f"{label}[{i}].{attr} differs")
+    return out

@@ -1,0 +1,44 @@
+"""Size limits of the readers, checked before anything large is allocated.
+
+Every reader compares what a header *promises* (width × height, member sizes) with these
+caps first, so a hostile or corrupt file cannot make the process allocate gigabytes. The
+caps are module constants (defaults) and keyword arguments where a caller may need more.
+"""
+
+from __future__ import annotations
+
+from ..errors import TooLargeError
+
+#: Largest organized cloud or image, in pixels (a 50 MP camera is far beyond today's
+#: structured-light sensors, which are 0.3–12 MP).
+MAX_PIXELS = 50_000_000
+
+#: Largest PCD/PLY header, bytes (real headers are < 1 kB).
+MAX_HEADER_BYTES = 64 * 1024
+
+#: Zip bundles: total uncompressed size, number of members, and the largest compression
+#: ratio accepted for a member bigger than ``RATIO_CHECK_MIN_BYTES`` (deflate tops out
+#: near 1032:1; real clouds and PNGs compress < 5:1, a mostly-NaN synthetic cloud < 200:1).
+MAX_BUNDLE_BYTES = 2 * 1024**3
+MAX_BUNDLE_FILES = 2000
+MAX_COMPRESSION_RATIO = 250.0
+RATIO_CHECK_MIN_BYTES = 1024 * 1024
+
+
+def check_pixels(width: int, height: int, *, name: str, max_pixels: int = MAX_PIXELS) -> None:
+    """Refuse a width × height beyond ``max_pixels`` before any allocation.
+
+    Raises
+    ------
+    TooLargeError
+        When ``width * height > max_pixels``; fields ``width``, ``height``, ``max_pixels``.
+    """
+    if width * height > max_pixels:
+        raise TooLargeError(
+            f"{name}: {width}×{height} (W×H) = {width * height:,} points is more than the "
+            f"limit of {max_pixels:,}",
+            hint="this is not a camera frame (corrupt header?); crop or decimate the cloud",
+            width=int(width),
+            height=int(height),
+            max_pixels=int(max_pixels),
+        )
