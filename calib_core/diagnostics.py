@@ -1,0 +1,185 @@
+"""Checks that tell the operator what went wrong and what to redo. Each finding is a sentence.
+
+All lengths in mm; touch residuals in base axes; rigidity in the camera frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .board import Board
+from .lift import _weighted_kabsch
+from .session import Touch
+from .solve import Diagnostic, SolveResult, StationObservation
+
+TOUCH_TOLERANCE_MM = 0.2
+RIGIDITY_WARN_MM = 0.1
+AXES = "XYZ"
+
+
+def _axis_phrase(v) -> str:
+    """'0.98 mm off along +Y' for the dominant component of a residual vector (base axes)."""
+    v = np.asarray(v, dtype=float)
+    a = int(np.argmax(np.abs(v)))
+    share = abs(v[a]) / max(np.linalg.norm(v), 1e-12)
+    sign = "+" if v[a] >= 0 else "−"
+    if share > 0.8:
+        return f"{np.linalg.norm(v):.2f} mm off along {sign}{AXES[a]}"
+    return f"{np.linalg.norm(v):.2f} mm off ({v[0]:+.2f}, {v[1]:+.2f}, {v[2]:+.2f})"
+
+
+def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_TOLERANCE_MM):
+    """Compare touched circles with the board geometry, as soon as two exist.
+
+    Returns a list of dicts ``{"corner", "deviation_mm", "residual_mm", "message", "ok"}``.
+    Two touches: their distance against the board's. Three: the three distances (the touch whose
+    two distances are off is named). Four or more: each touch against the rigid board fitted to
+    the others (leave-one-out), so a single bad touch is named with its axis.
+    """
+    label = [t.corner or f"({t.circle[0]}, {t.circle[1]})" for t in touches]
+    B = board.points_mm()[[board.index(*t.circle) for t in touches]]
+    P = np.array([t.base for t in touches], dtype=float)
+    n = len(touches)
+    out = []
+    if n < 2:
+        return out
+    if n <= 3:
+        dev = np.zeros(n)
+        worst_pair = {}
+        for i in range(n):
+            for j in range(i + 1, n):
+                d = np.linalg.norm(P[i] - P[j]) - np.linalg.norm(B[i] - B[j])
+                worst_pair[(i, j)] = d
+        for i in range(n):
+            ds = [abs(d) for (a, b), d in worst_pair.items() if i in (a, b)]
+            dev[i] = min(ds) if n == 3 else ds[0]
+        for i in range(n):
+            ok = dev[i] <= tol_mm
+            if n == 2:
+                d = worst_pair[(0, 1)]
+                msg = (
+                    f"{label[0]}–{label[1]} distance matches the board within {abs(d):.2f} mm"
+                    if ok
+                    else f"{label[0]}–{label[1]} distance is {abs(d):.2f} mm "
+                    f"{'longer' if d > 0 else 'shorter'} than on the board: touch one of them "
+                    "again (a third corner will tell which)"
+                )
+            else:
+                msg = (
+                    f"corner {label[i]} agrees with the board geometry ({dev[i]:.2f} mm)"
+                    if ok
+                    else f"corner {label[i]}: its distances to the others are off by ≥ "
+                    f"{dev[i]:.2f} mm — touch {label[i]} again"
+                )
+            out.append(
+                {"corner": label[i], "deviation_mm": float(dev[i]), "residual_mm": None,
+                 "message": msg, "ok": bool(ok)}
+            )
+        return out
+    for i in range(n):
+        others = np.array([j for j in range(n) if j != i])
+        R, t = _weighted_kabsch(B[others], P[others], np.ones(len(others)))
+        res = P[i] - (R @ B[i] + t)
+        dev = float(np.linalg.norm(res))
+        ok = dev <= tol_mm
+        msg = (
+            f"corner {label[i]} agrees with the board geometry ({dev:.2f} mm)"
+            if ok
+            else f"corner {label[i]} is {_axis_phrase(res)} — touch {label[i]} again"
+        )
+        out.append(
+            {"corner": label[i], "deviation_mm": dev, "residual_mm": res.tolist(),
+             "message": msg, "ok": bool(ok)}
+        )
+    return out
+
+
+def board_rigidity(points_cam, board: Board):
+    """Similarity fit of the board model to lifted centres (N, 3) camera mm, NaN allowed.
+
+    Returns ``{"rms_mm", "max_mm", "worst_index", "scale_ppm", "n"}``: the residual after the
+    best rigid+scale fit and the scale of the lifted board against the printed one.
+    """
+    P = np.asarray(points_cam, dtype=float)
+    ok = np.all(np.isfinite(P), axis=1)
+    B = board.points_mm()
+    if ok.sum() < 4:
+        return None
+    Bo, Po = B[ok], P[ok]
+    R, t = _weighted_kabsch(Bo, Po, np.ones(len(Bo)))
+    # scale from the Umeyama closed form
+    cb, cp = Bo.mean(0), Po.mean(0)
+    s = float(np.sum((Po - cp) * ((Bo - cb) @ R.T)) / np.sum((Bo - cb) ** 2))
+    rigid_res = np.linalg.norm(Po - (Bo @ R.T + t), axis=1)
+    res = np.linalg.norm(Po - cp - s * (Bo - cb) @ R.T, axis=1)
+    worst = int(np.flatnonzero(ok)[np.argmax(rigid_res)])
+    return {
+        "rms_mm": float(np.sqrt(np.mean(rigid_res**2))),
+        "max_mm": float(rigid_res.max()),
+        "similarity_rms_mm": float(np.sqrt(np.mean(res**2))),
+        "worst_index": worst,
+        "scale_ppm": (s - 1.0) * 1e6,
+        "n": int(ok.sum()),
+    }
+
+
+def solve_diagnostics(
+    result: SolveResult,
+    stations: list[StationObservation],
+    board: Board,
+    *,
+    tol_mm: float = TOUCH_TOLERANCE_MM,
+) -> list[Diagnostic]:
+    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio."""
+    out: list[Diagnostic] = []
+    for tr in result.touch_residuals:
+        if tr.weight < 0.5 or tr.norm_mm > tol_mm:
+            out.append(
+                Diagnostic(
+                    "touch_outlier",
+                    "warning",
+                    f"corner {tr.label} is {_axis_phrase(tr.residual_mm)} from where the camera "
+                    f"and the other touches put it (weight {tr.weight:.2f}) — touch {tr.label} "
+                    "again",
+                    tr.norm_mm,
+                    {"corner": tr.label, "residual_mm": tr.residual_mm.tolist(), "action":
+                     f"retouch:{tr.label}"},
+                )
+            )
+    for s in stations:
+        rig = board_rigidity(s.centres_cam, board)
+        if rig is None:
+            continue
+        sev = "warning" if rig["rms_mm"] > RIGIDITY_WARN_MM else "info"
+        r, c = board.row_col(rig["worst_index"])
+        msg = (
+            f"Station {s.name}: the {rig['n']} lifted centres fit the printed board with "
+            f"{rig['rms_mm']:.3f} mm RMS (worst circle ({r}, {c}) {rig['max_mm']:.3f} mm)."
+        )
+        if sev == "warning":
+            msg += f" Check the cloud around circle ({r}, {c}) and capture {s.name} again."
+        out.append(
+            Diagnostic("board_rigidity", sev, msg, rig["rms_mm"], {"station": s.name, **rig,
+                       "action": f"recapture:{s.name}" if sev == "warning" else None})
+        )
+    # camera-vs-robot move length ratio over all pairs with the first station
+    p0 = stations[0]
+    ratios = []
+    for s in stations[1:]:
+        common = p0.visible & s.visible
+        if common.sum() < 3:
+            continue
+        d_cam = np.linalg.norm(np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0))
+        d_rob = np.linalg.norm(s.tcp - p0.tcp)
+        ratios.append(d_cam / d_rob)
+    if ratios:
+        ppm = (float(np.mean(ratios)) - 1.0) * 1e6
+        sev = "warning" if abs(ppm) > 2000 else "info"
+        msg = (
+            f"The camera saw the moves {abs(ppm):.0f} ppm "
+            f"{'longer' if ppm > 0 else 'shorter'} than the robot commanded them."
+        )
+        if abs(ppm) > 2000:
+            msg += " Check the cloud units and the sensor's own calibration."
+        out.append(Diagnostic("move_length_ratio", sev, msg, ppm))
+    return out

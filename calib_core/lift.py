@@ -1,0 +1,246 @@
+"""Sub-pixel circle centre → 3D point in the camera frame, from an organized cloud.
+
+Pixels are ``(u, v)`` = (column, row) with integer values at pixel centres (OpenCV's
+convention); ``cloud[v, u]`` is the camera-frame point (mm) seen by pixel (u, v), NaN = invalid.
+
+Methods:
+
+- ``nearest``: the point of the rounded pixel (paper §3.1, eq. 16: index = v·W + u).
+- ``bilinear``: paper §3.2, eq. 17–18. The inverse-area weights of eq. 17 equal the bilinear
+  weights (w0 = (1−fu)(1−fv), ...), which stay finite at integer coordinates where an area is 0.
+  NaN neighbours are dropped and the remaining weights renormalized.
+- ``plane`` (default): a robust plane fitted to the valid points around the circle, intersected
+  with the camera ray through the sub-pixel centre. The ray direction comes from the cloud itself:
+  (x/z, y/z) of the neighbouring valid points is a smooth function of (u, v) even where depth is
+  noisy, so it is fitted by a quadratic in (u, v) and evaluated at the centre. No intrinsics are
+  needed and lens distortion is respected. Assumes the cloud's origin is the camera's optical
+  centre (true for structured-light cameras exporting camera-frame clouds).
+
+``fit_board=True`` then fits the rigid board model to all lifted centres (robust Kabsch) and
+returns the model's centres: it averages noise over the whole board, but trusts the printed
+geometry (a print scale error becomes a bias).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .errors import InvalidInputError
+from .robust import huber_weights, robust_scale
+
+LiftMethod = Literal["nearest", "bilinear", "plane"]
+LIFT_METHODS = ("nearest", "bilinear", "plane")
+MIN_PLANE_POINTS = 12
+
+
+@dataclass
+class LiftResult:
+    """Lifted centres: ``points`` (N, 3) camera mm, NaN where a centre could not be lifted."""
+
+    points: np.ndarray
+    method: str
+    plane_rms_mm: np.ndarray  # (N,) RMS of the local plane fit (plane method), NaN otherwise
+    board_rms_mm: float | None = None  # RMS of the rigid board fit (fit_board only)
+
+    @property
+    def valid(self) -> np.ndarray:
+        return np.all(np.isfinite(self.points), axis=1)
+
+
+def _check(cloud, centres_px):
+    cloud = np.asarray(cloud)
+    if cloud.ndim != 3 or cloud.shape[2] != 3:
+        raise InvalidInputError(f"cloud must be (H, W, 3), got {cloud.shape}")
+    c = np.asarray(centres_px, dtype=float)
+    if c.ndim != 2 or c.shape[1] != 2:
+        raise InvalidInputError(f"centres must be (N, 2) pixel (u, v), got {c.shape}")
+    return cloud, c
+
+
+def lift_nearest(cloud, centres_px) -> np.ndarray:
+    """Eq. 16: the point of the rounded pixel; NaN outside the image or on an invalid point."""
+    cloud, c = _check(cloud, centres_px)
+    H, W = cloud.shape[:2]
+    out = np.full((len(c), 3), np.nan)
+    ok = np.all(np.isfinite(c), axis=1)
+    u = np.full(len(c), -1)
+    v = np.full(len(c), -1)
+    u[ok] = np.rint(c[ok, 0]).astype(int)
+    v[ok] = np.rint(c[ok, 1]).astype(int)
+    inside = ok & (u >= 0) & (u < W) & (v >= 0) & (v < H)
+    out[inside] = cloud[v[inside], u[inside]]
+    return out
+
+
+def lift_bilinear(cloud, centres_px) -> np.ndarray:
+    """Eq. 17–18 with bilinear (= inverse-area) weights over the 4 neighbours, NaN-aware."""
+    cloud, c = _check(cloud, centres_px)
+    H, W = cloud.shape[:2]
+    out = np.full((len(c), 3), np.nan)
+    for i, (u, v) in enumerate(c):
+        if not (np.isfinite(u) and np.isfinite(v)):
+            continue
+        u0, v0 = int(np.floor(u)), int(np.floor(v))
+        fu, fv = u - u0, v - v0
+        acc = np.zeros(3)
+        wsum = 0.0
+        for du, dv, w in (
+            (0, 0, (1 - fu) * (1 - fv)),
+            (1, 0, fu * (1 - fv)),
+            (0, 1, (1 - fu) * fv),
+            (1, 1, fu * fv),
+        ):
+            uu, vv = u0 + du, v0 + dv
+            if w <= 0 or not (0 <= uu < W and 0 <= vv < H):
+                continue
+            p = cloud[vv, uu]
+            if np.all(np.isfinite(p)):
+                acc += w * p
+                wsum += w
+        if wsum > 1e-9:
+            out[i] = acc / wsum
+    return out
+
+
+def _fit_plane(P):
+    """Robust plane through points P (n, 3): returns (normal, point_on_plane, rms, inliers)."""
+    w = np.ones(len(P))
+    for _ in range(4):
+        m = (w[:, None] * P).sum(0) / w.sum()
+        X = (P - m) * np.sqrt(w)[:, None]
+        _, _, Vt = np.linalg.svd(X, full_matrices=False)
+        n = Vt[2]
+        d = (P - m) @ n
+        s = robust_scale(d, floor=1e-6)
+        w = huber_weights(d / s, 2.0) * (np.abs(d) < 4 * s)
+        if w.sum() < MIN_PLANE_POINTS:
+            break
+    inl = w > 0
+    rms = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("nan")
+    return n, m, rms, inl
+
+
+def lift_plane(cloud, centres_px, *, radius_px: float | None = None):
+    """Plane + ray method (module docstring). ``radius_px``: window radius around each centre.
+
+    Returns (points (N, 3), plane_rms_mm (N,)).
+    """
+    cloud, c = _check(cloud, centres_px)
+    H, W = cloud.shape[:2]
+    ok = np.all(np.isfinite(c), axis=1)
+    if radius_px is None:
+        # default: 0.6 of the median distance between neighbouring centres, at least 4 px
+        if ok.sum() >= 2:
+            d = np.linalg.norm(np.diff(c[ok], axis=0), axis=1)
+            radius_px = max(0.6 * float(np.median(d)), 4.0)
+        else:
+            radius_px = 8.0
+    r = int(np.ceil(radius_px))
+    dv, du = np.mgrid[-r : r + 1, -r : r + 1]
+    disk = du**2 + dv**2 <= radius_px**2
+    du, dv = du[disk], dv[disk]
+    out = np.full((len(c), 3), np.nan)
+    rms_out = np.full(len(c), np.nan)
+    for i in np.flatnonzero(ok):
+        u, v = c[i]
+        uu = int(np.rint(u)) + du
+        vv = int(np.rint(v)) + dv
+        inside = (uu >= 0) & (uu < W) & (vv >= 0) & (vv < H)
+        uu, vv = uu[inside], vv[inside]
+        P = cloud[vv, uu].astype(float)
+        good = np.all(np.isfinite(P), axis=1) & (P[:, 2] > 0)
+        if good.sum() < MIN_PLANE_POINTS:
+            continue
+        P, uu, vv = P[good], uu[good], vv[good]
+        n, m, rms, inl = _fit_plane(P)
+        if inl.sum() < MIN_PLANE_POINTS:
+            continue
+        P, uu, vv = P[inl], uu[inl], vv[inl]
+        # ray direction (x/z, y/z, 1) as a smooth (quadratic) function of the pixel
+        a = uu - u
+        b = vv - v
+        M = np.column_stack([np.ones_like(a), a, b, a * a, a * b, b * b]).astype(float)
+        rays = P[:, :2] / P[:, 2:3]
+        coef, *_ = np.linalg.lstsq(M, rays, rcond=None)
+        d = np.array([coef[0, 0], coef[0, 1], 1.0])  # evaluated at (a, b) = (0, 0)
+        denom = n @ d
+        if abs(denom) < 1e-9:
+            continue
+        out[i] = (n @ m) / denom * d
+        rms_out[i] = rms
+    return out, rms_out
+
+
+def fit_board_model(points, board_points):
+    """Robust rigid fit of the board model (N, 3) to lifted points (N, 3, NaN allowed).
+
+    Returns (fitted model points in the camera frame (N, 3), RMS of the fit in mm).
+    """
+    P = np.asarray(points, dtype=float)
+    B = np.asarray(board_points, dtype=float)
+    ok = np.all(np.isfinite(P), axis=1)
+    if ok.sum() < 4:
+        raise InvalidInputError(f"only {ok.sum()} lifted centres: cannot fit the board model")
+    w = ok.astype(float)
+    for _ in range(4):
+        R, t = _weighted_kabsch(B, P, w)
+        res = np.linalg.norm(np.where(ok[:, None], P - (B @ R.T + t), 0.0), axis=1)
+        s = robust_scale(res[ok], floor=1e-6)
+        w = np.where(ok, huber_weights(res / s, 2.5), 0.0)
+    fitted = B @ R.T + t
+    rms = float(np.sqrt(np.mean(res[ok] ** 2)))
+    return fitted, rms
+
+
+def _weighted_kabsch(A, B, w):
+    """R, t minimizing Σ w |R a + t − b|² (A, B (N, 3), NaN rows must have w = 0)."""
+    A0 = np.where(w[:, None] > 0, A, 0.0)
+    B0 = np.where(w[:, None] > 0, B, 0.0)
+    ca = (w[:, None] * A0).sum(0) / w.sum()
+    cb = (w[:, None] * B0).sum(0) / w.sum()
+    H = ((A0 - ca) * w[:, None]).T @ (B0 - cb)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return R, cb - R @ ca
+
+
+def lift_centres(
+    cloud,
+    centres_px,
+    *,
+    method: LiftMethod = "plane",
+    radius_px: float | None = None,
+    fit_board: bool = False,
+    board_points=None,
+) -> LiftResult:
+    """Lift sub-pixel centres (N, 2) [u, v] px into the camera frame (N, 3) mm.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown method, wrong shapes, or ``fit_board`` without ``board_points``.
+    """
+    if method == "nearest":
+        pts, rms = lift_nearest(cloud, centres_px), None
+    elif method == "bilinear":
+        pts, rms = lift_bilinear(cloud, centres_px), None
+    elif method == "plane":
+        pts, rms = lift_plane(cloud, centres_px, radius_px=radius_px)
+    else:
+        raise InvalidInputError(
+            f"unknown lift method {method!r}",
+            hint="use 'plane' (default), 'bilinear' or 'nearest'",
+            field="lift",
+        )
+    if rms is None:
+        rms = np.full(len(pts), np.nan)
+    board_rms = None
+    if fit_board:
+        if board_points is None:
+            raise InvalidInputError("fit_board needs the board model points")
+        pts, board_rms = fit_board_model(pts, board_points)
+    return LiftResult(pts, method, rms, board_rms)

@@ -1,0 +1,256 @@
+"""Session → detection → lifting → solve → verification, with per-step checks.
+
+This is the one place that strings the core's steps together; the CLI and the web service call
+it. Frames: centres_cam in the camera frame (mm), TCPs and touches in the base frame (mm).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .board import Board
+from .detect import Detection, detect_grid
+from .diagnostics import board_rigidity, check_touches, solve_diagnostics
+from .errors import DegenerateDataError, InvalidInputError
+from .lift import LIFT_METHODS, LiftMethod, lift_centres
+from .session import Session, Station, Touch
+from .solve import Method, NoiseModel, SolveResult, StationObservation, TouchObservation, solve
+from .verify import DEFAULT_TOLERANCE_MM, VerificationResult, verify
+
+MIN_VALID_FRACTION = 0.5
+
+__all__ = [
+    "CalibrationOutcome",
+    "StationAnalysis",
+    "analyse_station",
+    "calibrate",
+    "check_touches",
+    "touch_observations",
+]
+
+
+@dataclass
+class StationAnalysis:
+    """What one capture gave: detection, lifted centres (N, 3) camera mm (NaN = missing)."""
+
+    name: str
+    tcp: np.ndarray
+    detection: Detection
+    centres_cam: np.ndarray
+    lift: str
+    valid_fraction: float  # valid cloud points inside the board's outline in the image
+    warnings: list[str] = field(default_factory=list)
+    rigidity: dict[str, Any] | None = None
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def circles_found(self) -> int:
+        return int(np.all(np.isfinite(self.centres_cam), axis=1).sum())
+
+    @property
+    def usable(self) -> bool:
+        return self.detection.found and self.circles_found >= 3
+
+    def observation(self) -> StationObservation:
+        return StationObservation(self.name, self.tcp, self.centres_cam)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "tcp": self.tcp.tolist(),
+            "found": self.detection.found,
+            "circles_found": self.circles_found,
+            "circles_expected": int(len(self.centres_cam)),
+            "valid_fraction": self.valid_fraction,
+            "lift": self.lift,
+            "detection": self.detection.to_dict(),
+            "centres_cam": [[None if not np.isfinite(v) else float(v) for v in p]
+                            for p in self.centres_cam],
+            "warnings": self.warnings,
+            "rigidity": self.rigidity,
+            "timings_ms": self.timings_ms,
+        }
+
+
+def _board_valid_fraction(cloud: np.ndarray, centres_px: np.ndarray) -> float:
+    """Fraction of valid cloud points inside the convex hull of the detected centres."""
+    H, W = cloud.shape[:2]
+    mask = np.zeros((H, W), np.uint8)
+    hull = cv2.convexHull(np.round(centres_px).astype(np.int32))
+    cv2.fillConvexPoly(mask, hull, 1)
+    inside = mask.astype(bool)
+    if not inside.any():
+        return 0.0
+    return float(np.isfinite(cloud[inside]).all(axis=1).mean())
+
+
+def analyse_station(
+    station: Station, board: Board, *, lift: LiftMethod = "plane", fit_board: bool = False
+) -> StationAnalysis:
+    """Detect the grid in the station's image and lift its centres from the cloud.
+
+    "Grid not found" is a result (``detection.found`` False with its reason), not an error.
+
+    Raises
+    ------
+    InvalidInputError
+        No image, or an unknown lift method.
+    """
+    if lift not in LIFT_METHODS:
+        raise InvalidInputError(
+            f"unknown lift method {lift!r}", hint="use plane, bilinear or nearest", field="lift"
+        )
+    if station.image is None:
+        raise InvalidInputError(
+            f"station {station.name} has no image",
+            hint="give an image or a cloud with an intensity channel",
+            station=station.name,
+        )
+    t0 = time.perf_counter()
+    det = detect_grid(station.image, board)
+    t1 = time.perf_counter()
+    nan = np.full((board.count, 3), np.nan)
+    if not det.found:
+        return StationAnalysis(
+            station.name, station.tcp, det, nan, lift, 0.0,
+            [f"grid not found: {det.reason}" + (f" — {det.hint}" if det.hint else "")],
+            timings_ms={"detect": (t1 - t0) * 1e3},
+        )
+    lifted = lift_centres(
+        station.cloud, det.centres_px, method=lift, fit_board=fit_board,
+        board_points=board.points_mm() if fit_board else None,
+    )
+    t2 = time.perf_counter()
+    warnings = []
+    frac = _board_valid_fraction(station.cloud, det.centres_px)
+    missing = int((~lifted.valid).sum())
+    if missing:
+        warnings.append(
+            f"{missing} of {board.count} circles have no valid 3D point under them "
+            "(holes in the cloud): they are left out"
+        )
+    if frac < MIN_VALID_FRACTION:
+        warnings.append(
+            f"only {frac:.0%} of the cloud points on the board are valid: check exposure and "
+            "that the board is within the camera's working range, then capture again"
+        )
+    rig = board_rigidity(lifted.points, board)
+    return StationAnalysis(
+        station.name, station.tcp, det, lifted.points, lift, frac, warnings, rig,
+        {"detect": (t1 - t0) * 1e3, "lift": (t2 - t1) * 1e3},
+    )
+
+
+def touch_observations(board: Board, touches: list[Touch]) -> list[TouchObservation]:
+    return [
+        TouchObservation(
+            board.index(*t.circle), t.base, t.corner or f"({t.circle[0]}, {t.circle[1]})"
+        )
+        for t in touches
+    ]
+
+
+@dataclass
+class CalibrationOutcome:
+    """Solved (and, when the session has them, verified) calibration of one session."""
+
+    result: SolveResult
+    stations: list[StationAnalysis]
+    verification: VerificationResult | None
+    verification_stations: list[StationAnalysis]
+    touch_checks: list[dict]
+    lift: str
+    timings_ms: dict[str, float]
+
+    def to_dict(self) -> dict[str, Any]:
+        r = self.result.to_dict()
+        return {
+            **r,
+            "lift": self.lift,
+            "stations": [s.to_dict() for s in self.stations],
+            "verification": self.verification.to_dict() if self.verification else None,
+            "verification_stations": [s.to_dict() for s in self.verification_stations],
+            "touch_checks": self.touch_checks,
+            "timings_ms": self.timings_ms,
+        }
+
+
+def _noise_from_meta(meta: dict) -> NoiseModel:
+    n = NoiseModel()
+    for key, attr in (("robot_repeatability_mm", "robot_mm"), ("touch_sigma_mm", "touch_mm")):
+        if key in meta:
+            setattr(n, attr, float(meta[key]))
+    return n
+
+
+def calibrate(
+    session: Session,
+    *,
+    method: Method = "lsq",
+    lift: LiftMethod = "plane",
+    tolerance_mm: float | None = None,
+    analyses: list[StationAnalysis] | None = None,
+) -> CalibrationOutcome:
+    """Run the whole method on a session (see module docstring).
+
+    ``analyses`` may pass already analysed calibration stations (the web service caches them).
+
+    Raises
+    ------
+    DegenerateDataError
+        A calibration station whose grid was not found, too few stations, degenerate moves.
+    """
+    t0 = time.perf_counter()
+    board = session.board
+    if tolerance_mm is None:
+        tolerance_mm = float(session.meta.get("tolerance_mm", DEFAULT_TOLERANCE_MM))
+    if analyses is None:
+        analyses = [analyse_station(s, board, lift=lift) for s in session.stations]
+    t1 = time.perf_counter()
+    bad = [a for a in analyses if not a.usable]
+    if bad:
+        a = bad[0]
+        raise DegenerateDataError(
+            f"station {a.name}: the grid was not found ({a.detection.reason})",
+            hint=a.detection.hint or f"capture {a.name} again with the whole board in view",
+            station=a.name,
+        )
+    touches = touch_observations(board, session.touches)
+    result = solve([a.observation() for a in analyses], touches, method=method,
+                   noise=_noise_from_meta(session.meta))
+    result.diagnostics.extend(solve_diagnostics(result, [a.observation() for a in analyses],
+                                                board))
+    result.options["lift"] = lift
+    t2 = time.perf_counter()
+    verification = None
+    v_analyses: list[StationAnalysis] = []
+    if session.verification_stations and session.verification_touches:
+        v_analyses = [analyse_station(s, board, lift=lift) for s in session.verification_stations]
+        usable = [a for a in v_analyses if a.usable]
+        if usable:
+            verification = verify(
+                result.cam2tool,
+                touch_observations(board, session.verification_touches),
+                [a.observation() for a in usable],
+                tolerance_mm=tolerance_mm,
+            )
+    t3 = time.perf_counter()
+    return CalibrationOutcome(
+        result=result,
+        stations=analyses,
+        verification=verification,
+        verification_stations=v_analyses,
+        touch_checks=check_touches(board, session.touches),
+        lift=lift,
+        timings_ms={
+            "analyse_stations": (t1 - t0) * 1e3,
+            "solve": (t2 - t1) * 1e3,
+            "verification": (t3 - t2) * 1e3,
+            "total": (t3 - t0) * 1e3,
+        },
+    )
