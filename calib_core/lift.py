@@ -123,54 +123,73 @@ def _fit_plane(P):
     return n, m, rms, inl
 
 
-def lift_plane(cloud, centres_px, *, radius_px: float | None = None):
-    """Plane + ray method (module docstring). ``radius_px``: window radius around each centre.
+def lift_plane(cloud, centres_px, *, radius_px: float | None = None, max_points: int = 600):
+    """Plane + ray method (module docstring), vectorized over all centres.
 
-    Returns (points (N, 3), plane_rms_mm (N,)).
+    ``radius_px``: window radius around each centre (default 0.4 × the median distance between
+    consecutive centres, ≥ 4 px); the window is subsampled on a regular grid to ≤ ``max_points``.
+    Returns (points (N, 3) camera mm, plane_rms_mm (N,)).
     """
     cloud, c = _check(cloud, centres_px)
     H, W = cloud.shape[:2]
     ok = np.all(np.isfinite(c), axis=1)
+    out = np.full((len(c), 3), np.nan)
+    rms_out = np.full(len(c), np.nan)
+    if not ok.any():
+        return out, rms_out
     if radius_px is None:
-        # default: 0.6 of the median distance between neighbouring centres, at least 4 px
         if ok.sum() >= 2:
             d = np.linalg.norm(np.diff(c[ok], axis=0), axis=1)
-            radius_px = max(0.6 * float(np.median(d)), 4.0)
+            radius_px = max(0.4 * float(np.median(d)), 4.0)
         else:
             radius_px = 8.0
     r = int(np.ceil(radius_px))
-    dv, du = np.mgrid[-r : r + 1, -r : r + 1]
+    step = max(1, int(np.floor(np.sqrt(np.pi * radius_px**2 / max_points))))
+    dv, du = np.mgrid[-r : r + 1 : step, -r : r + 1 : step]
     disk = du**2 + dv**2 <= radius_px**2
     du, dv = du[disk], dv[disk]
-    out = np.full((len(c), 3), np.nan)
-    rms_out = np.full(len(c), np.nan)
-    for i in np.flatnonzero(ok):
-        u, v = c[i]
-        uu = int(np.rint(u)) + du
-        vv = int(np.rint(v)) + dv
-        inside = (uu >= 0) & (uu < W) & (vv >= 0) & (vv < H)
-        uu, vv = uu[inside], vv[inside]
-        P = cloud[vv, uu].astype(float)
-        good = np.all(np.isfinite(P), axis=1) & (P[:, 2] > 0)
-        if good.sum() < MIN_PLANE_POINTS:
-            continue
-        P, uu, vv = P[good], uu[good], vv[good]
-        n, m, rms, inl = _fit_plane(P)
-        if inl.sum() < MIN_PLANE_POINTS:
-            continue
-        P, uu, vv = P[inl], uu[inl], vv[inl]
-        # ray direction (x/z, y/z, 1) as a smooth (quadratic) function of the pixel
-        a = uu - u
-        b = vv - v
-        M = np.column_stack([np.ones_like(a), a, b, a * a, a * b, b * b]).astype(float)
-        rays = P[:, :2] / P[:, 2:3]
-        coef, *_ = np.linalg.lstsq(M, rays, rcond=None)
-        d = np.array([coef[0, 0], coef[0, 1], 1.0])  # evaluated at (a, b) = (0, 0)
-        denom = n @ d
-        if abs(denom) < 1e-9:
-            continue
-        out[i] = (n @ m) / denom * d
-        rms_out[i] = rms
+    idx = np.flatnonzero(ok)
+    cu = np.rint(c[idx, 0]).astype(int)
+    cv_ = np.rint(c[idx, 1]).astype(int)
+    uu = cu[:, None] + du[None]  # (n, M)
+    vv = cv_[:, None] + dv[None]
+    inside = (uu >= 0) & (uu < W) & (vv >= 0) & (vv < H)
+    P = cloud[np.clip(vv, 0, H - 1), np.clip(uu, 0, W - 1)].astype(float)  # (n, M, 3)
+    good = inside & np.all(np.isfinite(P), axis=2) & (P[..., 2] > 0)
+    P = np.where(good[..., None], P, 0.0)
+    w = good.astype(float)
+    # robust plane per window: weighted PCA, Huber re-weighting, hard cut at 4σ
+    for _ in range(4):
+        wsum = np.maximum(w.sum(1), 1e-12)
+        m = (w[..., None] * P).sum(1) / wsum[:, None]
+        X = P - m[:, None]
+        cov = np.einsum("nm,nmi,nmj->nij", w, X, X) / wsum[:, None, None]
+        _, vecs = np.linalg.eigh(cov)
+        n = vecs[:, :, 0]  # smallest eigenvalue → normal
+        dist = np.einsum("nmi,ni->nm", X, n)
+        absd = np.where(good, np.abs(dist), np.nan)
+        s = np.maximum(1.4826 * np.nanmedian(absd, axis=1), 1e-6)
+        u = np.abs(dist) / s[:, None]
+        w = np.where(good & (u < 4), np.minimum(1.0, 2.0 / np.maximum(u, 1e-12)), 0.0)
+    inl = w > 0
+    n_inl = inl.sum(1)
+    rms = np.sqrt((np.where(inl, dist**2, 0).sum(1)) / np.maximum(n_inl, 1))
+    # ray direction (x/z, y/z) as a quadratic in the pixel offset, evaluated at the centre
+    a = uu - c[idx, 0][:, None]
+    b = vv - c[idx, 1][:, None]
+    M = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b], axis=2)  # (n, M, 6)
+    z = np.where(inl, P[..., 2], 1.0)
+    rays = P[..., :2] / z[..., None]
+    wi = inl.astype(float)
+    AtA = np.einsum("nm,nmi,nmj->nij", wi, M, M) + np.eye(6) * 1e-9
+    Atb = np.einsum("nm,nmi,nmj->nij", wi, M, rays)
+    coef = np.linalg.solve(AtA, Atb)  # (n, 6, 2)
+    d = np.concatenate([coef[:, 0, :], np.ones((len(idx), 1))], axis=1)  # (n, 3)
+    denom = np.einsum("ni,ni->n", n, d)
+    fine = (n_inl >= MIN_PLANE_POINTS) & (np.abs(denom) > 1e-9)
+    t = np.einsum("ni,ni->n", n, m) / np.where(fine, denom, 1.0)
+    out[idx[fine]] = t[fine, None] * d[fine]
+    rms_out[idx[fine]] = rms[fine]
     return out, rms_out
 
 

@@ -1,0 +1,204 @@
+"""Core commands of ``gantrycal``: solve, simulate, inspect, board, export, report.
+
+``backend.cli`` adds ``serve`` and delegates everything else here, so the core CLI works
+without the web stack (``python -m calib_core ...``). Exit codes: 0 ok, 2 unusable input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from . import __version__
+from .errors import CalibError
+
+EXIT_BAD_INPUT = 2
+
+
+def _fmt_vec(v, digits=4) -> str:
+    return "[" + ", ".join(f"{x:+.{digits}f}" for x in v) + "]"
+
+
+def _print_table(outcome, path: str) -> None:
+    d = outcome.to_dict()
+    r = outcome.result
+    print(f"gantrycal {__version__} — {path}")
+    print(f"method {r.method}, lift {outcome.lift}, stations {', '.join(r.stations_used)}")
+    print("\ncam2tool (tool = cam2tool · cam, mm):")
+    for row in r.cam2tool:
+        print("  " + "  ".join(f"{x:+12.6f}" for x in row))
+    q = d["quaternion_wxyz"]
+    e = d["euler_deg"]
+    print(f"quaternion (w, x, y, z): {_fmt_vec(q, 6)}")
+    print(f"Euler {e['convention']}: {_fmt_vec(e['angles'], 4)} deg")
+    if np.all(np.isfinite(r.rotation_sigma_deg)):
+        print(f"1σ rotation (deg, about tool x/y/z): {_fmt_vec(r.rotation_sigma_deg, 4)}")
+        print(f"1σ translation (mm): {_fmt_vec(r.translation_sigma_mm, 4)}")
+    print("\ntouches (residual = touch − solver's estimate, base mm):")
+    for t in r.touch_residuals:
+        print(f"  {t.label:>8}  {_fmt_vec(t.residual_mm, 3)}  |{t.norm_mm:.3f}|  weight {t.weight:.2f}")
+    print("\nstations:")
+    for s in outcome.stations:
+        print(
+            f"  {s.name:>4}  tcp {_fmt_vec(s.tcp, 2)}  circles {s.circles_found}/{len(s.centres_cam)}"
+            f"  valid {s.valid_fraction:.0%}"
+        )
+        for w in s.warnings:
+            print(f"        ! {w}")
+    print("\ndiagnostics:")
+    for dg in r.diagnostics:
+        mark = {"info": " ", "warning": "!", "error": "X"}[dg.severity]
+        print(f"  {mark} {dg.message}")
+    for tc in outcome.touch_checks:
+        if not tc["ok"]:
+            print(f"  ! {tc['message']}")
+    v = outcome.verification
+    if v is not None:
+        print(
+            f"\nverification (eq. 21, {len(v.points)} points): mean {v.mean_mm:.3f} mm, "
+            f"RMS {v.rms_mm:.3f} mm, max {v.max_mm:.3f} mm, tolerance {v.tolerance_mm:.3f} mm → "
+            f"{'PASS' if v.passed else 'FAIL'}"
+        )
+        for p in v.worst(3):
+            print(f"  worst: {p.station} {p.label} {_fmt_vec(p.error_mm, 3)} |{p.norm_mm:.3f}|")
+    else:
+        print("\nverification: none in this session")
+    print(f"\ntime: {outcome.timings_ms['total']:.0f} ms "
+          f"(solve {outcome.timings_ms['solve']:.1f} ms)")
+
+
+def cmd_solve(args) -> int:
+    from .formats import read_bundle
+    from .pipeline import calibrate
+
+    session = read_bundle(args.path)
+    outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance)
+    if args.json:
+        d = outcome.to_dict()
+        d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
+        print(json.dumps(d, default=_json_default))
+    else:
+        _print_table(outcome, args.path)
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o))
+
+
+def _parse_gross(values) -> dict:
+    out = {}
+    for v in values or []:
+        try:
+            corner, vec = v.split(":")
+            out[corner.upper()] = tuple(float(x) for x in vec.split(","))
+        except ValueError:
+            raise CalibError(
+                f"--gross-touch {v!r} is not CORNER:dx,dy,dz", hint="e.g. --gross-touch D:0,1,0"
+            ) from None
+    return out
+
+
+def cmd_simulate(args) -> int:
+    from .formats import write_bundle
+    from .plan import paper_plan, recommended_plan
+    from .simulate import RigConfig, simulate_session
+
+    cfg = RigConfig(
+        depth_noise_mm=0.005 * args.noise,
+        image_noise=2.0 * args.noise,
+        robot_repeatability_mm=0.01 * args.noise,
+        touch_noise_mm=0.02 * args.noise,
+        hole_fraction=args.holes,
+        gross_touch_errors=_parse_gross(args.gross_touch),
+        squareness_deg=args.squareness,
+        sensor_scale_ppm=args.sensor_scale,
+    )
+    tcps = None
+    if args.plan == "recommended":
+        tcps = recommended_plan(cfg.p0_tcp, step_mm=args.step).tcps
+    elif args.step:
+        tcps = paper_plan(cfg.p0_tcp, step_mm=args.step).tcps
+    session, truth = simulate_session(args.seed, config=cfg, station_tcps=tcps)
+    session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
+                         "operator": "simulator", "tolerance_mm": 0.2})
+    out = write_bundle(session, args.out, ground_truth=truth)
+    print(f"wrote {out} ({len(session.stations)} stations, "
+          f"{len(session.verification_stations)} verification stations, seed {args.seed})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="gantrycal", description="Hand-eye calibration for gantry robots with a 3D camera"
+    )
+    p.add_argument("--version", action="version", version=f"gantrycal {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("solve", help="solve a session bundle (folder or .zip)")
+    s.add_argument("path")
+    s.add_argument("--method", choices=["lsq", "paper"], default="lsq")
+    s.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
+    s.add_argument("--tolerance", type=float, default=None, help="verification tolerance, mm")
+    s.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    s.set_defaults(func=cmd_solve)
+
+    m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")
+    m.add_argument("out", help="output folder, or a path ending in .zip")
+    m.add_argument("--seed", type=int, default=0)
+    m.add_argument("--noise", type=float, default=1.0, help="noise multiplier (1 = default)")
+    m.add_argument("--holes", type=float, default=0.0, help="fraction of board pixels in holes")
+    m.add_argument("--gross-touch", action="append", metavar="CORNER:dx,dy,dz")
+    m.add_argument("--plan", choices=["paper", "recommended"], default="paper")
+    m.add_argument("--step", type=float, default=None, help="station move length, mm")
+    m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
+    m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
+    m.set_defaults(func=cmd_simulate)
+
+    i = sub.add_parser("inspect", help="describe a cloud or image file")
+    i.add_argument("rest", nargs=argparse.REMAINDER)
+    i.set_defaults(func=lambda a: _delegate("calib_core.formats.inspect", "inspect_main", a.rest))
+
+    for name, fn, helptext in (
+        ("export", "export_main", "export a solved session (json, yaml-opencv, csv, ros2, ...)"),
+        ("report", "report_main", "write the calibration report (HTML or PDF)"),
+        ("board", "board_main", "write the printable board (SVG or PDF)"),
+    ):
+        e = sub.add_parser(name, help=helptext, add_help=False)
+        e.add_argument("rest", nargs=argparse.REMAINDER)
+        e.set_defaults(func=lambda a, fn=fn: _delegate("calib_core.commands_export", fn, a.rest))
+    return p
+
+
+def _delegate(module: str, fn: str, rest: list[str]) -> int:
+    import importlib
+
+    mod = importlib.import_module(module)
+    return int(getattr(mod, fn)(rest) or 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CalibError as e:
+        print(f"error: {e.message}", file=sys.stderr)
+        if e.hint:
+            print(f"hint: {e.hint}", file=sys.stderr)
+        for prob in e.fields.get("problems", []) or []:
+            print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except FileNotFoundError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""Station plans: where to put the gantry for the calibration captures (base frame, mm).
+
+- ``paper``: P0, P0 + step·X, P0 + step·Y (the paper's §4.1 protocol, step 40 mm).
+- ``recommended``: a 3×3 grid of stations in the XY plane around P0 at ±step (opposite
+  directions and diagonals), plus one Z move away from the board. The step is the longest move
+  that keeps the whole board in view, computed from the first capture (:func:`max_step_mm`).
+  More stations at longer, opposite moves average robot repeatability and camera noise; the
+  Z move lets the solver see the third axis and the working-distance dependence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DegenerateDataError
+
+DEFAULT_STEP_MM = 40.0
+
+
+@dataclass
+class StationPlan:
+    """Named commanded TCPs (base frame, mm), the first is P0."""
+
+    kind: str
+    names: list[str]
+    tcps: list[np.ndarray]
+    step_mm: float
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "step_mm": self.step_mm,
+            "stations": [{"name": n, "tcp": t.tolist()} for n, t in zip(self.names, self.tcps)],
+        }
+
+
+def paper_plan(p0_tcp, *, step_mm: float | None = None) -> StationPlan:
+    s = float(step_mm or DEFAULT_STEP_MM)
+    p0 = np.asarray(p0_tcp, dtype=float)
+    return StationPlan(
+        "paper", ["P0", "PX", "PY"], [p0, p0 + [s, 0, 0], p0 + [0, s, 0]], s
+    )
+
+
+def recommended_plan(
+    p0_tcp, *, step_mm: float | None = None, z_step_mm: float | None = None
+) -> StationPlan:
+    """3×3 XY grid at ±step around P0 (P0, PX, PY first) plus one move up along +Z."""
+    s = float(step_mm or DEFAULT_STEP_MM)
+    z = float(z_step_mm if z_step_mm is not None else s)
+    p0 = np.asarray(p0_tcp, dtype=float)
+    grid = [
+        ("P0", 0, 0), ("PX", 1, 0), ("PY", 0, 1), ("PXn", -1, 0), ("PYn", 0, -1),
+        ("PXY", 1, 1), ("PXnY", -1, 1), ("PXYn", 1, -1), ("PXnYn", -1, -1),
+    ]
+    names = [g[0] for g in grid] + ["PZ"]
+    tcps = [p0 + [i * s, j * s, 0.0] for _, i, j in grid] + [p0 + [0.0, 0.0, z]]
+    return StationPlan("recommended", names, tcps, s)
+
+
+def max_step_mm(
+    centres_px, centres_cam, image_size: tuple[int, int], *, diameter_mm: float,
+    safety: float = 0.9, margin_px: float = 8.0,
+) -> float:
+    """Longest move (mm, any direction in the board plane) that keeps the board in view.
+
+    From the first capture: the smallest distance from the detected centres' bounding box to the
+    image border (less one circle radius and ``margin_px``), times the board's mm per pixel
+    measured from the lifted centres. Any direction is safe because each image component of a
+    move is no longer than the move itself.
+
+    Parameters
+    ----------
+    centres_px : (N, 2) detected centres [u, v] px
+    centres_cam : (N, 3) lifted centres, camera mm (NaN allowed)
+    image_size : (W, H) px
+    """
+    px = np.asarray(centres_px, dtype=float)
+    cam = np.asarray(centres_cam, dtype=float)
+    ok = np.all(np.isfinite(cam), axis=1) & np.all(np.isfinite(px), axis=1)
+    if ok.sum() < 3:
+        raise DegenerateDataError("too few lifted centres to plan the station moves")
+    i, j = np.triu_indices(int(ok.sum()), 1)
+    d_px = np.linalg.norm(px[ok][i] - px[ok][j], axis=1)
+    d_mm = np.linalg.norm(cam[ok][i] - cam[ok][j], axis=1)
+    mm_per_px = float(np.sum(d_mm) / np.sum(d_px))
+    radius_px = 0.5 * diameter_mm / mm_per_px
+    W, H = image_size
+    lo, hi = px[ok].min(axis=0), px[ok].max(axis=0)
+    room = min(lo[0], W - 1 - hi[0], lo[1], H - 1 - hi[1]) - radius_px - margin_px
+    return max(0.0, float(room * mm_per_px * safety))
