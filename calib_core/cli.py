@@ -39,11 +39,15 @@ def _print_table(outcome, path: str) -> None:
         print(f"1σ translation (mm): {_fmt_vec(r.translation_sigma_mm, 4)}")
     print("\ntouches (residual = touch − solver's estimate, base mm):")
     for t in r.touch_residuals:
-        print(f"  {t.label:>8}  {_fmt_vec(t.residual_mm, 3)}  |{t.norm_mm:.3f}|  weight {t.weight:.2f}")
+        print(
+            f"  {t.label:>8}  {_fmt_vec(t.residual_mm, 3)}  |{t.norm_mm:.3f}|"
+            f"  weight {t.weight:.2f}"
+        )
     print("\nstations:")
     for s in outcome.stations:
         print(
-            f"  {s.name:>4}  tcp {_fmt_vec(s.tcp, 2)}  circles {s.circles_found}/{len(s.centres_cam)}"
+            f"  {s.name:>4}  tcp {_fmt_vec(s.tcp, 2)}"
+            f"  circles {s.circles_found}/{len(s.centres_cam)}"
             f"  valid {s.valid_fraction:.0%}"
         )
         for w in s.warnings:

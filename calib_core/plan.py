@@ -32,7 +32,9 @@ class StationPlan:
         return {
             "kind": self.kind,
             "step_mm": self.step_mm,
-            "stations": [{"name": n, "tcp": t.tolist()} for n, t in zip(self.names, self.tcps)],
+            "stations": [
+                {"name": n, "tcp": t.tolist()} for n, t in zip(self.names, self.tcps, strict=True)
+            ],
         }
 
 
