@@ -159,6 +159,7 @@ def finish_cloud(
     fields: tuple[str, ...] = (),
     image_shape=None,
     meta: dict | None = None,
+    units_detected: str | None = None,
 ) -> CloudData:
     """Common tail of every reader: validate, map invalid points to NaN, convert to mm.
 
@@ -199,6 +200,8 @@ def finish_cloud(
             file=name,
         )
     detected = check_units_match(xyz[..., 2], units, name=name)
+    if units_detected is not None:  # the caller checked the raw data before converting
+        detected = units_detected
     if units == "m":
         xyz *= np.float32(1000.0)
     check_image_shape(xyz.shape[:2], image_shape, name=name)

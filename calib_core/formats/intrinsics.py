@@ -106,4 +106,5 @@ def read_param_txt(path_or_text) -> Intrinsics:
             f"param.txt: needs 14 numbers (3×3 K row-major + 5 distortion), got {len(v)}"
         )
     k = np.array(v[:9]).reshape(3, 3)
-    return Intrinsics(k[0, 0], k[1, 1], k[0, 2], k[1, 2], tuple(v[9:14]))
+    return Intrinsics(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
+                      tuple(v[9:14]))

@@ -1,0 +1,182 @@
+"""TIFF clouds: a one-channel depth map + intrinsics → organized XYZ, or a 3-channel XYZ image.
+
+Depth map (float32/float64 in m or mm, or uint16 in mm; 0, negative or non-finite =
+invalid), as structured-light cameras export it, registered pixel for pixel to the image.
+Back-projection (the same as the real-data derivation): pixel (u, v) → ``cv2.undistortPoints``
+with K and (k1, k2, p1, p2, k3) → normalized (x', y'); then ``X = x'·Z``, ``Y = y'·Z``, ``Z`` =
+depth in mm.
+
+XYZ image: three float channels X, Y, Z per pixel (contiguous (H, W, 3) or planar
+(3, H, W)), as Halcon's ``xyz`` export and Mech-Eye-style point-cloud TIFFs write it.
+
+Deflate-compressed float TIFFs with the floating-point predictor (predictor 3) normally
+need the ``imagecodecs`` package; without it this module undoes the predictor itself.
+"""
+
+from __future__ import annotations
+
+import io
+import zlib
+
+import cv2
+import numpy as np
+import tifffile
+
+from ..errors import InvalidInputError
+from .clouds import CloudData, check_units, check_units_match, finish_cloud
+from .intrinsics import Intrinsics, intrinsics_from
+from .limits import check_pixels
+
+
+def _bad(name: str, what: str, hint: str = "", **fields) -> InvalidInputError:
+    return InvalidInputError(f"{name}: {what}", hint=hint or "export the depth map again as a "
+                             "float32 TIFF", file=name, **fields)
+
+
+def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
+    """Decode a striped Deflate (or uncompressed) TIFF page with predictor 3 (TIFF TN3)."""
+    h, w = page.imagelength, page.imagewidth
+    spp, bps = page.samplesperpixel, page.bitspersample // 8
+    if page.is_tiled or page.compression not in (1, 8, 32946) or page.planarconfig != 1:
+        raise _bad(name, "this TIFF's compression needs the 'imagecodecs' package",
+                   hint="pip install imagecodecs, or save the depth map uncompressed")
+    fh = tf.filehandle
+    rows_per_strip = min(page.rowsperstrip or h, h)
+    out = np.empty((h, w * spp * bps), np.uint8)
+    row = 0
+    for off, cnt in zip(page.dataoffsets, page.databytecounts, strict=True):
+        fh.seek(off)
+        raw = fh.read(cnt)
+        try:
+            raw = zlib.decompress(raw) if page.compression != 1 else raw
+        except zlib.error as e:
+            raise _bad(name, f"corrupt compressed strip ({e})") from None
+        r = min(rows_per_strip, h - row)
+        need = r * w * spp * bps
+        if len(raw) < need:
+            raise _bad(name, "truncated strip in the TIFF file")
+        out[row : row + r] = np.frombuffer(raw, np.uint8, count=need).reshape(r, -1)
+        row += r
+    # bytes were differenced with stride spp, after shuffling to [MSB of all samples] …
+    acc = np.cumsum(out.reshape(h, -1, spp), axis=1, dtype=np.uint8).reshape(h, bps, w * spp)
+    be = np.ascontiguousarray(acc.transpose(0, 2, 1))
+    arr = be.view(f">f{bps}").reshape(h, w, spp) if spp > 1 else be.view(f">f{bps}").reshape(h, w)
+    return arr.astype(f"=f{bps}")
+
+
+def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
+    """First page of a TIFF as an array, with the pixel cap checked from the header."""
+    try:
+        with tifffile.TiffFile(io.BytesIO(data)) as tf:
+            page = tf.pages[0]
+            check_pixels(page.imagewidth, page.imagelength, name=name)
+            if page.predictor == 3:
+                try:
+                    return page.asarray()
+                except ValueError as e:
+                    if "imagecodecs" not in str(e):
+                        raise
+                    return _undo_float_predictor(tf, page, name)
+            return page.asarray()
+    except (tifffile.TiffFileError, ValueError, OSError, IndexError, EOFError) as e:
+        raise _bad(name, f"could not read the TIFF file ({e})",
+                   hint="the file is corrupt or truncated; export it again") from None
+
+
+def depth_to_xyz(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
+    """Back-project a depth map.
+
+    Parameters
+    ----------
+    depth : (H, W) float, any unit; ≤ 0 or non-finite = invalid.
+    intrinsics : K and distortion of the camera that took the depth map.
+
+    Returns
+    -------
+    (H, W, 3) float32 camera-frame XYZ in the depth's unit, NaN where invalid.
+    """
+    h, w = depth.shape
+    z = depth.astype(np.float32).ravel()
+    valid = np.flatnonzero(np.isfinite(z) & (z > 0))  # back-project measured pixels only
+    v, u = np.divmod(valid, w)
+    pix = np.stack([u, v], axis=1).astype(np.float64).reshape(-1, 1, 2)
+    norm = cv2.undistortPoints(pix, intrinsics.camera_matrix,
+                               np.asarray(intrinsics.distortion, np.float64)).reshape(-1, 2)
+    xyz = np.full((h * w, 3), np.nan, np.float32)
+    zv = z[valid]
+    xyz[valid, 0] = norm[:, 0] * zv
+    xyz[valid, 1] = norm[:, 1] * zv
+    xyz[valid, 2] = zv
+    xyz = xyz.reshape(h, w, 3)
+    return xyz
+
+
+def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=None,
+                    image_shape=None) -> CloudData:
+    """Depth-map or XYZ TIFF → :class:`CloudData` (see the module docstring).
+
+    Raises
+    ------
+    InvalidInputError
+        Unreadable file, unsupported layout/dtype, depth map without intrinsics, principal
+        point outside the map, units contradicting the depth range.
+    """
+    check_units(units, name=name)
+    arr = read_tiff_array(data, name=name)
+    if arr.ndim == 3 and arr.shape[0] == 3 and arr.shape[2] != 3:
+        arr = np.moveaxis(arr, 0, 2)  # planar X, Y, Z planes
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        if not np.issubdtype(arr.dtype, np.floating):
+            raise _bad(name, f"a 3-channel TIFF is read as XYZ and must be float, got "
+                             f"{arr.dtype} (an RGB photo?)",
+                       hint="give photos as the station's image, XYZ as float32 channels")
+        return finish_cloud(arr, name=name, fmt="tiff-xyz", units=units, fields=("x", "y", "z"),
+                            image_shape=image_shape)
+    if arr.ndim != 2:
+        raise _bad(name, f"a cloud TIFF must be a depth map (H, W) or XYZ (H, W, 3), got shape "
+                         f"{arr.shape}")
+    if not (np.issubdtype(arr.dtype, np.floating) or arr.dtype == np.uint16):
+        raise _bad(name, f"depth maps must be float32 (m or mm) or uint16 (mm), got {arr.dtype}",
+                   hint="an 8-bit TIFF is an image, not a depth map")
+    if intrinsics is None:
+        raise _bad(name, "this is a depth map: turning it into XYZ needs the camera intrinsics",
+                   hint='add "camera": {"fx", "fy", "cx", "cy", "distortion"} to session.json '
+                        "(or pass intrinsics=...)")
+    k = intrinsics_from(intrinsics, name="camera")
+    h, w = arr.shape
+    if not (0 <= k.cx <= w and 0 <= k.cy <= h):
+        raise _bad(name, f"the principal point (cx {k.cx:g}, cy {k.cy:g}) lies outside the "
+                         f"{w}×{h} depth map: intrinsics of another camera or resolution?",
+                   hint="use the intrinsics the camera reports for this depth map's resolution")
+    depth = arr.astype(np.float32)
+    depth[~(np.isfinite(depth) & (depth > 0))] = np.nan
+    if not np.isfinite(depth).any():
+        raise _bad(name, "the depth map has no valid pixel (all 0, negative or NaN)",
+                   hint="re-capture; check exposure and the working range")
+    detected = check_units_match(depth, units, name=name)
+    if units == "m":
+        depth *= np.float32(1000.0)  # Z = depth·1000 before back-projection (README §2c)
+    xyz = depth_to_xyz(depth, k)
+    return finish_cloud(xyz, name=name, fmt="tiff-depth", units="mm", fields=("depth",),
+                        image_shape=image_shape, units_detected=detected)
+
+
+def write_tiff_depth(depth: np.ndarray, *, compression: str | None = None) -> bytes:
+    """TIFF bytes of a one-channel depth map (dtype kept)."""
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, np.asarray(depth), compression=compression)
+    return buf.getvalue()
+
+
+def write_tiff_xyz(xyz: np.ndarray, *, planar: bool = False) -> bytes:
+    """TIFF bytes of an (H, W, 3) float32 XYZ image (contiguous, or planar (3, H, W))."""
+    a = np.asarray(xyz, np.float32)
+    buf = io.BytesIO()
+    if planar:
+        tifffile.imwrite(buf, np.moveaxis(a, 2, 0), photometric="minisblack",
+                         planarconfig="separate")
+    else:
+        tifffile.imwrite(buf, a, photometric="minisblack", planarconfig="contig")
+    return buf.getvalue()
