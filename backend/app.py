@@ -1,0 +1,177 @@
+"""The FastAPI app: ``create_app(settings)`` wires store, sources, service and routers.
+
+API under ``/api/v1`` (OpenAPI at ``/docs``); the static wizard (``frontend/``) at ``/`` when
+``frontend/index.html`` exists. The 3D viewer hook: if ``backend/viewer.py`` exists and defines
+``create_viewer(app, settings)``, it is called at startup (its return value is kept as
+``app.state.viewer`` and its ``stop()`` or ``close()`` called at shutdown). The viewer reads
+through ``app.state.service`` and follows changes with ``app.state.events.add_listener(fn)``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import logging
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import Depends, FastAPI
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import HTMLResponse
+from fastapi.staticfiles import StaticFiles
+
+import calib_core
+
+from . import errors
+from .config import Settings
+from .deps import require_token
+from .events import EventBroker
+from .routers import (
+    bundles,
+    calibrations,
+    events,
+    health,
+    robot,
+    sessions,
+    sim,
+    solve,
+    stations,
+    touches,
+    transform,
+)
+from .service import Service
+from .sim_rig import SimulatedRig
+from .sources import RobotTcp, make_camera
+from .store import open_store
+
+log = logging.getLogger("gantrycal.backend")
+FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
+API = "/api/v1"
+
+
+class BodyLimit:
+    """Refuse request bodies over the cap with 413 — by Content-Length before reading, and by
+    counting while streaming (chunked uploads)."""
+
+    def __init__(self, app, settings: Settings) -> None:
+        self.app = app
+        self.default = settings.max_upload_bytes
+        self.bundle = settings.max_bundle_bytes
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        limit = self.bundle if scope["path"] == f"{API}/bundles" else self.default
+        for k, v in scope.get("headers", ()):
+            if k == b"content-length":
+                try:
+                    length = int(v)
+                except ValueError:
+                    length = 0
+                if length > limit:
+                    return await _send_413(send, length, limit)
+        seen = 0
+
+        async def limited():
+            nonlocal seen
+            msg = await receive()
+            if msg["type"] == "http.request":
+                seen += len(msg.get("body", b""))
+                if seen > limit:
+                    raise errors.PayloadTooLarge(
+                        f"request body over the {limit} byte limit", code="too_large",
+                        hint="send smaller files, or raise --max-upload-mb", limit_bytes=limit)
+            return msg
+
+        return await self.app(scope, limited, send)
+
+
+async def _send_413(send, length: int, limit: int) -> None:
+    body = json.dumps(errors.error_body(
+        "too_large", f"request body of {length} bytes is over the {limit} byte limit",
+        "send smaller files, or start the server with a larger --max-upload-mb",
+        size_bytes=length, limit_bytes=limit)).encode()
+    await send({"type": "http.response.start", "status": 413,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode()),
+                            (b"connection", b"close")]})
+    await send({"type": "http.response.body", "body": body})
+
+
+def _load_viewer_factory():
+    if importlib.util.find_spec("backend.viewer") is None:
+        return None
+    try:
+        mod = importlib.import_module("backend.viewer")
+    except Exception:  # a broken viewer must not take the calibration service down
+        log.exception("backend.viewer failed to import; running without the 3D view")
+        return None
+    return getattr(mod, "create_viewer", None)
+
+
+def create_app(settings: Settings) -> FastAPI:
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    store = open_store(settings.data_dir)
+    broker = EventBroker()
+    rig = SimulatedRig(settings.sim_seed, store) if settings.source == "sim" else None
+    camera = make_camera(settings, rig)
+    robot_tcp = RobotTcp(store, rig)
+    svc = Service(settings, store, broker, camera, robot_tcp, rig)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        factory = _load_viewer_factory() if settings.viewer else None
+        app.state.viewer = None
+        if factory is not None:
+            try:
+                app.state.viewer = factory(app, settings)
+            except Exception:
+                log.exception("the 3D viewer failed to start; running without it")
+        try:
+            yield
+        finally:
+            v = app.state.viewer
+            for name in ("stop", "close"):
+                if v is not None and hasattr(v, name):
+                    try:
+                        getattr(v, name)()
+                    except Exception:
+                        log.exception("viewer %s failed", name)
+                    break
+
+    app = FastAPI(
+        title="gantrycal",
+        version=calib_core.__version__,
+        description="Guided hand-eye calibration for gantry robots with a 3D camera. "
+        "Millimetres; `tool = cam2tool · cam`, `base = tool + tcp`.",
+        lifespan=lifespan,
+        dependencies=[Depends(require_token)],
+    )
+    app.state.settings = settings
+    app.state.store = store
+    app.state.events = broker
+    app.state.sim = rig
+    app.state.service = svc
+    errors.install(app)
+    for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
+              transform, sim, events):
+        app.include_router(r.router, prefix=API)
+    app.add_middleware(BodyLimit, settings=settings)
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
+                           allow_methods=["*"], allow_headers=["*"],
+                           expose_headers=["ETag"])
+
+    if (FRONTEND_DIR / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")
+    else:
+        @app.get("/", include_in_schema=False, response_class=HTMLResponse)
+        def index() -> str:
+            return (
+                "<!doctype html><meta charset=utf-8><title>gantrycal</title>"
+                "<h1>gantrycal</h1><p>The wizard is not installed. "
+                "The API is documented at <a href=/docs>/docs</a> "
+                f"(base path <code>{API}</code>).</p>"
+            )
+    return app

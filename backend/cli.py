@@ -1,0 +1,104 @@
+"""The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
+
+``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
+--insecure]`` starts the calibration service; binding to a non-loopback address needs a token
+(``--token`` or ``GANTRYCAL_TOKEN``) unless ``--insecure`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from .config import MB, SOURCES, Settings, is_loopback_host
+
+
+def _serve_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="gantrycal serve",
+        description="Run the calibration service (REST API + wizard).",
+    )
+    p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    p.add_argument("--data-dir", type=Path,
+                   default=Path(os.environ.get("GANTRYCAL_DATA_DIR", "data")),
+                   help="where sessions and captures are kept (default ./data)")
+    p.add_argument("--source", choices=SOURCES, default=os.environ.get("GANTRYCAL_SOURCE", "sim"),
+                   help="camera source: sim (built-in simulated rig), folder, upload")
+    p.add_argument("--folder", type=Path, default=os.environ.get("GANTRYCAL_FOLDER"),
+                   help="folder source: directory where the camera drops image+cloud pairs")
+    p.add_argument("--token", default=os.environ.get("GANTRYCAL_TOKEN"),
+                   help="bearer token required on writes and /transform "
+                   "(default: $GANTRYCAL_TOKEN)")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback bind without a token")
+    p.add_argument("--cors-origin", action="append", default=[],
+                   help="allow this browser origin (CORS is closed by default); repeatable")
+    p.add_argument("--max-upload-mb", type=float, default=64.0, help="request size cap")
+    p.add_argument("--sim-seed", type=int, default=0, help="seed of the simulated rig")
+    p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    p.add_argument("--log-level", default="info",
+                   choices=["critical", "error", "warning", "info", "debug"])
+    return p
+
+
+def serve(argv: list[str]) -> int:
+    args = _serve_parser().parse_args(argv)
+    if not is_loopback_host(args.host) and not args.token and not args.insecure:
+        print(
+            f"gantrycal serve: refusing to bind {args.host} without a token: anyone on the "
+            "network could change calibrations.\n"
+            "  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
+            "trusted.",
+            file=sys.stderr,
+        )
+        return 2
+    if args.source == "folder" and args.folder is None:
+        print("gantrycal serve: --source folder needs --folder DIR", file=sys.stderr)
+        return 2
+    settings = Settings(
+        host=args.host, port=args.port, data_dir=args.data_dir, source=args.source,
+        folder=args.folder, token=args.token or None, insecure=args.insecure,
+        cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
+        sim_seed=args.sim_seed, viewer=not args.no_viewer, log_level=args.log_level,
+    )
+    import uvicorn
+
+    from .app import create_app
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    shown = "localhost" if args.host in ("127.0.0.1", "::1") else args.host
+    host = f"[{shown}]" if ":" in shown else shown
+    auth = "token required for writes" if settings.token else "no token"
+    print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
+          f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
+                timeout_graceful_shutdown=3)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "serve":
+        return serve(argv[1:])
+    try:
+        from calib_core import cli as core_cli
+    except ImportError as e:
+        if argv in ([], ["-h"], ["--help"]):
+            print("usage: gantrycal serve [--host --port --data-dir --source ...]\n"
+                  "(the offline commands are not installed)")
+            return 0
+        print(f"gantrycal: the offline commands are unavailable ({e}); `gantrycal serve` works",
+              file=sys.stderr)
+        return 2
+    if argv in ([], ["-h"], ["--help"]):
+        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n")
+    return core_cli.main(argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,103 @@
+"""Server settings: one frozen dataclass, filled from the command line or the environment.
+
+Environment variables (all optional) mirror the ``gantrycal serve`` flags:
+``GANTRYCAL_TOKEN``, ``GANTRYCAL_DATA_DIR``, ``GANTRYCAL_SOURCE``, ``GANTRYCAL_FOLDER``.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal
+
+Source = Literal["sim", "folder", "upload"]
+SOURCES: tuple[str, ...] = ("sim", "folder", "upload")
+
+MB = 1024 * 1024
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Everything the app needs to start. Sizes in bytes, lengths in mm."""
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    data_dir: Path = Path("data")
+    source: Source = "sim"
+    #: folder source: where the camera software drops ``<stem>.png`` + ``<stem>.npy`` pairs
+    folder: Path | None = None
+    #: bearer token required on every write and on /transform (None = no auth)
+    token: str | None = None
+    insecure: bool = False
+    #: largest request body for a station upload / any other request
+    max_upload_bytes: int = 64 * MB
+    #: largest bundle zip accepted by POST /bundles, and its largest uncompressed size
+    max_bundle_bytes: int = 512 * MB
+    max_bundle_uncompressed_bytes: int = 2048 * MB
+    #: largest number of points in one /transform call
+    max_transform_points: int = 100_000
+    #: browser origins allowed by CORS (empty = CORS closed)
+    cors_origins: tuple[str, ...] = ()
+    #: the simulated rig's seed (source "sim")
+    sim_seed: int = 0
+    #: immediate checks
+    min_move_mm: float = 10.0
+    max_axis_deviation_deg: float = 10.0
+    touch_warn_mm: float = 0.5
+    min_valid_fraction: float = 0.5
+    edge_margin_px: float = 12.0
+    #: start the 3D viewer (backend/viewer.py) if that module exists
+    viewer: bool = True
+    viewer_port: int = 8080
+    log_level: str = "info"
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data_dir", Path(self.data_dir))
+        if self.folder is not None:
+            object.__setattr__(self, "folder", Path(self.folder))
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
+        if self.source == "folder" and self.folder is None:
+            raise ValueError("source 'folder' needs a folder (--folder DIR)")
+        if not 0 <= int(self.port) <= 65535:
+            raise ValueError(f"port must be 0..65535, got {self.port}")
+
+    @classmethod
+    def from_env(cls, **overrides) -> Settings:
+        """Defaults, then ``GANTRYCAL_*`` environment variables, then ``overrides``."""
+        env: dict = {}
+        if os.environ.get("GANTRYCAL_TOKEN"):
+            env["token"] = os.environ["GANTRYCAL_TOKEN"]
+        if os.environ.get("GANTRYCAL_DATA_DIR"):
+            env["data_dir"] = Path(os.environ["GANTRYCAL_DATA_DIR"])
+        if os.environ.get("GANTRYCAL_SOURCE"):
+            env["source"] = os.environ["GANTRYCAL_SOURCE"]
+        if os.environ.get("GANTRYCAL_FOLDER"):
+            env["folder"] = Path(os.environ["GANTRYCAL_FOLDER"])
+        env.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**env)
+
+    def with_(self, **changes) -> Settings:
+        return replace(self, **changes)
+
+    @property
+    def is_loopback(self) -> bool:
+        return is_loopback_host(self.host)
+
+    @property
+    def url(self) -> str:
+        host = self.host if ":" not in self.host else f"[{self.host}]"
+        return f"http://{host}:{self.port}"
+
+
+def is_loopback_host(host: str) -> bool:
+    """True for 127.0.0.0/8, ::1 and 'localhost'; False for 0.0.0.0 and real interfaces."""
+    if host in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False

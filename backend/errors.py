@@ -1,0 +1,179 @@
+"""The one place that maps errors to HTTP responses. Routers raise; they never catch.
+
+Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
+
+- core ``InvalidInputError`` / ``DegenerateDataError`` (bad or degenerate data) → 422
+- core ``TooLargeError`` and :class:`PayloadTooLarge` → 413
+- :class:`~backend.workflow.InvalidTransition` and :class:`Conflict` (wrong state) → 409,
+  with the current ``state`` and ``next_action``
+- :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
+  :class:`Forbidden` → 403
+- request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
+- anything else → a logged 500 with a generic message (never the exception text)
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from calib_core.errors import CalibError, TooLargeError
+
+from .workflow import InvalidTransition
+
+log = logging.getLogger("gantrycal.backend")
+
+
+class ApiError(Exception):
+    """An expected refusal with an HTTP status, a code and fields."""
+
+    status = 400
+    code = "bad_request"
+
+    def __init__(self, message: str, *, hint: str = "", code: str | None = None, **fields: Any):
+        super().__init__(message)
+        self.message = message
+        self.hint = hint
+        if code:
+            self.code = code
+        self.fields = fields
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"code": self.code, "message": self.message, "hint": self.hint, **self.fields}
+
+
+class NotFound(ApiError):
+    status = 404
+    code = "not_found"
+
+
+class Conflict(ApiError):
+    """The request is fine but the session (or server) is not in a state to do it."""
+
+    status = 409
+    code = "conflict"
+
+
+class StaleRevision(ApiError):
+    status = 412
+    code = "stale_revision"
+
+
+class PayloadTooLarge(ApiError):
+    status = 413
+    code = "too_large"
+
+
+class Unprocessable(ApiError):
+    """Well-formed request whose data cannot be used (grid not found, move too short...)."""
+
+    status = 422
+    code = "unprocessable"
+
+
+class Unauthorized(ApiError):
+    status = 401
+    code = "unauthorized"
+
+
+class Forbidden(ApiError):
+    status = 403
+    code = "forbidden"
+
+
+def _json(status: int, body: dict, headers: dict | None = None) -> JSONResponse:
+    return JSONResponse(body, status_code=status, headers=headers)
+
+
+def error_body(code: str, message: str, hint: str = "", **fields: Any) -> dict[str, Any]:
+    return {"code": code, "message": message, "hint": hint, **fields}
+
+
+def _field_path(loc) -> str:
+    parts = [str(p) for p in loc if p not in ("body", "query", "path", "header")]
+    return ".".join(parts) or ".".join(str(p) for p in loc)
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers on ``app``."""
+
+    @app.exception_handler(ApiError)
+    async def _api_error(request: Request, exc: ApiError):
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        return _json(exc.status, exc.to_dict(), headers)
+
+    @app.exception_handler(InvalidTransition)
+    async def _transition(request: Request, exc: InvalidTransition):
+        body = exc.to_dict()
+        extra = getattr(exc, "session_fields", None)
+        if extra:
+            body.update(extra)
+        return _json(409, body)
+
+    @app.exception_handler(CalibError)
+    async def _calib(request: Request, exc: CalibError):
+        status = 413 if isinstance(exc, TooLargeError) else 422
+        return _json(status, _jsonable(exc.to_dict()))
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError):
+        errors = [
+            {"field": _field_path(e.get("loc", ())), "message": e.get("msg", "invalid")}
+            for e in exc.errors()
+        ]
+        first = errors[0] if errors else {"field": "", "message": "invalid request"}
+        return _json(
+            422,
+            error_body(
+                "invalid_request",
+                f"{first['field']}: {first['message']}" if first["field"] else first["message"],
+                "see docs/api.md or /docs for the expected body",
+                errors=errors,
+            ),
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http(request: Request, exc: StarletteHTTPException):
+        codes = {404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+        code = codes.get(exc.status_code, "http_error")
+        hint = "see /docs for the endpoints" if exc.status_code in (404, 405) else ""
+        message = exc.detail if isinstance(exc.detail, str) else "request refused"
+        if exc.status_code == 404 and message == "Not Found":
+            message = f"no endpoint {request.method} {request.url.path}"
+        headers = getattr(exc, "headers", None)
+        return _json(exc.status_code, error_body(code, message, hint), headers)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception):
+        log.exception("unexpected error on %s %s", request.method, request.url.path)
+        return _json(
+            500,
+            error_body(
+                "internal_error",
+                "the server hit an unexpected error; nothing from this request was saved",
+                "retry; if it happens again, send the server log to support",
+            ),
+        )
+
+
+def _jsonable(d: dict) -> dict:
+    """Core error fields may hold numpy values: make them JSON-friendly."""
+    import numpy as np
+
+    def conv(v):
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        if isinstance(v, np.generic):
+            return v.item()
+        if isinstance(v, dict):
+            return {str(k): conv(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(d)

@@ -1,0 +1,47 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request, Response
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from calib_core.errors import InvalidInputError
+
+from ..deps import service
+from ..service import Service
+
+router = APIRouter(tags=["bundles"])
+
+
+@router.get("/sessions/{session_id}/bundle", response_class=Response,
+            responses={200: {"content": {"application/zip": {}}}})
+def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
+    """The session as a bundle zip (solves offline with `gantrycal solve`)."""
+    data = svc.export_bundle(session_id)
+    return Response(data, media_type="application/zip", headers={
+        "Content-Disposition": f'attachment; filename="gantrycal-{session_id}.zip"'})
+
+
+@router.post("/bundles", status_code=201, openapi_extra={"requestBody": {"content": {
+    "application/zip": {"schema": {"type": "string", "format": "binary"}},
+    "multipart/form-data": {"schema": {"type": "object", "properties": {
+        "bundle": {"type": "string", "format": "binary"}}}}}}})
+async def import_bundle(request: Request, method: str | None = None, lift: str | None = None,
+                        robot_id: str | None = None, camera_id: str | None = None,
+                        svc: Service = Depends(service)) -> dict:
+    """Upload a bundle zip (raw body or multipart 'bundle'); answers with the solved session."""
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        async with request.form(max_files=1, max_fields=8) as form:
+            f = form.get("bundle")
+            if not isinstance(f, UploadFile):
+                raise InvalidInputError("multipart upload needs a file field 'bundle'",
+                                        hint="curl -F bundle=@session.zip ...")
+            data = await f.read()
+    else:
+        data = await request.body()
+    if not data:
+        raise InvalidInputError("empty upload: send the bundle zip as the request body",
+                                hint="curl --data-binary @session.zip -H 'Content-Type: "
+                                "application/zip' ...")
+    overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id}
+    return await run_in_threadpool(svc.import_bundle, data, overrides)

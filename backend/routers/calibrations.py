@@ -1,0 +1,34 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends
+
+from ..deps import service
+from ..service import Service
+
+router = APIRouter(tags=["calibrations"])
+
+
+@router.get("/calibrations")
+def list_calibrations(robot_id: str | None = None, camera_id: str | None = None,
+                      svc: Service = Depends(service)) -> list[dict]:
+    """Accepted calibrations, newest first: who, when, method, verification figures, active."""
+    return svc.list_calibrations(robot_id, camera_id)
+
+
+@router.get("/calibrations/active")
+def active_calibration(robot_id: str | None = None, camera_id: str | None = None,
+                       svc: Service = Depends(service)) -> dict:
+    """The active calibration of a robot/camera pair (cam2tool 4×4, R, T, verification)."""
+    return svc.active_calibration(robot_id, camera_id)
+
+
+@router.get("/calibrations/{calibration_id}")
+def get_calibration(calibration_id: int, svc: Service = Depends(service)) -> dict:
+    """One calibration of the history, with its full solve result."""
+    return svc.calibration(calibration_id)
+
+
+@router.post("/calibrations/{calibration_id}/activate")
+def activate(calibration_id: int, svc: Service = Depends(service)) -> dict:
+    """Make an older calibration the active one of its pair again (roll back)."""
+    return svc.activate(calibration_id)

@@ -1,0 +1,17 @@
+from __future__ import annotations
+
+import time
+
+from fastapi import APIRouter, Request
+
+import calib_core
+
+router = APIRouter(tags=["health"])
+
+
+@router.get("/health")
+def health(request: Request) -> dict:
+    """Liveness and what this server is: version, camera source, whether a token is needed."""
+    s = request.app.state.settings
+    return {"status": "ok", "version": calib_core.__version__, "source": s.source,
+            "auth_required": bool(s.token), "time": time.time()}

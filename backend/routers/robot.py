@@ -1,0 +1,29 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, Request
+from starlette.concurrency import run_in_threadpool
+
+from ..deps import service
+from ..errors import NotFound
+from ..models import RobotTcpIn
+from ..service import Service, jsonable
+
+router = APIRouter(tags=["robot"])
+
+
+@router.post("/robot/tcp")
+async def push_tcp(body: RobotTcpIn, request: Request, svc: Service = Depends(service)) -> dict:
+    """The gateway pushes the robot's current TCP (base mm); touches from_robot use it."""
+    entry = await run_in_threadpool(svc.robot.push, body.tcp, body.robot_id)
+    svc.events.publish("robot_tcp", None, **entry)
+    return jsonable(entry)
+
+
+@router.get("/robot/tcp")
+def get_tcp(robot_id: str = "default", svc: Service = Depends(service)) -> dict:
+    """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""
+    e = svc.robot.latest(robot_id)
+    if e is None:
+        raise NotFound(f"no TCP has been pushed for robot {robot_id!r}", code="no_robot_tcp",
+                       hint="the gateway pushes it with POST /api/v1/robot/tcp")
+    return jsonable(e)

@@ -1,0 +1,122 @@
+from __future__ import annotations
+
+import json
+
+from fastapi import APIRouter, Depends, Request, Response
+from pydantic import ValidationError
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+
+from calib_core.errors import InvalidInputError
+
+from ..deps import if_match, service
+from ..models import CaptureIn
+from ..service import Service
+from .sessions import etag
+
+router = APIRouter(tags=["stations"])
+
+_BODY_DOC = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["image", "cloud"],
+                    "properties": {
+                        "image": {"type": "string", "format": "binary",
+                                  "description": "png/tif/bmp/jpg, same size as the cloud"},
+                        "cloud": {"type": "string", "format": "binary",
+                                  "description": "organized cloud: npy/npz/pcd/ply/tif, mm"},
+                        "tcp": {"type": "string", "description": "[x, y, z] base mm; default: "
+                                "the TCP last pushed by the gateway"},
+                        "units": {"type": "string", "enum": ["mm", "m"]},
+                    },
+                }
+            },
+            "application/json": {"schema": CaptureIn.model_json_schema()},
+        },
+    }
+}
+
+
+def _parse_tcp(value) -> list[float] | None:
+    if value is None or value == "":
+        return None
+    text = str(value).strip()
+    try:
+        v = json.loads(text if text.startswith("[") else f"[{text}]")
+    except ValueError:
+        raise InvalidInputError(f"tcp must be [x, y, z] in mm, got {text!r}",
+                                field="tcp") from None
+    return v
+
+
+async def _put_station(phase: str, session_id: str, name: str, request: Request,
+                       rev: int | None, svc: Service) -> dict:
+    ctype = request.headers.get("content-type", "")
+    if ctype.startswith("multipart/form-data"):
+        async with request.form(max_files=4, max_fields=16) as form:
+            image, cloud = form.get("image"), form.get("cloud")
+            if not isinstance(image, UploadFile) or not isinstance(cloud, UploadFile):
+                raise InvalidInputError(
+                    "a station upload needs two files: 'image' and 'cloud'",
+                    hint="curl -F image=@P0.png -F cloud=@P0.npy -F tcp='[x, y, z]' ...",
+                )
+            image_bytes, cloud_bytes = await image.read(), await cloud.read()
+            return await run_in_threadpool(
+                svc.put_station_upload, session_id, phase, name, image=image_bytes,
+                image_name=image.filename or "image.png", cloud=cloud_bytes,
+                cloud_name=cloud.filename or "cloud.npy", tcp=_parse_tcp(form.get("tcp")),
+                if_match=rev, units=str(form.get("units") or "mm"),
+            )
+    if ctype.startswith("application/json") or not ctype:
+        raw = await request.body()
+        try:
+            body = CaptureIn.model_validate_json(raw or b"{}")
+        except ValidationError as e:
+            from fastapi.exceptions import RequestValidationError
+
+            raise RequestValidationError(e.errors()) from None
+        return await run_in_threadpool(svc.put_station_capture, session_id, phase, name,
+                                       body.model_dump(), rev)
+    raise InvalidInputError(
+        f"unsupported content type {ctype!r}",
+        hint='send multipart/form-data (image, cloud, tcp) or JSON {"capture": true}',
+    )
+
+
+@router.put("/sessions/{session_id}/stations/{name}", openapi_extra=_BODY_DOC)
+async def put_station(session_id: str, name: str, request: Request, response: Response,
+                      rev: int | None = Depends(if_match),
+                      svc: Service = Depends(service)) -> dict:
+    """Record (or redo) a calibration station: multipart upload or {"capture": true}."""
+    return etag(response, await _put_station("calibration", session_id, name, request, rev,
+                                             svc))
+
+
+@router.put("/sessions/{session_id}/verification/stations/{name}", openapi_extra=_BODY_DOC)
+async def put_verification_station(session_id: str, name: str, request: Request,
+                                   response: Response, rev: int | None = Depends(if_match),
+                                   svc: Service = Depends(service)) -> dict:
+    """Record (or redo) a verification station: multipart upload or {"capture": true}."""
+    return etag(response, await _put_station("verification", session_id, name, request, rev,
+                                             svc))
+
+
+@router.get("/sessions/{session_id}/stations/{name}/image.png",
+            response_class=Response, responses={200: {"content": {"image/png": {}}}})
+def station_image(session_id: str, name: str, svc: Service = Depends(service)) -> Response:
+    """The calibration station's image as PNG."""
+    return Response(svc.station_image_png(session_id, "calibration", name),
+                    media_type="image/png")
+
+
+@router.get("/sessions/{session_id}/verification/stations/{name}/image.png",
+            response_class=Response, responses={200: {"content": {"image/png": {}}}})
+def verification_station_image(session_id: str, name: str,
+                               svc: Service = Depends(service)) -> Response:
+    """The verification station's image as PNG."""
+    return Response(svc.station_image_png(session_id, "verification", name),
+                    media_type="image/png")

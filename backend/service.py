@@ -1,0 +1,854 @@
+"""The calibration service: sessions driven through the workflow, checks, persistence, events.
+
+Routers call these methods and return what they give; errors are raised (never caught here)
+and mapped to HTTP in :mod:`backend.errors`. Every write is: lock the session → check the
+revision → check the data → compute → one store transaction → publish an event.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import threading
+import time
+import uuid
+import zipfile
+from collections import defaultdict
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+
+from calib_core.board import Board
+from calib_core.errors import InvalidInputError
+from calib_core.formats import bundle_to_zip_bytes, read_bundle
+from calib_core.formats.images import encode_png
+from calib_core.pipeline import analyse_station, calibrate, check_touches, touch_observations
+from calib_core.session import Session, Station, check_point3
+from calib_core.verify import verify
+
+from . import workflow as wf
+from .config import Settings
+from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
+from .events import EventBroker
+from .sim_rig import SimulatedRig
+from .sources import CameraSource, RobotTcp
+from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
+
+METHODS = ("lsq", "paper")
+LIFTS = ("plane", "bilinear", "nearest")
+PHASES = ("calibration", "verification")
+
+
+def jsonable(v):
+    """numpy → Python, NaN/inf → None (JSON has no NaN; browsers reject it)."""
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return jsonable(v.tolist())
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def npy_bytes(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def parse_if_match(value: str | None) -> int | None:
+    """``If-Match: 5``, ``"5"`` or ``W/"5"`` → 5; ``*`` or absent → None."""
+    if value is None:
+        return None
+    v = value.strip()
+    if v in ("", "*"):
+        return None
+    if v.startswith("W/"):
+        v = v[2:]
+    v = v.strip('"')
+    try:
+        return int(v)
+    except ValueError:
+        raise Unprocessable(
+            f"If-Match must be a session revision number, got {value!r}",
+            code="invalid_if_match", hint='send the "revision" of the session you read, e.g. 7',
+        ) from None
+
+
+class Service:
+    def __init__(self, settings: Settings, store: Store, events: EventBroker,
+                 camera: CameraSource, robot: RobotTcp, sim: SimulatedRig | None) -> None:
+        self.settings = settings
+        self.store = store
+        self.events = events
+        self.camera = camera
+        self.robot = robot
+        self.sim = sim
+        self._locks: dict[str, threading.Lock] = defaultdict(threading.Lock)
+        self._locks_guard = threading.Lock()
+        self._cal_cache: dict[tuple, Any] = {}
+        self._cal_lock = threading.Lock()
+
+    # ------------------------------------------------------------------ helpers
+    @contextmanager
+    def _session(self, session_id: str, if_match: int | None):
+        """Lock, load and revision-check a session; yields the record."""
+        with self._locks_guard:
+            lock = self._locks[session_id]
+        with lock:
+            rec = self.store.load_session(session_id)
+            if rec is None:
+                raise NotFound(
+                    f"no session {session_id!r}", code="session_not_found",
+                    hint="list the sessions with GET /api/v1/sessions", session_id=session_id,
+                )
+            if if_match is not None and if_match != rec.revision:
+                raise StaleRevision(
+                    f"session {session_id} is at revision {rec.revision}, not {if_match}: "
+                    "someone else changed it",
+                    hint="reload the session (GET) and redo your change on the new revision",
+                    session_id=session_id, revision=rec.revision, if_match=if_match,
+                )
+            yield rec
+
+    def _save(self, rec: SessionRec, expected: int, what: str, calibration=None, **extra):
+        try:
+            rec, cal_id = self.store.save_session(rec, expected, calibration)
+        except RevisionConflict as e:  # a writer outside this process (or a bug)
+            raise StaleRevision(str(e), hint="reload the session and retry",
+                                revision=e.actual) from None
+        view = self.view(rec)
+        self.events.publish(
+            "session", rec.id, what=what, state=rec.state, revision=rec.revision,
+            next_action=view["next_action"], **extra,
+        )
+        return view, cal_id
+
+    def _advance(self, rec: SessionRec, event: wf.Event) -> wf.State:
+        try:
+            new = wf.advance(wf.State(rec.state), event)
+        except wf.InvalidTransition as e:
+            e.session_fields = {
+                "session_id": rec.id, "revision": rec.revision,
+                "next_action": self._next_action(rec).to_dict(),
+            }
+            raise
+        return new
+
+    @staticmethod
+    def _board(rec: SessionRec) -> Board:
+        return Board.from_dict(rec.setup["board"])
+
+    @staticmethod
+    def _fresh(items: dict) -> dict:
+        return {k: v for k, v in items.items() if not v.stale}
+
+    def _facts(self, rec: SessionRec) -> wf.Facts:
+        v = rec.verification if not rec.verification_stale else None
+        return wf.Facts(
+            corners=frozenset(self._fresh(rec.touches)),
+            stations=tuple(self._fresh(rec.stations)),
+            verification_corners=frozenset(self._fresh(rec.verification_touches)),
+            verification_stations=len(self._fresh(rec.verification_stations)),
+            verification_mean_mm=(v or {}).get("mean_mm"),
+            verification_max_mm=(v or {}).get("max_mm"),
+            tolerance_mm=float(rec.setup.get("tolerance_mm", 0.2)),
+            verification_started=rec.verification_started,
+        )
+
+    def _next_action(self, rec: SessionRec) -> wf.NextAction:
+        return wf.next_action(wf.State(rec.state), self._facts(rec))
+
+    def _mark_stale(self, rec: SessionRec, event: wf.Event, reason: str) -> list[str]:
+        """Mark what ``event`` invalidates; returns the names of what became stale."""
+        became = []
+        for what in wf.INVALIDATES.get(event, ()):
+            if what == "result" and rec.result is not None and not rec.result_stale:
+                rec.result_stale = True
+                became.append(what)
+            elif (what == "verification_result" and rec.verification is not None
+                  and not rec.verification_stale):
+                rec.verification_stale = True
+                became.append(what)
+            elif what == "verification_data" and rec.verification_started:
+                items = [*rec.verification_touches.values(),
+                         *rec.verification_stations.values()]
+                if any(not i.stale for i in items):
+                    for i in items:
+                        i.stale = True
+                    became.append(what)
+                rec.verification_started = False
+        for what in became:
+            rec.stale = [s for s in rec.stale if s["what"] != what]
+            rec.stale.append({"what": what, "reason": reason, "at": time.time()})
+        return became
+
+    # ------------------------------------------------------------------ views
+    def view(self, rec: SessionRec) -> dict[str, Any]:
+        def touches(d):
+            return {k: {"corner": t.corner, "base": t.base, "source": t.source,
+                        "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings}
+                    for k, t in sorted(d.items())}
+
+        def stations(d, phase):
+            return [self._station_view(rec, s, phase) for s in d.values()]
+
+        stale_list = [s for s in rec.stale if (
+            (s["what"] == "result" and rec.result_stale)
+            or (s["what"] == "verification_result" and rec.verification_stale)
+            or (s["what"] == "verification_data" and any(
+                i.stale for i in [*rec.verification_touches.values(),
+                                  *rec.verification_stations.values()])))]
+        return jsonable({
+            "id": rec.id,
+            "state": rec.state,
+            "revision": rec.revision,
+            "next_action": self._next_action(rec).to_dict(),
+            "created_at": rec.created_at,
+            "updated_at": rec.updated_at,
+            "setup": {k: v for k, v in rec.setup.items() if not k.startswith("_")},
+            "touches": touches(rec.touches),
+            "touch_checks": rec.setup.get("_touch_checks", {}).get("calibration", []),
+            "stations": stations(rec.stations, "calibration"),
+            "result": rec.result,
+            "result_info": rec.result_info,
+            "result_stale": rec.result_stale,
+            "verification": {
+                "started": rec.verification_started,
+                "touches": touches(rec.verification_touches),
+                "touch_checks": rec.setup.get("_touch_checks", {}).get("verification", []),
+                "stations": stations(rec.verification_stations, "verification"),
+                "result": rec.verification,
+                "result_stale": rec.verification_stale,
+            },
+            "stale": stale_list,
+            "calibration_id": rec.calibration_id,
+        })
+
+    def _station_view(self, rec: SessionRec, s: StationRec, phase: str) -> dict:
+        base = f"/api/v1/sessions/{rec.id}/{'' if phase == 'calibration' else 'verification/'}"
+        return {
+            "name": s.name, "tcp": s.tcp, "tcp_source": s.tcp_source, "stale": s.stale,
+            "recorded_at": s.recorded_at, "width": s.width, "height": s.height,
+            "circles_found": s.summary.get("circles_found"),
+            "circles_expected": s.summary.get("circles_expected"),
+            "valid_fraction": s.summary.get("valid_fraction"),
+            "warnings": s.summary.get("warnings", []),
+            "detection": s.summary.get("detection"),
+            "image_url": f"{base}stations/{s.name}/image.png",
+        }
+
+    # ------------------------------------------------------------------ sessions
+    def create_session(self, body: dict) -> dict:
+        board_d = body.get("board")
+        if board_d is None:
+            board = self.sim.board if self.sim is not None else Board()
+        else:
+            board = Board.from_dict(board_d)
+        method = body.get("method") or "lsq"
+        lift = body.get("lift") or "plane"
+        _check_choice("method", method, METHODS)
+        _check_choice("lift", lift, LIFTS)
+        tol = float(body.get("tolerance_mm") or 0.2)
+        if not (0 < tol <= 100):
+            raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
+                                    field="tolerance_mm")
+        now = time.time()
+        rec = SessionRec(
+            id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,
+            state=wf.INITIAL_STATE.value,
+            setup={
+                "board": board.to_dict(), "tolerance_mm": tol, "method": method, "lift": lift,
+                "robot_id": body.get("robot_id") or "default",
+                "camera_id": body.get("camera_id") or "default",
+                "operator": body.get("operator"), "notes": body.get("notes"),
+            },
+        )
+        self.store.create_session(rec)
+        view = self.view(rec)
+        warnings = []
+        if self.sim is not None and board != self.sim.board:
+            warnings.append("this board differs from the simulated rig's board: sim captures "
+                            "will not find it")
+        self.events.publish("session", rec.id, what="created", state=rec.state,
+                            revision=rec.revision, next_action=view["next_action"])
+        return {**view, "warnings": warnings}
+
+    def get_session(self, session_id: str) -> dict:
+        rec = self.store.load_session(session_id)
+        if rec is None:
+            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+                           hint="list the sessions with GET /api/v1/sessions",
+                           session_id=session_id)
+        return self.view(rec)
+
+    def list_sessions(self) -> list[dict]:
+        return self.store.list_sessions()
+
+    def delete_session(self, session_id: str, if_match: int | None) -> dict:
+        with self._session(session_id, if_match) as rec:
+            self.store.delete_session(rec.id)
+        self.events.publish("session", session_id, what="deleted", state=None, revision=None)
+        return {"deleted": session_id}
+
+    # ------------------------------------------------------------------ touches
+    def put_touch(self, session_id: str, phase: str, corner: str, body: dict,
+                  if_match: int | None) -> dict:
+        corner = str(corner).upper()
+        if corner not in wf.CORNERS:
+            raise InvalidInputError(f"unknown corner {corner!r}", hint="corners are A, B, C, D",
+                                    corner=corner)
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            board = self._board(rec)
+            # state check before touching the robot: a refused touch must not move the sim
+            self._precheck(rec, phase)
+            if body.get("from_robot"):
+                if body.get("base") is not None:
+                    raise InvalidInputError("give either 'base' or 'from_robot', not both")
+                if phase == "verification":
+                    self._start_verification(rec)
+                if self.sim is not None:
+                    base, source = self.sim.touch(corner), "sim"
+                else:
+                    base, source = self.robot.require(rec.setup["robot_id"])
+            elif body.get("base") is not None:
+                base, source = check_point3(body["base"], name=f"touch {corner}"), "typed"
+            else:
+                raise InvalidInputError(
+                    f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
+                    field="base",
+                )
+            return self._record_touch(rec, expected, board, phase, corner, base, source)
+
+    def _precheck(self, rec: SessionRec, phase: str) -> None:
+        """Raise the 409 of the data event this phase would send, before any side effect."""
+        if phase == "calibration":
+            if rec.state == wf.State.ACCEPTED.value:
+                self._advance(rec, wf.Event.TOUCHES_DONE)
+        else:
+            self._advance(rec, wf.Event.VERIFICATION_DATA_DONE)
+
+    def _start_verification(self, rec: SessionRec) -> None:
+        """First verification data after a solve: the board is moved (the sim does it)."""
+        if not rec.verification_started and self.sim is not None:
+            self.sim.move_board()
+            self.events.publish("sim", None, what="board_moved")
+
+    def _record_touch(self, rec, expected, board, phase, corner, base, source) -> dict:
+        touches = rec.touches_of(phase)
+        touches[corner] = TouchRec(corner, [float(v) for v in base], source, time.time())
+        fresh = self._fresh(touches)
+        if phase == "calibration":
+            event = wf.touch_event(set(fresh))
+        else:
+            event = wf.verification_event(set(fresh),
+                                          len(self._fresh(rec.verification_stations)))
+        new_state = self._advance(rec, event)
+        became = self._mark_stale(rec, event, f"touch {corner} was redone")
+        if phase == "verification":
+            rec.verification_started = True
+        # immediate check: the touches against the board geometry, from two corners on
+        core_touches = [Session(board=board).make_touch(t.base, corner=t.corner)
+                        for t in self._fresh(touches).values()]
+        checks = jsonable(check_touches(board, core_touches))
+        rec.setup.setdefault("_touch_checks", {})[phase] = checks
+        warnings = [c["message"] for c in checks if not c.get("ok", True)]
+        touches[corner].warnings = [c["message"] for c in checks
+                                    if c["corner"] == corner and not c.get("ok", True)]
+        if phase == "calibration" and any(
+                i.stale for i in [*rec.verification_touches.values(),
+                                  *rec.verification_stations.values()]) and became:
+            warnings.append("calibration data changed after verification began: the "
+                            "verification data is stale, move the board and verify again")
+        rec.state = new_state.value
+        view, _ = self._save(rec, expected, f"{phase}_touch", corner=corner)
+        return {**view, "touch": view_touch(touches[corner]), "warnings": warnings,
+                "became_stale": became}
+
+    # ------------------------------------------------------------------ stations
+    def put_station_capture(self, session_id: str, phase: str, name: str, body: dict,
+                            if_match: int | None) -> dict:
+        _check_station_name(name)
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            self._precheck_station(rec, phase)
+            if self.camera.kind == "upload":
+                self.camera.capture()  # raises: there is no camera to trigger
+            tcp = body.get("tcp")
+            if tcp is not None:
+                tcp = check_point3(tcp, name="tcp")
+            # the move check is cheap: refuse a too-short move before capturing
+            planned = tcp if tcp is not None else (self.sim.tcp if self.sim else None)
+            if planned is not None:
+                self._check_move(rec, phase, name, planned)
+            if phase == "verification":
+                self._start_verification(rec)
+            cap = self.camera.capture(tcp, file=body.get("file"))
+            tcp_used, tcp_source = cap.tcp, cap.tcp_source
+            if tcp_used is None:
+                tcp_used, tcp_source = self.robot.require(rec.setup["robot_id"])
+            return self._record_station(rec, expected, phase, name, cap.image, cap.cloud,
+                                        tcp_used, tcp_source)
+
+    def put_station_upload(self, session_id: str, phase: str, name: str, *, image: bytes,
+                           image_name: str, cloud: bytes, cloud_name: str, tcp,
+                           if_match: int | None, units: str = "mm") -> dict:
+        from calib_core.formats import load_cloud, load_image
+
+        _check_station_name(name)
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            self._precheck_station(rec, phase)
+            if tcp is None:
+                tcp_used, tcp_source = self.robot.require(rec.setup["robot_id"])
+            else:
+                tcp_used, tcp_source = check_point3(tcp, name="tcp"), "typed"
+            self._check_move(rec, phase, name, tcp_used)
+            img = load_image(image, name=image_name or "image.png")
+            cld = load_cloud(cloud, name=cloud_name or "cloud.npy", units=units,
+                             image_shape=img.shape[:2]).xyz
+            if phase == "verification":
+                self._start_verification(rec)
+            return self._record_station(rec, expected, phase, name, img, cld, tcp_used,
+                                        tcp_source)
+
+    def _precheck_station(self, rec: SessionRec, phase: str) -> None:
+        if phase == "calibration":
+            state = wf.State(rec.state)
+            if state is wf.State.TOUCHING or state is wf.State.ACCEPTED:
+                self._advance(rec, wf.Event.STATION)
+        else:
+            self._advance(rec, wf.Event.VERIFICATION_DATA_DONE)
+
+    def _check_move(self, rec: SessionRec, phase: str, name: str, tcp) -> list[str]:
+        """Refuse a move shorter than min_move_mm from P0; return off-axis warnings."""
+        if phase != "calibration":
+            return []
+        s = self.settings
+        stations = self._fresh(rec.stations)
+        tcp = np.asarray(tcp, float)
+        warnings = []
+        ref_name = "P0" if name != "P0" else None
+        refs = ([ref_name] if ref_name and ref_name in stations
+                else [n for n in stations if n != name])
+        for ref in refs:
+            d = tcp - np.asarray(stations[ref].tcp, float)
+            length = float(np.linalg.norm(d))
+            if length < s.min_move_mm:
+                raise Unprocessable(
+                    f"station {name} is only {length:.1f} mm from {ref}: a move shorter than "
+                    f"{s.min_move_mm:g} mm cannot determine the rotation",
+                    code="move_too_short",
+                    hint=f"move the gantry ~{wf.SUGGESTED_MOVE_MM:.0f} mm from {ref} "
+                    "(keeping the whole board in view) and capture again",
+                    station=name, reference=ref, move_mm=length,
+                )
+        if name in wf.STATION_AXIS and "P0" in stations:
+            axis = wf.STATION_AXIS[name]
+            d = tcp - np.asarray(stations["P0"].tcp, float)
+            cos = abs(d[axis]) / max(np.linalg.norm(d), 1e-12)
+            angle = math.degrees(math.acos(min(1.0, cos)))
+            if angle > s.max_axis_deviation_deg:
+                warnings.append(
+                    f"{name} moved {angle:.0f}° away from base {'XYZ'[axis]} "
+                    f"(move {np.round(d, 1).tolist()} mm): the paper's method expects a move "
+                    f"along {'XYZ'[axis]} only (the lsq solver copes)"
+                )
+        return warnings
+
+    def _analyse(self, rec, phase, name, image, cloud, tcp):
+        board = self._board(rec)
+        station = Station(name, tcp, cloud, image)
+        analysis = analyse_station(station, board, lift=rec.setup["lift"])
+        det = analysis.detection
+        if not det.found:
+            hint = det.hint or "capture again with the whole board in view"
+            if phase == "calibration" and name != "P0" and "P0" in rec.stations:
+                hint += (" — if P0 was found, the move may have taken the board out of view: "
+                         "move less far")
+            raise Unprocessable(
+                f"station {name}: the circle grid was not found: {det.reason}",
+                code="grid_not_found", hint=hint, station=name,
+                detection=jsonable(det.to_dict()),
+            )
+        if analysis.valid_fraction < self.settings.min_valid_fraction:
+            raise Unprocessable(
+                f"station {name}: only {analysis.valid_fraction:.0%} of the cloud points on the "
+                "board are valid",
+                code="too_few_valid_points",
+                hint="check exposure and that the board is within the camera's working range, "
+                "then capture again",
+                station=name, valid_fraction=analysis.valid_fraction,
+            )
+        if analysis.circles_found < 3:
+            raise Unprocessable(
+                f"station {name}: only {analysis.circles_found} circles have a valid 3D point",
+                code="too_few_valid_points", hint="fill the holes in the cloud (exposure) and "
+                "capture again", station=name, circles_found=analysis.circles_found,
+            )
+        warnings = list(analysis.warnings)
+        c = det.centres_px
+        h, w = cloud.shape[:2]
+        margin = float(np.min(np.concatenate([c[:, 0], c[:, 1], w - 1 - c[:, 0],
+                                              h - 1 - c[:, 1]])))
+        edge = self.settings.edge_margin_px + 0.5 * float(det.diameter_px or 0.0)
+        if margin < edge:
+            warnings.append(
+                f"station {name}: the board is {margin:.0f} px from the image edge: a longer "
+                "move in that direction would take it out of view"
+            )
+        return station, analysis, warnings
+
+    def _record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
+        tcp = check_point3(tcp, name=f"station {name} tcp")
+        move_warnings = self._check_move(rec, phase, name, tcp)
+        station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        stations = rec.stations_of(phase)
+        redone = name in stations
+        fresh = set(self._fresh(stations)) | {name}
+        if phase == "calibration":
+            event = wf.station_event(fresh)
+        else:
+            event = wf.verification_event(set(self._fresh(rec.verification_touches)),
+                                          len(fresh))
+        new_state = self._advance(rec, event)
+        # blobs first (fsynced), then the row that names them
+        image_blob = self.store.put_blob(npy_bytes(station.image)) \
+            if station.image is not None else None
+        cloud_blob = self.store.put_blob(npy_bytes(station.cloud))
+        summary = analysis.to_dict()
+        summary.pop("centres_cam", None)
+        summary["centres_cam"] = jsonable(analysis.centres_cam)
+        summary["warnings"] = move_warnings + warnings
+        seq = max([s.seq for s in stations.values()], default=0) + 1
+        stations[name] = StationRec(
+            name=name, tcp=[float(v) for v in tcp], tcp_source=tcp_source,
+            image_blob=image_blob, cloud_blob=cloud_blob, height=int(cloud.shape[0]),
+            width=int(cloud.shape[1]), summary=jsonable(summary), recorded_at=time.time(),
+            seq=seq,
+        )
+        became = self._mark_stale(rec, event, f"station {name} was redone" if redone
+                                  else f"station {name} added")
+        if phase == "verification":
+            rec.verification_started = True
+        rec.state = new_state.value
+        view, _ = self._save(rec, expected, f"{phase}_station", station=name)
+        st = self._station_view(rec, stations[name], phase)
+        return {**view, "station_result": st, "warnings": st["warnings"],
+                "became_stale": became}
+
+    def station_image_png(self, session_id: str, phase: str, name: str) -> bytes:
+        rec = self.store.load_session(session_id)
+        if rec is None:
+            raise NotFound(f"no session {session_id!r}", code="session_not_found")
+        s = rec.stations_of(phase).get(name)
+        if s is None or s.image_blob is None:
+            raise NotFound(f"session {session_id} has no {phase} station {name!r}",
+                           code="station_not_found")
+        return encode_png(self._load_npy(s.image_blob))
+
+    def _load_npy(self, blob: str) -> np.ndarray:
+        return np.load(io.BytesIO(self.store.read_blob(blob)), allow_pickle=False)
+
+    # ------------------------------------------------------------------ solve / verify
+    def _core_session(self, rec: SessionRec, *, verification: bool) -> Session:
+        board = self._board(rec)
+        s = Session(board=board, meta={"tolerance_mm": rec.setup["tolerance_mm"],
+                                       "robot_id": rec.setup["robot_id"],
+                                       "camera_id": rec.setup["camera_id"],
+                                       "method": rec.setup["method"],
+                                       "lift": rec.setup["lift"],
+                                       "session_id": rec.id})
+
+        def stations(d):
+            return [Station(x.name, x.tcp, self._load_npy(x.cloud_blob),
+                            self._load_npy(x.image_blob) if x.image_blob else None)
+                    for x in self._fresh(d).values()]
+
+        s.touches = [s.make_touch(t.base, corner=t.corner)
+                     for t in sorted(self._fresh(rec.touches).values(), key=lambda t: t.corner)]
+        s.stations = stations(rec.stations)
+        if verification:
+            s.verification_touches = [
+                s.make_touch(t.base, corner=t.corner)
+                for t in sorted(self._fresh(rec.verification_touches).values(),
+                                key=lambda t: t.corner)]
+            s.verification_stations = stations(rec.verification_stations)
+        return s
+
+    def solve(self, session_id: str, body: dict, if_match: int | None) -> dict:
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            new_state = self._advance(rec, wf.Event.SOLVE)
+            method = body.get("method") or rec.setup["method"]
+            lift = body.get("lift") or rec.setup["lift"]
+            _check_choice("method", method, METHODS)
+            _check_choice("lift", lift, LIFTS)
+            session = self._core_session(rec, verification=False)
+            outcome = calibrate(session, method=method, lift=lift,
+                                tolerance_mm=rec.setup["tolerance_mm"])
+            result = outcome.result.to_dict()
+            result["touch_checks"] = outcome.touch_checks
+            result["stations"] = [
+                {k: v for k, v in a.to_dict().items() if k not in ("centres_cam", "detection")}
+                for a in outcome.stations]
+            result["timings_ms"] = outcome.timings_ms
+            rec.result = jsonable(result)
+            rec.result_info = {"method": method, "lift": lift, "solved_at": time.time(),
+                               "stations": [s.name for s in session.stations]}
+            rec.result_stale = False
+            became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}")
+            rec.stale = [x for x in rec.stale if x["what"] != "result"]
+            # verification data taken after an earlier solve stays valid (same board poses)
+            if new_state is wf.State.SOLVED and not self._fresh(rec.verification_touches) \
+                    and not self._fresh(rec.verification_stations):
+                rec.verification_started = False
+            rec.state = new_state.value
+            view, _ = self._save(rec, expected, "solved", method=method, lift=lift)
+            return {**view, "warnings": rec.result.get("warnings", []),
+                    "became_stale": became}
+
+    def verify(self, session_id: str, body: dict, if_match: int | None) -> dict:
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            state = wf.State(rec.state)
+            # validate the state with either outcome before the (slower) computation
+            self._advance(rec, wf.Event.VERIFY_PASS)
+            tol = body.get("tolerance_mm")
+            tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
+            if not (0 < tol <= 100):
+                raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
+                                        field="tolerance_mm")
+            session = self._core_session(rec, verification=True)
+            board = session.board
+            lift = rec.result_info.get("lift", rec.setup["lift"])
+            analyses = [analyse_station(s, board, lift=lift)
+                        for s in session.verification_stations]
+            usable = [a for a in analyses if a.usable]
+            if not usable:
+                raise Unprocessable("no verification station has a usable grid",
+                                    code="degenerate_data",
+                                    hint="capture a verification station with the board in view")
+            result = verify(np.asarray(rec.result["cam2tool"], float),
+                            touch_observations(board, session.verification_touches),
+                            [a.observation() for a in usable], tolerance_mm=tol)
+            event = wf.Event.VERIFY_PASS if result.passed else wf.Event.VERIFY_FAIL
+            new_state = wf.advance(state, event)
+            rec.verification = jsonable(result.to_dict())
+            rec.verification["stations"] = [a.name for a in usable]
+            rec.verification["verified_at"] = time.time()
+            rec.verification_stale = False
+            rec.stale = [x for x in rec.stale if x["what"] != "verification_result"]
+            if body.get("tolerance_mm") is not None:
+                rec.setup["tolerance_mm"] = tol
+            rec.state = new_state.value
+            view, _ = self._save(rec, expected, "verified", passed=result.passed)
+            return view
+
+    def accept(self, session_id: str, body: dict, if_match: int | None) -> dict:
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            new_state = self._advance(rec, wf.Event.ACCEPT)
+            name = body.get("name")
+            if name is not None and self.store.find_calibration_by_name(name) is not None:
+                raise Conflict(f"a calibration named {name!r} already exists",
+                               code="name_taken", hint="choose another name", name=name)
+            v = rec.verification or {}
+            cal = {
+                "session_id": rec.id,
+                "robot_id": rec.setup["robot_id"], "camera_id": rec.setup["camera_id"],
+                "name": name, "accepted_by": body.get("accepted_by") or rec.setup["operator"],
+                "method": rec.result_info["method"], "lift": rec.result_info["lift"],
+                "cam2tool": rec.result["cam2tool"], "result": rec.result,
+                "verification": {k: v.get(k) for k in ("mean_mm", "rms_mm", "max_mm",
+                                                       "tolerance_mm", "passed")}
+                | {"points": len(v.get("points", []))},
+            }
+            rec.state = new_state.value
+            view, cal_id = self._save(rec, expected, "accepted", calibration=cal)
+        with self._cal_lock:
+            self._cal_cache.clear()
+        self.events.publish("calibration", rec.id, what="accepted", calibration_id=cal_id)
+        return {**view, "calibration": self.calibration(cal_id)}
+
+    # ------------------------------------------------------------------ bundles
+    def export_bundle(self, session_id: str) -> bytes:
+        rec = self.store.load_session(session_id)
+        if rec is None:
+            raise NotFound(f"no session {session_id!r}", code="session_not_found")
+        session = self._core_session(rec, verification=True)
+        return bundle_to_zip_bytes(session)
+
+    def import_bundle(self, data: bytes, overrides: dict) -> dict:
+        _check_zip(data, self.settings)
+        session = read_bundle(data)
+        meta = session.meta or {}
+        body = {
+            "board": session.board.to_dict(),
+            "method": overrides.get("method") or meta.get("method") or "lsq",
+            "lift": overrides.get("lift") or meta.get("lift") or "plane",
+            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm") or 0.2,
+            "robot_id": overrides.get("robot_id") or meta.get("robot_id"),
+            "camera_id": overrides.get("camera_id") or meta.get("camera_id"),
+            "operator": overrides.get("operator") or meta.get("operator"),
+            "notes": "imported from a bundle",
+        }
+        if any(t.corner is None for t in session.touches + session.verification_touches):
+            raise InvalidInputError(
+                "the service records touches by corner (A–D); this bundle touches inner circles",
+                hint="solve it offline with `gantrycal solve`",
+            )
+        # solve before storing anything: a bundle that does not solve leaves no session
+        calibrate(session, method=body["method"], lift=body["lift"],
+                  tolerance_mm=float(body["tolerance_mm"]))
+        created = self.create_session(body)
+        sid = created["id"]
+        try:
+            for t in session.touches:
+                self._import_touch(sid, "calibration", t)
+            for s in session.stations:
+                self._import_station(sid, "calibration", s)
+            self.solve(sid, {}, None)
+            if session.verification_touches and session.verification_stations:
+                for t in session.verification_touches:
+                    self._import_touch(sid, "verification", t)
+                for s in session.verification_stations:
+                    self._import_station(sid, "verification", s)
+                return self.verify(sid, {}, None)
+        except BaseException:
+            self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
+            raise
+        return self.get_session(sid)
+
+    def _import_touch(self, sid, phase, t):
+        with self._session(sid, None) as rec:
+            self._record_touch(rec, rec.revision, self._board(rec), phase, t.corner, t.base,
+                               "bundle")
+
+    def _import_station(self, sid, phase, s):
+        with self._session(sid, None) as rec:
+            if phase == "calibration":
+                self._check_move(rec, phase, s.name, s.tcp)
+            self._record_station(rec, rec.revision, phase, s.name, s.image, s.cloud, s.tcp,
+                                 "bundle")
+
+    # ------------------------------------------------------------------ calibrations
+    def calibration(self, cal_id: int) -> dict:
+        c = self.store.get_calibration(cal_id)
+        if c is None:
+            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
+                           hint="list them with GET /api/v1/calibrations")
+        return jsonable(c.to_dict())
+
+    def list_calibrations(self, robot_id=None, camera_id=None) -> list[dict]:
+        out = []
+        for c in self.store.list_calibrations(robot_id, camera_id):
+            d = c.to_dict()
+            d.pop("result")
+            out.append(jsonable(d))
+        return out
+
+    def active_calibration(self, robot_id=None, camera_id=None) -> dict:
+        cals = self.store.active_calibrations(robot_id, camera_id)
+        if not cals:
+            raise NotFound(
+                "no active calibration" + _pair_text(robot_id, camera_id),
+                code="no_active_calibration",
+                hint="complete and accept a calibration session first",
+                robot_id=robot_id, camera_id=camera_id,
+            )
+        if len(cals) > 1:
+            raise Conflict(
+                f"{len(cals)} robot/camera pairs have an active calibration",
+                code="ambiguous_calibration",
+                hint="name robot_id and camera_id",
+                pairs=[[c.robot_id, c.camera_id] for c in cals],
+            )
+        return jsonable(cals[0].to_dict())
+
+    def activate(self, cal_id: int) -> dict:
+        c = self.store.activate_calibration(cal_id)
+        if c is None:
+            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found")
+        with self._cal_lock:
+            self._cal_cache.clear()
+        self.events.publish("calibration", c.session_id, what="activated", calibration_id=c.id)
+        return jsonable(c.to_dict())
+
+    def transform_calibration(self, robot_id, camera_id, calibration_id, calibration_name):
+        """(id, robot_id, camera_id, R (3,3), T (3,)) for /transform, cached."""
+        key = (robot_id, camera_id, calibration_id, calibration_name)
+        with self._cal_lock:
+            hit = self._cal_cache.get(key)
+        if hit is not None:
+            return hit
+        if calibration_id is not None:
+            c = self.store.get_calibration(calibration_id)
+            if c is None:
+                raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
+                               hint="list them with GET /api/v1/calibrations")
+        elif calibration_name is not None:
+            c = self.store.find_calibration_by_name(calibration_name)
+            if c is None:
+                raise NotFound(f"no calibration named {calibration_name!r}",
+                               code="calibration_not_found",
+                               hint="list them with GET /api/v1/calibrations")
+        else:
+            d = self.active_calibration(robot_id, camera_id)
+            c = self.store.get_calibration(d["id"])
+        m = np.asarray(c.cam2tool, float)
+        hit = (c.id, c.robot_id, c.camera_id, m[:3, :3].copy(), m[:3, 3].copy())
+        with self._cal_lock:
+            self._cal_cache[key] = hit
+        return hit
+
+
+def view_touch(t: TouchRec) -> dict:
+    return {"corner": t.corner, "base": t.base, "source": t.source,
+            "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings}
+
+
+def _pair_text(robot_id, camera_id) -> str:
+    parts = [f"robot {robot_id!r}" if robot_id else "", f"camera {camera_id!r}" if camera_id
+             else ""]
+    parts = [p for p in parts if p]
+    return (" for " + " and ".join(parts)) if parts else ""
+
+
+def _check_choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise InvalidInputError(f"unknown {name} {value!r}", hint=f"use one of {list(choices)}",
+                                field=name)
+
+
+def _check_station_name(name: str) -> None:
+    ok = 1 <= len(name) <= 32 and all(ch.isalnum() or ch in "_-" for ch in name)
+    if not ok:
+        raise InvalidInputError(
+            f"station name {name!r} is not allowed",
+            hint="1–32 letters, digits, '_' or '-' (P0, PX, PY, S3, V1, ...)", station=name,
+        )
+
+
+def _check_zip(data: bytes, settings: Settings) -> None:
+    """Cheap guard before the core reads it: size caps (the core checks paths and ratios)."""
+    if len(data) > settings.max_bundle_bytes:
+        raise PayloadTooLarge(f"bundle of {len(data)} bytes is over the "
+                              f"{settings.max_bundle_bytes} byte limit", code="too_large")
+    try:
+        zf = zipfile.ZipFile(io.BytesIO(data))
+    except zipfile.BadZipFile:
+        raise InvalidInputError("the upload is not a zip file",
+                                hint="export a bundle with GET /sessions/{id}/bundle or "
+                                "`gantrycal simulate`") from None
+    total = sum(i.file_size for i in zf.infolist())
+    if total > settings.max_bundle_uncompressed_bytes:
+        raise PayloadTooLarge(
+            f"bundle expands to {total} bytes, over the "
+            f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large")

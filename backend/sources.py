@@ -1,0 +1,201 @@
+"""Where captures and robot TCPs come from.
+
+Camera sources (``--source``):
+
+- ``upload`` — files posted to ``PUT /sessions/{id}/stations/{name}``; ``{"capture": true}`` is
+  refused (there is no camera to trigger).
+- ``folder`` — the camera software drops image + cloud pairs into a folder (``--folder DIR``).
+  Naming: ``<stem>.<image ext>`` + ``<stem>.<cloud ext>`` with the same stem, image ext one of
+  ``png tif tiff bmp jpg jpeg``, cloud ext one of ``npy npz pcd ply`` (or ``<stem>_cloud.tif(f)``
+  for a 3-channel XYZ TIFF), optionally ``<stem>.json`` with ``{"tcp": [x, y, z]}``. A capture
+  takes the newest complete pair whose files have not changed for 0.2 s (so a half-written file
+  is never read); a pair can be named explicitly with ``{"capture": true, "file": "<stem>"}``.
+- ``sim`` — the simulated rig (:mod:`backend.sim_rig`) renders the board at the current TCP.
+
+Robot TCP: typed with each request, pushed by the gateway (``POST /robot/tcp``, the latest
+per robot id is kept and persisted), or the simulated rig's TCP.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calib_core.formats import load_cloud, load_image
+from calib_core.session import check_point3
+
+from .errors import Conflict, NotFound, Unprocessable
+from .sim_rig import SimulatedRig
+from .store import Store
+
+IMAGE_EXTS = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
+CLOUD_EXTS = (".npy", ".npz", ".pcd", ".ply")
+SETTLE_S = 0.2
+
+
+@dataclass
+class Captured:
+    image: np.ndarray | None
+    cloud: np.ndarray
+    tcp: np.ndarray | None  # None: the caller decides (pushed TCP)
+    tcp_source: str
+    origin: str  # "sim", "folder:<stem>", "upload"
+
+
+class CameraSource:
+    kind = "upload"
+
+    def capture(self, tcp=None, file: str | None = None) -> Captured:
+        raise Conflict(
+            "this server has no camera to trigger (source 'upload')",
+            code="capture_unavailable",
+            hint="post the image and cloud files as multipart, or start the server with "
+            "--source folder or --source sim",
+            source=self.kind,
+        )
+
+
+class UploadSource(CameraSource):
+    kind = "upload"
+
+
+class SimSource(CameraSource):
+    kind = "sim"
+
+    def __init__(self, rig: SimulatedRig) -> None:
+        self.rig = rig
+
+    def capture(self, tcp=None, file=None) -> Captured:
+        cap = self.rig.capture(tcp)
+        return Captured(cap.image, cap.cloud, np.asarray(cap.tcp_reported, float), "sim", "sim")
+
+
+class FolderSource(CameraSource):
+    kind = "folder"
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = Path(folder)
+        self._lock = threading.Lock()
+
+    def pairs(self) -> list[dict]:
+        """Complete pairs, newest first: ``{stem, image, cloud, meta, mtime}``."""
+        if not self.folder.is_dir():
+            raise Conflict(
+                f"the capture folder {self.folder} does not exist",
+                code="capture_unavailable", hint="create it or start with another --folder",
+            )
+        files: dict[str, dict] = {}
+        for p in self.folder.iterdir():
+            if not p.is_file() or p.name.startswith("."):
+                continue
+            suf = p.suffix.lower()
+            stem = p.stem
+            if suf in (".tif", ".tiff") and stem.endswith("_cloud"):
+                files.setdefault(stem[: -len("_cloud")], {})["cloud"] = p
+            elif suf in IMAGE_EXTS:
+                files.setdefault(stem, {})["image"] = p
+            elif suf in CLOUD_EXTS:
+                files.setdefault(stem, {})["cloud"] = p
+            elif suf == ".json":
+                files.setdefault(stem, {})["meta"] = p
+        out = []
+        for stem, f in files.items():
+            if "cloud" in f and "image" in f:
+                mtime = max(f[k].stat().st_mtime for k in ("image", "cloud"))
+                out.append({"stem": stem, "mtime": mtime, **f})
+        out.sort(key=lambda d: d["mtime"], reverse=True)
+        return out
+
+    def capture(self, tcp=None, file=None) -> Captured:
+        with self._lock:
+            pairs = self.pairs()
+            if file is not None:
+                pairs = [p for p in pairs if p["stem"] == file]
+                if not pairs:
+                    raise NotFound(
+                        f"no image + cloud pair named {file!r} in {self.folder}",
+                        code="capture_not_found",
+                        hint="files are <stem>.png + <stem>.npy (see docs/api.md)",
+                    )
+            now = time.time()
+            ready = [p for p in pairs if now - p["mtime"] >= SETTLE_S]
+            if not ready:
+                raise Conflict(
+                    f"no complete image + cloud pair in {self.folder} yet",
+                    code="capture_not_ready",
+                    hint="trigger the camera; files are <stem>.png + <stem>.npy, see docs/api.md",
+                )
+            pair = ready[0]
+        image = load_image(pair["image"].read_bytes(), name=pair["image"].name)
+        cloud = load_cloud(pair["cloud"].read_bytes(), name=pair["cloud"].name,
+                           image_shape=image.shape[:2]).xyz
+        tcp_out, tcp_source = (None, "robot")
+        if tcp is not None:
+            tcp_out, tcp_source = check_point3(tcp, name="tcp"), "typed"
+        elif "meta" in pair:
+            try:
+                meta = json.loads(pair["meta"].read_text())
+            except (OSError, ValueError):
+                raise Unprocessable(
+                    f"{pair['meta'].name} is not valid JSON",
+                    code="invalid_capture_meta", hint='write {"tcp": [x, y, z]} in mm',
+                ) from None
+            if isinstance(meta, dict) and "tcp" in meta:
+                tcp_out = check_point3(meta["tcp"], name=f"{pair['meta'].name} tcp")
+                tcp_source = "folder"
+        return Captured(image, cloud, tcp_out, tcp_source, f"folder:{pair['stem']}")
+
+
+def make_camera(settings, rig: SimulatedRig | None) -> CameraSource:
+    if settings.source == "sim":
+        return SimSource(rig)
+    if settings.source == "folder":
+        return FolderSource(settings.folder)
+    return UploadSource()
+
+
+class RobotTcp:
+    """The latest TCP pushed per robot id (persisted), or the simulated rig's TCP."""
+
+    _KV = "robot_tcp"
+
+    def __init__(self, store: Store, rig: SimulatedRig | None = None) -> None:
+        self.store = store
+        self.rig = rig
+        self._lock = threading.Lock()
+        self._latest: dict[str, dict] = dict(store.get_kv(self._KV, {}) or {})
+
+    def push(self, tcp, robot_id: str) -> dict:
+        p = check_point3(tcp, name="tcp")
+        entry = {"tcp": p.tolist(), "robot_id": robot_id, "at": time.time()}
+        with self._lock:
+            self._latest[robot_id] = entry
+            self.store.set_kv(self._KV, self._latest)
+        if self.rig is not None:  # on the sim, the gateway's TCP is where the gantry is
+            self.rig.jog(p)
+        return entry
+
+    def latest(self, robot_id: str) -> dict | None:
+        if self.rig is not None:
+            return {"tcp": self.rig.tcp.tolist(), "robot_id": robot_id, "at": time.time(),
+                    "source": "sim"}
+        with self._lock:
+            e = self._latest.get(robot_id)
+        return None if e is None else {**e, "source": "robot"}
+
+    def require(self, robot_id: str) -> tuple[np.ndarray, str]:
+        e = self.latest(robot_id)
+        if e is None:
+            raise Conflict(
+                f"no TCP has been pushed for robot {robot_id!r}",
+                code="no_robot_tcp",
+                hint='the gateway must POST /api/v1/robot/tcp {"tcp": [x, y, z], "robot_id": '
+                f'"{robot_id}"}} first, or type the TCP in this request',
+                robot_id=robot_id,
+            )
+        return np.array(e["tcp"], float), e.get("source", "robot")

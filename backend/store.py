@@ -1,0 +1,470 @@
+"""Persistence behind one interface: sessions, calibration history, small key/values, blobs.
+
+:class:`Store` is the interface; :class:`SqliteStore` the embedded default (SQLite in WAL mode
+with ``synchronous=FULL`` under ``data_dir``). Images and clouds are content-hashed files written
+atomically (temp file + fsync + rename + directory fsync) *before* the row that names them is
+committed, so a ``kill -9`` at any moment leaves either the old or the new session, never a row
+pointing at a half-written file. A PostgreSQL store would implement the same methods
+(``open_store`` picks the implementation from a URL).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sqlite3
+import threading
+import time
+import uuid
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+PHASES = ("calibration", "verification")
+
+
+class RevisionConflict(Exception):
+    """The session changed since ``expected_revision`` was read."""
+
+    def __init__(self, session_id: str, expected: int, actual: int | None) -> None:
+        super().__init__(f"session {session_id} is at revision {actual}, not {expected}")
+        self.session_id, self.expected, self.actual = session_id, expected, actual
+
+
+@dataclass
+class TouchRec:
+    corner: str
+    base: list[float]
+    source: str  # "typed" | "robot" | "sim" | "bundle"
+    recorded_at: float
+    stale: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class StationRec:
+    name: str
+    tcp: list[float]
+    tcp_source: str  # "typed" | "robot" | "sim" | "bundle" | "folder"
+    image_blob: str | None
+    cloud_blob: str
+    height: int
+    width: int
+    summary: dict[str, Any]
+    recorded_at: float
+    stale: bool = False
+    seq: int = 0
+
+
+@dataclass
+class SessionRec:
+    id: str
+    created_at: float
+    updated_at: float
+    revision: int
+    state: str
+    setup: dict[str, Any]
+    touches: dict[str, TouchRec] = field(default_factory=dict)
+    stations: dict[str, StationRec] = field(default_factory=dict)
+    verification_touches: dict[str, TouchRec] = field(default_factory=dict)
+    verification_stations: dict[str, StationRec] = field(default_factory=dict)
+    result: dict[str, Any] | None = None
+    result_info: dict[str, Any] = field(default_factory=dict)
+    result_stale: bool = False
+    verification: dict[str, Any] | None = None
+    verification_stale: bool = False
+    verification_started: bool = False
+    stale: list[dict[str, str]] = field(default_factory=list)
+    calibration_id: int | None = None
+
+    def touches_of(self, phase: str) -> dict[str, TouchRec]:
+        return self.touches if phase == "calibration" else self.verification_touches
+
+    def stations_of(self, phase: str) -> dict[str, StationRec]:
+        return self.stations if phase == "calibration" else self.verification_stations
+
+
+@dataclass
+class CalibrationRec:
+    id: int
+    session_id: str | None
+    robot_id: str
+    camera_id: str
+    name: str | None
+    accepted_at: float
+    accepted_by: str | None
+    method: str
+    lift: str
+    cam2tool: list[list[float]]
+    result: dict[str, Any]
+    verification: dict[str, Any] | None
+    active: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Store:
+    """Interface of every store. Methods are thread-safe; each write is one transaction."""
+
+    # blobs ------------------------------------------------------------------------------
+    def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
+        raise NotImplementedError
+
+    def blob_path(self, name: str) -> Path:
+        raise NotImplementedError
+
+    def read_blob(self, name: str) -> bytes:
+        return self.blob_path(name).read_bytes()
+
+    # sessions ---------------------------------------------------------------------------
+    def create_session(self, rec: SessionRec) -> SessionRec:
+        raise NotImplementedError
+
+    def load_session(self, session_id: str) -> SessionRec | None:
+        raise NotImplementedError
+
+    def list_sessions(self) -> list[dict[str, Any]]:
+        raise NotImplementedError
+
+    def save_session(
+        self, rec: SessionRec, expected_revision: int, calibration: dict | None = None
+    ) -> tuple[SessionRec, int | None]:
+        """Write ``rec`` as revision ``expected_revision + 1`` (and optionally add + activate a
+        calibration in the same transaction). Raises :class:`RevisionConflict`."""
+        raise NotImplementedError
+
+    def delete_session(self, session_id: str) -> bool:
+        raise NotImplementedError
+
+    # calibrations -----------------------------------------------------------------------
+    def list_calibrations(self, robot_id=None, camera_id=None) -> list[CalibrationRec]:
+        raise NotImplementedError
+
+    def get_calibration(self, calibration_id: int) -> CalibrationRec | None:
+        raise NotImplementedError
+
+    def find_calibration_by_name(self, name: str) -> CalibrationRec | None:
+        raise NotImplementedError
+
+    def active_calibrations(self, robot_id=None, camera_id=None) -> list[CalibrationRec]:
+        raise NotImplementedError
+
+    def activate_calibration(self, calibration_id: int) -> CalibrationRec | None:
+        raise NotImplementedError
+
+    # key/values -------------------------------------------------------------------------
+    def get_kv(self, key: str, default=None):
+        raise NotImplementedError
+
+    def set_kv(self, key: str, value) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        pass
+
+
+def open_store(url_or_dir: str | Path) -> Store:
+    """``postgresql://...`` is the planned extension point; anything else is a data dir."""
+    s = str(url_or_dir)
+    if s.startswith(("postgres://", "postgresql://")):
+        raise NotImplementedError("PostgreSQL store is not implemented yet; use a data dir")
+    return SqliteStore(Path(s))
+
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS sessions (
+  id TEXT PRIMARY KEY, created_at REAL NOT NULL, updated_at REAL NOT NULL,
+  revision INTEGER NOT NULL, state TEXT NOT NULL, body TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS touches (
+  session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  phase TEXT NOT NULL, corner TEXT NOT NULL, body TEXT NOT NULL,
+  PRIMARY KEY (session_id, phase, corner));
+CREATE TABLE IF NOT EXISTS stations (
+  session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  phase TEXT NOT NULL, name TEXT NOT NULL, body TEXT NOT NULL,
+  PRIMARY KEY (session_id, phase, name));
+CREATE TABLE IF NOT EXISTS calibrations (
+  id INTEGER PRIMARY KEY AUTOINCREMENT, session_id TEXT, robot_id TEXT NOT NULL,
+  camera_id TEXT NOT NULL, name TEXT UNIQUE, accepted_at REAL NOT NULL, accepted_by TEXT,
+  method TEXT NOT NULL, lift TEXT NOT NULL, cam2tool TEXT NOT NULL, result TEXT NOT NULL,
+  verification TEXT, active INTEGER NOT NULL DEFAULT 0);
+CREATE INDEX IF NOT EXISTS calibrations_pair ON calibrations(robot_id, camera_id);
+CREATE TABLE IF NOT EXISTS kv (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+"""
+
+_SESSION_BODY_FIELDS = (
+    "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
+    "verification_started", "stale", "calibration_id",
+)
+
+
+class SqliteStore(Store):
+    """SQLite (WAL, synchronous=FULL) + content-hashed blob files under ``data_dir``."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.data_dir = Path(data_dir)
+        self.blob_dir = self.data_dir / "blobs"
+        self.blob_dir.mkdir(parents=True, exist_ok=True)
+        self.db_path = self.data_dir / "gantrycal.sqlite3"
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(
+            self.db_path, check_same_thread=False, isolation_level=None, timeout=30
+        )
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        self._db.executescript(_SCHEMA)
+
+    # blobs ------------------------------------------------------------------------------
+    def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
+        digest = hashlib.sha256(data).hexdigest()
+        name = digest + suffix
+        path = self.blob_path(name)
+        if path.exists() and path.stat().st_size == len(data):
+            return name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.parent / f".tmp-{uuid.uuid4().hex}"
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        _fsync_dir(path.parent)
+        return name
+
+    def blob_path(self, name: str) -> Path:
+        if not name or "/" in name or "\\" in name or name.startswith("."):
+            raise ValueError(f"bad blob name {name!r}")
+        return self.blob_dir / name[:2] / name
+
+    # sessions ---------------------------------------------------------------------------
+    def create_session(self, rec: SessionRec) -> SessionRec:
+        with self._lock, _tx(self._db) as db:
+            db.execute(
+                "INSERT INTO sessions(id, created_at, updated_at, revision, state, body) "
+                "VALUES (?,?,?,?,?,?)",
+                (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec)),
+            )
+            self._write_children(db, rec)
+        return rec
+
+    def load_session(self, session_id: str) -> SessionRec | None:
+        with self._lock:
+            row = self._db.execute(
+                "SELECT id, created_at, updated_at, revision, state, body FROM sessions "
+                "WHERE id=?",
+                (session_id,),
+            ).fetchone()
+            if row is None:
+                return None
+            touches = self._db.execute(
+                "SELECT phase, body FROM touches WHERE session_id=?", (session_id,)
+            ).fetchall()
+            stations = self._db.execute(
+                "SELECT phase, body FROM stations WHERE session_id=?", (session_id,)
+            ).fetchall()
+        body = json.loads(row[5])
+        rec = SessionRec(
+            id=row[0], created_at=row[1], updated_at=row[2], revision=row[3], state=row[4],
+            **{k: body[k] for k in _SESSION_BODY_FIELDS if k in body},
+        )
+        for phase, tb in touches:
+            t = TouchRec(**json.loads(tb))
+            rec.touches_of(phase)[t.corner] = t
+        for phase, sb in sorted(stations, key=lambda r: json.loads(r[1]).get("seq", 0)):
+            s = StationRec(**json.loads(sb))
+            rec.stations_of(phase)[s.name] = s
+        return rec
+
+    def list_sessions(self) -> list[dict[str, Any]]:
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT id, created_at, updated_at, revision, state, body FROM sessions "
+                "ORDER BY created_at DESC"
+            ).fetchall()
+        out = []
+        for r in rows:
+            setup = json.loads(r[5]).get("setup", {})
+            out.append({
+                "id": r[0], "created_at": r[1], "updated_at": r[2], "revision": r[3],
+                "state": r[4], "robot_id": setup.get("robot_id"),
+                "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
+            })
+        return out
+
+    def save_session(self, rec, expected_revision, calibration=None):
+        new_rev = expected_revision + 1
+        cal_id = None
+        with self._lock, _tx(self._db) as db:
+            now = time.time()
+            if calibration is not None:
+                cal_id = self._insert_calibration(db, calibration, now)
+                rec.calibration_id = cal_id
+            cur = db.execute(
+                "UPDATE sessions SET updated_at=?, revision=?, state=?, body=? "
+                "WHERE id=? AND revision=?",
+                (now, new_rev, rec.state, _body(rec), rec.id, expected_revision),
+            )
+            if cur.rowcount != 1:
+                row = db.execute("SELECT revision FROM sessions WHERE id=?", (rec.id,)).fetchone()
+                raise RevisionConflict(rec.id, expected_revision, row[0] if row else None)
+            self._write_children(db, rec)
+        rec.revision, rec.updated_at = new_rev, now
+        return rec, cal_id
+
+    def _write_children(self, db, rec: SessionRec) -> None:
+        db.execute("DELETE FROM touches WHERE session_id=?", (rec.id,))
+        db.execute("DELETE FROM stations WHERE session_id=?", (rec.id,))
+        for phase in PHASES:
+            db.executemany(
+                "INSERT INTO touches(session_id, phase, corner, body) VALUES (?,?,?,?)",
+                [(rec.id, phase, t.corner, json.dumps(asdict(t)))
+                 for t in rec.touches_of(phase).values()],
+            )
+            db.executemany(
+                "INSERT INTO stations(session_id, phase, name, body) VALUES (?,?,?,?)",
+                [(rec.id, phase, s.name, json.dumps(asdict(s)))
+                 for s in rec.stations_of(phase).values()],
+            )
+
+    def delete_session(self, session_id: str) -> bool:
+        with self._lock, _tx(self._db) as db:
+            cur = db.execute("DELETE FROM sessions WHERE id=?", (session_id,))
+            return cur.rowcount == 1
+
+    # calibrations -----------------------------------------------------------------------
+    def _insert_calibration(self, db, c: dict, now: float) -> int:
+        db.execute(
+            "UPDATE calibrations SET active=0 WHERE robot_id=? AND camera_id=?",
+            (c["robot_id"], c["camera_id"]),
+        )
+        cur = db.execute(
+            "INSERT INTO calibrations(session_id, robot_id, camera_id, name, accepted_at, "
+            "accepted_by, method, lift, cam2tool, result, verification, active) "
+            "VALUES (?,?,?,?,?,?,?,?,?,?,?,1)",
+            (
+                c.get("session_id"), c["robot_id"], c["camera_id"], c.get("name"), now,
+                c.get("accepted_by"), c["method"], c["lift"], json.dumps(c["cam2tool"]),
+                json.dumps(c["result"]), json.dumps(c.get("verification")),
+            ),
+        )
+        return int(cur.lastrowid)
+
+    _CAL_COLS = (
+        "id, session_id, robot_id, camera_id, name, accepted_at, accepted_by, method, lift, "
+        "cam2tool, result, verification, active"
+    )
+
+    @staticmethod
+    def _cal(row) -> CalibrationRec:
+        return CalibrationRec(
+            id=row[0], session_id=row[1], robot_id=row[2], camera_id=row[3], name=row[4],
+            accepted_at=row[5], accepted_by=row[6], method=row[7], lift=row[8],
+            cam2tool=json.loads(row[9]), result=json.loads(row[10]),
+            verification=json.loads(row[11]) if row[11] else None, active=bool(row[12]),
+        )
+
+    def _select_cals(self, where: str, args: tuple) -> list[CalibrationRec]:
+        with self._lock:
+            rows = self._db.execute(
+                f"SELECT {self._CAL_COLS} FROM calibrations {where} ORDER BY id DESC", args
+            ).fetchall()
+        return [self._cal(r) for r in rows]
+
+    @staticmethod
+    def _pair_where(robot_id, camera_id, extra: str = "") -> tuple[str, tuple]:
+        conds, args = [], []
+        if robot_id is not None:
+            conds.append("robot_id=?")
+            args.append(robot_id)
+        if camera_id is not None:
+            conds.append("camera_id=?")
+            args.append(camera_id)
+        if extra:
+            conds.append(extra)
+        return ("WHERE " + " AND ".join(conds)) if conds else "", tuple(args)
+
+    def list_calibrations(self, robot_id=None, camera_id=None):
+        return self._select_cals(*self._pair_where(robot_id, camera_id))
+
+    def get_calibration(self, calibration_id: int):
+        cals = self._select_cals("WHERE id=?", (int(calibration_id),))
+        return cals[0] if cals else None
+
+    def find_calibration_by_name(self, name: str):
+        cals = self._select_cals("WHERE name=?", (name,))
+        return cals[0] if cals else None
+
+    def active_calibrations(self, robot_id=None, camera_id=None):
+        return self._select_cals(*self._pair_where(robot_id, camera_id, "active=1"))
+
+    def activate_calibration(self, calibration_id: int):
+        with self._lock, _tx(self._db) as db:
+            row = db.execute(
+                "SELECT robot_id, camera_id FROM calibrations WHERE id=?", (calibration_id,)
+            ).fetchone()
+            if row is None:
+                return None
+            db.execute(
+                "UPDATE calibrations SET active=(id=?) WHERE robot_id=? AND camera_id=?",
+                (calibration_id, row[0], row[1]),
+            )
+        return self.get_calibration(calibration_id)
+
+    # key/values -------------------------------------------------------------------------
+    def get_kv(self, key: str, default=None):
+        with self._lock:
+            row = self._db.execute("SELECT value FROM kv WHERE key=?", (key,)).fetchone()
+        return json.loads(row[0]) if row else default
+
+    def set_kv(self, key: str, value) -> None:
+        with self._lock, _tx(self._db) as db:
+            db.execute(
+                "INSERT INTO kv(key, value) VALUES (?, ?) "
+                "ON CONFLICT(key) DO UPDATE SET value=excluded.value",
+                (key, json.dumps(value)),
+            )
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+
+class _tx:
+    """BEGIN IMMEDIATE … COMMIT (ROLLBACK on error) on an autocommit connection."""
+
+    def __init__(self, db: sqlite3.Connection) -> None:
+        self.db = db
+
+    def __enter__(self) -> sqlite3.Connection:
+        self.db.execute("BEGIN IMMEDIATE")
+        return self.db
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.db.execute("COMMIT")
+        else:
+            self.db.execute("ROLLBACK")
+
+
+def _body(rec: SessionRec) -> str:
+    return json.dumps({k: getattr(rec, k) for k in _SESSION_BODY_FIELDS})
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)

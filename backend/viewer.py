@@ -1,0 +1,362 @@
+"""The 3D view: owns the viser server and draws a session. It computes nothing.
+
+Everything drawn comes from the stored session (touches, stations, the solve result and the
+verification figures); frames are placed with the transforms the session already holds, and
+viser's scene graph chains them (``base ← tool (TCP) ← camera (cam2tool) ← cloud``), so after a
+solve every station cloud lands in the base frame — where they must overlap. Before a solve
+the camera frame is unknown and the clouds hang under their tool frame unrotated (labelled so):
+they visibly do not overlap, which is the picture a solve fixes.
+
+Scene units are metres (viser's camera and grid expect them): mm ÷ 1000 at the draw boundary.
+Nodes keep stable names and are updated in place; nodes of a previous drawing that are not part
+of the new one are removed, so a tab opened later replays only the current scene.
+
+Runs in its own thread (viser has its own asyncio loop); store events only set a flag, so a
+write is never slowed by drawing.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import threading
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger("gantrycal.backend.viewer")
+
+MM = 1e-3  # scene unit per mm
+MAX_CLOUD_POINTS = 12_000  # per station, for display (a full cloud is ~400k points)
+WORST_LABELLED = 3
+STATION_COLOURS = [
+    (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+    (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207),
+]
+TOUCH_COLOUR = (230, 20, 20)
+VERIFY_TOUCH_COLOUR = (20, 20, 230)
+CENTRE_COLOUR = (255, 215, 0)
+
+
+def _colour(i: int) -> tuple[int, int, int]:
+    return STATION_COLOURS[i % len(STATION_COLOURS)]
+
+
+def _get(obj: Any, key: str, default=None):
+    """Field of a dataclass record or a dict (the store's records or their JSON)."""
+    if isinstance(obj, dict):
+        return obj.get(key, default)
+    return getattr(obj, key, default)
+
+
+def decimate_cloud(cloud: np.ndarray, max_points: int = MAX_CLOUD_POINTS) -> np.ndarray:
+    """Valid (finite) points of an organized cloud, thinned on a regular pixel stride."""
+    c = np.asarray(cloud, dtype=np.float32)
+    pts = c.reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if len(pts) > max_points:
+        step = int(np.ceil(len(pts) / max_points))
+        pts = pts[::step]
+    return pts
+
+
+def error_colour(norm_mm: float, tolerance_mm: float) -> tuple[int, int, int]:
+    """Green at 0, yellow at half the tolerance, red at and beyond the tolerance."""
+    f = float(np.clip(norm_mm / max(tolerance_mm, 1e-9), 0.0, 1.0))
+    if f < 0.5:
+        return (int(510 * f), 200, 40)
+    return (255, int(200 * (2 - 2 * f)), 40)
+
+
+def vector_scale(max_error_mm: float, target_mm: float = 20.0) -> float:
+    """A round display scale (1, 2, 5 × 10^k) making the largest error vector ≈ target."""
+    if not np.isfinite(max_error_mm) or max_error_mm <= 0:
+        return 1.0
+    raw = target_mm / max_error_mm
+    k = np.floor(np.log10(raw))
+    for m in (5, 2, 1):
+        if m * 10**k <= raw:
+            return float(m * 10**k)
+    return float(10**k)
+
+
+class Viewer:
+    """Owns one viser server on 127.0.0.1 and keeps it showing the focused session."""
+
+    def __init__(self, store, broker=None, *, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.store = store
+        self.broker = broker
+        self.host, self._want_port = host, int(port)
+        self.server = None
+        self._focus: str | None = None
+        self._dirty = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._drawn: dict[str, Any] = {}  # node name → content key (skip resending clouds)
+        self._lock = threading.Lock()
+
+    # lifecycle ---------------------------------------------------------------------------
+    def start(self) -> Viewer:
+        import viser
+
+        self.server = viser.ViserServer(host=self.host, port=self._want_port, verbose=False)
+        self.server.gui.configure_theme(show_share_button=False, control_width="small")
+        self.server.scene.set_up_direction("+z")
+        self._draw_static()
+        if self.broker is not None:
+            self.broker.add_listener(self.on_event)
+        self._thread = threading.Thread(target=self._run, name="gantrycal-viewer", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._dirty.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        if self.server is not None:
+            self.server.stop()
+            self.server = None
+
+    @property
+    def port(self) -> int | None:
+        return None if self.server is None else int(self.server.get_port())
+
+    @property
+    def focus_session(self) -> str | None:
+        return self._focus
+
+    # following the session ---------------------------------------------------------------
+    def focus(self, session_id: str | None) -> None:
+        """Show ``session_id`` (the wizard calls this when it opens a session)."""
+        with self._lock:
+            self._focus = session_id
+        self._dirty.set()
+
+    def on_event(self, event: dict) -> None:
+        """Broker listener: runs in the writer's thread, so it only flags a redraw."""
+        sid = event.get("session_id")
+        if sid is None:
+            return
+        if event.get("type") in ("session_deleted", "deleted") and sid == self._focus:
+            self.focus(None)
+            return
+        with self._lock:
+            if self._focus is None:
+                self._focus = sid
+            relevant = sid == self._focus
+        if relevant:
+            self._dirty.set()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._dirty.wait()
+            if self._stop.is_set():
+                return
+            self._dirty.clear()
+            try:
+                self.redraw()
+            except Exception:  # drawing must never take the server down
+                log.exception("viewer redraw failed")
+
+    # drawing -----------------------------------------------------------------------------
+    def _draw_static(self) -> None:
+        sc = self.server.scene
+        sc.add_frame("/base", axes_length=100 * MM, axes_radius=2 * MM)
+        sc.add_label("/base/label", "base", position=(0, 0, 10 * MM))
+
+    def redraw(self) -> None:
+        if self.server is None:
+            return
+        with self._lock:
+            sid = self._focus
+        rec = self.store.load_session(sid) if sid else None
+        names: set[str] = set()
+        if rec is not None:
+            self._draw_session(rec, names)
+        for name in list(self._drawn):
+            if name not in names:
+                self.server.scene.remove_by_name(name)
+                del self._drawn[name]
+
+    def _put(self, names: set[str], name: str, key, make) -> None:
+        """Add/replace node ``name`` unless it already shows content ``key``."""
+        names.add(name)
+        if key is not None and self._drawn.get(name) == key:
+            return
+        make(name)
+        self._drawn[name] = key
+
+    def _draw_session(self, rec, names: set[str]) -> None:
+        sc = self.server.scene
+        result = _get(rec, "result") or None
+        result_fresh = result is not None and not _get(rec, "result_stale", False)
+        cam2tool = np.asarray(result["cam2tool"], float) if result_fresh else None
+        touches = _get(rec, "touches", {}) or {}
+        stations = _get(rec, "stations", {}) or {}
+        v_touches = _get(rec, "verification_touches", {}) or {}
+        v_stations = _get(rec, "verification_stations", {}) or {}
+
+        # gantry axes through the first station's TCP (where the method starts)
+        first = next(iter(stations.values()), None)
+        if first is not None:
+            p0 = np.asarray(_get(first, "tcp"), float)
+            segs, cols = [], []
+            for axis, col in zip(np.eye(3), ((200, 40, 40), (40, 160, 40), (40, 40, 200)),
+                                 strict=True):
+                segs.append([(p0 - 150 * axis) * MM, (p0 + 150 * axis) * MM])
+                cols.append([col, col])
+            key = ("gantry", tuple(p0))
+            self._put(names, "/gantry/axes", key, lambda n: sc.add_line_segments(
+                n, np.array(segs, np.float32), np.array(cols, np.uint8), thickness=1.5,
+                thickness_units="screen"))
+            for i, txt in enumerate(("gantry X", "gantry Y", "gantry Z")):
+                pos = (p0 + 155 * np.eye(3)[i]) * MM
+                self._put(names, f"/gantry/label_{'xyz'[i]}", (txt, tuple(pos)),
+                          lambda n, t=txt, p=pos: sc.add_label(n, t, position=p))
+            sc_pos = p0 * MM + np.array([0.45, -0.45, 0.2])
+            self.server.initial_camera.position = tuple(sc_pos)
+            self.server.initial_camera.look_at = tuple(p0 * MM - np.array([0, 0, 0.3]))
+
+        # touched points (base frame)
+        for phase, recs, colour, suffix in (("cal", touches, TOUCH_COLOUR, ""),
+                                            ("ver", v_touches, VERIFY_TOUCH_COLOUR, "′")):
+            for corner, t in recs.items():
+                if _get(t, "stale", False):
+                    continue
+                p = np.asarray(_get(t, "base"), float) * MM
+                self._put(names, f"/touches/{phase}/{corner}", ("t", tuple(p)),
+                          lambda n, p=p, c=colour: sc.add_icosphere(
+                              n, radius=2.0 * MM, color=c, position=p, subdivisions=2))
+                text = f"{corner}{suffix}"
+                self._put(names, f"/touches/{phase}/{corner}/label", ("l", text),
+                          lambda n, t=text: sc.add_label(n, t, position=(0, 0, 4 * MM)))
+
+        # stations: tool frame at the TCP, camera frame (after solve), cloud, detected centres
+        index = 0
+        for phase, recs in (("cal", stations), ("ver", v_stations)):
+            for name, st in recs.items():
+                self._draw_station(names, phase, name, st, cam2tool, index, result)
+                index += 1
+
+        if cam2tool is None and (stations or v_stations):
+            self._put(names, "/note", ("note-uncal",), lambda n: sc.add_label(
+                n, "not solved yet: clouds hang unrotated under each TCP (camera frame unknown)",
+                position=(np.asarray(_get(first, "tcp"), float) + [0, 0, 60]) * MM
+                if first is not None else (0, 0, 0)))
+        elif cam2tool is not None:
+            self._put(names, "/note", ("note-solved",), lambda n: sc.add_label(
+                n, "solved: all station clouds in the base frame (they should overlap)",
+                position=(np.asarray(_get(first, "tcp"), float) + [0, 0, 60]) * MM
+                if first is not None else (0, 0, 0)))
+
+        verification = _get(rec, "verification")
+        if verification and not _get(rec, "verification_stale", False):
+            self._draw_verification(names, verification, v_touches)
+
+    def _draw_station(self, names, phase, name, st, cam2tool, index, result) -> None:
+        sc = self.server.scene
+        tcp = np.asarray(_get(st, "tcp"), float)
+        stale = bool(_get(st, "stale", False))
+        base = f"/stations/{phase}_{name}"
+        self._put(names, base, ("tool", tuple(tcp)), lambda n: sc.add_frame(
+            n, position=tcp * MM, axes_length=25 * MM, axes_radius=1.0 * MM))
+        self._put(names, f"{base}/label", ("label", name, stale), lambda n: sc.add_label(
+            n, f"{name}{' (stale)' if stale else ''}", position=(0, 0, 8 * MM)))
+        if cam2tool is not None:
+            wxyz = (result.get("quaternion_wxyz") if isinstance(result, dict) else None)
+            if wxyz is None:
+                import viser.transforms as vtf
+
+                wxyz = vtf.SO3.from_matrix(cam2tool[:3, :3]).wxyz
+            cam_pose = (tuple(np.round(wxyz, 12)), tuple(cam2tool[:3, 3]))
+            self._put(names, f"{base}/camera", ("cam", cam_pose), lambda n: sc.add_frame(
+                n, wxyz=np.asarray(wxyz, float), position=cam2tool[:3, 3] * MM,
+                axes_length=20 * MM, axes_radius=0.8 * MM))
+        else:
+            self._put(names, f"{base}/camera", ("cam", None), lambda n: sc.add_frame(
+                n, show_axes=False))
+        blob = _get(st, "cloud_blob")
+        if blob:
+            colour = (150, 150, 150) if stale else _colour(index)
+            self._put(names, f"{base}/camera/cloud", ("cloud", blob, colour),
+                      lambda n: self._add_cloud(n, blob, colour))
+        centres = _station_centres(st)
+        if centres is not None and len(centres):
+            key = ("centres", centres.tobytes())
+            self._put(names, f"{base}/camera/centres", key, lambda n: sc.add_point_cloud(
+                n, (centres * MM).astype(np.float32), CENTRE_COLOUR, point_size=2.5 * MM,
+                point_shape="circle", precision="float32"))
+
+    def _add_cloud(self, name: str, blob: str, colour) -> None:
+        cloud = self._load_cloud(blob)
+        pts = decimate_cloud(cloud) * MM
+        self.server.scene.add_point_cloud(
+            name, pts.astype(np.float32), colour, point_size=1.2 * MM, point_shape="square",
+            precision="float32", point_shading="flat")
+
+    def _load_cloud(self, blob: str) -> np.ndarray:
+        data = self.store.read_blob(blob)
+        try:
+            return np.load(io.BytesIO(data), allow_pickle=False)
+        except ValueError:
+            from calib_core.formats import load_cloud
+
+            return load_cloud(data, name=blob).xyz
+
+    def _draw_verification(self, names, verification: dict, v_touches) -> None:
+        sc = self.server.scene
+        points = verification.get("points") or []
+        tol = float(verification.get("tolerance_mm") or 0.2)
+        if not points:
+            return
+        norms = np.array([float(p.get("norm_mm", 0.0)) for p in points])
+        scale = vector_scale(float(norms.max()))
+        worst = set(np.argsort(-norms)[:WORST_LABELLED].tolist())
+        for i, p in enumerate(points):
+            corner = p.get("corner") or p.get("label")
+            t = v_touches.get(corner) if isinstance(v_touches, dict) else None
+            if t is None:
+                continue
+            touch = np.asarray(_get(t, "base"), float)
+            e = np.asarray(p.get("error_mm", [0, 0, 0]), float)
+            # eq. 21: e = touched − camera's estimate, so the camera saw the circle at touch − e
+            seen = touch - e
+            colour = error_colour(float(norms[i]), tol)
+            n = f"/verification/p{i}"
+            key = ("vp", tuple(seen), colour)
+            self._put(names, n, key, lambda nm, s=seen, c=colour: sc.add_icosphere(
+                nm, radius=1.5 * MM, color=c, position=s * MM, subdivisions=2))
+            seg = np.array([[seen * MM, (seen + scale * e) * MM]], np.float32)
+            self._put(names, f"{n}_vec", ("vv", seg.tobytes(), colour), lambda nm, s=seg, c=colour:
+                      sc.add_line_segments(nm, s, np.array([[c, c]], np.uint8), thickness=3,
+                                           thickness_units="screen"))
+            if i in worst:
+                txt = f"{p.get('station', '')} {corner}: {norms[i]:.3f} mm"
+                self._put(names, f"{n}_label", ("vl", txt), lambda nm, tx=txt, s=seen:
+                          sc.add_label(nm, tx, position=(s + [0, 0, 6]) * MM))
+        first = next(iter(v_touches.values()), None) if isinstance(v_touches, dict) else None
+        pos = (np.asarray(_get(first, "base"), float) + [0, 0, 40]) if first is not None else (
+            np.zeros(3))
+        txt = (f"verification: error vectors drawn ×{scale:g}; green ≤ {tol / 2:g} mm, "
+               f"red ≥ {tol:g} mm (tolerance)")
+        self._put(names, "/verification/scale", ("vs", txt, tuple(pos)), lambda nm: sc.add_label(
+            nm, txt, position=pos * MM))
+
+
+def _station_centres(st) -> np.ndarray | None:
+    """Detected centres (camera mm) from the station's detection summary, NaN rows dropped."""
+    summary = _get(st, "summary") or {}
+    c = summary.get("centres_cam") if isinstance(summary, dict) else None
+    if not c:
+        return None
+    arr = np.array([[np.nan if v is None else v for v in p] for p in c], dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        return None
+    return arr[np.isfinite(arr).all(axis=1)]
+
+
+def create_viewer(settings, store, broker=None) -> Viewer:
+    """The app's hook: a started viewer on 127.0.0.1 (its port is read back; tests use 0)."""
+    port = int(getattr(settings, "viewer_port", 0) or 0)
+    return Viewer(store, broker, host="127.0.0.1", port=port).start()
