@@ -410,11 +410,14 @@ class _JointProblem:
         y[self.touch_rows] = touch_base * ts
         self.A = []
         self.Q = []
+        self.Rf = []
         for axis in range(3):
             Aa = A.copy()
             Aa[self.touch_rows, self.touch_cols] = ts[:, axis]
+            q, rf = np.linalg.qr(Aa)
             self.A.append(Aa)
-            self.Q.append(np.linalg.qr(Aa)[0])
+            self.Q.append(q)
+            self.Rf.append(rf)
         self.y_fixed = y
 
     def rhs(self, R):
@@ -434,17 +437,17 @@ class _JointProblem:
     def d_rhs(self, rc):
         """∂y/∂ω_j for R ← exp([ω])·R, as a list of three (rows, 3) arrays."""
         out = []
-        for j in range(3):
-            e = np.zeros(3)
-            e[j] = 1.0
+        x, y, z = (rc * -self.cam_scale[:, None]).T
+        zero = np.zeros_like(x)
+        for cols in ((zero, -z, y), (z, zero, -x), (-y, x, zero)):  # e_j × (R c)
             dy = np.zeros_like(self.y_fixed)
-            dy[: self.n_cam] = -np.cross(e, rc) * self.cam_scale[:, None]
+            dy[: self.n_cam] = np.column_stack(cols)
             out.append(dy)
         return out
 
     def linear_solution(self, y):
         return np.stack(
-            [np.linalg.lstsq(self.A[a], y[:, a], rcond=None)[0] for a in range(3)], axis=1
+            [np.linalg.solve(self.Rf[a], self.Q[a].T @ y[:, a]) for a in range(3)], axis=1
         )
 
     def optimize_rotation(self, R, iters: int = 10):
@@ -454,7 +457,7 @@ class _JointProblem:
             J = np.column_stack([self.project(d).ravel() for d in self.d_rhs(rc)])
             step = np.linalg.lstsq(J, -res, rcond=None)[0]
             R = rotation_from_rotvec(step) @ R
-            if np.linalg.norm(step) < 1e-13:
+            if np.linalg.norm(step) < 1e-11:
                 break
         return R
 
