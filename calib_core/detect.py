@@ -1,0 +1,886 @@
+"""Find an asymmetric circle grid in an image → sub-pixel centres ordered by board point index.
+
+Pixel frame: ``(u, v)`` = (column, row) in pixels, the centre of pixel ``img[v, u]`` at the integer
+``(u, v)`` (OpenCV's convention). Centres are returned as ``(board.count, 2)`` float64 in the
+order of :meth:`Board.points_mm`, i.e. index ``r·cols + c`` for circle (row r, col c).
+
+Pipeline
+--------
+1. The input (8/16-bit, gray/BGR/BGRA) becomes a uint8 gray image for OpenCV and a float gray
+   image (full bit depth) for the sub-pixel step.
+2. ``cv2.findCirclesGrid`` finds *which* blobs form the grid. Strategies are tried in order
+   (``strategy`` names the one that worked, ``"<dark|light>/<default|sized>-blob/<flags>"``):
+   the board's polarity then the opposite one with OpenCV's default blob detector, then a
+   SimpleBlobDetector with area and threshold limits from ``expected_diameter_px`` or from the
+   image's blob-size histogram, then the same with ``CALIB_CB_CLUSTERING``.
+3. The labelling (which blob is which (row, col)) is checked, not trusted: OpenCV's order is
+   mirrored with respect to our board frame on every image, and for boards with an even number
+   of rows it is often plainly wrong (homography residuals of 28–75 px on synthetic images while
+   ``findCirclesGrid`` reports success). OpenCV's order composed with each symmetry of the
+   board's point set is fitted with a homography; when none fits, the points are labelled on
+   their own lattice (grown from the centre blob with homography refits) and every labelling
+   that maps that lattice onto the board model is a candidate.
+4. Handedness: the board frame of :mod:`calib_core.board` has z *out of the printed face*. A
+   camera can only see the printed face, so the board→image homography must have a negative
+   Jacobian determinant in (u, v) (A→B then A→C turn counter-clockwise on screen). Candidates of
+   the other sign are mirror images and are rejected: a mirrored ordering is a bug.
+5. Each centre is refined by a background-subtracted, coverage-weighted centroid on the float
+   gray image (full bit depth, never the thresholded one), in a window shaped like the circle's
+   image (the circle mapped through the fitted homography, dilated by 2.5 px) so that board
+   edges, clutter and neighbours stay out; a noise-adaptive ramp keeps background noise from
+   getting weight. The centroid is then corrected for the perspective bias (the centroid of a
+   projected circle is the centre of the image ellipse, not the projection of the circle
+   centre) with the fitted homography. Measured: < 0.01 px on noise-free anti-aliased renders
+   at 35° tilt (OpenCV's blob centres: 0.07 px), 0.03 px with noise σ = 6 grey levels and blur.
+
+Orientation ambiguity (read this before using point 0 as corner A)
+------------------------------------------------------------------
+The grid's point set ``((2c + r mod 2)·s, r·s)`` has these symmetries:
+
+* ``rows`` odd (4×11, 7×11, 7×13): only the mirror ``r → rows−1−r``. With the handedness rule
+  above the labelling is therefore **unique**: point 0 is the physical circle A at any in-plane
+  rotation (0/90/180/270° and anything between), provided the printed labels follow board.py's
+  frame (seen from the front, A→B then A→C turn counter-clockwise). There is no 180° ambiguity
+  for these boards.
+* ``rows`` even (4×10, 5×8): the 180° rotation about the board centre maps the pattern onto
+  itself, so 0° and 180° are indistinguishable in the image. The rule is deterministic and
+  image-based: of the two labellings, point 0 is the one nearer the image's top-left corner
+  (smallest ``u + v``). The solver must resolve it with the touches (which name the physical
+  corner); :func:`rotated_180_order` gives the index permutation of the other labelling.
+
+Raises :class:`InvalidInputError` for malformed input only; "no grid in this image" is a
+:class:`Detection` with ``found=False``, a ``reason`` and a ``hint``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .board import Board
+from .errors import InvalidInputError
+from .session import check_image
+
+__all__ = ["Detection", "detect_grid", "rotated_180_order", "to_gray"]
+
+# Sign of det(d(u,v)/d(x,y)) for a physically possible view of the printed face: board z (out of
+# the face) points towards the camera, i.e. along -z_cam, so board y maps to image "up" when x
+# maps to "right" (image v grows downwards). OpenCV's own order always has the opposite sign.
+_PROPER_DET_SIGN = -1.0
+# A labelling is accepted when its board→image homography fits to this fraction of the
+# neighbour distance; a wrong labelling misses by about a neighbour distance. Lens distortion
+# of real photos stays far below it (0.03–0.6 px at 20–60 px neighbour distance).
+_MAX_RMS_FRACTION = 0.15
+_MIN_IMAGE_SIDE = 8
+# Sub-pixel window: the circle's image dilated by this much, enough for anti-aliasing and the
+# blur of a focused lens, small enough to keep board edges and noise out.
+_EDGE_MARGIN_PX = 2.5
+_RAMP_SIGMAS = 3.0
+
+
+@dataclass
+class Detection:
+    """Result of :func:`detect_grid`.
+
+    Attributes
+    ----------
+    found : bool
+        True when all ``board.count`` circles were found and labelled.
+    centres_px : ndarray or None
+        ``(board.count, 2)`` float64, columns ``(u, v)`` in px (image frame), in board point index
+        order ``r·cols + c``. None when not found.
+    reason : str
+        When not found: why, in one sentence (how many blobs seen, of what size).
+    hint : str
+        When not found: what to try (lighting, polarity, board size setting, distance).
+    strategy : str
+        Which retry found it, ``"<dark|light>/<default|sized>-blob/<default|clustering>"``.
+    blob_count : int
+        Blobs of the dominant size seen by the blob counter (best polarity) when not found; the
+        number of grid circles when found.
+    blob_diameter_px : tuple of float or None
+        ``(min, median, max)`` diameter in px of those blobs.
+    diameter_px : float or None
+        Median diameter of the found circles in px (equivalent-area diameter).
+    rms_px : float or None
+        RMS residual in px of the refined centres against the board model mapped by a fitted
+        homography (includes lens distortion: it is not a pure detection error).
+    image_size : tuple of int
+        ``(W, H)`` in px.
+    """
+
+    found: bool
+    centres_px: np.ndarray | None
+    reason: str = ""
+    hint: str = ""
+    strategy: str = ""
+    blob_count: int = 0
+    blob_diameter_px: tuple[float, float, float] | None = None
+    diameter_px: float | None = None
+    rms_px: float | None = None
+    image_size: tuple[int, int] = (0, 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly dict: arrays become lists of ``[u, v]``, numbers plain floats/ints."""
+        return {
+            "found": bool(self.found),
+            "centres_px": None
+            if self.centres_px is None
+            else [[float(u), float(v)] for u, v in self.centres_px],
+            "reason": self.reason,
+            "hint": self.hint,
+            "strategy": self.strategy,
+            "blob_count": int(self.blob_count),
+            "blob_diameter_px": None
+            if self.blob_diameter_px is None
+            else [float(x) for x in self.blob_diameter_px],
+            "diameter_px": None if self.diameter_px is None else float(self.diameter_px),
+            "rms_px": None if self.rms_px is None else float(self.rms_px),
+            "image_size": [int(self.image_size[0]), int(self.image_size[1])],
+        }
+
+
+# ----------------------------------------------------------------------------- input conversion
+
+
+def to_gray(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convert a camera image to OpenCV-ready uint8 gray and a float gray of full bit depth.
+
+    Parameters
+    ----------
+    image : ndarray
+        ``(H, W)``, ``(H, W, 1)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA; uint8 or uint16.
+
+    Returns
+    -------
+    gray_u8 : ndarray
+        ``(H, W)`` uint8. 16-bit input is stretched from its 0.5th to its 99.5th percentile to
+        0..255, because 16-bit camera images often carry 10- or 12-bit data (``>> 8`` would
+        leave them nearly black).
+    gray_f : ndarray
+        ``(H, W)`` float32 gray in the input's own units (no stretch, no quantisation).
+
+    Raises
+    ------
+    InvalidInputError
+        Wrong number of dimensions or channels, float/bool dtype, or an empty/tiny image.
+    """
+    if isinstance(image, np.ndarray) and image.size == 0:
+        raise InvalidInputError(
+            f"image is empty, shape {image.shape}",
+            hint="pass the camera's brightness image as an (H, W) or (H, W, 3) array",
+            actual_shape=list(image.shape),
+        )
+    im = check_image(image)
+    h, w = im.shape[:2]
+    if h < _MIN_IMAGE_SIDE or w < _MIN_IMAGE_SIDE:
+        raise InvalidInputError(
+            f"image of {w}×{h} px (W×H, shape {im.shape}) is too small to hold a circle grid",
+            hint=f"images must be at least {_MIN_IMAGE_SIDE}×{_MIN_IMAGE_SIDE} px",
+            actual_shape=list(im.shape),
+        )
+    im = np.ascontiguousarray(im)
+    if im.ndim == 3:
+        code = cv2.COLOR_BGR2GRAY if im.shape[2] == 3 else cv2.COLOR_BGRA2GRAY
+        im = cv2.cvtColor(im, code)  # keeps uint16 as uint16
+    gray_f = im.astype(np.float32)
+    if im.dtype == np.uint8:
+        return im, gray_f
+    # histogram percentiles: exact for integers and O(pixels), unlike a sort
+    hist = np.bincount(im.ravel(), minlength=65536)
+    cdf = np.cumsum(hist)
+    lo = float(np.searchsorted(cdf, 0.005 * cdf[-1]))
+    hi = float(np.searchsorted(cdf, 0.995 * cdf[-1]))
+    if hi <= lo:
+        hi = lo + 1.0
+    gray_u8 = np.clip((gray_f - lo) * (255.0 / (hi - lo)) + 0.5, 0, 255).astype(np.uint8)
+    return gray_u8, gray_f
+
+
+# ----------------------------------------------------------------------------- blob detectors
+
+
+def _sized_params(
+    gray_u8: np.ndarray, diameter_px: float | None, *, permissive: bool = False
+) -> cv2.SimpleBlobDetector_Params:
+    """SimpleBlobDetector parameters with thresholds spanning this image's intensity range.
+
+    OpenCV's default thresholds (50..220) miss low-contrast or dark images; spanning the
+    2nd..98th percentile keeps the detector useful for any exposure.
+    """
+    p = cv2.SimpleBlobDetector_Params()
+    lo, hi = np.percentile(gray_u8[::4, ::4], [2.0, 98.0])
+    lo, hi = float(lo), float(hi)
+    if hi - lo < 8.0:  # flat image: nothing to find, but keep the parameters valid
+        lo, hi = max(0.0, lo - 4.0), min(255.0, hi + 4.0)
+    p.minThreshold = lo + 0.05 * (hi - lo)
+    p.maxThreshold = hi - 0.05 * (hi - lo)
+    p.thresholdStep = max(1.0, (p.maxThreshold - p.minThreshold) / 16.0)
+    p.filterByColor = True
+    p.blobColor = 0
+    p.filterByInertia = True
+    p.minInertiaRatio = 0.05 if permissive else 0.1
+    p.filterByConvexity = True
+    p.minConvexity = 0.8 if permissive else 0.9
+    p.filterByCircularity = False
+    p.filterByArea = True
+    h, w = gray_u8.shape
+    if diameter_px is None:
+        p.minArea = 7.0  # ~3 px diameter: smaller blobs cannot be located to sub-pixel anyway
+        p.maxArea = float(max(50.0, 0.05 * h * w))
+        p.minDistBetweenBlobs = 3.0
+    else:
+        # perspective changes sizes across the board: allow half to twice the diameter
+        area = np.pi / 4.0 * diameter_px**2
+        p.minArea = float(max(4.0, area / 4.0))
+        p.maxArea = float(area * 4.0)
+        p.minDistBetweenBlobs = float(max(2.0, 0.5 * diameter_px))
+    return p
+
+
+def _blob_sizes(gray_u8: np.ndarray) -> np.ndarray:
+    """Diameters (px) of the dark blobs a permissive SimpleBlobDetector sees, sorted."""
+    det = cv2.SimpleBlobDetector_create(_sized_params(gray_u8, None, permissive=True))
+    return np.sort(np.array([kp.size for kp in det.detect(gray_u8)], dtype=float))
+
+
+def _dominant_group(sizes: np.ndarray, ratio: float = 1.8) -> np.ndarray:
+    """The largest group of blobs whose diameters lie within a factor ``ratio`` of each other.
+
+    Grid circles have similar sizes (perspective changes them by well under 2×), while clutter
+    (text, screws, noise) spreads over all sizes; the densest size window is the grid's.
+    """
+    if sizes.size == 0:
+        return sizes
+    hi_idx = np.searchsorted(sizes, sizes * ratio, side="right")
+    counts = hi_idx - np.arange(sizes.size)
+    # ties: prefer the larger blobs (noise specks are small)
+    best = int(np.flatnonzero(counts == counts.max())[-1])
+    return sizes[best : hi_idx[best]]
+
+
+# ----------------------------------------------------------------------------- labelling
+
+
+def _board_lattice(board: Board) -> np.ndarray:
+    """Board circles as integer lattice coordinates ``(2c + r mod 2, r)``, (count, 2) int."""
+    r, c = np.divmod(np.arange(board.count), board.cols)
+    return np.stack([2 * c + r % 2, r], axis=1)
+
+
+def _lattice_key(xy: np.ndarray) -> np.ndarray:
+    return xy[:, 0].astype(np.int64) * 100003 + xy[:, 1].astype(np.int64)
+
+
+def rotated_180_order(board: Board) -> np.ndarray | None:
+    """Index permutation of the other valid labelling of a 180°-symmetric board.
+
+    Parameters
+    ----------
+    board : Board
+
+    Returns
+    -------
+    ndarray or None
+        ``(board.count,)`` int: ``centres_px[perm]`` is the labelling rotated by 180° (point 0
+        becomes the circle that was labelled last). None when ``board.rows`` is odd: those
+        boards have no such symmetry and :func:`detect_grid`'s labelling is unique.
+    """
+    if board.rows % 2:
+        return None
+    lat = _board_lattice(board)
+    rot = lat.max(axis=0) - lat
+    order = np.argsort(_lattice_key(lat))
+    pos = np.searchsorted(_lattice_key(lat)[order], _lattice_key(rot))
+    return order[pos]
+
+
+def _homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
+    """Least-squares homography src→dst ((N, 2) each) or None when degenerate."""
+    hm, _ = cv2.findHomography(src.astype(np.float64), dst.astype(np.float64), 0)
+    if hm is None or not np.all(np.isfinite(hm)):
+        return None
+    return hm
+
+
+def _apply_h(hm: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    q = np.column_stack([pts, np.ones(len(pts))]) @ hm.T
+    return q[:, :2] / q[:, 2:3]
+
+
+def _jacobian(hm: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """d(u,v)/d(x,y) of the homography at each point, (N, 2, 2)."""
+    q = np.column_stack([pts, np.ones(len(pts))]) @ hm.T
+    w = q[:, 2]
+    uv = q[:, :2] / w[:, None]
+    # d(q_i/w)/dx_j = (H[i, j] - uv_i · H[2, j]) / w
+    return (hm[None, :2, :2] - uv[:, :, None] * hm[None, 2:3, :2]) / w[:, None, None]
+
+
+def _rms(hm: np.ndarray, src: np.ndarray, dst: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((_apply_h(hm, src) - dst) ** 2, axis=1))))
+
+
+def _nearest_distances(pts: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Indices and distances of the k nearest other points, (N, k) each, chunked for memory."""
+    n = len(pts)
+    k = min(k, n - 1)
+    idx = np.empty((n, k), dtype=np.int64)
+    dist = np.empty((n, k))
+    for s in range(0, n, 512):
+        d2 = np.sum((pts[s : s + 512, None, :] - pts[None, :, :]) ** 2, axis=2)
+        d2[np.arange(d2.shape[0]), np.arange(s, s + d2.shape[0])] = np.inf
+        part = np.argpartition(d2, k - 1, axis=1)[:, :k] if k < n else np.argsort(d2, axis=1)
+        dd = np.take_along_axis(d2, part, axis=1)
+        o = np.argsort(dd, axis=1)
+        idx[s : s + 512] = np.take_along_axis(part, o, axis=1)
+        dist[s : s + 512] = np.sqrt(np.take_along_axis(dd, o, axis=1))
+    return idx, dist
+
+
+def _lattice_coords(pts: np.ndarray) -> np.ndarray | None:
+    """Integer lattice coordinates of detected grid points, independent of any given order.
+
+    The asymmetric grid is a square lattice turned by 45°: each inner circle has its four
+    nearest neighbours on the diagonals. Starting from a blob near the centre and its four
+    diagonal neighbours (basis e1, e2), the labelled set grows one ring at a time, refitting a
+    lattice→image homography after each ring so that perspective is followed.
+
+    Returns ``(N, 2)`` int lattice coordinates ``(x, y)`` with ``x + y`` even (one unit = the
+    board's ``spacing``), in an unknown one of the 8 lattice orientations, or None.
+    """
+    n = len(pts)
+    if n < 5:
+        return None
+    nn_idx, nn_dist = _nearest_distances(pts, 4)
+    order = np.argsort(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))
+    for seed in order[: min(n, 12)]:
+        nb = nn_idx[seed]
+        vec = pts[nb] - pts[seed]
+        # the four nearest must form two opposite pairs: (a, a') with a + a' ≈ 0
+        pair_of = {}
+        for i in range(4):
+            j = int(np.argmin(np.linalg.norm(vec + vec[i], axis=1)))
+            if j != i and np.linalg.norm(vec[i] + vec[j]) < 0.3 * nn_dist[seed].mean():
+                pair_of[i] = j
+        if len(pair_of) != 4:
+            continue
+        i1 = 0
+        i2 = next(i for i in range(1, 4) if i != pair_of[0])
+        e1, e2 = vec[i1], vec[i2]
+        if abs(e1[0] * e2[1] - e1[1] * e2[0]) < 0.3 * np.linalg.norm(e1) * np.linalg.norm(e2):
+            continue  # nearly collinear: not a lattice basis
+        coords = _grow_lattice(pts, seed, nb, vec, e1, e2, nn_dist[:, 0])
+        if coords is not None:
+            return coords
+    return None
+
+
+def _grow_lattice(pts, seed, nb, vec, e1, e2, nn_dist) -> np.ndarray | None:
+    n = len(pts)
+    ab = np.full((n, 2), np.iinfo(np.int64).min, dtype=np.int64)  # (a, b) along (e1, e2)
+    basis = np.column_stack([e1, e2])
+    ab[seed] = (0, 0)
+    for j in range(4):
+        a, b = np.linalg.solve(basis, vec[j])
+        ab[nb[j]] = (round(a), round(b))
+    labelled = ab[:, 0] != np.iinfo(np.int64).min
+    tol = 0.3 * float(np.median(nn_dist))
+    for _ in range(4 * int(np.sqrt(n)) + 8):
+        src = ab[labelled].astype(float)
+        hm = _homography(src, pts[labelled])
+        if hm is None:
+            return None
+        # candidate lattice sites: the 4 diagonal neighbours of every labelled site
+        cand = (ab[labelled][:, None, :] + np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])).reshape(
+            -1, 2
+        )
+        cand = np.unique(cand, axis=0)
+        known = set(map(tuple, ab[labelled]))
+        cand = np.array([c for c in map(tuple, cand) if c not in known], dtype=np.int64)
+        if cand.size == 0:
+            break
+        pred = _apply_h(hm, cand.astype(float))
+        d2 = np.sum((pred[:, None, :] - pts[None, :, :]) ** 2, axis=2)
+        best = np.argmin(d2, axis=1)
+        ok = np.sqrt(d2[np.arange(len(cand)), best]) < tol
+        added = False
+        for c, p in zip(cand[ok], best[ok], strict=True):
+            if labelled[p]:
+                if tuple(ab[p]) != tuple(c):
+                    return None  # one blob claimed by two lattice sites: not a lattice
+                continue
+            ab[p] = c
+            labelled[p] = True
+            added = True
+        if not added:
+            break
+    if not labelled.all():
+        return None
+    # (a, b) on the diagonal basis → (x, y) on the board lattice (x + y even)
+    return np.stack([ab[:, 0] + ab[:, 1], ab[:, 0] - ab[:, 1]], axis=1)
+
+
+_D4 = [np.array(m) for m in ([[1, 0], [0, 1]], [[0, -1], [1, 0]], [[-1, 0], [0, -1]],
+                              [[0, 1], [-1, 0]], [[1, 0], [0, -1]], [[-1, 0], [0, 1]],
+                              [[0, 1], [1, 0]], [[0, -1], [-1, 0]])]  # fmt: skip
+
+
+def _labellings(board: Board, xy: np.ndarray) -> list[np.ndarray]:
+    """All board labellings of lattice points: lists of ``perm`` with ``pts[perm]`` in index order.
+
+    A labelling is a lattice symmetry (one of the 8 turns/flips) plus a shift that maps the
+    detected lattice coordinates exactly onto the board's ``(2c + r mod 2, r)`` set.
+    """
+    lat = _board_lattice(board)
+    key_board = _lattice_key(lat)
+    out = []
+    for m in _D4:
+        t = xy @ m.T
+        t = t - t.min(axis=0)
+        key = _lattice_key(t)
+        order = np.argsort(key)
+        pos = np.searchsorted(key[order], key_board)
+        pos = np.clip(pos, 0, len(key) - 1)
+        if np.array_equal(key[order][pos], key_board):
+            out.append(order[pos])
+    return out
+
+
+@lru_cache(maxsize=64)
+def _symmetries(cols: int, rows: int) -> tuple[np.ndarray, ...]:
+    """Index permutations that map the board's point set onto itself (identity first)."""
+    board = Board(cols=cols, rows=rows, spacing_mm=1.0, diameter_mm=0.5)
+    return tuple(_labellings(board, _board_lattice(board)))
+
+
+def _pick_labelling(board: Board, pts: np.ndarray, cands) -> tuple[np.ndarray | None, str]:
+    """The proper-handed candidate labelling that fits the board model; (perm, why-not)."""
+    model = board.points_mm()[:, :2]
+    centre = model.mean(axis=0, keepdims=True)
+    _, nn = _nearest_distances(pts, 1)
+    max_rms = _MAX_RMS_FRACTION * float(np.median(nn))
+    fitting, proper = 0, []
+    for perm in cands:
+        hm = _homography(model, pts[perm])
+        if hm is None or _rms(hm, model, pts[perm]) > max_rms:
+            continue
+        fitting += 1
+        if np.sign(np.linalg.det(_jacobian(hm, centre)[0])) == _PROPER_DET_SIGN:
+            proper.append(perm)
+    if not proper:
+        if fitting:
+            return None, (
+                "the grid appears mirrored (seen from behind, or printed mirror-inverted), "
+                "so no labelling matches the board's right-handed frame"
+            )
+        return None, "the found blobs do not fit the board model"
+    # 180°-symmetric boards (even rows): point 0 nearest the image's top-left corner
+    return min(proper, key=lambda p: float(pts[p[0]].sum())), ""
+
+
+def _order_points(board: Board, pts: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """Order detected grid points by board index with the handedness rule; (perm, why-not).
+
+    Fast path: OpenCV's order composed with each board symmetry (its mirror, for odd rows).
+    When none fits (OpenCV's order on even-row boards is often wrong), the points are labelled
+    from their own lattice.
+    """
+    perm, why = _pick_labelling(board, pts, _symmetries(board.cols, board.rows))
+    if perm is not None or why.startswith("the grid appears mirrored"):
+        return perm, why
+    xy = _lattice_coords(pts)
+    if xy is None:
+        return None, "the found blobs do not form a regular lattice"
+    cands = _labellings(board, xy)
+    if not cands:
+        return None, "the found blobs form a lattice of a different shape than the board"
+    return _pick_labelling(board, pts, cands)
+
+
+# ----------------------------------------------------------------------------- sub-pixel
+
+
+def _masked_quantile(vals: np.ndarray, mask: np.ndarray, q: float) -> np.ndarray:
+    """Per-row quantile of ``vals`` over ``mask`` ((N, M) each); NaN for empty rows."""
+    v = np.where(mask, vals, np.inf)
+    v.sort(axis=1)
+    cnt = mask.sum(axis=1)
+    k = np.clip(np.floor(q * (cnt - 1)).astype(int), 0, vals.shape[1] - 1)
+    out = v[np.arange(len(v)), k]
+    return np.where(cnt > 0, out, np.nan)
+
+
+def _patches(gray: np.ndarray, centres: np.ndarray, half: int):
+    """Square patches of side ``2·half + 1`` around each centre, flattened to (N, M).
+
+    Returns pixel values (float32), their u and v coordinates (px, float32) and an "inside the
+    image" mask, all (N, M).
+    """
+    h_img, w_img = gray.shape
+    n = len(centres)
+    off = np.arange(-half, half + 1)
+    base = np.round(centres).astype(int)
+    uu = (base[:, 0, None, None] + off[None, None, :]).repeat(len(off), axis=1).reshape(n, -1)
+    vv = (base[:, 1, None, None] + off[None, :, None]).repeat(len(off), axis=2).reshape(n, -1)
+    inside = (uu >= 0) & (uu < w_img) & (vv >= 0) & (vv < h_img)
+    vals = gray[np.clip(vv, 0, h_img - 1), np.clip(uu, 0, w_img - 1)]
+    return vals, uu.astype(np.float32), vv.astype(np.float32), inside
+
+
+def _weighted_centroid(vals, uu, vv, win, fg, bg, ramp):
+    """Centroid of coverage weights inside ``win``; returns centres (N, 2) px and weight sums.
+
+    On an area-sampled image a pixel's darkness is proportional to how much of it the circle
+    covers, so the weights ``(bg - I) / (bg - fg)`` clipped to [0, 1] make the centroid the
+    area centroid of the imaged circle; the clip keeps texture inside the circle from pulling
+    it. ``ramp`` (per circle, 0..0.2) narrows the linear part to ``[fg + ramp·c, bg - ramp·c]``
+    (c = contrast) so that background noise, which is one-sided after the clip and has the
+    largest lever arm, gets no weight.
+    """
+    contrast = np.maximum(bg - fg, 1e-6)
+    lo = (bg - ramp * contrast).astype(np.float32)
+    span = np.maximum((1.0 - 2.0 * ramp) * contrast, 1e-6).astype(np.float32)
+    wgt = np.clip((lo[:, None] - vals) / span[:, None], 0, 1)
+    wgt *= win
+    s = wgt.sum(axis=1, dtype=np.float64)
+    safe = np.where(s > 0, s, 1.0)
+    u = np.sum(wgt * uu, axis=1, dtype=np.float64) / safe
+    v = np.sum(wgt * vv, axis=1, dtype=np.float64) / safe
+    return np.column_stack([u, v]), s
+
+
+def _diameters(gray_dark: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Equivalent-area diameters (N,) px of dark circles around ``pts`` (N, 2) px (u, v).
+
+    Measured in the disc of radius nn/2 around each centre (nn = distance to the nearest other
+    centre), which no other circle can enter; the fg/bg levels are its 2nd/98th percentiles.
+    """
+    return _diameters_of(gray_dark, pts, np.arange(len(pts)))
+
+
+def _diameters_of(gray_dark: np.ndarray, pts: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """:func:`_diameters` of the circles ``which`` only (nearest neighbours from all ``pts``)."""
+    _, nn = _nearest_distances(pts, 1)
+    nn = nn[which, 0]
+    pts = pts[which]
+    vals, uu, vv, inside = _patches(gray_dark, pts, int(np.ceil(0.5 * nn.max())) + 1)
+    r2 = (uu - pts[:, 0:1]) ** 2 + (vv - pts[:, 1:2]) ** 2
+    disc = inside & (r2 <= (0.5 * nn[:, None]) ** 2)
+    fg = _masked_quantile(vals, disc, 0.02)
+    hi = _masked_quantile(vals, disc, 0.98)
+    cover = np.clip((hi[:, None] - vals) / np.maximum(hi - fg, 1e-6)[:, None], 0, 1)
+    return 2.0 * np.sqrt(np.sum(cover * disc, axis=1) / np.pi)
+
+
+def _refine_on_board(
+    gray_dark: np.ndarray,
+    centres: np.ndarray,
+    model: np.ndarray,
+    hm: np.ndarray,
+    rho: float,
+    *,
+    iterations: int = 2,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Intensity-weighted centroids in windows shaped like each circle's image.
+
+    Each pixel is mapped to the board plane with the fitted homography (shifted so the window
+    follows the measured centre, not the model: lens distortion moves circles by more than the
+    edge margin). The window is the circle dilated by ``_EDGE_MARGIN_PX`` in the image; the
+    background level is the median of the next few px outside it (so lighting gradients cancel
+    to first order), the foreground level the median of the circle's inner part. A window
+    hugging the circle keeps out what surrounds it (board edge, clutter, neighbours) and most
+    background noise.
+
+    Parameters
+    ----------
+    gray_dark : ndarray
+        ``(H, W)`` float32, circles darker than the background (light circles inverted).
+    centres : ndarray
+        ``(N, 2)`` px initial centres (u, v), board index order.
+    model : ndarray
+        ``(N, 2)`` board-frame mm (x, y) of the circle centres.
+    hm : ndarray
+        ``(3, 3)`` homography board mm → image px.
+    rho : float
+        Circle radius in board mm.
+
+    Returns
+    -------
+    centres : ndarray
+        ``(N, 2)`` px (u, v) area centroids (not yet corrected for perspective).
+    diameters : ndarray
+        ``(N,)`` px equivalent-area diameters.
+    """
+    jac = _jacobian(hm, model)
+    scale = np.sqrt(np.abs(np.linalg.det(jac)))  # px per mm, geometric mean of the two axes
+    stretch = np.linalg.norm(jac, ord=2, axis=(1, 2))  # px per mm along the longest axis
+    ring_px = np.maximum(3.0, 0.25 * rho * scale)
+    reach = rho * stretch + (_EDGE_MARGIN_PX + ring_px) * stretch / scale
+    half = int(np.ceil(np.max(reach))) + 2
+    vals, uu, vv, inside = _patches(gray_dark, centres, half)
+    hinv = np.linalg.inv(hm)
+    projected = _apply_h(hm, model)
+    out = centres.copy()
+    sums = np.zeros(len(centres))
+    fg = bg = ramp = None
+    for _ in range(iterations):
+        du = uu - (out[:, 0:1] - projected[:, 0:1]).astype(np.float32)
+        dv = vv - (out[:, 1:2] - projected[:, 1:2]).astype(np.float32)
+        w = hinv[2, 0] * du + hinv[2, 1] * dv + hinv[2, 2]
+        x = (hinv[0, 0] * du + hinv[0, 1] * dv + hinv[0, 2]) / w - model[:, 0:1]
+        y = (hinv[1, 0] * du + hinv[1, 1] * dv + hinv[1, 2]) / w - model[:, 1:2]
+        edge_px = (np.sqrt(x * x + y * y) - rho) * scale[:, None]  # signed distance to edge, px
+        win = inside & (edge_px <= _EDGE_MARGIN_PX)
+        if fg is None:
+            inner = inside & (edge_px <= -0.4 * rho * scale[:, None])
+            fg = _masked_quantile(vals, inner, 0.5)
+            ring = inside & (edge_px > _EDGE_MARGIN_PX)
+            ring &= edge_px <= _EDGE_MARGIN_PX + ring_px[:, None]
+            bg = _masked_quantile(vals, ring, 0.5)
+            # noise-adaptive ramp: a few σ of the background (σ from its MAD), in contrast units
+            sigma = 1.4826 * _masked_quantile(np.abs(vals - bg[:, None]), ring, 0.5)
+            ramp = np.clip(_RAMP_SIGMAS * sigma / np.maximum(bg - fg, 1e-6), 0.0, 0.2)
+            ramp = np.where(np.isfinite(ramp), ramp, 0.0)
+        new, sums = _weighted_centroid(vals, uu, vv, win, fg, bg, ramp)
+        good = (sums > 0) & np.isfinite(fg) & np.isfinite(bg) & (bg > fg)
+        # a centre that would leave its circle is not trusted: keep the previous one
+        good &= np.hypot(*(new - centres).T) < 0.25 * rho * scale + 1.0
+        out = np.where(good[:, None], new, out)
+    return out, 2.0 * np.sqrt(np.maximum(sums, 0) / np.pi)
+
+
+def _perspective_bias(hm: np.ndarray, model: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Image-ellipse centre minus projected circle centre for each board circle, (N, 2) px.
+
+    A circle (board plane, centre c, radius ρ) is the conic C; its image is the conic
+    ``H⁻ᵀ C H⁻¹`` whose centre (= area centroid) differs from ``H(c)`` under perspective.
+    """
+    hinv = np.linalg.inv(hm)
+    out = np.empty((len(model), 2))
+    for i, (cx, cy) in enumerate(model):
+        conic = np.array(
+            [[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - radius_mm**2]]
+        )
+        m = hinv.T @ conic @ hinv
+        out[i] = np.linalg.solve(m[:2, :2], -m[:2, 2])
+    return out - _apply_h(hm, model)
+
+
+def _refine_and_correct(
+    gray_dark: np.ndarray, pts: np.ndarray, board: Board
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Refined, bias-corrected centres (N, 2) px, diameters (N,) px and homography RMS px."""
+    model = board.points_mm()[:, :2]
+    hm = _homography(model, pts)
+    if hm is None:
+        return pts, _diameters(gray_dark, pts), float("nan")
+    # circle radius in board units from the measured areas of a sample of circles (only the
+    # median is needed), so a mistyped diameter_mm does not matter: area_px = π ρ² |det J|
+    sample = np.unique(np.linspace(0, len(pts) - 1, min(len(pts), 16)).round().astype(int))
+    diam = _diameters_of(gray_dark, pts, sample)
+    det_j = np.abs(np.linalg.det(_jacobian(hm, model[sample])))
+    rho = float(np.median(0.5 * diam / np.sqrt(np.maximum(det_j, 1e-12))))
+    centres, diam = _refine_on_board(gray_dark, pts, model, hm, rho)
+    hm = _homography(model, centres)
+    if hm is None:
+        return centres, diam, float("nan")
+    centres = centres - _perspective_bias(hm, model, rho)
+    hm = _homography(model, centres)
+    rms = _rms(hm, model, centres) if hm is not None else float("nan")
+    return centres, diam, rms
+
+
+# ----------------------------------------------------------------------------- detection
+
+
+def _check_args(board: Board, expected_diameter_px: float | None) -> None:
+    if not isinstance(board, Board):
+        raise InvalidInputError(
+            f"board must be a calib_core.board.Board, got {type(board).__name__}", field="board"
+        )
+    if expected_diameter_px is not None:
+        ok = isinstance(expected_diameter_px, int | float) and not isinstance(
+            expected_diameter_px, bool
+        )
+        if not ok or not np.isfinite(expected_diameter_px) or expected_diameter_px <= 0:
+            raise InvalidInputError(
+                f"expected_diameter_px must be a positive number of px, got "
+                f"{expected_diameter_px!r}",
+                hint="leave it None to estimate circle sizes from the image",
+                field="expected_diameter_px",
+            )
+
+
+def detect_grid(
+    image: np.ndarray, board: Board, *, expected_diameter_px: float | None = None
+) -> Detection:
+    """Find the board's asymmetric circle grid and return ordered sub-pixel centres.
+
+    Parameters
+    ----------
+    image : ndarray
+        ``(H, W)``, ``(H, W, 1)``, ``(H, W, 3)`` BGR or ``(H, W, 4)`` BGRA, uint8 or uint16.
+    board : Board
+        Pattern size ``(cols, rows)`` and polarity (which is tried first; the other one too).
+    expected_diameter_px : float, optional
+        Approximate circle diameter in px; sizes the blob detector of the retries. Estimated
+        from the image's blob-size histogram when None.
+
+    Returns
+    -------
+    Detection
+        ``centres_px`` ``(board.count, 2)`` float64 (u, v) px in board index order when found;
+        otherwise ``found=False`` with ``reason``, ``hint`` and blob statistics. See the module
+        docstring for the labelling and orientation rule.
+
+    Raises
+    ------
+    InvalidInputError
+        Malformed image (dimensions, channels, dtype, empty), ``board`` not a Board, or a
+        non-positive ``expected_diameter_px``.
+    """
+    _check_args(board, expected_diameter_px)
+    gray_u8, gray_f = to_gray(image)
+    h, w = gray_u8.shape
+    size = (int(w), int(h))
+    first = "dark" if board.polarity == "dark_on_light" else "light"
+    polarities = [first, "light" if first == "dark" else "dark"]
+    views: dict[str, np.ndarray] = {}
+    sizes_cache: dict[str, np.ndarray] = {}
+
+    def view(pol: str) -> np.ndarray:
+        # findCirclesGrid only finds dark blobs: light circles are searched on the negative
+        if pol not in views:
+            views[pol] = gray_u8 if pol == "dark" else cv2.bitwise_not(gray_u8)
+        return views[pol]
+
+    def sizes(pol: str) -> np.ndarray:
+        if pol not in sizes_cache:
+            sizes_cache[pol] = _blob_sizes(view(pol))
+        return sizes_cache[pol]
+
+    failures: list[str] = []
+    for detector_kind, flag_kind in (
+        ("default", "default"),
+        ("sized", "default"),
+        ("default", "clustering"),
+        ("sized", "clustering"),
+    ):
+        flags = cv2.CALIB_CB_ASYMMETRIC_GRID
+        if flag_kind == "clustering":
+            flags |= cv2.CALIB_CB_CLUSTERING
+        for pol in polarities:
+            img = view(pol)
+            if detector_kind == "default":
+                detector = cv2.SimpleBlobDetector_create()
+            else:
+                diam = expected_diameter_px
+                if diam is None:
+                    group = _dominant_group(sizes(pol))
+                    if group.size < board.count:
+                        continue  # too few similar blobs: the sized detector cannot succeed
+                    diam = float(np.median(group))
+                detector = cv2.SimpleBlobDetector_create(_sized_params(img, diam))
+            ok, found = cv2.findCirclesGrid(
+                img, board.pattern_size, flags=flags, blobDetector=detector
+            )
+            if not ok or found is None:
+                continue
+            pts = np.asarray(found, dtype=np.float64).reshape(-1, 2)  # 4.x: (N,1,2); 5.x: (N,2)
+            if len(pts) != board.count or not np.all(np.isfinite(pts)):
+                continue
+            perm, why = _order_points(board, pts)
+            if perm is None:
+                failures.append(why)
+                continue
+            pts = pts[perm]
+            dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
+            centres, diams, rms = _refine_and_correct(dark_img, pts, board)
+            _, nn = _nearest_distances(centres, 1)
+            if not np.isfinite(rms) or rms > _MAX_RMS_FRACTION * float(np.median(nn)):
+                failures.append(
+                    f"the found circles do not fit the board model (homography RMS {rms:.2f} px)"
+                )
+                continue
+            return Detection(
+                found=True,
+                centres_px=centres,
+                strategy=f"{pol}/{detector_kind}-blob/{flag_kind}",
+                blob_count=board.count,
+                blob_diameter_px=_triple(diams),
+                diameter_px=float(np.median(diams)),
+                rms_px=rms,
+                image_size=size,
+            )
+    return _not_found(board, polarities, sizes, size, failures)
+
+
+def _triple(d: np.ndarray) -> tuple[float, float, float]:
+    return (float(d.min()), float(np.median(d)), float(d.max()))
+
+
+def _not_found(board, polarities, sizes, size, failures) -> Detection:
+    """Explain a failure from blob statistics of both polarities."""
+    expected = board.count
+    stats = {}
+    for pol in polarities:
+        all_sizes = sizes(pol)
+        stats[pol] = (all_sizes, _dominant_group(all_sizes))
+    # the board's polarity unless the other one comes clearly closer to the expected count
+    def misfit(pol: str) -> float:
+        return abs(np.log((len(stats[pol][1]) + 1.0) / (expected + 1.0)))
+
+    best = polarities[0]
+    if misfit(polarities[1]) + np.log(1.5) < misfit(polarities[0]):
+        best = polarities[1]
+    all_sizes, group = stats[best]
+    n = len(group)
+    dims = _triple(group) if n else None
+    grid = f"{board.cols}×{board.rows}"
+    if n == 0:
+        reason = f"saw no dark or light blobs: expected {expected} circles of a {grid} grid"
+        hint = (
+            "check that the board is in view and in focus, and the exposure: the image may be "
+            "too dark, too bright or without contrast"
+        )
+    else:
+        what = f"saw {n} {best} blobs of {dims[0]:.0f}–{dims[2]:.0f} px"
+        extra = len(all_sizes) - n
+        if extra:
+            what += f" (and {extra} of other sizes)"
+        if n < expected:
+            reason = f"{what}, expected {expected}: part of the board may be out of view or "
+            reason += "occluded"
+            hint = (
+                f"make sure all {expected} circles are in view and evenly lit; check the board "
+                f"size setting ({grid} = circles per row × rows)"
+            )
+        else:
+            reason = f"{what}, expected {expected}, but they do not form a {grid} grid"
+            hint = (
+                f"check the board size setting ({grid} = circles per row × rows), reduce the "
+                "tilt, and keep clutter with similar blobs out of view"
+            )
+        if dims[1] < 5.0:
+            hint += "; the circles are tiny: move the camera closer"
+    if board.polarity == "dark_on_light" and best == "light" or (
+        board.polarity == "light_on_dark" and best == "dark"
+    ):
+        hint += f"; the board may be {best}-on-{'light' if best == 'dark' else 'dark'}: check "
+        hint += "the polarity setting"
+    if failures:
+        reason += f" ({failures[-1]})"
+    return Detection(
+        found=False,
+        centres_px=None,
+        reason=reason,
+        hint=hint,
+        blob_count=n,
+        blob_diameter_px=dims,
+        image_size=size,
+    )
