@@ -76,12 +76,33 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
                  "message": msg, "ok": bool(ok)}
             )
         return out
+    # leave-one-out against the rigid board fitted to the others; a flagged touch is dropped
+    # from later fits so that one bad touch does not make its neighbours look bad too
+    flagged: set[int] = set()
+    res_all = [np.zeros(3)] * n
+    while True:
+        good = [i for i in range(n) if i not in flagged]
+        if len(good) < 4:
+            break
+        worst, worst_dev = None, tol_mm
+        for i in good:
+            others = np.array([j for j in good if j != i])
+            R, t = _weighted_kabsch(B[others], P[others], np.ones(len(others)))
+            res_all[i] = P[i] - (R @ B[i] + t)
+            if np.linalg.norm(res_all[i]) > worst_dev:
+                worst, worst_dev = i, float(np.linalg.norm(res_all[i]))
+        if worst is None:
+            break
+        flagged.add(worst)
+    good = [i for i in range(n) if i not in flagged]
+    if len(good) >= 3:
+        R, t = _weighted_kabsch(B[good], P[good], np.ones(len(good)))
+        for i in flagged:
+            res_all[i] = P[i] - (R @ B[i] + t)
     for i in range(n):
-        others = np.array([j for j in range(n) if j != i])
-        R, t = _weighted_kabsch(B[others], P[others], np.ones(len(others)))
-        res = P[i] - (R @ B[i] + t)
+        res = res_all[i]
         dev = float(np.linalg.norm(res))
-        ok = dev <= tol_mm
+        ok = i not in flagged
         msg = (
             f"corner {label[i]} agrees with the board geometry ({dev:.2f} mm)"
             if ok
