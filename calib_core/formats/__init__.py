@@ -19,21 +19,35 @@ from .bundle import (
 )
 from .clouds import CloudData, load_cloud, write_npy, write_npz
 from .images import image_from_intensity, load_image
+from .inspect import inspect_file, inspect_main
 from .intrinsics import Intrinsics, intrinsics_from, read_param_txt
+from .pcd import read_pcd, write_pcd
+from .ply import read_ply, write_ply
+from .tiff import depth_to_xyz, read_tiff_cloud, write_tiff_depth, write_tiff_xyz
 
 __all__ = [
     "CloudData",
     "Intrinsics",
     "bundle_to_zip_bytes",
+    "depth_to_xyz",
     "image_from_intensity",
+    "inspect_file",
+    "inspect_main",
     "intrinsics_from",
     "load_cloud",
     "load_image",
     "read_bundle",
     "read_ground_truth",
     "read_param_txt",
+    "read_pcd",
+    "read_ply",
+    "read_tiff_cloud",
     "session_differences",
     "write_bundle",
     "write_npy",
     "write_npz",
+    "write_pcd",
+    "write_ply",
+    "write_tiff_depth",
+    "write_tiff_xyz",
 ]

@@ -85,8 +85,13 @@ def check_units(units: str, *, name: str) -> str:
 
 
 def depth_stats(z: np.ndarray) -> tuple[float, float, float]:
-    """(median |z|, 1st percentile, 99th percentile) of the finite entries of ``z``."""
-    zf = np.abs(z[np.isfinite(z)]).astype(np.float64)
+    """(median |z|, 1st percentile, 99th percentile) of the finite entries of ``z``.
+
+    Computed on at most ~200k evenly strided values (a units check, not a statistic).
+    """
+    flat = z.ravel()
+    flat = flat[:: max(1, flat.size // 200_000)]
+    zf = np.abs(flat[np.isfinite(flat)]).astype(np.float64)
     if zf.size == 0:
         return (float("nan"),) * 3
     lo, med, hi = np.percentile(zf, [1, 50, 99])
@@ -191,7 +196,8 @@ def finish_cloud(
         )
     check_pixels(xyz.shape[1], xyz.shape[0], name=name)
     xyz = np.array(xyz, dtype=np.float32, copy=True)  # own, writable, contiguous
-    invalid = ~np.isfinite(xyz).all(axis=2) | (xyz == 0).all(axis=2)
+    x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]  # (axis=2 reductions are slow)
+    invalid = ~(np.isfinite(x) & np.isfinite(y) & np.isfinite(z)) | ((x == 0) & (y == 0) & (z == 0))
     xyz[invalid] = np.nan
     if invalid.all():
         raise InvalidInputError(

@@ -1,0 +1,192 @@
+"""``gantrycal inspect FILE``: what a cloud, image or bundle file holds, before using it.
+
+:func:`inspect_file` returns a JSON-friendly dict; :func:`inspect_main` is the command
+line (the CLI module wires it as a sub-command).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibError, InvalidInputError
+from .clouds import CLOUD_EXTENSIONS, depth_stats, detect_units, load_cloud
+from .images import IMAGE_EXTENSIONS, load_image
+from .intrinsics import intrinsics_from, read_param_txt
+
+
+def _cloud_summary(path: Path, units: str | None, intrinsics) -> dict:
+    try:
+        c = load_cloud(path, units=units or "mm", intrinsics=intrinsics)
+    except InvalidInputError as e:
+        detected = e.fields.get("detected")
+        if units is None and detected in ("m", "mm"):  # not declared: read as detected
+            c = load_cloud(path, units=detected, intrinsics=intrinsics)
+        elif units is None and intrinsics is None and "needs the camera intrinsics" in e.message:
+            return _depth_only_summary(path)
+        else:
+            raise
+    med, lo, hi = depth_stats(c.xyz[..., 2])
+    h, w = c.shape
+    out = {
+        "file": str(path), "kind": "cloud", "format": c.format, "width": w, "height": h,
+        "size": f"{w}×{h}", "points": w * h, "valid_fraction": round(c.valid_fraction, 4),
+        "depth_range_mm": [round(lo, 2), round(hi, 2)], "depth_median_mm": round(med, 2),
+        "units_detected": c.units_detected,
+        "units_read_as": units or (c.units_detected if c.units_detected != "unknown" else "mm"),
+        "fields": list(c.fields), "intensity": c.intensity is not None,
+        "image": c.image is not None,
+    }
+    if "viewpoint" in c.meta:
+        out["viewpoint"] = c.meta["viewpoint"]
+    return out
+
+
+def _depth_only_summary(path: Path) -> dict:
+    from .tiff import read_tiff_array
+
+    a = read_tiff_array(path.read_bytes(), name=path.name).astype(np.float64)
+    valid = np.isfinite(a) & (a > 0)
+    med, lo, hi = depth_stats(np.where(valid, a, np.nan))
+    h, w = a.shape[:2]
+    return {
+        "file": str(path), "kind": "depth map", "format": "tiff-depth", "width": w, "height": h,
+        "size": f"{w}×{h}", "points": w * h, "valid_fraction": round(float(valid.mean()), 4),
+        "depth_range_file_units": [round(lo, 4), round(hi, 4)],
+        "units_detected": detect_units(med), "fields": ["depth"],
+        "note": "a depth map: XYZ needs the camera intrinsics (--intrinsics)",
+    }
+
+
+def inspect_file(path: str | Path, *, units: str | None = None, intrinsics=None) -> dict:
+    """Summarize a cloud, image or bundle file.
+
+    Parameters
+    ----------
+    units : "mm" | "m", optional
+        Declared units of a cloud; by default the detected units are used.
+    intrinsics : Intrinsics, dict or path to param.txt/JSON, optional
+        For depth-map TIFFs.
+
+    Returns
+    -------
+    dict with ``kind`` ("cloud", "depth map", "image", "bundle"), ``format``, ``size``
+    ("W×H"), and for clouds ``valid_fraction``, ``depth_range_mm`` (1st–99th percentile),
+    ``units_detected``, ``fields``.
+
+    Raises
+    ------
+    InvalidInputError
+        Unreadable or unsupported file (the message says why).
+    """
+    p = Path(path)
+    if isinstance(intrinsics, str | Path):
+        ip = Path(intrinsics)
+        intrinsics = (intrinsics_from(json.loads(ip.read_text())) if ip.suffix == ".json"
+                      else read_param_txt(ip))
+    ext = p.suffix.lower()
+    if p.is_dir() or ext == ".zip" or p.name == "session.json":
+        from .bundle import read_bundle
+
+        s = read_bundle(p)
+        return {
+            "file": str(p), "kind": "bundle", "format": "gantrycal.session",
+            "board": s.board.to_dict(), "touches": len(s.touches),
+            "stations": [{"name": st.name, "size": f"{st.cloud.shape[1]}×{st.cloud.shape[0]}",
+                          "valid_fraction": round(float(np.isfinite(st.cloud[..., 2]).mean()), 4)}
+                         for st in s.stations],
+            "verification_touches": len(s.verification_touches),
+            "verification_stations": len(s.verification_stations), "meta": s.meta,
+        }
+    if not p.is_file():
+        raise InvalidInputError(f"{p}: file not found", file=str(p))
+    if ext in (".tif", ".tiff"):
+        from .tiff import read_tiff_array
+
+        a = read_tiff_array(p.read_bytes(), name=p.name)
+        if a.dtype in (np.uint8,) or (a.ndim == 3 and a.shape[-1] in (3, 4) and
+                                      not np.issubdtype(a.dtype, np.floating)):
+            ext = ".png"  # an 8-bit / colour TIFF is an image
+    if ext in CLOUD_EXTENSIONS and ext not in (".png",):
+        return _cloud_summary(p, units, intrinsics)
+    if ext in IMAGE_EXTENSIONS:
+        img = load_image(p)
+        h, w = img.shape[:2]
+        return {"file": str(p), "kind": "image", "format": p.suffix.lower().lstrip("."),
+                "width": w, "height": h, "size": f"{w}×{h}", "dtype": str(img.dtype),
+                "channels": 1 if img.ndim == 2 else img.shape[2]}
+    raise InvalidInputError(
+        f"{p.name}: unknown file type {ext or '(no extension)'!r}",
+        hint=f"clouds: {', '.join(CLOUD_EXTENSIONS)}; images: {', '.join(IMAGE_EXTENSIONS)}; "
+             "bundles: a folder or .zip with session.json",
+        file=str(p),
+    )
+
+
+_LABELS = [
+    ("kind", "kind"), ("format", "format"), ("size", "size (W×H)"),
+    ("valid_fraction", "valid points"), ("depth_range_mm", "depth range"),
+    ("depth_range_file_units", "depth range"), ("units_detected", "units detected"),
+    ("units_read_as", "read as"), ("fields", "fields"), ("dtype", "dtype"),
+    ("channels", "channels"), ("viewpoint", "VIEWPOINT"), ("touches", "touches"),
+    ("stations", "stations"), ("verification_stations", "verification stations"),
+    ("note", "note"),
+]
+
+
+def format_table(info: dict) -> str:
+    """The readable two-column table printed by ``gantrycal inspect``."""
+    rows = [("file", info["file"])]
+    for key, label in _LABELS:
+        if key not in info:
+            continue
+        v = info[key]
+        if key == "valid_fraction":
+            v = f"{100 * v:.1f} %"
+        elif key == "depth_range_mm":
+            v = f"{v[0]:.1f}–{v[1]:.1f} mm (1st–99th percentile)"
+        elif key == "depth_range_file_units":
+            v = f"{v[0]:g}–{v[1]:g} (file units, 1st–99th percentile)"
+        elif key == "fields":
+            v = " ".join(v)
+        elif key == "stations":
+            v = ", ".join(f"{s['name']} {s['size']}" for s in v)
+        elif key == "viewpoint":
+            v = " ".join(f"{x:g}" for x in v) + " (ignored: clouds must be in the camera frame)"
+        rows.append((label, str(v)))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+def inspect_main(argv: list[str] | None = None) -> int:
+    """``gantrycal inspect FILE [--json] [--units mm|m] [--intrinsics param.txt|camera.json]``.
+
+    Returns 0, or 1 with the error message on stderr for an unreadable file.
+    """
+    ap = argparse.ArgumentParser(prog="gantrycal inspect",
+                                 description="Describe a point cloud, image or session bundle.")
+    ap.add_argument("file")
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--units", choices=["mm", "m"], help="declared units (default: detected)")
+    ap.add_argument("--intrinsics", help="param.txt or camera JSON, for depth-map TIFFs")
+    args = ap.parse_args(argv)
+    try:
+        info = inspect_file(args.file, units=args.units, intrinsics=args.intrinsics)
+    except CalibError as e:
+        print(f"error: {e.message}", file=sys.stderr)
+        if e.hint:
+            print(f"hint: {e.hint}", file=sys.stderr)
+        return 1
+    except OSError as e:
+        print(f"error: {args.file}: {e}", file=sys.stderr)
+        return 1
+    print(json.dumps(info, indent=2, ensure_ascii=False) if args.json else format_table(info))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(inspect_main())
