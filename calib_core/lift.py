@@ -23,6 +23,7 @@ geometry (a print scale error becomes a bias).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Literal
 
@@ -157,7 +158,16 @@ def lift_plane(cloud, centres_px, *, radius_px: float | None = None, max_points:
     P = cloud[np.clip(vv, 0, H - 1), np.clip(uu, 0, W - 1)].astype(float)  # (n, M, 3)
     good = inside & np.all(np.isfinite(P), axis=2) & (P[..., 2] > 0)
     P = np.where(good[..., None], P, 0.0)
-    w = good.astype(float)
+    # start from the points near the window's median depth: another surface in the window
+    # (table behind the board edge) must not drag the first plane fit
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        z = np.where(good, P[..., 2], np.nan)
+        zmed = np.nanmedian(z, axis=1)
+        zmad = 1.4826 * np.nanmedian(np.abs(z - zmed[:, None]), axis=1)
+    band = np.maximum(4 * np.nan_to_num(zmad), 0.5)
+    w = (good & (np.abs(np.nan_to_num(z) - np.nan_to_num(zmed)[:, None]) <= band[:, None]))
+    w = w.astype(float)
     # robust plane per window: weighted PCA, Huber re-weighting, hard cut at 4σ
     for _ in range(4):
         wsum = np.maximum(w.sum(1), 1e-12)
@@ -167,8 +177,10 @@ def lift_plane(cloud, centres_px, *, radius_px: float | None = None, max_points:
         _, vecs = np.linalg.eigh(cov)
         n = vecs[:, :, 0]  # smallest eigenvalue → normal
         dist = np.einsum("nmi,ni->nm", X, n)
-        absd = np.where(good, np.abs(dist), np.nan)
-        s = np.maximum(1.4826 * np.nanmedian(absd, axis=1), 1e-6)
+        absd = np.where(w > 0, np.abs(dist), np.nan)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            s = np.maximum(1.4826 * np.nan_to_num(np.nanmedian(absd, axis=1)), 1e-6)
         u = np.abs(dist) / s[:, None]
         w = np.where(good & (u < 4), np.minimum(1.0, 2.0 / np.maximum(u, 1e-12)), 0.0)
     inl = w > 0
