@@ -146,8 +146,10 @@ def run(seeds, noises, do_plan):
 def table(rows, noises, gross, n):
     print(f"\n### {'With one 1 mm gross touch error (D, +Y)' if gross else 'Nominal'} "
           f"({n} seeds per noise level; medians, p90 in brackets)\n")
-    hdr = "| noise | solver | lift | rotation err (deg) | translation err (mm) | verif. mean (mm) " \
-          "| verif. max (mm) |"
+    hdr = (
+        "| noise | solver | lift | rotation err (deg) | translation err (mm) "
+        "| verif. mean (mm) | verif. max (mm) |"
+    )
     if gross:
         hdr += " ΔT vs clean (mm, median / max) |"
     print(hdr)

@@ -32,7 +32,8 @@ def check_rotation(R, *, name: str = "R", tol: float = 1e-6) -> np.ndarray:
     err = np.abs(R @ R.T - np.eye(3)).max()
     if err > tol or np.linalg.det(R) < 0:
         raise InvalidInputError(
-            f"{name} is not a proper rotation (|RRᵀ−I|max = {err:.2e}, det = {np.linalg.det(R):.6f})"
+            f"{name} is not a proper rotation "
+            f"(|RRᵀ−I|max = {err:.2e}, det = {np.linalg.det(R):.6f})"
         )
     return R.copy()
 
