@@ -19,7 +19,16 @@ from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, lift_centres
 from .session import Session, Station, Touch
-from .solve import Method, NoiseModel, SolveResult, StationObservation, TouchObservation, solve
+from .solve import (
+    Diagnostic,
+    Method,
+    NoiseModel,
+    SolveResult,
+    StationObservation,
+    TouchObservation,
+    solve,
+)
+from .systematics import Systematics, check_move_signs, check_protocol, estimate_systematics
 from .verify import DEFAULT_TOLERANCE_MM, VerificationResult, verify
 
 MIN_VALID_FRACTION = 0.5
@@ -166,6 +175,7 @@ class CalibrationOutcome:
     touch_checks: list[dict]
     lift: str
     timings_ms: dict[str, float]
+    systematics: Systematics | None = None
 
     def to_dict(self) -> dict[str, Any]:
         r = self.result.to_dict()
@@ -176,6 +186,7 @@ class CalibrationOutcome:
             "verification": self.verification.to_dict() if self.verification else None,
             "verification_stations": [s.to_dict() for s in self.verification_stations],
             "touch_checks": self.touch_checks,
+            "systematics": self.systematics.to_dict() if self.systematics else None,
             "timings_ms": self.timings_ms,
         }
 
@@ -221,8 +232,14 @@ def calibrate(
             station=a.name,
         )
     touches = touch_observations(board, session.touches)
-    result = solve([a.observation() for a in analyses], touches, method=method,
-                   noise=_noise_from_meta(session.meta))
+    observations = [a.observation() for a in analyses]
+    check_protocol(observations)
+    check_move_signs(observations)
+    noise = _noise_from_meta(session.meta)
+    result = solve(observations, touches, method=method, noise=noise)
+    systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
+    for severity, sentence in systematics.sentences:
+        result.diagnostics.append(Diagnostic("systematics", severity, sentence))
     result.diagnostics.extend(solve_diagnostics(result, [a.observation() for a in analyses],
                                                 board))
     result.options["lift"] = lift
@@ -247,6 +264,7 @@ def calibrate(
         verification_stations=v_analyses,
         touch_checks=check_touches(board, session.touches),
         lift=lift,
+        systematics=systematics,
         timings_ms={
             "analyse_stations": (t1 - t0) * 1e3,
             "solve": (t2 - t1) * 1e3,

@@ -1,0 +1,241 @@
+"""Systematic errors the paper cannot see: sensor scale, gantry squareness and axis scale.
+
+- ``sensor_scale_ppm``: scale of the lifted centres against the printed board (similarity fit
+  per station, all stations), independent of the robot. A print scale error looks the same.
+- ``gantry_squareness_deg``: the angle between the camera-side displacements of the X and Y
+  moves minus 90° (a rotation keeps angles, so R is not needed); X–Z and Y–Z with Z moves.
+- ``axis_scale_ppm``: camera-side move length per commanded mm, with the sensor scale taken out.
+
+The camera-side displacement per commanded move is the 3×k matrix ``G`` with
+``d_s = G · (tcp_s − tcp_0)`` fitted over all stations (d_s the mean displacement of the circles
+seen at both); ``G = −s·Rᵀ·A`` with s the sensor scale and A the gantry axis matrix.
+
+Also the protocol checks that turn gross mistakes into clear errors (:func:`check_protocol`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .board import Board
+from .diagnostics import board_rigidity
+from .errors import DegenerateDataError
+from .solve import StationObservation
+
+AXES = "XYZ"
+SCALE_WARN_PPM = 100.0
+SQUARENESS_WARN_DEG = 0.01
+
+
+@dataclass
+class Systematics:
+    """Estimates with 1σ; NaN where the session cannot tell (say so in ``sentences``)."""
+
+    sensor_scale_ppm: float
+    sensor_scale_ppm_sigma: float
+    gantry_squareness_deg: dict[str, float]
+    gantry_squareness_deg_sigma: dict[str, float]
+    axis_scale_ppm: dict[str, float]
+    axis_scale_ppm_sigma: dict[str, float]
+    sentences: list[tuple[str, str]] = field(default_factory=list)  # (severity, sentence)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "sensor_scale_ppm": self.sensor_scale_ppm,
+            "sensor_scale_ppm_sigma": self.sensor_scale_ppm_sigma,
+            "gantry_squareness_deg": self.gantry_squareness_deg,
+            "gantry_squareness_deg_sigma": self.gantry_squareness_deg_sigma,
+            "axis_scale_ppm": self.axis_scale_ppm,
+            "axis_scale_ppm_sigma": self.axis_scale_ppm_sigma,
+            "sentences": [{"severity": s, "message": m} for s, m in self.sentences],
+        }
+
+
+def _mean_displacements(stations: list[StationObservation]):
+    p0 = stations[0]
+    D, M = [], []
+    for s in stations[1:]:
+        common = p0.visible & s.visible
+        if common.sum() < 3:
+            continue
+        D.append(np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0))
+        M.append(s.tcp - p0.tcp)
+    return np.array(D), np.array(M)
+
+
+def estimate_systematics(
+    stations: list[StationObservation], board: Board, *, robot_sigma_mm: float = 0.01
+) -> Systematics:
+    """Estimate sensor scale, squareness and axis scales with honest 1σ (module docstring)."""
+    scales = []
+    for s in stations:
+        rig = board_rigidity(s.centres_cam, board)
+        if rig is not None:
+            scales.append(rig["scale_ppm"])
+    scales = np.array(scales)
+    s_ppm = float(scales.mean()) if len(scales) else float("nan")
+    s_sig = float(scales.std(ddof=1) / np.sqrt(len(scales))) if len(scales) > 1 else float("nan")
+
+    D, M = _mean_displacements(stations)
+    used = [a for a in range(3) if len(M) and np.abs(M[:, a]).max() >= 10.0]
+    Mu = M[:, used] if used else np.zeros((len(M), 0))
+    sq, sq_sig, ax, ax_sig = {}, {}, {}, {}
+    if len(used) >= 2 and np.linalg.matrix_rank(Mu) == len(used):
+        G, *_ = np.linalg.lstsq(Mu, D, rcond=None)  # (k, 3): row a = displacement per mm of a
+        dof = len(M) - len(used)
+        resid = D - Mu @ G
+        # per-displacement noise: robot repeatability at both stations (camera noise averages out
+        # over the circles); with spare stations the residuals tell it instead
+        sigma_d = robot_sigma_mm * np.sqrt(2)
+        if dof > 0:
+            sigma_d = max(sigma_d, float(np.sqrt((resid**2).sum() / (3 * dof))))
+        cov_rows = sigma_d**2 * np.linalg.inv(Mu.T @ Mu)  # same for each camera axis
+        scale = 1.0 + (s_ppm if np.isfinite(s_ppm) else 0.0) * 1e-6
+        for i, a in enumerate(used):
+            g = G[i]
+            length = float(np.linalg.norm(g))
+            ax[AXES[a]] = (length / scale - 1.0) * 1e6
+            ax_sig[AXES[a]] = float(np.sqrt(cov_rows[i, i]) / length * 1e6)
+            if np.isfinite(s_sig):
+                ax_sig[AXES[a]] = float(np.hypot(ax_sig[AXES[a]], s_sig))
+        for i in range(len(used)):
+            for j in range(i + 1, len(used)):
+                gi, gj = G[i], G[j]
+                cosang = gi @ gj / (np.linalg.norm(gi) * np.linalg.norm(gj))
+                ang = np.degrees(np.arccos(np.clip(cosang, -1, 1))) - 90.0
+                key = f"{AXES[used[i]]}{AXES[used[j]]}"
+                # the angle moves by σ_d/|g·L| rad per row: combine both rows' σ
+                si = np.sqrt(cov_rows[i, i]) / np.linalg.norm(gi)
+                sj = np.sqrt(cov_rows[j, j]) / np.linalg.norm(gj)
+                sq[key] = float(ang)
+                sq_sig[key] = float(np.degrees(np.hypot(si, sj)))
+    out = Systematics(s_ppm, s_sig, sq, sq_sig, ax, ax_sig)
+    out.sentences = _sentences(out, len(stations))
+    return out
+
+
+def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, str]]:
+    out = []
+    if np.isfinite(s.sensor_scale_ppm):
+        sig = s.sensor_scale_ppm_sigma
+        sig_txt = f" ± {sig:.0f}" if np.isfinite(sig) else ""
+        big = abs(s.sensor_scale_ppm) > max(SCALE_WARN_PPM, 3 * (sig if np.isfinite(sig) else 0))
+        word = "too large" if s.sensor_scale_ppm > 0 else "too small"
+        if big:
+            out.append(("warning", f"The camera's point cloud is {abs(s.sensor_scale_ppm):.0f}"
+                        f"{sig_txt} ppm {word} against the printed board: re-calibrate the "
+                        "sensor, check the print scale with its 100 mm ruler, or enable scale "
+                        "correction."))
+        else:
+            out.append(("info", f"Sensor scale {s.sensor_scale_ppm:+.0f}{sig_txt} ppm against the "
+                        "printed board: within limits."))
+    for key, ang in s.gantry_squareness_deg.items():
+        sig = s.gantry_squareness_deg_sigma[key]
+        a, b = key
+        if sig > SQUARENESS_WARN_DEG:
+            out.append(("info", f"Squareness of gantry {b} to {a}: {ang:+.3f} ± {sig:.3f}° — "
+                        f"{n_stations} stations cannot tell it; use the recommended plan "
+                        "(longer, opposite moves)."))
+        elif abs(ang) > max(SQUARENESS_WARN_DEG, 3 * sig):
+            out.append(("warning", f"Gantry {b} is {abs(ang):.3f} ± {sig:.3f}° out of square to "
+                        f"{a}."))
+        else:
+            out.append(("info", f"Gantry {b} is square to {a} within {abs(ang):.3f} ± "
+                        f"{sig:.3f}°."))
+    for axis, ppm in s.axis_scale_ppm.items():
+        sig = s.axis_scale_ppm_sigma[axis]
+        if abs(ppm) > max(SCALE_WARN_PPM, 3 * sig):
+            out.append(("warning", f"Gantry axis {axis} moves {abs(ppm):.0f} ± {sig:.0f} ppm "
+                        f"{'farther' if ppm > 0 else 'shorter'} than commanded (sensor scale "
+                        "taken out)."))
+        else:
+            out.append(("info", f"Gantry axis {axis} scale {ppm:+.0f} ± {sig:.0f} ppm."))
+    return out
+
+
+def check_protocol(stations: list[StationObservation]) -> None:
+    """Gross protocol mistakes as clear errors, before any solving.
+
+    Raises
+    ------
+    DegenerateDataError
+        Clouds in the wrong unit (moves ~1000× off), two moves the camera saw in the same
+        direction although the robot says otherwise (e.g. PY moved along X).
+    """
+    p0 = stations[0]
+    disp = {}
+    for s in stations[1:]:
+        common = p0.visible & s.visible
+        if common.sum() < 3:
+            continue
+        d = np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0)
+        m = s.tcp - p0.tcp
+        ratio = np.linalg.norm(d) / max(np.linalg.norm(m), 1e-12)
+        if ratio < 0.05 or ratio > 20:
+            guess = "metres declared as mm" if ratio < 0.05 else "mm declared as metres"
+            raise DegenerateDataError(
+                f"station {s.name}: the camera saw the board move {np.linalg.norm(d):.4g} "
+                f"(cloud units) for a {np.linalg.norm(m):.1f} mm robot move (ratio "
+                f"{ratio:.4g}): the clouds look like {guess}",
+                hint="set \"units\" of the clouds in session.json to what the camera writes",
+                station=s.name,
+                ratio=float(ratio),
+            )
+        disp[s.name] = (d, m)
+    names = list(disp)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            (di, mi), (dj, mj) = disp[names[i]], disp[names[j]]
+            cam = np.degrees(np.arccos(np.clip(abs(di @ dj) / np.linalg.norm(di)
+                                               / np.linalg.norm(dj), -1, 1)))
+            rob = np.degrees(np.arccos(np.clip(abs(mi @ mj) / np.linalg.norm(mi)
+                                               / np.linalg.norm(mj), -1, 1)))
+            if cam < 15 and rob > 45:
+                raise DegenerateDataError(
+                    f"the camera saw {names[i]} and {names[j]} move the same way, but the robot "
+                    f"says their moves are {rob:.0f}° apart: one of them was moved along the "
+                    "wrong axis",
+                    hint=f"move along the axis the step names and capture {names[j]} again",
+                    stations=[names[i], names[j]],
+                )
+
+
+def check_move_signs(stations: list[StationObservation]) -> None:
+    """A move recorded with the wrong sign: flipping it makes the displacements fit far better.
+
+    Raises
+    ------
+    DegenerateDataError
+        Naming the station whose recorded TCP move looks sign-flipped.
+    """
+    from .solve import _displacement_residuals, procrustes_rotation
+
+    def rms(obs):
+        C = np.array([s.centres_cam for s in obs])
+        vis = np.all(np.isfinite(C), axis=2)
+        tcps = np.array([s.tcp for s in obs])
+        R = procrustes_rotation(obs)
+        r = _displacement_residuals(C, tcps, R, vis)
+        return float(np.sqrt(np.mean(r[vis] ** 2)))
+
+    base = rms(stations)
+    if base < 0.5:  # mm: a sign error of a ≥ 10 mm move leaves residuals of several mm
+        return
+    best, best_name = base, None
+    for i in range(1, len(stations)):
+        flipped = list(stations)
+        s = stations[i]
+        flipped[i] = StationObservation(s.name, 2 * stations[0].tcp - s.tcp, s.centres_cam)
+        r = rms(flipped)
+        if r < best:
+            best, best_name = r, s.name
+    if best_name is not None and best < 0.1 * base:
+        raise DegenerateDataError(
+            f"station {best_name}: its move looks recorded with the wrong sign (the camera-side "
+            f"displacements fit {base / best:.0f}× better with the move reversed)",
+            hint=f"check the TCP recorded for {best_name} (sign of the move) and enter it again",
+            station=best_name,
+        )

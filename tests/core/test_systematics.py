@@ -1,0 +1,89 @@
+"""Sensor scale, squareness, axis scale estimates and the gross-protocol-mistake errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib_core.errors import DegenerateDataError
+from calib_core.plan import recommended_plan
+from calib_core.solve import StationObservation
+from calib_core.systematics import check_move_signs, check_protocol, estimate_systematics
+
+from .synthetic import P0, PAPER_TCPS, observe, random_rig
+
+
+def axis_matrix(squareness_deg=0.0, scale_ppm=(0, 0, 0)):
+    a = np.radians(squareness_deg)
+    A = np.eye(3)
+    A[:, 1] = [np.sin(a), np.cos(a), 0.0]  # Y turned toward +X
+    return A * (1 + np.asarray(scale_ppm) * 1e-6)
+
+
+def observe_systematic(seed, tcps, *, sensor_ppm=0.0, A=None, rob=0.01, cam=0.002):
+    rng = np.random.default_rng(seed)
+    board, R, T, b = random_rig(rng)
+    A = np.eye(3) if A is None else A
+    stations = []
+    for i, t in enumerate(tcps):
+        actual = A @ np.asarray(t, float) + rng.normal(size=3) * rob
+        c = (b - actual - T) @ R * (1 + sensor_ppm * 1e-6) + rng.normal(size=b.shape) * cam
+        stations.append(StationObservation(f"S{i}", t, c))
+    return board, stations
+
+
+def test_sensor_scale_recovered_within_sigma():
+    board, st = observe_systematic(1, recommended_plan(P0).tcps, sensor_ppm=300.0)
+    s = estimate_systematics(st, board)
+    assert abs(s.sensor_scale_ppm - 300) < max(3 * s.sensor_scale_ppm_sigma, 20)
+    assert any(sev == "warning" and "ppm too large" in m for sev, m in s.sentences)
+
+
+def test_squareness_and_axis_scale_recovered_with_recommended_plan():
+    A = axis_matrix(0.05, (0, 400, 0))
+    hits = []
+    for seed in range(20):
+        board, st = observe_systematic(seed, recommended_plan(P0, step_mm=60).tcps, A=A)
+        s = estimate_systematics(st, board)
+        # Y turned 0.05° toward +X: the X–Y angle is 89.95°, squareness = angle − 90° = −0.05°
+        err = s.gantry_squareness_deg["XY"] + 0.05
+        hits.append(abs(err) < 3 * s.gantry_squareness_deg_sigma["XY"])
+        hits.append(abs(s.axis_scale_ppm["Y"] - 400) < 3 * s.axis_scale_ppm_sigma["Y"])
+        assert s.gantry_squareness_deg_sigma["XY"] < 0.02
+    assert np.mean(hits) > 0.8
+
+
+def test_three_stations_say_when_they_cannot_tell():
+    board, st = observe_systematic(2, PAPER_TCPS, rob=0.05)
+    s = estimate_systematics(st, board, robot_sigma_mm=0.05)
+    assert any("cannot tell" in m for _, m in s.sentences)
+
+
+def test_py_moved_along_x_is_an_error():
+    rng = np.random.default_rng(0)
+    board, R, T, b = random_rig(rng)
+    st, _ = observe(rng, board, R, T, b, [P0, P0 + [40, 0, 0], P0 + [40.5, 0.5, 0]])
+    st[2].tcp = P0 + [0, 40, 0]  # the operator recorded a Y move but jogged X
+    with pytest.raises(DegenerateDataError, match="saw S1 and S2 move the same way"):
+        check_protocol(st)
+
+
+def test_metres_declared_as_mm_is_an_error():
+    rng = np.random.default_rng(0)
+    board, R, T, b = random_rig(rng)
+    st, _ = observe(rng, board, R, T, b, PAPER_TCPS)
+    for s in st:
+        s.centres_cam = s.centres_cam / 1000.0
+    with pytest.raises(DegenerateDataError, match="metres declared as mm"):
+        check_protocol(st)
+
+
+def test_wrong_sign_move_is_named():
+    rng = np.random.default_rng(0)
+    board, R, T, b = random_rig(rng)
+    st, _ = observe(rng, board, R, T, b, PAPER_TCPS + [P0 + [30, 30, 20]], cam_sigma=0.002)
+    st[3].tcp = 2 * P0 - st[3].tcp
+    with pytest.raises(DegenerateDataError, match="S3: its move looks recorded with the wrong"):
+        check_move_signs(st)
+    st[3].tcp = 2 * P0 - st[3].tcp
+    check_move_signs(st)  # the correct session passes
