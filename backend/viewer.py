@@ -101,6 +101,7 @@ class Viewer:
 
         self.server = viser.ViserServer(host=self.host, port=self._want_port, verbose=False)
         self.server.gui.configure_theme(show_share_button=False, control_width="small")
+        self.server.gui.main_panel.minimize()  # the wizard is the control panel
         self.server.scene.set_up_direction("+z")
         self._draw_static()
         if self.broker is not None:
@@ -214,9 +215,11 @@ class Viewer:
                 pos = (p0 + 155 * np.eye(3)[i]) * MM
                 self._put(names, f"/gantry/label_{'xyz'[i]}", (txt, tuple(pos)),
                           lambda n, t=txt, p=pos: sc.add_label(n, t, position=p))
-            sc_pos = p0 * MM + np.array([0.45, -0.45, 0.2])
-            self.server.initial_camera.position = tuple(sc_pos)
-            self.server.initial_camera.look_at = tuple(p0 * MM - np.array([0, 0, 0.3]))
+            # look at the touched board (where the clouds must overlap), else below P0
+            looked = [np.asarray(_get(t, "base"), float) for t in touches.values()]
+            target = np.mean(looked, axis=0) if looked else p0 - [0, 0, 300]
+            self.server.initial_camera.look_at = tuple(target * MM)
+            self.server.initial_camera.position = tuple((target + [260, -380, 420]) * MM)
 
         # touched points (base frame)
         for phase, recs, colour, suffix in (("cal", touches, TOUCH_COLOUR, ""),
@@ -312,7 +315,16 @@ class Viewer:
             return
         norms = np.array([float(p.get("norm_mm", 0.0)) for p in points])
         scale = vector_scale(float(norms.max()))
-        worst = set(np.argsort(-norms)[:WORST_LABELLED].tolist())
+        # label the worst few, one per corner (labels of one corner would overlap)
+        worst, corners_labelled = set(), set()
+        for i in np.argsort(-norms).tolist():
+            corner = points[i].get("corner")
+            if corner in corners_labelled:
+                continue
+            worst.add(i)
+            corners_labelled.add(corner)
+            if len(worst) == WORST_LABELLED:
+                break
         for i, p in enumerate(points):
             corner = p.get("corner") or p.get("label")
             t = v_touches.get(corner) if isinstance(v_touches, dict) else None
@@ -356,7 +368,18 @@ def _station_centres(st) -> np.ndarray | None:
     return arr[np.isfinite(arr).all(axis=1)]
 
 
-def create_viewer(settings, store, broker=None) -> Viewer:
-    """The app's hook: a started viewer on 127.0.0.1 (its port is read back; tests use 0)."""
+def create_viewer(app, settings) -> Viewer:
+    """The app's hook (called in its lifespan): start the viewer and put its relay on the app.
+
+    The viewer reads the store (``app.state.store``) and follows ``app.state.events``. The
+    relay routes (``/viser/``, the ``/viser`` websocket, ``PUT /viser/focus``) are put in front
+    of the app's routes so the static wizard mounted at ``/`` does not shadow them, unless the
+    app already includes them (see frontend/INTEGRATION.md).
+    """
+    from .viser_relay import install
+
     port = int(getattr(settings, "viewer_port", 0) or 0)
-    return Viewer(store, broker, host="127.0.0.1", port=port).start()
+    viewer = Viewer(app.state.store, app.state.events, host="127.0.0.1", port=port).start()
+    app.state.viewer = viewer  # the relay reads the port from here
+    install(app, lambda: viewer.port, viewer.focus)
+    return viewer

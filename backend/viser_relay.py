@@ -17,7 +17,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter, WebSocket
+from fastapi import APIRouter, Body, FastAPI, WebSocket
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from starlette.websockets import WebSocketDisconnect
 
@@ -47,8 +47,26 @@ def _unavailable() -> JSONResponse:
     )
 
 
-def make_router(port_of: Callable[[], int | None]) -> APIRouter:
+def make_router(port_of: Callable[[], int | None],
+                focus: Callable[[str | None], None] | None = None) -> APIRouter:
+    """``/viser/`` (the client), ``/viser`` (its websocket) and ``PUT /viser/focus``.
+
+    ``focus(session_id)`` tells the viewer which session the wizard shows; it changes only the
+    picture, never session data.
+    """
     router = APIRouter(include_in_schema=False)
+
+    @router.put("/viser/focus")
+    async def viser_focus(body: dict = Body(...)):
+        sid = body.get("session_id") if isinstance(body, dict) else None
+        if sid is not None and not isinstance(sid, str):
+            return JSONResponse({"code": "invalid_request", "message": "session_id must be a "
+                                 "string or null", "hint": '{"session_id": "<id>"}'},
+                                status_code=422)
+        if focus is None or port_of() is None:
+            return _unavailable()
+        focus(sid)
+        return {"session_id": sid}
 
     @router.get("/viser")
     async def viser_redirect():
@@ -66,6 +84,15 @@ def make_router(port_of: Callable[[], int | None]) -> APIRouter:
         await relay(ws, port_of())
 
     return router
+
+
+def install(app: FastAPI, port_of, focus=None) -> None:
+    """Put the relay routes first on ``app`` (ahead of a static mount at ``/``), once."""
+    if any(getattr(r, "path", None) == "/viser/" for r in app.router.routes):
+        return
+    router = make_router(port_of, focus)
+    for route in reversed(router.routes):
+        app.router.routes.insert(0, route)
 
 
 async def relay(ws: WebSocket, port: int | None) -> None:
@@ -123,5 +150,5 @@ async def relay(ws: WebSocket, port: int | None) -> None:
         await upstream.close()
         try:
             await ws.close()
-        except RuntimeError:  # already closed by the browser
+        except (RuntimeError, WebSocketDisconnect):  # already closed by the browser
             pass

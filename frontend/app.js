@@ -1,0 +1,879 @@
+/* The guided wizard. State comes from the API (GET /sessions/{id}) and the live event stream
+ * (/events); every render is a function of that state. No build step, no outside requests. */
+"use strict";
+
+const CORNERS = ["A", "B", "C", "D"];
+const REQUIRED = ["P0", "PX", "PY"];
+const VERIFY_NAMES = ["V1", "V2", "V3", "V4"];
+const SUGGESTED_MOVE_MM = 40;
+// where the simulator goes for the verification stations, around the TCP centring the moved
+// board (the same pattern as calib_core.simulate.simulate_session)
+const SIM_VERIFY_OFFSETS = [[-25, -15, 0], [25, -15, 0], [20, 15, 0], [-10, 10, 60]];
+const SIM_EXTRA_OFFSET = [20, 20, 30];
+const STEPS = ["setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"];
+
+const S = {
+  health: null, sim: null, session: null, sessionId: null, view: "wizard",
+  step: null, // step chosen by the operator (null: follow the session)
+  corner: null, station: null, vstation: null,
+  robotTcp: null, lastReply: null, busy: false, inputs: {}, upload: { image: null, cloud: null },
+  es: null, live: "off", calibration: null,
+};
+
+const $ = (sel, root = document) => root.querySelector(sel);
+const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
+const h = (s) => String(s ?? "").replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
+const num = (x, d = 3) => (x == null || !Number.isFinite(Number(x)) ? "—" : Number(x).toFixed(d));
+const vec = (v, d = 2) => (Array.isArray(v) ? v.map((x) => num(x, d)).join(", ") : "—");
+const pct = (x) => (x == null ? "—" : `${(100 * x).toFixed(0)} %`);
+const isSim = () => S.health && S.health.source === "sim";
+
+// ------------------------------------------------------------------ session facts
+
+function freshCorners(touches) {
+  return CORNERS.filter((c) => touches && touches[c] && !touches[c].stale);
+}
+function freshStations(list) { return (list || []).filter((s) => !s.stale); }
+function stationByName(list, name) { return (list || []).find((s) => s.name === name); }
+function verif(s) { return (s && s.verification) || {}; }
+
+function stepStatus(step, s) {
+  if (!s) return step === "setup" ? "current" : "blocked";
+  const state = s.state;
+  const touchesDone = freshCorners(s.touches).length === 4;
+  const names = freshStations(s.stations).map((x) => x.name);
+  const stationsDone = REQUIRED.every((n) => names.includes(n));
+  const solved = s.result && !s.result_stale;
+  const v = verif(s);
+  const vCorners = freshCorners(v.touches).length;
+  const vStations = freshStations(v.stations).length;
+  const vStale = Object.values(v.touches || {}).some((x) => x.stale) || (v.stations || []).some((x) => x.stale);
+  const vr = v.result && !v.result_stale ? v.result : null;
+  const code = s.next_action && s.next_action.code;
+  const current = {
+    touch_corner: "touch", capture_station: "capture", solve: "solve",
+    start_verification: "vtouch", verification_touch: "vtouch", verification_station: "vcapture",
+    verify: "verify", redo_verification: "verify", accept: "accept",
+  }[code];
+  if (state === "accepted") return "done";
+  if (step === current) return step === "verify" && code === "redo_verification" ? "failed" : "current";
+  switch (step) {
+    case "setup": return "done";
+    case "touch": return touchesDone ? "done" : "todo";
+    case "capture": return stationsDone ? "done" : (touchesDone ? "todo" : "blocked");
+    case "solve":
+      if (solved) return "done";
+      if (s.result && s.result_stale) return "stale";
+      return touchesDone && stationsDone ? "todo" : "blocked";
+    case "vtouch":
+      if (!solved) return vStale ? "stale" : "blocked";
+      return vCorners === 4 ? "done" : (vStale && vCorners === 0 ? "stale" : "todo");
+    case "vcapture":
+      if (!solved) return vStale ? "stale" : "blocked";
+      return vStations > 0 ? "done" : (vCorners === 4 ? "todo" : "blocked");
+    case "verify":
+      if (vr) return vr.passed ? "done" : "failed";
+      if (v.result && v.result_stale) return "stale";
+      return "blocked";
+    case "accept": return "blocked";
+  }
+  return "todo";
+}
+
+function currentStep(s) {
+  if (!s) return "setup";
+  for (const st of STEPS) if (["current", "failed"].includes(stepStatus(st, s))) return st;
+  return s.state === "accepted" ? "accept" : "setup";
+}
+
+function shownStep() { return S.step || currentStep(S.session); }
+
+// ------------------------------------------------------------------ the instruction
+
+function instructionText(s) {
+  if (!s) return t("na.setup");
+  const na = s.next_action || {};
+  if (I18n.lang === "en" || !I18n.has(`na.${na.code}`)) return na.message || "";
+  const missing = CORNERS.filter((c) => !freshCorners(s.touches).includes(c));
+  const v = verif(s);
+  const vMissing = CORNERS.filter((c) => !freshCorners(v.touches).includes(c));
+  const names = freshStations(s.stations).map((x) => x.name);
+  const vr = v.result || {};
+  const tol = s.setup && s.setup.tolerance_mm;
+  switch (na.code) {
+    case "touch_corner": return t("na.touch_corner", { corner: missing[0], missing: missing.join("、") });
+    case "capture_station": {
+      const st = REQUIRED.find((n) => !names.includes(n)) || "P0";
+      if (st === "P0") return t("na.capture_p0");
+      return t("na.capture_axis", { station: st, axis: st === "PX" ? "X" : "Y", mm: SUGGESTED_MOVE_MM });
+    }
+    case "verification_touch": return t("na.verification_touch", { corner: vMissing[0], missing: vMissing.join("、") });
+    case "verify": {
+      const n = freshStations(v.stations).length;
+      return n < 4 ? t("na.verify_more", { n: 4 - n }) : t("na.verify");
+    }
+    case "accept": return t("na.accept", { mean: num(vr.mean_mm), tol });
+    case "redo_verification": return t("na.redo_verification", { mean: num(vr.mean_mm), tol });
+    default: return t(`na.${na.code}`);
+  }
+}
+
+// ------------------------------------------------------------------ errors: one place
+
+function showError(err) {
+  const box = $("#error-box");
+  let message, hint = "";
+  if (err instanceof Api.ApiError) {
+    if (err.code === "network") {
+      message = t("err.network");
+      hint = t("err.network_hint");
+    } else {
+      const translated = I18n.lang !== "en" && I18n.has(`err.${err.code}`) ? t(`err.${err.code}`) : null;
+      message = translated ? `${translated} — ${err.message}` : err.message;
+      hint = err.hint || "";
+      const na = err.body && err.body.next_action;
+      if (err.status === 409 && na && na.message) hint = [hint, `${t("common.next")}: ${na.message}`].filter(Boolean).join(" · ");
+    }
+    box.dataset.code = err.code;
+  } else {
+    message = String(err && err.message ? err.message : err);
+    box.dataset.code = "client";
+    console.error(err);
+  }
+  $("#error-message").textContent = message;
+  $("#error-hint").textContent = hint ? `${t("common.hint")}: ${hint}` : "";
+  box.hidden = false;
+}
+function clearError() { $("#error-box").hidden = true; $("#error-box").dataset.code = ""; }
+
+/** Run an API action with the buttons disabled; errors go to the error box. */
+async function run(fn, button) {
+  if (S.busy) return null;
+  S.busy = true;
+  document.body.classList.add("busy");
+  const label = button ? button.innerHTML : null;
+  if (button) { button.classList.add("working"); button.innerHTML = `<span class="spinner"></span>${label}`; }
+  try {
+    const r = await fn();
+    clearError();
+    return r;
+  } catch (e) {
+    showError(e);
+    return null;
+  } finally {
+    S.busy = false;
+    document.body.classList.remove("busy");
+    if (button && button.isConnected) { button.classList.remove("working"); button.innerHTML = label; }
+  }
+}
+
+// ------------------------------------------------------------------ loading
+
+async function loadSession(id, { keepStep = true } = {}) {
+  const s = await Api.get(`/sessions/${id}`);
+  setSession(s, { keepStep });
+  return s;
+}
+
+function setSession(s, { keepStep = true } = {}) {
+  const changed = !S.session || !s || S.session.id !== s.id;
+  S.session = s;
+  S.sessionId = s ? s.id : null;
+  if (s) localStorage.setItem("gantrycal.session", s.id); else localStorage.removeItem("gantrycal.session");
+  if (changed || !keepStep) { S.step = null; S.corner = null; S.station = null; S.vstation = null; S.lastReply = null; }
+  if (changed && s) focusViewer(s.id);
+  render();
+}
+
+function focusViewer(id) {
+  fetch("/viser/focus", { method: "PUT", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ session_id: id }) }).catch(() => {});
+}
+
+async function refreshLive() {
+  if (!S.health) return;
+  const robot = (S.session && S.session.setup && S.session.setup.robot_id) || "default";
+  try { S.robotTcp = await Api.get(`/robot/tcp?robot_id=${encodeURIComponent(robot)}`); } catch (e) { S.robotTcp = null; }
+  if (isSim()) { try { S.sim = await Api.get("/sim"); } catch (e) { /* shown when used */ } }
+  updateLiveTcp();
+}
+
+function updateLiveTcp() {
+  $$(".live-tcp-value").forEach((el) => { el.textContent = S.robotTcp ? vec(S.robotTcp.tcp, 2) : t("touch.no_tcp"); });
+}
+
+// the live stream: every change of any session, robot TCP pushes, sim moves
+function connectEvents() {
+  if (S.es) S.es.close();
+  const es = new EventSource(`${Api.base}/events`);
+  S.es = es;
+  let wasDown = false;
+  es.onopen = () => {
+    setLive("on");
+    if (wasDown && S.sessionId) loadSession(S.sessionId).catch(() => {});
+    if (wasDown) refreshLive();
+    wasDown = false;
+  };
+  es.onerror = () => { setLive("down"); wasDown = true; };
+  const onSession = (e) => {
+    const ev = JSON.parse(e.data);
+    if (S.view === "sessions") renderSessions();
+    if (!S.sessionId || ev.session_id !== S.sessionId) return;
+    if (ev.what === "deleted") { setSession(null); showView("sessions"); return; }
+    if (S.session && ev.revision != null && ev.revision <= S.session.revision) return;
+    loadSession(S.sessionId).catch(() => {});
+  };
+  es.addEventListener("session", onSession);
+  es.addEventListener("calibration", onSession);
+  es.addEventListener("robot_tcp", (e) => { const ev = JSON.parse(e.data); S.robotTcp = ev; updateLiveTcp(); });
+  es.addEventListener("sim", () => refreshLive());
+}
+
+function setLive(state) {
+  S.live = state;
+  $("#live").dataset.state = state;
+  $("#live-text").textContent = t(`live.${state}`);
+}
+
+// ------------------------------------------------------------------ rendering
+
+function render() {
+  I18n.apply();
+  $("#lang-toggle").textContent = I18n.lang === "en" ? "中文" : "English";
+  $("#sim-badge").hidden = !isSim();
+  setLive(S.live);
+  const s = S.session;
+  $("#session-tag").textContent = s ? `${t("session.label")} ${s.id} · ${s.setup.robot_id}/${s.setup.camera_id}` : "";
+  ["wizard", "sessions", "offline"].forEach((v) => {
+    $(`#view-${v}`).hidden = S.view !== v;
+    $(`#nav-${v}`).classList.toggle("active", S.view === v);
+  });
+  if (S.view === "wizard") renderWizard();
+}
+
+function renderWizard() {
+  const s = S.session;
+  const shown = shownStep();
+  $("#stepper").innerHTML = STEPS.map((st, i) => {
+    const status = stepStatus(st, s);
+    const icon = { done: "✓", current: "▶", stale: "!", blocked: "○", failed: "✗", todo: String(i + 1) }[status];
+    return `<li><button class="step ${status}${st === shown ? " shown" : ""}" data-action="goto" data-step="${st}"
+      data-status="${status}" ${status === "blocked" ? "disabled" : ""} aria-current="${st === shown}">
+      <span class="step-icon">${icon}</span><span class="step-text"><span class="step-title">${h(t(`step.${st}`))}</span>
+      <span class="step-status">${h(t(`status.${status}`))}</span></span></button></li>`;
+  }).join("");
+  $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>`;
+  const stale = (s && s.stale) || [];
+  const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason }))).join("<br>")}</div>` : "";
+  const panel = $("#panel");
+  const renderers = { setup: renderSetup, touch: () => renderTouch("calibration"), capture: () => renderCapture("calibration"),
+    solve: renderSolve, vtouch: () => renderTouch("verification"), vcapture: () => renderCapture("verification"),
+    verify: renderVerify, accept: renderAccept };
+  const scroll = panel.scrollTop;
+  panel.innerHTML = staleHtml + renderers[shown]();
+  panel.dataset.step = shown;
+  panel.scrollTop = scroll;
+  restoreInputs(panel);
+  I18n.apply(panel);
+  updateLiveTcp();
+}
+
+function restoreInputs(root) {
+  $$("input[data-keep], select[data-keep]", root).forEach((el) => {
+    const v = S.inputs[el.dataset.keep];
+    if (v === undefined) return;
+    if (el.type === "radio") el.checked = el.value === v; else el.value = v;
+  });
+}
+
+function field(id, labelKey, value, { type = "text", step = null, keep = id } = {}) {
+  return `<label class="field"><span>${h(t(labelKey))}</span><input class="input" id="${id}" data-keep="${keep}" type="${type}" ${step ? `step="${step}"` : ""} value="${h(value ?? "")}"></label>`;
+}
+
+function radios(name, options, selected) {
+  return `<div class="radios" role="radiogroup">${options.map((o) => `<label class="radio"><input type="radio" name="${name}" value="${o}" data-keep="${name}" ${o === selected ? "checked" : ""}><span>${h(t(`${name}.${o}`))}</span></label>`).join("")}</div>`;
+}
+
+// --- set up
+function renderSetup() {
+  const s = S.session;
+  const board = (S.sim && S.sim.board) || { cols: 4, rows: 11, spacing_mm: 12, diameter_mm: 9 };
+  const summary = s ? `<div class="card"><h3>${h(t("setup.current"))}</h3><dl class="kv">
+      <dt>${h(t("setup.robot_id"))}</dt><dd>${h(s.setup.robot_id)}</dd><dt>${h(t("setup.camera_id"))}</dt><dd>${h(s.setup.camera_id)}</dd>
+      <dt>${h(t("setup.operator"))}</dt><dd>${h(s.setup.operator || "—")}</dd><dt>${h(t("setup.tolerance"))}</dt><dd>${num(s.setup.tolerance_mm, 3)} mm</dd>
+      <dt>${h(t("setup.board"))}</dt><dd>${s.setup.board.cols}×${s.setup.board.rows}, ${num(s.setup.board.spacing_mm, 1)} / ⌀${num(s.setup.board.diameter_mm, 1)} mm</dd>
+      <dt>${h(t("solve.method"))}</dt><dd>${h(t(`method.${s.setup.method}`))}</dd><dt>${h(t("solve.lift"))}</dt><dd>${h(t(`lift.${s.setup.lift}`))}</dd></dl></div>
+      <h3>${h(t("setup.new_title"))}</h3>` : "";
+  return `<h2>${h(t("step.setup"))}</h2>${summary}<div class="form-grid">
+    ${field("robot_id", "setup.robot_id", "gantry-1")}
+    ${field("camera_id", "setup.camera_id", "cam-1")}
+    ${field("operator", "setup.operator", "")}
+    ${field("tolerance_mm", "setup.tolerance", 0.2, { type: "number", step: "0.01" })}
+    </div>
+    <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], "lsq")}</div>
+    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], "plane")}</div>
+    <details class="card"><summary>${h(t("setup.board"))}: ${board.cols}×${board.rows}, ${num(board.spacing_mm, 1)} mm</summary><div class="form-grid">
+      ${field("board_cols", "setup.cols", board.cols, { type: "number" })}${field("board_rows", "setup.rows", board.rows, { type: "number" })}
+      ${field("board_spacing", "setup.spacing", board.spacing_mm, { type: "number", step: "0.1" })}${field("board_diameter", "setup.diameter", board.diameter_mm, { type: "number", step: "0.1" })}
+    </div></details>
+    <div class="actions"><button class="btn primary big" data-action="create">${h(t("setup.start"))}</button></div>`;
+}
+
+// --- touches
+function touchSet(phase) { const s = S.session; return phase === "calibration" ? s.touches : verif(s).touches || {}; }
+function touchChecks(phase) { const s = S.session; return (phase === "calibration" ? s.touch_checks : verif(s).touch_checks) || []; }
+
+function renderTouch(phase) {
+  const s = S.session;
+  const touches = touchSet(phase);
+  const checks = touchChecks(phase);
+  const fresh = freshCorners(touches);
+  const flagged = checks.filter((c) => !c.ok).map((c) => c.corner);
+  const corner = S.corner && CORNERS.includes(S.corner) ? S.corner : (CORNERS.find((c) => !fresh.includes(c)) || flagged[0] || "A");
+  const marks = {};
+  for (const c of CORNERS) {
+    marks[c] = flagged.includes(c) ? "warn" : fresh.includes(c) ? "ok" : (touches[c] && touches[c].stale ? "stale" : "todo");
+  }
+  const prefix = phase === "calibration" ? "" : "v";
+  const title = phase === "calibration" ? t("step.touch") : t("step.vtouch");
+  const intro = phase === "verification" ? `<p class="note">${h(t("vtouch.intro"))}</p>` : "";
+  const t0 = touches[corner];
+  const cornerBtns = CORNERS.map((c) => `<button class="btn corner-btn ${marks[c]}${c === corner ? " selected" : ""}" data-action="corner" data-corner="${c}">
+      <span class="corner-letter">${c}</span><span class="corner-state">${h(t(`mark.${marks[c]}`))}</span></button>`).join("");
+  const live = `<div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small></div>`;
+  const simBtn = isSim() ? `<button class="btn sim big" data-action="touch-sim" data-phase="${phase}" data-corner="${corner}">${h(t("sim.touch", { corner }))}</button>` : "";
+  const typed = `<div class="typed"><span class="form-label">${h(t("touch.typed"))}</span>
+      ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="${prefix}touch_${a}" id="${prefix}touch_${a}" placeholder="${a} mm">`).join("")}
+      <button class="btn" data-action="touch-typed" data-phase="${phase}" data-corner="${corner}">${h(t("touch.record_typed"))}</button></div>`;
+  const rec = t0 ? `<div class="touch-rec ${marks[corner]}">${h(t("touch.recorded", { corner, base: vec(t0.base, 3), source: t(`source.${t0.source}`) }))}</div>` : "";
+  const rows = checks.map((c) => `<tr class="${c.ok ? "ok" : "warn"}"><td class="big-cell">${h(c.corner)}</td><td>${num(c.deviation_mm, 3)} mm</td>
+      <td>${c.ok ? "✓" : "⚠"} ${h(c.message)}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
+  const checksHtml = `<h3>${h(t("touch.check_title"))}</h3>` + (checks.length
+    ? `<table class="table checks"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("touch.deviation"))}</th><th>${h(t("touch.result"))}</th><th></th></tr></thead><tbody>${rows}</tbody></table>`
+    : `<p class="muted">${h(t("touch.check_pending"))}</p>`);
+  const done = fresh.length === 4 && !flagged.length
+    ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="${phase === "calibration" ? "capture" : "vcapture"}">${h(t("common.continue"))} →</button></div>` : "";
+  return `<h2>${h(title)}</h2>${intro}<div class="touch-layout">
+      <div class="board-box">${Board.svg(s.setup.board, { highlight: corner, marks, title: t("touch.board_alt") })}
+        <div class="board-caption">${h(t("touch.board_caption", { corner }))}</div></div>
+      <div class="touch-side"><div class="corner-btns">${cornerBtns}</div>
+        <h3 class="touch-target">${h(t("touch.touch_corner", { corner }))}</h3>
+        ${live}
+        <div class="actions">${simBtn}<button class="btn primary big" data-action="touch-robot" data-phase="${phase}" data-corner="${corner}">${h(t("touch.use_robot"))}</button></div>
+        ${typed}${rec}
+      </div></div>${checksHtml}${done}`;
+}
+
+// --- stations
+function stationList(phase) { const s = S.session; return phase === "calibration" ? s.stations || [] : verif(s).stations || []; }
+
+function stationNames(phase) {
+  const have = stationList(phase).map((x) => x.name);
+  const base = phase === "calibration" ? REQUIRED : VERIFY_NAMES;
+  const extra = have.filter((n) => !base.includes(n));
+  return [...base, ...extra];
+}
+
+function nextExtraName(phase) {
+  const have = stationList(phase).map((x) => x.name);
+  const [prefix, start] = phase === "calibration" ? ["S", 3] : ["V", 5];
+  let i = start;
+  while (have.includes(`${prefix}${i}`)) i++;
+  return `${prefix}${i}`;
+}
+
+function simTarget(phase, name) {
+  const sim = S.sim;
+  if (!sim) return null;
+  const add = (a, b) => a.map((x, i) => x + b[i]);
+  if (phase === "calibration") {
+    const p0 = stationByName(freshStations(stationList("calibration")), "P0");
+    const ref = p0 ? p0.tcp : sim.p0_tcp;
+    if (name === "P0") return sim.p0_tcp;
+    if (name === "PX") return add(ref, [SUGGESTED_MOVE_MM, 0, 0]);
+    if (name === "PY") return add(ref, [0, SUGGESTED_MOVE_MM, 0]);
+    return add(ref, SIM_EXTRA_OFFSET);
+  }
+  const i = VERIFY_NAMES.indexOf(name);
+  return add(sim.suggested_tcp, SIM_VERIFY_OFFSETS[i >= 0 ? i : 0]);
+}
+
+function stationInstruction(phase, name) {
+  if (phase === "verification") return t("capture.instr_verify", { station: name });
+  if (name === "P0") return t("capture.instr_p0");
+  if (name === "PX" || name === "PY") return t("capture.instr_axis", { station: name, axis: name[1], mm: SUGGESTED_MOVE_MM });
+  return t("capture.instr_extra", { station: name });
+}
+
+function renderCapture(phase) {
+  const s = S.session;
+  const list = stationList(phase);
+  const names = stationNames(phase);
+  const fresh = freshStations(list).map((x) => x.name);
+  let name = phase === "calibration" ? S.station : S.vstation;
+  if (!name || (!names.includes(name) && !/^[A-Za-z0-9_-]+$/.test(name))) {
+    name = names.find((n) => !fresh.includes(n)) || names[0];
+  }
+  const st = stationByName(list, name);
+  const key = phase === "calibration" ? "station" : "vstation";
+  const btns = names.map((n) => {
+    const x = stationByName(list, n);
+    const mark = !x ? "todo" : x.stale ? "stale" : (x.warnings && x.warnings.length ? "warn" : "ok");
+    return `<button class="btn station-btn ${mark}${n === name ? " selected" : ""}" data-action="station" data-key="${key}" data-name="${n}">
+      <span class="corner-letter">${h(n)}</span><span class="corner-state">${h(t(`mark.${mark}`))}</span></button>`;
+  }).join("") + `<button class="btn station-btn add" data-action="station" data-key="${key}" data-name="${nextExtraName(phase)}">＋ ${h(t("capture.extra"))}</button>`;
+  const target = isSim() ? simTarget(phase, name) : null;
+  const simBtn = isSim() && target ? `<button class="btn sim big" data-action="sim-move" data-tcp="${h(JSON.stringify(target))}">${h(t("sim.move", { tcp: vec(target, 1) }))}</button>` : "";
+  const canCapture = S.health && S.health.source !== "upload";
+  const captureBtn = canCapture ? `<button class="btn primary big" data-action="capture" data-phase="${phase}" data-name="${name}">${h(st ? t("capture.retake", { station: name }) : t("capture.capture", { station: name }))}</button>` : "";
+  const up = S.upload;
+  const upload = `<details class="card upload" ${canCapture ? "" : "open"}><summary>${h(t("capture.upload_title"))}</summary>
+      <label class="dropzone" id="station-drop" data-phase="${phase}" data-name="${name}">
+        <input type="file" id="station-files" multiple hidden>
+        <span>${h(t("capture.drop"))}</span>
+        <span class="drop-files">${h(t("capture.image"))}: <b>${h(up.image ? up.image.name : "—")}</b> · ${h(t("capture.cloud"))}: <b>${h(up.cloud ? up.cloud.name : "—")}</b></span>
+      </label>
+      <div class="typed"><span class="form-label">${h(t("capture.tcp"))}</span>
+        ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="up_tcp_${a}" id="up_tcp_${a}" placeholder="${a} mm">`).join("")}
+        <button class="btn" data-action="fill-tcp">${h(t("capture.use_live_tcp"))}</button></div>
+      <div class="progress" id="station-progress" hidden><div class="bar"></div><span class="progress-text"></span></div>
+      <div class="actions"><button class="btn primary" data-action="upload-station" data-phase="${phase}" data-name="${name}" ${up.image && up.cloud ? "" : "disabled"}>${h(t("capture.upload", { station: name }))}</button></div>
+    </details>`;
+  const result = st ? stationResult(s, st, phase) : `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
+  const title = phase === "calibration" ? t("step.capture") : t("step.vcapture");
+  const vFresh = freshStations(list).length;
+  let cont = "";
+  if (phase === "calibration" && REQUIRED.every((n) => fresh.includes(n))) cont = `<button class="btn primary big" data-action="goto" data-step="solve">${h(t("common.continue"))} →</button>`;
+  if (phase === "verification" && vFresh > 0) cont = `<button class="btn primary big" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: vFresh }))} →</button>`;
+  return `<h2>${h(title)}</h2><div class="station-btns">${btns}</div>
+    <div class="capture-head"><h3>${h(stationInstruction(phase, name))}</h3>
+      <div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small></div></div>
+    <div class="actions">${simBtn}${captureBtn}${cont}</div>${result}${upload}`;
+}
+
+function stationResult(s, st, phase) {
+  const det = st.detection || {};
+  const found = st.circles_found, expected = st.circles_expected;
+  const ok = found === expected;
+  const warnings = (st.warnings || []).map((w) => `<li>⚠ ${h(w)}</li>`).join("");
+  const url = `${st.image_url}?t=${encodeURIComponent(st.recorded_at)}`;
+  return `<div class="station-result ${st.stale ? "stale" : ""}">
+    <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.setup.board, det, st.width, st.height)}</div>
+    <div class="stats">
+      <div class="stat ${ok ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.circles"))}</span><span class="stat-value" data-testid="circles">${found ?? "—"}/${expected ?? "—"}</span></div>
+      <div class="stat ${st.valid_fraction >= 0.9 ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.valid"))}</span><span class="stat-value">${pct(st.valid_fraction)}</span></div>
+      <div class="stat"><span class="stat-label">${h(t("capture.tcp_used"))}</span><span class="stat-value small">${vec(st.tcp, 2)}</span><span class="stat-label">${h(t(`source.${st.tcp_source}`))}</span></div>
+      ${st.stale ? `<div class="stat warn"><span class="stat-value small">${h(t("status.stale"))}</span></div>` : ""}
+      ${warnings ? `<ul class="warnings">${warnings}</ul>` : `<p class="ok-text">✓ ${h(t("capture.no_warnings"))}</p>`}
+    </div></div>`;
+}
+
+// --- solve
+function renderSolve() {
+  const s = S.session;
+  const r = s.result;
+  const method = s.result_info && s.result_info.method || s.setup.method;
+  const lift = s.result_info && s.result_info.lift || s.setup.lift;
+  const canSolve = !["touching", "capturing", "accepted"].includes(s.state);
+  let out = `<h2>${h(t("step.solve"))}</h2>
+    <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], method)}</div>
+    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], lift)}</div>
+    <div class="actions"><button class="btn primary big" data-action="solve" ${canSolve ? "" : "disabled"}>${h(r ? t("solve.again") : t("solve.solve"))}</button></div>`;
+  if (r) out += solveResult(s, r);
+  return out;
+}
+
+function matrixHtml(M) {
+  return `<table class="matrix" data-testid="matrix">${M.map((row, i) => `<tr>${row.map((x, j) => `<td>${num(x, j === 3 && i < 3 ? 3 : 6)}</td>`).join("")}</tr>`).join("")}</table>`;
+}
+
+function solveResult(s, r) {
+  const e = r.euler_deg || {};
+  const stale = s.result_stale ? `<div class="note stale-note">${h(t("solve.stale"))}</div>` : "";
+  const tol = s.setup.tolerance_mm;
+  const outliers = (r.touch_residuals || []).filter((x) => x.weight < 0.5 || x.norm_mm > 0.2);
+  const diag = (r.diagnostics || []).map((d) => {
+    const act = d.action ? actionButton(d.action) : "";
+    return `<li class="diag ${d.severity}"><span class="sev">${{ info: "ℹ", warning: "⚠", error: "✗" }[d.severity] || "•"}</span><span>${h(d.message)}</span>${act}</li>`;
+  }).join("");
+  const resid = (r.touch_residuals || []).map((x) => `<tr class="${outliers.includes(x) ? "warn" : ""}"><td>${h(x.label)}</td><td>${vec(x.residual_mm, 3)}</td><td>${num(x.norm_mm, 3)}</td><td>${num(x.weight, 2)}</td>
+      <td>${outliers.includes(x) ? actionButton(`retouch:${x.label}`) : ""}</td></tr>`).join("");
+  return `${stale}<div class="result-grid">
+    <div class="card"><h3>${h(t("solve.matrix"))}</h3>${matrixHtml(r.cam2tool)}<p class="muted">${h(t("solve.matrix_note"))}</p></div>
+    <div class="card"><h3>${h(t("solve.rotation"))}</h3><dl class="kv">
+      <dt>${h(t("solve.quaternion"))}</dt><dd data-testid="quaternion">${vec(r.quaternion_wxyz, 6)}</dd>
+      <dt>${h(t("solve.euler"))}</dt><dd>${vec(e.angles, 4)} °</dd>
+      <dt>${h(t("solve.convention"))}</dt><dd class="small">${h(e.convention || "")}</dd>
+      <dt>${h(t("solve.translation"))}</dt><dd>${vec(r.T || r.cam2tool.slice(0, 3).map((row) => row[3]), 3)} mm</dd>
+      <dt>${h(t("solve.sigma_rot"))}</dt><dd>${vec(r.rotation_sigma_deg, 4)} °</dd>
+      <dt>${h(t("solve.sigma_t"))}</dt><dd>${vec(r.translation_sigma_mm, 4)} mm</dd>
+      <dt>${h(t("solve.camera_rms"))}</dt><dd>${num(r.camera_rms_mm, 4)} mm</dd>
+      <dt>${h(t("solve.used"))}</dt><dd>${h((r.stations_used || []).join(", "))} · ${h(t(`method.${r.method}`))} · ${h(t(`lift.${r.lift || (r.options && r.options.lift) || ""}`))}</dd></dl></div></div>
+    <div class="card"><h3>${h(t("solve.diagnostics"))}</h3><ul class="diags">${diag || `<li>${h(t("solve.no_diag"))}</li>`}</ul></div>
+    <div class="card"><h3>${h(t("solve.residuals"))} ${outliers.length ? `<span class="badge warn">${h(t("solve.outliers", { n: outliers.length }))}</span>` : `<span class="badge ok">${h(t("solve.no_outliers"))}</span>`}</h3>
+      <table class="table"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("solve.residual"))} (mm)</th><th>|r| mm</th><th>${h(t("solve.weight"))}</th><th></th></tr></thead><tbody>${resid}</tbody></table></div>
+    ${s.state === "solved" || s.state === "ready_to_verify" ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="${s.state === "solved" ? "vtouch" : "verify"}">${h(t("solve.to_verification"))} →</button></div>` : ""}
+    <p class="muted">${h(t("solve.tolerance_note", { tol }))}</p>`;
+}
+
+function actionButton(action) {
+  const [kind, arg] = String(action).split(":");
+  if (kind === "retouch") return `<button class="btn warn-btn" data-action="retouch" data-phase="calibration" data-corner="${h(arg)}">${h(t("touch.again_corner", { corner: arg }))}</button>`;
+  if (kind === "recapture") return `<button class="btn warn-btn" data-action="recapture" data-name="${h(arg)}">${h(t("capture.again_station", { station: arg }))}</button>`;
+  return "";
+}
+
+// --- verify
+function renderVerify() {
+  const s = S.session;
+  const v = verif(s);
+  const r = v.result;
+  const canVerify = ["ready_to_verify", "verified", "verification_failed"].includes(s.state);
+  let out = `<h2>${h(t("step.verify"))}</h2><p class="muted">${h(t("verify.intro", { n: freshStations(v.stations).length, tol: s.setup.tolerance_mm }))}</p>
+    <div class="actions"><button class="btn primary big" data-action="verify" ${canVerify ? "" : "disabled"}>${h(r ? t("verify.again") : t("verify.verify"))}</button>
+    <button class="btn" data-action="goto" data-step="vcapture">${h(t("verify.more_stations"))}</button></div>`;
+  if (r) out += verifyResult(s, r, v.result_stale);
+  return out;
+}
+
+function barChart(points, tol) {
+  const W = 640, H = 220, padL = 48, padB = 40, padT = 12;
+  const max = Math.max(tol * 1.25, ...points.map((p) => p.norm_mm));
+  const bw = (W - padL - 8) / Math.max(points.length, 1);
+  const y = (v) => padT + (H - padT - padB) * (1 - v / max);
+  const bars = points.map((p, i) => {
+    const ok = p.norm_mm <= tol;
+    const x = padL + i * bw + bw * 0.15;
+    return `<rect x="${x}" y="${y(p.norm_mm)}" width="${bw * 0.7}" height="${y(0) - y(p.norm_mm)}" class="${ok ? "bar-ok" : "bar-bad"}"><title>${h(p.station)} ${h(p.corner)}: ${num(p.norm_mm)} mm</title></rect>`
+      + `<text x="${x + bw * 0.35}" y="${H - padB + 14}" text-anchor="middle" class="bar-label">${h(p.corner)}</text>`
+      + (i % 4 === 0 ? `<text x="${x + bw * 0.35}" y="${H - padB + 30}" text-anchor="start" class="bar-group">${h(p.station)}</text>` : "");
+  }).join("");
+  const ticks = [0, max / 2, max].map((v) => `<text x="${padL - 6}" y="${y(v) + 4}" text-anchor="end" class="bar-label">${num(v, 2)}</text><line x1="${padL}" x2="${W - 4}" y1="${y(v)}" y2="${y(v)}" class="grid"/>`).join("");
+  return `<svg class="chart" viewBox="0 0 ${W} ${H}" role="img" data-testid="chart">${ticks}${bars}
+    <line x1="${padL}" x2="${W - 4}" y1="${y(tol)}" y2="${y(tol)}" class="tol-line"/>
+    <text x="${W - 6}" y="${y(tol) - 5}" text-anchor="end" class="tol-text">${h(t("verify.tolerance"))} ${num(tol, 3)} mm</text>
+    <text x="12" y="${padT + 4}" class="bar-label" transform="rotate(-90 12 ${padT + 4})" text-anchor="end">|e| mm</text></svg>`;
+}
+
+function verifyResult(s, r, stale) {
+  const tol = r.tolerance_mm;
+  const rows = r.points.map((p) => `<tr class="${p.norm_mm <= tol ? "ok" : "bad"}"><td>${h(p.station)}</td><td>${h(p.corner)}</td><td>${vec(p.error_mm, 3)}</td><td><b>${num(p.norm_mm, 3)}</b></td><td>${p.norm_mm <= tol ? "✓" : "✗"}</td></tr>`).join("");
+  return `${stale ? `<div class="note stale-note">${h(t("verify.stale"))}</div>` : ""}
+    <div class="verdict ${r.passed ? "pass" : "fail"}" data-testid="verdict"><span class="verdict-word">${h(r.passed ? t("verify.pass") : t("verify.fail"))}</span>
+      <span>${h(t("verify.summary", { mean: num(r.mean_mm), max: num(r.max_mm), rms: num(r.rms_mm), tol: num(tol, 3), n: r.points.length }))}</span></div>
+    <div class="card">${barChart(r.points, tol)}</div>
+    <div class="card scroll"><table class="table"><thead><tr><th>${h(t("verify.station"))}</th><th>${h(t("touch.corner"))}</th><th>${h(t("verify.error"))} (x, y, z) mm</th><th>|e| mm</th><th></th></tr></thead><tbody>${rows}</tbody></table></div>
+    ${r.passed && s.state === "verified" ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="accept">${h(t("verify.to_accept"))} →</button></div>` : ""}
+    ${!r.passed ? `<div class="note fail-note">${h(t("verify.fail_help"))}<div class="actions"><button class="btn warn-btn" data-action="goto" data-step="vtouch">${h(t("verify.retouch"))}</button><button class="btn warn-btn" data-action="goto" data-step="touch">${h(t("verify.redo_calibration"))}</button></div></div>` : ""}`;
+}
+
+// --- accept
+function renderAccept() {
+  const s = S.session;
+  const v = verif(s).result || {};
+  const cal = S.calibration;
+  const accepted = s.state === "accepted";
+  const downloads = `<div class="card"><h3>${h(t("accept.downloads"))}</h3><div class="actions">
+      <a class="btn" href="${Api.base}/sessions/${s.id}/bundle" download data-testid="bundle-link">⇩ ${h(t("accept.bundle"))}</a>
+      ${s.calibration_id != null ? `<a class="btn" href="${Api.base}/calibrations/${s.calibration_id}" download="calibration-${s.calibration_id}.json">⇩ ${h(t("accept.json"))}</a>` : ""}
+      ${s.result ? `<button class="btn" data-action="export-csv">⇩ ${h(t("accept.csv"))}</button><button class="btn" data-action="export-matrix">⇩ ${h(t("accept.matrix_txt"))}</button>` : ""}
+    </div></div>`;
+  if (accepted) {
+    return `<h2>${h(t("step.accept"))}</h2><div class="verdict pass" data-testid="accepted"><span class="verdict-word">${h(t("accept.done"))}</span>
+      <span>${h(t("accept.done_text", { id: s.calibration_id, robot: s.setup.robot_id, camera: s.setup.camera_id }))}</span></div>
+      ${cal ? `<dl class="kv card"><dt>${h(t("accept.name"))}</dt><dd>${h(cal.name || "—")}</dd><dt>${h(t("accept.by"))}</dt><dd>${h(cal.accepted_by || "—")}</dd>
+        <dt>${h(t("accept.when"))}</dt><dd>${h(new Date(cal.accepted_at * 1000).toLocaleString(I18n.lang))}</dd><dt>${h(t("solve.method"))}</dt><dd>${h(cal.method)} / ${h(cal.lift)}</dd>
+        <dt>${h(t("accept.figures"))}</dt><dd>${h(t("verify.summary_short", { mean: num(cal.verification && cal.verification.mean_mm), max: num(cal.verification && cal.verification.max_mm) }))}</dd></dl>` : ""}
+      ${downloads}<div class="actions"><button class="btn big" data-action="new-session">${h(t("sessions.new"))}</button></div>`;
+  }
+  return `<h2>${h(t("step.accept"))}</h2><p>${h(t("accept.intro", { mean: num(v.mean_mm), max: num(v.max_mm) }))}</p>
+    <div class="form-grid">${field("cal_name", "accept.name", "")}${field("accepted_by", "accept.by", s.setup.operator || "")}</div>
+    <div class="actions"><button class="btn primary big" data-action="accept" ${s.state === "verified" ? "" : "disabled"}>${h(t("accept.accept"))}</button></div>${downloads}`;
+}
+
+// --- sessions
+async function renderSessions() {
+  const table = $("#sessions-table");
+  let list;
+  try { list = await Api.get("/sessions"); } catch (e) { showError(e); return; }
+  if (!list.length) { table.innerHTML = `<tr><td>${h(t("sessions.none"))}</td></tr>`; return; }
+  table.innerHTML = `<thead><tr><th>${h(t("sessions.id"))}</th><th>${h(t("sessions.created"))}</th><th>${h(t("setup.robot_id"))} / ${h(t("setup.camera_id"))}</th><th>${h(t("setup.operator"))}</th><th>${h(t("sessions.state"))}</th><th></th></tr></thead><tbody>`
+    + list.map((x) => `<tr class="${x.id === S.sessionId ? "selected" : ""}" data-session="${h(x.id)}"><td class="mono">${h(x.id)}</td><td>${h(new Date(x.created_at * 1000).toLocaleString(I18n.lang))}</td>
+      <td>${h(x.robot_id)} / ${h(x.camera_id)}</td><td>${h(x.operator || "—")}</td><td><span class="badge state-${h(x.state)}">${h(t(`state.${x.state}`))}</span></td>
+      <td class="row-actions"><button class="btn primary" data-action="resume" data-id="${h(x.id)}">${h(t("sessions.resume"))}</button>
+      <button class="btn danger" data-action="delete" data-id="${h(x.id)}">${h(t("sessions.delete"))}</button></td></tr>`).join("") + "</tbody>";
+}
+
+function showView(v) {
+  S.view = v;
+  if (v === "sessions") renderSessions();
+  render();
+}
+
+// ------------------------------------------------------------------ actions
+
+function readPoint(prefix) {
+  const vals = ["x", "y", "z"].map((a) => $(`#${prefix}${a}`).value.trim());
+  if (vals.some((x) => x === "")) return null;
+  return vals.map(Number);
+}
+
+function touchPath(phase, corner) {
+  return `/sessions/${S.sessionId}/${phase === "calibration" ? "" : "verification/"}touches/${corner}`;
+}
+function stationPath(phase, name) {
+  return `/sessions/${S.sessionId}/${phase === "calibration" ? "" : "verification/"}stations/${name}`;
+}
+
+function afterWrite(reply) {
+  if (!reply) return;
+  S.lastReply = reply;
+  const { warnings, station_result, touch, became_stale, calibration, ...session } = reply;
+  if (calibration) S.calibration = calibration;
+  if (session && session.id) setSession(session);
+}
+
+async function doTouch(phase, corner, body, button) {
+  const reply = await run(() => Api.put(touchPath(phase, corner), body, { ifMatch: S.session.revision }), button);
+  if (reply) {
+    // stay on this step to show the check; the next missing corner becomes the target
+    S.step = phase === "calibration" ? "touch" : "vtouch";
+    S.corner = null;
+    afterWrite(reply);
+  }
+}
+
+/** After a capture, keep showing it (with its detections) until the operator moves on. */
+function stayOnCapture(phase, name) {
+  S.step = phase === "calibration" ? "capture" : "vcapture";
+  if (phase === "calibration") S.station = name; else S.vstation = name;
+}
+
+function downloadText(name, text, type = "text/plain") {
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(new Blob([text], { type }));
+  a.download = name;
+  document.body.appendChild(a);
+  a.click();
+  setTimeout(() => { URL.revokeObjectURL(a.href); a.remove(); }, 1000);
+}
+
+const actions = {
+  goto: (d) => { S.step = d.step; if (S.session && d.step === currentStep(S.session)) S.step = null; render(); $("#panel").scrollTop = 0; },
+  corner: (d) => { S.corner = d.corner; render(); },
+  station: (d) => { S[d.key] = d.name; render(); },
+  retouch: (d) => { S.step = d.phase === "verification" ? "vtouch" : "touch"; S.corner = d.corner; render(); },
+  recapture: (d) => { S.step = "capture"; S.station = d.name; render(); },
+  create: async (d, b) => {
+    const val = (id) => $(`#${id}`).value.trim();
+    const checked = (n) => ($(`input[name="${n}"]:checked`) || {}).value;
+    const body = {
+      robot_id: val("robot_id") || null, camera_id: val("camera_id") || null, operator: val("operator") || null,
+      tolerance_mm: Number(val("tolerance_mm")) || null, method: checked("method"), lift: checked("lift"),
+      board: { cols: Number(val("board_cols")), rows: Number(val("board_rows")), spacing_mm: Number(val("board_spacing")), diameter_mm: Number(val("board_diameter")) },
+    };
+    const s = await run(() => Api.post("/sessions", body), b);
+    if (s) { S.inputs = {}; S.calibration = null; setSession(s, { keepStep: false }); refreshLive(); }
+  },
+  "touch-sim": (d, b) => doTouch(d.phase, d.corner, { from_robot: true }, b),
+  "touch-robot": (d, b) => doTouch(d.phase, d.corner, { from_robot: true }, b),
+  "touch-typed": (d, b) => {
+    const p = readPoint(d.phase === "calibration" ? "touch_" : "vtouch_");
+    if (!p) { showError(new Error(t("touch.need_xyz"))); return; }
+    doTouch(d.phase, d.corner, { base: p }, b);
+  },
+  "sim-move": async (d, b) => {
+    const r = await run(() => Api.post("/sim/jog", { tcp: JSON.parse(d.tcp) }), b);
+    if (r) { S.sim = r; S.robotTcp = { tcp: r.tcp, source: "sim" }; updateLiveTcp(); }
+  },
+  capture: async (d, b) => {
+    const reply = await run(() => Api.put(stationPath(d.phase, d.name), { capture: true }, { ifMatch: S.session.revision }), b);
+    if (reply) { stayOnCapture(d.phase, d.name); afterWrite(reply); refreshLive(); }
+  },
+  "fill-tcp": () => {
+    if (!S.robotTcp) { showError(new Error(t("touch.no_tcp"))); return; }
+    ["x", "y", "z"].forEach((a, i) => { const el = $(`#up_tcp_${a}`); el.value = S.robotTcp.tcp[i]; S.inputs[`up_tcp_${a}`] = el.value; });
+  },
+  "upload-station": async (d, b) => {
+    const form = new FormData();
+    form.append("image", S.upload.image, S.upload.image.name);
+    form.append("cloud", S.upload.cloud, S.upload.cloud.name);
+    const p = readPoint("up_tcp_");
+    if (p) form.append("tcp", JSON.stringify(p));
+    const prog = $("#station-progress");
+    const reply = await run(() => Api.upload("PUT", stationPath(d.phase, d.name), form, (f) => setProgress(prog, f), { ifMatch: S.session.revision }), b);
+    setProgress(prog, null);
+    // a failed upload keeps the chosen files so nothing is lost; a good one clears them
+    if (reply) { S.upload = { image: null, cloud: null }; stayOnCapture(d.phase, d.name); afterWrite(reply); }
+  },
+  solve: async (d, b) => {
+    const checked = (n) => ($(`input[name="${n}"]:checked`) || {}).value;
+    const reply = await run(() => Api.post(`/sessions/${S.sessionId}/solve`, { method: checked("method"), lift: checked("lift") }, { ifMatch: S.session.revision }), b);
+    if (reply) { S.step = "solve"; afterWrite(reply); }
+  },
+  verify: async (d, b) => {
+    const reply = await run(() => Api.post(`/sessions/${S.sessionId}/verify`, {}, { ifMatch: S.session.revision }), b);
+    if (reply) { S.step = "verify"; afterWrite(reply); }
+  },
+  accept: async (d, b) => {
+    const body = { name: $("#cal_name").value.trim() || null, accepted_by: $("#accepted_by").value.trim() || null };
+    const reply = await run(() => Api.post(`/sessions/${S.sessionId}/accept`, body, { ifMatch: S.session.revision }), b);
+    if (reply) { S.step = "accept"; afterWrite(reply); }
+  },
+  "export-csv": () => {
+    const r = S.session.result;
+    const lines = ["row,c0,c1,c2,c3", ...r.cam2tool.map((row, i) => [i, ...row].join(","))];
+    downloadText(`cam2tool-${S.sessionId}.csv`, lines.join("\n") + "\n", "text/csv");
+  },
+  "export-matrix": () => {
+    const r = S.session.result;
+    const txt = `# cam2tool (tool = cam2tool · cam), mm; session ${S.sessionId}\n` + r.cam2tool.map((row) => row.map((x) => x.toFixed(9)).join(" ")).join("\n") + "\n";
+    downloadText(`cam2tool-${S.sessionId}.txt`, txt);
+  },
+  "new-session": () => { setSession(null); S.view = "wizard"; render(); },
+  resume: async (d, b) => {
+    const s = await run(() => Api.get(`/sessions/${d.id}`), b);
+    if (s) { S.calibration = null; setSession(s, { keepStep: false }); showView("wizard"); refreshLive(); }
+  },
+  delete: async (d, b) => {
+    if (!(await confirmDialog(t("sessions.confirm_delete", { id: d.id })))) return;
+    const r = await run(() => Api.del(`/sessions/${d.id}`), b);
+    if (r) { if (d.id === S.sessionId) setSession(null); renderSessions(); }
+  },
+};
+
+function setProgress(el, f) {
+  if (!el) return;
+  if (f == null) { el.hidden = true; return; }
+  el.hidden = false;
+  $(".bar", el).style.width = `${(100 * f).toFixed(0)}%`;
+  $(".progress-text", el).textContent = f >= 1 ? t("upload.processing") : `${(100 * f).toFixed(0)} %`;
+}
+
+function confirmDialog(text) {
+  const dlg = $("#confirm-dialog");
+  $("#confirm-text").textContent = text;
+  I18n.apply(dlg);
+  return new Promise((resolve) => {
+    dlg.onclose = () => resolve(dlg.returnValue === "ok");
+    dlg.showModal();
+  });
+}
+
+let tokenPromise = null;
+function askToken(body) {
+  // one prompt at a time; the token is kept for this tab (sessionStorage)
+  if (tokenPromise) return tokenPromise;
+  const dlg = $("#token-dialog");
+  I18n.apply(dlg);
+  $("#token-input").value = "";
+  tokenPromise = new Promise((resolve) => {
+    dlg.onclose = () => { tokenPromise = null; resolve(dlg.returnValue === "ok" ? $("#token-input").value.trim() : null); };
+    dlg.showModal();
+  });
+  return tokenPromise;
+}
+
+// ------------------------------------------------------------------ files: drag and drop
+
+function classifyFile(f) {
+  const n = f.name.toLowerCase();
+  if (/\.(npy|npz|pcd|ply)$/.test(n) || /cloud.*\.tiff?$/.test(n)) return "cloud";
+  if (/\.(png|tiff?|bmp|jpe?g)$/.test(n)) return "image";
+  return null;
+}
+
+function takeStationFiles(files) {
+  for (const f of files) {
+    const kind = classifyFile(f);
+    if (kind) S.upload[kind] = f;
+  }
+  render();
+}
+
+async function uploadBundle(file) {
+  const prog = $("#bundle-progress");
+  const out = $("#bundle-result");
+  out.innerHTML = "";
+  const reply = await run(() => Api.uploadRaw("POST", "/bundles", file, "application/zip", (f) => setProgress(prog, f)));
+  setProgress(prog, null);
+  if (reply && reply.id) {
+    out.innerHTML = `<div class="verdict pass"><span class="verdict-word">✓</span><span>${h(t("offline.done", { id: reply.id }))}</span></div>`;
+    S.calibration = null;
+    setSession(reply, { keepStep: false });
+    S.step = reply.verification && reply.verification.result ? "verify" : "solve";
+    showView("wizard");
+  }
+}
+
+function wireDropzone(el, onFiles) {
+  el.addEventListener("dragover", (e) => { e.preventDefault(); el.classList.add("over"); });
+  el.addEventListener("dragleave", () => el.classList.remove("over"));
+  el.addEventListener("drop", (e) => { e.preventDefault(); el.classList.remove("over"); onFiles(Array.from(e.dataTransfer.files)); });
+}
+
+// ------------------------------------------------------------------ start
+
+function wire() {
+  document.addEventListener("click", (e) => {
+    const b = e.target.closest("[data-action]");
+    if (!b || b.disabled || S.busy) return;
+    const fn = actions[b.dataset.action];
+    if (fn) { e.preventDefault(); fn(b.dataset, b); }
+  });
+  document.addEventListener("input", (e) => {
+    const el = e.target;
+    if (el.dataset && el.dataset.keep) S.inputs[el.dataset.keep] = el.type === "radio" ? el.value : el.value;
+  });
+  document.addEventListener("change", (e) => {
+    const el = e.target;
+    if (el.id === "station-files") takeStationFiles(Array.from(el.files));
+    if (el.id === "bundle-file" && el.files[0]) uploadBundle(el.files[0]);
+  });
+  // the station drop zone is re-rendered: delegate its drag events
+  document.addEventListener("dragover", (e) => { const z = e.target.closest && e.target.closest("#station-drop"); if (z) { e.preventDefault(); z.classList.add("over"); } });
+  document.addEventListener("drop", (e) => {
+    const z = e.target.closest && e.target.closest("#station-drop");
+    if (z) { e.preventDefault(); takeStationFiles(Array.from(e.dataTransfer.files)); }
+  });
+  wireDropzone($("#bundle-drop"), (files) => { if (files[0]) uploadBundle(files[0]); });
+  // a drop outside a zone must not navigate away from the wizard
+  window.addEventListener("dragover", (e) => e.preventDefault());
+  window.addEventListener("drop", (e) => e.preventDefault());
+  $("#error-close").addEventListener("click", clearError);
+  $("#nav-wizard").addEventListener("click", () => showView("wizard"));
+  $("#nav-sessions").addEventListener("click", () => showView("sessions"));
+  $("#nav-offline").addEventListener("click", () => showView("offline"));
+  $("#sessions-new").addEventListener("click", () => { setSession(null); showView("wizard"); });
+  $("#sessions-refresh").addEventListener("click", () => renderSessions());
+  $("#lang-toggle").addEventListener("click", async () => {
+    await I18n.set(I18n.lang === "en" ? "zh-CN" : "en");
+    render();
+    if (S.view === "sessions") renderSessions();
+  });
+}
+
+async function main() {
+  await I18n.init();
+  Api.setTokenAsker(askToken);
+  wire();
+  render();
+  try {
+    S.health = await Api.get("/health");
+  } catch (e) {
+    showError(e);
+  }
+  $("#viewer").src = "/viser/";
+  connectEvents();
+  await refreshLive();
+  const saved = new URLSearchParams(location.search).get("session") || localStorage.getItem("gantrycal.session");
+  if (saved) {
+    try { await loadSession(saved); } catch (e) { localStorage.removeItem("gantrycal.session"); if (e.status !== 404) showError(e); }
+  }
+  if (S.session && S.session.state === "accepted" && S.session.calibration_id != null) {
+    try { S.calibration = await Api.get(`/calibrations/${S.session.calibration_id}`); } catch (e) { /* optional */ }
+  }
+  render();
+  document.body.dataset.ready = "1";
+}
+
+main();

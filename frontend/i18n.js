@@ -1,0 +1,49 @@
+/* Strings: frontend/i18n/<lang>.json, flat keys, "{name}" placeholders. English is the
+ * fallback for a missing key (a test checks both files have the same keys). */
+"use strict";
+
+const I18n = (() => {
+  const LANGS = { en: "English", "zh-CN": "简体中文" };
+  const KEY = "gantrycal.lang";
+  const dicts = {};
+  let lang = localStorage.getItem(KEY) || (navigator.language.startsWith("zh") ? "zh-CN" : "en");
+  if (!LANGS[lang]) lang = "en";
+
+  async function load(l) {
+    if (!dicts[l]) {
+      const r = await fetch(`i18n/${l}.json`);
+      dicts[l] = await r.json();
+    }
+  }
+
+  async function init() {
+    await load("en");
+    await load(lang);
+    document.documentElement.lang = lang;
+  }
+
+  async function set(l) {
+    await load(l);
+    lang = l;
+    localStorage.setItem(KEY, l);
+    document.documentElement.lang = l;
+  }
+
+  function has(key) { return key in (dicts[lang] || {}) || key in (dicts.en || {}); }
+
+  function t(key, params = {}) {
+    let s = (dicts[lang] && dicts[lang][key]) ?? (dicts.en && dicts.en[key]) ?? key;
+    return s.replace(/\{(\w+)\}/g, (m, k) => (params[k] ?? m));
+  }
+
+  /** Fill every [data-i18n] (text) and [data-i18n-placeholder] element under ``root``. */
+  function apply(root = document) {
+    root.querySelectorAll("[data-i18n]").forEach((el) => { el.textContent = t(el.dataset.i18n); });
+    root.querySelectorAll("[data-i18n-placeholder]").forEach((el) => {
+      el.placeholder = t(el.dataset.i18nPlaceholder);
+    });
+  }
+
+  return { init, set, t, has, apply, get lang() { return lang; }, LANGS };
+})();
+const t = I18n.t;

@@ -1,0 +1,82 @@
+"""Operator actions on the wizard page (what a person taps), shared by the browser tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+TIMEOUT_MS = 20_000
+
+
+def open_wizard(page, url: str) -> None:
+    page.goto(url + "/")
+    page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+
+
+def idle(page) -> None:
+    page.wait_for_function("!document.body.classList.contains('busy')", timeout=TIMEOUT_MS)
+
+
+def tap(page, selector: str) -> None:
+    page.locator(selector).first.click()
+    idle(page)
+
+
+def no_error(page) -> None:
+    box = page.locator("#error-box")
+    if box.is_visible():
+        raise AssertionError(f"error shown: {box.inner_text()}")
+
+
+def dismiss_viewer_notice(page) -> None:
+    """Headless chromium renders WebGL in software; viser says so in a notice: close it."""
+    close = page.frame_locator("#viewer").locator(".mantine-Notification-root button")
+    try:
+        if close.count():
+            close.first.click(timeout=2000)
+    except Exception:  # the notice is cosmetic; never fail a test on it
+        pass
+
+
+def shot(page, shots: Path, name: str, viewer_wait_ms: int = 0) -> Path:
+    if viewer_wait_ms:
+        page.wait_for_timeout(viewer_wait_ms)
+        dismiss_viewer_notice(page)
+    path = shots / f"{name}.png"
+    page.screenshot(path=str(path))
+    return path
+
+
+def shown_step(page) -> str:
+    return page.locator("#panel").get_attribute("data-step")
+
+
+def create_session(page, operator: str = "Li Wei") -> None:
+    page.fill("#operator", operator)
+    tap(page, "[data-action=create]")
+    no_error(page)
+    page.wait_for_selector("#panel[data-step=touch]")
+
+
+def touch_all_on_sim(page, phase_step: str = "touch") -> None:
+    for corner in "ABCD":
+        page.locator(f"[data-action=corner][data-corner={corner}]").click()
+        tap(page, f"[data-action=touch-sim][data-corner={corner}]")
+        no_error(page)
+        page.wait_for_selector(f".corner-btn.ok[data-corner={corner}], "
+                               f".corner-btn.warn[data-corner={corner}]")
+    assert shown_step(page) == phase_step
+
+
+def capture_on_sim(page, name: str) -> None:
+    page.locator(f"[data-action=station][data-name={name}]").click()
+    tap(page, "[data-action=sim-move]")
+    no_error(page)
+    tap(page, f"[data-action=capture][data-name={name}]")
+    no_error(page)
+    page.wait_for_selector(f".station-btn.ok[data-name={name}], .station-btn.warn[data-name={name}]")
+    page.wait_for_selector(".station-result img")
+
+
+def continue_to(page, step: str) -> None:
+    tap(page, f"#panel [data-action=goto][data-step={step}]")
+    page.wait_for_selector(f"#panel[data-step={step}]")
