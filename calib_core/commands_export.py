@@ -1,0 +1,185 @@
+"""``gantrycal export | report | board`` argument handlers (wired into calib_core.cli).
+
+Each handler takes the arguments after the command name and returns the exit code: 0 ok,
+2 unusable input or options (the message and hint go to stderr, as ``calib_core.cli`` does).
+``export`` and ``report`` read a session bundle (folder or .zip), solve it with
+:func:`calib_core.pipeline.calibrate`, then write the export or report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .board import Board
+from .errors import CalibError, InvalidInputError
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+def _report_error(e: CalibError) -> int:
+    print(f"error: {e.message}", file=sys.stderr)
+    if e.hint:
+        print(f"hint: {e.hint}", file=sys.stderr)
+    for prob in e.fields.get("problems", []) or []:
+        print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list[str] | None):
+    """parse_args without SystemExit: returns (args, None) or (None, exit code)."""
+    try:
+        return parser.parse_args(argv), None
+    except SystemExit as e:  # --help (0) or a usage error (2), already printed by argparse
+        return None, int(e.code or 0)
+
+
+def _add_solve_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("path", help="session bundle: a folder with session.json, or a .zip")
+    p.add_argument("--method", choices=["lsq", "paper"], default="lsq")
+    p.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
+    p.add_argument("--tolerance", type=float, default=None,
+                   help="verification tolerance, mm (default: the session's, else 0.2)")
+
+
+def _solve(args):
+    from .formats import read_bundle
+    from .pipeline import calibrate
+
+    session = read_bundle(args.path)
+    outcome = calibrate(session, method=args.method, lift=args.lift,
+                        tolerance_mm=args.tolerance)
+    return session, outcome
+
+
+def _write_text(text: str, out: str | None) -> None:
+    if out is None or out == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    p = Path(out)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text, encoding="utf-8")
+    print(f"wrote {p}", file=sys.stderr)
+
+
+def export_parser() -> argparse.ArgumentParser:
+    from .exports import DEFAULT_CHILD_FRAME, DEFAULT_PARENT_FRAME, EXPORT_FORMATS
+
+    p = argparse.ArgumentParser(
+        prog="gantrycal export",
+        description="Solve a session bundle and export cam2tool (see docs/exports.md).",
+    )
+    _add_solve_options(p)
+    p.add_argument("--format", required=True, choices=EXPORT_FORMATS)
+    p.add_argument("--out", default=None, help="output file (default: stdout)")
+    p.add_argument("--parent-frame", default=DEFAULT_PARENT_FRAME, help="ros2: tool frame name")
+    p.add_argument("--child-frame", default=DEFAULT_CHILD_FRAME, help="ros2: camera frame name")
+    return p
+
+
+def export_main(argv: list[str] | None = None) -> int:
+    """``gantrycal export PATH --format F [--out FILE] [--method M --lift L]``."""
+    args, code = _parse(export_parser(), argv)
+    if args is None:
+        return code
+    from .exports import export_outcome
+
+    try:
+        session, outcome = _solve(args)
+        text = export_outcome(outcome, args.format, session=session,
+                              parent_frame=args.parent_frame, child_frame=args.child_frame)
+        _write_text(text, args.out)
+    except CalibError as e:
+        return _report_error(e)
+    return EXIT_OK
+
+
+def report_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="gantrycal report",
+        description="Solve a session bundle and write the calibration report (HTML or PDF).",
+    )
+    _add_solve_options(p)
+    p.add_argument("--out", required=True, help="report.html or report.pdf")
+    return p
+
+
+def report_main(argv: list[str] | None = None) -> int:
+    """``gantrycal report PATH --out report.html|report.pdf [--method M --lift L]``."""
+    args, code = _parse(report_parser(), argv)
+    if args is None:
+        return code
+    from .report import write_report
+
+    try:
+        if Path(args.out).suffix.lower() not in (".html", ".htm", ".pdf"):
+            raise InvalidInputError(f"--out {args.out!r} must end in .html or .pdf",
+                                    hint="e.g. --out report.pdf", field="out")
+        session, outcome = _solve(args)
+        p = write_report(outcome, session, args.out, source=str(args.path))
+    except CalibError as e:
+        return _report_error(e)
+    print(f"wrote {p}", file=sys.stderr)
+    return EXIT_OK
+
+
+def board_parser() -> argparse.ArgumentParser:
+    d = Board()
+    p = argparse.ArgumentParser(
+        prog="gantrycal board",
+        description="Write the printable calibration board at 1:1 scale (SVG or PDF).",
+    )
+    p.add_argument("--format", choices=["pdf", "svg"], default=None,
+                   help="default: from --out's suffix")
+    p.add_argument("--paper", choices=["A4", "A3"], default="A4")
+    p.add_argument("--orientation", choices=["auto", "portrait", "landscape"], default="auto")
+    p.add_argument("--cols", type=int, default=d.cols, help="points per row")
+    p.add_argument("--rows", type=int, default=d.rows)
+    p.add_argument("--spacing", type=float, default=d.spacing_mm, help="row pitch, mm")
+    p.add_argument("--diameter", type=float, default=d.diameter_mm, help="circle diameter, mm")
+    p.add_argument("--polarity", choices=["dark_on_light", "light_on_dark"], default=d.polarity)
+    p.add_argument("--out", required=True, help="board.pdf or board.svg ('-' = stdout, svg)")
+    return p
+
+
+def board_main(argv: list[str] | None = None) -> int:
+    """``gantrycal board --format pdf|svg --paper A4|A3 [--cols ...] --out FILE``."""
+    args, code = _parse(board_parser(), argv)
+    if args is None:
+        return code
+    from .board_print import board_sheet
+
+    try:
+        fmt = args.format
+        if fmt is None:
+            suffix = Path(args.out).suffix.lower().lstrip(".")
+            if suffix not in ("pdf", "svg"):
+                raise InvalidInputError(
+                    f"cannot tell the format from --out {args.out!r}",
+                    hint="give --format pdf|svg or an --out ending in .pdf or .svg",
+                    field="format")
+            fmt = suffix
+        board = Board(cols=args.cols, rows=args.rows, spacing_mm=args.spacing,
+                      diameter_mm=args.diameter, polarity=args.polarity)
+        sheet = board_sheet(board, paper=args.paper, orientation=args.orientation)
+        if args.out == "-":
+            if fmt != "svg":
+                raise InvalidInputError("a PDF cannot go to stdout", hint="give --out board.pdf",
+                                        field="out")
+            sys.stdout.write(sheet.to_svg())
+        else:
+            p = Path(args.out)
+            p.parent.mkdir(parents=True, exist_ok=True)
+            if fmt == "svg":
+                p.write_text(sheet.to_svg(), encoding="utf-8")
+            else:
+                p.write_bytes(sheet.to_pdf())
+            print(f"wrote {p} ({sheet.paper} {sheet.orientation}, 1:1)", file=sys.stderr)
+    except CalibError as e:
+        return _report_error(e)
+    for w in sheet.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    return EXIT_OK

@@ -1,0 +1,638 @@
+"""Calibration report: one self-contained HTML page (and the same page as PDF via Chromium).
+
+Self-contained means no external reference at all: station thumbnails are ``data:image/jpeg``
+URIs, plots are matplotlib figures inlined as ``<svg>`` (text kept as text, ids made unique per
+figure, XML prologue, RDF metadata and namespace URLs removed), the CSS is inline. The page is
+laid out for A4 portrait with explicit page breaks: 1 summary and result, 2 touches, diagnostics
+and stations, 3 verification.
+
+PDF: the HTML is printed by headless Chromium (``--print-to-pdf``, the browser the browser tests
+already use). Chromium renders exactly what the HTML view shows (same CSS, fonts and SVG), so
+there is one layout to maintain; a Python HTML-to-PDF library would re-implement CSS and SVG
+with its own gaps. Found as ``$GANTRYCAL_CHROMIUM``, ``chromium``, ``chromium-browser``,
+``google-chrome``; when absent :class:`PdfRendererMissingError` says how to install it.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from . import __version__
+from .errors import CalibError, InvalidInputError
+from .exports import CONVENTIONS, robot_conventions
+from .session import Session
+from .transforms import nearest_rotation
+
+THUMB_WIDTH_PX = 480
+PDF_TIMEOUT_S = 90.0
+
+_STATION_COLOURS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2",
+                    "#7f7f7f", "#bcbd22", "#17becf", "#d62728"]
+
+
+class PdfRendererMissingError(CalibError):
+    """No Chromium to print the HTML report to PDF."""
+
+    code = "pdf_renderer_missing"
+
+
+class PdfRenderError(CalibError):
+    """Chromium ran but produced no PDF."""
+
+    code = "pdf_render_failed"
+
+
+# --------------------------------------------------------------------------------------------
+# small formatting helpers
+
+
+def _e(x: Any) -> str:
+    return html.escape("—" if x is None or x == "" else str(x))
+
+
+def _num(x, digits: int = 3, *, sign: bool = False) -> str:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return "—"
+    if not math.isfinite(v):
+        return "—"
+    return f"{v:+.{digits}f}" if sign else f"{v:.{digits}f}"
+
+
+def _vec(v, digits: int = 3) -> str:
+    return ", ".join(_num(x, digits, sign=True) for x in np.asarray(v, float).ravel())
+
+
+# --------------------------------------------------------------------------------------------
+# embedded images and plots
+
+
+def _to_bgr_u8(image: np.ndarray) -> np.ndarray:
+    im = np.asarray(image)
+    if im.dtype != np.uint8:
+        f = im.astype(np.float64)
+        lo, hi = np.percentile(f, [0.5, 99.5])
+        im = np.clip((f - lo) * (255.0 / max(hi - lo, 1e-9)), 0, 255).astype(np.uint8)
+    if im.ndim == 2:
+        return cv2.cvtColor(im, cv2.COLOR_GRAY2BGR)
+    if im.shape[2] == 4:
+        return cv2.cvtColor(im, cv2.COLOR_BGRA2BGR)
+    return im.copy()
+
+
+def station_thumbnail(image: np.ndarray, centres_px: np.ndarray | None, board=None,
+                      *, width_px: int = THUMB_WIDTH_PX) -> bytes:
+    """JPEG bytes of ``image`` scaled to ``width_px`` with the detected centres drawn.
+
+    ``centres_px`` (N, 2) [u, v] px in point-index order (None when not found); with ``board``
+    the corners A–D are labelled.
+    """
+    bgr = _to_bgr_u8(image)
+    h, w = bgr.shape[:2]
+    s = min(1.0, width_px / float(w))
+    if s < 1.0:
+        bgr = cv2.resize(bgr, (round(w * s), round(h * s)), interpolation=cv2.INTER_AREA)
+    if centres_px is not None and len(centres_px):
+        c = np.asarray(centres_px, float) * s
+        nn = np.sort(np.linalg.norm(c[:, None] - c[None], axis=2), axis=1)[:, 1]
+        r = int(max(3, min(12, 0.28 * float(np.median(nn)))))
+        for u, v in c:
+            if np.isfinite(u) and np.isfinite(v):
+                cv2.circle(bgr, (round(u * 16), round(v * 16)), r * 16, (0, 200, 0), 1,
+                           cv2.LINE_AA, shift=4)
+                cv2.drawMarker(bgr, (round(u), round(v)), (0, 200, 0), cv2.MARKER_CROSS,
+                               max(3, r // 2), 1, cv2.LINE_AA)
+        if board is not None:
+            for name in "ABCD":
+                k = board.corner_index(name)
+                if k < len(c) and np.all(np.isfinite(c[k])):
+                    u, v = c[k]
+                    cv2.circle(bgr, (round(u * 16), round(v * 16)), (r + 2) * 16, (0, 0, 230),
+                               2, cv2.LINE_AA, shift=4)
+                    org = (round(u + r + 3), round(v - r - 3))
+                    cv2.putText(bgr, name, org, cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255),
+                                4, cv2.LINE_AA)
+                    cv2.putText(bgr, name, org, cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 230), 2,
+                                cv2.LINE_AA)
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 88])
+    if not ok:  # pragma: no cover - OpenCV always encodes a uint8 BGR image
+        raise InvalidInputError("could not encode the station thumbnail")
+    return buf.tobytes()
+
+
+def _data_uri(data: bytes, mime: str) -> str:
+    return f"data:{mime};base64," + base64.b64encode(data).decode("ascii")
+
+
+_SVG_ID = re.compile(r'\bid="([^"]+)"')
+
+
+def inline_svg(fig, prefix: str) -> str:
+    """A matplotlib figure as an inline ``<svg>`` element without any URL in it.
+
+    Text stays text (``svg.fonttype: none``); ids get ``prefix`` so several figures can share
+    a page; the XML prologue, DOCTYPE, RDF metadata and namespace declarations (all URLs) are
+    dropped (HTML parsers do not need them), ``xlink:href`` becomes SVG 2 ``href``.
+    """
+    import matplotlib
+
+    buf = io.StringIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": prefix,
+                                "font.family": ["DejaVu Sans", "sans-serif"]}):
+        fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
+    svg = buf.getvalue()
+    svg = svg[svg.index("<svg"):]
+    svg = re.sub(r"<metadata>.*?</metadata>\s*", "", svg, flags=re.S)
+    svg = re.sub(r'\s+xmlns(:\w+)?="[^"]*"', "", svg)
+    svg = svg.replace("xlink:href=", "href=")
+    svg = _SVG_ID.sub(lambda m: f'id="{prefix}-{m.group(1)}"', svg)
+    svg = re.sub(r'href="#([^"]+)"', lambda m: f'href="#{prefix}-{m.group(1)}"', svg)
+    svg = re.sub(r"url\(#([^)]+)\)", lambda m: f"url(#{prefix}-{m.group(1)})", svg)
+    # scale with the page: keep the viewBox, let CSS set the size
+    svg = re.sub(r'^<svg([^>]*?)\swidth="[^"]*"\s+height="[^"]*"',
+                 r'<svg\1 class="plot" preserveAspectRatio="xMidYMid meet"', svg, count=1)
+    return svg
+
+
+def _figure(w_in: float, h_in: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w_in, h_in), layout="constrained")
+
+
+def error_bar_chart(verification) -> str:
+    """Per-point |e| bars (paper eq. 21) with the tolerance line, as inline SVG."""
+    pts = verification.points
+    n = np.array([p.norm_mm for p in pts])
+    tol = verification.tolerance_mm
+    fig = _figure(7.2, 2.5)
+    ax = fig.subplots()
+    x = np.arange(len(pts))
+    colours = ["#2e7d32" if v <= tol else "#c62828" for v in n]
+    ax.bar(x, n, color=colours, width=0.7, zorder=2)
+    ax.axhline(tol, color="#c62828", ls="--", lw=1.2, zorder=3,
+               label=f"tolerance {tol:.3f} mm")
+    ax.axhline(verification.rms_mm, color="#555555", ls=":", lw=1.0, zorder=3,
+               label=f"RMS {verification.rms_mm:.3f} mm")
+    ax.set_xticks(x, [f"{p.station} {p.label}" for p in pts], rotation=60, ha="right",
+                  fontsize=7)
+    ax.set_ylabel("|e| (mm)")
+    ax.set_ylim(0, max(tol * 1.3, float(n.max()) * 1.15))
+    ax.set_xlim(-0.6, len(pts) - 0.4)
+    ax.grid(axis="y", color="#dddddd", zorder=0)
+    ax.legend(loc="upper left", fontsize=7, frameon=False, ncols=2)
+    ax.set_title("Verification error per point", fontsize=9)
+    return inline_svg(fig, "bars")
+
+
+def error_vector_plot(verification) -> str:
+    """Error vectors e (base X, Y, Z mm) from the origin, two projections, tolerance circle."""
+    pts = verification.points
+    E = np.array([p.error_mm for p in pts], float)
+    tol = verification.tolerance_mm
+    lim = 1.15 * max(tol, float(np.abs(E).max()))
+    stations = list(dict.fromkeys(p.station for p in pts))
+    fig = _figure(7.2, 2.9)
+    axes = fig.subplots(1, 2)
+    for ax, (i, j), title in zip(axes, [(0, 1), (0, 2)], ["top view: X–Y", "side view: X–Z"],
+                                 strict=True):
+        t = np.linspace(0, 2 * np.pi, 181)
+        ax.plot(tol * np.cos(t), tol * np.sin(t), color="#c62828", ls="--", lw=1.0,
+                label=f"tolerance {tol:.3f} mm")
+        ax.axhline(0, color="#bbbbbb", lw=0.6)
+        ax.axvline(0, color="#bbbbbb", lw=0.6)
+        for s_i, st in enumerate(stations):
+            col = _STATION_COLOURS[s_i % len(_STATION_COLOURS)]
+            sel = [k for k, p in enumerate(pts) if p.station == st]
+            for k in sel:
+                ax.annotate("", xy=(E[k, i], E[k, j]), xytext=(0, 0),
+                            arrowprops={"arrowstyle": "-|>", "color": col, "lw": 1.0,
+                                        "shrinkA": 0, "shrinkB": 0, "mutation_scale": 8})
+            ax.plot(E[sel, i], E[sel, j], "o", ms=3, color=col, label=st)
+            for k in sel:
+                ax.annotate(pts[k].label, (E[k, i], E[k, j]), fontsize=6, color=col,
+                            xytext=(3, 2), textcoords="offset points")
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel(f"e{'XYZ'[i]} (mm)", fontsize=8)
+        ax.set_ylabel(f"e{'XYZ'[j]} (mm)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.set_title(title, fontsize=9)
+    axes[1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=7, frameon=False)
+    return inline_svg(fig, "vectors")
+
+
+# --------------------------------------------------------------------------------------------
+# page
+
+
+_CSS = """
+@page { size: A4 portrait; margin: 12mm 12mm 14mm 12mm; }
+* { box-sizing: border-box; }
+body { font-family: "DejaVu Sans", "Liberation Sans", Arial, sans-serif; font-size: 9.5pt;
+  color: #1a1a1a; margin: 0 auto; max-width: 190mm; line-height: 1.35; }
+@media screen { body { padding: 10mm 0; } }
+h1 { font-size: 17pt; margin: 0 0 1mm 0; }
+h2 { font-size: 12pt; margin: 5mm 0 2mm 0; border-bottom: 1.5px solid #333; padding-bottom: 1mm; }
+h3 { font-size: 10pt; margin: 3mm 0 1.5mm 0; }
+.page { break-before: page; }
+.sub { color: #555; margin: 0 0 3mm 0; }
+table { border-collapse: collapse; margin: 1mm 0 2mm 0; }
+table.pts { font-size: 8pt; width: 100%; }
+table.pts td, table.pts th { padding: 0.4mm 1.5mm; }
+td.mono { white-space: nowrap; font-size: 8pt; }
+td, th { padding: 0.8mm 2.2mm; text-align: left; vertical-align: top; }
+th { background: #f0f0f0; font-weight: 600; }
+table.grid td, table.grid th { border: 0.5px solid #bbb; }
+td.n, th.n { text-align: right; font-variant-numeric: tabular-nums; }
+.mono { font-family: "DejaVu Sans Mono", "Liberation Mono", monospace; font-size: 9pt; }
+table.matrix td { font-family: "DejaVu Sans Mono", monospace; text-align: right;
+  padding: 0.6mm 3mm; font-size: 9pt; }
+table.matrix { border-left: 1.5px solid #333; border-right: 1.5px solid #333; }
+.kv th { background: none; color: #555; font-weight: normal; padding-left: 0; width: 30mm; }
+.verdict { display: flex; align-items: center; gap: 6mm; border: 2px solid; border-radius: 2mm;
+  padding: 3mm 5mm; margin: 3mm 0; }
+.verdict .badge { font-size: 26pt; font-weight: 700; letter-spacing: 1px; color: #fff;
+  padding: 1mm 5mm; border-radius: 1.5mm; }
+.pass { border-color: #2e7d32; } .pass .badge { background: #2e7d32; }
+.fail { border-color: #c62828; } .fail .badge { background: #c62828; }
+.none { border-color: #777; } .none .badge { background: #777; font-size: 18pt; }
+.cols { display: flex; gap: 6mm; } .cols > div { flex: 1; min-width: 0; }
+.cols.head > div:last-child { flex: 1.5; }
+ul.diag { list-style: none; padding: 0; margin: 0; }
+ul.diag li { padding: 0.6mm 0 0.6mm 6mm; text-indent: -6mm; }
+.sev { display: inline-block; width: 5mm; text-indent: 0; font-weight: 700; }
+.sev-info { color: #1565c0; } .sev-warning { color: #e65100; } .sev-error { color: #c62828; }
+.thumbs { display: grid; grid-template-columns: repeat(4, 1fr); gap: 2.5mm; }
+.thumbs figure { margin: 0; break-inside: avoid; }
+.thumbs img { width: 100%; display: block; border: 0.5px solid #999; }
+.thumbs figcaption { font-size: 7pt; color: #333; margin-top: 0.5mm; }
+svg.plot { width: 100%; height: auto; display: block; }
+.small { font-size: 8pt; color: #555; }
+.warn { color: #c62828; font-weight: 600; }
+footer { margin-top: 4mm; font-size: 7.5pt; color: #777; }
+"""
+
+
+def _kv(rows: list[tuple[str, str]]) -> str:
+    return "<table class='kv'>" + "".join(
+        f"<tr><th>{_e(k)}</th><td>{v}</td></tr>" for k, v in rows) + "</table>"
+
+
+def _verdict(verification) -> str:
+    if verification is None:
+        return ("<div class='verdict none'><span class='badge'>NOT VERIFIED</span>"
+                "<div>This session has no verification stations and touches: the calibration "
+                "was not checked on an independent board pose (paper eq. 21).</div></div>")
+    ok = verification.passed
+    cls, word = ("pass", "PASS") if ok else ("fail", "FAIL")
+    rel = "≤" if ok else "&gt;"
+    return (
+        f"<div class='verdict {cls}'><span class='badge'>{word}</span><div>"
+        f"<b>max |e| {verification.max_mm:.3f} mm {rel} tolerance "
+        f"{verification.tolerance_mm:.3f} mm</b><br>"
+        f"mean {verification.mean_mm:.3f} mm · RMS {verification.rms_mm:.3f} mm · "
+        f"max {verification.max_mm:.3f} mm over {len(verification.points)} verification points "
+        f"(paper eq. 21)</div></div>"
+    )
+
+
+def _matrix_table(M: np.ndarray) -> str:
+    rows = []
+    for r in range(4):
+        cells = [f"{M[r, c]:.6f}" for c in range(3)] + [f"{M[r, 3]:.4f}"]
+        rows.append("<tr>" + "".join(f"<td>{x}</td>" for x in cells) + "</tr>")
+    return "<table class='matrix'>" + "".join(rows) + "</table>"
+
+
+def _result_section(result) -> str:
+    M = np.asarray(result.cam2tool, float)
+    conv = robot_conventions(M)
+    ortho = float(np.abs(M[:3, :3] - nearest_rotation(M[:3, :3])).max())
+    sig_t = np.asarray(result.translation_sigma_mm, float)
+    sig_r = np.asarray(result.rotation_sigma_deg, float)
+    t = M[:3, 3]
+    def pm(v) -> str:
+        return f"± {v:.4f}" if math.isfinite(float(v)) else "—"
+
+    trans = "".join(
+        f"<tr><td>{ax}</td><td class='n'>{t[i]:.4f}</td><td class='n'>{pm(sig_t[i])}</td>"
+        f"<td class='n'>{pm(sig_r[i])}</td></tr>" for i, ax in enumerate("XYZ"))
+    if not (np.all(np.isfinite(sig_t)) and np.all(np.isfinite(sig_r))):
+        trans += ("<tr><td colspan='4' class='small'>— not estimated by the "
+                  f"{_e(result.method)} method</td></tr>")
+    rot_rows = []
+    for c in CONVENTIONS:
+        if c.key == "quaternion_xyzw":
+            continue
+        v = conv[c.key]["values"]
+        digits = 4 if c.unit == "deg" else 6
+        vals = ", ".join(f"{lab} {x:+.{digits}f}" for lab, x in zip(c.labels, v, strict=True))
+        unit = "" if c.unit == "1" else f" {c.unit}"
+        rot_rows.append(f"<tr><td>{_e(c.title)}</td><td class='mono'>{_e(vals)}{unit}</td>"
+                        f"<td class='small'>{_e(c.formula)}<br>{_e(c.used_by)}</td></tr>")
+    note = ""
+    if ortho > 1e-9:
+        note = (f"<p class='small'>R as solved is not exactly orthonormal (max deviation "
+                f"{ortho:.1e}, method {_e(result.method)}); quaternion and angles are of the "
+                f"nearest rotation.</p>")
+    return (
+        "<h2>Result: cam2tool</h2>"
+        "<p class='small'>Maps camera-frame points to the tool frame: "
+        "p<sub>tool</sub> = R·p<sub>cam</sub> + T (mm). The tool frame has the gantry's base "
+        "axes with its origin at the TCP; read as a pose it is the camera's pose in the tool "
+        "frame.</p>"
+        "<div class='cols'><div><h3>Homogeneous matrix (mm)</h3>" + _matrix_table(M) +
+        "</div><div><h3>Translation and 1σ uncertainty</h3>"
+        "<table class='grid'><tr><th>axis</th><th class='n'>T (mm)</th>"
+        "<th class='n'>σ T (mm)</th><th class='n'>σ rotation (deg)</th></tr>" + trans +
+        "</table><p class='small'>σ rotation: small rotations about tool x, y, z.</p>"
+        "</div></div>"
+        "<h3>Rotation</h3><table class='grid'><tr><th>convention</th><th>values</th>"
+        "<th>meaning</th></tr>" + "".join(rot_rows) + "</table>" + note
+    )
+
+
+def _setup_section(session: Session, result, outcome) -> str:
+    b = session.board
+    w, h = b.extent_mm()
+    board = _kv([
+        ("pattern", f"asymmetric circles, {b.cols} × {b.rows} (points per row × rows)"),
+        ("spacing", f"{b.spacing_mm:g} mm row pitch ({2 * b.spacing_mm:g} mm in a row)"),
+        ("circle diameter", f"{b.diameter_mm:g} mm"),
+        ("polarity", _e(b.polarity.replace("_", " "))),
+        ("circles extent", f"{w:g} × {h:g} mm"),
+    ])
+    noise = result.options.get("noise") or {}
+    method = _kv([
+        ("method", _e(result.method)),
+        ("lift", _e(outcome.lift)),
+        ("stations used", _e(", ".join(result.stations_used))),
+        ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
+        ("noise model (1σ)", _e(_noise_text(noise))),
+    ])
+    return ("<div class='cols'><div><h2>Board</h2>" + board + "</div><div><h2>Method</h2>" +
+            method + "</div></div>")
+
+
+def _noise_text(noise: dict) -> str | None:
+    names = {"robot_mm": "robot", "touch_mm": "touch", "camera_mm": "camera"}
+    parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
+             for k, v in noise.items()]
+    return ", ".join(parts) or None
+
+
+def _touch_section(session: Session, result, outcome) -> str:
+    checks = {c.get("corner"): c for c in outcome.touch_checks}
+    base_by_label = {}
+    for t in session.touches:
+        label = t.corner or f"({t.circle[0]}, {t.circle[1]})"
+        base_by_label[label] = t.base
+    rows = []
+    for tr in result.touch_residuals:
+        chk = checks.get(tr.label, {})
+        dev = chk.get("deviation_mm")
+        ok = chk.get("ok", True)
+        base = base_by_label.get(tr.label)
+        rows.append(
+            f"<tr><td>{_e(tr.label)}</td><td class='n'>{tr.index}</td>"
+            f"<td class='n mono'>{_vec(base, 3) if base is not None else '—'}</td>"
+            f"<td class='n mono'>{_vec(tr.residual_mm, 4)}</td>"
+            f"<td class='n'>{tr.norm_mm:.4f}</td><td class='n'>{tr.weight:.2f}</td>"
+            f"<td class='n{'' if ok else ' warn'}'>{_num(dev, 4)}</td></tr>")
+    return (
+        "<h2>Touches</h2><table class='grid'><tr><th>circle</th><th class='n'>index</th>"
+        "<th class='n'>touched at, base (mm)</th><th class='n'>residual x, y, z (mm)</th>"
+        "<th class='n'>|r| (mm)</th><th class='n'>weight</th>"
+        "<th class='n'>vs board geometry (mm)</th></tr>" + "".join(rows) + "</table>"
+        "<p class='small'>Residual = touch − the solver's estimate of that circle's base "
+        "position; weight &lt; 1 means the robust solver down-weighted the touch. "
+        "“vs board geometry”: how far the touch is from the board shape fitted to all "
+        "touches.</p>"
+    )
+
+
+def _diagnostics_section(result, outcome) -> str:
+    items = []
+    for d in result.diagnostics:
+        mark = {"info": "i", "warning": "!", "error": "×"}.get(d.severity, "?")
+        items.append(f"<li><span class='sev sev-{_e(d.severity)}'>{mark}</span>"
+                     f"{_e(d.message)}</li>")
+    for w in result.warnings:
+        items.append(f"<li><span class='sev sev-warning'>!</span>{_e(w)}</li>")
+    for s in list(outcome.stations) + list(outcome.verification_stations):
+        for w in s.warnings:
+            items.append(f"<li><span class='sev sev-warning'>!</span>{_e(s.name)}: {_e(w)}</li>")
+    for c in outcome.touch_checks:
+        if not c.get("ok", True):
+            items.append(f"<li><span class='sev sev-warning'>!</span>{_e(c.get('message'))}</li>")
+    if not items:
+        items.append("<li>no findings</li>")
+    return "<h2>Diagnostics</h2><ul class='diag'>" + "".join(items) + "</ul>"
+
+
+def _stations_section(session: Session, outcome) -> str:
+    images = {s.name: s.image for s in list(session.stations) +
+              list(session.verification_stations)}
+    groups = [("Calibration stations", outcome.stations)]
+    if outcome.verification_stations:
+        groups.append(("Verification stations", outcome.verification_stations))
+    out = ["<h2>Stations</h2><p class='small'>Detected circle centres in green, corners A–D "
+           "labelled.</p>"]
+    for title, analyses in groups:
+        figs = []
+        for a in analyses:
+            img = images.get(a.name)
+            det = a.detection
+            cap = (f"<b>{_e(a.name)}</b> · TCP {_vec(a.tcp, 2)} mm<br>"
+                   f"{a.circles_found}/{len(a.centres_cam)} circles")
+            if det.rms_px is not None:
+                cap += f" · grid fit {det.rms_px:.3f} px"
+            cap += f" · cloud valid {a.valid_fraction:.0%}"
+            if not det.found:
+                cap += f"<br><span class='warn'>grid not found: {_e(det.reason)}</span>"
+            if img is None:
+                figs.append(f"<figure><figcaption>{cap}</figcaption></figure>")
+                continue
+            jpg = station_thumbnail(img, det.centres_px if det.found else None, session.board)
+            figs.append(f"<figure><img alt='station {_e(a.name)}' "
+                        f"src='{_data_uri(jpg, 'image/jpeg')}'><figcaption>{cap}</figcaption>"
+                        "</figure>")
+        out.append(f"<h3>{_e(title)}</h3><div class='thumbs'>" + "".join(figs) + "</div>")
+    return "".join(out)
+
+
+def _points_table(points, tol: float) -> str:
+    rows = "".join(
+        f"<tr><td>{_e(p.station)} · {_e(p.label)}</td>"
+        f"<td class='n mono'>{_vec(p.error_mm, 4)}</td>"
+        f"<td class='n{'' if p.norm_mm <= tol else ' warn'}'>{p.norm_mm:.4f}</td></tr>"
+        for p in points)
+    return ("<table class='grid pts'><tr><th>station · circle</th>"
+            "<th class='n'>e x, y, z (mm)</th><th class='n'>|e| (mm)</th></tr>" + rows +
+            "</table>")
+
+
+def _verification_section(verification) -> str:
+    if verification is None:
+        return "<h2>Verification</h2>" + _verdict(None)
+    pts = verification.points
+    half = (len(pts) + 1) // 2
+    tol = verification.tolerance_mm
+    tables = ("<div class='cols'><div>" + _points_table(pts[:half], tol) + "</div><div>" +
+              (_points_table(pts[half:], tol) if pts[half:] else "") + "</div></div>")
+    return (
+        "<h2>Verification</h2>" + _verdict(verification) +
+        "<p class='small'>Board moved to an independent pose and its corners touched again; "
+        "e = (x<sub>base</sub> − tcp) − (R·x<sub>cam</sub> + T) for every touched circle seen "
+        "from every verification station, base axes.</p>" +
+        error_bar_chart(verification) + error_vector_plot(verification) + tables
+    )
+
+
+def build_report_html(outcome, session: Session, *, created: datetime | None = None,
+                      source: str | None = None) -> str:
+    """The report of one solved session as a self-contained HTML document (str).
+
+    Parameters
+    ----------
+    outcome : CalibrationOutcome
+        From :func:`calib_core.pipeline.calibrate` on ``session``.
+    session : Session
+        Gives board, meta (robot_id, camera_id, operator) and the station images.
+    created : datetime, optional
+        Report date (default now, UTC).
+    source : str, optional
+        Where the session came from (bundle path), printed in the header.
+    """
+    result = outcome.result
+    created = created or datetime.now(UTC)
+    meta = session.meta or {}
+    date = created.astimezone(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    header = _kv([
+        ("date", _e(date)),
+        ("software", f"gantrycal {_e(__version__)}"),
+        ("robot", _e(meta.get("robot_id"))),
+        ("camera", _e(meta.get("camera_id"))),
+        ("operator", _e(meta.get("operator"))),
+        *([("session created", _e(meta.get("created")))] if meta.get("created") else []),
+        *([("session", _e(source))] if source else []),
+    ])
+    title = f"Hand-eye calibration report — {meta.get('robot_id') or 'robot'}"
+    body = [
+        f"<h1>{_e(title)}</h1><p class='sub'>camera → tool (cam2tool) of a gantry robot with a "
+        "3D camera</p>",
+        "<div class='cols head'><div>" + header + "</div><div>" + _verdict(outcome.verification) +
+        "</div></div>",
+        _result_section(result),
+        _setup_section(session, result, outcome),
+        "<section class='page'>" + _touch_section(session, result, outcome) +
+        _diagnostics_section(result, outcome) + _stations_section(session, outcome) +
+        "</section>",
+        "<section class='page'>" + _verification_section(outcome.verification) + "</section>",
+        f"<footer>gantrycal {_e(__version__)} · report generated {_e(date)} · "
+        "units mm and degrees unless stated</footer>",
+    ]
+    return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
+            f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>"
+            + "\n".join(body) + "</body></html>\n")
+
+
+# --------------------------------------------------------------------------------------------
+# PDF
+
+
+def find_chromium() -> str | None:
+    """Path of a Chromium/Chrome executable, or None."""
+    env = os.environ.get("GANTRYCAL_CHROMIUM")
+    if env and Path(env).is_file():
+        return env
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def html_to_pdf(html_text: str, *, chromium: str | None = None,
+                timeout_s: float = PDF_TIMEOUT_S) -> bytes:
+    """Print an HTML document to PDF bytes with headless Chromium (page size from CSS @page).
+
+    Raises
+    ------
+    PdfRendererMissingError
+        No Chromium found.
+    PdfRenderError
+        Chromium failed or timed out.
+    """
+    exe = chromium or find_chromium()
+    if exe is None:
+        raise PdfRendererMissingError(
+            "no Chromium found to print the report as PDF",
+            hint="install it (Debian: apt-get install chromium, or scripts/ensure-chromium.sh), "
+            "set GANTRYCAL_CHROMIUM, or write the report as .html",
+        )
+    with tempfile.TemporaryDirectory(prefix="gantrycal-pdf-") as tmp:
+        src = Path(tmp) / "report.html"
+        out = Path(tmp) / "report.pdf"
+        src.write_text(html_text, encoding="utf-8")
+        cmd = [
+            exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-extensions",
+            "--no-first-run", "--disable-background-networking", "--disable-component-update",
+            "--disable-sync", "--disable-dev-shm-usage", f"--user-data-dir={tmp}/profile",
+            "--no-pdf-header-footer", "--print-to-pdf-no-header",
+            f"--print-to-pdf={out}", src.as_uri(),
+        ]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, timeout=timeout_s, check=False)
+        except subprocess.TimeoutExpired:
+            raise PdfRenderError(f"Chromium did not finish the PDF within {timeout_s:.0f} s",
+                                 hint="write the report as .html instead") from None
+        if not out.is_file() or out.stat().st_size == 0:
+            tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-3:]
+            raise PdfRenderError(
+                f"Chromium exited with {proc.returncode} and wrote no PDF",
+                hint="; ".join(tail) or "run the command by hand to see why",
+            )
+        return out.read_bytes()
+
+
+def write_report(outcome, session: Session, path: str | Path, *,
+                 created: datetime | None = None, source: str | None = None) -> Path:
+    """Write the report as ``.html`` or ``.pdf`` (by suffix); returns the path.
+
+    Raises
+    ------
+    InvalidInputError
+        A suffix other than .html/.htm/.pdf.
+    PdfRendererMissingError, PdfRenderError
+        PDF asked for and Chromium missing or failing.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in (".html", ".htm", ".pdf"):
+        raise InvalidInputError(f"report file {p.name!r} must end in .html or .pdf",
+                                hint="e.g. --out report.html or --out report.pdf", field="out")
+    text = build_report_html(outcome, session, created=created, source=source)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".pdf":
+        p.write_bytes(html_to_pdf(text))
+    else:
+        p.write_text(text, encoding="utf-8")
+    return p

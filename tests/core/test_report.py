@@ -1,0 +1,199 @@
+"""Report: self-contained HTML (no external URL), content, PDF page count and text, page images."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from datetime import UTC, datetime
+
+import numpy as np
+import pytest
+
+from calib_core import __version__
+from calib_core.errors import InvalidInputError
+from calib_core.report import (
+    PdfRendererMissingError,
+    build_report_html,
+    find_chromium,
+    html_to_pdf,
+    station_thumbnail,
+    write_report,
+)
+from calib_core.verify import VerificationResult
+
+CREATED = datetime(2026, 12, 13, 9, 30, tzinfo=UTC)
+needs_chromium = pytest.mark.skipif(find_chromium() is None,
+                                    reason="no chromium (run scripts/ensure-chromium.sh)")
+
+
+@pytest.fixture(scope="module")
+def solved():
+    from calib_core.pipeline import calibrate
+    from calib_core.simulate import simulate_session
+
+    session, _ = simulate_session(5)
+    session.meta.update({"robot_id": "gantry-7", "camera_id": "cam-3", "operator": "J. Doe"})
+    return session, calibrate(session)
+
+
+@pytest.fixture(scope="module")
+def report_html(solved):
+    session, outcome = solved
+    return build_report_html(outcome, session, created=CREATED, source="sim-5.zip")
+
+
+def _without_data_uris(text: str) -> str:
+    return re.sub(r"data:[\w/+.-]+;base64,[A-Za-z0-9+/=]+", "data:", text)
+
+
+def assert_self_contained(text: str) -> None:
+    t = _without_data_uris(text)
+    assert not re.search(r"https?://", t), re.search(r".{40}https?://.{40}", t)
+    assert "//" not in t, re.search(r".{40}//.{40}", t)  # no protocol-relative URL either
+    for m in re.finditer(r"""\b(src|href|xlink:href)\s*=\s*["']?([^"'\s>]*)""", t):
+        value = m.group(2)
+        assert value.startswith("data:") or (m.group(1) != "src" and value.startswith("#")), \
+            m.group(0)
+    for m in re.finditer(r"url\(\s*['\"]?([^)'\"]*)", t):
+        assert m.group(1).startswith(("#", "data:")), m.group(0)
+    assert "@import" not in t and "<link" not in t and "<script" not in t
+
+
+def test_html_has_no_external_reference(report_html):
+    assert_self_contained(report_html)
+
+
+def test_html_content(solved, report_html):
+    session, outcome = solved
+    h = report_html
+    r = outcome.result
+    for needle in ("2026-12-13 09:30 UTC", f"gantrycal {__version__}", "gantry-7", "cam-3",
+                   "J. Doe", "sim-5.zip", "4 × 11", "12 mm row pitch", "9 mm",
+                   "dark on light", "lsq", "plane", "1σ", "R = Rz(A)·Ry(B)·Rx(C)",
+                   "Quaternion, scalar first", "Touches", "Diagnostics", "Verification"):
+        assert needle in h, needle
+    # matrix, quaternion and Euler numbers as printed
+    M = r.cam2tool
+    assert f"{M[0, 0]:.6f}" in h and f"{M[2, 3]:.4f}" in h
+    q = r.quaternion_wxyz()
+    assert f"w {q[0]:+.6f}, x {q[1]:+.6f}" in h
+    a, b, c = r.euler_zyx_deg()
+    assert f"A {a:+.4f}, B {b:+.4f}, C {c:+.4f}" in h
+    assert f"± {r.translation_sigma_mm[0]:.4f}" in h
+    for t in r.touch_residuals:
+        assert f"{t.norm_mm:.4f}" in h
+    for d in r.diagnostics:
+        assert d.message.replace("'", "&#x27;") in h
+    v = outcome.verification
+    assert v.passed and "badge'>PASS<" in h
+    assert f"mean {v.mean_mm:.3f} mm · RMS {v.rms_mm:.3f} mm · max {v.max_mm:.3f} mm" in h
+    # one thumbnail per station, two inline plots, the tolerance line in the bar chart
+    n_st = len(session.stations) + len(session.verification_stations)
+    assert h.count("src='data:image/jpeg;base64,") == n_st
+    assert len(re.findall(r"<svg\b", h)) == 2
+    assert f"tolerance {v.tolerance_mm:.3f} mm" in h
+    # svg ids are unique across the inlined figures
+    ids = re.findall(r'\bid="([^"]+)"', h)
+    assert len(ids) == len(set(ids))
+
+
+def test_fail_and_not_verified(solved):
+    session, outcome = solved
+    import dataclasses
+
+    strict = VerificationResult(outcome.verification.points, tolerance_mm=0.001)
+    h = build_report_html(dataclasses.replace(outcome, verification=strict), session)
+    assert "badge'>FAIL<" in h and "badge'>PASS<" not in h
+    assert "&gt; tolerance 0.001 mm" in h
+    h = build_report_html(dataclasses.replace(outcome, verification=None,
+                                              verification_stations=[]), session)
+    assert "NOT VERIFIED" in h and "badge'>PASS<" not in h and "badge'>FAIL<" not in h
+    assert h.count("<svg") == 0
+    assert_self_contained(h)
+
+
+def test_thumbnail_draws_centres_on_16_bit_image():
+    import cv2
+
+    from calib_core.board import Board
+
+    img = np.full((120, 160), 20000, np.uint16)
+    centres = np.array([[20.0 + 10 * (i % 4), 20.0 + 8 * (i // 4)] for i in range(44)])
+    jpg = station_thumbnail(img, centres, Board())
+    im = cv2.imdecode(np.frombuffer(jpg, np.uint8), cv2.IMREAD_COLOR)
+    assert im.shape == (120, 160, 3)
+    g = im[:, :, 1].astype(int) - im[:, :, 0].astype(int)
+    assert (g > 100).sum() > 50  # green markers drawn
+    assert station_thumbnail(img, None).startswith(b"\xff\xd8")
+
+
+def test_write_report_rejects_other_suffix(solved, tmp_path):
+    session, outcome = solved
+    with pytest.raises(InvalidInputError, match="must end in .html or .pdf"):
+        write_report(outcome, session, tmp_path / "report.docx")
+
+
+def test_missing_chromium_is_a_typed_error(monkeypatch):
+    monkeypatch.setenv("PATH", "/nonexistent")
+    monkeypatch.delenv("GANTRYCAL_CHROMIUM", raising=False)
+    with pytest.raises(PdfRendererMissingError, match="no Chromium"):
+        html_to_pdf("<html></html>")
+
+
+def _pdf_pages(pdf: bytes) -> int:
+    return len(re.findall(rb"/Type\s*/Page(?!s)", pdf))
+
+
+def _pdf_text(path) -> str | None:
+    if shutil.which("pdftotext") is None:
+        return None
+    return subprocess.run(["pdftotext", "-layout", str(path), "-"], capture_output=True,
+                          check=True, timeout=30).stdout.decode("utf-8", "replace")
+
+
+@needs_chromium
+def test_pdf_pages_text_and_images(solved, report_html, tmp_path, artifacts):
+    session, outcome = solved
+    pdf = html_to_pdf(report_html)
+    assert pdf.startswith(b"%PDF-")
+    assert _pdf_pages(pdf) == 3  # summary · touches/diagnostics/stations · verification
+    out = artifacts / "report.pdf"
+    out.write_bytes(pdf)
+    (artifacts / "report.html").write_text(report_html, encoding="utf-8")
+    text = _pdf_text(out)
+    if text is None:
+        pytest.skip("pdftotext absent (scripts/ensure-pdf-tools.sh): page count checked only")
+    flat = re.sub(r"\s+", " ", text)
+    for needle in ("Hand-eye calibration report", "gantry-7", "cam-3", "J. Doe", "PASS",
+                   "cam2tool", "Touches", "Diagnostics", "Stations", "Verification",
+                   f"gantrycal {__version__}"):
+        assert needle in flat, needle
+    v = outcome.verification
+    assert f"max |e| {v.max_mm:.3f} mm" in flat
+    if shutil.which("pdftoppm"):
+        for old in artifacts.glob("report-page-*.png"):
+            old.unlink()
+        subprocess.run(["pdftoppm", "-r", "70", "-png", str(out),
+                        str(artifacts / "report-page")], check=True, timeout=60)
+        assert len(list(artifacts.glob("report-page-*.png"))) == 3
+
+
+@needs_chromium
+def test_report_cli_pdf_and_bad_suffix(solved, tmp_path, capsys, monkeypatch):
+    from calib_core import commands_export
+    from calib_core.commands_export import report_main
+    from calib_core.formats import write_bundle
+
+    session, outcome = solved
+    bundle = write_bundle(session, tmp_path / "bundle")
+    assert report_main([str(bundle), "--out", str(tmp_path / "r.txt")]) == 2
+    assert "must end in .html or .pdf" in capsys.readouterr().err
+    out = tmp_path / "r.pdf"
+    assert report_main([str(bundle), "--out", str(out), "--method", "lsq"]) == 0
+    assert _pdf_pages(out.read_bytes()) == 3
+    # the html path with the solve reused (the bundle → solve path ran just above)
+    monkeypatch.setattr(commands_export, "_solve", lambda args: solved)
+    out_html = tmp_path / "r.html"
+    assert report_main([str(bundle), "--out", str(out_html)]) == 0
+    assert_self_contained(out_html.read_text("utf-8"))
