@@ -30,6 +30,8 @@ def _report_error(e: CalibError) -> int:
 
 def _parse(parser: argparse.ArgumentParser, argv: list[str] | None):
     """parse_args without SystemExit: returns (args, None) or (None, exit code)."""
+    if argv and argv[0] == "--":  # a REMAINDER-style dispatcher may pass the separator on
+        argv = argv[1:]
     try:
         return parser.parse_args(argv), None
     except SystemExit as e:  # --help (0) or a usage error (2), already printed by argparse
