@@ -18,6 +18,7 @@ run: $(STAMP)
 
 test: $(STAMP)
 	bash scripts/ensure-chromium.sh
+	bash scripts/ensure-pdf-tools.sh
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 

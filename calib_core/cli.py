@@ -188,7 +188,25 @@ def _delegate(module: str, fn: str, rest: list[str]) -> int:
     return int(getattr(mod, fn)(rest) or 0)
 
 
+_DELEGATED = {
+    "inspect": ("calib_core.formats.inspect", "inspect_main"),
+    "export": ("calib_core.commands_export", "export_main"),
+    "report": ("calib_core.commands_export", "report_main"),
+    "board": ("calib_core.commands_export", "board_main"),
+}
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in _DELEGATED:  # their own argparse, options may come first
+        module, fn = _DELEGATED[argv[0]]
+        try:
+            return _delegate(module, fn, argv[1:])
+        except CalibError as e:
+            print(f"error: {e.message}", file=sys.stderr)
+            if e.hint:
+                print(f"hint: {e.hint}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -158,9 +158,11 @@ def euler_from_rotation(R, convention: EulerConvention = "ZYX_intrinsic") -> np.
     - ``XYZ_intrinsic``: R = Rx(a)·Ry(b)·Rz(c); returns (a, b, c).
     """
     R = check_rotation(R, tol=1e-5)
+    # atan2 with cos(b) = hypot(...) stays accurate right up to gimbal lock
     if convention in ("ZYX_intrinsic", "XYZ_fixed"):
-        b = np.arcsin(np.clip(-R[2, 0], -1, 1))
-        if abs(R[2, 0]) < 1 - 1e-9:
+        cb = np.hypot(R[0, 0], R[1, 0])
+        b = np.arctan2(-R[2, 0], cb)
+        if cb > 1e-12:
             a = np.arctan2(R[1, 0], R[0, 0])
             c = np.arctan2(R[2, 1], R[2, 2])
         else:  # gimbal lock: put everything in a
@@ -169,8 +171,9 @@ def euler_from_rotation(R, convention: EulerConvention = "ZYX_intrinsic") -> np.
         zyx = np.degrees([a, b, c])
         return zyx if convention == "ZYX_intrinsic" else zyx[::-1].copy()
     if convention == "XYZ_intrinsic":
-        b = np.arcsin(np.clip(R[0, 2], -1, 1))
-        if abs(R[0, 2]) < 1 - 1e-9:
+        cb = np.hypot(R[0, 0], R[0, 1])
+        b = np.arctan2(R[0, 2], cb)
+        if cb > 1e-12:
             a = np.arctan2(-R[1, 2], R[2, 2])
             c = np.arctan2(-R[0, 1], R[0, 0])
         else:

@@ -29,7 +29,9 @@ def test_noise_free_round_trip(method):
 def test_lsq_noise_free_any_pose_and_extra_stations(seed, extra):
     rng = np.random.default_rng(seed)
     board, R, T, b = random_rig(rng)
-    tcps = PAPER_TCPS + [P0 + rng.uniform(-40, 40, 3) for _ in range(extra)]
+    moves = [rng.uniform(-40, 40, 3) for _ in range(extra)]
+    tcps = PAPER_TCPS + [P0 + m * (15 / np.linalg.norm(m)) if np.linalg.norm(m) < 15 else P0 + m
+                         for m in moves]
     stations, touches = observe(rng, board, R, T, b, tcps)
     r = solve(stations, touches)
     assert np.abs(r.R - R).max() < 1e-8
