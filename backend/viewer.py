@@ -4,8 +4,8 @@ Everything drawn comes from the stored session (touches, stations, the solve res
 verification figures); frames are placed with the transforms the session already holds, and
 viser's scene graph chains them (``base ← tool (TCP) ← camera (cam2tool) ← cloud``), so after a
 solve every station cloud lands in the base frame — where they must overlap. Before a solve
-the camera frame is unknown and the clouds hang under their tool frame unrotated (labelled so):
-they visibly do not overlap, which is the picture a solve fixes.
+the camera frame is unknown: the clouds are drawn as if the camera looked straight down from the
+TCP (a display assumption, labelled in the scene), so each capture shows at once.
 
 Scene units are metres (viser's camera and grid expect them): mm ÷ 1000 at the draw boundary.
 Nodes keep stable names and are updated in place; nodes of a previous drawing that are not part
@@ -94,6 +94,7 @@ class Viewer:
         self._thread: threading.Thread | None = None
         self._drawn: dict[str, Any] = {}  # node name → content key (skip resending clouds)
         self._lock = threading.Lock()
+        self._draw_lock = threading.Lock()  # one drawer at a time (worker thread, tests)
 
     # lifecycle ---------------------------------------------------------------------------
     def start(self) -> Viewer:
@@ -167,6 +168,10 @@ class Viewer:
         sc.add_label("/base/label", "base", position=(0, 0, 10 * MM))
 
     def redraw(self) -> None:
+        with self._draw_lock:
+            self._redraw()
+
+    def _redraw(self) -> None:
         if self.server is None:
             return
         with self._lock:
@@ -219,7 +224,7 @@ class Viewer:
             looked = [np.asarray(_get(t, "base"), float) for t in touches.values()]
             target = np.mean(looked, axis=0) if looked else p0 - [0, 0, 300]
             self.server.initial_camera.look_at = tuple(target * MM)
-            self.server.initial_camera.position = tuple((target + [260, -380, 420]) * MM)
+            self.server.initial_camera.position = tuple((target + [170, -260, 300]) * MM)
 
         # touched points (base frame)
         for phase, recs, colour, suffix in (("cal", touches, TOUCH_COLOUR, ""),
@@ -244,7 +249,7 @@ class Viewer:
 
         if cam2tool is None and (stations or v_stations):
             self._put(names, "/note", ("note-uncal",), lambda n: sc.add_label(
-                n, "not solved yet: clouds hang unrotated under each TCP (camera frame unknown)",
+                n, "not solved yet: clouds drawn as if the camera looked straight down",
                 position=(np.asarray(_get(first, "tcp"), float) + [0, 0, 60]) * MM
                 if first is not None else (0, 0, 0)))
         elif cam2tool is not None:
@@ -277,8 +282,10 @@ class Viewer:
                 n, wxyz=np.asarray(wxyz, float), position=cam2tool[:3, 3] * MM,
                 axes_length=20 * MM, axes_radius=0.8 * MM))
         else:
+            # camera frame unknown before the solve: drawn looking straight down from the TCP
+            # (a display assumption, labelled as such), so each capture is visible at once
             self._put(names, f"{base}/camera", ("cam", None), lambda n: sc.add_frame(
-                n, show_axes=False))
+                n, show_axes=False, wxyz=(0.0, 1.0, 0.0, 0.0)))
         blob = _get(st, "cloud_blob")
         if blob:
             colour = (150, 150, 150) if stale else _colour(index)

@@ -17,7 +17,7 @@ const S = {
   step: null, // step chosen by the operator (null: follow the session)
   corner: null, station: null, vstation: null,
   robotTcp: null, lastReply: null, busy: false, inputs: {}, upload: { image: null, cloud: null },
-  es: null, live: "off", calibration: null,
+  es: null, live: "off", calibration: null, open: {},
 };
 
 const $ = (sel, root = document) => root.querySelector(sel);
@@ -112,8 +112,8 @@ function instructionText(s) {
       const n = freshStations(v.stations).length;
       return n < 4 ? t("na.verify_more", { n: 4 - n }) : t("na.verify");
     }
-    case "accept": return t("na.accept", { mean: num(vr.mean_mm), tol });
-    case "redo_verification": return t("na.redo_verification", { mean: num(vr.mean_mm), tol });
+    case "accept": return t("na.accept", { mean: num(vr.mean_mm), max: num(vr.max_mm), tol });
+    case "redo_verification": return t("na.redo_verification", { mean: num(vr.mean_mm), max: num(vr.max_mm), tol });
     default: return t(`na.${na.code}`);
   }
 }
@@ -426,7 +426,7 @@ function renderCapture(phase) {
   const canCapture = S.health && S.health.source !== "upload";
   const captureBtn = canCapture ? `<button class="btn primary big" data-action="capture" data-phase="${phase}" data-name="${name}">${h(st ? t("capture.retake", { station: name }) : t("capture.capture", { station: name }))}</button>` : "";
   const up = S.upload;
-  const upload = `<details class="card upload" ${canCapture ? "" : "open"}><summary>${h(t("capture.upload_title"))}</summary>
+  const upload = `<details class="card upload" data-open-key="upload" ${!canCapture || S.open.upload || up.image || up.cloud ? "open" : ""}><summary>${h(t("capture.upload_title"))}</summary>
       <label class="dropzone" id="station-drop" data-phase="${phase}" data-name="${name}">
         <input type="file" id="station-files" multiple hidden>
         <span>${h(t("capture.drop"))}</span>
@@ -474,12 +474,15 @@ function renderSolve() {
   const method = s.result_info && s.result_info.method || s.setup.method;
   const lift = s.result_info && s.result_info.lift || s.setup.lift;
   const canSolve = !["touching", "capturing", "accepted"].includes(s.state);
-  let out = `<h2>${h(t("step.solve"))}</h2>
-    <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], method)}</div>
+  const options = `<div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], method)}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], lift)}</div>
     <div class="actions"><button class="btn primary big" data-action="solve" ${canSolve ? "" : "disabled"}>${h(r ? t("solve.again") : t("solve.solve"))}</button></div>`;
-  if (r) out += solveResult(s, r);
-  return out;
+  if (!r) return `<h2>${h(t("step.solve"))}</h2>${options}`;
+  const next = s.state === "solved" || s.state === "ready_to_verify"
+    ? `<button class="btn primary big" data-action="goto" data-step="${s.state === "solved" ? "vtouch" : "verify"}">${h(t("solve.to_verification"))} →</button>` : "";
+  const summary = t("solve.summary", { method: t(`method.${r.method}`), lift: t(`lift.${(s.result_info && s.result_info.lift) || ""}`), n: (r.stations_used || []).length, rms: num(r.camera_rms_mm, 4) });
+  return `<h2>${h(t("step.solve"))}</h2><div class="solve-head"><p>${h(summary)}</p><div class="actions">${next}</div></div>
+    ${solveResult(s, r)}<details class="card" data-open-key="solve-options" ${S.open["solve-options"] ? "open" : ""}><summary>${h(t("solve.options"))}</summary>${options}</details>`;
 }
 
 function matrixHtml(M) {
@@ -511,7 +514,6 @@ function solveResult(s, r) {
     <div class="card"><h3>${h(t("solve.diagnostics"))}</h3><ul class="diags">${diag || `<li>${h(t("solve.no_diag"))}</li>`}</ul></div>
     <div class="card"><h3>${h(t("solve.residuals"))} ${outliers.length ? `<span class="badge warn">${h(t("solve.outliers", { n: outliers.length }))}</span>` : `<span class="badge ok">${h(t("solve.no_outliers"))}</span>`}</h3>
       <table class="table"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("solve.residual"))} (mm)</th><th>|r| mm</th><th>${h(t("solve.weight"))}</th><th></th></tr></thead><tbody>${resid}</tbody></table></div>
-    ${s.state === "solved" || s.state === "ready_to_verify" ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="${s.state === "solved" ? "vtouch" : "verify"}">${h(t("solve.to_verification"))} →</button></div>` : ""}
     <p class="muted">${h(t("solve.tolerance_note", { tol }))}</p>`;
 }
 
@@ -824,6 +826,11 @@ function wire() {
     const el = e.target;
     if (el.dataset && el.dataset.keep) S.inputs[el.dataset.keep] = el.type === "radio" ? el.value : el.value;
   });
+  // <details> keep their open state across re-renders ("toggle" does not bubble: capture it)
+  document.addEventListener("toggle", (e) => {
+    const key = e.target.dataset && e.target.dataset.openKey;
+    if (key) S.open[key] = e.target.open;
+  }, true);
   document.addEventListener("change", (e) => {
     const el = e.target;
     if (el.id === "station-files") takeStationFiles(Array.from(el.files));

@@ -28,13 +28,14 @@ def no_error(page) -> None:
 
 
 def dismiss_viewer_notice(page) -> None:
-    """Headless chromium renders WebGL in software; viser says so in a notice: close it."""
-    close = page.frame_locator("#viewer").locator(".mantine-Notification-root button")
-    try:
-        if close.count():
-            close.first.click(timeout=2000)
-    except Exception:  # the notice is cosmetic; never fail a test on it
-        pass
+    """Headless chromium renders WebGL in software and viser shows a notice saying so (never on
+    a panel with a GPU): hide it for the screenshot."""
+    for frame in page.frames:
+        if frame.url.rstrip("/").endswith("/viser"):
+            try:
+                frame.add_style_tag(content=".mantine-Notifications-root{display:none!important}")
+            except Exception:  # cosmetic only
+                pass
 
 
 def shot(page, shots: Path, name: str, viewer_wait_ms: int = 0) -> Path:
@@ -73,7 +74,8 @@ def capture_on_sim(page, name: str) -> None:
     no_error(page)
     tap(page, f"[data-action=capture][data-name={name}]")
     no_error(page)
-    page.wait_for_selector(f".station-btn.ok[data-name={name}], .station-btn.warn[data-name={name}]")
+    page.wait_for_selector(f".station-btn.ok[data-name={name}], "
+                           f".station-btn.warn[data-name={name}]")
     page.wait_for_selector(".station-result img")
 
 

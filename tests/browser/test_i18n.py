@@ -1,0 +1,61 @@
+"""Every string of the wizard is in both dictionaries (no browser needed)."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
+
+
+def load(lang: str) -> dict:
+    return json.loads((FRONTEND / "i18n" / f"{lang}.json").read_text(encoding="utf-8"))
+
+
+def test_both_languages_have_the_same_keys():
+    en, zh = load("en"), load("zh-CN")
+    assert set(en) == set(zh), set(en) ^ set(zh)
+    assert all(isinstance(v, str) and v for v in zh.values())
+
+
+def test_placeholders_match():
+    en, zh = load("en"), load("zh-CN")
+    for k, v in en.items():
+        assert set(re.findall(r"\{(\w+)\}", v)) == set(re.findall(r"\{(\w+)\}", zh[k])), k
+
+
+def test_every_literal_key_used_exists():
+    src = (FRONTEND / "app.js").read_text() + (FRONTEND / "index.html").read_text()
+    used = set(re.findall(r'\bt\("([a-z_]+\.[a-zA-Z_.0-9]+)"', src))
+    used |= set(re.findall(r'data-i18n="([^"]+)"', src))
+    used |= set(re.findall(r'field\("\w+", "([a-z_.]+)"', src))
+    missing = sorted(k for k in used if k not in load("en"))
+    assert not missing, missing
+
+
+def test_dynamic_key_families_are_complete():
+    en = load("en")
+    families = {
+        "step": ["setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"],
+        "status": ["done", "current", "stale", "blocked", "failed", "todo"],
+        "state": ["touching", "capturing", "ready_to_solve", "solved", "ready_to_verify",
+                  "verified", "verification_failed", "accepted"],
+        "mark": ["ok", "warn", "stale", "todo"],
+        "source": ["typed", "robot", "sim", "bundle", "folder"],
+        "live": ["on", "off", "down"],
+        "method": ["lsq", "paper"],
+        "lift": ["plane", "bilinear", "nearest"],
+        "stale": ["result", "verification_result", "verification_data"],
+    }
+    missing = [f"{f}.{k}" for f, ks in families.items() for k in ks if f"{f}.{k}" not in en]
+    assert not missing, missing
+
+
+def test_no_outside_url_in_the_static_files():
+    for p in FRONTEND.rglob("*"):
+        if p.suffix in (".html", ".js", ".css"):
+            text = p.read_text(encoding="utf-8")
+            urls = [u for u in re.findall(r"https?://[^\s\"'`)]+", text)
+                    if not u.startswith("http://www.w3.org/")]
+            assert not urls, (p.name, urls)
