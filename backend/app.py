@@ -72,24 +72,43 @@ class BodyLimit:
                 if length > limit:
                     return await _send_413(send, length, limit)
         seen = 0
+        over = False
+        responded = False
 
         async def limited():
-            nonlocal seen
+            nonlocal seen, over
             msg = await receive()
             if msg["type"] == "http.request":
                 seen += len(msg.get("body", b""))
                 if seen > limit:
+                    over = True
                     raise errors.PayloadTooLarge(
                         f"request body over the {limit} byte limit", code="too_large",
                         hint="send smaller files, or raise --max-upload-mb", limit_bytes=limit)
             return msg
 
-        return await self.app(scope, limited, send)
+        async def guarded_send(msg):
+            # frameworks may turn a failing body read into their own 400: answer 413 instead
+            nonlocal responded
+            if over:
+                if not responded:
+                    responded = True
+                    await _send_413(send, seen, limit)
+                return
+            if msg["type"] == "http.response.start":
+                responded = True
+            await send(msg)
+
+        try:
+            await self.app(scope, limited, guarded_send)
+        except errors.PayloadTooLarge:
+            if not responded:
+                await _send_413(send, seen, limit)
 
 
 async def _send_413(send, length: int, limit: int) -> None:
     body = json.dumps(errors.error_body(
-        "too_large", f"request body of {length} bytes is over the {limit} byte limit",
+        "too_large", f"request body of {length}+ bytes is over the {limit} byte limit",
         "send smaller files, or start the server with a larger --max-upload-mb",
         size_bytes=length, limit_bytes=limit)).encode()
     await send({"type": "http.response.start", "status": 413,

@@ -32,7 +32,10 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
         tcp_source = "request"
     else:
         tcp, tcp_source = svc.robot.require(robot_id)
-    pts = np.asarray(body.points, float) if n else np.zeros((0, 3))
+    try:
+        pts = np.asarray(body.points, float) if n else np.zeros((0, 3))
+    except ValueError:  # ragged: some point is not three numbers
+        pts = np.zeros((0, 0))
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
         bad = next((i for i, p in enumerate(body.points)
                     if len(p) != 3 or not np.isfinite(p).all()), None)

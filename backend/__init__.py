@@ -1,0 +1,1 @@
+"""gantrycal calibration service (FastAPI): create_app(settings) in backend.app."""
