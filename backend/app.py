@@ -23,7 +23,7 @@ from fastapi.staticfiles import StaticFiles
 
 import calib_core
 
-from . import errors
+from . import analysis, errors
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
@@ -140,6 +140,8 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        if settings.analysis_timeout_s is not None:
+            analysis.warm()
         factory = _load_viewer_factory() if settings.viewer else None
         app.state.viewer = None
         if factory is not None:

@@ -48,6 +48,8 @@ class Settings:
     touch_warn_mm: float = 0.5
     min_valid_fraction: float = 0.5
     edge_margin_px: float = 12.0
+    #: station analysis runs in a worker process killed after this long (None: in-thread)
+    analysis_timeout_s: float | None = 5.0
     #: start the 3D viewer (backend/viewer.py) if that module exists
     viewer: bool = True
     viewer_port: int = 8080

@@ -27,6 +27,7 @@ from calib_core.pipeline import analyse_station, calibrate, check_touches, touch
 from calib_core.session import Session, Station, check_point3
 from calib_core.verify import verify
 
+from . import analysis as analysis_worker
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -465,7 +466,19 @@ class Service:
     def _analyse(self, rec, phase, name, image, cloud, tcp):
         board = self._board(rec)
         station = Station(name, tcp, cloud, image)
-        analysis = analyse_station(station, board, lift=rec.setup["lift"])
+        limit = self.settings.analysis_timeout_s
+        try:
+            analysis = analysis_worker.analyse(station, board, lift=rec.setup["lift"],
+                                               timeout_s=limit)
+        except analysis_worker.AnalysisTimeout:
+            raise Unprocessable(
+                f"station {name}: the circle grid was not found within {limit:g} s",
+                code="grid_not_found",
+                hint="the board is probably partly out of view or badly lit: bring the whole "
+                "board into view (move less far) and capture again",
+                station=name,
+                detection={"found": False, "reason": f"the detector gave up after {limit:g} s"},
+            ) from None
         det = analysis.detection
         if not det.found:
             hint = det.hint or "capture again with the whole board in view"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import time
 import zipfile
 
 import numpy as np
@@ -335,8 +336,12 @@ def test_too_few_valid_points(upload_client, sim_files):
     assert body["valid_fraction"] < 0.5
 
 
-def test_move_too_short_and_board_leaving_view(client):
-    c = client
+def test_move_too_short_and_board_leaving_view(tmp_path):
+    with make_client(tmp_path, analysis_timeout_s=2.0) as c:
+        _move_checks(c)
+
+
+def _move_checks(c):
     sid = new_session(c)["id"]
     for k in "ABCD":
         c.put(f"{API}/sessions/{sid}/touches/{k}", json={"from_robot": True})
@@ -350,6 +355,14 @@ def test_move_too_short_and_board_leaving_view(client):
                               json={"capture": True, "tcp": (p0 + [150, 0, 0]).tolist()}),
                         422, "grid_not_found")
     assert "out of view" in body["hint"]
+    # a board far out of view: the detector is stopped after analysis_timeout_s at worst
+    t0 = time.perf_counter()
+    body = assert_error(c.put(f"{API}/sessions/{sid}/stations/PX",
+                              json={"capture": True, "tcp": (p0 + [300, 0, 0]).tolist()}),
+                        422, "grid_not_found")
+    assert time.perf_counter() - t0 < c.app.state.settings.analysis_timeout_s + 3
+    assert c.put(f"{API}/sessions/{sid}/stations/PX",  # and the worker is back
+                 json={"capture": True, "tcp": (p0 + [40, 0, 0]).tolist()}).status_code == 200
     assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1e5, 0, 0]}), 422, "out_of_reach")
     assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1, 2, 3], "delta": [1, 0, 0]}), 422,
                  "invalid_input")
