@@ -31,6 +31,7 @@ from .routers import (
     bundles,
     calibrations,
     events,
+    exports,
     health,
     robot,
     sessions,
@@ -176,7 +177,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events):
+              transform, sim, events, exports):
         app.include_router(r.router, prefix=API)
     app.add_middleware(BodyLimit, settings=settings)
     if settings.cors_origins:
