@@ -59,7 +59,9 @@ function stepStatus(step, s) {
   if (step === current) return step === "verify" && code === "redo_verification" ? "failed" : "current";
   switch (step) {
     case "setup": return "done";
-    case "touch": return touchesDone ? "done" : "todo";
+    case "touch":
+      if ((s.touch_checks || []).some((c) => !c.ok)) return "warn";
+      return touchesDone ? "done" : "todo";
     case "capture": return stationsDone ? "done" : (touchesDone ? "todo" : "blocked");
     case "solve":
       if (solved) return "done";
@@ -67,6 +69,7 @@ function stepStatus(step, s) {
       return touchesDone && stationsDone ? "todo" : "blocked";
     case "vtouch":
       if (!solved) return vStale ? "stale" : "blocked";
+      if ((v.touch_checks || []).some((c) => !c.ok)) return "warn";
       return vCorners === 4 ? "done" : (vStale && vCorners === 0 ? "stale" : "todo");
     case "vcapture":
       if (!solved) return vStale ? "stale" : "blocked";
@@ -186,7 +189,10 @@ function setSession(s, { keepStep = true } = {}) {
 }
 
 function focusViewer(id) {
-  fetch("/viser/focus", { method: "PUT", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ session_id: id }) }).catch(() => {});
+  // only the picture changes; a viewer that is off (503) is not an error for the operator
+  const headers = { "Content-Type": "application/json" };
+  if (Api.token()) headers.Authorization = `Bearer ${Api.token()}`;
+  fetch("/viser/focus", { method: "PUT", headers, body: JSON.stringify({ session_id: id }) }).catch(() => {});
 }
 
 async function refreshLive() {
@@ -255,7 +261,7 @@ function renderWizard() {
   const shown = shownStep();
   $("#stepper").innerHTML = STEPS.map((st, i) => {
     const status = stepStatus(st, s);
-    const icon = { done: "✓", current: "▶", stale: "!", blocked: "○", failed: "✗", todo: String(i + 1) }[status];
+    const icon = { done: "✓", current: "▶", stale: "!", warn: "!", blocked: "○", failed: "✗", todo: String(i + 1) }[status];
     return `<li><button class="step ${status}${st === shown ? " shown" : ""}" data-action="goto" data-step="${st}"
       data-status="${status}" ${status === "blocked" ? "disabled" : ""} aria-current="${st === shown}">
       <span class="step-icon">${icon}</span><span class="step-text"><span class="step-title">${h(t(`step.${st}`))}</span>
@@ -344,7 +350,8 @@ function renderTouch(phase) {
   const typed = `<div class="typed"><span class="form-label">${h(t("touch.typed"))}</span>
       ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="${prefix}touch_${a}" id="${prefix}touch_${a}" placeholder="${a} mm">`).join("")}
       <button class="btn" data-action="touch-typed" data-phase="${phase}" data-corner="${corner}">${h(t("touch.record_typed"))}</button></div>`;
-  const rec = t0 ? `<div class="touch-rec ${marks[corner]}">${h(t("touch.recorded", { corner, base: vec(t0.base, 3), source: t(`source.${t0.source}`) }))}</div>` : "";
+  const rec = t0 ? `<div class="touch-rec ${marks[corner]}">${h(t("touch.recorded", { corner, base: vec(t0.base, 3), source: t(`source.${t0.source}`) }))}
+      ${(t0.warnings || []).map((w) => `<div class="touch-warning">⚠ ${h(w)}</div>`).join("")}</div>` : "";
   const rows = checks.map((c) => `<tr class="${c.ok ? "ok" : "warn"}"><td class="big-cell">${h(c.corner)}</td><td>${num(c.deviation_mm, 3)} mm</td>
       <td>${c.ok ? "✓" : "⚠"} ${h(c.message)}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
   const checksHtml = `<h3>${h(t("touch.check_title"))}</h3>` + (checks.length

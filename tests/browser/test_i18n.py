@@ -38,7 +38,7 @@ def test_dynamic_key_families_are_complete():
     en = load("en")
     families = {
         "step": ["setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"],
-        "status": ["done", "current", "stale", "blocked", "failed", "todo"],
+        "status": ["done", "current", "stale", "warn", "blocked", "failed", "todo"],
         "state": ["touching", "capturing", "ready_to_solve", "solved", "ready_to_verify",
                   "verified", "verification_failed", "accepted"],
         "mark": ["ok", "warn", "stale", "todo"],

@@ -207,3 +207,31 @@ def test_token_is_asked_once_per_tab(tmp_path, make_page):
         assert page.evaluate("sessionStorage.getItem('gantrycal.token')") == "s3cret-token"
     finally:
         srv.stop()
+
+
+def test_a_bad_touch_is_flagged_and_touched_again(live_server, make_page, shots):
+    page = make_page()
+    open_wizard(page, live_server.url)
+    create_session(page)
+    for corner in "ABC":
+        tap(page, f"[data-action=touch-sim][data-corner={corner}]")
+        no_error(page)
+    true_d = get_json(f"{live_server.url}/api/v1/sim/truth")["corners_base"]["D"]
+    page.locator("[data-action=corner][data-corner=D]").click()
+    for axis, value in zip("xyz", (true_d[0], true_d[1] + 1.0, true_d[2]), strict=True):
+        page.fill(f"#touch_{axis}", f"{value:.3f}")
+    tap(page, "[data-action=touch-typed][data-corner=D]")
+    no_error(page)
+    again = page.locator("table.checks [data-action=retouch][data-corner=D]")
+    again.wait_for()
+    assert page.locator(".corner-btn.warn[data-corner=D]").count() == 1
+    assert page.locator(".step[data-step=touch]").get_attribute("data-status") == "warn"
+    assert "touch D again" in page.locator(".touch-rec").inner_text()
+    shot(page, shots, "15-touch-flagged")
+    again.click()
+    assert page.locator(".corner-ring.hi[data-corner=D]").count() == 1
+    tap(page, "[data-action=touch-sim][data-corner=D]")
+    no_error(page)
+    page.wait_for_selector(".corner-btn.ok[data-corner=D]")
+    assert page.locator("table.checks tr.warn").count() == 0
+    assert page.locator(".step[data-step=touch]").get_attribute("data-status") == "done"
