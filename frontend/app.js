@@ -584,7 +584,8 @@ function renderAccept() {
   const downloads = `<div class="card"><h3>${h(t("accept.downloads"))}</h3><div class="actions">
       <a class="btn" href="${Api.base}/sessions/${s.id}/bundle" download data-testid="bundle-link">⇩ ${h(t("accept.bundle"))}</a>
       ${s.calibration_id != null ? `<a class="btn" href="${Api.base}/calibrations/${s.calibration_id}" download="calibration-${s.calibration_id}.json">⇩ ${h(t("accept.json"))}</a>` : ""}
-      ${s.result ? `<button class="btn" data-action="export-csv">⇩ ${h(t("accept.csv"))}</button><button class="btn" data-action="export-matrix">⇩ ${h(t("accept.matrix_txt"))}</button>` : ""}
+      ${s.result ? ["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"].map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
+        + `<a class="btn" href="${Api.base}/sessions/${s.id}/report" target="_blank" data-testid="report-link">${h(t("accept.report"))}</a>` : ""}
     </div></div>`;
   if (accepted) {
     return `<h2>${h(t("step.accept"))}</h2><div class="verdict pass" data-testid="accepted"><span class="verdict-word">${h(t("accept.done"))}</span>

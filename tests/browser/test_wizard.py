@@ -109,6 +109,10 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     href = page.locator("[data-testid=bundle-link]").get_attribute("href")
     with urllib.request.urlopen(live_server.url + href, timeout=20) as r:
         assert r.read(2) == b"PK"
+    for fmt in ("json", "csv", "ros2"):
+        href = page.locator(f"[data-testid=export-{fmt}]").get_attribute("href")
+        with urllib.request.urlopen(live_server.url + href, timeout=20) as r:
+            assert r.status == 200 and r.read()
     assert shown_step(page) == "accept"
     idle(page)
     assert any("/viser" in u and u.startswith("ws://127.0.0.1") for u in recorder.urls)
