@@ -27,6 +27,7 @@ from . import analysis, errors
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
+from .fastpath import TransformFastPath
 from .routers import (
     bundles,
     calibrations,
@@ -179,7 +180,8 @@ def create_app(settings: Settings) -> FastAPI:
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
               transform, sim, events, exports):
         app.include_router(r.router, prefix=API)
-    app.add_middleware(BodyLimit, settings=settings)
+    app.add_middleware(TransformFastPath, service=svc, settings=settings)
+    app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["*"], allow_headers=["*"],

@@ -99,6 +99,13 @@ def test_whole_flow_on_the_sim_rig(client):
                                                "tcp": cap_tcp.tolist(),
                                                "calibration_name": "cell-1"}).json()
     assert np.allclose(by_name["points_base"], got)
+    # the lean ASGI path and the FastAPI route agree: a string id is left to the route
+    via_route = c.post(f"{API}/transform", json={"points": pts_cam.tolist(),
+                                                 "tcp": cap_tcp.tolist(),
+                                                 "calibration_id": str(active["id"])}).json()
+    assert np.allclose(via_route["points_base"], got, rtol=0, atol=1e-9)
+    assert {k: v for k, v in via_route.items() if k != "points_base"} == {
+        k: v for k, v in by_name.items() if k != "points_base"}
 
 
 def test_redo_marks_dependents_stale_and_says_so(upload_client, sim_files):
