@@ -187,6 +187,14 @@ def create_app(settings: Settings) -> FastAPI:
                            allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["ETag"])
 
+    if importlib.util.find_spec("backend.viser_relay") is not None:
+        # the 3D view's page and websocket, ahead of the static mount (503 while it is off)
+        from . import viser_relay
+
+        app.include_router(viser_relay.make_router(
+            lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
+            lambda sid: app.state.viewer and app.state.viewer.focus(sid)))
+
     if (FRONTEND_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")
     else:

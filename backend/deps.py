@@ -5,6 +5,7 @@ from __future__ import annotations
 import hmac
 
 from fastapi import Header, Request
+from starlette.requests import HTTPConnection
 
 from .errors import Forbidden, Unauthorized
 from .service import Service, parse_if_match
@@ -20,12 +21,14 @@ def if_match(if_match: str | None = Header(None, alias="If-Match")) -> int | Non
     return parse_if_match(if_match)
 
 
-def require_token(request: Request) -> None:
-    """Every write (and /transform, a POST) needs ``Authorization: Bearer <token>``."""
-    token = request.app.state.settings.token
-    if not token or request.method not in WRITE_METHODS:
+def require_token(conn: HTTPConnection) -> None:
+    """Every write (and /transform, a POST) needs ``Authorization: Bearer <token>``.
+
+    Takes an ``HTTPConnection`` so it also applies (as a no-op: no method) to websockets."""
+    token = conn.app.state.settings.token
+    if not token or conn.scope.get("method") not in WRITE_METHODS:
         return
-    auth = request.headers.get("authorization")
+    auth = conn.headers.get("authorization")
     if not auth:
         raise Unauthorized(
             "this server requires a token for writes and /transform",
