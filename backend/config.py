@@ -45,9 +45,10 @@ class Settings:
     #: immediate checks
     min_move_mm: float = 10.0
     max_axis_deviation_deg: float = 10.0
-    touch_warn_mm: float = 0.5
     min_valid_fraction: float = 0.5
     edge_margin_px: float = 12.0
+    #: verification touches this close to the calibration ones: "the board did not move"
+    board_moved_min_mm: float = 2.0
     #: station analysis runs in a worker process killed after this long (None: in-thread)
     analysis_timeout_s: float | None = 5.0
     #: start the 3D viewer (backend/viewer.py) if that module exists

@@ -8,12 +8,13 @@ revision → check the data → compute → one store transaction → publish an
 from __future__ import annotations
 
 import io
+import json
 import math
 import threading
 import time
 import uuid
 import zipfile
-from collections import defaultdict
+from collections import OrderedDict, defaultdict
 from contextlib import contextmanager
 from typing import Any
 
@@ -39,6 +40,7 @@ from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
 METHODS = ("lsq", "paper")
 LIFTS = ("plane", "bilinear", "nearest")
 PHASES = ("calibration", "verification")
+ANALYSIS_CACHE_SIZE = 64
 
 
 def jsonable(v):
@@ -94,14 +96,44 @@ class Service:
         self._locks_guard = threading.Lock()
         self._cal_cache: dict[tuple, Any] = {}
         self._cal_lock = threading.Lock()
+        # StationAnalysis of stored stations (deterministic in their inputs): solve and verify
+        # reuse them instead of detecting and lifting every station again
+        self._analyses: OrderedDict[tuple, Any] = OrderedDict()
+        self._analyses_lock = threading.Lock()
+
+    @staticmethod
+    def _analysis_key(rec: SessionRec, s: StationRec, lift: str) -> tuple:
+        return (s.name, tuple(s.tcp), s.image_blob, s.cloud_blob,
+                json.dumps(rec.setup["board"], sort_keys=True), lift)
+
+    def _remember(self, key: tuple, analysis) -> None:
+        with self._analyses_lock:
+            self._analyses[key] = analysis
+            self._analyses.move_to_end(key)
+            while len(self._analyses) > ANALYSIS_CACHE_SIZE:
+                self._analyses.popitem(last=False)
+
+    def _cached_analyses(self, rec: SessionRec, stations: dict, lift: str):
+        """Cached analyses of the fresh ``stations`` in order, or None if any is missing."""
+        out = []
+        with self._analyses_lock:
+            for s in self._fresh(stations).values():
+                a = self._analyses.get(self._analysis_key(rec, s, lift))
+                if a is None:
+                    return None
+                out.append(a)
+        return out
 
     # ------------------------------------------------------------------ helpers
     @contextmanager
     def _session(self, session_id: str, if_match: int | None):
         """Lock, load and revision-check a session; yields the record."""
         with self._locks_guard:
-            lock = self._locks[session_id]
-        with lock:
+            lock = self._locks.get(session_id)
+        if lock is None and self.store.load_session(session_id) is not None:
+            with self._locks_guard:  # locks only for sessions that exist
+                lock = self._locks.setdefault(session_id, threading.Lock())
+        with lock or threading.Lock():
             rec = self.store.load_session(session_id)
             if rec is None:
                 raise NotFound(
@@ -294,6 +326,8 @@ class Service:
     def delete_session(self, session_id: str, if_match: int | None) -> dict:
         with self._session(session_id, if_match) as rec:
             self.store.delete_session(rec.id)
+        with self._locks_guard:
+            self._locks.pop(session_id, None)
         self.events.publish("session", session_id, what="deleted", state=None, revision=None)
         return {"deleted": session_id}
 
@@ -362,6 +396,14 @@ class Service:
         warnings = [c["message"] for c in checks if not c.get("ok", True)]
         touches[corner].warnings = [c["message"] for c in checks
                                     if c["corner"] == corner and not c.get("ok", True)]
+        if phase == "verification" and corner in self._fresh(rec.touches):
+            moved = float(np.linalg.norm(np.asarray(base, float)
+                                         - np.asarray(rec.touches[corner].base, float)))
+            if moved < self.settings.board_moved_min_mm:
+                warnings.append(
+                    f"verification touch {corner} is only {moved:.2f} mm from calibration touch "
+                    f"{corner}: the board seems not to have moved — move it to a new pose, "
+                    "else the verification checks nothing new")
         if phase == "calibration" and any(
                 i.stale for i in [*rec.verification_touches.values(),
                                   *rec.verification_stations.values()]) and became:
@@ -546,6 +588,7 @@ class Service:
             width=int(cloud.shape[1]), summary=jsonable(summary), recorded_at=time.time(),
             seq=seq,
         )
+        self._remember(self._analysis_key(rec, stations[name], rec.setup["lift"]), analysis)
         became = self._mark_stale(rec, event, f"station {name} was redone" if redone
                                   else f"station {name} added")
         if phase == "verification":
@@ -604,8 +647,13 @@ class Service:
             _check_choice("method", method, METHODS)
             _check_choice("lift", lift, LIFTS)
             session = self._core_session(rec, verification=False)
+            cached = self._cached_analyses(rec, rec.stations, lift)
             outcome = calibrate(session, method=method, lift=lift,
-                                tolerance_mm=rec.setup["tolerance_mm"])
+                                tolerance_mm=rec.setup["tolerance_mm"], analyses=cached)
+            if cached is None:
+                for s, a in zip(self._fresh(rec.stations).values(), outcome.stations,
+                                strict=True):
+                    self._remember(self._analysis_key(rec, s, lift), a)
             result = outcome.result.to_dict()
             result["touch_checks"] = outcome.touch_checks
             result["stations"] = [
@@ -641,8 +689,10 @@ class Service:
             session = self._core_session(rec, verification=True)
             board = session.board
             lift = rec.result_info.get("lift", rec.setup["lift"])
-            analyses = [analyse_station(s, board, lift=lift)
-                        for s in session.verification_stations]
+            analyses = self._cached_analyses(rec, rec.verification_stations, lift)
+            if analyses is None:
+                analyses = [analyse_station(s, board, lift=lift)
+                            for s in session.verification_stations]
             usable = [a for a in analyses if a.usable]
             if not usable:
                 raise Unprocessable("no verification station has a usable grid",
@@ -717,9 +767,6 @@ class Service:
                 "the service records touches by corner (A–D); this bundle touches inner circles",
                 hint="solve it offline with `gantrycal solve`",
             )
-        # solve before storing anything: a bundle that does not solve leaves no session
-        calibrate(session, method=body["method"], lift=body["lift"],
-                  tolerance_mm=float(body["tolerance_mm"]))
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -736,6 +783,7 @@ class Service:
                 return self.verify(sid, {}, None)
         except BaseException:
             self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
+            self.events.publish("session", sid, what="deleted", state=None, revision=None)
             raise
         return self.get_session(sid)
 

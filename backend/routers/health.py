@@ -9,7 +9,7 @@ import calib_core
 router = APIRouter(tags=["health"])
 
 
-@router.get("/health")
+@router.api_route("/health", methods=["GET", "HEAD"])
 def health(request: Request) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed."""
     s = request.app.state.settings

@@ -208,6 +208,21 @@ def test_bundle_multipart_upload(tmp_path, sim_files):
         assert r.json()["state"] == "solved"
 
 
+def test_verification_without_moving_the_board_is_flagged(upload_client, sim_files):
+    c = upload_client
+    sid = solved_upload_session(c, sim_files, verification=False)
+    r = c.put(f"{API}/sessions/{sid}/verification/touches/A",
+              json={"base": sim_files.touches["A"]})  # same place as the calibration touch
+    assert any("seems not to have moved" in w for w in r.json()["warnings"])
+    r = c.put(f"{API}/sessions/{sid}/verification/touches/B",
+              json={"base": sim_files.verification_touches["B"]})
+    assert not any("seems not to have moved" in w for w in r.json()["warnings"])
+
+
+def test_health_answers_head(upload_client):
+    assert upload_client.head(f"{API}/health").status_code == 200
+
+
 def test_sessions_listed_fetched_and_deleted(upload_client):
     c = upload_client
     a = new_session(c, operator="x")

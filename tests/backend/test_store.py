@@ -1,0 +1,125 @@
+"""backend/store.py: atomic content-hashed blobs, session round trip, revisions, history."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+import pytest
+
+from backend.store import (
+    RevisionConflict,
+    SessionRec,
+    SqliteStore,
+    StationRec,
+    TouchRec,
+    open_store,
+)
+
+
+def session(sid="s1") -> SessionRec:
+    now = time.time()
+    return SessionRec(id=sid, created_at=now, updated_at=now, revision=1, state="touching",
+                      setup={"board": {}, "robot_id": "r", "camera_id": "c"})
+
+
+def test_blobs_are_content_hashed_and_written_once(tmp_path):
+    st = SqliteStore(tmp_path)
+    a = st.put_blob(b"hello", ".npy")
+    assert a == st.put_blob(b"hello", ".npy")  # same content, same file
+    assert a.startswith("2cf24dba") and a.endswith(".npy")
+    assert st.read_blob(a) == b"hello"
+    assert st.blob_path(a).parent.name == a[:2]
+    leftovers = [p for p in (tmp_path / "blobs").rglob(".tmp-*")]
+    assert leftovers == []
+    for bad in ("../x", ".hidden", "a/b", ""):
+        with pytest.raises(ValueError):
+            st.blob_path(bad)
+
+
+def test_a_failed_blob_write_leaves_no_file(tmp_path, monkeypatch):
+    st = SqliteStore(tmp_path)
+
+    def boom(fd):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "fsync", boom)
+    with pytest.raises(OSError, match="disk full"):
+        st.put_blob(b"data")
+    assert [p for p in (tmp_path / "blobs").rglob("*") if p.is_file()] == []
+
+
+def test_session_round_trip_and_revisions(tmp_path):
+    st = SqliteStore(tmp_path)
+    rec = st.create_session(session())
+    rec.touches["A"] = TouchRec("A", [1.0, 2.0, 3.0], "typed", 1.0, warnings=["w"])
+    rec.stations["P0"] = StationRec("P0", [0, 0, 0], "sim", "i.npy", "c.npy", 4, 5,
+                                    {"circles_found": 44}, 2.0, seq=1)
+    rec.verification_touches["A"] = TouchRec("A", [4.0, 5.0, 6.0], "sim", 3.0, stale=True)
+    rec.state = "capturing"
+    saved, _ = st.save_session(rec, 1)
+    assert saved.revision == 2
+    back = SqliteStore(tmp_path).load_session("s1")  # a second connection sees it all
+    assert back.revision == 2 and back.state == "capturing"
+    assert back.touches["A"] == rec.touches["A"]
+    assert back.stations["P0"] == rec.stations["P0"]
+    assert back.verification_touches["A"].stale is True
+    with pytest.raises(RevisionConflict):
+        st.save_session(back, 1)
+    assert st.list_sessions()[0]["id"] == "s1"
+    assert st.delete_session("s1") and st.load_session("s1") is None
+
+
+def test_concurrent_writers_on_one_revision_one_wins(tmp_path):
+    st = SqliteStore(tmp_path)
+    st.create_session(session())
+    results = []
+
+    def write(i):
+        rec = st.load_session("s1")
+        rec.setup["writer"] = i
+        try:
+            st.save_session(rec, 1)
+            results.append(i)
+        except RevisionConflict:
+            pass
+
+    threads = [threading.Thread(target=write, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 1
+    assert st.load_session("s1").setup["writer"] == results[0]
+
+
+def test_calibration_history_one_active_per_pair(tmp_path):
+    st = SqliteStore(tmp_path)
+    st.create_session(session())
+
+    def accept(robot, name=None):
+        rec = st.load_session("s1")
+        cal = {"session_id": "s1", "robot_id": robot, "camera_id": "c", "name": name,
+               "method": "lsq", "lift": "plane", "cam2tool": [[1, 0, 0, 0]] * 4,
+               "result": {}, "verification": {"max_mm": 0.1}}
+        return st.save_session(rec, rec.revision, cal)[1]
+
+    a, b, c = accept("r1", "first"), accept("r1"), accept("r2")
+    assert [x.id for x in st.active_calibrations()] == [c, b]
+    assert [x.id for x in st.list_calibrations("r1")] == [b, a]
+    assert st.find_calibration_by_name("first").id == a
+    st.activate_calibration(a)
+    assert [x.id for x in st.active_calibrations("r1")] == [a]
+    assert st.get_calibration(c).active  # another pair is untouched
+    assert st.activate_calibration(999) is None
+
+
+def test_kv_and_store_url(tmp_path):
+    st = open_store(tmp_path)
+    assert st.get_kv("k", "d") == "d"
+    st.set_kv("k", {"a": [1, 2]})
+    st.set_kv("k", {"a": [3]})
+    assert st.get_kv("k") == {"a": [3]}
+    with pytest.raises(NotImplementedError, match="PostgreSQL"):
+        open_store("postgresql://db/gantrycal")
