@@ -40,6 +40,8 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-upload-mb", type=float, default=64.0, help="request size cap")
     p.add_argument("--sim-seed", type=int, default=0, help="seed of the simulated rig")
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
+    p.add_argument("--viewer-port", type=int, default=8080,
+                   help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -63,7 +65,8 @@ def serve(argv: list[str]) -> int:
         host=args.host, port=args.port, data_dir=args.data_dir, source=args.source,
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
-        sim_seed=args.sim_seed, viewer=not args.no_viewer, log_level=args.log_level,
+        sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
+        log_level=args.log_level,
     )
     import uvicorn
 

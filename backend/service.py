@@ -343,11 +343,11 @@ class Service:
             board = self._board(rec)
             # state check before touching the robot: a refused touch must not move the sim
             self._precheck(rec, phase)
+            if body.get("from_robot") and body.get("base") is not None:
+                raise InvalidInputError("give either 'base' or 'from_robot', not both")
+            if phase == "verification" and (body.get("from_robot") or body.get("base")):
+                self._start_verification(rec)
             if body.get("from_robot"):
-                if body.get("base") is not None:
-                    raise InvalidInputError("give either 'base' or 'from_robot', not both")
-                if phase == "verification":
-                    self._start_verification(rec)
                 if self.sim is not None:
                     base, source = self.sim.touch(corner), "sim"
                 else:
