@@ -144,6 +144,8 @@ def create_app(settings: Settings) -> FastAPI:
     async def lifespan(app: FastAPI):
         if settings.analysis_timeout_s is not None:
             analysis.warm()
+        if hasattr(camera, "watch"):
+            camera.watch(lambda pair: broker.publish("camera", None, what="pair_ready", **pair))
         factory = _load_viewer_factory() if settings.viewer else None
         app.state.viewer = None
         if factory is not None:
@@ -154,6 +156,8 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
+            if hasattr(camera, "close"):
+                camera.close()
             v = app.state.viewer
             for name in ("stop", "close"):
                 if v is not None and hasattr(v, name):

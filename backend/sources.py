@@ -81,6 +81,31 @@ class FolderSource(CameraSource):
     def __init__(self, folder: Path) -> None:
         self.folder = Path(folder)
         self._lock = threading.Lock()
+        self._watcher: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def watch(self, on_new_pair, interval_s: float = 0.5) -> None:
+        """Poll the folder; call ``on_new_pair(pair_summary)`` when a new complete pair has
+        settled (the wizard shows "new capture ready" from the event it publishes)."""
+        def run():
+            last = None
+            while not self._stop.wait(interval_s):
+                try:
+                    pairs = [p for p in self.pairs() if time.time() - p["mtime"] >= SETTLE_S]
+                except Exception:  # folder missing for a while: keep watching
+                    continue
+                if pairs and (pairs[0]["stem"], pairs[0]["mtime"]) != last:
+                    if last is not None:
+                        on_new_pair(summary(pairs[0]))
+                    last = (pairs[0]["stem"], pairs[0]["mtime"])
+                elif not pairs:
+                    last = ("", 0.0)
+
+        self._watcher = threading.Thread(target=run, daemon=True, name="folder-watch")
+        self._watcher.start()
+
+    def close(self) -> None:
+        self._stop.set()
 
     def pairs(self) -> list[dict]:
         """Complete pairs, newest first: ``{stem, image, cloud, meta, mtime}``."""
@@ -149,6 +174,11 @@ class FolderSource(CameraSource):
                 tcp_out = check_point3(meta["tcp"], name=f"{pair['meta'].name} tcp")
                 tcp_source = "folder"
         return Captured(image, cloud, tcp_out, tcp_source, f"folder:{pair['stem']}")
+
+
+def summary(pair: dict) -> dict:
+    return {"stem": pair["stem"], "mtime": pair["mtime"],
+            **{k: pair[k].name for k in ("image", "cloud", "meta") if k in pair}}
 
 
 def make_camera(settings, rig: SimulatedRig | None) -> CameraSource:

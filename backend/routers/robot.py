@@ -19,6 +19,19 @@ async def push_tcp(body: RobotTcpIn, request: Request, svc: Service = Depends(se
     return jsonable(entry)
 
 
+@router.get("/camera")
+def camera(svc: Service = Depends(service)) -> dict:
+    """The camera source; for a folder source, the complete pairs waiting there, newest first."""
+    cam = svc.camera
+    out = {"source": cam.kind}
+    if cam.kind == "folder":
+        from ..sources import summary
+
+        out["folder"] = str(cam.folder)
+        out["pairs"] = [summary(p) for p in cam.pairs()[:20]]
+    return out
+
+
 @router.get("/robot/tcp")
 def get_tcp(robot_id: str = "default", svc: Service = Depends(service)) -> dict:
     """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""

@@ -298,3 +298,6 @@ def test_folder_source_takes_the_newest_pair(tmp_path, sim_files):
         r = c.put(f"{API}/sessions/{sid}/stations/PX", json={"capture": True})  # newest: cap1
         assert r.status_code == 200, r.text
         assert r.json()["station_result"]["tcp"] == sim_files.stations["PX"][0]
+        cam = c.get(f"{API}/camera").json()
+        assert cam["source"] == "folder" and [p["stem"] for p in cam["pairs"]] == ["cap1", "cap0"]
+        assert cam["pairs"][0]["cloud"] == "cap1.npy"

@@ -170,6 +170,33 @@ def test_sse_over_real_http_sees_writes_of_another_client(server_factory):
     assert got[2]["next_action"]["code"] == "touch_corner"
 
 
+def test_global_events_and_folder_watch(server_factory, tmp_path):
+    drop = tmp_path / "drop"
+    drop.mkdir()
+    srv = server_factory("--source", "folder", "--folder", str(drop))
+    got: list[dict] = []
+    ready = threading.Event()
+
+    def listen():
+        with httpx.stream("GET", f"{srv.url}{API}/events", params={"max_events": 2},
+                          timeout=30) as r:
+            ready.set()
+            for line in r.iter_lines():
+                if line.startswith("data: "):
+                    got.append(json.loads(line[6:]))
+
+    t = threading.Thread(target=listen)
+    t.start()
+    assert ready.wait(10)
+    time.sleep(0.3)
+    httpx.post(f"{srv.url}{API}/robot/tcp", json={"tcp": [1, 2, 3], "robot_id": "g"})
+    (drop / "c1.png").write_bytes(b"png")  # the watcher only looks at names and times
+    (drop / "c1.npy").write_bytes(b"npy")
+    t.join(15)
+    assert [e["type"] for e in got] == ["robot_tcp", "camera"]
+    assert got[0]["tcp"] == [1.0, 2.0, 3.0] and got[1]["stem"] == "c1"
+
+
 def test_token_on_a_real_server(server_factory):
     srv = server_factory("--token", "tok")
     assert "token required" in srv.first_line
