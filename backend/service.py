@@ -394,8 +394,9 @@ class Service:
         checks = jsonable(check_touches(board, core_touches))
         rec.setup.setdefault("_touch_checks", {})[phase] = checks
         warnings = [c["message"] for c in checks if not c.get("ok", True)]
-        touches[corner].warnings = [c["message"] for c in checks
-                                    if c["corner"] == corner and not c.get("ok", True)]
+        for k, t in self._fresh(touches).items():  # every touch: a new one can clear another
+            t.warnings = [c["message"] for c in checks if c["corner"] == k
+                          and not c.get("ok", True)]
         if phase == "verification" and corner in self._fresh(rec.touches):
             moved = float(np.linalg.norm(np.asarray(base, float)
                                          - np.asarray(rec.touches[corner].base, float)))
