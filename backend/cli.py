@@ -74,7 +74,7 @@ def serve(argv: list[str]) -> int:
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
-    shown = "localhost" if args.host in ("127.0.0.1", "::1") else args.host
+    shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
     host = f"[{shown}]" if ":" in shown else shown
     auth = "token required for writes" if settings.token else "no token"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "

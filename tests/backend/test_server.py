@@ -83,7 +83,7 @@ def server_factory(tmp_path):
 def test_sigkill_mid_flow_loses_nothing_acknowledged(server_factory, tmp_path):
     data = tmp_path / "data"
     srv = server_factory(data_dir=data)
-    assert srv.first_line.startswith("gantrycal: serving on http://localhost:")
+    assert srv.first_line.startswith("gantrycal: serving on http://127.0.0.1:")
     c = httpx.Client(base_url=srv.url + API, timeout=30)
     sid = c.post("/sessions", json={"operator": "kill-test"}).json()["id"]
     touched = {}
