@@ -140,6 +140,10 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException):
         codes = {404: "not_found", 405: "method_not_allowed", 413: "too_large"}
+        if exc.status_code == 400:  # the framework's malformed body / multipart: bad data
+            message = exc.detail if isinstance(exc.detail, str) else "malformed request body"
+            return _json(422, error_body("invalid_request", message,
+                                         "see docs/api.md or /docs for the expected body"))
         code = codes.get(exc.status_code, "http_error")
         hint = "see /docs for the endpoints" if exc.status_code in (404, 405) else ""
         message = exc.detail if isinstance(exc.detail, str) else "request refused"

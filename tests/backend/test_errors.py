@@ -304,6 +304,10 @@ def test_bad_station_uploads(upload_client, sim_files):
     assert_error(c.put(url, content=b"x", headers={"content-type": "text/plain"}), 422,
                  "invalid_input")
     assert_error(c.put(url, json={"capture": False}), 422, "invalid_request")
+    too_many = {f"f{i}": (f"{i}.png", png) for i in range(6)}
+    assert_error(c.put(url, files=too_many), 422, "invalid_request")
+    assert_error(c.put(url, content=b"--x\r\nbroken", headers={
+        "content-type": "multipart/form-data; boundary=x"}), 422, "invalid_input")
     # mismatched sizes: image from another camera
     small = encode_png(np.zeros((100, 120), np.uint8))
     assert_error(c.put(url, files={"image": ("a.png", small), "cloud": ("c.npy", npy)},
