@@ -80,6 +80,15 @@ _MIN_IMAGE_SIDE = 8
 # blur of a focused lens, small enough to keep board edges and noise out.
 _EDGE_MARGIN_PX = 2.5
 _RAMP_SIGMAS = 3.0
+# An image whose 2nd..98th percentile span is below this many noise σ holds no circles, only
+# noise (pure Gaussian noise spans ~4.1 σ): thresholds inside that span find thousands of specks.
+_MIN_CONTRAST_SIGMAS = 8.0
+# findCirclesGrid's grid search grows faster than quadratically with the number of blobs
+# (measured here, OpenCV 5.1: 400 blobs 0.11 s, 800 0.7 s, 1500 2.9 s, 12 000 > 60 s; with
+# CLUSTERING 0.03, 0.14, 1.1 s). Above this many blobs per grid circle (and at least
+# _MIN_BLOB_LIMIT) a strategy is skipped rather than left to spin.
+_BLOBS_PER_CIRCLE_LIMIT = 10
+_MIN_BLOB_LIMIT = 500
 
 
 @dataclass
@@ -242,8 +251,30 @@ def _sized_params(
     return p
 
 
+def _noise_sigma(gray_u8: np.ndarray) -> float:
+    """Robust pixel noise σ in grey levels, from the MAD of horizontal neighbour differences.
+
+    Edges are a small fraction of the pixels, so the median ignores them; differencing removes
+    smooth shading. Quantised to about 0.7 grey levels (integer differences); 0 on clean renders.
+    """
+    d = np.diff(gray_u8[::2].astype(np.int16), axis=1).ravel()
+    return float(1.4826 * np.median(np.abs(d - np.median(d))) / np.sqrt(2.0))
+
+
+def _has_contrast(gray_u8: np.ndarray) -> bool:
+    """False when the image's intensity spread is no more than its noise (nothing to find)."""
+    lo, hi = np.percentile(gray_u8[::4, ::4], [2.0, 98.0])
+    return float(hi - lo) >= max(8.0, _MIN_CONTRAST_SIGMAS * _noise_sigma(gray_u8))
+
+
 def _blob_sizes(gray_u8: np.ndarray) -> np.ndarray:
-    """Diameters (px) of the dark blobs a permissive SimpleBlobDetector sees, sorted."""
+    """Diameters (px) of the dark blobs a permissive SimpleBlobDetector sees, sorted.
+
+    Empty for an image without contrast above its noise (board out of view, lens cap): its
+    thresholds would sit inside the noise band and count thousands of specks as blobs.
+    """
+    if not _has_contrast(gray_u8):
+        return np.empty(0)
     det = cv2.SimpleBlobDetector_create(_sized_params(gray_u8, None, permissive=True))
     return np.sort(np.array([kp.size for kp in det.detect(gray_u8)], dtype=float))
 
@@ -765,6 +796,8 @@ def detect_grid(
         return sizes_cache[pol]
 
     failures: list[str] = []
+    blob_limit = max(_MIN_BLOB_LIMIT, _BLOBS_PER_CIRCLE_LIMIT * board.count)
+    counts: dict[tuple[str, str], int] = {}
     for detector_kind, flag_kind in (
         ("default", "default"),
         ("sized", "default"),
@@ -786,6 +819,19 @@ def detect_grid(
                         continue  # too few similar blobs: the sized detector cannot succeed
                     diam = float(np.median(group))
                 detector = cv2.SimpleBlobDetector_create(_sized_params(img, diam))
+            # count first: the grid search cannot succeed on fewer blobs than circles, and on
+            # thousands (noise, texture) it runs for minutes; detection itself is linear
+            if (detector_kind, pol) not in counts:
+                counts[detector_kind, pol] = len(detector.detect(img))
+            n_blobs = counts[detector_kind, pol]
+            if n_blobs < board.count:
+                continue
+            if n_blobs > blob_limit:
+                failures.append(
+                    f"{n_blobs} {pol} blobs with the {detector_kind} blob detector are too many "
+                    f"to search for the grid (limit {blob_limit})"
+                )
+                continue
             ok, found = cv2.findCirclesGrid(
                 img, board.pattern_size, flags=flags, blobDetector=detector
             )

@@ -9,6 +9,7 @@ Pixel convention as OpenCV: the centre of ``img[v, u]`` is at the integer (u, v)
 from __future__ import annotations
 
 import json
+import time
 
 import cv2
 import numpy as np
@@ -19,6 +20,7 @@ from hypothesis import strategies as st
 from calib_core.board import Board
 from calib_core.detect import Detection, _jacobian, detect_grid, rotated_180_order
 from calib_core.errors import InvalidInputError
+from calib_core.simulate import RigConfig, SimRig
 
 SIZE = (728, 544)  # (W, H) px
 BOARD = Board(cols=4, rows=11, spacing_mm=12.0, diameter_mm=9.0)
@@ -315,6 +317,42 @@ def test_board_partly_out_of_view():
     assert f"saw {det.blob_count} dark blobs" in det.reason
     assert "expected 44" in det.reason and "out of view" in det.reason
     assert "in view" in det.hint
+
+
+@pytest.mark.parametrize("offset_mm", [150.0, 200.0, 300.0, 400.0])
+def test_board_out_of_view_answers_quickly(offset_mm):
+    # regression: with the board (partly) out of view the sim image is flat noise; the blob
+    # counter's thresholds sat inside the noise band and findCirclesGrid searched ~12 000
+    # specks for > 40 s. The bound is generous (0.04–0.1 s measured on a 2-core machine).
+    rig = SimRig(RigConfig(), 0)
+    cap = rig.capture(rig.config.p0_tcp + np.array([offset_mm, 0.0, 0.0]))
+    start = time.perf_counter()
+    det = detect_grid(cap.image, rig.board)
+    assert time.perf_counter() - start < 3.0
+    assert not det.found and det.centres_px is None
+    assert det.blob_count < 44 and "expected 44" in det.reason
+    assert "in view" in det.hint
+
+
+def test_flat_noise_image_has_no_blobs():
+    noise = np.random.default_rng(3).normal(90.0, 2.0, (544, 728))
+    det = detect_grid(np.clip(noise, 0, 255).astype(np.uint8), BOARD)
+    assert not det.found and det.blob_count == 0
+    assert "saw no dark or light blobs" in det.reason
+
+
+def test_thousands_of_blobs_are_not_searched():
+    # clutter of similar dots: each strategy that would see far more blobs than the grid has
+    # is skipped (the grid search grows faster than quadratically) and the reason says so
+    rng = np.random.default_rng(0)
+    img = np.full((544, 728), 200, np.uint8)
+    for u, v in rng.uniform([5, 5], [723, 539], (3000, 2)):
+        cv2.circle(img, (int(u), int(v)), 3, 40, -1)
+    start = time.perf_counter()
+    det = detect_grid(img, BOARD)
+    assert time.perf_counter() - start < 3.0
+    assert not det.found
+    assert "too many to search for the grid (limit 500)" in det.reason
 
 
 def test_wrong_board_size_setting():
