@@ -49,15 +49,41 @@ def _get(obj: Any, key: str, default=None):
     return getattr(obj, key, default)
 
 
+def decimate_indices(cloud: np.ndarray, max_points: int = MAX_CLOUD_POINTS) -> np.ndarray:
+    """Flat pixel indices of the valid (finite) points of an organized cloud, thinned on a
+    regular stride (the same indices pick the matching image pixels)."""
+    pts = np.asarray(cloud, dtype=np.float32).reshape(-1, 3)
+    idx = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    if len(idx) > max_points:
+        idx = idx[::int(np.ceil(len(idx) / max_points))]
+    return idx
+
+
 def decimate_cloud(cloud: np.ndarray, max_points: int = MAX_CLOUD_POINTS) -> np.ndarray:
     """Valid (finite) points of an organized cloud, thinned on a regular pixel stride."""
-    c = np.asarray(cloud, dtype=np.float32)
-    pts = c.reshape(-1, 3)
-    pts = pts[np.isfinite(pts).all(axis=1)]
-    if len(pts) > max_points:
-        step = int(np.ceil(len(pts) / max_points))
-        pts = pts[::step]
-    return pts
+    pts = np.asarray(cloud, dtype=np.float32).reshape(-1, 3)
+    return pts[decimate_indices(cloud, max_points)]
+
+
+def cloud_colours(image: np.ndarray | None, idx: np.ndarray, colour, n_pixels: int) -> np.ndarray:
+    """Per-point colours: the station colour shaded by the camera image's intensity.
+
+    The board is white paper: drawn with the image's own grey it would be white points on the
+    viewer's white background — the board vanishes and reads as a white hole. So intensity only
+    shades the station colour (white paper → the full station colour, black circles and the
+    darker table → darker), never towards white. Without a matching image: the flat colour.
+    """
+    base = np.asarray(colour, dtype=np.float32)
+    if image is None:
+        return np.broadcast_to(base.astype(np.uint8), (len(idx), 3)).copy()
+    img = np.asarray(image, dtype=np.float32)
+    grey = img.mean(axis=2) if img.ndim == 3 else img
+    if grey.size != n_pixels:
+        return np.broadcast_to(base.astype(np.uint8), (len(idx), 3)).copy()
+    g = grey.reshape(-1)[idx]
+    lo, hi = np.percentile(g, (2, 98)) if len(g) else (0.0, 1.0)
+    f = np.clip((g - lo) / max(hi - lo, 1e-6), 0.0, 1.0)
+    return np.clip(base[None, :] * (0.3 + 0.7 * f[:, None]), 0, 255).astype(np.uint8)
 
 
 def error_colour(norm_mm: float, tolerance_mm: float) -> tuple[int, int, int]:
@@ -289,8 +315,9 @@ class Viewer:
         blob = _get(st, "cloud_blob")
         if blob:
             colour = (150, 150, 150) if stale else _colour(index)
-            self._put(names, f"{base}/camera/cloud", ("cloud", blob, colour),
-                      lambda n: self._add_cloud(n, blob, colour))
+            image_blob = _get(st, "image_blob")
+            self._put(names, f"{base}/camera/cloud", ("cloud", blob, image_blob, colour),
+                      lambda n: self._add_cloud(n, blob, colour, image_blob))
         centres = _station_centres(st)
         if centres is not None and len(centres):
             key = ("centres", centres.tobytes())
@@ -298,11 +325,20 @@ class Viewer:
                 n, (centres * MM).astype(np.float32), CENTRE_COLOUR, point_size=2.5 * MM,
                 point_shape="circle", precision="float32"))
 
-    def _add_cloud(self, name: str, blob: str, colour) -> None:
+    def _add_cloud(self, name: str, blob: str, colour, image_blob: str | None = None) -> None:
         cloud = self._load_cloud(blob)
-        pts = decimate_cloud(cloud) * MM
+        idx = decimate_indices(cloud)
+        pts = np.asarray(cloud, dtype=np.float32).reshape(-1, 3)[idx] * MM
+        image = None
+        if image_blob:
+            try:
+                image = np.load(io.BytesIO(self.store.read_blob(image_blob)), allow_pickle=False)
+            except Exception:  # colouring is cosmetic: fall back to the flat station colour
+                log.warning("viewer: image %s unreadable, cloud drawn flat", image_blob)
+        n_pixels = int(np.prod(np.shape(cloud)[:-1]))
+        colours = cloud_colours(image, idx, colour, n_pixels)
         self.server.scene.add_point_cloud(
-            name, pts.astype(np.float32), colour, point_size=1.2 * MM, point_shape="square",
+            name, pts.astype(np.float32), colours, point_size=1.2 * MM, point_shape="square",
             precision="float32", point_shading="flat")
 
     def _load_cloud(self, blob: str) -> np.ndarray:
@@ -345,7 +381,7 @@ class Viewer:
             n = f"/verification/p{i}"
             key = ("vp", tuple(seen), colour)
             self._put(names, n, key, lambda nm, s=seen, c=colour: sc.add_icosphere(
-                nm, radius=1.5 * MM, color=c, position=s * MM, subdivisions=2))
+                nm, radius=2.5 * MM, color=c, position=s * MM, subdivisions=2))
             seg = np.array([[seen * MM, (seen + scale * e) * MM]], np.float32)
             self._put(names, f"{n}_vec", ("vv", seg.tobytes(), colour), lambda nm, s=seg, c=colour:
                       sc.add_line_segments(nm, s, np.array([[c, c]], np.uint8), thickness=3,
@@ -353,7 +389,7 @@ class Viewer:
             if i in worst:
                 txt = f"{p.get('station', '')} {corner}: {norms[i]:.3f} mm"
                 self._put(names, f"{n}_label", ("vl", txt), lambda nm, tx=txt, s=seen:
-                          sc.add_label(nm, tx, position=(s + [0, 0, 6]) * MM))
+                          sc.add_label(nm, tx, position=(s + [0, 0, 15]) * MM))
         first = next(iter(v_touches.values()), None) if isinstance(v_touches, dict) else None
         pos = (np.asarray(_get(first, "base"), float) + [0, 0, 40]) if first is not None else (
             np.zeros(3))

@@ -95,3 +95,22 @@ def test_relay_serves_the_installed_client_and_its_websocket(client):
         assert ws.accepted_subprotocol == "viser-v1.1.1"
         first = ws.receive_bytes()  # viser sends its scene/GUI state on connect
         assert len(first) > 0
+
+
+def test_cloud_colours_shade_the_station_colour_and_never_turn_white():
+    # a white board on a grey table: drawn with the image's own grey the board would be white
+    # points on the viewer's white background (the "white rectangle"); shading keeps it coloured
+    from backend.viewer import cloud_colours, decimate_indices
+
+    cloud = np.ones((40, 50, 3), np.float32)
+    image = np.full((40, 50), 90, np.uint8)
+    image[10:30, 10:40] = 230  # paper
+    idx = decimate_indices(cloud, 10_000)
+    col = cloud_colours(image, idx, (31, 119, 180), 40 * 50)
+    assert col.shape == (len(idx), 3) and col.dtype == np.uint8
+    board = col[(image.reshape(-1)[idx] == 230)]
+    table = col[(image.reshape(-1)[idx] == 90)]
+    assert (board == (31, 119, 180)).all()  # the full station colour, not white
+    assert (table.astype(int).sum(axis=1) < board.astype(int).sum(axis=1)[0]).all()
+    flat = cloud_colours(None, idx, (31, 119, 180), 40 * 50)
+    assert (flat == (31, 119, 180)).all()
