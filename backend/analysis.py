@@ -1,9 +1,12 @@
 """Station analysis with a time limit: ``analyse_station`` runs in a worker process.
 
-The detector can spin for minutes on some images (a board mostly out of view: OpenCV's
-``findCirclesGrid`` on a partial grid). In the request's own thread that would hold a worker
-thread and a core at 100 % with the operator waiting; here the worker process is killed after
-``timeout_s`` and the capture is refused with a reason. One worker, shared by every app in the
+A safety net: the detector used to spin for minutes when the board was out of view (OpenCV's
+``findCirclesGrid`` searching thousands of noise specks); it now counts blobs first and skips
+searches that cannot succeed or would not end (calib_core.detect), answering in < 0.1 s. Should
+anything in detection or lifting still run away, in the request's own thread it would hold a
+worker thread and a core at 100 % with the operator waiting; here the worker process is killed
+after ``timeout_s`` and the capture is refused with ``analysis_timeout``. It costs ~10–25 ms a
+capture (the 5 MB cloud crosses a pipe) and one idle process. One worker, shared by every app in the
 process, started once (``spawn``: no fork of a threaded server) and restarted after a kill.
 Arrays travel over a local pipe between our own processes (never untrusted pickles).
 """

@@ -514,13 +514,16 @@ class Service:
             analysis = analysis_worker.analyse(station, board, lift=rec.setup["lift"],
                                                timeout_s=limit)
         except analysis_worker.AnalysisTimeout:
+            # the detector bounds its own search (calib_core.detect), so this is a safety net:
+            # something in detection or lifting took unexpectedly long on this capture
             raise Unprocessable(
-                f"station {name}: the circle grid was not found within {limit:g} s",
-                code="grid_not_found",
-                hint="the board is probably partly out of view or badly lit: bring the whole "
-                "board into view (move less far) and capture again",
-                station=name,
-                detection={"found": False, "reason": f"the detector gave up after {limit:g} s"},
+                f"station {name}: the analysis of this capture (grid detection and 3D lifting) "
+                f"did not finish within the {limit:g} s limit and was stopped",
+                code="analysis_timeout",
+                hint="capture again; if it happens again with the same scene, download the "
+                "session bundle and report it (the detector should answer in well under a "
+                "second) — meanwhile check that the whole board is in view and evenly lit",
+                station=name, timeout_s=limit,
             ) from None
         det = analysis.detection
         if not det.found:

@@ -359,17 +359,39 @@ def _move_checks(c):
                               json={"capture": True, "tcp": (p0 + [150, 0, 0]).tolist()}),
                         422, "grid_not_found")
     assert "out of view" in body["hint"]
-    # a board far out of view: the detector is stopped after analysis_timeout_s at worst
+    # a board far out of view: the detector answers at once with its reason (it used to spin
+    # until the analysis time limit stopped it)
     t0 = time.perf_counter()
     body = assert_error(c.put(f"{API}/sessions/{sid}/stations/PX",
                               json={"capture": True, "tcp": (p0 + [300, 0, 0]).tolist()}),
                         422, "grid_not_found")
-    assert time.perf_counter() - t0 < c.app.state.settings.analysis_timeout_s + 3
+    assert time.perf_counter() - t0 < 3.0
+    assert "expected 44" in body["detection"]["reason"] and "in view" in body["hint"]
     assert c.put(f"{API}/sessions/{sid}/stations/PX",  # and the worker is back
                  json={"capture": True, "tcp": (p0 + [40, 0, 0]).tolist()}).status_code == 200
     assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1e5, 0, 0]}), 422, "out_of_reach")
     assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1, 2, 3], "delta": [1, 0, 0]}), 422,
                  "invalid_input")
+
+
+def test_analysis_over_its_time_limit_is_a_specific_422(tmp_path):
+    # the safety net: a limit no analysis can meet. The worker is shared by the process and a
+    # cold one gets a start-up grace period, so P0 may pass; then PX runs into the limit.
+    with make_client(tmp_path, analysis_timeout_s=0.001) as c:
+        sid = new_session(c)["id"]
+        for k in "ABCD":
+            c.put(f"{API}/sessions/{sid}/touches/{k}", json={"from_robot": True})
+        p0 = np.array(c.get(f"{API}/sim").json()["tcp"])
+        r = c.put(f"{API}/sessions/{sid}/stations/P0", json={"capture": True})
+        name = "P0"
+        if r.status_code == 200:
+            name = "PX"
+            r = c.put(f"{API}/sessions/{sid}/stations/PX",
+                      json={"capture": True, "tcp": (p0 + [40, 0, 0]).tolist()})
+        body = assert_error(r, 422, "analysis_timeout")
+        assert body["station"] == name and body["timeout_s"] == 0.001
+        assert "did not finish within the 0.001 s limit" in body["message"]
+        assert "report it" in body["hint"]
 
 
 def test_degenerate_solve_is_422_not_500(upload_client, sim_files):
