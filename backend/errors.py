@@ -4,6 +4,9 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
 
 - core ``InvalidInputError`` / ``DegenerateDataError`` (bad or degenerate data) → 422
 - core ``TooLargeError`` and :class:`PayloadTooLarge` → 413
+- core ``PdfRendererMissingError`` (no Chromium on the server) → 503 ``pdf_renderer_missing``;
+  ``PdfRenderError`` (Chromium failed) → a logged 500 ``pdf_render_failed``: the server's
+  fault, not the request's, but each with its own message and hint (the HTML report still works)
 - :class:`~backend.workflow.InvalidTransition` and :class:`Conflict` (wrong state) → 409,
   with the current ``state`` and ``next_action``
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
@@ -23,6 +26,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib_core.errors import CalibError, TooLargeError
+from calib_core.report import PdfRendererMissingError, PdfRenderError
 
 from .workflow import InvalidTransition
 
@@ -114,6 +118,28 @@ def install(app: FastAPI) -> None:
         if extra:
             body.update(extra)
         return _json(409, body)
+
+    @app.exception_handler(PdfRendererMissingError)
+    async def _pdf_missing(request: Request, exc: PdfRendererMissingError):
+        log.warning("PDF report asked for on %s but %s", request.url.path, exc.message)
+        return _json(503, error_body(
+            exc.code,
+            "this server cannot render PDF reports: no Chromium is installed on it",
+            "download the HTML report (format=html) and print it from a browser; the "
+            "administrator can install Chromium (Debian: apt-get install chromium) or point "
+            "GANTRYCAL_CHROMIUM at one",
+        ))
+
+    @app.exception_handler(PdfRenderError)
+    async def _pdf_failed(request: Request, exc: PdfRenderError):
+        # Chromium's stderr (in the hint) names server paths: the log gets it, the client not
+        log.error("PDF report on %s failed: %s (%s)", request.url.path, exc.message, exc.hint)
+        return _json(500, error_body(
+            exc.code,
+            f"the PDF report could not be rendered on the server: {exc.message}",
+            "retry once; otherwise download the HTML report (format=html) and print it from a "
+            "browser, and send the server log (it has Chromium's output) to support",
+        ))
 
     @app.exception_handler(CalibError)
     async def _calib(request: Request, exc: CalibError):

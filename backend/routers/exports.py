@@ -11,7 +11,7 @@ from calib_core.board import Board
 from calib_core.board_print import board_pdf, board_svg
 from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, export_outcome
 from calib_core.pipeline import calibrate
-from calib_core.report import build_report_html
+from calib_core.report import build_report_html, html_to_pdf
 
 from ..deps import service
 from ..errors import NotFound
@@ -43,10 +43,16 @@ async def export_session(session_id: str, format: ExportFormat = "json",
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)
-async def report(session_id: str, svc: Service = Depends(service)) -> Response:
-    """The self-contained HTML calibration report of the session."""
+async def report(session_id: str, format: Literal["html", "pdf"] = "html",
+                 svc: Service = Depends(service)) -> Response:
+    """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
     session, outcome = await run_in_threadpool(_solved, svc, session_id)
     html = await run_in_threadpool(build_report_html, outcome, session)
+    if format == "pdf":
+        pdf = await run_in_threadpool(html_to_pdf, html)
+        name = f"gantrycal-report-{session_id}.pdf"
+        return Response(pdf, media_type="application/pdf",
+                        headers={"Content-Disposition": f'attachment; filename="{name}"'})
     return Response(html, media_type="text/html; charset=utf-8")
 
 

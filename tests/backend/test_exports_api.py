@@ -9,6 +9,7 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.config import Settings
+from calib_core import report as core_report
 from calib_core.formats import bundle_to_zip_bytes
 from calib_core.simulate import simulate_session
 
@@ -42,3 +43,47 @@ def test_export_report_and_board(client, tmp_path):
     r = client.get("/api/v1/board", params={"format": "svg", "paper": "A3"})
     assert r.status_code == 200 and r.text.lstrip().startswith("<")
     assert client.get("/api/v1/board", params={"cols": 1}).status_code == 422
+
+
+@pytest.fixture()
+def solved_id(client):
+    session, _ = simulate_session(3)
+    r = client.post("/api/v1/bundles", content=bundle_to_zip_bytes(session),
+                    headers={"content-type": "application/zip"})
+    assert r.status_code == 201, r.text
+    return r.json()["id"]
+
+
+@pytest.mark.skipif(core_report.find_chromium() is None, reason="no Chromium on this machine")
+def test_report_as_pdf(client, solved_id):
+    r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "application/pdf" and r.content.startswith(b"%PDF-")
+    assert f"gantrycal-report-{solved_id}.pdf" in r.headers["content-disposition"]
+    assert len(r.content) > 10_000
+
+
+def test_report_pdf_without_chromium_is_503(client, solved_id, monkeypatch):
+    monkeypatch.setattr(core_report, "find_chromium", lambda: None)
+    r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
+    assert r.status_code == 503
+    body = r.json()
+    assert body["code"] == "pdf_renderer_missing" and "no Chromium" in body["message"]
+    assert "format=html" in body["hint"] and "apt-get install chromium" in body["hint"]
+    # the HTML report does not need it
+    assert client.get(f"/api/v1/sessions/{solved_id}/report").status_code == 200
+
+
+def test_report_pdf_render_failure_is_a_specific_500(client, solved_id, monkeypatch):
+    monkeypatch.setenv("GANTRYCAL_CHROMIUM", "/bin/false")  # runs, writes no PDF
+    r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
+    assert r.status_code == 500
+    body = r.json()
+    assert body["code"] == "pdf_render_failed"
+    assert "could not be rendered" in body["message"] and "wrote no PDF" in body["message"]
+    assert "format=html" in body["hint"]
+
+
+def test_report_unknown_format_is_422(client, solved_id):
+    r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "docx"})
+    assert r.status_code == 422 and r.json()["code"] == "invalid_request"
