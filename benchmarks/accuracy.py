@@ -217,14 +217,17 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=50)
     ap.add_argument("--noise", type=float, nargs="+", default=[1.0, 2.0, 3.0])
     ap.add_argument("--no-plan", action="store_true")
+    ap.add_argument("--plan-only", action="store_true", help="only the station-plan table")
     args = ap.parse_args(argv)
     seeds = list(range(args.seeds))
     t0 = time.time()
-    rows, plan_rows, timings = run(seeds, args.noise, not args.no_plan)
+    noises = [] if args.plan_only else args.noise
+    rows, plan_rows, timings = run(seeds, noises, not args.no_plan)
     print(f"## Accuracy benchmark: `python benchmarks/accuracy.py --seeds {args.seeds}`")
-    table(rows, args.noise, False, len(seeds))
-    table(rows, args.noise, True, len(seeds))
-    summary(rows, args.noise)
+    if noises:
+        table(rows, noises, False, len(seeds))
+        table(rows, noises, True, len(seeds))
+        summary(rows, noises)
     if plan_rows:
         plan_table(plan_rows, len(seeds))
     timing_table(timings)

@@ -28,7 +28,14 @@ from .solve import (
     TouchObservation,
     solve,
 )
-from .systematics import Systematics, check_move_signs, check_protocol, estimate_systematics
+from .systematics import (
+    Corrections,
+    Systematics,
+    check_move_signs,
+    check_protocol,
+    estimate_axis_matrix,
+    estimate_systematics,
+)
 from .verify import DEFAULT_TOLERANCE_MM, VerificationResult, verify
 
 MIN_VALID_FRACTION = 0.5
@@ -206,10 +213,15 @@ def calibrate(
     lift: LiftMethod = "plane",
     tolerance_mm: float | None = None,
     analyses: list[StationAnalysis] | None = None,
+    correct_sensor_scale: bool = False,
+    correct_axes: bool = False,
 ) -> CalibrationOutcome:
     """Run the whole method on a session (see module docstring).
 
     ``analyses`` may pass already analysed calibration stations (the web service caches them).
+    ``correct_sensor_scale`` divides the camera-frame centres by the sensor scale estimated
+    against the printed board; ``correct_axes`` maps TCPs and touches through the estimated
+    gantry axis matrix (see :class:`calib_core.systematics.Corrections`). Both default off.
 
     Raises
     ------
@@ -236,8 +248,17 @@ def calibrate(
     check_protocol(observations)
     check_move_signs(observations)
     noise = _noise_from_meta(session.meta)
-    result = solve(observations, touches, method=method, noise=noise)
     systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
+    corr = Corrections()
+    if correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
+        corr.sensor_scale = 1.0 + systematics.sensor_scale_ppm * 1e-6
+    if correct_axes:
+        corr.axis_matrix = estimate_axis_matrix(observations, corr.sensor_scale)
+    if corr.active:
+        observations = corr.stations(observations)
+        touches = corr.touches(touches)
+    result = solve(observations, touches, method=method, noise=noise)
+    result.options["corrections"] = corr.to_dict() if corr.active else None
     for severity, sentence in systematics.sentences:
         result.diagnostics.append(Diagnostic("systematics", severity, sentence))
     result.diagnostics.extend(solve_diagnostics(result, [a.observation() for a in analyses],
@@ -250,12 +271,11 @@ def calibrate(
         v_analyses = [analyse_station(s, board, lift=lift) for s in session.verification_stations]
         usable = [a for a in v_analyses if a.usable]
         if usable:
-            verification = verify(
-                result.cam2tool,
-                touch_observations(board, session.verification_touches),
-                [a.observation() for a in usable],
-                tolerance_mm=tolerance_mm,
-            )
+            v_touches = touch_observations(board, session.verification_touches)
+            v_obs = [a.observation() for a in usable]
+            if corr.active:
+                v_touches, v_obs = corr.touches(v_touches), corr.stations(v_obs)
+            verification = verify(result.cam2tool, v_touches, v_obs, tolerance_mm=tolerance_mm)
     t3 = time.perf_counter()
     return CalibrationOutcome(
         result=result,

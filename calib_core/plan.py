@@ -2,10 +2,13 @@
 
 - ``paper``: P0, P0 + step·X, P0 + step·Y (the paper's §4.1 protocol, step 40 mm).
 - ``recommended``: a 3×3 grid of stations in the XY plane around P0 at ±step (opposite
-  directions and diagonals), plus one Z move away from the board. The step is the longest move
-  that keeps the whole board in view, computed from the first capture (:func:`max_step_mm`).
-  More stations at longer, opposite moves average robot repeatability and camera noise; the
-  Z move lets the solver see the third axis and the working-distance dependence.
+  directions and diagonals), plus a second level one step farther from the board (+Z) with five
+  stations (centre and the four diagonals) — 14 stations. The step is the longest move that
+  keeps the whole board in view, computed from the first capture (:func:`max_step_mm`); farther
+  from the board the view is wider, so the upper level keeps the board in view too.
+  Why: in the paper's protocol the four touches carry more rotation information than the two
+  40 mm moves, so a few extra stations barely help; the rotation information of the moves grows
+  with the spread of the stations, in XY and in Z (measured: benchmarks/accuracy.py).
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ def paper_plan(p0_tcp, *, step_mm: float | None = None) -> StationPlan:
 def recommended_plan(
     p0_tcp, *, step_mm: float | None = None, z_step_mm: float | None = None
 ) -> StationPlan:
-    """3×3 XY grid at ±step around P0 (P0, PX, PY first) plus one move up along +Z."""
+    """3×3 XY grid at ±step around P0 (P0, PX, PY first), plus centre and diagonals at +Z."""
     s = float(step_mm or DEFAULT_STEP_MM)
     z = float(z_step_mm if z_step_mm is not None else s)
     p0 = np.asarray(p0_tcp, dtype=float)
@@ -57,8 +60,11 @@ def recommended_plan(
         ("P0", 0, 0), ("PX", 1, 0), ("PY", 0, 1), ("PXn", -1, 0), ("PYn", 0, -1),
         ("PXY", 1, 1), ("PXnY", -1, 1), ("PXYn", 1, -1), ("PXnYn", -1, -1),
     ]
-    names = [g[0] for g in grid] + ["PZ"]
-    tcps = [p0 + [i * s, j * s, 0.0] for _, i, j in grid] + [p0 + [0.0, 0.0, z]]
+    upper = [("PZ", 0, 0), ("PZXY", 1, 1), ("PZXnY", -1, 1), ("PZXYn", 1, -1), ("PZXnYn", -1, -1)]
+    names = [g[0] for g in grid] + [g[0] for g in upper]
+    tcps = [p0 + [i * s, j * s, 0.0] for _, i, j in grid] + [
+        p0 + [i * s, j * s, z] for _, i, j in upper
+    ]
     return StationPlan("recommended", names, tcps, s)
 
 

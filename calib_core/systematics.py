@@ -239,3 +239,80 @@ def check_move_signs(stations: list[StationObservation]) -> None:
             hint=f"check the TCP recorded for {best_name} (sign of the move) and enter it again",
             station=best_name,
         )
+
+
+@dataclass
+class Corrections:
+    """Corrections applied before solving (both default off; shown in the result).
+
+    ``sensor_scale``: camera-frame centres are divided by it (1 + ppm·1e-6).
+    ``axis_matrix``: (3, 3) commanded → Cartesian base, applied to TCPs and touched coordinates
+    (``x_cartesian = A · x_commanded``); columns = the actual move per commanded mm along X, Y, Z,
+    x along the actual X axis, the actual Y axis in the xy plane (upper triangular).
+    When the axis matrix is applied, cam2tool is expressed in that Cartesian frame: at run time a
+    camera point maps to commanded coordinates as ``A⁻¹·(R·c + T) + tcp``.
+    """
+
+    sensor_scale: float = 1.0
+    axis_matrix: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    @property
+    def active(self) -> bool:
+        return self.sensor_scale != 1.0 or not np.array_equal(self.axis_matrix, np.eye(3))
+
+    def stations(self, stations: list[StationObservation]) -> list[StationObservation]:
+        A = self.axis_matrix
+        return [
+            StationObservation(s.name, A @ s.tcp, s.centres_cam / self.sensor_scale)
+            for s in stations
+        ]
+
+    def touches(self, touches):
+        from .solve import TouchObservation
+
+        return [TouchObservation(t.index, self.axis_matrix @ t.base, t.label) for t in touches]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "sensor_scale_ppm": (self.sensor_scale - 1.0) * 1e6,
+            "axis_matrix": self.axis_matrix.tolist(),
+        }
+
+
+def estimate_axis_matrix(
+    stations: list[StationObservation], sensor_scale: float = 1.0, *, include_z: bool = False
+):
+    """Gantry axis matrix A (3, 3) from the camera-side displacements (module docstring).
+
+    Only the XY block (X and Y scale, XY squareness) unless ``include_z``: the Z column
+    multiplies the ~500 mm camera-to-board lever arm in T, and short Z moves determine it too
+    poorly to apply (measured: benchmarks/systematics.py).
+
+    The camera sees a commanded move m as d = −s·Rᵀ·A·m. Fitting G (d per commanded mm, one
+    column per moved axis) and taking the QR decomposition of −G/s = Rᵀ·A_used gives A's
+    upper-triangular block (positive diagonal) without knowing R. Axes without moves keep I.
+
+    Raises
+    ------
+    DegenerateDataError
+        Without moves of at least 10 mm along both X and Y.
+    """
+    D, M = _mean_displacements(stations)
+    used = [a for a in range(3) if len(M) and np.abs(M[:, a]).max() >= 10.0]
+    if not include_z:
+        used = [a for a in used if a < 2]
+    if used[:2] != [0, 1] or np.linalg.matrix_rank(M[:, used]) < len(used):
+        raise DegenerateDataError(
+            "the gantry axis matrix needs moves along both X and Y",
+            hint="capture stations moved along X and along Y (the recommended plan)",
+        )
+    # fit on all moved axes (a Z component must not leak into X/Y), keep the used block
+    moved = [a for a in range(3) if np.abs(M[:, a]).max() >= 10.0]
+    G_all, *_ = np.linalg.lstsq(M[:, moved], D, rcond=None)
+    G = G_all[[moved.index(a) for a in used]]  # (k, 3)
+    Q, U = np.linalg.qr(-G.T / sensor_scale)  # (3, k), (k, k)
+    signs = np.sign(np.diag(U))
+    U = U * signs[:, None]
+    A = np.eye(3)
+    A[: len(used), : len(used)] = U
+    return A

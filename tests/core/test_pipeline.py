@@ -101,7 +101,7 @@ def test_plans_and_max_step(sim):
     step = max_step_mm(a.detection.centres_px, a.centres_cam, (728, 544),
                        diameter_mm=session.board.diameter_mm)
     assert 25 < step < 60
-    assert len(recommended_plan([0, 0, 0], step_mm=step).tcps) == 10
+    assert len(recommended_plan([0, 0, 0], step_mm=step).tcps) == 14
     assert paper_plan([0, 0, 0]).names == ["P0", "PX", "PY"]
 
 

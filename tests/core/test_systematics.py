@@ -87,3 +87,44 @@ def test_wrong_sign_move_is_named():
         check_move_signs(st)
     st[3].tcp = 2 * P0 - st[3].tcp
     check_move_signs(st)  # the correct session passes
+
+
+def test_axis_matrix_estimate_recovers_squareness_and_scale():
+    from calib_core.systematics import estimate_axis_matrix
+
+    A = axis_matrix(0.05, (200, -300, 0))
+    errs = []
+    for seed in range(10):
+        board, st = observe_systematic(seed, recommended_plan(P0, step_mm=60).tcps, A=A)
+        A_est = estimate_axis_matrix(st)
+        errs.append(np.abs(A_est[:2, :2] - A[:2, :2]).max())
+        assert np.array_equal(A_est[2], [0, 0, 1]) and np.array_equal(A_est[:, 2], [0, 0, 1])
+    # robot 0.01 mm over ±60 mm moves: entries within ~3σ ≈ 3e-4
+    assert np.median(errs) < 3e-4
+
+
+def test_axis_matrix_needs_x_and_y_moves():
+    from calib_core.systematics import estimate_axis_matrix
+
+    board, st = observe_systematic(0, [P0, P0 + [40, 0, 0], P0 + [0, 0, 40]])
+    with pytest.raises(DegenerateDataError, match="both X and Y"):
+        estimate_axis_matrix(st)
+
+
+def test_sensor_scale_correction_through_the_pipeline():
+    from calib_core.pipeline import calibrate
+    from calib_core.simulate import RigConfig, simulate_session
+
+    X_err = {}
+    for ppm in (0.0, 300.0):
+        session, truth = simulate_session(5, config=RigConfig(sensor_scale_ppm=ppm))
+        X = np.array(truth["cam2tool"])
+        for corr in (False, True):
+            out = calibrate(session, correct_sensor_scale=corr)
+            X_err[(ppm, corr)] = np.linalg.norm(out.result.T - X[:3, 3])
+            if corr:
+                applied = out.result.options["corrections"]["sensor_scale_ppm"]
+                assert abs(applied - ppm) < 10
+    # the scale error soaks into T (≈ 300e-6 × 470 mm ≈ 0.14 mm); the correction removes it
+    assert X_err[(300.0, False)] > X_err[(0.0, False)] + 0.08
+    assert X_err[(300.0, True)] < 1.2 * X_err[(0.0, False)] + 0.01
