@@ -79,7 +79,9 @@ def cmd_solve(args) -> int:
     from .pipeline import calibrate
 
     session = read_bundle(args.path)
-    outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance)
+    outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance,
+                        correct_sensor_scale=args.correct_sensor_scale,
+                        correct_axes=args.correct_axes)
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
@@ -124,6 +126,7 @@ def cmd_simulate(args) -> int:
         gross_touch_errors=_parse_gross(args.gross_touch),
         squareness_deg=args.squareness,
         sensor_scale_ppm=args.sensor_scale,
+        axis_scale_ppm=tuple(args.axis_scale),
     )
     tcps = None
     if args.plan == "recommended":
@@ -152,6 +155,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
     s.add_argument("--tolerance", type=float, default=None, help="verification tolerance, mm")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    s.add_argument("--correct-sensor-scale", action="store_true",
+                   help="divide the clouds by the sensor scale measured against the board")
+    s.add_argument("--correct-axes", action="store_true",
+                   help="map TCPs and touches through the estimated gantry axis matrix (XY)")
     s.set_defaults(func=cmd_solve)
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")
@@ -164,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
     m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
     m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
+    m.add_argument("--axis-scale", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                   metavar=("X", "Y", "Z"), help="gantry axis scale errors, ppm")
     m.set_defaults(func=cmd_simulate)
 
     i = sub.add_parser("inspect", help="describe a cloud or image file")

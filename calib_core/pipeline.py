@@ -259,8 +259,9 @@ def calibrate(
         touches = corr.touches(touches)
     result = solve(observations, touches, method=method, noise=noise)
     result.options["corrections"] = corr.to_dict() if corr.active else None
-    for severity, sentence in systematics.sentences:
-        result.diagnostics.append(Diagnostic("systematics", severity, sentence))
+    for severity, sentence, code, params in systematics.sentences:
+        value = params.get("ppm", params.get("deg"))
+        result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))
     result.diagnostics.extend(solve_diagnostics(result, [a.observation() for a in analyses],
                                                 board))
     result.options["lift"] = lift

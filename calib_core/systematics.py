@@ -40,7 +40,8 @@ class Systematics:
     gantry_squareness_deg_sigma: dict[str, float]
     axis_scale_ppm: dict[str, float]
     axis_scale_ppm_sigma: dict[str, float]
-    sentences: list[tuple[str, str]] = field(default_factory=list)  # (severity, sentence)
+    # (severity, sentence, code, params): code + params let a UI render its own language
+    sentences: list[tuple[str, str, str, dict]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -50,7 +51,10 @@ class Systematics:
             "gantry_squareness_deg_sigma": self.gantry_squareness_deg_sigma,
             "axis_scale_ppm": self.axis_scale_ppm,
             "axis_scale_ppm_sigma": self.axis_scale_ppm_sigma,
-            "sentences": [{"severity": s, "message": m} for s, m in self.sentences],
+            "sentences": [
+                {"severity": s, "message": m, "code": c, "params": p}
+                for s, m, c, p in self.sentences
+            ],
         }
 
 
@@ -117,42 +121,46 @@ def estimate_systematics(
     return out
 
 
-def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, str]]:
+def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, str, str, dict]]:
     out = []
     if np.isfinite(s.sensor_scale_ppm):
         sig = s.sensor_scale_ppm_sigma
         sig_txt = f" ± {sig:.0f}" if np.isfinite(sig) else ""
         big = abs(s.sensor_scale_ppm) > max(SCALE_WARN_PPM, 3 * (sig if np.isfinite(sig) else 0))
         word = "too large" if s.sensor_scale_ppm > 0 else "too small"
+        sp = {"ppm": s.sensor_scale_ppm, "sigma_ppm": sig}
         if big:
             out.append(("warning", f"The camera's point cloud is {abs(s.sensor_scale_ppm):.0f}"
                         f"{sig_txt} ppm {word} against the printed board: re-calibrate the "
                         "sensor, check the print scale with its 100 mm ruler, or enable scale "
-                        "correction."))
+                        "correction.", "sensor_scale", sp))
         else:
             out.append(("info", f"Sensor scale {s.sensor_scale_ppm:+.0f}{sig_txt} ppm against the "
-                        "printed board: within limits."))
+                        "printed board: within limits.", "sensor_scale", sp))
     for key, ang in s.gantry_squareness_deg.items():
         sig = s.gantry_squareness_deg_sigma[key]
         a, b = key
+        qp = {"axes": key, "deg": ang, "sigma_deg": sig, "stations": n_stations}
         if sig > SQUARENESS_WARN_DEG:
             out.append(("info", f"Squareness of gantry {b} to {a}: {ang:+.3f} ± {sig:.3f}° — "
                         f"{n_stations} stations cannot tell it; use the recommended plan "
-                        "(longer, opposite moves)."))
+                        "(longer, opposite moves).", "gantry_squareness_unknown", qp))
         elif abs(ang) > max(SQUARENESS_WARN_DEG, 3 * sig):
             out.append(("warning", f"Gantry {b} is {abs(ang):.3f} ± {sig:.3f}° out of square to "
-                        f"{a}."))
+                        f"{a}.", "gantry_squareness", qp))
         else:
             out.append(("info", f"Gantry {b} is square to {a} within {abs(ang):.3f} ± "
-                        f"{sig:.3f}°."))
+                        f"{sig:.3f}°.", "gantry_squareness", qp))
     for axis, ppm in s.axis_scale_ppm.items():
         sig = s.axis_scale_ppm_sigma[axis]
+        ap = {"axis": axis, "ppm": ppm, "sigma_ppm": sig}
         if abs(ppm) > max(SCALE_WARN_PPM, 3 * sig):
             out.append(("warning", f"Gantry axis {axis} moves {abs(ppm):.0f} ± {sig:.0f} ppm "
                         f"{'farther' if ppm > 0 else 'shorter'} than commanded (sensor scale "
-                        "taken out)."))
+                        "taken out).", "axis_scale", ap))
         else:
-            out.append(("info", f"Gantry axis {axis} scale {ppm:+.0f} ± {sig:.0f} ppm."))
+            out.append(("info", f"Gantry axis {axis} scale {ppm:+.0f} ± {sig:.0f} ppm.",
+                        "axis_scale", ap))
     return out
 
 
