@@ -105,9 +105,10 @@ def run(seeds, noises, do_plan):
             vtouches = touch_observations(board, session.verification_touches)
             for lift, stations in obs.items():
                 for method in METHODS:
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     r = solve(stations, touches, method=method)
                     timings[f"solve_{method}"].append(time.perf_counter() - t0)
+                    timings[f"solve_{method} (CPU time)"].append(time.process_time() - c0)
                     rg = solve(stations, with_gross(touches), method=method)
                     for gross, res in ((False, r), (True, rg)):
                         t0 = time.perf_counter()
@@ -204,7 +205,8 @@ def plan_table(plan_rows, n):
 
 
 def timing_table(timings):
-    print("\n### Time per stage (this machine, median ms)\n")
+    print("\n### Time per stage (this machine, median ms; wall clock unless marked CPU time,"
+          " which is not inflated by other processes on the 2 cores)\n")
     print("| stage | median ms | p90 ms | n |")
     print("|---|---|---|---|")
     for k in sorted(timings):

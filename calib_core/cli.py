@@ -32,6 +32,10 @@ def _print_table(outcome, path: str) -> None:
         print("  " + "  ".join(f"{x:+12.6f}" for x in row))
     q = d["quaternion_wxyz"]
     e = d["euler_deg"]
+    corr = r.options.get("corrections")
+    if corr:
+        print(f"corrections applied: sensor scale {corr['sensor_scale_ppm']:+.0f} ppm, "
+              f"gantry axis matrix {np.round(corr['axis_matrix'], 6).tolist()}")
     print(f"quaternion (w, x, y, z): {_fmt_vec(q, 6)}")
     print(f"Euler {e['convention']}: {_fmt_vec(e['angles'], 4)} deg")
     if np.all(np.isfinite(r.rotation_sigma_deg)):

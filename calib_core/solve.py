@@ -262,6 +262,7 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
             "info",
             f"The largest angle between two moves is {best:.1f}° (90° is best).",
             best,
+            {"params": {"deg": f"{best:.1f}"}},
         )
     )
     return diags
@@ -325,6 +326,7 @@ def solve_paper(
             "info",
             f"The paper's R is not forced to be a rotation: |R·Rᵀ − I| = {orth:.1e}.",
             orth,
+            {"params": {"value": f"{orth:.1e}"}},
         )
     )
     return SolveResult(
@@ -412,6 +414,12 @@ class _JointProblem:
         self.Q = []
         self.Rf = []
         for axis in range(3):
+            if axis and np.array_equal(ts[:, axis], ts[:, axis - 1]):
+                # same touch weights as the previous axis (the usual case): same factorization
+                self.A.append(self.A[-1])
+                self.Q.append(self.Q[-1])
+                self.Rf.append(self.Rf[-1])
+                continue
             Aa = A.copy()
             Aa[self.touch_rows, self.touch_cols] = ts[:, axis]
             q, rf = np.linalg.qr(Aa)
@@ -428,6 +436,9 @@ class _JointProblem:
 
     def project(self, M):
         """Residual-maker P = I − A A⁺, per axis column of M (rows, 3)."""
+        if self.Q[0] is self.Q[1] is self.Q[2]:
+            q = self.Q[0]
+            return M - q @ (q.T @ M)
         out = np.empty_like(M)
         for a in range(3):
             q = self.Q[a]
@@ -560,16 +571,7 @@ def solve_lsq(
                 and abs(sigma_c_new - sigma_c) < 1e-3 * sigma_c
             )
             w_touch, w_cam, sigma_c = w_touch_new, w_cam_new, sigma_c_new
-            if done:
-                it_final = _JointProblem(
-                    C, vis, tcps, touch_k, touch_base, w_cam, w_touch, noise, sigma_c
-                )
-                prob = it_final
-                R = prob.optimize_rotation(R)
-                y, _ = prob.rhs(R)
-                theta = prob.linear_solution(y)
-                T = theta[0]
-                touch_res = touch_base - theta[prob.touch_cols]
+            if done:  # the weights of this fit are (to 1e-6) the re-estimated ones
                 break
         cov_w, cov_T, _ = prob.covariance(R, theta, y)
         sig_R = np.degrees(np.sqrt(np.diag(cov_w)))
