@@ -54,7 +54,7 @@ Raises :class:`InvalidInputError` for malformed input only; "no grid in this ima
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -120,6 +120,10 @@ class Detection:
         homography (includes lens distortion: it is not a pure detection error).
     image_size : tuple of int
         ``(W, H)`` in px.
+    reason_code, reason_params : str, dict
+        ``reason`` as a sentence code and its params (calib_core.messages), for translation.
+    hint_parts : list of dict
+        ``hint`` as sentences ``{"code", "params"}``, in the order they are joined by "; ".
     """
 
     found: bool
@@ -132,6 +136,9 @@ class Detection:
     diameter_px: float | None = None
     rms_px: float | None = None
     image_size: tuple[int, int] = (0, 0)
+    reason_code: str = ""
+    reason_params: dict[str, Any] = field(default_factory=dict)
+    hint_parts: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict: arrays become lists of ``[u, v]``, numbers plain floats/ints."""
@@ -150,6 +157,9 @@ class Detection:
             "diameter_px": None if self.diameter_px is None else float(self.diameter_px),
             "rms_px": None if self.rms_px is None else float(self.rms_px),
             "image_size": [int(self.image_size[0]), int(self.image_size[1])],
+            "reason_code": self.reason_code,
+            "reason_params": self.reason_params,
+            "hint_parts": self.hint_parts,
         }
 
 
@@ -888,7 +898,13 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
     n = len(group)
     dims = _triple(group) if n else None
     grid = f"{board.cols}×{board.rows}"
+    # params: numbers as shown; polarity, "(and k of other sizes)" and the last retry's
+    # failure as sub-sentences (empty when absent), so a template needs no conditionals
+    rp: dict[str, Any] = {"expected": str(expected), "grid": grid, "extra": "", "detail": ""}
+    parts: list[dict[str, Any]] = []
     if n == 0:
+        code = "grid_no_blobs"
+        parts.append({"code": "detect_hint_view_focus", "params": {}})
         reason = f"saw no dark or light blobs: expected {expected} circles of a {grid} grid"
         hint = (
             "check that the board is in view and in focus, and the exposure: the image may be "
@@ -897,8 +913,15 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
     else:
         what = f"saw {n} {best} blobs of {dims[0]:.0f}–{dims[2]:.0f} px"
         extra = len(all_sizes) - n
+        rp.update(n=str(n), polarity={"code": f"polarity_{best}", "params": {}, "message": best},
+                  min_px=f"{dims[0]:.0f}", max_px=f"{dims[2]:.0f}")
         if extra:
             what += f" (and {extra} of other sizes)"
+            rp["extra"] = {"code": "detect_other_sizes", "params": {"n": str(extra)},
+                           "message": f" (and {extra} of other sizes)"}
+        code = "grid_too_few_blobs" if n < expected else "grid_not_a_grid"
+        parts.append({"code": "detect_hint_in_view" if n < expected else "detect_hint_setting",
+                      "params": {"expected": str(expected), "grid": grid}})
         if n < expected:
             reason = f"{what}, expected {expected}: part of the board may be out of view or "
             reason += "occluded"
@@ -914,13 +937,17 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
             )
         if dims[1] < 5.0:
             hint += "; the circles are tiny: move the camera closer"
+            parts.append({"code": "detect_hint_tiny", "params": {}})
     if board.polarity == "dark_on_light" and best == "light" or (
         board.polarity == "light_on_dark" and best == "dark"
     ):
         hint += f"; the board may be {best}-on-{'light' if best == 'dark' else 'dark'}: check "
         hint += "the polarity setting"
+        parts.append({"code": f"detect_hint_polarity_{best}", "params": {}})
     if failures:
         reason += f" ({failures[-1]})"
+        rp["detail"] = {"code": "detect_detail", "params": {"text": failures[-1]},
+                        "message": f" ({failures[-1]})"}
     return Detection(
         found=False,
         centres_px=None,
@@ -929,4 +956,7 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
         blob_count=n,
         blob_diameter_px=dims,
         image_size=size,
+        reason_code=code,
+        reason_params=rp,
+        hint_parts=parts,
     )
