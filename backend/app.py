@@ -34,6 +34,7 @@ from .routers import (
     events,
     exports,
     health,
+    plan,
     robot,
     sessions,
     sim,
@@ -182,7 +183,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports):
+              transform, sim, events, exports, plan):
         app.include_router(r.router, prefix=API)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too

@@ -87,3 +87,26 @@ def test_report_pdf_render_failure_is_a_specific_500(client, solved_id, monkeypa
 def test_report_unknown_format_is_422(client, solved_id):
     r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "docx"})
     assert r.status_code == 422 and r.json()["code"] == "invalid_request"
+
+
+def test_station_plan_from_the_first_capture(client):
+    session, _ = simulate_session(4, verification=False)
+    r = client.post("/api/v1/bundles", content=bundle_to_zip_bytes(session),
+                    headers={"content-type": "application/zip"})
+    sid = r.json()["id"]
+    r = client.get(f"/api/v1/sessions/{sid}/plan")
+    assert r.status_code == 200, r.text
+    d = r.json()
+    assert d["kind"] == "recommended" and len(d["stations"]) == 14
+    assert 25 < d["max_step_mm"] < 60
+    names = [s["name"] for s in d["stations"]]
+    assert names[:3] == ["P0", "PX", "PY"]
+    p0 = np.array(d["stations"][0]["tcp"])
+    assert np.allclose(np.array(d["stations"][1]["tcp"]) - p0, [d["step_mm"], 0, 0])
+    r = client.get(f"/api/v1/sessions/{sid}/plan", params={"kind": "paper"})
+    assert r.status_code == 200 and len(r.json()["stations"]) == 3
+    assert client.get(f"/api/v1/sessions/{sid}/plan", params={"kind": "x"}).status_code == 422
+    r = client.post("/api/v1/sessions", json={})
+    if r.status_code in (200, 201):
+        r2 = client.get(f"/api/v1/sessions/{r.json()['id']}/plan")
+        assert r2.status_code == 422 and "capture P0 first" in r2.json()["message"]
