@@ -386,6 +386,9 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
         camera = None if cam_probs else intrinsics_from(doc["camera"])
     ctx = {"units": units, "camera": camera}
     session = Session(board=board, meta=dict(meta)) if board is not None else None
+    if session is not None and camera is not None:
+        # kept (as given) so that writing the bundle back keeps the camera's intrinsics
+        session.meta["camera"] = dict(doc["camera"])
     if "calibration" not in doc:
         probs.add("calibration", "missing: {\"touches\": [...], \"stations\": [...]}")
     else:
@@ -525,7 +528,8 @@ def bundle_files(
         "version": VERSION,
         "units": "mm",
         "board": session.board.to_dict(),
-        "meta": session.meta,
+        "meta": {k: v for k, v in session.meta.items() if k != "camera"},
+        **({"camera": session.meta["camera"]} if "camera" in session.meta else {}),
         "calibration": {"touches": [t.to_dict() for t in session.touches],
                         "stations": stations(session.stations, "cal")},
     }

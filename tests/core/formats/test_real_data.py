@@ -138,4 +138,7 @@ def test_open3dv_bundle_from_depth_tiffs(tmp_path, o3dv, reference):
     assert [st.name for st in s.stations] == ["P0", "P1", "P0-pcd"]
     assert np.nanmax(np.abs(s.stations[0].cloud - reference.xyz)) < 1e-4
     assert np.array_equal(s.stations[2].image, reference.intensity)
-    assert s.meta == {"camera_id": "xema", "created": "2024-09-01"}
+    # the bundle-level camera block is kept in meta so a written bundle keeps it
+    assert {k: v for k, v in s.meta.items() if k != "camera"} == {
+        "camera_id": "xema", "created": "2024-09-01"}
+    assert s.meta["camera"]["fx"] > 0
