@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import threading
 import time
@@ -36,6 +37,8 @@ from .events import EventBroker
 from .sim_rig import SimulatedRig
 from .sources import CameraSource, RobotTcp
 from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
+
+log = logging.getLogger("gantrycal.backend.service")
 
 METHODS = ("lsq", "paper")
 LIFTS = ("plane", "bilinear", "nearest")
@@ -329,7 +332,18 @@ class Service:
         with self._locks_guard:
             self._locks.pop(session_id, None)
         self.events.publish("session", session_id, what="deleted", state=None, revision=None)
+        self._collect_blobs()
         return {"deleted": session_id}
+
+    def _collect_blobs(self) -> None:
+        """Remove the capture files no session or calibration names any more (after a delete)."""
+        try:
+            files, size = self.store.collect_blobs()
+        except OSError:  # the delete itself went through: the files go at the next collection
+            log.exception("collecting unreferenced capture files failed")
+            return
+        if files:
+            log.info("removed %d unreferenced capture files (%.1f MB)", files, size / 1e6)
 
     # ------------------------------------------------------------------ touches
     def put_touch(self, session_id: str, phase: str, corner: str, body: dict,
@@ -788,6 +802,7 @@ class Service:
         except BaseException:
             self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
             self.events.publish("session", sid, what="deleted", state=None, revision=None)
+            self._collect_blobs()
             raise
         return self.get_session(sid)
 

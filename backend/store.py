@@ -6,6 +6,12 @@ atomically (temp file + fsync + rename + directory fsync) *before* the row that 
 committed, so a ``kill -9`` at any moment leaves either the old or the new session, never a row
 pointing at a half-written file. A PostgreSQL store would implement the same methods
 (``open_store`` picks the implementation from a URL).
+
+Blobs are shared by content (two sessions that upload the same cloud name one file), so a blob
+is removed only by :meth:`Store.collect_blobs`, never with the session that named it: it
+deletes the files that no row of any table names any more (sessions, stations, calibrations,
+key/values), except those written since their row was last committed (in flight). One server
+process per data dir (the in-flight record lives in that process).
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import sqlite3
 import threading
 import time
@@ -40,6 +47,7 @@ class TouchRec:
     recorded_at: float
     stale: bool = False
     warnings: list[str] = field(default_factory=list)
+    warning_items: list[dict] = field(default_factory=list)  # the warnings as sentences
 
 
 @dataclass
@@ -118,6 +126,10 @@ class Store:
     def read_blob(self, name: str) -> bytes:
         return self.blob_path(name).read_bytes()
 
+    def collect_blobs(self) -> tuple[int, int]:
+        """Delete blob files no longer referenced anywhere; returns (files, bytes) removed."""
+        raise NotImplementedError
+
     # sessions ---------------------------------------------------------------------------
     def create_session(self, rec: SessionRec) -> SessionRec:
         raise NotImplementedError
@@ -194,6 +206,17 @@ CREATE INDEX IF NOT EXISTS calibrations_pair ON calibrations(robot_id, camera_id
 CREATE TABLE IF NOT EXISTS kv (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 """
 
+# a blob name as put_blob makes it: sha256 hex + suffix
+_BLOB_NAME = re.compile(r"[0-9a-f]{64}\.[A-Za-z0-9]{1,8}")
+# a blob written this long ago whose row never got committed (failed request) is collectable
+_IN_FLIGHT_S = 3600.0
+# every text column that may name a blob: whatever names one keeps it
+_BLOB_REFERENCES = (
+    "SELECT body FROM sessions", "SELECT body FROM stations", "SELECT body FROM touches",
+    "SELECT result FROM calibrations", "SELECT verification FROM calibrations",
+    "SELECT value FROM kv",
+)
+
 _SESSION_BODY_FIELDS = (
     "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
     "verification_started", "stale", "calibration_id",
@@ -216,12 +239,22 @@ class SqliteStore(Store):
         self._db.execute("PRAGMA synchronous=FULL")
         self._db.execute("PRAGMA foreign_keys=ON")
         self._db.executescript(_SCHEMA)
+        # blob name → time.monotonic() of each put_blob whose row is not committed yet; the
+        # thread that wrote a blob commits its row (one request, one thread) and releases it
+        self._in_flight: dict[str, list[float]] = {}
+        self._mine = threading.local()
 
     # blobs ------------------------------------------------------------------------------
     def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
         digest = hashlib.sha256(data).hexdigest()
         name = digest + suffix
         path = self.blob_path(name)
+        with self._lock:  # before the exists() check: collect_blobs skips it from now on
+            t = time.monotonic()
+            self._in_flight.setdefault(name, []).append(t)
+            if not hasattr(self._mine, "pins"):
+                self._mine.pins = []
+            self._mine.pins.append((name, t))
         if path.exists() and path.stat().st_size == len(data):
             return name
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -243,6 +276,51 @@ class SqliteStore(Store):
             raise ValueError(f"bad blob name {name!r}")
         return self.blob_dir / name[:2] / name
 
+    def _committed(self) -> None:
+        """This thread's row is committed: the blobs it wrote are named there now."""
+        with self._lock:
+            for name, t in getattr(self._mine, "pins", ()):
+                times = self._in_flight.get(name, [])
+                if t in times:
+                    times.remove(t)
+                if not times:
+                    self._in_flight.pop(name, None)
+            self._mine.pins = []
+
+    def collect_blobs(self) -> tuple[int, int]:
+        # under the store lock: no row can be written and no blob claimed by put_blob between
+        # reading the references and unlinking (each unlink is atomic; a reader holding the
+        # file open keeps its data)
+        removed, freed = 0, 0
+        with self._lock:
+            referenced: set[str] = set()
+            for query in _BLOB_REFERENCES:
+                for (text,) in self._db.execute(query):
+                    if text:
+                        referenced.update(_BLOB_NAME.findall(text))
+            now = time.monotonic()
+            for name, times in list(self._in_flight.items()):
+                times[:] = [t for t in times if now - t <= _IN_FLIGHT_S]
+                if not times:
+                    del self._in_flight[name]
+            keep = referenced | self._in_flight.keys()
+            for sub in sorted(self.blob_dir.iterdir()):
+                if not sub.is_dir() or len(sub.name) != 2:
+                    continue
+                changed = False
+                for path in sub.iterdir():
+                    if not _BLOB_NAME.fullmatch(path.name) or path.name in keep:
+                        continue  # not a blob (temp files are put_blob's), or still named
+                    try:
+                        size = path.stat().st_size
+                        path.unlink()
+                    except FileNotFoundError:
+                        continue
+                    removed, freed, changed = removed + 1, freed + size, True
+                if changed:
+                    _fsync_dir(sub)
+        return removed, freed
+
     # sessions ---------------------------------------------------------------------------
     def create_session(self, rec: SessionRec) -> SessionRec:
         with self._lock, _tx(self._db) as db:
@@ -252,6 +330,7 @@ class SqliteStore(Store):
                 (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec)),
             )
             self._write_children(db, rec)
+        self._committed()
         return rec
 
     def load_session(self, session_id: str) -> SessionRec | None:
@@ -315,6 +394,7 @@ class SqliteStore(Store):
                 row = db.execute("SELECT revision FROM sessions WHERE id=?", (rec.id,)).fetchone()
                 raise RevisionConflict(rec.id, expected_revision, row[0] if row else None)
             self._write_children(db, rec)
+        self._committed()
         rec.revision, rec.updated_at = new_rev, now
         return rec, cal_id
 

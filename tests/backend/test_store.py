@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from backend import store as store_module
 from backend.store import (
     RevisionConflict,
     SessionRec,
@@ -123,3 +124,84 @@ def test_kv_and_store_url(tmp_path):
     assert st.get_kv("k") == {"a": [3]}
     with pytest.raises(NotImplementedError, match="PostgreSQL"):
         open_store("postgresql://db/gantrycal")
+
+
+def _blob_files(tmp_path):
+    return sorted(p.name for p in (tmp_path / "blobs").glob("??/*") if p.is_file())
+
+
+def _with_station(st, sid, image, cloud):
+    rec = st.create_session(session(sid))
+    rec.stations["P0"] = StationRec("P0", [0, 0, 0], "sim", image, cloud, 4, 5, {}, 1.0)
+    st.save_session(rec, 1)
+
+
+def test_collect_blobs_removes_only_what_nothing_names(tmp_path):
+    st = SqliteStore(tmp_path)
+    shared, only_a, only_b = st.put_blob(b"shared"), st.put_blob(b"a"), st.put_blob(b"b", ".png")
+    _with_station(st, "a", only_a, shared)
+    _with_station(st, "b", only_b, shared)  # same content hash: one file, two sessions
+    cal_only = st.put_blob(b"cal")
+    rec = st.load_session("b")
+    st.save_session(rec, 2, calibration={
+        "robot_id": "r", "camera_id": "c", "method": "lsq", "lift": "plane",
+        "cam2tool": [[1.0]], "result": {"station_images": [cal_only]}})
+    (tmp_path / "blobs" / "notes.txt").write_text("not a blob")
+    assert st.collect_blobs() == (0, 0)
+    assert st.delete_session("a")
+    assert st.collect_blobs() == (1, 1)  # only a's own image
+    assert _blob_files(tmp_path) == sorted([shared, only_b, cal_only])
+    assert st.delete_session("b")
+    st.collect_blobs()
+    # the calibration (kept in the history after its session went) still names its blob
+    assert _blob_files(tmp_path) == [cal_only]
+    assert (tmp_path / "blobs" / "notes.txt").is_file()
+
+
+def test_collect_blobs_keeps_blobs_whose_row_is_not_committed(tmp_path, monkeypatch):
+    st = SqliteStore(tmp_path)
+    _with_station(st, "a", None, st.put_blob(b"cloud"))
+    assert st.delete_session("a")
+    # another request uploads the same content but has not saved its session yet
+    name = st.put_blob(b"cloud")
+    done = threading.Event()
+
+    def other_request():
+        st.collect_blobs()  # e.g. someone else's DELETE meanwhile, in another thread
+        done.set()
+
+    threading.Thread(target=other_request).start()
+    assert done.wait(10)
+    assert st.read_blob(name) == b"cloud"
+    _with_station(st, "b", None, name)  # committed: named by a row now
+    assert st.collect_blobs() == (0, 0) and st.read_blob(name) == b"cloud"
+    # a blob whose request failed before its row was written stays for an hour, then goes
+    lost = st.put_blob(b"lost")
+    st.collect_blobs()
+    assert lost in _blob_files(tmp_path)
+    monkeypatch.setattr(store_module, "_IN_FLIGHT_S", 0.0)
+    st.collect_blobs()
+    assert lost not in _blob_files(tmp_path) and name in _blob_files(tmp_path)
+
+
+def test_delete_session_removes_its_capture_files_but_not_shared_ones(tmp_path):
+    from calib_core.formats import bundle_to_zip_bytes
+    from calib_core.simulate import simulate_session
+
+    from .conftest import make_client
+
+    zipped = bundle_to_zip_bytes(simulate_session(3)[0])
+    with make_client(tmp_path, source="upload") as c:
+        ids = []
+        for _ in range(2):  # the same captures twice: the sessions share every blob
+            r = c.post("/api/v1/bundles", content=zipped,
+                       headers={"content-type": "application/zip"})
+            assert r.status_code == 201, r.text
+            ids.append(r.json()["id"])
+        blobs = _blob_files(tmp_path / "data")
+        assert len(blobs) >= 8
+        assert c.delete(f"/api/v1/sessions/{ids[0]}").status_code == 200
+        assert _blob_files(tmp_path / "data") == blobs  # all still named by the other session
+        assert c.get(f"/api/v1/sessions/{ids[1]}/bundle").status_code == 200
+        assert c.delete(f"/api/v1/sessions/{ids[1]}").status_code == 200
+        assert _blob_files(tmp_path / "data") == []
