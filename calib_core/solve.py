@@ -553,7 +553,7 @@ def solve_lsq(
             y, _ = prob.rhs(R)
             theta = prob.linear_solution(y)
             T = theta[0]
-            touch_res = touch_base - theta[prob.touch_cols - 0]
+            touch_res = touch_base - theta[prob.touch_cols]
             if it == 3:
                 break
             scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * noise.touch_mm)
