@@ -34,6 +34,15 @@ from calib_core.simulate import simulate_session  # noqa: E402
 API = "/api/v1"
 
 
+def _server_stack() -> str:
+    """What uvicorn's "auto" picks in this environment (the server runs in the same one)."""
+    import importlib.util
+
+    http = "httptools" if importlib.util.find_spec("httptools") else "h11"
+    loop = "uvloop" if importlib.util.find_spec("uvloop") else "asyncio"
+    return f"{http} + {loop}"
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -186,7 +195,7 @@ def main(argv=None) -> int:
             proc.wait(10)
 
     print(f"gantrycal API benchmark — {os.cpu_count()} CPU(s), loopback, real uvicorn "
-          f"(h11), one asyncio client process")
+          f"({_server_stack()}), one asyncio client process")
     print()
     print(f"{'case':48} {'req':>7} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
           f"{'errors':>6}")
