@@ -39,16 +39,26 @@ class ApiError(Exception):
     status = 400
     code = "bad_request"
 
-    def __init__(self, message: str, *, hint: str = "", code: str | None = None, **fields: Any):
+    def __init__(self, message: str, *, hint: str = "", code: str | None = None,
+                 message_code: str | None = None, params: dict | None = None,
+                 hint_items: list[dict] | None = None, **fields: Any):
         super().__init__(message)
         self.message = message
         self.hint = hint
         if code:
             self.code = code
         self.fields = fields
+        # for translated UIs (calib_core/messages.py): the message as a sentence code + params,
+        # the hint as sentences; message/hint stay the English text
+        self.i18n: dict[str, Any] = {}
+        if message_code:
+            self.i18n = {"message_code": message_code, "params": params or {}}
+        if hint_items:
+            self.i18n["hint_items"] = hint_items
 
     def to_dict(self) -> dict[str, Any]:
-        return {"code": self.code, "message": self.message, "hint": self.hint, **self.fields}
+        return {"code": self.code, "message": self.message, "hint": self.hint, **self.i18n,
+                **self.fields}
 
 
 class NotFound(ApiError):

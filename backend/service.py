@@ -25,6 +25,7 @@ from calib_core.board import Board
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
+from calib_core.messages import sentence
 from calib_core.pipeline import analyse_station, calibrate, check_touches, touch_observations
 from calib_core.session import Session, Station, check_point3
 from calib_core.verify import verify
@@ -200,8 +201,11 @@ class Service:
     def _next_action(self, rec: SessionRec) -> wf.NextAction:
         return wf.next_action(wf.State(rec.state), self._facts(rec))
 
-    def _mark_stale(self, rec: SessionRec, event: wf.Event, reason: str) -> list[str]:
-        """Mark what ``event`` invalidates; returns the names of what became stale."""
+    def _mark_stale(self, rec: SessionRec, event: wf.Event, reason: str,
+                    reason_item: dict | None = None) -> list[str]:
+        """Mark what ``event`` invalidates; returns the names of what became stale.
+
+        ``reason_item``: the reason as a sentence (code + params) for translated UIs."""
         became = []
         for what in wf.INVALIDATES.get(event, ()):
             if what == "result" and rec.result is not None and not rec.result_stale:
@@ -221,14 +225,16 @@ class Service:
                 rec.verification_started = False
         for what in became:
             rec.stale = [s for s in rec.stale if s["what"] != what]
-            rec.stale.append({"what": what, "reason": reason, "at": time.time()})
+            rec.stale.append({"what": what, "reason": reason, "at": time.time(),
+                              "reason_item": reason_item or sentence("text", reason)})
         return became
 
     # ------------------------------------------------------------------ views
     def view(self, rec: SessionRec) -> dict[str, Any]:
         def touches(d):
             return {k: {"corner": t.corner, "base": t.base, "source": t.source,
-                        "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings}
+                        "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings,
+                        "warning_items": _touch_items(t)}
                     for k, t in sorted(d.items())}
 
         def stations(d, phase):
@@ -275,6 +281,8 @@ class Service:
             "circles_expected": s.summary.get("circles_expected"),
             "valid_fraction": s.summary.get("valid_fraction"),
             "warnings": s.summary.get("warnings", []),
+            "warning_items": s.summary.get("warning_items")
+            or [sentence("text", w) for w in s.summary.get("warnings", [])],
             "detection": s.summary.get("detection"),
             "image_url": f"{base}stations/{s.name}/image.png",
         }
@@ -307,13 +315,14 @@ class Service:
         )
         self.store.create_session(rec)
         view = self.view(rec)
-        warnings = []
+        items = []
         if self.sim is not None and board != self.sim.board:
-            warnings.append("this board differs from the simulated rig's board: sim captures "
-                            "will not find it")
+            items.append(sentence(
+                "board_differs_from_sim", "this board differs from the simulated rig's board: "
+                "sim captures will not find it"))
         self.events.publish("session", rec.id, what="created", state=rec.state,
                             revision=rec.revision, next_action=view["next_action"])
-        return {**view, "warnings": warnings}
+        return {**view, "warnings": [w["message"] for w in items], "warning_items": items}
 
     def get_session(self, session_id: str) -> dict:
         rec = self.store.load_session(session_id)
@@ -399,7 +408,8 @@ class Service:
             event = wf.verification_event(set(fresh),
                                           len(self._fresh(rec.verification_stations)))
         new_state = self._advance(rec, event)
-        became = self._mark_stale(rec, event, f"touch {corner} was redone")
+        became = self._mark_stale(rec, event, f"touch {corner} was redone",
+                                  sentence("stale_touch_redone", "", corner=corner))
         if phase == "verification":
             rec.verification_started = True
         # immediate check: the touches against the board geometry, from two corners on
@@ -407,26 +417,30 @@ class Service:
                         for t in self._fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
         rec.setup.setdefault("_touch_checks", {})[phase] = checks
-        warnings = [c["message"] for c in checks if not c.get("ok", True)]
+        items = [_item(c) for c in checks if not c.get("ok", True)]
         for k, t in self._fresh(touches).items():  # every touch: a new one can clear another
-            t.warnings = [c["message"] for c in checks if c["corner"] == k
-                          and not c.get("ok", True)]
+            t.warning_items = [_item(c) for c in checks if c["corner"] == k
+                               and not c.get("ok", True)]
+            t.warnings = [w["message"] for w in t.warning_items]
         if phase == "verification" and corner in self._fresh(rec.touches):
             moved = float(np.linalg.norm(np.asarray(base, float)
                                          - np.asarray(rec.touches[corner].base, float)))
             if moved < self.settings.board_moved_min_mm:
-                warnings.append(
+                items.append(sentence(
+                    "board_not_moved",
                     f"verification touch {corner} is only {moved:.2f} mm from calibration touch "
                     f"{corner}: the board seems not to have moved — move it to a new pose, "
-                    "else the verification checks nothing new")
+                    "else the verification checks nothing new", corner=corner, mm=f"{moved:.2f}"))
         if phase == "calibration" and any(
                 i.stale for i in [*rec.verification_touches.values(),
                                   *rec.verification_stations.values()]) and became:
-            warnings.append("calibration data changed after verification began: the "
-                            "verification data is stale, move the board and verify again")
+            items.append(sentence(
+                "verification_stale", "calibration data changed after verification began: the "
+                "verification data is stale, move the board and verify again"))
         rec.state = new_state.value
         view, _ = self._save(rec, expected, f"{phase}_touch", corner=corner)
-        return {**view, "touch": view_touch(touches[corner]), "warnings": warnings,
+        return {**view, "touch": view_touch(touches[corner]),
+                "warnings": [w["message"] for w in items], "warning_items": items,
                 "became_stale": became}
 
     # ------------------------------------------------------------------ stations
@@ -484,8 +498,8 @@ class Service:
         else:
             self._advance(rec, wf.Event.VERIFICATION_DATA_DONE)
 
-    def _check_move(self, rec: SessionRec, phase: str, name: str, tcp) -> list[str]:
-        """Refuse a move shorter than min_move_mm from P0; return off-axis warnings."""
+    def _check_move(self, rec: SessionRec, phase: str, name: str, tcp) -> list[dict]:
+        """Refuse a move shorter than min_move_mm from P0; return off-axis warnings (sentences)."""
         if phase != "calibration":
             return []
         s = self.settings
@@ -505,6 +519,11 @@ class Service:
                     code="move_too_short",
                     hint=f"move the gantry ~{wf.SUGGESTED_MOVE_MM:.0f} mm from {ref} "
                     "(keeping the whole board in view) and capture again",
+                    message_code="err_move_too_short",
+                    params={"station": name, "reference": ref, "mm": f"{length:.1f}",
+                            "min": f"{s.min_move_mm:g}"},
+                    hint_items=[sentence("hint_move_more", "", reference=ref,
+                                         mm=f"{wf.SUGGESTED_MOVE_MM:.0f}")],
                     station=name, reference=ref, move_mm=length,
                 )
         if name in wf.STATION_AXIS and "P0" in stations:
@@ -513,11 +532,13 @@ class Service:
             cos = abs(d[axis]) / max(np.linalg.norm(d), 1e-12)
             angle = math.degrees(math.acos(min(1.0, cos)))
             if angle > s.max_axis_deviation_deg:
-                warnings.append(
+                move = np.round(d, 1).tolist()
+                warnings.append(sentence(
+                    "move_off_axis",
                     f"{name} moved {angle:.0f}° away from base {'XYZ'[axis]} "
-                    f"(move {np.round(d, 1).tolist()} mm): the paper's method expects a move "
-                    f"along {'XYZ'[axis]} only (the lsq solver copes)"
-                )
+                    f"(move {move} mm): the paper's method expects a move "
+                    f"along {'XYZ'[axis]} only (the lsq solver copes)",
+                    station=name, deg=f"{angle:.0f}", axis="XYZ"[axis], move=str(move)))
         return warnings
 
     def _analyse(self, rec, phase, name, image, cloud, tcp):
@@ -534,6 +555,9 @@ class Service:
                 f"station {name}: the analysis of this capture (grid detection and 3D lifting) "
                 f"did not finish within the {limit:g} s limit and was stopped",
                 code="analysis_timeout",
+                message_code="err_analysis_timeout",
+                params={"station": name, "s": f"{limit:g}"},
+                hint_items=[sentence("hint_analysis_timeout", "")],
                 hint="capture again; if it happens again with the same scene, download the "
                 "session bundle and report it (the detector should answer in well under a "
                 "second) — meanwhile check that the whole board is in view and evenly lit",
@@ -542,12 +566,20 @@ class Service:
         det = analysis.detection
         if not det.found:
             hint = det.hint or "capture again with the whole board in view"
+            hint_items = [sentence(p["code"], "", **p["params"])
+                          for p in getattr(det, "hint_parts", None) or []] or (
+                [sentence("text", det.hint)] if det.hint else [sentence("hint_whole_board", "")])
             if phase == "calibration" and name != "P0" and "P0" in rec.stations:
                 hint += (" — if P0 was found, the move may have taken the board out of view: "
                          "move less far")
+                hint_items.append(sentence("hint_move_less", ""))
+            reason = (sentence(det.reason_code, det.reason, **det.reason_params)
+                      if getattr(det, "reason_code", "") else sentence("text", det.reason))
             raise Unprocessable(
                 f"station {name}: the circle grid was not found: {det.reason}",
                 code="grid_not_found", hint=hint, station=name,
+                message_code="err_grid_not_found", params={"station": name, "reason": reason},
+                hint_items=hint_items,
                 detection=jsonable(det.to_dict()),
             )
         if analysis.valid_fraction < self.settings.min_valid_fraction:
@@ -557,25 +589,33 @@ class Service:
                 code="too_few_valid_points",
                 hint="check exposure and that the board is within the camera's working range, "
                 "then capture again",
+                message_code="err_low_valid_fraction",
+                params={"station": name, "percent": f"{analysis.valid_fraction:.0%}"},
+                hint_items=[sentence("hint_exposure_range", "")],
                 station=name, valid_fraction=analysis.valid_fraction,
             )
         if analysis.circles_found < 3:
             raise Unprocessable(
                 f"station {name}: only {analysis.circles_found} circles have a valid 3D point",
                 code="too_few_valid_points", hint="fill the holes in the cloud (exposure) and "
-                "capture again", station=name, circles_found=analysis.circles_found,
+                "capture again", message_code="err_too_few_3d",
+                params={"station": name, "n": str(analysis.circles_found)},
+                hint_items=[sentence("hint_fill_holes", "")], station=name,
+                circles_found=analysis.circles_found,
             )
-        warnings = list(analysis.warnings)
+        warnings = list(getattr(analysis, "warning_items", None)
+                        or [sentence("text", w) for w in analysis.warnings])
         c = det.centres_px
         h, w = cloud.shape[:2]
         margin = float(np.min(np.concatenate([c[:, 0], c[:, 1], w - 1 - c[:, 0],
                                               h - 1 - c[:, 1]])))
         edge = self.settings.edge_margin_px + 0.5 * float(det.diameter_px or 0.0)
         if margin < edge:
-            warnings.append(
+            warnings.append(sentence(
+                "board_near_edge",
                 f"station {name}: the board is {margin:.0f} px from the image edge: a longer "
-                "move in that direction would take it out of view"
-            )
+                "move in that direction would take it out of view",
+                station=name, px=f"{margin:.0f}"))
         return station, analysis, warnings
 
     def _record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
@@ -598,7 +638,8 @@ class Service:
         summary = analysis.to_dict()
         summary.pop("centres_cam", None)
         summary["centres_cam"] = jsonable(analysis.centres_cam)
-        summary["warnings"] = move_warnings + warnings
+        summary["warning_items"] = move_warnings + warnings
+        summary["warnings"] = [w["message"] for w in summary["warning_items"]]
         seq = max([s.seq for s in stations.values()], default=0) + 1
         stations[name] = StationRec(
             name=name, tcp=[float(v) for v in tcp], tcp_source=tcp_source,
@@ -607,14 +648,17 @@ class Service:
             seq=seq,
         )
         self._remember(self._analysis_key(rec, stations[name], rec.setup["lift"]), analysis)
-        became = self._mark_stale(rec, event, f"station {name} was redone" if redone
-                                  else f"station {name} added")
+        became = self._mark_stale(
+            rec, event, f"station {name} was redone" if redone else f"station {name} added",
+            sentence("stale_station_redone" if redone else "stale_station_added", "",
+                     station=name))
         if phase == "verification":
             rec.verification_started = True
         rec.state = new_state.value
         view, _ = self._save(rec, expected, f"{phase}_station", station=name)
         st = self._station_view(rec, stations[name], phase)
         return {**view, "station_result": st, "warnings": st["warnings"],
+                "warning_items": st["warning_items"],
                 "became_stale": became}
 
     def station_image_png(self, session_id: str, phase: str, name: str) -> bytes:
@@ -682,7 +726,8 @@ class Service:
             rec.result_info = {"method": method, "lift": lift, "solved_at": time.time(),
                                "stations": [s.name for s in session.stations]}
             rec.result_stale = False
-            became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}")
+            became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}",
+                                      sentence("stale_resolved", "", method=method, lift=lift))
             rec.stale = [x for x in rec.stale if x["what"] != "result"]
             # verification data taken after an earlier solve stays valid (same board poses)
             if new_state is wf.State.SOLVED and not self._fresh(rec.verification_touches) \
@@ -891,7 +936,8 @@ class Service:
 
 def view_touch(t: TouchRec) -> dict:
     return {"corner": t.corner, "base": t.base, "source": t.source,
-            "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings}
+            "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings,
+            "warning_items": _touch_items(t)}
 
 
 def _pair_text(robot_id, camera_id) -> str:
@@ -932,3 +978,13 @@ def _check_zip(data: bytes, settings: Settings) -> None:
         raise PayloadTooLarge(
             f"bundle expands to {total} bytes, over the "
             f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large")
+
+
+def _item(check: dict) -> dict:
+    """A touch-check dict as a sentence (its code and params, if the core gave them)."""
+    return sentence(check.get("code") or "text", check["message"], **(check.get("params") or {}))
+
+
+def _touch_items(t: TouchRec) -> list[dict]:
+    """A touch's warnings as sentences (records from before sentences existed: text only)."""
+    return t.warning_items or [sentence("text", w) for w in t.warnings]

@@ -205,11 +205,17 @@ class Facts:
 
 @dataclass(frozen=True)
 class NextAction:
+    """``code`` names the step; ``message_code`` + ``params`` name the sentence for translation
+    (``message`` is its English text; see calib_core/messages.py)."""
+
     code: str
     message: str
+    params: dict = field(default_factory=dict)
+    message_code: str | None = None
 
     def to_dict(self) -> dict:
-        return {"code": self.code, "message": self.message}
+        return {"code": self.code, "message": self.message,
+                "message_code": self.message_code or self.code, "params": dict(self.params)}
 
 
 def next_action(state: State, facts: Facts) -> NextAction:
@@ -223,12 +229,15 @@ def next_action(state: State, facts: Facts) -> NextAction:
             f"Touch the centre of circle {c} with the TCP and record it"
             + (f" ({', '.join(missing_corners)} still missing)." if len(missing_corners) > 1
                else "."),
+            {"corner": c, "missing": missing_corners},
+            "touch_corner" if len(missing_corners) > 1 else "touch_corner_last",
         )
     if state is S.CAPTURING:
         if "P0" not in facts.stations:
             return NextAction(
                 "capture_station",
                 "Move the gantry so the whole board is in view and capture P0.",
+                {"station": "P0"}, "capture_p0",
             )
         for name, axis in STATION_AXIS.items():
             if name not in facts.stations:
@@ -236,6 +245,8 @@ def next_action(state: State, facts: Facts) -> NextAction:
                     "capture_station",
                     f"Move the gantry +{SUGGESTED_MOVE_MM:.0f} mm along {'XYZ'[axis]} from P0 "
                     f"and capture {name}.",
+                    {"station": name, "axis": "XYZ"[axis], "mm": f"{SUGGESTED_MOVE_MM:.0f}"},
+                    "capture_axis",
                 )
     if state is S.READY_TO_SOLVE:
         more = " (or capture extra stations first for a better result)"
@@ -252,11 +263,14 @@ def next_action(state: State, facts: Facts) -> NextAction:
                 "verification_touch",
                 f"Touch verification corner {missing_v[0]} with the TCP"
                 + (f" ({', '.join(missing_v)} still missing)." if len(missing_v) > 1 else "."),
+                {"corner": missing_v[0], "missing": missing_v},
+                "verification_touch" if len(missing_v) > 1 else "verification_touch_last",
             )
         return NextAction(
             "verification_station",
             f"Capture a verification station ({RECOMMENDED_VERIFICATION_STATIONS} recommended, "
             "from different gantry positions).",
+            {"n": str(RECOMMENDED_VERIFICATION_STATIONS)},
         )
     if state is S.READY_TO_VERIFY:
         n = facts.verification_stations
@@ -265,6 +279,7 @@ def next_action(state: State, facts: Facts) -> NextAction:
                 "verify",
                 f"Verify now, or capture {RECOMMENDED_VERIFICATION_STATIONS - n} more "
                 "verification station(s) first for a stronger check.",
+                {"n": str(RECOMMENDED_VERIFICATION_STATIONS - n)}, "verify_more",
             )
         return NextAction("verify", "Verify the calibration against the verification touches.")
     worst = facts.verification_max_mm if facts.verification_max_mm is not None else float("nan")
@@ -274,6 +289,7 @@ def next_action(state: State, facts: Facts) -> NextAction:
             "accept",
             f"Verification passed (worst point {worst:.3f} mm ≤ {facts.tolerance_mm:g} mm, "
             f"mean {mean:.3f} mm): accept the calibration to make it active.",
+            {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"},
         )
     if state is S.VERIFICATION_FAILED:
         return NextAction(
@@ -281,5 +297,6 @@ def next_action(state: State, facts: Facts) -> NextAction:
             f"Verification failed (worst point {worst:.3f} mm > {facts.tolerance_mm:g} mm, mean "
             f"{mean:.3f} mm): re-touch the verification corners carefully, or redo the "
             "calibration touches and stations.",
+            {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"},
         )
     return NextAction("done", "This calibration is accepted and active; nothing left to do.")

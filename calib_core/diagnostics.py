@@ -9,6 +9,7 @@ import numpy as np
 
 from .board import Board
 from .lift import _weighted_kabsch
+from .messages import mm
 from .session import Touch
 from .solve import Diagnostic, SolveResult, StationObservation
 
@@ -19,19 +20,28 @@ AXES = "XYZ"
 
 def _axis_phrase(v) -> str:
     """'0.98 mm off along +Y' for the dominant component of a residual vector (base axes)."""
+    return _axis_parts(v)[0]
+
+
+def _axis_parts(v) -> tuple[str, str, dict]:
+    """The axis phrase, its template variant (``axis`` | ``vec``) and its params."""
     v = np.asarray(v, dtype=float)
     a = int(np.argmax(np.abs(v)))
     share = abs(v[a]) / max(np.linalg.norm(v), 1e-12)
     sign = "+" if v[a] >= 0 else "−"
+    norm = mm(np.linalg.norm(v))
     if share > 0.8:
-        return f"{np.linalg.norm(v):.2f} mm off along {sign}{AXES[a]}"
-    return f"{np.linalg.norm(v):.2f} mm off ({v[0]:+.2f}, {v[1]:+.2f}, {v[2]:+.2f})"
+        axis = f"{sign}{AXES[a]}"
+        return f"{norm} mm off along {axis}", "axis", {"mm": norm, "axis": axis}
+    vec = f"({v[0]:+.2f}, {v[1]:+.2f}, {v[2]:+.2f})"
+    return f"{norm} mm off {vec}", "vec", {"mm": norm, "vec": vec}
 
 
 def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_TOLERANCE_MM):
     """Compare touched circles with the board geometry, as soon as two exist.
 
-    Returns a list of dicts ``{"corner", "deviation_mm", "residual_mm", "message", "ok"}``.
+    Returns a list of dicts ``{"corner", "deviation_mm", "residual_mm", "message", "ok"}``,
+    each with the sentence's ``code`` and ``params`` (calib_core.messages) for translation.
     Two touches: their distance against the board's. Three: the three distances (the touch whose
     two distances are off is named). Four or more: each touch against the rigid board fitted to
     the others (leave-one-out), so a single bad touch is named with its axis.
@@ -57,6 +67,9 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
             ok = dev[i] <= tol_mm
             if n == 2:
                 d = worst_pair[(0, 1)]
+                code = ("touch_pair_ok" if ok else
+                        "touch_pair_longer" if d > 0 else "touch_pair_shorter")
+                params = {"a": label[0], "b": label[1], "mm": mm(abs(d))}
                 msg = (
                     f"{label[0]}–{label[1]} distance matches the board within {abs(d):.2f} mm"
                     if ok
@@ -65,6 +78,8 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
                     "again (a third corner will tell which)"
                 )
             else:
+                code = "touch_corner_ok" if ok else "touch_corner_off_distances"
+                params = {"corner": label[i], "mm": mm(dev[i])}
                 msg = (
                     f"corner {label[i]} agrees with the board geometry ({dev[i]:.2f} mm)"
                     if ok
@@ -73,7 +88,7 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
                 )
             out.append(
                 {"corner": label[i], "deviation_mm": float(dev[i]), "residual_mm": None,
-                 "message": msg, "ok": bool(ok)}
+                 "message": msg, "ok": bool(ok), "code": code, "params": params}
             )
         return out
     # leave-one-out against the rigid board fitted to the others; a flagged touch is dropped
@@ -103,14 +118,17 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
         res = res_all[i]
         dev = float(np.linalg.norm(res))
         ok = i not in flagged
+        phrase, variant, params = _axis_parts(res)
         msg = (
             f"corner {label[i]} agrees with the board geometry ({dev:.2f} mm)"
             if ok
-            else f"corner {label[i]} is {_axis_phrase(res)} — touch {label[i]} again"
+            else f"corner {label[i]} is {phrase} — touch {label[i]} again"
         )
+        code = "touch_corner_ok" if ok else f"touch_corner_off_{variant}"
+        params = {"corner": label[i], "mm": mm(dev)} if ok else {"corner": label[i], **params}
         out.append(
             {"corner": label[i], "deviation_mm": dev, "residual_mm": res.tolist(),
-             "message": msg, "ok": bool(ok)}
+             "message": msg, "ok": bool(ok), "code": code, "params": params}
         )
     return out
 
@@ -155,16 +173,18 @@ def solve_diagnostics(
     out: list[Diagnostic] = []
     for tr in result.touch_residuals:
         if tr.weight < 0.5 or tr.norm_mm > tol_mm:
+            phrase, variant, params = _axis_parts(tr.residual_mm)
             out.append(
                 Diagnostic(
                     "touch_outlier",
                     "warning",
-                    f"corner {tr.label} is {_axis_phrase(tr.residual_mm)} from where the camera "
+                    f"corner {tr.label} is {phrase} from where the camera "
                     f"and the other touches put it (weight {tr.weight:.2f}) — touch {tr.label} "
                     "again",
                     tr.norm_mm,
                     {"corner": tr.label, "residual_mm": tr.residual_mm.tolist(), "action":
-                     f"retouch:{tr.label}"},
+                     f"retouch:{tr.label}", "message_code": f"touch_outlier_{variant}",
+                     "params": {"corner": tr.label, "weight": f"{tr.weight:.2f}", **params}},
                 )
             )
     for s in stations:
@@ -179,9 +199,12 @@ def solve_diagnostics(
         )
         if sev == "warning":
             msg += f" Check the cloud around circle ({r}, {c}) and capture {s.name} again."
+        params = {"station": s.name, "n": str(rig["n"]), "rms": mm(rig["rms_mm"], 3),
+                  "circle": f"({r}, {c})", "max": mm(rig["max_mm"], 3)}
         out.append(
             Diagnostic("board_rigidity", sev, msg, rig["rms_mm"], {"station": s.name, **rig,
-                       "action": f"recapture:{s.name}" if sev == "warning" else None})
+                       "action": f"recapture:{s.name}" if sev == "warning" else None,
+                       "message_code": f"board_rigidity_{sev}", "params": params})
         )
     # camera-vs-robot move length ratio over all pairs with the first station
     p0 = stations[0]
@@ -202,5 +225,7 @@ def solve_diagnostics(
         )
         if abs(ppm) > 2000:
             msg += " Check the cloud units and the sensor's own calibration."
-        out.append(Diagnostic("move_length_ratio", sev, msg, ppm))
+        variant = ("longer" if ppm > 0 else "shorter") + ("_check" if abs(ppm) > 2000 else "")
+        out.append(Diagnostic("move_length_ratio", sev, msg, ppm, {
+            "message_code": f"move_length_ratio_{variant}", "params": {"ppm": f"{abs(ppm):.0f}"}}))
     return out

@@ -18,6 +18,7 @@ from .detect import Detection, detect_grid
 from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, lift_centres
+from .messages import sentence as _sentence
 from .session import Session, Station, Touch
 from .solve import (
     Diagnostic,
@@ -63,6 +64,7 @@ class StationAnalysis:
     warnings: list[str] = field(default_factory=list)
     rigidity: dict[str, Any] | None = None
     timings_ms: dict[str, float] = field(default_factory=dict)
+    warning_items: list[dict[str, Any]] = field(default_factory=list)  # warnings as sentences
 
     @property
     def circles_found(self) -> int:
@@ -88,6 +90,7 @@ class StationAnalysis:
             "centres_cam": [[None if not np.isfinite(v) else float(v) for v in p]
                             for p in self.centres_cam],
             "warnings": self.warnings,
+            "warning_items": self.warning_items,
             "rigidity": self.rigidity,
             "timings_ms": self.timings_ms,
         }
@@ -142,23 +145,25 @@ def analyse_station(
         board_points=board.points_mm() if fit_board else None,
     )
     t2 = time.perf_counter()
-    warnings = []
+    items = []
     frac = _board_valid_fraction(station.cloud, det.centres_px)
     missing = int((~lifted.valid).sum())
     if missing:
-        warnings.append(
+        items.append(_sentence(
+            "circles_without_3d",
             f"{missing} of {board.count} circles have no valid 3D point under them "
-            "(holes in the cloud): they are left out"
-        )
+            "(holes in the cloud): they are left out", n=str(missing), total=str(board.count)))
     if frac < MIN_VALID_FRACTION:
-        warnings.append(
+        items.append(_sentence(
+            "low_valid_fraction",
             f"only {frac:.0%} of the cloud points on the board are valid: check exposure and "
-            "that the board is within the camera's working range, then capture again"
-        )
+            "that the board is within the camera's working range, then capture again",
+            percent=f"{frac:.0%}"))
+    warnings = [w["message"] for w in items]
     rig = board_rigidity(lifted.points, board)
     return StationAnalysis(
         station.name, station.tcp, det, lifted.points, lift, frac, warnings, rig,
-        {"detect": (t1 - t0) * 1e3, "lift": (t2 - t1) * 1e3},
+        {"detect": (t1 - t0) * 1e3, "lift": (t2 - t1) * 1e3}, items,
     )
 
 
