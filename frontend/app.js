@@ -95,30 +95,8 @@ function shownStep() { return S.step || currentStep(S.session); }
 
 function instructionText(s) {
   if (!s) return t("na.setup");
-  const na = s.next_action || {};
-  if (I18n.lang === "en" || !I18n.has(`na.${na.code}`)) return na.message || "";
-  const missing = CORNERS.filter((c) => !freshCorners(s.touches).includes(c));
-  const v = verif(s);
-  const vMissing = CORNERS.filter((c) => !freshCorners(v.touches).includes(c));
-  const names = freshStations(s.stations).map((x) => x.name);
-  const vr = v.result || {};
-  const tol = s.setup && s.setup.tolerance_mm;
-  switch (na.code) {
-    case "touch_corner": return t("na.touch_corner", { corner: missing[0], missing: missing.join("、") });
-    case "capture_station": {
-      const st = REQUIRED.find((n) => !names.includes(n)) || "P0";
-      if (st === "P0") return t("na.capture_p0");
-      return t("na.capture_axis", { station: st, axis: st === "PX" ? "X" : "Y", mm: SUGGESTED_MOVE_MM });
-    }
-    case "verification_touch": return t("na.verification_touch", { corner: vMissing[0], missing: vMissing.join("、") });
-    case "verify": {
-      const n = freshStations(v.stations).length;
-      return n < 4 ? t("na.verify_more", { n: 4 - n }) : t("na.verify");
-    }
-    case "accept": return t("na.accept", { mean: num(vr.mean_mm), max: num(vr.max_mm), tol });
-    case "redo_verification": return t("na.redo_verification", { mean: num(vr.mean_mm), max: num(vr.max_mm), tol });
-    default: return t(`na.${na.code}`);
-  }
+  // the server's next_action carries its sentence code and params: rendered in either language
+  return say(s.next_action || {}, "na");
 }
 
 // ------------------------------------------------------------------ errors: one place
@@ -131,11 +109,16 @@ function showError(err) {
       message = t("err.network");
       hint = t("err.network_hint");
     } else {
+      const body = err.body || {};
       const translated = I18n.lang !== "en" && I18n.has(`err.${err.code}`) ? t(`err.${err.code}`) : null;
-      message = translated ? `${translated} — ${err.message}` : err.message;
-      hint = err.hint || "";
-      const na = err.body && err.body.next_action;
-      if (err.status === 409 && na && na.message) hint = [hint, `${t("common.next")}: ${na.message}`].filter(Boolean).join(" · ");
+      // the message as a sentence: the server's message_code + params, else a template for the
+      // code filled from the body's fields; the English message when neither fits
+      const text = say({ message_code: body.message_code || `err_${err.code}`, params: body.message_code ? body.params : body, message: err.message });
+      message = translated ? `${translated} — ${text}` : text;
+      hint = (body.hint_items && I18n.sayAll(body.hint_items))
+        || say({ message_code: `hint_${err.code}`, params: body, message: err.hint || "" });
+      const na = body.next_action;
+      if (err.status === 409 && na && na.message) hint = [hint, `${t("common.next")}: ${say(na, "na")}`].filter(Boolean).join(" · ");
     }
     box.dataset.code = err.code;
   } else {
@@ -269,7 +252,7 @@ function renderWizard() {
   }).join("");
   $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>`;
   const stale = (s && s.stale) || [];
-  const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason }))).join("<br>")}</div>` : "";
+  const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason_item ? say(x.reason_item) : x.reason }))).join("<br>")}</div>` : "";
   const panel = $("#panel");
   const renderers = { setup: renderSetup, touch: () => renderTouch("calibration"), capture: () => renderCapture("calibration"),
     solve: renderSolve, vtouch: () => renderTouch("verification"), vcapture: () => renderCapture("verification"),
@@ -279,8 +262,24 @@ function renderWizard() {
   panel.dataset.step = shown;
   panel.scrollTop = scroll;
   restoreInputs(panel);
+  updateBoardLinks();
   I18n.apply(panel);
   updateLiveTcp();
+}
+
+/** The set-up step's "printable board" links follow the board typed in (GET /board). */
+function updateBoardLinks() {
+  const links = $$("[data-board-dl]");
+  if (!links.length) return;
+  const v = (id, d) => { const el = $(`#${id}`); return el && el.value !== "" ? el.value : d; };
+  const board = (S.sim && S.sim.board) || {};
+  const q = { paper: v("board_paper", "A4"), cols: v("board_cols", 4), rows: v("board_rows", 11),
+    spacing_mm: v("board_spacing", 12), diameter_mm: v("board_diameter", 9), polarity: board.polarity || "dark_on_light" };
+  links.forEach((a) => {
+    const params = new URLSearchParams({ format: a.dataset.boardDl, ...q });
+    a.href = `/api/v1/board?${params}`;
+    a.setAttribute("download", `board-${q.cols}x${q.rows}-${q.spacing_mm}mm-${q.paper}.${a.dataset.boardDl}`);
+  });
 }
 
 function restoreInputs(root) {
@@ -321,6 +320,11 @@ function renderSetup() {
       ${field("board_cols", "setup.cols", board.cols, { type: "number" })}${field("board_rows", "setup.rows", board.rows, { type: "number" })}
       ${field("board_spacing", "setup.spacing", board.spacing_mm, { type: "number", step: "0.1" })}${field("board_diameter", "setup.diameter", board.diameter_mm, { type: "number", step: "0.1" })}
     </div></details>
+    <div class="form-row board-print"><span class="form-label">${h(t("setup.paper"))}</span>
+      <select class="input" id="board_paper" data-keep="board_paper"><option value="A4">A4</option><option value="A3">A3</option></select>
+      <a class="btn" data-board-dl="pdf" data-testid="board-pdf" download href="#">${h(t("setup.board_pdf"))}</a>
+      <a class="btn" data-board-dl="svg" data-testid="board-svg" download href="#">${h(t("setup.board_svg"))}</a></div>
+    <p class="muted">${h(t("setup.board_print_note"))}</p>
     <div class="actions"><button class="btn primary big" data-action="create">${h(t("setup.start"))}</button></div>`;
 }
 
@@ -351,9 +355,9 @@ function renderTouch(phase) {
       ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="${prefix}touch_${a}" id="${prefix}touch_${a}" placeholder="${a} mm">`).join("")}
       <button class="btn" data-action="touch-typed" data-phase="${phase}" data-corner="${corner}">${h(t("touch.record_typed"))}</button></div>`;
   const rec = t0 ? `<div class="touch-rec ${marks[corner]}">${h(t("touch.recorded", { corner, base: vec(t0.base, 3), source: t(`source.${t0.source}`) }))}
-      ${(t0.warnings || []).map((w) => `<div class="touch-warning">⚠ ${h(w)}</div>`).join("")}</div>` : "";
+      ${(t0.warning_items || t0.warnings || []).map((w) => `<div class="touch-warning">⚠ ${h(say(w))}</div>`).join("")}</div>` : "";
   const rows = checks.map((c) => `<tr class="${c.ok ? "ok" : "warn"}"><td class="big-cell">${h(c.corner)}</td><td>${num(c.deviation_mm, 3)} mm</td>
-      <td>${c.ok ? "✓" : "⚠"} ${h(c.message)}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
+      <td>${c.ok ? "✓" : "⚠"} ${h(say(c))}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
   const checksHtml = `<h3>${h(t("touch.check_title"))}</h3>` + (checks.length
     ? `<table class="table checks"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("touch.deviation"))}</th><th>${h(t("touch.result"))}</th><th></th></tr></thead><tbody>${rows}</tbody></table>`
     : `<p class="muted">${h(t("touch.check_pending"))}</p>`);
@@ -461,7 +465,7 @@ function stationResult(s, st, phase) {
   const det = st.detection || {};
   const found = st.circles_found, expected = st.circles_expected;
   const ok = found === expected;
-  const warnings = (st.warnings || []).map((w) => `<li>⚠ ${h(w)}</li>`).join("");
+  const warnings = (st.warning_items || st.warnings || []).map((w) => `<li>⚠ ${h(say(w))}</li>`).join("");
   const url = `${st.image_url}?t=${encodeURIComponent(st.recorded_at)}`;
   return `<div class="station-result ${st.stale ? "stale" : ""}">
     <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.setup.board, det, st.width, st.height)}</div>
@@ -503,7 +507,7 @@ function solveResult(s, r) {
   const outliers = (r.touch_residuals || []).filter((x) => x.weight < 0.5 || x.norm_mm > 0.2);
   const diag = (r.diagnostics || []).map((d) => {
     const act = d.action ? actionButton(d.action) : "";
-    return `<li class="diag ${d.severity}"><span class="sev">${{ info: "ℹ", warning: "⚠", error: "✗" }[d.severity] || "•"}</span><span>${h(d.message)}</span>${act}</li>`;
+    return `<li class="diag ${d.severity}"><span class="sev">${{ info: "ℹ", warning: "⚠", error: "✗" }[d.severity] || "•"}</span><span>${h(diagnosticText(d))}</span>${act}</li>`;
   }).join("");
   const resid = (r.touch_residuals || []).map((x) => `<tr class="${outliers.includes(x) ? "warn" : ""}"><td>${h(x.label)}</td><td>${vec(x.residual_mm, 3)}</td><td>${num(x.norm_mm, 3)}</td><td>${num(x.weight, 2)}</td>
       <td>${outliers.includes(x) ? actionButton(`retouch:${x.label}`) : ""}</td></tr>`).join("");
@@ -522,6 +526,31 @@ function solveResult(s, r) {
     <div class="card"><h3>${h(t("solve.residuals"))} ${outliers.length ? `<span class="badge warn">${h(t("solve.outliers", { n: outliers.length }))}</span>` : `<span class="badge ok">${h(t("solve.no_outliers"))}</span>`}</h3>
       <table class="table"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("solve.residual"))} (mm)</th><th>|r| mm</th><th>${h(t("solve.weight"))}</th><th></th></tr></thead><tbody>${resid}</tbody></table></div>
     <p class="muted">${h(t("solve.tolerance_note", { tol }))}</p>`;
+}
+
+// systematics diagnostics carry raw numbers (calib_core/systematics.py): format them as the
+// English sentence does and pick the sentence variant, then render like any server sentence
+const SIGNED = (x, d) => (x >= 0 ? "+" : "-") + Math.abs(x).toFixed(d);
+function diagnosticText(d) {
+  const fin = (x) => typeof x === "number" && Number.isFinite(x);
+  const c = d.code, sev = d.severity;
+  if (c === "sensor_scale" && fin(d.ppm)) {
+    const pm = fin(d.sigma_ppm) ? ` ± ${d.sigma_ppm.toFixed(0)}` : "";
+    const variant = sev === "warning" ? (d.ppm > 0 ? "sensor_scale_large" : "sensor_scale_small") : "sensor_scale_ok";
+    return say({ message_code: variant, params: { ppm: Math.abs(d.ppm).toFixed(0), signed: SIGNED(d.ppm, 0), pm }, message: d.message });
+  }
+  if ((c === "gantry_squareness" || c === "gantry_squareness_unknown") && fin(d.deg) && d.axes) {
+    const [a, b] = String(d.axes);
+    const variant = c === "gantry_squareness_unknown" ? c : sev === "warning" ? "gantry_squareness_out" : "gantry_squareness_ok";
+    return say({ message_code: variant, params: { a, b, deg: Math.abs(d.deg).toFixed(3), signed: SIGNED(d.deg, 3),
+      sigma: fin(d.sigma_deg) ? d.sigma_deg.toFixed(3) : "?", n: String(d.stations ?? "") }, message: d.message });
+  }
+  if (c === "axis_scale" && fin(d.ppm) && d.axis) {
+    const variant = sev === "warning" ? (d.ppm > 0 ? "axis_scale_farther" : "axis_scale_shorter") : "axis_scale_ok";
+    return say({ message_code: variant, params: { axis: d.axis, ppm: Math.abs(d.ppm).toFixed(0), signed: SIGNED(d.ppm, 0),
+      sigma: fin(d.sigma_ppm) ? d.sigma_ppm.toFixed(0) : "?" }, message: d.message });
+  }
+  return say(d);
 }
 
 function actionButton(action) {
@@ -833,6 +862,7 @@ function wire() {
   document.addEventListener("input", (e) => {
     const el = e.target;
     if (el.dataset && el.dataset.keep) S.inputs[el.dataset.keep] = el.type === "radio" ? el.value : el.value;
+    if (el.id && el.id.startsWith("board_")) updateBoardLinks();
   });
   // <details> keep their open state across re-renders ("toggle" does not bubble: capture it)
   document.addEventListener("toggle", (e) => {
@@ -841,6 +871,7 @@ function wire() {
   }, true);
   document.addEventListener("change", (e) => {
     const el = e.target;
+    if (el.id === "board_paper") { S.inputs.board_paper = el.value; updateBoardLinks(); }
     if (el.id === "station-files") takeStationFiles(Array.from(el.files));
     if (el.id === "bundle-file" && el.files[0]) uploadBundle(el.files[0]);
   });

@@ -36,6 +36,34 @@ const I18n = (() => {
     return s.replace(/\{(\w+)\}/g, (m, k) => (params[k] ?? m));
   }
 
+  const LIST_SEP = { en: ", ", "zh-CN": "、" };
+
+  /** A sentence written by the server — ``{code | message_code, params, message}`` — in the
+   * current language: the template ``<prefix>.<message_code || code>`` filled with ``params``
+   * (lists joined, sub-sentences rendered), or the server's English ``message`` when there is
+   * no template or a placeholder has no param (records from before params existed). */
+  function say(o, prefix = "msg") {
+    if (o == null) return "";
+    if (typeof o === "string") return o;
+    const code = o.message_code || o.code;
+    const key = `${prefix}.${code}`;
+    if (!code || !has(key)) return o.message || "";
+    const p = {};
+    for (const [k, v] of Object.entries(o.params || {})) {
+      p[k] = Array.isArray(v) ? v.join(LIST_SEP[lang] || ", ")
+        : v && typeof v === "object" ? say(v) : v == null ? "" : String(v);
+    }
+    const tpl = (dicts[lang] && dicts[lang][key]) ?? dicts.en[key];
+    const needed = [...tpl.matchAll(/\{(\w+)\}/g)].map((m) => m[1]);
+    if (needed.some((k) => !(k in p))) return o.message || "";
+    return t(key, p);
+  }
+
+  /** Sentences joined as one text ("; " / "；"). */
+  function sayAll(items, prefix = "msg") {
+    return (items || []).map((x) => say(x, prefix)).filter(Boolean).join(lang === "zh-CN" ? "；" : "; ");
+  }
+
   /** Fill every [data-i18n] (text) and [data-i18n-placeholder] element under ``root``. */
   function apply(root = document) {
     root.querySelectorAll("[data-i18n]").forEach((el) => { el.textContent = t(el.dataset.i18n); });
@@ -44,6 +72,7 @@ const I18n = (() => {
     });
   }
 
-  return { init, set, t, has, apply, get lang() { return lang; }, LANGS };
+  return { init, set, t, has, say, sayAll, apply, get lang() { return lang; }, LANGS };
 })();
 const t = I18n.t;
+const say = I18n.say;

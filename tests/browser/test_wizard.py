@@ -4,6 +4,7 @@ calibration; screenshots of every step go to tests/artifacts/browser/."""
 from __future__ import annotations
 
 import json
+import re
 import urllib.request
 
 import pytest
@@ -34,6 +35,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     assert page.locator("#sim-badge").is_visible()
     assert "set-up" in page.locator("#instruction-text").inner_text().lower()
     shot(page, shots, "01-setup", viewer_wait_ms=1500)
+    check_board_download(page)
 
     create_session(page)
     # the stepper mirrors the state machine: set up done, touch current, the rest blocked
@@ -73,6 +75,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     assert "ZYX" in page.locator("#panel").inner_text()
     assert page.locator(".step[data-step=solve]").get_attribute("data-status") == "done"
     shot(page, shots, "04-solve", viewer_wait_ms=2500)
+    check_zh_solve(page, shots)
 
     continue_to(page, "vtouch")
     touch_all_on_sim(page, "vtouch")
@@ -116,3 +119,49 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     assert shown_step(page) == "accept"
     idle(page)
     assert any("/viser" in u and u.startswith("ws://127.0.0.1") for u in recorder.urls)
+
+
+def check_board_download(page) -> None:
+    """The set-up step offers the printable board for the board typed in, as PDF and SVG."""
+    page.locator("details.card summary").first.click()
+    page.fill("#board_spacing", "15")
+    page.select_option("#board_paper", "A3")
+    with page.expect_download() as dl:
+        page.locator("[data-testid=board-pdf]").click()
+    download = dl.value
+    assert download.suggested_filename.endswith(".pdf")
+    assert "15" in download.suggested_filename and "A3" in download.suggested_filename
+    with open(download.path(), "rb") as f:
+        assert f.read(5) == b"%PDF-"
+    with page.expect_download() as dl:
+        page.locator("[data-testid=board-svg]").click()
+    with open(dl.value.path(), "rb") as f:
+        head = f.read(400).decode("utf-8", "replace")
+    assert "<svg" in head
+    href = page.locator("[data-testid=board-svg]").get_attribute("href")
+    assert "spacing_mm=15" in href and "paper=A3" in href and "cols=4" in href
+    page.fill("#board_spacing", "12")  # back to the rig's board for the session
+    page.locator("details.card summary").first.click()
+
+
+# three or more ASCII words in a row (numbers, units such as "mm"/"ppm" and ids such as "P0" or
+# "(4, 1)" never make one): an English sentence left in the Chinese UI
+ENGLISH_RUN = re.compile(r"[A-Za-z]+(?:[ ,;:'’()\-]+[A-Za-z]+){2,}")
+
+
+def check_zh_solve(page, shots) -> None:
+    """In 中文 the solve diagnostics (server sentences) and the instruction are all Chinese."""
+    page.click("#lang-toggle")
+    page.wait_for_function("document.documentElement.lang === 'zh-CN'")
+    page.wait_for_selector("[data-testid=matrix]")
+    diags = page.locator("ul.diags li")
+    assert diags.count() >= 5
+    for text in [*diags.all_inner_texts(), page.locator("#instruction-text").inner_text()]:
+        runs = ENGLISH_RUN.findall(text)
+        assert not runs, f"English left in the Chinese UI: {runs} in {text!r}"
+        assert re.search(r"[\u4e00-\u9fff]", text), text
+    page.locator("ul.diags").scroll_into_view_if_needed()
+    shot(page, shots, "16-zh-solve")
+    page.click("#lang-toggle")
+    page.wait_for_function("document.documentElement.lang === 'en'")
+    page.wait_for_selector("[data-testid=matrix]")
