@@ -38,6 +38,25 @@ VERIFY_TOUCH_COLOUR = (20, 20, 230)
 CENTRE_COLOUR = (255, 215, 0)
 
 
+# the scene's few words, in the wizard's language (PUT /viser/focus {"lang": ...})
+LABELS = {
+    "en": {
+        "base": "base", "gantry": "gantry {axis}", "stale": " (stale)",
+        "uncal": "not solved yet: clouds drawn as if the camera looked straight down",
+        "solved": "solved: all station clouds in the base frame (they should overlap)",
+        "verification": "verification: error vectors drawn ×{scale}; green ≤ {half} mm, "
+                        "red ≥ {tol} mm (tolerance)",
+    },
+    "zh-CN": {
+        "base": "基坐标系", "gantry": "龙门 {axis}", "stale": "（已过期）",
+        "uncal": "尚未求解：点云按相机竖直向下绘制",
+        "solved": "已求解：所有工位点云均在基坐标系中（应当重合）",
+        "verification": "验证：误差向量放大 ×{scale} 绘制；绿色 ≤ {half} mm，"
+                        "红色 ≥ {tol} mm（容差）",
+    },
+}
+
+
 def _colour(i: int) -> tuple[int, int, int]:
     return STATION_COLOURS[i % len(STATION_COLOURS)]
 
@@ -115,6 +134,7 @@ class Viewer:
         self.host, self._want_port = host, int(port)
         self.server = None
         self._focus: str | None = None
+        self._lang = self._base_lang = "en"
         self._dirty = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -161,6 +181,16 @@ class Viewer:
             self._focus = session_id
         self._dirty.set()
 
+    def set_language(self, lang: str) -> None:
+        """Draw the scene's labels in ``lang`` (``en`` | ``zh-CN``; anything else: English)."""
+        lang = lang if lang in LABELS else "en"
+        if lang != self._lang:
+            self._lang = lang
+            self._dirty.set()
+
+    def _txt(self, key: str, **params) -> str:
+        return LABELS.get(self._lang, LABELS["en"])[key].format(**params)
+
     def on_event(self, event: dict) -> None:
         """Broker listener: runs in the writer's thread, so it only flags a redraw."""
         sid = event.get("session_id")
@@ -191,7 +221,8 @@ class Viewer:
     def _draw_static(self) -> None:
         sc = self.server.scene
         sc.add_frame("/base", axes_length=100 * MM, axes_radius=2 * MM)
-        sc.add_label("/base/label", "base", position=(0, 0, 10 * MM))
+        sc.add_label("/base/label", self._txt("base"), position=(0, 0, 10 * MM))
+        self._base_lang = self._lang
 
     def redraw(self) -> None:
         with self._draw_lock:
@@ -203,6 +234,9 @@ class Viewer:
         with self._lock:
             sid = self._focus
         rec = self.store.load_session(sid) if sid else None
+        if self._base_lang != self._lang:
+            self.server.scene.add_label("/base/label", self._txt("base"), position=(0, 0, 10 * MM))
+            self._base_lang = self._lang
         names: set[str] = set()
         if rec is not None:
             self._draw_session(rec, names)
@@ -231,6 +265,7 @@ class Viewer:
 
         # gantry axes through the first station's TCP (where the method starts)
         first = next(iter(stations.values()), None)
+        note_pos = np.zeros(3)
         if first is not None:
             p0 = np.asarray(_get(first, "tcp"), float)
             segs, cols = [], []
@@ -242,7 +277,7 @@ class Viewer:
             self._put(names, "/gantry/axes", key, lambda n: sc.add_line_segments(
                 n, np.array(segs, np.float32), np.array(cols, np.uint8), thickness=1.5,
                 thickness_units="screen"))
-            for i, txt in enumerate(("gantry X", "gantry Y", "gantry Z")):
+            for i, txt in enumerate(self._txt("gantry", axis=a) for a in "XYZ"):
                 pos = (p0 + 155 * np.eye(3)[i]) * MM
                 self._put(names, f"/gantry/label_{'xyz'[i]}", (txt, tuple(pos)),
                           lambda n, t=txt, p=pos: sc.add_label(n, t, position=p))
@@ -251,6 +286,8 @@ class Viewer:
             target = np.mean(looked, axis=0) if looked else p0 - [0, 0, 300]
             self.server.initial_camera.look_at = tuple(target * MM)
             self.server.initial_camera.position = tuple((target + [170, -260, 300]) * MM)
+            # the note sits just above the board, where the operator looks (in view)
+            note_pos = (target + [0, 0, 100]) * MM
 
         # touched points (base frame)
         for phase, recs, colour, suffix in (("cal", touches, TOUCH_COLOUR, ""),
@@ -274,15 +311,13 @@ class Viewer:
                 index += 1
 
         if cam2tool is None and (stations or v_stations):
-            self._put(names, "/note", ("note-uncal",), lambda n: sc.add_label(
-                n, "not solved yet: clouds drawn as if the camera looked straight down",
-                position=(np.asarray(_get(first, "tcp"), float) + [0, 0, 60]) * MM
-                if first is not None else (0, 0, 0)))
+            note = self._txt("uncal")
+            self._put(names, "/note", ("note-uncal", note, tuple(note_pos)),
+                      lambda n: sc.add_label(n, note, position=note_pos))
         elif cam2tool is not None:
-            self._put(names, "/note", ("note-solved",), lambda n: sc.add_label(
-                n, "solved: all station clouds in the base frame (they should overlap)",
-                position=(np.asarray(_get(first, "tcp"), float) + [0, 0, 60]) * MM
-                if first is not None else (0, 0, 0)))
+            note = self._txt("solved")
+            self._put(names, "/note", ("note-solved", note, tuple(note_pos)),
+                      lambda n: sc.add_label(n, note, position=note_pos))
 
         verification = _get(rec, "verification")
         if verification and not _get(rec, "verification_stale", False):
@@ -295,8 +330,9 @@ class Viewer:
         base = f"/stations/{phase}_{name}"
         self._put(names, base, ("tool", tuple(tcp)), lambda n: sc.add_frame(
             n, position=tcp * MM, axes_length=25 * MM, axes_radius=1.0 * MM))
-        self._put(names, f"{base}/label", ("label", name, stale), lambda n: sc.add_label(
-            n, f"{name}{' (stale)' if stale else ''}", position=(0, 0, 8 * MM)))
+        label = f"{name}{self._txt('stale') if stale else ''}"
+        self._put(names, f"{base}/label", ("label", label), lambda n: sc.add_label(
+            n, label, position=(0, 0, 8 * MM)))
         if cam2tool is not None:
             wxyz = (result.get("quaternion_wxyz") if isinstance(result, dict) else None)
             if wxyz is None:
@@ -393,8 +429,7 @@ class Viewer:
         first = next(iter(v_touches.values()), None) if isinstance(v_touches, dict) else None
         pos = (np.asarray(_get(first, "base"), float) + [0, 0, 40]) if first is not None else (
             np.zeros(3))
-        txt = (f"verification: error vectors drawn ×{scale:g}; green ≤ {tol / 2:g} mm, "
-               f"red ≥ {tol:g} mm (tolerance)")
+        txt = self._txt("verification", scale=f"{scale:g}", half=f"{tol / 2:g}", tol=f"{tol:g}")
         self._put(names, "/verification/scale", ("vs", txt, tuple(pos)), lambda nm: sc.add_label(
             nm, txt, position=pos * MM))
 

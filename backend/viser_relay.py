@@ -17,7 +17,7 @@ from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter, Body, FastAPI, WebSocket
+from fastapi import APIRouter, Body, FastAPI, Request, WebSocket
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
 from starlette.websockets import WebSocketDisconnect
 
@@ -57,8 +57,12 @@ def make_router(port_of: Callable[[], int | None],
     router = APIRouter(include_in_schema=False)
 
     @router.put("/viser/focus")
-    async def viser_focus(body: dict = Body(...)):
+    async def viser_focus(request: Request, body: dict = Body(...)):
         sid = body.get("session_id") if isinstance(body, dict) else None
+        lang = body.get("lang") if isinstance(body, dict) else None
+        viewer = getattr(request.app.state, "viewer", None)
+        if isinstance(lang, str) and viewer is not None and hasattr(viewer, "set_language"):
+            viewer.set_language(lang)  # the scene's few labels follow the wizard's language
         if sid is not None and not isinstance(sid, str):
             return JSONResponse({"code": "invalid_request", "message": "session_id must be a "
                                  "string or null", "hint": '{"session_id": "<id>"}'},

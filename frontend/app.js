@@ -175,7 +175,7 @@ function focusViewer(id) {
   // only the picture changes; a viewer that is off (503) is not an error for the operator
   const headers = { "Content-Type": "application/json" };
   if (Api.token()) headers.Authorization = `Bearer ${Api.token()}`;
-  fetch("/viser/focus", { method: "PUT", headers, body: JSON.stringify({ session_id: id }) }).catch(() => {});
+  fetch("/viser/focus", { method: "PUT", headers, body: JSON.stringify({ session_id: id, lang: I18n.lang }) }).catch(() => {});
 }
 
 async function refreshLive() {
@@ -893,6 +893,7 @@ function wire() {
   $("#sessions-refresh").addEventListener("click", () => renderSessions());
   $("#lang-toggle").addEventListener("click", async () => {
     await I18n.set(I18n.lang === "en" ? "zh-CN" : "en");
+    focusViewer(S.session ? S.session.id : null);  // the 3D view's labels follow the language
     render();
     if (S.view === "sessions") renderSessions();
   });

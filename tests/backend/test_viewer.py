@@ -114,3 +114,15 @@ def test_cloud_colours_shade_the_station_colour_and_never_turn_white():
     assert (table.astype(int).sum(axis=1) < board.astype(int).sum(axis=1)[0]).all()
     flat = cloud_colours(None, idx, (31, 119, 180), 40 * 50)
     assert (flat == (31, 119, 180)).all()
+
+
+def test_scene_labels_follow_the_wizard_language():
+    from backend.viewer import LABELS, Viewer
+
+    v = Viewer(store=None)
+    assert set(LABELS["en"]) == set(LABELS["zh-CN"])
+    assert "verification" in v._txt("verification", scale="200", half="0.1", tol="0.2")
+    v.set_language("zh-CN")
+    assert v._txt("solved").startswith("已求解") and v._dirty.is_set()
+    v.set_language("fr")  # unknown: English
+    assert v._txt("base") == "base"

@@ -161,7 +161,7 @@ def check_zh_solve(page, shots) -> None:
         assert not runs, f"English left in the Chinese UI: {runs} in {text!r}"
         assert re.search(r"[\u4e00-\u9fff]", text), text
     page.locator("ul.diags").scroll_into_view_if_needed()
-    shot(page, shots, "16-zh-solve")
+    shot(page, shots, "16-zh-solve", viewer_wait_ms=1500)
     page.click("#lang-toggle")
     page.wait_for_function("document.documentElement.lang === 'en'")
     page.wait_for_selector("[data-testid=matrix]")
