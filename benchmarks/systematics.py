@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib_core.pipeline import calibrate  # noqa: E402
+from calib_core.pipeline import analyse_station, calibrate  # noqa: E402
 from calib_core.plan import recommended_plan  # noqa: E402
 from calib_core.simulate import RigConfig, simulate_session  # noqa: E402
 from calib_core.transforms import rotation_angle_deg  # noqa: E402
@@ -63,20 +63,21 @@ def test_point_error(outcome, session, truth) -> float:
     return float(np.median(errs))
 
 
-def run(seeds):
+def run(seeds, plans=("paper", "recommended")):
     rows = defaultdict(list)  # (plan, case, correction) → [(rot, T, test, sigmas...)]
-    for plan in ("paper", "recommended"):
+    for plan in plans:
         for case, opts in CASES.items():
             for seed in seeds:
                 cfg = RigConfig(**opts)
                 tcps = recommended_plan(cfg.p0_tcp).tcps if plan == "recommended" else None
                 session, truth = simulate_session(seed, config=cfg, station_tcps=tcps)
                 X = np.array(truth["cam2tool"])
+                analyses = [analyse_station(st, session.board) for st in session.stations]
                 for cname, copts in CORRECTIONS.items():
                     if plan == "paper" and cname != "off":
                         continue
                     try:
-                        out = calibrate(session, **copts)
+                        out = calibrate(session, analyses=analyses, **copts)
                     except Exception as e:  # report, do not hide
                         print(f"# {plan}/{case}/{cname}/seed {seed}: {e}", file=sys.stderr)
                         continue
@@ -99,10 +100,13 @@ def run(seeds):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--plans", nargs="+", default=["paper", "recommended"],
+                    choices=["paper", "recommended"])
     args = ap.parse_args(argv)
     t0 = time.time()
-    rows = run(list(range(args.seeds)))
-    print(f"## Systematic errors: `python benchmarks/systematics.py --seeds {args.seeds}`\n")
+    rows = run(list(range(args.seeds)), tuple(args.plans))
+    print(f"## Systematic errors: `python benchmarks/systematics.py --seeds {args.seeds} "
+          f"--plans {' '.join(args.plans)}`\n")
     print("Medians over seeds; ratio = median of per-seed (error / error of the same seed "
           "without the systematic error).\n")
     print("| plan | systematic error | correction | rotation err (deg) | T err (mm) "

@@ -36,6 +36,7 @@ from .systematics import (
     check_protocol,
     estimate_axis_matrix,
     estimate_systematics,
+    significant_axis_matrix,
 )
 from .verify import DEFAULT_TOLERANCE_MM, VerificationResult, verify
 
@@ -258,12 +259,15 @@ def calibrate(
     if correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
         corr.sensor_scale = 1.0 + systematics.sensor_scale_ppm * 1e-6
     if correct_axes:
-        corr.axis_matrix = estimate_axis_matrix(observations, corr.sensor_scale)
+        if not any(k == "XY" for k in systematics.gantry_squareness_deg):
+            estimate_axis_matrix(observations)  # raises the specific "needs X and Y" error
+        corr.axis_matrix, corr.applied = significant_axis_matrix(systematics)
     if corr.active:
         observations = corr.stations(observations)
         touches = corr.touches(touches)
     result = solve(observations, touches, method=method, noise=noise)
-    result.options["corrections"] = corr.to_dict() if corr.active else None
+    requested = correct_sensor_scale or correct_axes
+    result.options["corrections"] = corr.to_dict() if requested else None
     for severity, sentence, code, params in systematics.sentences:
         value = params.get("ppm", params.get("deg"))
         result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))

@@ -263,6 +263,7 @@ class Corrections:
 
     sensor_scale: float = 1.0
     axis_matrix: np.ndarray = field(default_factory=lambda: np.eye(3))
+    applied: list[str] = field(default_factory=list)  # axis components that were significant
 
     @property
     def active(self) -> bool:
@@ -284,6 +285,7 @@ class Corrections:
         return {
             "sensor_scale_ppm": (self.sensor_scale - 1.0) * 1e6,
             "axis_matrix": self.axis_matrix.tolist(),
+            "axis_components_applied": self.applied,
         }
 
 
@@ -324,3 +326,29 @@ def estimate_axis_matrix(
     A = np.eye(3)
     A[: len(used), : len(used)] = U
     return A
+
+
+def significant_axis_matrix(s: Systematics, *, k_sigma: float = 3.0):
+    """Axis matrix (3, 3) from the XY estimates that are significant (|value| > k·σ).
+
+    Applying an estimate that is no larger than its noise only adds that noise (measured: the
+    full estimate raises the test-point error 1.7× on a square gantry), so each of X scale,
+    Y scale and XY squareness enters only when the session resolves it.
+    Returns (A, applied) with ``applied`` naming the components used.
+    """
+    def pick(value, sigma):
+        ok = np.isfinite(value) and np.isfinite(sigma) and abs(value) > k_sigma * sigma
+        return (float(value) if ok else 0.0), ok
+
+    sx, use_sx = pick(s.axis_scale_ppm.get("X", np.nan), s.axis_scale_ppm_sigma.get("X", np.nan))
+    sy, use_sy = pick(s.axis_scale_ppm.get("Y", np.nan), s.axis_scale_ppm_sigma.get("Y", np.nan))
+    sq, use_sq = pick(s.gantry_squareness_deg.get("XY", np.nan),
+                      s.gantry_squareness_deg_sigma.get("XY", np.nan))
+    A = np.eye(3)
+    A[0, 0] = 1.0 + sx * 1e-6
+    # squareness = angle(X, Y) − 90°: the Y axis is turned by −squareness toward +X
+    d = np.radians(-sq)
+    A[:2, 1] = (1.0 + sy * 1e-6) * np.array([np.sin(d), np.cos(d)])
+    applied = [n for n, u in (("X scale", use_sx), ("Y scale", use_sy), ("XY squareness", use_sq))
+               if u]
+    return A, applied
