@@ -85,7 +85,7 @@ def cmd_solve(args) -> int:
     session = read_bundle(args.path)
     outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance,
                         correct_sensor_scale=args.correct_sensor_scale,
-                        correct_axes=args.correct_axes)
+                        correct_axes=args.correct_axes, fit_board=args.fit_board)
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
@@ -161,6 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
     s.add_argument("--correct-sensor-scale", action="store_true",
                    help="divide the clouds by the sensor scale measured against the board")
+    s.add_argument("--fit-board", action="store_true",
+                   help="replace lifted centres by the rigid board model fitted per station")
     s.add_argument("--correct-axes", action="store_true",
                    help="map TCPs and touches through the estimated gantry axis matrix (XY)")
     s.set_defaults(func=cmd_solve)

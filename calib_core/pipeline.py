@@ -17,7 +17,7 @@ from .board import Board
 from .detect import Detection, detect_grid
 from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
-from .lift import LIFT_METHODS, LiftMethod, lift_centres
+from .lift import LIFT_METHODS, LiftMethod, fit_board_model, lift_centres
 from .messages import sentence as _sentence
 from .session import Session, Station, Touch
 from .solve import (
@@ -141,10 +141,7 @@ def analyse_station(
             [f"grid not found: {det.reason}" + (f" — {det.hint}" if det.hint else "")],
             timings_ms={"detect": (t1 - t0) * 1e3},
         )
-    lifted = lift_centres(
-        station.cloud, det.centres_px, method=lift, fit_board=fit_board,
-        board_points=board.points_mm() if fit_board else None,
-    )
+    lifted = lift_centres(station.cloud, det.centres_px, method=lift)
     t2 = time.perf_counter()
     items = []
     frac = _board_valid_fraction(station.cloud, det.centres_px)
@@ -161,9 +158,12 @@ def analyse_station(
             "that the board is within the camera's working range, then capture again",
             percent=f"{frac:.0%}"))
     warnings = [w["message"] for w in items]
-    rig = board_rigidity(lifted.points, board)
+    rig = board_rigidity(lifted.points, board)  # of the measured centres, before any fit
+    points = lifted.points
+    if fit_board and lifted.valid.sum() >= 4:
+        points, _ = fit_board_model(lifted.points, board.points_mm())
     return StationAnalysis(
-        station.name, station.tcp, det, lifted.points, lift, frac, warnings, rig,
+        station.name, station.tcp, det, points, lift, frac, warnings, rig,
         {"detect": (t1 - t0) * 1e3, "lift": (t2 - t1) * 1e3}, items,
     )
 
@@ -221,6 +221,7 @@ def calibrate(
     analyses: list[StationAnalysis] | None = None,
     correct_sensor_scale: bool = False,
     correct_axes: bool = False,
+    fit_board: bool = False,
 ) -> CalibrationOutcome:
     """Run the whole method on a session (see module docstring).
 
@@ -228,6 +229,7 @@ def calibrate(
     ``correct_sensor_scale`` divides the camera-frame centres by the sensor scale estimated
     against the printed board; ``correct_axes`` maps TCPs and touches through the estimated
     gantry axis matrix (see :class:`calib_core.systematics.Corrections`). Both default off.
+    ``fit_board`` replaces each station's lifted centres by the rigid board model fitted to them.
 
     Raises
     ------
@@ -239,7 +241,8 @@ def calibrate(
     if tolerance_mm is None:
         tolerance_mm = float(session.meta.get("tolerance_mm", DEFAULT_TOLERANCE_MM))
     if analyses is None:
-        analyses = [analyse_station(s, board, lift=lift) for s in session.stations]
+        analyses = [analyse_station(s, board, lift=lift, fit_board=fit_board)
+                    for s in session.stations]
     t1 = time.perf_counter()
     bad = [a for a in analyses if not a.usable]
     if bad:
@@ -278,7 +281,8 @@ def calibrate(
     verification = None
     v_analyses: list[StationAnalysis] = []
     if session.verification_stations and session.verification_touches:
-        v_analyses = [analyse_station(s, board, lift=lift) for s in session.verification_stations]
+        v_analyses = [analyse_station(s, board, lift=lift, fit_board=fit_board)
+                      for s in session.verification_stations]
         usable = [a for a in v_analyses if a.usable]
         if usable:
             v_touches = touch_observations(board, session.verification_touches)

@@ -132,3 +132,12 @@ def test_core_is_pure():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_fit_board_option_keeps_measured_rigidity(sim):
+    session, truth = sim
+    out = calibrate(session, fit_board=True)
+    rot, t = errors(out.result, truth)
+    assert rot < 0.06 and t < 0.4
+    # the rigidity diagnostic describes the measured centres, not the fitted model (0 by design)
+    assert all(s.rigidity["rms_mm"] > 1e-4 for s in out.stations)
