@@ -101,6 +101,7 @@ class InvalidTransition(Exception):
         self.event = Event(event)
         self.allowed = allowed_events(self.state)
         self.hint = hint or _refusal_hint(self.state, self.event)
+        self.hint_code = None if hint else _refusal_hint_code(self.state, self.event)
         super().__init__(
             f"cannot {_EVENT_VERB[self.event]} while the session is {_STATE_TEXT[self.state]}"
         )
@@ -113,6 +114,16 @@ class InvalidTransition(Exception):
             "state": self.state.value,
             "event": self.event.value,
             "allowed_events": [e.value for e in self.allowed],
+            # the sentence for translated UIs: "cannot {verb} while the session is {state}"
+            "message_code": "err_invalid_transition",
+            "params": {
+                "verb": {"code": f"verb_{_VERB_CODE[self.event]}", "params": {},
+                         "message": _EVENT_VERB[self.event]},
+                "state": {"code": f"state_is_{self.state.value}", "params": {},
+                          "message": _STATE_TEXT[self.state]},
+            },
+            **({"hint_items": [{"code": self.hint_code, "params": {}, "message": self.hint}]}
+               if self.hint_code else {}),
         }
 
 
@@ -165,6 +176,33 @@ _EVENT_VERB = {
     E.VERIFY_FAIL: "verify",
     E.ACCEPT: "accept",
 }
+
+
+_VERB_CODE = {
+    E.TOUCH: "touch", E.TOUCHES_DONE: "touch", E.STATION: "station", E.STATIONS_DONE: "station",
+    E.SOLVE: "solve", E.VERIFICATION_DATA: "verification_data",
+    E.VERIFICATION_DATA_DONE: "verification_data", E.VERIFY_PASS: "verify",
+    E.VERIFY_FAIL: "verify", E.ACCEPT: "accept",
+}
+
+
+def _refusal_hint_code(state: State, event: Event) -> str:
+    """The sentence code of :func:`_refusal_hint` (same branches)."""
+    if state is S.ACCEPTED:
+        return "refusal_closed"
+    if event in (E.STATION, E.STATIONS_DONE) and state is S.TOUCHING:
+        return "refusal_touch_first"
+    if event is E.SOLVE:
+        return "refusal_solve_needs_data"
+    if event in (E.VERIFICATION_DATA, E.VERIFICATION_DATA_DONE):
+        return "refusal_solve_first"
+    if event in (E.VERIFY_PASS, E.VERIFY_FAIL):
+        return "refusal_verify_needs_data"
+    if event is E.ACCEPT:
+        if state is S.VERIFICATION_FAILED:
+            return "refusal_failed"
+        return "refusal_verify_first"
+    return "refusal_follow_next"
 
 
 def _refusal_hint(state: State, event: Event) -> str:

@@ -110,3 +110,18 @@ def test_english_templates_reproduce_the_server_messages(client):
     if r.status_code == 422 and body.get("message_code"):
         assert render(body, en) == body["message"]
         assert all(render(h, en) for h in body.get("hint_items", []))
+
+
+def test_every_refusal_renders_from_the_templates():
+    """Each (state, event) refusal: message and hint rebuilt from the English templates."""
+    from backend import workflow as wf
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    for state in wf.State:
+        for event in wf.Event:
+            if (state, event) in wf.TRANSITIONS:
+                continue
+            body = wf.InvalidTransition(state, event).to_dict()
+            assert render(body, en) == body["message"], (state, event)
+            assert [render(h, en) for h in body["hint_items"]] == [body["hint"]], (state, event)
+            assert render(body, zh) and all(render(h, zh) for h in body["hint_items"])
