@@ -168,8 +168,13 @@ def solve_diagnostics(
     board: Board,
     *,
     tol_mm: float = TOUCH_TOLERANCE_MM,
+    rigidity: list[dict | None] | None = None,
 ) -> list[Diagnostic]:
-    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio."""
+    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio.
+
+    ``rigidity`` may give each station's :func:`board_rigidity` of the measured centres (when the
+    observations hold board-model-fitted centres, whose rigidity is 0 by construction).
+    """
     out: list[Diagnostic] = []
     for tr in result.touch_residuals:
         if tr.weight < 0.5 or tr.norm_mm > tol_mm:
@@ -187,8 +192,8 @@ def solve_diagnostics(
                      "params": {"corner": tr.label, "weight": f"{tr.weight:.2f}", **params}},
                 )
             )
-    for s in stations:
-        rig = board_rigidity(s.centres_cam, board)
+    for i, s in enumerate(stations):
+        rig = rigidity[i] if rigidity is not None else board_rigidity(s.centres_cam, board)
         if rig is None:
             continue
         sev = "warning" if rig["rms_mm"] > RIGIDITY_WARN_MM else "info"

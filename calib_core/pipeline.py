@@ -274,8 +274,9 @@ def calibrate(
     for severity, sentence, code, params in systematics.sentences:
         value = params.get("ppm", params.get("deg"))
         result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))
-    result.diagnostics.extend(solve_diagnostics(result, [a.observation() for a in analyses],
-                                                board))
+    result.diagnostics.extend(solve_diagnostics(
+        result, [a.observation() for a in analyses], board,
+        rigidity=[a.rigidity for a in analyses]))
     result.options["lift"] = lift
     t2 = time.perf_counter()
     verification = None
