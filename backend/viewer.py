@@ -287,7 +287,8 @@ class Viewer:
             self.server.initial_camera.look_at = tuple(target * MM)
             self.server.initial_camera.position = tuple((target + [170, -260, 300]) * MM)
             # the note sits just above the board, where the operator looks (in view)
-            note_pos = (target + [0, 0, 100]) * MM
+            # (left of the board: a label runs to the right of its anchor)
+            note_pos = (target + [-110, 0, 100]) * MM
 
         # touched points (base frame)
         for phase, recs, colour, suffix in (("cal", touches, TOUCH_COLOUR, ""),
@@ -321,7 +322,8 @@ class Viewer:
 
         verification = _get(rec, "verification")
         if verification and not _get(rec, "verification_stale", False):
-            self._draw_verification(names, verification, v_touches)
+            self._draw_verification(names, verification, v_touches,
+                                    note_pos / MM + [0, 0, 25] if first is not None else None)
 
     def _draw_station(self, names, phase, name, st, cam2tool, index, result) -> None:
         sc = self.server.scene
@@ -386,7 +388,8 @@ class Viewer:
 
             return load_cloud(data, name=blob).xyz
 
-    def _draw_verification(self, names, verification: dict, v_touches) -> None:
+    def _draw_verification(self, names, verification: dict, v_touches,
+                           note_mm: np.ndarray | None = None) -> None:
         sc = self.server.scene
         points = verification.get("points") or []
         tol = float(verification.get("tolerance_mm") or 0.2)
@@ -429,6 +432,8 @@ class Viewer:
         first = next(iter(v_touches.values()), None) if isinstance(v_touches, dict) else None
         pos = (np.asarray(_get(first, "base"), float) + [0, 0, 40]) if first is not None else (
             np.zeros(3))
+        if note_mm is not None:  # stacked above the solved note, clear of the clouds
+            pos = np.asarray(note_mm, float)
         txt = self._txt("verification", scale=f"{scale:g}", half=f"{tol / 2:g}", tol=f"{tol:g}")
         self._put(names, "/verification/scale", ("vs", txt, tuple(pos)), lambda nm: sc.add_label(
             nm, txt, position=pos * MM))

@@ -129,6 +129,11 @@ def test_language_switch(live_server, make_page, shots):
     assert "触碰圆 A" in page.locator("#instruction-text").inner_text()
     tap(page, "[data-action=touch-sim][data-corner=A]")
     no_error(page)
+    tap(page, "[data-action=touch-sim][data-corner=B]")
+    no_error(page)
+    # the server's geometry-check sentence, written from the Chinese template
+    page.wait_for_selector("table.checks tbody tr")
+    assert "与标定板相符" in page.locator("table.checks").inner_text()
     # every string on the page came from the dictionary: no raw keys left
     text = page.locator("body").inner_text()
     for key in ("step.", "touch.", "common.", "status.", "nav.", "sim."):
@@ -139,7 +144,7 @@ def test_language_switch(live_server, make_page, shots):
     assert page.locator("#nav-sessions").inner_text() == "会话"  # kept across a reload
     page.click("#lang-toggle")
     page.wait_for_function("document.documentElement.lang === 'en'")
-    assert "circle B" in page.locator("#instruction-text").inner_text()
+    assert "circle C" in page.locator("#instruction-text").inner_text()
 
 
 def test_resume_after_server_restart_and_session_list(tmp_path, make_page, shots):
