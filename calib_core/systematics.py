@@ -328,8 +328,8 @@ def estimate_axis_matrix(
     return A
 
 
-def significant_axis_matrix(s: Systematics, *, k_sigma: float = 3.0):
-    """Axis matrix (3, 3) from the XY estimates that are significant (|value| > k·σ).
+def significant_axis_matrix(s: Systematics, *, k_sigma: float = 2.0):
+    """Axis matrix (3, 3) from the XY estimates that are significant (|value| > k·σ, k = 2).
 
     Applying an estimate that is no larger than its noise only adds that noise (measured: the
     full estimate raises the test-point error 1.7× on a square gantry), so each of X scale,
