@@ -137,7 +137,8 @@ def cmd_simulate(args) -> int:
         tcps = recommended_plan(cfg.p0_tcp, step_mm=args.step).tcps
     elif args.step:
         tcps = paper_plan(cfg.p0_tcp, step_mm=args.step).tcps
-    session, truth = simulate_session(args.seed, config=cfg, station_tcps=tcps)
+    session, truth = simulate_session(args.seed, config=cfg, station_tcps=tcps,
+                                      mistake=args.mistake)
     session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
                          "operator": "simulator", "tolerance_mm": 0.2})
     out = write_bundle(session, args.out, ground_truth=truth)
@@ -177,6 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
     m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
     m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
+    m.add_argument("--mistake", choices=["py_along_x", "metres_as_mm", "sign_flip"],
+                   default=None, help="simulate an operator's gross protocol mistake")
     m.add_argument("--axis-scale", type=float, nargs=3, default=(0.0, 0.0, 0.0),
                    metavar=("X", "Y", "Z"), help="gantry axis scale errors, ppm")
     m.set_defaults(func=cmd_simulate)

@@ -30,7 +30,7 @@ ellipse offset, which is physics).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -711,8 +711,14 @@ def simulate_session(
     station_tcps: list | None = None,
     verification: bool = True,
     verification_tcps: list | None = None,
+    mistake: Literal["py_along_x", "metres_as_mm", "sign_flip"] | None = None,
 ) -> tuple[Session, dict[str, Any]]:
     """Simulate a whole paper-style session (§4.1) and return it with its ground truth.
+
+    ``mistake`` simulates an operator's gross protocol mistake (recorded in ``truth["mistake"]``):
+    ``py_along_x`` — PY was jogged along X but recorded as the Y move; ``metres_as_mm`` — every
+    cloud is written in metres while the session says mm; ``sign_flip`` — PY's recorded TCP move
+    has the wrong sign.
 
     Calibration: touches A–D, stations P0, PX, PY (+ S3, S4, ... for extra ``station_tcps``,
     commanded base mm; default the paper's P0, P0 + 40 mm X, P0 + 40 mm Y). Verification
@@ -754,10 +760,26 @@ def simulate_session(
         p0 = rig.config.p0_tcp
         station_tcps = [p0, p0 + [40.0, 0.0, 0.0], p0 + [0.0, 40.0, 0.0]]
     truth["stations"] = []
+    truth["mistake"] = mistake
+    if mistake not in (None, "py_along_x", "metres_as_mm", "sign_flip"):
+        raise InvalidInputError(
+            f"unknown mistake {mistake!r}", hint="py_along_x, metres_as_mm or sign_flip"
+        )
     for i, tcp in enumerate(station_tcps):
         name = station_name(i)
-        cap = rig.capture(check_point3(tcp, name=f"station {name} tcp"))
-        session.stations.append(Station(name, cap.tcp_reported, cap.cloud, cap.image))
+        tcp = check_point3(tcp, name=f"station {name} tcp")
+        jog = tcp
+        if mistake == "py_along_x" and i == 2:  # jogged along X instead of Y
+            jog = station_tcps[0] + np.array([np.linalg.norm(tcp - station_tcps[0]), 0.0, 0.0])
+            jog = jog + np.array([0.0, 1.5, 0.0])  # not exactly PX again
+        cap = rig.capture(jog)
+        reported = cap.tcp_reported
+        if mistake == "py_along_x" and i == 2:
+            reported = tcp.copy()  # the operator typed the intended Y move
+        if mistake == "sign_flip" and i == 2:
+            reported = 2 * np.asarray(station_tcps[0], float) - cap.tcp_reported
+        cloud = cap.cloud / 1000.0 if mistake == "metres_as_mm" else cap.cloud
+        session.stations.append(Station(name, reported, cloud, cap.image))
         truth["stations"].append(_station_truth(name, cap))
 
     if verification:

@@ -128,3 +128,25 @@ def test_sensor_scale_correction_through_the_pipeline():
     # the scale error soaks into T (≈ 300e-6 × 470 mm ≈ 0.14 mm); the correction removes it
     assert X_err[(300.0, False)] > X_err[(0.0, False)] + 0.08
     assert X_err[(300.0, True)] < 1.2 * X_err[(0.0, False)] + 0.01
+
+
+@pytest.mark.parametrize(
+    ("mistake", "match"),
+    [
+        ("py_along_x", "saw PX and PY move the same way"),
+        ("metres_as_mm", "metres declared as mm"),
+        ("sign_flip", "PY: its move looks recorded with the wrong sign"),
+    ],
+)
+def test_simulated_protocol_mistakes_are_clear_errors(mistake, match):
+    from calib_core.pipeline import calibrate
+    from calib_core.simulate import simulate_session
+
+    tcps = None
+    if mistake == "sign_flip":  # needs a fourth station to tell which move is flipped
+        p0 = np.array([300.0, 200.0, 100.0])
+        tcps = [p0, p0 + [40, 0, 0], p0 + [0, 40, 0], p0 + [-30, -30, 20]]
+    session, truth = simulate_session(3, station_tcps=tcps, verification=False, mistake=mistake)
+    assert truth["mistake"] == mistake
+    with pytest.raises(DegenerateDataError, match=match):
+        calibrate(session)
