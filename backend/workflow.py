@@ -307,7 +307,8 @@ def next_action(state: State, facts: Facts) -> NextAction:
         return NextAction(
             "verification_station",
             f"Capture a verification station ({RECOMMENDED_VERIFICATION_STATIONS} recommended, "
-            "from different gantry positions).",
+            "from different gantry positions, one of them at least 50 mm higher in Z: a sensor "
+            "scale error is invisible at the calibration distance).",
             {"n": str(RECOMMENDED_VERIFICATION_STATIONS)},
         )
     if state is S.READY_TO_VERIFY:
