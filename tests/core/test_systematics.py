@@ -150,3 +150,20 @@ def test_simulated_protocol_mistakes_are_clear_errors(mistake, match):
     assert truth["mistake"] == mistake
     with pytest.raises(DegenerateDataError, match=match):
         calibrate(session)
+
+
+def test_estimates_on_a_simulated_session_within_their_sigma():
+    """Rendered sim rig, recommended plan, all three systematic errors at once."""
+    from calib_core.pipeline import calibrate
+    from calib_core.simulate import RigConfig, simulate_session
+
+    cfg = RigConfig(sensor_scale_ppm=300.0, squareness_deg=0.05, axis_scale_ppm=(0.0, 400.0, 0.0))
+    session, truth = simulate_session(21, config=cfg, station_tcps=recommended_plan(
+        cfg.p0_tcp).tcps, verification=False)
+    s = calibrate(session).systematics
+    assert abs(s.sensor_scale_ppm - 300) < 3 * s.sensor_scale_ppm_sigma + 5
+    # squareness: the X–Y angle is 89.95°, reported as −0.05°
+    assert abs(s.gantry_squareness_deg["XY"] + 0.05) < 3 * s.gantry_squareness_deg_sigma["XY"]
+    assert abs(s.axis_scale_ppm["Y"] - 400) < 3 * s.axis_scale_ppm_sigma["Y"]
+    assert abs(s.axis_scale_ppm["X"]) < 3 * s.axis_scale_ppm_sigma["X"]
+    assert s.gantry_squareness_deg_sigma["XY"] < 0.015
