@@ -199,6 +199,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def report_error(e: CalibError) -> int:
+    """Print a core error as ``error:`` / ``hint:`` lines (and bundle problems) on stderr."""
+    print(f"error: {e.message}", file=sys.stderr)
+    if e.hint:
+        print(f"hint: {e.hint}", file=sys.stderr)
+    for prob in e.fields.get("problems", []) or []:
+        print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
 def _delegate(module: str, fn: str, rest: list[str]) -> int:
     import importlib
 
@@ -221,20 +231,12 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return _delegate(module, fn, argv[1:])
         except CalibError as e:
-            print(f"error: {e.message}", file=sys.stderr)
-            if e.hint:
-                print(f"hint: {e.hint}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return report_error(e)
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except CalibError as e:
-        print(f"error: {e.message}", file=sys.stderr)
-        if e.hint:
-            print(f"hint: {e.hint}", file=sys.stderr)
-        for prob in e.fields.get("problems", []) or []:
-            print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return report_error(e)
     except FileNotFoundError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -20,12 +20,9 @@ EXIT_BAD_INPUT = 2
 
 
 def _report_error(e: CalibError) -> int:
-    print(f"error: {e.message}", file=sys.stderr)
-    if e.hint:
-        print(f"hint: {e.hint}", file=sys.stderr)
-    for prob in e.fields.get("problems", []) or []:
-        print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
-    return EXIT_BAD_INPUT
+    from .cli import report_error
+
+    return report_error(e)
 
 
 def _parse(parser: argparse.ArgumentParser, argv: list[str] | None):
