@@ -49,6 +49,10 @@ class CaptureIn(_Body):
 class SolveIn(_Body):
     method: Literal["lsq", "paper"] | None = None
     lift: Literal["plane", "bilinear", "nearest"] | None = None
+    correct_sensor_scale: bool | None = Field(
+        None, description="divide the clouds by the sensor scale measured against the board")
+    correct_axes: bool | None = Field(
+        None, description="map TCPs and touches through the estimated gantry axis matrix")
 
 
 class VerifyIn(_Body):

@@ -711,7 +711,9 @@ class Service:
             session = self._core_session(rec, verification=False)
             cached = self._cached_analyses(rec, rec.stations, lift)
             outcome = calibrate(session, method=method, lift=lift,
-                                tolerance_mm=rec.setup["tolerance_mm"], analyses=cached)
+                                tolerance_mm=rec.setup["tolerance_mm"], analyses=cached,
+                                correct_sensor_scale=bool(body.get("correct_sensor_scale")),
+                                correct_axes=bool(body.get("correct_axes")))
             if cached is None:
                 for s, a in zip(self._fresh(rec.stations).values(), outcome.stations,
                                 strict=True):
@@ -761,7 +763,10 @@ class Service:
                 raise Unprocessable("no verification station has a usable grid",
                                     code="degenerate_data",
                                     hint="capture a verification station with the board in view")
-            result = verify(np.asarray(rec.result["cam2tool"], float),
+            # with systematic-error corrections the raw points map through the affine
+            # camera_to_commanded (== cam2tool without corrections)
+            mapping = rec.result.get("camera_to_commanded", rec.result["cam2tool"])
+            result = verify(np.asarray(mapping, float),
                             touch_observations(board, session.verification_touches),
                             [a.observation() for a in usable], tolerance_mm=tol)
             event = wf.Event.VERIFY_PASS if result.passed else wf.Event.VERIFY_FAIL
@@ -927,7 +932,7 @@ class Service:
         else:
             d = self.active_calibration(robot_id, camera_id)
             c = self.store.get_calibration(d["id"])
-        m = np.asarray(c.cam2tool, float)
+        m = np.asarray((c.result or {}).get("camera_to_commanded", c.cam2tool), float)
         hit = (c.id, c.robot_id, c.camera_id, m[:3, :3].copy(), m[:3, 3].copy())
         with self._cal_lock:
             self._cal_cache[key] = hit

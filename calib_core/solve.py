@@ -155,6 +155,24 @@ class SolveResult:
     def T(self) -> np.ndarray:
         return self.cam2tool[:3, 3]
 
+    def camera_to_commanded(self) -> np.ndarray:
+        """(4, 4) map of raw camera points to tool offsets in *commanded* axes (mm).
+
+        Without corrections it is ``cam2tool``. With the systematic-error corrections of
+        :class:`calib_core.systematics.Corrections` (sensor scale s, gantry axis matrix A) it is
+        the affine ``[A⁻¹·R/s, A⁻¹·T]``, so that ``commanded point = M·c + tcp`` holds for the
+        raw camera points and TCPs the controller reports (what /transform and eq. 21 need).
+        """
+        corr = self.options.get("corrections")
+        if not corr:
+            return self.cam2tool.copy()
+        s = 1.0 + corr["sensor_scale_ppm"] * 1e-6
+        A_inv = np.linalg.inv(np.asarray(corr["axis_matrix"], dtype=float))
+        M = np.eye(4)
+        M[:3, :3] = A_inv @ self.R / s
+        M[:3, 3] = A_inv @ self.T
+        return M
+
     def quaternion_wxyz(self) -> np.ndarray:
         return quat_from_rotation(nearest_rotation(self.R))
 
@@ -180,6 +198,7 @@ class SolveResult:
             "diagnostics": [d.to_dict() for d in self.diagnostics],
             "warnings": self.warnings,
             "options": self.options,
+            "camera_to_commanded": self.camera_to_commanded().tolist(),
         }
 
 

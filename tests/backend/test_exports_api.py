@@ -110,3 +110,40 @@ def test_station_plan_from_the_first_capture(client):
     if r.status_code in (200, 201):
         r2 = client.get(f"/api/v1/sessions/{r.json()['id']}/plan")
         assert r2.status_code == 422 and "capture P0 first" in r2.json()["message"]
+
+
+def test_sensor_scale_correction_reaches_verify_and_transform(client):
+    """A cloud 300 ppm too large: solve with the correction, accept, /transform raw points."""
+    from calib_core.simulate import RigConfig
+
+    session, truth = simulate_session(6, config=RigConfig(sensor_scale_ppm=300.0))
+    r = client.post("/api/v1/bundles", content=bundle_to_zip_bytes(session),
+                    headers={"content-type": "application/zip"})
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    X = np.array(truth["cam2tool"])
+    corners = np.array([truth["verification_corners_base"][k] for k in "ABCD"])
+    tcp = np.array(truth["verification_tcp_centred"])
+    # what the (too large) camera reports for the verification corners seen from `tcp`
+    raw = (corners - tcp - X[:3, 3]) @ X[:3, :3] * (1 + 300e-6)
+    errs = {}
+    for corr in (False, True):
+        r = client.post(f"/api/v1/sessions/{sid}/solve", json={"correct_sensor_scale": corr})
+        assert r.status_code == 200, r.text
+        assert r.json()["state"] in ("solved", "ready_to_verify"), r.json()["state"]
+        r = client.post(f"/api/v1/sessions/{sid}/verify")
+        assert r.status_code == 200, r.text
+        res = client.get(f"/api/v1/sessions/{sid}").json()
+        result = res.get("result") or {}
+        if corr:
+            assert result["options"]["corrections"]["sensor_scale_ppm"] == pytest.approx(
+                300, abs=10)
+        if not corr:
+            continue
+        r = client.post(f"/api/v1/sessions/{sid}/accept", json={"name": "scaled"})
+        assert r.status_code == 200, r.text
+        r = client.post("/api/v1/transform", json={"points": raw.tolist(), "tcp": tcp.tolist(),
+                                                    "calibration_name": "scaled"})
+        assert r.status_code == 200, r.text
+        errs[corr] = np.abs(np.array(r.json()["points_base"]) - corners).max()
+    assert errs[True] < 0.06
