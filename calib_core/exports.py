@@ -336,6 +336,11 @@ def to_json_dict(
         "diagnostics": [dg.to_dict() for dg in result.diagnostics],
         "warnings": list(result.warnings),
         "verification": verification.to_dict() if verification is not None else None,
+        # systematic-error corrections (docs/systematics.md): null when none were requested;
+        # camera_to_commanded maps raw camera points to commanded tool offsets (= cam2tool
+        # without corrections)
+        "corrections": result.options.get("corrections"),
+        "camera_to_commanded": result.camera_to_commanded().tolist(),
     }
     return _plain(d)
 
