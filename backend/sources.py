@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from calib_core.formats import load_cloud, load_image
+from calib_core.messages import sentence
 from calib_core.session import check_point3
 
 from .errors import Conflict, NotFound, Unprocessable
@@ -113,6 +114,9 @@ class FolderSource(CameraSource):
             raise Conflict(
                 f"the capture folder {self.folder} does not exist",
                 code="capture_unavailable", hint="create it or start with another --folder",
+                message_code="err_capture_folder_missing", params={"folder": str(self.folder)},
+                hint_items=[sentence("hint_capture_folder_missing",
+                                     "create it or start with another --folder")],
             )
         files: dict[str, dict] = {}
         for p in self.folder.iterdir():

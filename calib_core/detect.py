@@ -63,6 +63,7 @@ import numpy as np
 
 from .board import Board
 from .errors import InvalidInputError
+from .messages import sentence
 from .session import check_image
 
 __all__ = ["Detection", "detect_grid", "rotated_180_order", "to_gray"]
@@ -805,7 +806,7 @@ def detect_grid(
             sizes_cache[pol] = _blob_sizes(view(pol))
         return sizes_cache[pol]
 
-    failures: list[str] = []
+    failures: list[dict[str, Any]] = []  # sentences (calib_core/messages.py)
     blob_limit = max(_MIN_BLOB_LIMIT, _BLOBS_PER_CIRCLE_LIMIT * board.count)
     counts: dict[tuple[str, str], int] = {}
     for detector_kind, flag_kind in (
@@ -837,10 +838,13 @@ def detect_grid(
             if n_blobs < board.count:
                 continue
             if n_blobs > blob_limit:
-                failures.append(
+                failures.append(sentence(
+                    "detect_fail_too_many_blobs",
                     f"{n_blobs} {pol} blobs with the {detector_kind} blob detector are too many "
-                    f"to search for the grid (limit {blob_limit})"
-                )
+                    f"to search for the grid (limit {blob_limit})",
+                    n=str(n_blobs), polarity=sentence(f"polarity_{pol}", pol),
+                    detector=sentence(f"blob_detector_{detector_kind}", detector_kind),
+                    limit=str(blob_limit)))
                 continue
             ok, found = cv2.findCirclesGrid(
                 img, board.pattern_size, flags=flags, blobDetector=detector
@@ -852,16 +856,17 @@ def detect_grid(
                 continue
             perm, why = _order_points(board, pts)
             if perm is None:
-                failures.append(why)
+                failures.append(sentence(_FAILURE_CODES.get(why, "text"), why))
                 continue
             pts = pts[perm]
             dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
             centres, diams, rms = _refine_and_correct(dark_img, pts, board)
             _, nn = _nearest_distances(centres, 1)
             if not np.isfinite(rms) or rms > _MAX_RMS_FRACTION * float(np.median(nn)):
-                failures.append(
-                    f"the found circles do not fit the board model (homography RMS {rms:.2f} px)"
-                )
+                failures.append(sentence(
+                    "detect_fail_rms",
+                    f"the found circles do not fit the board model (homography RMS {rms:.2f} px)",
+                    rms=f"{rms:.2f}"))
                 continue
             return Detection(
                 found=True,
@@ -878,6 +883,17 @@ def detect_grid(
 
 def _triple(d: np.ndarray) -> tuple[float, float, float]:
     return (float(d.min()), float(np.median(d)), float(d.max()))
+
+
+#: The why-nots of :func:`_order_points` as sentence codes (the wizard translates them).
+_FAILURE_CODES = {
+    "the grid appears mirrored (seen from behind, or printed mirror-inverted), so no labelling "
+    "matches the board's right-handed frame": "detect_fail_mirrored",
+    "the found blobs do not fit the board model": "detect_fail_model",
+    "the found blobs do not form a regular lattice": "detect_fail_not_lattice",
+    "the found blobs form a lattice of a different shape than the board":
+        "detect_fail_lattice_shape",
+}
 
 
 def _not_found(board, polarities, sizes, size, failures) -> Detection:
@@ -945,9 +961,10 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
         hint += "the polarity setting"
         parts.append({"code": f"detect_hint_polarity_{best}", "params": {}})
     if failures:
-        reason += f" ({failures[-1]})"
-        rp["detail"] = {"code": "detect_detail", "params": {"text": failures[-1]},
-                        "message": f" ({failures[-1]})"}
+        last = failures[-1]
+        reason += f" ({last['message']})"
+        rp["detail"] = {"code": "detect_detail", "params": {"text": last},
+                        "message": f" ({last['message']})"}
     return Detection(
         found=False,
         centres_px=None,

@@ -1,6 +1,8 @@
 """Typed errors of the core. Each carries fields (not just text) so callers can act on them.
 
-``message`` says what was wrong and where; ``hint`` says what to do.
+``message`` says what was wrong and where; ``hint`` says what to do. With ``message_code`` +
+``params`` (and ``hint_code`` + ``hint_params``) the wizard shows them in the operator's
+language (frontend/i18n templates ``msg.<code>``); the English text stays the fallback.
 """
 
 from __future__ import annotations
@@ -13,10 +15,20 @@ class CalibError(Exception):
 
     code = "calib_error"
 
-    def __init__(self, message: str, *, hint: str = "", **fields: Any) -> None:
+    def __init__(self, message: str, *, hint: str = "", message_code: str | None = None,
+                 params: dict[str, Any] | None = None, hint_code: str | None = None,
+                 hint_params: dict[str, Any] | None = None, **fields: Any) -> None:
         super().__init__(message)
         self.message = message
         self.hint = hint
+        # for translated UIs (calib_core/messages.py): the message as a sentence code + params
+        # and the hint as sentences (``hint_items``); message/hint stay the English text
+        if message_code:
+            fields["message_code"] = message_code
+            fields["params"] = dict(params or {})
+        if hint_code:
+            fields["hint_items"] = [{"code": hint_code, "params": dict(hint_params or {}),
+                                     "message": hint}]
         self.fields = fields
 
     def to_dict(self) -> dict[str, Any]:

@@ -15,52 +15,68 @@ import numpy as np
 
 from .board import Board
 from .errors import InvalidInputError
+from .messages import sentence
 
 
-def check_point3(value, *, name: str) -> np.ndarray:
-    """Coerce a 3-vector of finite floats (mm); raises InvalidInputError naming ``name``."""
+def check_point3(value, *, name: str, label: dict | None = None) -> np.ndarray:
+    """Coerce a 3-vector of finite floats (mm); raises InvalidInputError naming ``name``.
+
+    ``label`` (here and in check_cloud/check_image): ``name`` as a sentence, for translation.
+    """
+    nm = label or name
     try:
         p = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise InvalidInputError(
-            f"{name} must be three numbers [x, y, z] in mm, got {value!r}", field=name
+            f"{name} must be three numbers [x, y, z] in mm, got {value!r}", field=name,
+            message_code="err_point3", params={"name": nm, "value": repr(value)},
         ) from None
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InvalidInputError(
-            f"{name} must be three finite numbers [x, y, z] in mm, got {value!r}", field=name
+            f"{name} must be three finite numbers [x, y, z] in mm, got {value!r}", field=name,
+            message_code="err_point3_finite", params={"name": nm, "value": repr(value)},
         )
     return p
 
 
-def check_cloud(cloud, *, name: str = "cloud") -> np.ndarray:
+def check_cloud(cloud, *, name: str = "cloud", label: dict | None = None) -> np.ndarray:
     """Validate an organized cloud: (H, W, 3) float, camera frame mm. Returns float32."""
-    c = np.asarray(cloud)
+    c, nm = np.asarray(cloud), label or name
     if c.ndim != 3 or c.shape[2] != 3:
         raise InvalidInputError(
             f"{name} must be an organized cloud of shape (H, W, 3), got {c.shape}",
             hint="save one XYZ per pixel, same height and width as the image",
+            message_code="err_check_cloud_shape", params={"name": nm, "shape": str(c.shape)},
+            hint_code="hint_one_xyz_per_pixel_short",
             actual_shape=list(c.shape),
         )
     if not np.issubdtype(c.dtype, np.floating):
-        raise InvalidInputError(f"{name} must be float (mm), got dtype {c.dtype}")
+        raise InvalidInputError(f"{name} must be float (mm), got dtype {c.dtype}",
+                                message_code="err_check_cloud_dtype",
+                                params={"name": nm, "dtype": str(c.dtype)})
     c = c.astype(np.float32, copy=False)
     if not np.isfinite(c).all(axis=2).any():
-        raise InvalidInputError(f"{name} has no valid point (all NaN)", hint="re-capture")
+        raise InvalidInputError(f"{name} has no valid point (all NaN)", hint="re-capture",
+                                message_code="err_check_cloud_all_nan", params={"name": nm},
+                                hint_code="hint_recapture")
     return c
 
 
-def check_image(image, *, name: str = "image") -> np.ndarray:
+def check_image(image, *, name: str = "image", label: dict | None = None) -> np.ndarray:
     """Validate an image: (H, W), (H, W, 1), (H, W, 3) or (H, W, 4); uint8 or uint16."""
-    im = np.asarray(image)
+    im, nm = np.asarray(image), label or name
     if im.ndim == 3 and im.shape[2] == 1:
         im = im[:, :, 0]
     if im.ndim not in (2, 3) or (im.ndim == 3 and im.shape[2] not in (3, 4)):
         raise InvalidInputError(
             f"{name} must be gray (H, W) or colour (H, W, 3), got shape {im.shape}",
+            message_code="err_check_image_shape", params={"name": nm, "shape": str(im.shape)},
             actual_shape=list(im.shape),
         )
     if im.dtype not in (np.uint8, np.uint16):
-        raise InvalidInputError(f"{name} must be 8- or 16-bit, got dtype {im.dtype}")
+        raise InvalidInputError(f"{name} must be 8- or 16-bit, got dtype {im.dtype}",
+                                message_code="err_check_image_dtype",
+                                params={"name": nm, "dtype": str(im.dtype)})
     return im
 
 
@@ -91,16 +107,24 @@ class Station:
     image: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        self.tcp = check_point3(self.tcp, name=f"station {self.name} tcp")
-        self.cloud = check_cloud(self.cloud, name=f"station {self.name} cloud")
+        n = self.name
+        self.tcp = check_point3(self.tcp, name=f"station {n} tcp",
+                                label=sentence("station_tcp", f"station {n} tcp", station=n))
+        self.cloud = check_cloud(self.cloud, name=f"station {n} cloud",
+                                 label=sentence("station_cloud", f"station {n} cloud", station=n))
         if self.image is not None:
-            self.image = check_image(self.image, name=f"station {self.name} image")
+            self.image = check_image(self.image, name=f"station {n} image", label=sentence(
+                "station_image", f"station {n} image", station=n))
             if self.image.shape[:2] != self.cloud.shape[:2]:
                 h, w = self.image.shape[:2]
                 ch, cw = self.cloud.shape[:2]
                 raise InvalidInputError(
                     f"station {self.name}: image is {w}×{h} but cloud is {cw}×{ch} (W×H)",
                     hint="image and organized cloud must come from the same capture",
+                    message_code="err_station_image_size",
+                    params={"station": self.name, "w": str(w), "h": str(h), "cw": str(cw),
+                            "ch": str(ch)},
+                    hint_code="hint_same_capture",
                     station=self.name,
                 )
 
@@ -120,7 +144,8 @@ class Session:
         """Build a Touch from a corner letter or a (row, col), validated against the board."""
         if corner is not None:
             rc = self.board.corner_row_col(corner)
-            return Touch(check_point3(base, name=f"touch {corner}"), rc, corner.upper())
+            return Touch(check_point3(base, name=f"touch {corner}", label=sentence(
+                "touch_name", f"touch {corner}", corner=corner)), rc, corner.upper())
         if circle is None or len(circle) != 2:
             raise InvalidInputError("a touch needs 'corner' (A–D) or 'circle' [row, col]")
         r, c = int(circle[0]), int(circle[1])

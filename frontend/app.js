@@ -113,7 +113,12 @@ function showError(err) {
       const translated = I18n.lang !== "en" && I18n.has(`err.${err.code}`) ? t(`err.${err.code}`) : null;
       // the message as a sentence: the server's message_code + params, else a template for the
       // code filled from the body's fields; the English message when neither fits
-      const text = say({ message_code: body.message_code || `err_${err.code}`, params: body.message_code ? body.params : body, message: err.message });
+      let text = say({ message_code: body.message_code || `err_${err.code}`, params: body.message_code ? body.params : body, message: err.message });
+      // an invalid bundle: the first line from its code, then one "- path: problem" line per
+      // problem from the problem's own code + params (its English message when it has none)
+      if (Array.isArray(body.problems) && body.message_code && I18n.has(`msg.${body.message_code}`)) {
+        text += "\n" + body.problems.map((p) => `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`).join("\n");
+      }
       message = translated ? `${translated} — ${text}` : text;
       hint = (body.hint_items && I18n.sayAll(body.hint_items))
         || say({ message_code: `hint_${err.code}`, params: body, message: err.hint || "" });

@@ -28,6 +28,8 @@ def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, st
             raise InvalidInputError(
                 f"{shown}: file not found ({path})",
                 hint="check the path; paths in session.json are relative to session.json",
+                message_code="err_file_not_found", params={"name": shown, "path": str(path)},
+                hint_code="hint_check_path",
                 file=str(path),
             )
         data = path.read_bytes()

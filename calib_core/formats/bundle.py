@@ -22,6 +22,7 @@ import numpy as np
 
 from ..board import Board
 from ..errors import CalibError, InvalidInputError, TooLargeError
+from ..messages import sentence
 from ..session import Session, Station, Touch
 from .clouds import load_cloud, write_npy, write_npz
 from .images import encode_png, image_from_intensity, load_image
@@ -80,7 +81,9 @@ class _FolderSource:
                                     file=rel)
         if not p.is_file():
             raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
-                                    hint="paths in session.json are relative to session.json")
+                                    hint="paths in session.json are relative to session.json",
+                                    message_code="err_bundle_file_missing",
+                                    params={"name": rel}, hint_code="hint_bundle_paths")
         return p.read_bytes()
 
 
@@ -140,7 +143,9 @@ class _ZipSource:
         info = self.infos.get(self.prefix + str(PurePosixPath(rel)))
         if info is None:
             raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
-                                    hint="paths in session.json are relative to session.json")
+                                    hint="paths in session.json are relative to session.json",
+                                    message_code="err_bundle_file_missing",
+                                    params={"name": rel}, hint_code="hint_bundle_paths")
         try:
             return self.zf.read(info)  # zipfile stops at the declared size and checks the CRC
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as e:
@@ -168,14 +173,28 @@ def _open_source(path, **caps) -> _ZipSource | _FolderSource:
 
 
 class _Problems:
-    def __init__(self) -> None:
-        self.items: list[dict[str, str]] = []
+    """Each item: ``path``, ``message`` (English), ``hint``; and for translation ``code`` +
+    ``params`` (calib_core/messages.py; ``hint_items`` when the hint has sentences)."""
 
-    def add(self, path: str, message: str, hint: str = "") -> None:
-        item = {"path": path, "message": message}
+    def __init__(self) -> None:
+        self.items: list[dict[str, Any]] = []
+
+    def add(self, path: str, message: str, hint: str = "", *, code: str | None = None,
+            params: dict | None = None, hint_items: list | None = None) -> None:
+        item: dict[str, Any] = {"path": path, "message": message}
         if hint:
             item["hint"] = hint
+        if code:
+            item["code"] = code
+            item["params"] = dict(params or {})
+        if hint_items:
+            item["hint_items"] = hint_items
         self.items.append(item)
+
+    def add_error(self, path: str, e: CalibError) -> None:
+        """A core error as a problem, keeping its sentence code and params."""
+        self.add(path, e.message, e.hint, code=e.fields.get("message_code"),
+                 params=e.fields.get("params"), hint_items=e.fields.get("hint_items"))
 
 
 def _is_number(v) -> bool:
@@ -185,21 +204,24 @@ def _is_number(v) -> bool:
 def _point3(v, path: str, probs: _Problems) -> np.ndarray | None:
     if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
         return np.array(v, dtype=float)
-    probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}")
+    probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}",
+              code="bundle_point3", params={"value": json.dumps(v)})
     return None
 
 
 def _units(v, path: str, probs: _Problems) -> str | None:
     if v in ("mm", "m"):
         return v
-    probs.add(path, f"must be \"mm\" or \"m\", got {json.dumps(v)}")
+    probs.add(path, f"must be \"mm\" or \"m\", got {json.dumps(v)}", code="bundle_units",
+              params={"value": json.dumps(v)})
     return None
 
 
 def _unknown(d: dict, allowed, path: str, probs: _Problems) -> None:
     for key in sorted(set(d) - set(allowed)):
         probs.add(f"{path}.{key}" if path else key,
-                  f"unknown key; allowed: {', '.join(allowed)}")
+                  f"unknown key; allowed: {', '.join(allowed)}", code="bundle_unknown_key",
+                  params={"allowed": ", ".join(allowed)})
 
 
 def _parse_board(d, probs: _Problems) -> Board | None:
@@ -211,7 +233,7 @@ def _parse_board(d, probs: _Problems) -> Board | None:
     _unknown(d, allowed, "board", probs)
     missing = [k for k in ("cols", "rows", "spacing_mm", "diameter_mm") if k not in d]
     for k in missing:
-        probs.add(f"board.{k}", "missing")
+        probs.add(f"board.{k}", "missing", code="bundle_missing")
     if missing:
         return None
     try:
@@ -255,7 +277,8 @@ def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) ->
         _unknown(t, TOUCH_KEYS, p, probs)
         base = _point3(t.get("base"), f"{p}.base", probs) if "base" in t else None
         if "base" not in t:
-            probs.add(f"{p}.base", "missing: the touched circle centre [x, y, z] in base mm")
+            probs.add(f"{p}.base", "missing: the touched circle centre [x, y, z] in base mm",
+                      code="bundle_missing_base")
         corner, circle = t.get("corner"), t.get("circle")
         if corner is not None and circle is not None:
             probs.add(p, "give either \"corner\" or \"circle\", not both")
@@ -311,7 +334,8 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
                 if why:
                     probs.add(f"{p}.{key}", why)
         if "cloud" not in s:
-            probs.add(f"{p}.cloud", "missing: the organized cloud file of this station")
+            probs.add(f"{p}.cloud", "missing: the organized cloud file of this station",
+                      code="bundle_missing_cloud")
         if len(probs.items) > n_before or units is None:
             continue
         image = None
@@ -319,26 +343,29 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
             try:
                 image = load_image(src.read(s["image"]), name=s["image"])
             except CalibError as e:
-                probs.add(f"{p}.image", e.message, e.hint)
+                probs.add_error(f"{p}.image", e)
                 continue
         try:
             cloud = load_cloud(src.read(s["cloud"]), name=s["cloud"], units=units,
                                intrinsics=camera,
                                image_shape=None if image is None else image.shape[:2])
         except CalibError as e:
-            probs.add(f"{p}.cloud", e.message, e.hint)
+            probs.add_error(f"{p}.cloud", e)
             continue
         if image is None:
             try:
                 image = image_from_intensity(cloud)
             except CalibError:
                 probs.add(f"{p}.image", "no image given and the cloud has no intensity channel",
-                          "add \"image\": \"<file>.png\" to the station")
+                          "add \"image\": \"<file>.png\" to the station",
+                          code="bundle_no_image", hint_items=[sentence(
+                              "hint_bundle_add_image",
+                              "add \"image\": \"<file>.png\" to the station")])
                 continue
         try:
             out.append(Station(name=name, tcp=tcp, cloud=cloud.xyz, image=image))
         except InvalidInputError as e:
-            probs.add(p, e.message, e.hint)
+            probs.add_error(p, e)
     return out
 
 
@@ -410,6 +437,10 @@ def _raise(probs: _Problems, label: str):
     raise InvalidInputError(
         f"{label}: {n} problem{'s' if n > 1 else ''} in the session bundle:\n{lines}",
         hint="fix each listed entry (see docs/session-format.md)",
+        # the wizard renders the first line from the code, then one "- path: problem" line
+        # per item from each problem's code + params (its English message as fallback)
+        message_code="err_bundle_problems" if n > 1 else "err_bundle_problem",
+        params={"label": label, "n": str(n)}, hint_code="hint_bundle_fix",
         problems=probs.items,
     )
 

@@ -79,6 +79,8 @@ def check_units(units: str, *, name: str) -> str:
         raise InvalidInputError(
             f"{name}: units {units!r} are not supported",
             hint='declare "mm" or "m"',
+            message_code="err_units_unsupported", params={"name": name, "units": repr(units)},
+            hint_code="hint_units_mm_or_m",
             units=units,
         )
     return units
@@ -129,6 +131,9 @@ def check_units_match(z: np.ndarray, units: str, *, name: str) -> str:
             f"{name}: the cloud's depth range {_fmt(lo)}–{_fmt(hi)} suggests {word}, but units "
             f"'{units}' were declared: set \"units\": \"{detected}\" for this station",
             hint=f"or pass units='{detected}'; clouds are never rescaled silently",
+            message_code=f"err_cloud_units_{detected}",
+            params={"name": name, "lo": _fmt(lo), "hi": _fmt(hi), "declared": units},
+            hint_code=f"hint_cloud_units_{detected}",
             file=name,
             declared=units,
             detected=detected,
@@ -147,6 +152,9 @@ def check_image_shape(shape_hw: tuple[int, int], image_shape, *, name: str) -> N
         raise InvalidInputError(
             f"{name}: the cloud is {w}×{h} but the image is {iw}×{ih} (W×H)",
             hint="image and organized cloud must come from the same capture, pixel for pixel",
+            message_code="err_cloud_image_size",
+            params={"name": name, "w": str(w), "h": str(h), "iw": str(iw), "ih": str(ih)},
+            hint_code="hint_same_capture_pixels",
             file=name,
             cloud_size=[w, h],
             image_size=[iw, ih],
@@ -184,6 +192,8 @@ def finish_cloud(
         raise InvalidInputError(
             f"{name}: an organized cloud must have shape (H, W, 3), got {xyz.shape}",
             hint="save one XYZ per image pixel, same height and width as the image",
+            message_code="err_cloud_shape", params={"name": name, "shape": str(xyz.shape)},
+            hint_code="hint_one_xyz_per_pixel",
             file=name,
             actual_shape=list(xyz.shape),
         )
@@ -191,6 +201,8 @@ def finish_cloud(
         raise InvalidInputError(
             f"{name}: cloud coordinates must be float (float32 or float64), got {xyz.dtype}",
             hint="store XYZ as float32 millimetres (or metres with units 'm')",
+            message_code="err_cloud_dtype", params={"name": name, "dtype": str(xyz.dtype)},
+            hint_code="hint_cloud_float32",
             file=name,
             dtype=str(xyz.dtype),
         )
@@ -203,6 +215,8 @@ def finish_cloud(
         raise InvalidInputError(
             f"{name}: the cloud has no valid point (every point is NaN, inf or (0, 0, 0))",
             hint="re-capture; check exposure and that the board is in the working range",
+            message_code="err_cloud_no_valid", params={"name": name},
+            hint_code="hint_recapture_exposure",
             file=name,
         )
     detected = check_units_match(xyz[..., 2], units, name=name)
@@ -216,6 +230,9 @@ def finish_cloud(
             raise InvalidInputError(
                 f"{name}: {label} is {extra.shape[1]}×{extra.shape[0]} but the cloud is "
                 f"{xyz.shape[1]}×{xyz.shape[0]} (W×H)",
+                message_code=f"err_cloud_extra_{label}_size",
+                params={"name": name, "w": str(xyz.shape[1]), "h": str(xyz.shape[0]),
+                        "ew": str(extra.shape[1]), "eh": str(extra.shape[0])},
                 file=name,
             )
     return CloudData(
@@ -248,6 +265,8 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
         raise InvalidInputError(
             f"{name}: not a valid .npy file ({e})",
             hint="save with numpy.save(path, xyz) — shape (H, W, 3), float32",
+            message_code="err_npy_invalid", params={"name": name, "error": str(e)},
+            hint_code="hint_npy_save",
             file=name,
         ) from None
     if dtype.hasobject:
@@ -261,6 +280,9 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
         raise TooLargeError(
             f"{name}: array of shape {shape} is larger than the limit of {max_pixels:,} pixels",
             hint="this is not one camera frame; crop or decimate it",
+            message_code="err_npy_too_large",
+            params={"name": name, "shape": str(shape), "max_pixels": f"{max_pixels:,}"},
+            hint_code="hint_not_one_frame",
             file=name,
             actual_shape=list(shape),
         )
@@ -271,6 +293,10 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
             f"{name}: truncated — the header promises shape {shape} ({nbytes:,} bytes) but only "
             f"{len(data):,} bytes follow",
             hint="the file was cut short (interrupted copy or upload?); export it again",
+            message_code="err_npy_truncated",
+            params={"name": name, "shape": str(shape), "expected": f"{nbytes:,}",
+                    "actual": f"{len(data):,}"},
+            hint_code="hint_cut_short_upload",
             file=name,
             expected_bytes=nbytes,
             actual_bytes=len(data),
@@ -294,6 +320,8 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         raise InvalidInputError(
             f"{name}: not a valid .npz (zip) file ({e})",
             hint="save with numpy.savez(path, xyz=xyz, intensity=gray)",
+            message_code="err_npz_invalid", params={"name": name, "error": str(e)},
+            hint_code="hint_npz_save",
             file=name,
         ) from None
     with zf:
@@ -302,6 +330,9 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             raise InvalidInputError(
                 f"{name}: no array named 'xyz' (found {sorted(members)})",
                 hint="save with numpy.savez(path, xyz=xyz, intensity=gray)",
+                message_code="err_npz_no_xyz",
+                params={"name": name, "keys": str(sorted(members))},
+                hint_code="hint_npz_save",
                 file=name,
                 keys=sorted(members),
             )
@@ -315,6 +346,9 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
                     raise InvalidInputError(
                         f"{name}: array '{key}' is corrupt ({e})",
                         hint="the file was cut short or damaged; export it again",
+                        message_code="err_npz_corrupt",
+                        params={"name": name, "key": key, "error": str(e)},
+                        hint_code="hint_cut_short_damaged",
                         file=name,
                     ) from None
     intensity = arrays.get("intensity")
@@ -435,6 +469,9 @@ def load_cloud(
     raise InvalidInputError(
         f"{shown}: unknown point-cloud format {ext or '(no extension)'!r}",
         hint=f"supported: {', '.join(CLOUD_EXTENSIONS)}",
+        message_code="err_cloud_unknown_format",
+        params={"name": shown, "ext": repr(ext or "(no extension)")},
+        hint_code="hint_supported", hint_params={"list": ", ".join(CLOUD_EXTENSIONS)},
         file=shown,
         extension=ext,
     )

@@ -34,9 +34,15 @@ _TYPES = {
 INTENSITY_NAMES = ("intensity", "i", "gray", "grey")
 
 
-def _bad(name: str, what: str, hint: str = "", **fields) -> InvalidInputError:
-    return InvalidInputError(f"{name}: {what}", hint=hint or "export the cloud again from the "
-                             "camera software as PCD v0.7 (organized)", file=name, **fields)
+def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+         params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
+    default hint has its own code."""
+    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the cloud again from the "
+                             "camera software as PCD v0.7 (organized)"), file=name,
+                             message_code=code, params={"name": name, **(params or {})},
+                             hint_code=hint_code
+                             or (None if hint else "hint_pcd_export"), **fields)
 
 
 def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
@@ -49,7 +55,8 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         end = data.find(b"\n", pos, MAX_HEADER_BYTES)
         if end < 0:
             raise _bad(name, f"not a PCD file (no DATA line in the first "
-                             f"{min(len(data), MAX_HEADER_BYTES):,} bytes)")
+                             f"{min(len(data), MAX_HEADER_BYTES):,} bytes)", code="err_pcd_not_pcd",
+                       params={"n": f"{min(len(data), MAX_HEADER_BYTES):,}"})
         line = data[pos:end].decode("ascii", "replace").strip()
         pos = end + 1
         if not line or line.startswith("#"):
@@ -118,12 +125,17 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
                              f"points × {dt.itemsize} bytes = {need:,} bytes, but the file has "
                              f"{have:,} bytes of data",
                        hint="the file was cut short (interrupted copy?); export it again",
-                       expected_bytes=need, actual_bytes=have)
+                       code="err_pcd_truncated",
+                       params={"w": str(hdr["width"]), "h": str(hdr["height"]),
+                               "size": str(dt.itemsize), "expected": f"{need:,}",
+                               "actual": f"{have:,}"},
+                       hint_code="hint_cut_short", expected_bytes=need, actual_bytes=have)
         rec = np.frombuffer(data, dtype=dt, count=n, offset=offset)
         return {f: rec[f] for f in dt.names}
     if kind == "binary_compressed":
         if len(data) - offset < 8:
-            raise _bad(name, "truncated — no compressed-size words after the header")
+            raise _bad(name, "truncated — no compressed-size words after the header",
+                       code="err_pcd_truncated_sizes")
         csize, usize = struct.unpack_from("<II", data, offset)
         need = n * dt.itemsize
         if usize != need:
@@ -135,7 +147,9 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
             raise _bad(name, f"truncated — the compressed block is {csize:,} bytes but only "
                              f"{have:,} bytes follow the header",
                        hint="the file was cut short (interrupted copy?); export it again",
-                       expected_bytes=csize, actual_bytes=have)
+                       code="err_pcd_truncated_block",
+                       params={"expected": f"{csize:,}", "actual": f"{have:,}"},
+                       hint_code="hint_cut_short", expected_bytes=csize, actual_bytes=have)
         if usize > 100 * csize + 64:  # LZF expands at most ~88×: refuse before allocating
             raise _bad(name, f"the compressed block ({csize:,} bytes) cannot hold the "
                              f"{usize:,} bytes the header promises (truncated or corrupt)",
@@ -170,7 +184,12 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
                          f"{ncols} values, but the ascii data has {table.shape[0]:,} lines of "
                          f"{table.shape[1]} values",
                    hint="the file was cut short or its header is wrong; export it again",
-                   expected_points=n, actual_points=int(table.shape[0]))
+                   code="err_pcd_ascii_count",
+                   params={"w": str(hdr["width"]), "h": str(hdr["height"]), "n": f"{n:,}",
+                           "cols": str(ncols), "lines": f"{table.shape[0]:,}",
+                           "values": str(table.shape[1])},
+                   hint_code="hint_cut_short_header", expected_points=n,
+                   actual_points=int(table.shape[0]))
     out, col = {}, 0
     for f in dt.names:
         base, shape = dt.fields[f][0].base, dt.fields[f][0].shape
@@ -203,7 +222,10 @@ def read_pcd(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     for axis in ("x", "y", "z"):
         if axis not in fields:
             raise _bad(name, f"the cloud has no {axis!r} field (FIELDS {' '.join(fields)})",
-                       hint="export XYZ coordinates (FIELDS x y z ...)")
+                       hint="export XYZ coordinates (FIELDS x y z ...)",
+                       code="err_pcd_no_axis", params={"axis": repr(axis),
+                                                       "fields": " ".join(fields)},
+                       hint_code="hint_pcd_xyz")
         i = fields.index(axis)
         if hdr["count"][i] != 1 or hdr["type"][i] != "F":
             raise _bad(name, f"field {axis!r} must be a float with COUNT 1")
@@ -216,6 +238,7 @@ def read_pcd(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             "found in the image at pixel (u, v) is lifted to 3-D by looking up cloud[v, u]",
             hint="export the cloud organized (keep invalid pixels as NaN, do not filter or "
                  "downsample), or export the depth map as TIFF with the camera intrinsics",
+            code="err_pcd_unorganized", params={"w": str(w)}, hint_code="hint_pcd_organized",
             width=w, height=h,
         )
     dt = _dtype(hdr)

@@ -35,16 +35,22 @@ _SIZE_RE = re.compile(r"^(width|height)\s*[:=]?\s*(\d+)\s*$", re.IGNORECASE)
 INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_Intensity", "gray", "grey")
 
 
-def _bad(name: str, what: str, hint: str = "", **fields) -> InvalidInputError:
-    return InvalidInputError(f"{name}: {what}", hint=hint or "export the cloud again as PLY "
-                             "with one vertex per image pixel", file=name, **fields)
+def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+         params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
+    default hint has its own code."""
+    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the cloud again as PLY "
+                             "with one vertex per image pixel"), file=name,
+                             message_code=code, params={"name": name, **(params or {})},
+                             hint_code=hint_code
+                             or (None if hint else "hint_ply_export"), **fields)
 
 
 def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
     """``({"format", "elements": [(name, count, [(prop, type | None for lists)])],
     "width", "height"}, data offset)``."""
     if not data.startswith(b"ply"):
-        raise _bad(name, "not a PLY file (it does not start with 'ply')")
+        raise _bad(name, "not a PLY file (it does not start with 'ply')", code="err_ply_not_ply")
     end = data.find(b"end_header", 0, MAX_HEADER_BYTES)
     if end < 0:
         raise _bad(name, "no end_header in the first 64 kB: not a PLY file, or truncated")
@@ -115,19 +121,24 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     if w is not None and h is not None:
         if w * h != n:
             raise _bad(name, f"the header says {w}×{h} (W×H) = {w * h:,} points but the file "
-                             f"has {n:,} vertices")
+                             f"has {n:,} vertices", code="err_ply_size_count",
+                       params={"w": str(w), "h": str(h), "wh": f"{w * h:,}", "n": f"{n:,}"})
     elif image_shape is not None:
         h, w = int(image_shape[0]), int(image_shape[1])
         if w * h != n:
             raise _bad(name, f"the file has {n:,} vertices, which cannot be organized as the "
                              f"image's {w}×{h} (W×H) = {w * h:,} pixels",
-                       hint="the PLY must hold one vertex per image pixel (NaN for invalid)")
+                       hint="the PLY must hold one vertex per image pixel (NaN for invalid)",
+                       code="err_ply_image_count",
+                       params={"w": str(w), "h": str(h), "wh": f"{w * h:,}", "n": f"{n:,}"},
+                       hint_code="hint_ply_one_vertex")
     else:
         raise _bad(
             name,
             f"cannot organize {n:,} vertices: the PLY header gives no image size",
             hint="add header lines 'obj_info width W' and 'obj_info height H' (or 'comment "
                  "width W' / 'comment height H'), or pair the cloud with its image",
+            code="err_ply_no_size", params={"n": f"{n:,}"}, hint_code="hint_ply_size_lines",
             vertices=n,
         )
     check_pixels(w, h, name=name)
@@ -144,7 +155,12 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             raise _bad(name, f"the header promises {n:,} vertices of {len(props)} values, but "
                              f"the file has {table.shape[0]:,} lines of "
                              f"{table.shape[1] if table.ndim == 2 else 0} values",
-                       hint="the file was cut short; export it again")
+                       hint="the file was cut short; export it again",
+                       code="err_ply_ascii_count",
+                       params={"n": f"{n:,}", "cols": str(len(props)),
+                               "lines": f"{table.shape[0]:,}",
+                               "values": str(table.shape[1] if table.ndim == 2 else 0)},
+                       hint_code="hint_cut_short_plain")
         cols = {p: table[:, i].astype(t) for i, (p, t) in enumerate(props)}
     else:
         for ename, count, eprops in hdr["elements"][:vi]:
@@ -158,7 +174,10 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             raise _bad(name, f"truncated — the header promises {n:,} vertices × {dt.itemsize} "
                              f"bytes = {need:,} bytes, but the file has {have:,}",
                        hint="the file was cut short (interrupted copy?); export it again",
-                       expected_bytes=need, actual_bytes=have)
+                       code="err_ply_truncated",
+                       params={"n": f"{n:,}", "size": str(dt.itemsize), "expected": f"{need:,}",
+                               "actual": f"{have:,}"},
+                       hint_code="hint_cut_short", expected_bytes=need, actual_bytes=have)
         rec = np.frombuffer(data, dtype=dt, count=n, offset=offset)
         cols = {p: rec[p] for p in pnames}
     for axis in "xyz":

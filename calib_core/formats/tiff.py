@@ -28,9 +28,15 @@ from .intrinsics import Intrinsics, intrinsics_from
 from .limits import check_pixels
 
 
-def _bad(name: str, what: str, hint: str = "", **fields) -> InvalidInputError:
-    return InvalidInputError(f"{name}: {what}", hint=hint or "export the depth map again as a "
-                             "float32 TIFF", file=name, **fields)
+def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+         params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
+    default hint has its own code."""
+    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the depth map again as a "
+                             "float32 TIFF"), file=name,
+                             message_code=code, params={"name": name, **(params or {})},
+                             hint_code=hint_code
+                             or (None if hint else "hint_tiff_export"), **fields)
 
 
 def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
@@ -143,7 +149,8 @@ def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=Non
     if intrinsics is None:
         raise _bad(name, "this is a depth map: turning it into XYZ needs the camera intrinsics",
                    hint='add "camera": {"fx", "fy", "cx", "cy", "distortion"} to session.json '
-                        "(or pass intrinsics=...)")
+                        "(or pass intrinsics=...)",
+                   code="err_tiff_needs_intrinsics", hint_code="hint_tiff_add_camera")
     k = intrinsics_from(intrinsics, name="camera")
     h, w = arr.shape
     if not (0 <= k.cx <= w and 0 <= k.cy <= h):
@@ -154,7 +161,8 @@ def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=Non
     depth[~(np.isfinite(depth) & (depth > 0))] = np.nan
     if not np.isfinite(depth).any():
         raise _bad(name, "the depth map has no valid pixel (all 0, negative or NaN)",
-                   hint="re-capture; check exposure and the working range")
+                   hint="re-capture; check exposure and the working range",
+                   code="err_tiff_no_valid", hint_code="hint_recapture_range")
     detected = check_units_match(depth, units, name=name)
     if units == "m":
         depth *= np.float32(1000.0)  # Z = depth·1000 before back-projection (README §2c)

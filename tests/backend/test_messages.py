@@ -37,6 +37,29 @@ def test_en_and_zh_have_the_same_sentence_templates_and_placeholders():
                              .replace("POST /api/v1/robot/tcp", "")), (k, zh[k])
 
 
+ROOT = Path(__file__).resolve().parents[2]
+_CODE_ARG = re.compile(r'\b(?:message_code|hint_code|code)=f?"((?:err|hint|bundle)_[\w{}]+)"')
+#: f-string codes and the values their placeholder takes
+_VARIANTS = {"detected": ("m", "mm"), "label": ("intensity", "image")}
+
+
+def test_every_input_check_code_has_both_templates():
+    """Each sentence code the core's input checks (and the capture folder) raise with is in
+    both catalogs, with the same placeholders (checked above)."""
+    en, zh = catalog("en"), catalog("zh-CN")
+    files = [*sorted((ROOT / "calib_core" / "formats").glob("*.py")),
+             ROOT / "calib_core" / "session.py", ROOT / "backend" / "sources.py"]
+    codes = set()
+    for f in files:
+        for code in _CODE_ARG.findall(f.read_text(encoding="utf-8")):
+            m = re.search(r"\{(\w+)\}", code)
+            codes |= ({code.replace(m.group(0), v) for v in _VARIANTS[m.group(1)]} if m
+                      else {code})
+    assert len(codes) >= 60, sorted(codes)
+    missing = sorted(c for c in codes if f"msg.{c}" not in en or f"msg.{c}" not in zh)
+    assert not missing, missing
+
+
 def render(o: dict, cat: dict, prefix: str = "msg") -> str | None:
     """What the wizard's I18n.say shows (None: it would fall back to ``message``)."""
     key = f"{prefix}.{o.get('message_code') or o.get('code')}"

@@ -241,7 +241,11 @@ def test_station_without_image_nor_intensity(tmp_path):
     probs = _problems(_bundle(tmp_path, lambda d: d["calibration"]["stations"][0].pop("image")))
     assert probs == [{"path": "calibration.stations[0].image",
                       "message": "no image given and the cloud has no intensity channel",
-                      "hint": "add \"image\": \"<file>.png\" to the station"}]
+                      "hint": "add \"image\": \"<file>.png\" to the station",
+                      # the sentence codes the wizard translates (calib_core/messages.py)
+                      "code": "bundle_no_image", "params": {},
+                      "hint_items": [{"code": "hint_bundle_add_image", "params": {},
+                                      "message": "add \"image\": \"<file>.png\" to the station"}]}]
 
 
 def test_not_json_and_no_session_json(tmp_path):
