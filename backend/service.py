@@ -301,7 +301,8 @@ class Service:
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
             raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
-                                    field="tolerance_mm")
+                                    field="tolerance_mm", message_code="err_tolerance_range",
+                                    params={"tol": str(tol)})
         now = time.time()
         rec = SessionRec(
             id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,
@@ -360,14 +361,16 @@ class Service:
         corner = str(corner).upper()
         if corner not in wf.CORNERS:
             raise InvalidInputError(f"unknown corner {corner!r}", hint="corners are A, B, C, D",
-                                    corner=corner)
+                                    corner=corner, message_code="err_unknown_corner",
+                                    params={"corner": repr(corner)}, hint_code="hint_corners")
         with self._session(session_id, if_match) as rec:
             expected = rec.revision
             board = self._board(rec)
             # state check before touching the robot: a refused touch must not move the sim
             self._precheck(rec, phase)
             if body.get("from_robot") and body.get("base") is not None:
-                raise InvalidInputError("give either 'base' or 'from_robot', not both")
+                raise InvalidInputError("give either 'base' or 'from_robot', not both",
+                                        message_code="err_touch_base_and_robot")
             if phase == "verification" and (body.get("from_robot") or body.get("base")):
                 self._start_verification(rec)
             if body.get("from_robot"):
@@ -380,7 +383,7 @@ class Service:
             else:
                 raise InvalidInputError(
                     f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
-                    field="base",
+                    field="base", message_code="err_touch_no_base", params={"corner": corner},
                 )
             return self._record_touch(rec, expected, board, phase, corner, base, source)
 
@@ -750,7 +753,8 @@ class Service:
             tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
             if not (0 < tol <= 100):
                 raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
-                                        field="tolerance_mm")
+                                        field="tolerance_mm", message_code="err_tolerance_range",
+                                        params={"tol": str(tol)})
             session = self._core_session(rec, verification=True)
             board = session.board
             lift = rec.result_info.get("lift", rec.setup["lift"])
@@ -834,6 +838,7 @@ class Service:
             raise InvalidInputError(
                 "the service records touches by corner (A–D); this bundle touches inner circles",
                 hint="solve it offline with `gantrycal solve`",
+                message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         created = self.create_session(body)
         sid = created["id"]
@@ -955,7 +960,10 @@ def _pair_text(robot_id, camera_id) -> str:
 def _check_choice(name: str, value, choices) -> None:
     if value not in choices:
         raise InvalidInputError(f"unknown {name} {value!r}", hint=f"use one of {list(choices)}",
-                                field=name)
+                                field=name, message_code="err_unknown_choice",
+                                params={"name": name, "value": repr(value)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": str(list(choices))})
 
 
 def _check_station_name(name: str) -> None:
@@ -964,6 +972,8 @@ def _check_station_name(name: str) -> None:
         raise InvalidInputError(
             f"station name {name!r} is not allowed",
             hint="1–32 letters, digits, '_' or '-' (P0, PX, PY, S3, V1, ...)", station=name,
+            message_code="err_station_name", params={"name": repr(name)},
+            hint_code="hint_station_name",
         )
 
 
@@ -971,18 +981,26 @@ def _check_zip(data: bytes, settings: Settings) -> None:
     """Cheap guard before the core reads it: size caps (the core checks paths and ratios)."""
     if len(data) > settings.max_bundle_bytes:
         raise PayloadTooLarge(f"bundle of {len(data)} bytes is over the "
-                              f"{settings.max_bundle_bytes} byte limit", code="too_large")
+                              f"{settings.max_bundle_bytes} byte limit", code="too_large",
+                              message_code="err_bundle_upload_over",
+                              params={"n": str(len(data)),
+                                      "limit": str(settings.max_bundle_bytes)})
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:
         raise InvalidInputError("the upload is not a zip file",
                                 hint="export a bundle with GET /sessions/{id}/bundle or "
-                                "`gantrycal simulate`") from None
+                                "`gantrycal simulate`", message_code="err_upload_not_zip",
+                                hint_code="hint_export_bundle",
+                                hint_params={"endpoint": "GET /sessions/{id}/bundle",
+                                             "command": "`gantrycal simulate`"}) from None
     total = sum(i.file_size for i in zf.infolist())
     if total > settings.max_bundle_uncompressed_bytes:
         raise PayloadTooLarge(
             f"bundle expands to {total} bytes, over the "
-            f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large")
+            f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large",
+            message_code="err_bundle_upload_expands",
+            params={"n": str(total), "limit": str(settings.max_bundle_uncompressed_bytes)})
 
 
 def _item(check: dict) -> dict:

@@ -150,6 +150,11 @@ class FolderSource(CameraSource):
                         f"no image + cloud pair named {file!r} in {self.folder}",
                         code="capture_not_found",
                         hint="files are <stem>.png + <stem>.npy (see docs/api.md)",
+                        message_code="err_capture_pair_missing",
+                        params={"file": repr(file), "folder": str(self.folder)},
+                        hint_items=[sentence("hint_capture_files",
+                                             "files are <stem>.png + <stem>.npy (see "
+                                             "docs/api.md)")],
                     )
             now = time.time()
             ready = [p for p in pairs if now - p["mtime"] >= SETTLE_S]
@@ -158,6 +163,9 @@ class FolderSource(CameraSource):
                     f"no complete image + cloud pair in {self.folder} yet",
                     code="capture_not_ready",
                     hint="trigger the camera; files are <stem>.png + <stem>.npy, see docs/api.md",
+                    message_code="err_capture_not_ready", params={"folder": str(self.folder)},
+                    hint_items=[sentence("hint_capture_trigger", "trigger the camera; files are "
+                                         "<stem>.png + <stem>.npy, see docs/api.md")],
                 )
             pair = ready[0]
         image = load_image(pair["image"].read_bytes(), name=pair["image"].name)
@@ -173,6 +181,9 @@ class FolderSource(CameraSource):
                 raise Unprocessable(
                     f"{pair['meta'].name} is not valid JSON",
                     code="invalid_capture_meta", hint='write {"tcp": [x, y, z]} in mm',
+                    message_code="err_capture_meta_json", params={"name": pair["meta"].name},
+                    hint_items=[sentence("hint_capture_meta", 'write {"tcp": [x, y, z]} in mm',
+                                         example='{"tcp": [x, y, z]}')],
                 ) from None
             if isinstance(meta, dict) and "tcp" in meta:
                 tcp_out = check_point3(meta["tcp"], name=f"{pair['meta'].name} tcp")

@@ -212,3 +212,86 @@ def test_detection_failure_details_have_templates():
     assert render(s, en) == ("900 dark blobs with the sized blob detector are too many to "
                              "search for the grid (limit 500)")
     assert render(s, zh)
+
+
+# ---------------------------------------------------------------- the service's input checks
+def _api_cases(c, sid):
+    from .conftest import API
+
+    return {
+        "err_tolerance_range": lambda: c.post(f"{API}/sessions", json={"tolerance_mm": 500}),
+        "err_unknown_corner": lambda: c.put(f"{API}/sessions/{sid}/touches/Z",
+                                            json={"from_robot": True}),
+        "err_touch_base_and_robot": lambda: c.put(f"{API}/sessions/{sid}/touches/A",
+                                                  json={"from_robot": True, "base": [0, 0, 0]}),
+        "err_touch_no_base": lambda: c.put(f"{API}/sessions/{sid}/touches/A", json={}),
+    }
+
+
+def test_service_input_checks_render(client):
+    from .conftest import new_session
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    sid = new_session(client)["id"]
+    for code, call in _api_cases(client, sid).items():
+        r = call()
+        body = r.json()
+        assert r.status_code == 422 and body.get("message_code") == code, (code, body)
+        _check_body(body, en, zh)
+
+
+def test_service_helper_checks_render():
+    from backend.config import Settings
+    from backend.errors import ApiError
+    from backend.service import _check_choice, _check_station_name, _check_zip
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    zbuf = io.BytesIO()
+    import zipfile
+
+    with zipfile.ZipFile(zbuf, "w") as zf:
+        zf.writestr("a.bin", b"\0" * 5000)
+    cases = {
+        "err_station_name": lambda: _check_station_name("x" * 40),
+        "err_unknown_choice": lambda: _check_choice("lift", "nope", ("plane", "nearest")),
+        "err_upload_not_zip": lambda: _check_zip(b"not a zip", Settings(viewer=False)),
+        "err_bundle_upload_over": lambda: _check_zip(b"x" * 100,
+                                                     Settings(viewer=False, max_bundle_bytes=10)),
+        "err_bundle_upload_expands": lambda: _check_zip(
+            zbuf.getvalue(), Settings(viewer=False, max_bundle_uncompressed_bytes=100)),
+    }
+    for code, call in cases.items():
+        with pytest.raises((CalibError, ApiError)) as ei:
+            call()
+        body = ei.value.to_dict()
+        assert body["message_code"] == code, body
+        _check_body(body, en, zh)
+
+
+def test_capture_folder_errors_render(tmp_path):
+    import os
+    import time
+
+    from backend.errors import ApiError
+    from backend.sources import FolderSource
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    src = FolderSource(tmp_path)
+    with pytest.raises(ApiError) as ei:
+        src.capture()
+    assert ei.value.to_dict()["message_code"] == "err_capture_not_ready"
+    _check_body(ei.value.to_dict(), en, zh)
+    (tmp_path / "s1.png").write_bytes(_png())
+    (tmp_path / "s1.npy").write_bytes(write_npy(_xyz()))
+    (tmp_path / "s1.json").write_text("{not json")
+    old = time.time() - 10
+    for f in tmp_path.iterdir():
+        os.utime(f, (old, old))
+    with pytest.raises(ApiError) as ei:
+        src.capture(file="nope")
+    assert ei.value.to_dict()["message_code"] == "err_capture_pair_missing"
+    _check_body(ei.value.to_dict(), en, zh)
+    with pytest.raises(ApiError) as ei:
+        src.capture()
+    assert ei.value.to_dict()["message_code"] == "err_capture_meta_json"
+    _check_body(ei.value.to_dict(), en, zh)

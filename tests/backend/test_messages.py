@@ -48,7 +48,8 @@ def test_every_input_check_code_has_both_templates():
     both catalogs, with the same placeholders (checked above)."""
     en, zh = catalog("en"), catalog("zh-CN")
     files = [*sorted((ROOT / "calib_core" / "formats").glob("*.py")),
-             ROOT / "calib_core" / "session.py", ROOT / "backend" / "sources.py"]
+             ROOT / "calib_core" / "session.py", ROOT / "calib_core" / "board.py",
+             ROOT / "backend" / "sources.py", ROOT / "backend" / "service.py"]
     codes = set()
     for f in files:
         for code in _CODE_ARG.findall(f.read_text(encoding="utf-8")):
