@@ -55,6 +55,11 @@ class Board:
                 hint=f"rows are 0..{self.rows - 1}, cols 0..{self.cols - 1}",
                 row=row,
                 col=col,
+                message_code="err_circle_off_board",
+                params={"row": str(row), "col": str(col), "rows": str(self.rows),
+                        "cols": str(self.cols)},
+                hint_code="hint_circle_range",
+                hint_params={"max_row": str(self.rows - 1), "max_col": str(self.cols - 1)},
             )
         return row * self.cols + col
 
@@ -72,7 +77,9 @@ class Board:
         key = str(corner).upper()
         if key not in table:
             raise InvalidInputError(
-                f"unknown corner {corner!r}", hint="corners are A, B, C, D", corner=corner
+                f"unknown corner {corner!r}", hint="corners are A, B, C, D", corner=corner,
+                message_code="err_unknown_corner", params={"corner": repr(corner)},
+                hint_code="hint_corners",
             )
         return table[key]
 
@@ -110,7 +117,9 @@ class Board:
         unknown = set(d) - allowed
         if unknown:
             raise InvalidInputError(
-                f"unknown board field(s): {sorted(unknown)}", hint=f"allowed: {sorted(allowed)}"
+                f"unknown board field(s): {sorted(unknown)}", hint=f"allowed: {sorted(allowed)}",
+                message_code="err_board_unknown_fields", params={"fields": str(sorted(unknown))},
+                hint_code="hint_board_allowed", hint_params={"allowed": str(sorted(allowed))},
             )
         return cls(**d)
 
@@ -121,29 +130,36 @@ def check_board(board: Board) -> Board:
         raise InvalidInputError(
             f"board pattern {board.pattern!r} is not supported",
             hint="only 'asymmetric_circles' boards are supported",
-            field="pattern",
+            field="pattern", message_code="err_board_pattern",
+            params={"pattern": repr(board.pattern)}, hint_code="hint_board_pattern",
         )
     for name in ("cols", "rows"):
         v = getattr(board, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 2 or v > 64:
             raise InvalidInputError(
-                f"board {name} must be an integer 2..64, got {v!r}", field=name
+                f"board {name} must be an integer 2..64, got {v!r}", field=name,
+                message_code="err_board_count", params={"name": name, "value": repr(v)},
             )
     for name in ("spacing_mm", "diameter_mm"):
         v = getattr(board, name)
         if not isinstance(v, int | float) or not np.isfinite(v) or v <= 0 or v > 1000:
-            raise InvalidInputError(f"board {name} must be in (0, 1000] mm, got {v!r}", field=name)
+            raise InvalidInputError(f"board {name} must be in (0, 1000] mm, got {v!r}", field=name,
+                                    message_code="err_board_length",
+                                    params={"name": name, "value": repr(v)})
     # neighbours along the diagonal are spacing·√2 apart: circles must not touch
     if board.diameter_mm >= board.spacing_mm * np.sqrt(2):
         raise InvalidInputError(
             f"circles of {board.diameter_mm} mm overlap at spacing {board.spacing_mm} mm",
             hint="the diameter must be smaller than spacing·√2 (diagonal neighbour distance)",
-            field="diameter_mm",
+            field="diameter_mm", message_code="err_board_overlap",
+            params={"diameter": str(board.diameter_mm), "spacing": str(board.spacing_mm)},
+            hint_code="hint_board_overlap",
         )
     if board.polarity not in ("dark_on_light", "light_on_dark"):
         raise InvalidInputError(
             f"board polarity {board.polarity!r} is unknown",
             hint="use 'dark_on_light' or 'light_on_dark'",
-            field="polarity",
+            field="polarity", message_code="err_board_polarity",
+            params={"polarity": repr(board.polarity)}, hint_code="hint_board_polarity",
         )
     return board

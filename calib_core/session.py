@@ -147,7 +147,8 @@ class Session:
             return Touch(check_point3(base, name=f"touch {corner}", label=sentence(
                 "touch_name", f"touch {corner}", corner=corner)), rc, corner.upper())
         if circle is None or len(circle) != 2:
-            raise InvalidInputError("a touch needs 'corner' (A–D) or 'circle' [row, col]")
+            raise InvalidInputError("a touch needs 'corner' (A–D) or 'circle' [row, col]",
+                                    message_code="err_touch_needs_corner")
         r, c = int(circle[0]), int(circle[1])
         self.board.index(r, c)
         return Touch(check_point3(base, name=f"touch ({r}, {c})"), (r, c), self.board.corner_name(

@@ -47,25 +47,32 @@ META_STRINGS = ("robot_id", "camera_id", "operator", "created")
 # --------------------------------------------------------------------------- sources
 
 
-def _path_problem(rel) -> str | None:
-    """Why ``rel`` is not a safe relative path inside the bundle, or None."""
+def _path_problem(rel) -> dict | None:
+    """Why ``rel`` is not a safe relative path inside the bundle (a sentence), or None."""
     if not isinstance(rel, str) or not rel:
-        return f"must be a relative file path (string), got {rel!r}"
+        return sentence("bundle_path_not_string",
+                        f"must be a relative file path (string), got {rel!r}", value=repr(rel))
     if "\\" in rel:
-        return f"use forward slashes in paths, got {rel!r}"
+        return sentence("bundle_path_backslash", f"use forward slashes in paths, got {rel!r}",
+                        value=repr(rel))
     if rel.startswith("/") or re.match(r"^[A-Za-z]:", rel):
-        return f"must be relative to session.json, got the absolute path {rel!r}"
+        return sentence("bundle_path_absolute",
+                        f"must be relative to session.json, got the absolute path {rel!r}",
+                        value=repr(rel))
     if ".." in PurePosixPath(rel).parts:
-        return f"must stay inside the bundle ('..' is not allowed), got {rel!r}"
+        return sentence("bundle_path_escapes",
+                        f"must stay inside the bundle ('..' is not allowed), got {rel!r}",
+                        value=repr(rel))
     return None
 
 
-def _member_problem(name: str) -> str | None:
+def _member_problem(name: str) -> dict | None:
+    """Why a zip member's name is refused (a sentence), or None."""
     n = name.replace("\\", "/")
     if n.startswith("/") or re.match(r"^[A-Za-z]:", n):
-        return "is an absolute path"
+        return sentence("bundle_member_absolute", "is an absolute path")
     if ".." in PurePosixPath(n).parts:
-        return "escapes the bundle ('..')"
+        return sentence("bundle_member_escapes", "escapes the bundle ('..')")
     return None
 
 
@@ -78,7 +85,8 @@ class _FolderSource:
         p = (self.root / rel).resolve()
         if not p.is_relative_to(self.root):
             raise InvalidInputError(f"{rel}: resolves outside the bundle folder (symlink?)",
-                                    file=rel)
+                                    file=rel, message_code="err_bundle_outside_folder",
+                                    params={"name": rel})
         if not p.is_file():
             raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
                                     hint="paths in session.json are relative to session.json",
@@ -96,25 +104,36 @@ class _ZipSource:
             infos = self.zf.infolist()
         except (zipfile.BadZipFile, OSError) as e:
             raise InvalidInputError(f"{label}: not a valid zip file ({e})",
-                                    hint="zip the bundle folder again", file=label) from None
+                                    hint="zip the bundle folder again", file=label,
+                                    message_code="err_bundle_not_zip",
+                                    params={"label": label, "detail": str(e)},
+                                    hint_code="hint_bundle_rezip") from None
         if len(infos) > max_files:
             raise TooLargeError(
                 f"{label}: {len(infos)} members, more than the limit of {max_files}",
                 hint="a session bundle has session.json plus one image and cloud per station",
                 file=label, members=len(infos), max_files=max_files,
+                message_code="err_bundle_too_many_members",
+                params={"label": label, "n": str(len(infos)), "max": str(max_files)},
+                hint_code="hint_bundle_members",
             )
         total = 0
         for info in infos:
             why = _member_problem(info.filename)
             if why:
                 raise InvalidInputError(
-                    f"{label}: member {info.filename!r} {why}; refused (zip-slip)",
+                    f"{label}: member {info.filename!r} {why['message']}; refused (zip-slip)",
                     hint="zip the bundle folder with relative paths only",
-                    file=label, member=info.filename,
+                    file=label, member=info.filename, message_code="err_bundle_member_path",
+                    params={"label": label, "member": repr(info.filename), "why": why},
+                    hint_code="hint_bundle_relative_paths",
                 )
             if info.flag_bits & 0x1:
                 raise InvalidInputError(f"{label}: member {info.filename!r} is encrypted",
-                                        file=label, member=info.filename)
+                                        file=label, member=info.filename,
+                                        message_code="err_bundle_member_encrypted",
+                                        params={"label": label,
+                                                "member": repr(info.filename)})
             total += info.file_size
             ratio = info.file_size / max(info.compress_size, 1)
             if info.file_size > RATIO_CHECK_MIN_BYTES and ratio > max_ratio:
@@ -124,6 +143,11 @@ class _ZipSource:
                     f"limit of {max_ratio:.0f}× (zip bomb?)",
                     hint="real images and clouds compress far less; rebuild the zip",
                     file=label, member=info.filename, ratio=ratio,
+                    message_code="err_bundle_member_ratio",
+                    params={"label": label, "member": repr(info.filename),
+                            "ratio": f"{ratio:.0f}", "packed": f"{info.compress_size:,}",
+                            "size": f"{info.file_size:,}", "max": f"{max_ratio:.0f}"},
+                    hint_code="hint_bundle_ratio",
                 )
         if total > max_total_bytes:
             raise TooLargeError(
@@ -131,6 +155,9 @@ class _ZipSource:
                 f"{max_total_bytes:,}",
                 hint="split the session or decimate the clouds",
                 file=label, total_bytes=total, max_total_bytes=max_total_bytes,
+                message_code="err_bundle_total_size",
+                params={"label": label, "n": f"{total:,}", "max": f"{max_total_bytes:,}"},
+                hint_code="hint_bundle_split",
             )
         self.infos = {i.filename.replace("\\", "/"): i for i in infos if not i.is_dir()}
         self.prefix = ""
@@ -149,7 +176,9 @@ class _ZipSource:
         try:
             return self.zf.read(info)  # zipfile stops at the declared size and checks the CRC
         except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as e:
-            raise InvalidInputError(f"{rel}: corrupt zip member ({e})", file=rel) from None
+            raise InvalidInputError(f"{rel}: corrupt zip member ({e})", file=rel,
+                                    message_code="err_bundle_member_corrupt",
+                                    params={"name": rel, "detail": str(e)}) from None
 
 
 def _open_source(path, **caps) -> _ZipSource | _FolderSource:
@@ -163,10 +192,13 @@ def _open_source(path, **caps) -> _ZipSource | _FolderSource:
     if p.is_file():
         if p.stat().st_size > caps["max_total_bytes"]:
             raise TooLargeError(f"{p.name}: {p.stat().st_size:,} bytes is over the limit",
-                                file=str(p))
+                                file=str(p), message_code="err_bundle_file_over",
+                                params={"name": p.name, "n": f"{p.stat().st_size:,}"})
         return _ZipSource(p.read_bytes(), p.name, **caps)
     raise InvalidInputError(f"{p}: no such bundle (folder or .zip)", file=str(p),
-                            hint="give the folder holding session.json, or a .zip of it")
+                            hint="give the folder holding session.json, or a .zip of it",
+                            message_code="err_bundle_no_such", params={"path": str(p)},
+                            hint_code="hint_bundle_give_folder")
 
 
 # --------------------------------------------------------------------------- reading
@@ -227,7 +259,8 @@ def _unknown(d: dict, allowed, path: str, probs: _Problems) -> None:
 def _parse_board(d, probs: _Problems) -> Board | None:
     if not isinstance(d, dict):
         probs.add("board", f"must be an object {{pattern, cols, rows, spacing_mm, diameter_mm, "
-                           f"polarity}}, got {json.dumps(d)}")
+                           f"polarity}}, got {json.dumps(d)}", code="bundle_board_object",
+                  params={"value": json.dumps(d)})
         return None
     allowed = ("pattern", "cols", "rows", "spacing_mm", "diameter_mm", "polarity")
     _unknown(d, allowed, "board", probs)
@@ -240,39 +273,46 @@ def _parse_board(d, probs: _Problems) -> Board | None:
         return Board(**{k: d[k] for k in allowed if k in d})
     except InvalidInputError as e:
         field = e.fields.get("field")
-        probs.add(f"board.{field}" if field else "board", e.message, e.hint)
+        probs.add_error(f"board.{field}" if field else "board", e)
         return None
 
 
 def _parse_meta(d, probs: _Problems) -> dict:
     if not isinstance(d, dict):
-        probs.add("meta", f"must be an object, got {json.dumps(d)}")
+        probs.add("meta", f"must be an object, got {json.dumps(d)}", code="bundle_meta_object",
+                  params={"value": json.dumps(d)})
         return {}
     for key in META_STRINGS:
         if key in d and not isinstance(d[key], str):
-            probs.add(f"meta.{key}", f"must be a string, got {json.dumps(d[key])}")
+            probs.add(f"meta.{key}", f"must be a string, got {json.dumps(d[key])}",
+                      code="bundle_meta_string", params={"value": json.dumps(d[key])})
     if isinstance(d.get("created"), str):
         try:
             datetime.fromisoformat(d["created"])
         except ValueError:
             probs.add("meta.created", f"must be an ISO 8601 date, e.g. \"2026-12-13T10:00:00\", "
-                                      f"got {json.dumps(d['created'])}")
+                                      f"got {json.dumps(d['created'])}", code="bundle_meta_date",
+                      params={"example": '"2026-12-13T10:00:00"',
+                              "value": json.dumps(d["created"])})
     if "tolerance_mm" in d and not (_is_number(d["tolerance_mm"]) and d["tolerance_mm"] > 0):
         probs.add("meta.tolerance_mm", f"must be a positive number (mm), got "
-                                       f"{json.dumps(d['tolerance_mm'])}")
+                                       f"{json.dumps(d['tolerance_mm'])}",
+                  code="bundle_meta_tolerance", params={"value": json.dumps(d["tolerance_mm"])})
     return d
 
 
 def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) -> list[Touch]:
     if not isinstance(lst, list):
-        probs.add(path, f"must be a list of touches, got {json.dumps(lst)}")
+        probs.add(path, f"must be a list of touches, got {json.dumps(lst)}",
+                  code="bundle_touches_list", params={"value": json.dumps(lst)})
         return []
     out = []
     for i, t in enumerate(lst):
         p = f"{path}[{i}]"
         if not isinstance(t, dict):
             probs.add(p, f"must be an object {{\"corner\" or \"circle\", \"base\"}}, got "
-                         f"{json.dumps(t)}")
+                         f"{json.dumps(t)}", code="bundle_touch_object",
+                      params={"shape": '{"corner" or "circle", "base"}', "value": json.dumps(t)})
             continue
         _unknown(t, TOUCH_KEYS, p, probs)
         base = _point3(t.get("base"), f"{p}.base", probs) if "base" in t else None
@@ -281,43 +321,50 @@ def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) ->
                       code="bundle_missing_base")
         corner, circle = t.get("corner"), t.get("circle")
         if corner is not None and circle is not None:
-            probs.add(p, "give either \"corner\" or \"circle\", not both")
+            probs.add(p, "give either \"corner\" or \"circle\", not both",
+                      code="bundle_touch_both")
             continue
         if corner is None and circle is None:
-            probs.add(p, "needs \"corner\" (A–D) or \"circle\" [row, col]")
+            probs.add(p, "needs \"corner\" (A–D) or \"circle\" [row, col]",
+                      code="bundle_touch_neither")
             continue
         if circle is not None and not (
             isinstance(circle, list) and len(circle) == 2
             and all(isinstance(v, int) and not isinstance(v, bool) for v in circle)
         ):
-            probs.add(f"{p}.circle", f"must be two integers [row, col], got {json.dumps(circle)}")
+            probs.add(f"{p}.circle", f"must be two integers [row, col], got {json.dumps(circle)}",
+                      code="bundle_touch_circle", params={"value": json.dumps(circle)})
             continue
         if base is None or session is None:
             continue
         try:
             out.append(session.make_touch(base, corner=corner, circle=circle))
         except InvalidInputError as e:
-            probs.add(f"{p}.corner" if corner is not None else f"{p}.circle", e.message, e.hint)
+            probs.add_error(f"{p}.corner" if corner is not None else f"{p}.circle", e)
     return out
 
 
 def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[Station]:
     if not isinstance(lst, list) or not lst:
-        probs.add(path, f"must be a non-empty list of stations, got {json.dumps(lst)[:80]}")
+        probs.add(path, f"must be a non-empty list of stations, got {json.dumps(lst)[:80]}",
+                  code="bundle_stations_list", params={"value": json.dumps(lst)[:80]})
         return []
     out, seen = [], set()
     for i, s in enumerate(lst):
         p = f"{path}[{i}]"
         if not isinstance(s, dict):
-            probs.add(p, f"must be an object {{name, tcp, image, cloud}}, got {json.dumps(s)}")
+            probs.add(p, f"must be an object {{name, tcp, image, cloud}}, got {json.dumps(s)}",
+                      code="bundle_station_object", params={"value": json.dumps(s)})
             continue
         n_before = len(probs.items)
         _unknown(s, STATION_KEYS, p, probs)
         name = s.get("name")
         if not isinstance(name, str) or not name.strip():
-            probs.add(f"{p}.name", f"must be a non-empty string, got {json.dumps(name)}")
+            probs.add(f"{p}.name", f"must be a non-empty string, got {json.dumps(name)}",
+                      code="bundle_station_name", params={"value": json.dumps(name)})
         elif name in seen:
-            probs.add(f"{p}.name", f"duplicate station name {name!r}")
+            probs.add(f"{p}.name", f"duplicate station name {name!r}",
+                      code="bundle_station_duplicate", params={"name": repr(name)})
         else:
             seen.add(name)
         tcp = _point3(s.get("tcp"), f"{p}.tcp", probs)
@@ -332,7 +379,8 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
             if key in s:
                 why = _path_problem(s[key])
                 if why:
-                    probs.add(f"{p}.{key}", why)
+                    probs.add(f"{p}.{key}", why["message"], code=why["code"],
+                              params=why["params"])
         if "cloud" not in s:
             probs.add(f"{p}.cloud", "missing: the organized cloud file of this station",
                       code="bundle_missing_cloud")
@@ -371,11 +419,13 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
 
 def _parse_section(d, path: str, ctx: dict, session, src, probs: _Problems):
     if not isinstance(d, dict):
-        probs.add(path, f"must be an object {{touches, stations}}, got {json.dumps(d)[:80]}")
+        probs.add(path, f"must be an object {{touches, stations}}, got {json.dumps(d)[:80]}",
+                  code="bundle_section_object", params={"value": json.dumps(d)[:80]})
         return [], []
     _unknown(d, SECTION_KEYS, path, probs)
     if "touches" not in d:
-        probs.add(f"{path}.touches", "missing: a list of touched circles (may be empty)")
+        probs.add(f"{path}.touches", "missing: a list of touched circles (may be empty)",
+                  code="bundle_missing_touches")
     touches = _parse_touches(d.get("touches", []), f"{path}.touches", session, probs)
     stations = _parse_stations(d.get("stations"), f"{path}.stations", ctx, src, probs)
     return touches, stations
@@ -391,19 +441,24 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
     """
     probs = _Problems()
     if not isinstance(doc, dict):
-        probs.add("", f"session.json must hold a JSON object, got {type(doc).__name__}")
+        probs.add("", f"session.json must hold a JSON object, got {type(doc).__name__}",
+                  code="bundle_doc_object", params={"type": type(doc).__name__})
         _raise(probs, label)
     _unknown(doc, TOP_KEYS, "", probs)
     if doc.get("format") != FORMAT:
-        probs.add("format", f"must be \"{FORMAT}\", got {json.dumps(doc.get('format'))}")
+        probs.add("format", f"must be \"{FORMAT}\", got {json.dumps(doc.get('format'))}",
+                  code="bundle_format", params={"format": f'"{FORMAT}"',
+                                                "value": json.dumps(doc.get("format"))})
     version = doc.get("version")
     if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
         probs.add("version", f"must be {VERSION} (this reader's version), got "
-                             f"{json.dumps(version)}")
+                             f"{json.dumps(version)}", code="bundle_version",
+                  params={"version": str(VERSION), "value": json.dumps(version)})
     units = _units(doc.get("units", "mm"), "units", probs) or "mm"
     board = _parse_board(doc.get("board"), probs) if "board" in doc else None
     if "board" not in doc:
-        probs.add("board", "missing: {pattern, cols, rows, spacing_mm, diameter_mm, polarity}")
+        probs.add("board", "missing: {pattern, cols, rows, spacing_mm, diameter_mm, polarity}",
+                  code="bundle_missing_board")
     meta = _parse_meta(doc.get("meta", {}), probs)
     camera = None
     if "camera" in doc:
@@ -417,7 +472,9 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
         # kept (as given) so that writing the bundle back keeps the camera's intrinsics
         session.meta["camera"] = dict(doc["camera"])
     if "calibration" not in doc:
-        probs.add("calibration", "missing: {\"touches\": [...], \"stations\": [...]}")
+        probs.add("calibration", "missing: {\"touches\": [...], \"stations\": [...]}",
+                  code="bundle_missing_calibration",
+                  params={"shape": '{"touches": [...], "stations": [...]}'})
     else:
         t, s = _parse_section(doc["calibration"], "calibration", ctx, session, src, probs)
         if session is not None:
@@ -480,14 +537,17 @@ def read_bundle(
         raise InvalidInputError(
             f"{src.label}: no session.json at the root of the bundle",
             hint="the bundle is a folder (or zip) with session.json at its top level",
-            file=src.label,
+            file=src.label, message_code="err_bundle_no_session_json",
+            params={"label": src.label}, hint_code="hint_bundle_layout",
         ) from None
     try:
         doc = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InvalidInputError(f"{label}: not valid JSON ({e})",
                                 hint="check commas and quotes; the file must be UTF-8",
-                                file=label) from None
+                                file=label, message_code="err_bundle_json",
+                                params={"label": label, "detail": str(e)},
+                                hint_code="hint_bundle_json") from None
     return parse_session(doc, src, label=label)
 
 

@@ -295,3 +295,181 @@ def test_capture_folder_errors_render(tmp_path):
         src.capture()
     assert ei.value.to_dict()["message_code"] == "err_capture_meta_json"
     _check_body(ei.value.to_dict(), en, zh)
+
+
+# ---------------------------------------------------------------- the bundle: zip and problems
+def _zip(members: dict[str, bytes], compression=None) -> bytes:
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression or zipfile.ZIP_STORED) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def _encrypted_zip() -> bytes:
+    import zipfile
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        info = zipfile.ZipInfo("session.json")
+        zf.writestr(info, b"{}")
+    data = bytearray(buf.getvalue())
+    # set the "encrypted" flag bit in the local and the central header
+    for sig, off in ((b"PK\x03\x04", 6), (b"PK\x01\x02", 8)):
+        i = data.find(sig)
+        data[i + off] |= 0x1
+    return bytes(data)
+
+
+def _corrupt_member_zip() -> bytes:
+    import zipfile
+
+    data = bytearray(_zip({"session.json": b"{" + b"x" * 200 + b"}"}, zipfile.ZIP_STORED))
+    i = data.find(b"xxxx")
+    data[i] = ord("y")  # the CRC no longer matches
+    return bytes(data)
+
+
+def _bundle_cases(tmp_path):
+    import zipfile
+
+    from calib_core.formats.bundle import _open_source
+
+    big = b"\0" * (2 * 1024 * 1024)
+    (tmp_path / "f.zip").write_bytes(b"x" * 50)
+    (tmp_path / "nojson").mkdir()
+    (tmp_path / "badjson").mkdir()
+    (tmp_path / "badjson" / "session.json").write_text("{oops")
+    (tmp_path / "link").mkdir()
+    (tmp_path / "link" / "session.json").symlink_to(tmp_path / "badjson" / "session.json")
+    return {
+        "err_bundle_not_zip": lambda: read_bundle(b"not a zip"),
+        "err_bundle_too_many_members": lambda: read_bundle(
+            _zip({f"{i}.txt": b"" for i in range(5)}), max_files=3),
+        "err_bundle_member_path": lambda: read_bundle(_zip({"../evil": b"x"})),
+        "err_bundle_member_path_abs": lambda: read_bundle(_zip({"/abs": b"x"})),
+        "err_bundle_member_encrypted": lambda: read_bundle(_encrypted_zip()),
+        "err_bundle_member_ratio": lambda: read_bundle(_zip({"z.bin": big}, zipfile.ZIP_DEFLATED)),
+        "err_bundle_total_size": lambda: read_bundle(_zip({"a.bin": b"x" * 500}),
+                                                     max_total_bytes=100),
+        # read_bundle reports a corrupt session.json as missing: read the member directly
+        "err_bundle_member_corrupt": lambda: _open_source(
+            _corrupt_member_zip(), max_total_bytes=10**6, max_files=10,
+            max_ratio=100).read("session.json"),
+        "err_bundle_file_over": lambda: read_bundle(tmp_path / "f.zip", max_total_bytes=10),
+        "err_bundle_no_such": lambda: read_bundle(tmp_path / "nope"),
+        "err_bundle_no_session_json": lambda: read_bundle(tmp_path / "nojson"),
+        "err_bundle_json": lambda: read_bundle(tmp_path / "badjson"),
+        "err_bundle_outside_folder": lambda: _open_source(
+            tmp_path / "link", max_total_bytes=10**6, max_files=10,
+            max_ratio=100).read("session.json"),
+    }
+
+
+BUNDLE_EXPECTED = {"err_bundle_member_path_abs": "err_bundle_member_path"}
+
+
+def test_bundle_errors_render(tmp_path):
+    en, zh = catalog("en"), catalog("zh-CN")
+    for case, call in _bundle_cases(tmp_path).items():
+        with pytest.raises(CalibError) as ei:
+            call()
+        body = ei.value.to_dict()
+        assert body.get("message_code") == BUNDLE_EXPECTED.get(case, case), (case, body)
+        _check_body(body, en, zh)
+
+
+def _doc():
+    return {"format": "gantrycal.session", "version": 1, "units": "mm",
+            "board": {"cols": 4, "rows": 11, "spacing_mm": 12.0, "diameter_mm": 9.0},
+            "calibration": {"touches": [{"corner": "A", "base": [0, 0, 0]}],
+                            "stations": [{"name": "P0", "tcp": [0, 0, 0], "cloud": "c.npy"}]}}
+
+
+def _mut(f):
+    def go():
+        d = _doc()
+        return f(d) or d
+    return go
+
+
+PROBLEM_CASES = {
+    "bundle_doc_object": lambda: [1, 2],
+    "bundle_format": _mut(lambda d: d.update(format="x")),
+    "bundle_version": _mut(lambda d: d.update(version=2)),
+    "bundle_missing_board": _mut(lambda d: d.pop("board") and None),
+    "bundle_missing_calibration": _mut(lambda d: d.pop("calibration") and None),
+    "bundle_board_object": _mut(lambda d: d.update(board=3)),
+    "err_board_pattern": _mut(lambda d: d["board"].update(pattern="chess")),
+    "err_board_count": _mut(lambda d: d["board"].update(cols=1)),
+    "err_board_length": _mut(lambda d: d["board"].update(spacing_mm=-1)),
+    "err_board_overlap": _mut(lambda d: d["board"].update(diameter_mm=20.0)),
+    "err_board_polarity": _mut(lambda d: d["board"].update(polarity="grey")),
+    "bundle_meta_object": _mut(lambda d: d.update(meta=[1])),
+    "bundle_meta_string": _mut(lambda d: d.update(meta={"operator": 3})),
+    "bundle_meta_date": _mut(lambda d: d.update(meta={"created": "yesterday"})),
+    "bundle_meta_tolerance": _mut(lambda d: d.update(meta={"tolerance_mm": -1})),
+    "bundle_section_object": _mut(lambda d: d.update(calibration=[1])),
+    "bundle_missing_touches": _mut(lambda d: d["calibration"].pop("touches") and None),
+    "bundle_touches_list": _mut(lambda d: d["calibration"].update(touches=5)),
+    "bundle_touch_object": _mut(lambda d: d["calibration"].update(touches=[5])),
+    "bundle_touch_both": _mut(lambda d: d["calibration"]["touches"][0].update(circle=[0, 0])),
+    "bundle_touch_neither": _mut(lambda d: d["calibration"]["touches"][0].pop("corner")
+                                 and None),
+    "bundle_touch_circle": _mut(lambda d: d["calibration"].update(
+        touches=[{"circle": [0.5, 1], "base": [0, 0, 0]}])),
+    "err_unknown_corner": _mut(lambda d: d["calibration"]["touches"][0].update(corner="Z")),
+    "err_circle_off_board": _mut(lambda d: d["calibration"].update(
+        touches=[{"circle": [40, 1], "base": [0, 0, 0]}])),
+    "bundle_stations_list": _mut(lambda d: d["calibration"].update(stations=[])),
+    "bundle_station_object": _mut(lambda d: d["calibration"].update(stations=[7])),
+    "bundle_station_name": _mut(lambda d: d["calibration"]["stations"][0].update(name="")),
+    "bundle_station_duplicate": _mut(lambda d: d["calibration"]["stations"].append(
+        dict(d["calibration"]["stations"][0]))),
+    "bundle_path_not_string": _mut(lambda d: d["calibration"]["stations"][0].update(cloud=3)),
+    "bundle_path_backslash": _mut(lambda d: d["calibration"]["stations"][0].update(
+        cloud="a\\b.npy")),
+    "bundle_path_absolute": _mut(lambda d: d["calibration"]["stations"][0].update(
+        cloud="/a.npy")),
+    "bundle_path_escapes": _mut(lambda d: d["calibration"]["stations"][0].update(
+        cloud="../a.npy")),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PROBLEM_CASES))
+def test_bundle_problem_renders(case, tmp_path):
+    en, zh = catalog("en"), catalog("zh-CN")
+    (tmp_path / "session.json").write_text(json.dumps(PROBLEM_CASES[case]()))
+    with pytest.raises(CalibError) as ei:
+        read_bundle(tmp_path)
+    body = ei.value.to_dict()
+    probs = body["problems"]
+    assert case in [p.get("code") for p in probs], probs
+    for p in probs:
+        assert p.get("code"), p
+        assert render(p, en) == p["message"], p
+        assert render(p, zh), p
+        if p.get("hint"):
+            assert "; ".join(render(h, en) for h in p["hint_items"]) == p["hint"], p
+            assert all(render(h, zh) for h in p["hint_items"]), p
+
+
+def test_board_and_touch_errors_render():
+    from calib_core.board import Board
+    from calib_core.session import Session
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    board = Board(cols=4, rows=11, spacing_mm=12.0, diameter_mm=9.0)
+    cases = {
+        "err_board_unknown_fields": lambda: Board.from_dict({"cols": 4, "colour": 1}),
+        "err_touch_needs_corner": lambda: Session(board=board).make_touch([0, 0, 0]),
+        "err_unknown_corner": lambda: board.corner_row_col("Q"),
+        "err_circle_off_board": lambda: board.index(12, 0),
+    }
+    for code, call in cases.items():
+        with pytest.raises(CalibError) as ei:
+            call()
+        assert ei.value.to_dict()["message_code"] == code
+        _check_body(ei.value.to_dict(), en, zh)
