@@ -68,13 +68,16 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
             break
     for key in ("FIELDS", "SIZE", "TYPE", "WIDTH", "HEIGHT"):
         if key not in hdr and not (key == "FIELDS" and "COLUMNS" in hdr):
-            raise _bad(name, f"the PCD header has no {key} line")
+            raise _bad(name, f"the PCD header has no {key} line", code="err_pcd_no_line",
+                       params={"key": key})
     fields = hdr.get("FIELDS", hdr.get("COLUMNS"))
     n = len(fields)
     count = hdr.get("COUNT", ["1"] * n)
     for key, vals in (("SIZE", hdr["SIZE"]), ("TYPE", hdr["TYPE"]), ("COUNT", count)):
         if len(vals) != n:
-            raise _bad(name, f"the PCD header lists {n} FIELDS but {len(vals)} {key} values")
+            raise _bad(name, f"the PCD header lists {n} FIELDS but {len(vals)} {key} values",
+                       code="err_pcd_field_count",
+                       params={"n": str(n), "count": str(len(vals)), "key": key})
     try:
         size = [int(v) for v in hdr["SIZE"]]
         count = [int(v) for v in count]
@@ -82,21 +85,30 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         points = int(hdr["POINTS"][0]) if "POINTS" in hdr else width * height
         viewpoint = [float(v) for v in hdr.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
     except (ValueError, IndexError) as e:
-        raise _bad(name, f"malformed PCD header ({e})") from None
+        raise _bad(name, f"malformed PCD header ({e})", code="err_pcd_header_malformed",
+                   params={"detail": str(e)}) from None
     types = [t.upper() for t in hdr["TYPE"]]
     for f, s, t, c in zip(fields, size, types, count, strict=True):
         if (t, s) not in _TYPES or c < 1:
             raise _bad(name, f"field {f!r} has unsupported TYPE {t} SIZE {s} COUNT {c}",
-                       hint="PCD types are F (4/8 bytes), U and I (1/2/4/8 bytes), COUNT ≥ 1")
+                       hint="PCD types are F (4/8 bytes), U and I (1/2/4/8 bytes), COUNT ≥ 1",
+                       code="err_pcd_field_type",
+                       params={"field": repr(f), "type": t, "size": str(s), "count": str(c)},
+                       hint_code="hint_pcd_types")
     if width < 1 or height < 1:
-        raise _bad(name, f"WIDTH {width} HEIGHT {height}: the cloud is empty")
+        raise _bad(name, f"WIDTH {width} HEIGHT {height}: the cloud is empty",
+                   code="err_pcd_empty", params={"w": str(width), "h": str(height)})
     check_pixels(width, height, name=name)
     if points != width * height:
-        raise _bad(name, f"POINTS {points} is not WIDTH×HEIGHT = {width}×{height}")
+        raise _bad(name, f"POINTS {points} is not WIDTH×HEIGHT = {width}×{height}",
+                   code="err_pcd_points", params={"n": str(points), "w": str(width),
+                                                  "h": str(height)})
     kind = (hdr["DATA"] or [""])[0].lower()
     if kind not in ("ascii", "binary", "binary_compressed"):
         raise _bad(name, f"DATA {kind!r} is not supported",
-                   hint="PCD DATA must be ascii, binary or binary_compressed")
+                   hint="PCD DATA must be ascii, binary or binary_compressed",
+                   code="err_pcd_data_kind", params={"kind": repr(kind)},
+                   hint_code="hint_pcd_data_kinds")
     return {"fields": fields, "size": size, "type": types, "count": count, "width": width,
             "height": height, "points": points, "viewpoint": viewpoint, "data": kind}, pos
 
@@ -228,7 +240,8 @@ def read_pcd(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
                        hint_code="hint_pcd_xyz")
         i = fields.index(axis)
         if hdr["count"][i] != 1 or hdr["type"][i] != "F":
-            raise _bad(name, f"field {axis!r} must be a float with COUNT 1")
+            raise _bad(name, f"field {axis!r} must be a float with COUNT 1",
+                       code="err_pcd_axis_type", params={"axis": repr(axis)})
     w, h = hdr["width"], hdr["height"]
     if h == 1:
         raise _bad(

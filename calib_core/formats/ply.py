@@ -53,7 +53,8 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         raise _bad(name, "not a PLY file (it does not start with 'ply')", code="err_ply_not_ply")
     end = data.find(b"end_header", 0, MAX_HEADER_BYTES)
     if end < 0:
-        raise _bad(name, "no end_header in the first 64 kB: not a PLY file, or truncated")
+        raise _bad(name, "no end_header in the first 64 kB: not a PLY file, or truncated",
+                   code="err_ply_no_end_header")
     nl = data.find(b"\n", end)
     offset = nl + 1 if nl >= 0 else len(data)
     lines = data[:end].decode("ascii", "replace").splitlines()[1:]
@@ -66,7 +67,9 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         if key == "format":
             if len(parts) < 2 or parts[1] not in _FORMATS:
                 raise _bad(name, f"unsupported PLY format line {raw.strip()!r}",
-                           hint="use ascii, binary_little_endian or binary_big_endian")
+                           hint="use ascii, binary_little_endian or binary_big_endian",
+                           code="err_ply_format_line", params={"line": repr(raw.strip())},
+                           hint_code="hint_ply_formats")
             fmt = parts[1]
         elif key in ("comment", "obj_info"):
             m = _SIZE_RE.match(raw.split(None, 1)[1] if len(parts) > 1 else "")
@@ -76,18 +79,22 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
             try:
                 elements.append((parts[1], int(parts[2]), []))
             except (IndexError, ValueError):
-                raise _bad(name, f"malformed element line {raw.strip()!r}") from None
+                raise _bad(name, f"malformed element line {raw.strip()!r}",
+                           code="err_ply_element_line",
+                           params={"line": repr(raw.strip())}) from None
         elif key == "property":
             if not elements:
-                raise _bad(name, "a property comes before any element")
+                raise _bad(name, "a property comes before any element",
+                           code="err_ply_property_first")
             if len(parts) >= 5 and parts[1] == "list":
                 elements[-1][2].append((parts[4], None))
             elif len(parts) >= 3 and parts[1] in _TYPES:
                 elements[-1][2].append((parts[2], _TYPES[parts[1]]))
             else:
-                raise _bad(name, f"unsupported property line {raw.strip()!r}")
+                raise _bad(name, f"unsupported property line {raw.strip()!r}",
+                           code="err_ply_property_line", params={"line": repr(raw.strip())})
     if fmt is None:
-        raise _bad(name, "the PLY header has no format line")
+        raise _bad(name, "the PLY header has no format line", code="err_ply_no_format")
     return {"format": fmt, "elements": elements, "width": size.get("width"),
             "height": size.get("height")}, offset
 
@@ -106,17 +113,18 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     hdr, offset = parse_header(data, name=name)
     names = [e[0] for e in hdr["elements"]]
     if "vertex" not in names:
-        raise _bad(name, "the PLY file has no vertex element")
+        raise _bad(name, "the PLY file has no vertex element", code="err_ply_no_vertex")
     vi = names.index("vertex")
     _, n, props = hdr["elements"][vi]
     check_pixels(n, 1, name=name)
     pnames = [p for p, _ in props]
     for axis in "xyz":
         if axis not in pnames:
-            raise _bad(name, f"the vertex element has no {axis!r} property")
+            raise _bad(name, f"the vertex element has no {axis!r} property",
+                       code="err_ply_no_axis", params={"axis": repr(axis)})
     if any(t is None for _, t in props):
         raise _bad(name, "the vertex element has a list property; only scalar properties "
-                         "are supported")
+                         "are supported", code="err_ply_list_property")
     w, h = hdr["width"], hdr["height"]
     if w is not None and h is not None:
         if w * h != n:
@@ -182,7 +190,8 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         cols = {p: rec[p] for p in pnames}
     for axis in "xyz":
         if not np.issubdtype(cols[axis].dtype, np.floating):
-            raise _bad(name, f"property {axis!r} must be float or double")
+            raise _bad(name, f"property {axis!r} must be float or double",
+                       code="err_ply_axis_type", params={"axis": repr(axis)})
     xyz = np.stack([cols["x"], cols["y"], cols["z"]], axis=-1).reshape(h, w, 3)
     intensity = next((cols[p].reshape(h, w) for p in INTENSITY_NAMES if p in cols), None)
     image = None

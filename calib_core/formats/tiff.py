@@ -45,7 +45,9 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
     spp, bps = page.samplesperpixel, page.bitspersample // 8
     if page.is_tiled or page.compression not in (1, 8, 32946) or page.planarconfig != 1:
         raise _bad(name, "this TIFF's compression needs the 'imagecodecs' package",
-                   hint="pip install imagecodecs, or save the depth map uncompressed")
+                   hint="pip install imagecodecs, or save the depth map uncompressed",
+                   code="err_tiff_needs_imagecodecs", hint_code="hint_tiff_imagecodecs",
+                   hint_params={"command": "pip install imagecodecs"})
     fh = tf.filehandle
     rows_per_strip = min(page.rowsperstrip or h, h)
     out = np.empty((h, w * spp * bps), np.uint8)
@@ -56,11 +58,12 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
         try:
             raw = zlib.decompress(raw) if page.compression != 1 else raw
         except zlib.error as e:
-            raise _bad(name, f"corrupt compressed strip ({e})") from None
+            raise _bad(name, f"corrupt compressed strip ({e})", code="err_tiff_corrupt_strip",
+                       params={"detail": str(e)}) from None
         r = min(rows_per_strip, h - row)
         need = r * w * spp * bps
         if len(raw) < need:
-            raise _bad(name, "truncated strip in the TIFF file")
+            raise _bad(name, "truncated strip in the TIFF file", code="err_tiff_truncated_strip")
         out[row : row + r] = np.frombuffer(raw, np.uint8, count=need).reshape(r, -1)
         row += r
     # bytes were differenced with stride spp, after shuffling to [MSB of all samples] …
@@ -86,7 +89,9 @@ def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
             return page.asarray()
     except (tifffile.TiffFileError, ValueError, OSError, IndexError, EOFError) as e:
         raise _bad(name, f"could not read the TIFF file ({e})",
-                   hint="the file is corrupt or truncated; export it again") from None
+                   hint="the file is corrupt or truncated; export it again",
+                   code="err_tiff_unreadable", params={"detail": str(e)},
+                   hint_code="hint_corrupt_export_again") from None
 
 
 def depth_to_xyz(depth: np.ndarray, intrinsics: Intrinsics) -> np.ndarray:
@@ -137,15 +142,19 @@ def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=Non
         if not np.issubdtype(arr.dtype, np.floating):
             raise _bad(name, f"a 3-channel TIFF is read as XYZ and must be float, got "
                              f"{arr.dtype} (an RGB photo?)",
-                       hint="give photos as the station's image, XYZ as float32 channels")
+                       hint="give photos as the station's image, XYZ as float32 channels",
+                       code="err_tiff_xyz_dtype", params={"dtype": str(arr.dtype)},
+                       hint_code="hint_tiff_photo")
         return finish_cloud(arr, name=name, fmt="tiff-xyz", units=units, fields=("x", "y", "z"),
                             image_shape=image_shape)
     if arr.ndim != 2:
         raise _bad(name, f"a cloud TIFF must be a depth map (H, W) or XYZ (H, W, 3), got shape "
-                         f"{arr.shape}")
+                         f"{arr.shape}", code="err_tiff_cloud_shape",
+                   params={"shape": str(arr.shape)})
     if not (np.issubdtype(arr.dtype, np.floating) or arr.dtype == np.uint16):
         raise _bad(name, f"depth maps must be float32 (m or mm) or uint16 (mm), got {arr.dtype}",
-                   hint="an 8-bit TIFF is an image, not a depth map")
+                   hint="an 8-bit TIFF is an image, not a depth map", code="err_tiff_depth_dtype",
+                   params={"dtype": str(arr.dtype)}, hint_code="hint_tiff_8bit")
     if intrinsics is None:
         raise _bad(name, "this is a depth map: turning it into XYZ needs the camera intrinsics",
                    hint='add "camera": {"fx", "fy", "cx", "cy", "distortion"} to session.json '
@@ -156,7 +165,10 @@ def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=Non
     if not (0 <= k.cx <= w and 0 <= k.cy <= h):
         raise _bad(name, f"the principal point (cx {k.cx:g}, cy {k.cy:g}) lies outside the "
                          f"{w}×{h} depth map: intrinsics of another camera or resolution?",
-                   hint="use the intrinsics the camera reports for this depth map's resolution")
+                   hint="use the intrinsics the camera reports for this depth map's resolution",
+                   code="err_tiff_principal_point",
+                   params={"cx": f"{k.cx:g}", "cy": f"{k.cy:g}", "w": str(w), "h": str(h)},
+                   hint_code="hint_tiff_intrinsics_resolution")
     depth = arr.astype(np.float32)
     depth[~(np.isfinite(depth) & (depth > 0))] = np.nan
     if not np.isfinite(depth).any():

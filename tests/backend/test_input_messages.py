@@ -473,3 +473,84 @@ def test_board_and_touch_errors_render():
             call()
         assert ei.value.to_dict()["message_code"] == code
         _check_body(ei.value.to_dict(), en, zh)
+
+
+# ---------------------------------------------------------------- PCD / PLY / TIFF headers
+_PCD_HEAD = {"FIELDS": "x y z", "SIZE": "4 4 4", "TYPE": "F F F", "COUNT": "1 1 1",
+             "WIDTH": "3", "HEIGHT": "1", "POINTS": "3", "DATA": "ascii"}
+
+
+def _pcd(drop=(), **over) -> bytes:
+    head = {**_PCD_HEAD, **over}
+    lines = [f"{k} {v}" for k, v in head.items() if k not in drop]
+    return ("# .PCD v0.7\n" + "\n".join(lines) + "\n1 2 500\n2 2 500\n3 2 500\n").encode()
+
+
+def _ply(header: str, body: str = "") -> bytes:
+    return ("ply\n" + header + "end_header\n" + body).encode()
+
+
+_VERT = "element vertex 1\nproperty float x\nproperty float y\nproperty float z\n"
+
+
+def _tiff(arr, **kw) -> bytes:
+    import tifffile
+
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, arr, **kw)
+    return buf.getvalue()
+
+
+def _intr(cx=2.0, cy=2.0):
+    return {"fx": 500.0, "fy": 500.0, "cx": cx, "cy": cy, "distortion": []}
+
+
+FORMAT_CASES = {
+    "err_pcd_no_line": lambda: load_cloud(_pcd(drop=("HEIGHT",)), name="c.pcd"),
+    "err_pcd_field_count": lambda: load_cloud(_pcd(SIZE="4 4"), name="c.pcd"),
+    "err_pcd_header_malformed": lambda: load_cloud(_pcd(WIDTH="abc"), name="c.pcd"),
+    "err_pcd_field_type": lambda: load_cloud(_pcd(TYPE="F F X"), name="c.pcd"),
+    "err_pcd_empty": lambda: load_cloud(_pcd(WIDTH="0", POINTS="0"), name="c.pcd"),
+    "err_pcd_points": lambda: load_cloud(_pcd(POINTS="5"), name="c.pcd"),
+    "err_pcd_data_kind": lambda: load_cloud(_pcd(DATA="weird"), name="c.pcd"),
+    "err_pcd_axis_type": lambda: load_cloud(_pcd(TYPE="U F F"), name="c.pcd"),
+    "err_ply_no_end_header": lambda: load_cloud(b"ply\nformat ascii 1.0\n", name="c.ply"),
+    "err_ply_format_line": lambda: load_cloud(_ply("format weird 1.0\n"), name="c.ply"),
+    "err_ply_element_line": lambda: load_cloud(
+        _ply("format ascii 1.0\nelement vertex abc\n"), name="c.ply"),
+    "err_ply_property_first": lambda: load_cloud(
+        _ply("format ascii 1.0\nproperty float x\n"), name="c.ply"),
+    "err_ply_property_line": lambda: load_cloud(
+        _ply("format ascii 1.0\nelement vertex 1\nproperty blah x\n"), name="c.ply"),
+    "err_ply_no_format": lambda: load_cloud(_ply(_VERT), name="c.ply"),
+    "err_ply_no_vertex": lambda: load_cloud(
+        _ply("format ascii 1.0\nelement face 1\nproperty float x\n"), name="c.ply"),
+    "err_ply_no_axis": lambda: load_cloud(
+        _ply("format ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\n"),
+        name="c.ply"),
+    "err_ply_list_property": lambda: load_cloud(
+        _ply("format ascii 1.0\n" + _VERT + "property list uchar int idx\n"), name="c.ply"),
+    "err_ply_axis_type": lambda: load_cloud(_ply(
+        "format ascii 1.0\nobj_info width 1\nobj_info height 1\nelement vertex 1\n"
+        "property uchar x\nproperty float y\nproperty float z\n", "1 2 500\n"), name="c.ply"),
+    "err_tiff_unreadable": lambda: load_cloud(b"II*\x00garbage-garbage", name="d.tiff"),
+    "err_tiff_xyz_dtype": lambda: load_cloud(_tiff(np.zeros((4, 5, 3), np.uint8)),
+                                             name="d.tiff"),
+    "err_tiff_cloud_shape": lambda: load_cloud(_tiff(np.ones((4, 5, 2), np.float32),
+                                                     photometric="minisblack",
+                                                     planarconfig="contig"), name="d.tiff"),
+    "err_tiff_depth_dtype": lambda: load_cloud(_tiff(np.ones((4, 5), np.int32)),
+                                               name="d.tiff", intrinsics=_intr()),
+    "err_tiff_principal_point": lambda: load_cloud(
+        _tiff(np.full((4, 5), 500, np.float32)), name="d.tiff", intrinsics=_intr(cx=900.0)),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FORMAT_CASES))
+def test_format_header_errors_render(case):
+    en, zh = catalog("en"), catalog("zh-CN")
+    with pytest.raises(CalibError) as ei:
+        FORMAT_CASES[case]()
+    body = ei.value.to_dict()
+    assert body.get("message_code") == case, body
+    _check_body(body, en, zh)
