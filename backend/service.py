@@ -84,6 +84,9 @@ def parse_if_match(value: str | None) -> int | None:
         raise Unprocessable(
             f"If-Match must be a session revision number, got {value!r}",
             code="invalid_if_match", hint='send the "revision" of the session you read, e.g. 7',
+            message_code="err_if_match", params={"value": repr(value)},
+            hint_items=[sentence("hint_if_match",
+                                 'send the "revision" of the session you read, e.g. 7')],
         ) from None
 
 
@@ -143,6 +146,7 @@ class Service:
                 raise NotFound(
                     f"no session {session_id!r}", code="session_not_found",
                     hint="list the sessions with GET /api/v1/sessions", session_id=session_id,
+                    **_no_session(session_id),
                 )
             if if_match is not None and if_match != rec.revision:
                 raise StaleRevision(
@@ -150,6 +154,11 @@ class Service:
                     "someone else changed it",
                     hint="reload the session (GET) and redo your change on the new revision",
                     session_id=session_id, revision=rec.revision, if_match=if_match,
+                    message_code="err_stale_revision",
+                    params={"session_id": str(session_id), "revision": str(rec.revision),
+                            "if_match": str(if_match)},
+                    hint_items=[sentence("hint_reload_redo", "reload the session (GET) and redo "
+                                         "your change on the new revision")],
                 )
             yield rec
 
@@ -158,7 +167,11 @@ class Service:
             rec, cal_id = self.store.save_session(rec, expected, calibration)
         except RevisionConflict as e:  # a writer outside this process (or a bug)
             raise StaleRevision(str(e), hint="reload the session and retry",
-                                revision=e.actual) from None
+                                revision=e.actual, message_code="err_revision_conflict",
+                                params={"session_id": str(e.session_id),
+                                        "actual": str(e.actual), "expected": str(e.expected)},
+                                hint_items=[sentence("hint_reload_retry",
+                                                     "reload the session and retry")]) from None
         view = self.view(rec)
         self.events.publish(
             "session", rec.id, what=what, state=rec.state, revision=rec.revision,
@@ -330,7 +343,7 @@ class Service:
         if rec is None:
             raise NotFound(f"no session {session_id!r}", code="session_not_found",
                            hint="list the sessions with GET /api/v1/sessions",
-                           session_id=session_id)
+                           session_id=session_id, **_no_session(session_id))
         return self.view(rec)
 
     def list_sessions(self) -> list[dict]:
@@ -667,11 +680,14 @@ class Service:
     def station_image_png(self, session_id: str, phase: str, name: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found")
+            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+                           **_no_session(session_id, hint=False))
         s = rec.stations_of(phase).get(name)
         if s is None or s.image_blob is None:
             raise NotFound(f"session {session_id} has no {phase} station {name!r}",
-                           code="station_not_found")
+                           code="station_not_found", message_code="err_station_not_found",
+                           params={"session_id": str(session_id), "phase": phase,
+                                   "name": repr(name)})
         return encode_png(self._load_npy(s.image_blob))
 
     def _load_npy(self, blob: str) -> np.ndarray:
@@ -766,7 +782,11 @@ class Service:
             if not usable:
                 raise Unprocessable("no verification station has a usable grid",
                                     code="degenerate_data",
-                                    hint="capture a verification station with the board in view")
+                                    hint="capture a verification station with the board in view",
+                                    message_code="err_no_usable_verification",
+                                    hint_items=[sentence("hint_capture_verification",
+                                                         "capture a verification station with "
+                                                         "the board in view")])
             # with systematic-error corrections the raw points map through the affine
             # camera_to_commanded (== cam2tool without corrections)
             mapping = rec.result.get("camera_to_commanded", rec.result["cam2tool"])
@@ -793,7 +813,9 @@ class Service:
             name = body.get("name")
             if name is not None and self.store.find_calibration_by_name(name) is not None:
                 raise Conflict(f"a calibration named {name!r} already exists",
-                               code="name_taken", hint="choose another name", name=name)
+                               code="name_taken", hint="choose another name", name=name,
+                               message_code="err_name_taken", params={"name": repr(name)},
+                               hint_items=[sentence("hint_choose_name", "choose another name")])
             v = rec.verification or {}
             cal = {
                 "session_id": rec.id,
@@ -816,7 +838,8 @@ class Service:
     def export_bundle(self, session_id: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found")
+            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+                           **_no_session(session_id, hint=False))
         session = self._core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
 
@@ -878,7 +901,8 @@ class Service:
         c = self.store.get_calibration(cal_id)
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
-                           hint="list them with GET /api/v1/calibrations")
+                           hint="list them with GET /api/v1/calibrations",
+                           **_no_calibration(cal_id))
         return jsonable(c.to_dict())
 
     def list_calibrations(self, robot_id=None, camera_id=None) -> list[dict]:
@@ -896,7 +920,9 @@ class Service:
                 "no active calibration" + _pair_text(robot_id, camera_id),
                 code="no_active_calibration",
                 hint="complete and accept a calibration session first",
-                robot_id=robot_id, camera_id=camera_id,
+                robot_id=robot_id, camera_id=camera_id, **_no_active(robot_id, camera_id),
+                hint_items=[sentence("hint_accept_first",
+                                     "complete and accept a calibration session first")],
             )
         if len(cals) > 1:
             raise Conflict(
@@ -904,13 +930,16 @@ class Service:
                 code="ambiguous_calibration",
                 hint="name robot_id and camera_id",
                 pairs=[[c.robot_id, c.camera_id] for c in cals],
+                message_code="err_ambiguous_calibration", params={"n": str(len(cals))},
+                hint_items=[sentence("hint_name_pair", "name robot_id and camera_id")],
             )
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
         c = self.store.activate_calibration(cal_id)
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found")
+            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
+                           **_no_calibration(cal_id, hint=False))
         with self._cal_lock:
             self._cal_cache.clear()
         self.events.publish("calibration", c.session_id, what="activated", calibration_id=c.id)
@@ -927,13 +956,17 @@ class Service:
             c = self.store.get_calibration(calibration_id)
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations")
+                               hint="list them with GET /api/v1/calibrations",
+                               **_no_calibration(calibration_id))
         elif calibration_name is not None:
             c = self.store.find_calibration_by_name(calibration_name)
             if c is None:
                 raise NotFound(f"no calibration named {calibration_name!r}",
                                code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations")
+                               hint="list them with GET /api/v1/calibrations",
+                               message_code="err_calibration_name_not_found",
+                               params={"name": repr(calibration_name)},
+                               hint_items=[_HINT_LIST_CALIBRATIONS])
         else:
             d = self.active_calibration(robot_id, camera_id)
             c = self.store.get_calibration(d["id"])
@@ -948,6 +981,38 @@ def view_touch(t: TouchRec) -> dict:
     return {"corner": t.corner, "base": t.base, "source": t.source,
             "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings,
             "warning_items": _touch_items(t)}
+
+
+_HINT_LIST_CALIBRATIONS = sentence("hint_list_calibrations",
+                                   "list them with GET /api/v1/calibrations")
+
+
+def _no_session(session_id, hint: bool = True) -> dict:
+    """message_code/params (and the hint's sentence) of "no session 'x'"."""
+    out = {"message_code": "err_no_session", "params": {"session_id": repr(session_id)}}
+    if hint:
+        out["hint_items"] = [sentence("hint_list_sessions",
+                                      "list the sessions with GET /api/v1/sessions")]
+    return out
+
+
+def _no_calibration(cal_id, hint: bool = True) -> dict:
+    out = {"message_code": "err_calibration_not_found", "params": {"id": str(cal_id)}}
+    if hint:
+        out["hint_items"] = [_HINT_LIST_CALIBRATIONS]
+    return out
+
+
+def _no_active(robot_id, camera_id) -> dict:
+    """The sentence of "no active calibration[ for robot 'r'[ and camera 'c']]"."""
+    params = {}
+    if robot_id:
+        params["robot"] = repr(robot_id)
+    if camera_id:
+        params["camera"] = repr(camera_id)
+    code = "err_no_active_calibration" + ("_robot" if robot_id else "") + \
+        ("_camera" if camera_id else "")
+    return {"message_code": code, "params": params}
 
 
 def _pair_text(robot_id, camera_id) -> str:

@@ -58,6 +58,9 @@ class CameraSource:
             hint="post the image and cloud files as multipart, or start the server with "
             "--source folder or --source sim",
             source=self.kind,
+            hint_items=[sentence("hint_capture_upload_source",
+                                 "post the image and cloud files as multipart, or start the "
+                                 "server with --source folder or --source sim")],
         )
 
 
@@ -242,5 +245,9 @@ class RobotTcp:
                 hint='the gateway must POST /api/v1/robot/tcp {"tcp": [x, y, z], "robot_id": '
                 f'"{robot_id}"}} first, or type the TCP in this request',
                 robot_id=robot_id,
+                hint_items=[sentence(
+                    "hint_no_robot_tcp", 'the gateway must POST /api/v1/robot/tcp {"tcp": '
+                    f'[x, y, z], "robot_id": "{robot_id}"}} first, or type the TCP in this '
+                    'request', robot_id=robot_id)],
             )
         return np.array(e["tcp"], float), e.get("source", "robot")

@@ -15,7 +15,7 @@ from calib_core.report import build_report_html, html_to_pdf
 
 from ..deps import service
 from ..errors import NotFound
-from ..service import Service
+from ..service import Service, _no_session
 
 router = APIRouter(tags=["exports"])
 ExportFormat = Literal["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"]
@@ -25,7 +25,8 @@ def _solved(svc: Service, session_id: str):
     rec = svc.store.load_session(session_id)
     if rec is None:
         raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                       hint="list the sessions with GET /api/v1/sessions")
+                       hint="list the sessions with GET /api/v1/sessions",
+                       **_no_session(session_id))
     session = svc._core_session(rec, verification=True)
     outcome = calibrate(session, method=rec.setup["method"], lift=rec.setup["lift"])
     return session, outcome

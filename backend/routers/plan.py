@@ -13,7 +13,7 @@ from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
 from ..deps import service
 from ..errors import NotFound
-from ..service import Service
+from ..service import Service, _no_session
 
 router = APIRouter(tags=["plan"])
 
@@ -22,7 +22,8 @@ def _plan(svc: Service, session_id: str, kind: str) -> dict:
     rec = svc.store.load_session(session_id)
     if rec is None:
         raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                       hint="list the sessions with GET /api/v1/sessions")
+                       hint="list the sessions with GET /api/v1/sessions",
+                       **_no_session(session_id))
     session = svc._core_session(rec, verification=False)
     first = next((s for s in session.stations if s.name == "P0"), None)
     if first is None:

@@ -554,3 +554,117 @@ def test_format_header_errors_render(case):
     body = ei.value.to_dict()
     assert body.get("message_code") == case, body
     _check_body(body, en, zh)
+
+
+# ---------------------------------------------------------------- not found / stale / conflict
+def test_service_lookup_errors_render(client):
+    from .conftest import API, new_session
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    sid = new_session(client)["id"]
+    cases = {
+        "err_if_match": (422, lambda: client.put(f"{API}/sessions/{sid}/touches/A",
+                                                 json={"from_robot": True},
+                                                 headers={"If-Match": "abc"})),
+        "err_stale_revision": (412, lambda: client.put(f"{API}/sessions/{sid}/touches/A",
+                                                       json={"from_robot": True},
+                                                       headers={"If-Match": "99"})),
+        "err_no_session": (404, lambda: client.get(f"{API}/sessions/nope")),
+        "err_station_not_found": (404, lambda: client.get(
+            f"{API}/sessions/{sid}/stations/P9/image.png")),
+        "err_calibration_not_found": (404, lambda: client.get(f"{API}/calibrations/999")),
+        "err_no_active_calibration": (404, lambda: client.get(f"{API}/calibrations/active")),
+    }
+    for code, (status, call) in cases.items():
+        r = call()
+        body = r.json()
+        assert r.status_code == status and body.get("message_code") == code, (code, body)
+        _check_body(body, en, zh)
+    body = client.post(f"{API}/calibrations/999/activate").json()
+    assert body["message_code"] == "err_calibration_not_found" and not body.get("hint_items")
+    _check_body(body, en, zh)
+    for path in ("bundle", "plan", "export"):
+        body = client.get(f"{API}/sessions/nope/{path}").json()
+        assert body["message_code"] == "err_no_session", (path, body)
+        _check_body(body, en, zh)
+
+
+def test_service_calibration_errors_render(tmp_path):
+    import threading
+    from types import SimpleNamespace
+
+    from backend.errors import ApiError
+    from backend.service import Service
+    from backend.store import RevisionConflict
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    cals = [SimpleNamespace(robot_id="r1", camera_id="c1"),
+            SimpleNamespace(robot_id="r2", camera_id="c2")]
+
+    class Store:
+        def get_calibration(self, i):
+            return None
+
+        def find_calibration_by_name(self, n):
+            return None
+
+        def active_calibrations(self, r, c):
+            return cals if (r, c) == ("many", None) else []
+
+        def save_session(self, rec, expected, calibration):
+            raise RevisionConflict("s1", expected, expected + 1)
+
+    svc = Service.__new__(Service)
+    svc.store, svc._cal_lock, svc._cal_cache = Store(), threading.Lock(), {}
+    cases = [
+        ("err_calibration_not_found", lambda: svc.calibration(7)),
+        ("err_calibration_not_found", lambda: svc.transform_calibration(None, None, 7, None)),
+        ("err_calibration_name_not_found",
+         lambda: svc.transform_calibration(None, None, None, "it's")),
+        ("err_no_active_calibration", lambda: svc.active_calibration()),
+        ("err_no_active_calibration_robot", lambda: svc.active_calibration("r1")),
+        ("err_no_active_calibration_camera", lambda: svc.active_calibration(None, "c1")),
+        ("err_no_active_calibration_robot_camera", lambda: svc.active_calibration("r1", "c1")),
+        ("err_ambiguous_calibration", lambda: svc.active_calibration("many")),
+        ("err_revision_conflict", lambda: svc._save(SimpleNamespace(), 3, "x")),
+    ]
+    for code, call in cases:
+        with pytest.raises(ApiError) as ei:
+            call()
+        body = ei.value.to_dict()
+        assert body["message_code"] == code, body
+        _check_body(body, en, zh)
+
+
+def test_name_taken_renders(upload_client, sim_files):
+    from .conftest import API, solved_upload_session
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    c = upload_client
+    for _ in range(2):
+        sid = solved_upload_session(c, sim_files)
+        c.post(f"{API}/sessions/{sid}/verify")
+        r = c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
+    body = r.json()
+    assert r.status_code == 409 and body["message_code"] == "err_name_taken", body
+    _check_body(body, en, zh)
+
+
+class _NoKv:
+    def get_kv(self, key, default):
+        return default
+
+
+def test_source_hints_render(tmp_path):
+    from backend.errors import ApiError
+    from backend.sources import RobotTcp, UploadSource
+
+    en, zh = catalog("en"), catalog("zh-CN")
+    for call in (lambda: UploadSource().capture(), lambda: RobotTcp(_NoKv()).require("r7")):
+        with pytest.raises(ApiError) as ei:
+            call()
+        body = ei.value.to_dict()
+        items = body["hint_items"]
+        assert "; ".join(render(h, en) for h in items) == body["hint"], body
+        assert all(render(h, zh) for h in items), body
+        assert render(body, en, "msg") in (None, body["message"])
