@@ -205,22 +205,27 @@ def _refusal_hint_code(state: State, event: Event) -> str:
     return "refusal_follow_next"
 
 
+_REFUSAL_HINTS = {
+    "refusal_closed": "this session is closed; start a new session to calibrate again",
+    "refusal_touch_first": "touch the corners A–D first, then capture the stations",
+    "refusal_solve_needs_data": "record the touches A–D and the stations P0, PX and PY first",
+    "refusal_solve_first": "solve first; verification data is taken after a successful solve",
+    "refusal_verify_needs_data": (
+        "verification needs a fresh solve, the touches A–D again and at least one station"
+    ),
+    "refusal_failed": (
+        "the verification failed: redo the touches or stations it names, then verify"
+    ),
+    "refusal_verify_first": (
+        "verify the calibration first; only a passed verification can be accepted"
+    ),
+    "refusal_follow_next": "follow next_action",
+}
+
+
 def _refusal_hint(state: State, event: Event) -> str:
-    if state is S.ACCEPTED:
-        return "this session is closed; start a new session to calibrate again"
-    if event in (E.STATION, E.STATIONS_DONE) and state is S.TOUCHING:
-        return "touch the corners A–D first, then capture the stations"
-    if event is E.SOLVE:
-        return "record the touches A–D and the stations P0, PX and PY first"
-    if event in (E.VERIFICATION_DATA, E.VERIFICATION_DATA_DONE):
-        return "solve first; verification data is taken after a successful solve"
-    if event in (E.VERIFY_PASS, E.VERIFY_FAIL):
-        return "verification needs a fresh solve, the touches A–D again and at least one station"
-    if event is E.ACCEPT:
-        if state is S.VERIFICATION_FAILED:
-            return "the verification failed: redo the touches or stations it names, then verify"
-        return "verify the calibration first; only a passed verification can be accepted"
-    return "follow next_action"
+    """The English hint of a refused transition (one table with its sentence code)."""
+    return _REFUSAL_HINTS[_refusal_hint_code(state, event)]
 
 
 # --------------------------------------------------------------------------- next action

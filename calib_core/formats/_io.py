@@ -8,6 +8,8 @@ from pathlib import Path
 from ..errors import InvalidInputError
 
 Source = str | os.PathLike | bytes | bytearray | memoryview
+# first four bytes of classic and BigTIFF files, little and big endian
+TIFF_MAGICS = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 
 
 def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, str]:

@@ -16,7 +16,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import InvalidInputError, TooLargeError
-from ._io import Source, read_source
+from ._io import TIFF_MAGICS, Source, read_source
 from .limits import MAX_PIXELS, check_pixels
 
 Units = Literal["mm", "m"]
@@ -397,7 +397,7 @@ def _sniff(data: bytes) -> str:
         return ".npz"
     if head.startswith(b"ply"):
         return ".ply"
-    if head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+    if head[:4] in TIFF_MAGICS:
         return ".tiff"
     text = data[:256].lstrip()
     if text.startswith(b"#") or text.startswith(b"VERSION") or text.startswith(b"FIELDS"):

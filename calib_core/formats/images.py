@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ..session import check_image
-from ._io import Source, read_source
+from ._io import TIFF_MAGICS, Source, read_source
 from .limits import MAX_PIXELS, check_pixels
 
 IMAGE_EXTENSIONS = (".png", ".bmp", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -27,7 +27,7 @@ def _sniff(data: bytes) -> str:
         return ".bmp"
     if data.startswith(b"\xff\xd8"):
         return ".jpg"
-    if data[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+"):
+    if data[:4] in TIFF_MAGICS:
         return ".tiff"
     return ""
 
