@@ -157,6 +157,7 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
+            svc.plc.close()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer

@@ -49,6 +49,10 @@ class Settings:
     edge_margin_px: float = 12.0
     #: verification touches this close to the calibration ones: "the board did not move"
     board_moved_min_mm: float = 2.0
+    #: PLC-driven plan (backend/plc_plan.py): arrival = pushed TCP within this many mm of the
+    #: target, still there this many seconds later
+    plc_tolerance_mm: float = 0.5
+    plc_settle_s: float = 0.5
     #: station analysis runs in a worker process killed after this long (None: in-thread)
     analysis_timeout_s: float | None = 5.0
     #: start the 3D viewer (backend/viewer.py) if that module exists

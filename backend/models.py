@@ -32,6 +32,8 @@ class SessionIn(_Body):
     camera_id: str | None = Field(None, max_length=64)
     operator: str | None = Field(None, max_length=128)
     notes: str | None = Field(None, max_length=2000)
+    plan: Literal["recommended", "paper"] | None = Field(
+        None, description="the stations the wizard and next_move walk; default recommended")
 
 
 class TouchIn(_Body):

@@ -107,6 +107,14 @@ class Service:
         # reuse them instead of detecting and lifting every station again
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
         self._analyses_lock = threading.Lock()
+        from .plc_plan import PlcPlanner
+
+        self.plc = PlcPlanner(self, tolerance_mm=settings.plc_tolerance_mm,
+                              settle_s=settings.plc_settle_s)
+
+    def next_move(self, session_id: str) -> dict:
+        """The next station of the session's plan for the gantry (backend/plc_plan.py)."""
+        return self.plc.next_move(session_id)
 
     @staticmethod
     def _analysis_key(rec: SessionRec, s: StationRec, lift: str) -> tuple:
@@ -311,6 +319,8 @@ class Service:
         lift = body.get("lift") or "plane"
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
+        plan = body.get("plan") or "recommended"
+        _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
             raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
@@ -325,6 +335,7 @@ class Service:
                 "robot_id": body.get("robot_id") or "default",
                 "camera_id": body.get("camera_id") or "default",
                 "operator": body.get("operator"), "notes": body.get("notes"),
+                "plan": plan,
             },
         )
         self.store.create_session(rec)

@@ -53,3 +53,9 @@ async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = 
                        svc: Service = Depends(service)) -> dict:
     """Named station TCPs (base mm) at the longest step that keeps the board in view."""
     return await run_in_threadpool(_plan, svc, session_id, kind)
+
+
+@router.get("/sessions/{session_id}/next_move")
+async def next_move(session_id: str, svc: Service = Depends(service)) -> dict:
+    """The next station of the session's plan (or done); arrival at its TCP captures it."""
+    return await run_in_threadpool(svc.next_move, session_id)

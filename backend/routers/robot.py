@@ -16,6 +16,7 @@ async def push_tcp(body: RobotTcpIn, request: Request, svc: Service = Depends(se
     """The gateway pushes the robot's current TCP (base mm); touches from_robot use it."""
     entry = await run_in_threadpool(svc.robot.push, body.tcp, body.robot_id)
     svc.events.publish("robot_tcp", None, **entry)
+    svc.plc.on_tcp(body.robot_id, entry["tcp"])  # arrival at a planned station: capture it
     return jsonable(entry)
 
 
