@@ -142,10 +142,12 @@ class PlcPlanner:
                   "auto_capture": self.svc.camera.kind != "upload",
                   "robot_id": rec.setup.get("robot_id") or "default"}
         if "P0" not in fresh:
-            total = 14 if kind == "recommended" else 3
+            names = (recommended_plan if kind == "recommended" else paper_plan)(np.zeros(3)).names
             tcp = self.svc.sim.rig.tcp_centred() if self.svc.sim is not None else None
             out = {**common, "station": "P0", "tcp": None if tcp is None else tcp.tolist(),
-                   "index": 1, "total": total, "captured": 0, "adds": ADDS["P0"]}
+                   "index": 1, "total": len(names), "captured": 0, "adds": ADDS["P0"],
+                   "stations": [{"name": n, "tcp": None, "adds": ADDS.get(n),
+                                 "captured": False} for n in names]}
             if tcp is None:
                 out["hint"] = ("position the gantry with the whole board in view and capture P0;"
                                " the moves after it are planned from it")
@@ -155,6 +157,9 @@ class PlcPlanner:
             todo = [(i, n, t) for i, (n, t) in enumerate(zip(plan.names, plan.tcps, strict=True))
                     if n not in fresh]
             captured = len(plan.names) - len(todo)
+            common["stations"] = [{"name": n, "tcp": t.tolist(), "adds": ADDS.get(n),
+                                   "captured": n in fresh}
+                                  for n, t in zip(plan.names, plan.tcps, strict=True)]
             if not todo:
                 self._disarm(session_id)
                 return {**common, "done": True, "total": len(plan.names), "captured": captured,

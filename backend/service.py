@@ -31,6 +31,7 @@ from calib_core.session import Session, Station, check_point3
 from calib_core.verify import verify
 
 from . import analysis as analysis_worker
+from . import verdicts
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -111,6 +112,9 @@ class Service:
 
         self.plc = PlcPlanner(self, tolerance_mm=settings.plc_tolerance_mm,
                               settle_s=settings.plc_settle_s)
+        from .failed_captures import FailedCaptures
+
+        self.failed_captures = FailedCaptures()
 
     def next_move(self, session_id: str) -> dict:
         """The next station of the session's plan for the gantry (backend/plc_plan.py)."""
@@ -281,6 +285,8 @@ class Service:
             "result": rec.result,
             "result_info": rec.result_info,
             "result_stale": rec.result_stale,
+            "solve_verdict": verdicts.solve_verdict(rec),
+            "touch_tolerance_mm": verdicts.touch_tolerance_mm(),
             "verification": {
                 "started": rec.verification_started,
                 "touches": touches(rec.verification_touches),
@@ -305,6 +311,9 @@ class Service:
             "warning_items": s.summary.get("warning_items")
             or [sentence("text", w) for w in s.summary.get("warnings", [])],
             "detection": s.summary.get("detection"),
+            # circles found in the image without a valid 3D point (holes in the cloud)
+            "holes": [i for i, p in enumerate(s.summary.get("centres_cam") or [])
+                      if p is None or None in p],
             "image_url": f"{base}stations/{s.name}/image.png",
         }
 
@@ -648,7 +657,13 @@ class Service:
     def _record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
         tcp = check_point3(tcp, name=f"station {name} tcp")
         move_warnings = self._check_move(rec, phase, name, tcp)
-        station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        try:
+            station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        except Unprocessable as e:  # show the operator what the camera saw
+            e.fields["image_url"] = self.failed_captures.remember(rec.id, phase, name, image)
+            e.fields["image_size"] = [int(cloud.shape[1]), int(cloud.shape[0])]
+            raise
+        self.failed_captures.forget(rec.id, phase)
         stations = rec.stations_of(phase)
         redone = name in stations
         fresh = set(self._fresh(stations)) | {name}

@@ -30,6 +30,8 @@ class SimulatedRig:
         self.store = store
         self.tcp = np.array(self.rig.config.p0_tcp, dtype=float)
         self.board_moves = 0
+        #: where the board starts (centred in view at the start TCP): reset() returns it here
+        self.start_board2base = self.rig.board2base.copy()
         saved = store.get_kv(_KV) if store is not None else None
         if saved:
             self.tcp = np.array(saved["tcp"], dtype=float)
@@ -80,6 +82,15 @@ class SimulatedRig:
             self.board_moves += 1
             self._save()
             return self.rig.board2base.copy()
+
+    def reset(self) -> None:
+        """The board back at its start pose and the gantry at the start TCP (a new session on
+        the simulator starts from the same rig, also after a restart)."""
+        with self._lock:
+            self.rig.move_board(self.start_board2base)
+            self.tcp = np.array(self.rig.config.p0_tcp, dtype=float)
+            self.board_moves = 0
+            self._save()
 
     def state(self) -> dict:
         with self._lock:

@@ -19,7 +19,11 @@ def etag(response: Response, body: dict) -> dict:
 def create_session(body: SessionIn, response: Response,
                    svc: Service = Depends(service)) -> dict:
     """Start a calibration session (board, tolerance, method, robot/camera ids, operator)."""
-    return etag(response, svc.create_session(body.model_dump(exclude_none=True)))
+    out = svc.create_session(body.model_dump(exclude_none=True))
+    if svc.sim is not None:  # the simulator starts every session from the same rig
+        svc.sim.reset()
+        svc.events.publish("sim", None, what="reset")
+    return etag(response, out)
 
 
 @router.get("/sessions")

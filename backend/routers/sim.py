@@ -54,3 +54,12 @@ async def move_board(body: BoardPoseIn = Body(default_factory=BoardPoseIn),
     await run_in_threadpool(rig.move_board, body.board2base)
     svc.events.publish("sim", None, what="board_moved")
     return rig.state()
+
+
+@router.post("/sim/reset")
+def reset(svc: Service = Depends(service)) -> dict:
+    """Put the simulated board back at its start pose and the gantry at the start TCP."""
+    rig = _rig(svc)
+    rig.reset()
+    svc.events.publish("sim", None, what="reset", tcp=rig.tcp.tolist())
+    return rig.state()

@@ -120,3 +120,18 @@ def verification_station_image(session_id: str, name: str,
     """The verification station's image as PNG."""
     return Response(svc.station_image_png(session_id, "verification", name),
                     media_type="image/png")
+
+
+@router.get("/sessions/{session_id}/failed_capture.png",
+            response_class=Response, responses={200: {"content": {"image/png": {}}}})
+def failed_capture_image(session_id: str, phase: str = "calibration",
+                         svc: Service = Depends(service)) -> Response:
+    """The image of the session's last refused capture of ``phase`` (kept in memory)."""
+    from ..errors import NotFound
+
+    item = svc.failed_captures.get(session_id, phase)
+    if item is None:
+        raise NotFound(f"session {session_id} has no refused {phase} capture to show",
+                       code="no_failed_capture", message_code="err_no_failed_capture",
+                       params={"session_id": session_id, "phase": phase})
+    return Response(item["png"], media_type="image/png", headers={"Cache-Control": "no-store"})

@@ -153,3 +153,40 @@ def test_upload_source_p0_is_manual(tmp_path):
         m = c.get(f"{API}/sessions/{sid}/next_move").json()
         assert m["station"] == "P0" and m["tcp"] is None and m["auto_capture"] is False
         assert m["status"] == "operator"
+
+
+def test_failed_capture_image_is_served_and_sim_reset(plc_client):
+    c = plc_client
+    sid = touched_session(c)
+    c.post(f"{API}/sim/jog", json={"delta": [500.0, 0, 0]})  # the board out of view
+    r = c.put(f"{API}/sessions/{sid}/stations/P0", json={"capture": True})
+    assert r.status_code == 422 and r.json()["code"] == "grid_not_found"
+    url = r.json()["image_url"]
+    img = c.get(url)
+    assert img.status_code == 200 and img.content[:4] == b"\x89PNG"
+    st = c.post(f"{API}/sim/reset").json()
+    assert st["board_moves"] == 0 and st["tcp"] == st["p0_tcp"]
+    r = c.put(f"{API}/sessions/{sid}/stations/P0", json={"capture": True})
+    assert r.status_code == 200
+    assert r.json()["station_result"]["holes"] == []
+    assert c.get(url).status_code == 404  # a good capture drops the refused image
+
+
+def test_new_session_on_sim_puts_the_board_back(plc_client):
+    c = plc_client
+    start = c.get(f"{API}/sim/truth").json()["board2base"]
+    c.post(f"{API}/sim/board")
+    assert c.get(f"{API}/sim/truth").json()["board2base"] != start
+    new_session(c)
+    assert c.get(f"{API}/sim/truth").json()["board2base"] == start
+
+
+def test_solve_verdict_and_touch_threshold_in_the_view(plc_client):
+    c = plc_client
+    sid = touched_session(c, plan="paper")
+    play_plc(c, sid)
+    s = c.post(f"{API}/sessions/{sid}/solve").json()
+    v = s["solve_verdict"]
+    assert s["touch_tolerance_mm"] == 0.2
+    assert 300 < v["working_distance_mm"] < 700 and v["verdict"] in ("pass", "warn")
+    assert 0 < v["expected_error_mm"] < 1.0
