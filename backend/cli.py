@@ -42,6 +42,8 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
+    p.add_argument("--operator-optional", action="store_true",
+                   help="allow sessions without an operator name (required by default)")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -66,7 +68,7 @@ def serve(argv: list[str]) -> int:
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level,
+        log_level=args.log_level, require_operator=not args.operator_optional,
     )
     import uvicorn
 

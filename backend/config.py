@@ -49,6 +49,8 @@ class Settings:
     edge_margin_px: float = 12.0
     #: verification touches this close to the calibration ones: "the board did not move"
     board_moved_min_mm: float = 2.0
+    #: sessions need an operator and accepting needs who accepts (the wizard asks for both)
+    require_operator: bool = False
     #: PLC-driven plan (backend/plc_plan.py): arrival = pushed TCP within this many mm of the
     #: target, still there this many seconds later
     plc_tolerance_mm: float = 0.5

@@ -328,6 +328,11 @@ class Service:
         lift = body.get("lift") or "plane"
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
+        if self.settings.require_operator and not (body.get("operator") or "").strip():
+            raise InvalidInputError(
+                "the operator's name is missing: this server records who made each calibration",
+                field="operator", message_code="err_operator_required",
+                hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
@@ -842,6 +847,12 @@ class Service:
                                code="name_taken", hint="choose another name", name=name,
                                message_code="err_name_taken", params={"name": repr(name)},
                                hint_items=[sentence("hint_choose_name", "choose another name")])
+            if self.settings.require_operator and not (
+                    (body.get("accepted_by") or rec.setup.get("operator") or "").strip()):
+                raise InvalidInputError(
+                    "who accepts this calibration is missing: this server records it",
+                    field="accepted_by", message_code="err_accepted_by_required",
+                    hint="type the name of who accepts it")
             v = rec.verification or {}
             cal = {
                 "session_id": rec.id,

@@ -18,7 +18,12 @@ const S = {
   corner: null, station: null, vstation: null,
   robotTcp: null, lastReply: null, busy: false, inputs: {}, upload: { image: null, cloud: null },
   es: null, live: "off", calibration: null, open: {},
+  plan: null, // GET /next_move: the session's plan, the next station, PLC status
+  failed: {}, // phase → the last refused capture {name, url, body}
+  lastCaptured: {}, // phase → name of the station captured last
+  jogStep: 10,
 };
+const PLAN_STATES = ["capturing", "ready_to_solve"];
 
 const $ = (sel, root = document) => root.querySelector(sel);
 const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
@@ -56,6 +61,14 @@ function stepStatus(step, s) {
     verify: "verify", redo_verification: "verify", accept: "accept",
   }[code];
   if (state === "accepted") return "done";
+  if (planPending(s)) {
+    if (step === "capture") return "current";
+    if (step === "solve") return "todo";
+  }
+  if (verifyMore(s)) {
+    if (step === "vcapture") return "current";
+    if (step === "verify") return "todo";
+  }
   if (step === current) return step === "verify" && code === "redo_verification" ? "failed" : "current";
   switch (step) {
     case "setup": return "done";
@@ -83,8 +96,16 @@ function stepStatus(step, s) {
   return "todo";
 }
 
+/** The plan still has stations to capture before the solve (the wizard walks it by default). */
+function planPending(s = S.session) {
+  const p = S.plan;
+  return !!(s && p && !p.done && !p.error && p.station && PLAN_STATES.includes(s.state) && !(s.result && !s.result_stale));
+}
+
 function currentStep(s) {
   if (!s) return "setup";
+  if (planPending(s)) return "capture";
+  if (verifyMore(s)) return "vcapture";
   for (const st of STEPS) if (["current", "failed"].includes(stepStatus(st, s))) return st;
   return s.state === "accepted" ? "accept" : "setup";
 }
@@ -93,10 +114,103 @@ function shownStep() { return S.step || currentStep(S.session); }
 
 // ------------------------------------------------------------------ the instruction
 
+function flaggedCorners(phase) {
+  return touchChecks(phase).filter((c) => !c.ok).map((c) => c.corner);
+}
+
 function instructionText(s) {
   if (!s) return t("na.setup");
+  if (planPending(s)) {
+    const p = S.plan;
+    return t(p.tcp ? "na.plan_station" : "na.plan_p0", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });
+  }
+  const step = currentStep(s);
+  if (step === "touch" || step === "capture") {
+    const bad = flaggedCorners("calibration");
+    if (bad.length && freshCorners(s.touches).length === 4) return t("na.retouch", { corner: bad[0] });
+  }
   // the server's next_action carries its sentence code and params: rendered in either language
   return say(s.next_action || {}, "na");
+}
+
+// ------------------------------------------------------------------ the action bar
+
+/** The one next step as a button: ``{key, label, action, data, disabled}``; ``key`` goes to
+ * ``data-next-action`` (tests and kiosk scripts press it). */
+function nextAction(s, shown) {
+  const go = (step, label) => ({ key: `goto-${step}`, label: label || `${t("common.continue")}: ${t(`step.${step}`)} →`, action: "goto", data: { step } });
+  if (!s) return shown === "setup" ? { key: "create", label: t("setup.start"), action: "create" } : go("setup");
+  if (s.state === "accepted") {
+    return shown === "accept" ? { key: "new-session", label: t("sessions.new"), action: "new-session" } : go("accept");
+  }
+  const cur = currentStep(s);
+  const touchNext = (phase, step) => {
+    const fresh = freshCorners(touchSet(phase));
+    const bad = flaggedCorners(phase);
+    const picked = S.corner && CORNERS.includes(S.corner) && shown === step ? S.corner : null;
+    const corner = picked || CORNERS.find((c) => !fresh.includes(c)) || bad[0];
+    if (!corner) return null;
+    return { key: `touch-${corner}`, label: t(fresh.includes(corner) ? "touch.again_corner" : "touch.record_corner", { corner }), action: "touch-robot", data: { phase, corner } };
+  };
+  const noStations = !freshStations(s.stations).length;
+  // a flagged corner is the next thing to fix, wherever the operator looks before capturing
+  if ((shown === "touch" || (cur === "capture" && noStations)) && flaggedCorners("calibration").length) return touchNext("calibration", "touch");
+  if (shown === "vtouch" && flaggedCorners("verification").length) return touchNext("verification", "vtouch");
+  if (shown === cur) {
+    switch (cur) {
+      case "touch": return touchNext("calibration", "touch") || go("capture");
+      case "capture": return captureAction("calibration", planPending(s) ? S.plan.station : nextRequired(), planPending(s) ? S.plan.tcp : null);
+      case "solve": return { key: "solve", label: t("solve.solve"), action: "solve" };
+      case "vtouch": return touchNext("verification", "vtouch") || go("vcapture");
+      case "vcapture": return captureAction("verification", nextVerifyName());
+      case "verify":
+        if (s.state === "verification_failed" && verif(s).result && !verif(s).result_stale) return go("vtouch", t("verify.retouch"));
+        return { key: "verify", label: t("verify.verify"), action: "verify" };
+      case "accept": return { key: "accept", label: t("accept.accept"), action: "accept" };
+    }
+  }
+  if (shown === "solve" && cur === "vtouch") return go("vtouch", `${t("solve.to_verification")} →`);
+  if (shown === "verify" && cur === "accept") return go("accept", `${t("verify.to_accept")} →`);
+  return go(cur);
+}
+
+/** Verification: capture up to the recommended four stations before verifying (a camera
+ * source); the operator may verify earlier from the verify step. */
+function verifyMore(s) {
+  const v = verif(s);
+  return s.state === "ready_to_verify" && !v.result && freshStations(v.stations).length < VERIFY_NAMES.length
+    && !!S.health && S.health.source !== "upload";
+}
+
+function nextRequired() {
+  const have = freshStations(S.session.stations).map((x) => x.name);
+  return REQUIRED.find((n) => !have.includes(n)) || nextExtraName("calibration");
+}
+function nextVerifyName() {
+  const have = freshStations(verif(S.session).stations).map((x) => x.name);
+  return VERIFY_NAMES.find((n) => !have.includes(n)) || nextExtraName("verification");
+}
+
+/** Capturing ``name``: on the simulator the gantry goes there first (for a plan station by
+ * pushing its TCP as the PLC does — the server captures on arrival); upload: choose files. */
+function captureAction(phase, name, planTcp = null) {
+  const src = S.health && S.health.source;
+  if (src === "upload") return { key: `upload-${name}`, label: t("capture.upload", { station: name }), action: "upload-station", data: { phase, name }, disabled: !(S.upload.image && S.upload.cloud) };
+  if (src === "sim" && phase === "calibration" && planTcp) {
+    return { key: `plc-${name}`, label: t("sim.plc", { station: name }), action: "plc-sim", data: { name, tcp: JSON.stringify(planTcp) } };
+  }
+  if (src === "sim") {
+    const target = simTarget(phase, name);
+    return { key: `capture-${name}`, label: t("sim.capture", { station: name }), action: "sim-capture", data: { phase, name, tcp: JSON.stringify(target) } };
+  }
+  return { key: `capture-${name}`, label: t("capture.capture", { station: name }), action: "capture", data: { phase, name } };
+}
+
+function actionBarHtml(s, shown) {
+  const a = nextAction(s, shown);
+  const data = Object.entries(a.data || {}).map(([k, v]) => `data-${k}="${h(v)}"`).join(" ");
+  const waiting = S.plan && S.plan.status && ["settling", "capturing"].includes(S.plan.status) && a.action === "plc-sim";
+  return `<button class="btn primary big next-btn" id="next-btn" data-next-action="${h(a.key)}" data-action="${h(a.action)}" ${data} ${a.disabled || waiting ? "disabled" : ""}>${waiting ? `<span class="spinner"></span>` : ""}${h(a.label)}</button>`;
 }
 
 // ------------------------------------------------------------------ errors: one place
@@ -120,6 +234,11 @@ function showError(err) {
         text += "\n" + body.problems.map((p) => `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`).join("\n");
       }
       message = translated ? `${translated} — ${text}` : text;
+      if (body.image_url) { // a refused capture: show what the camera saw
+        const phase = body.image_url.includes("phase=verification") ? "verification" : "calibration";
+        S.failed[phase] = { name: body.station, url: `${body.image_url}&t=${Date.now()}`, body };
+        setTimeout(render, 0);
+      }
       hint = (body.hint_items && I18n.sayAll(body.hint_items))
         || say({ message_code: `hint_${err.code}`, params: body, message: err.hint || "" });
       const na = body.next_action;
@@ -174,6 +293,15 @@ function setSession(s, { keepStep = true } = {}) {
   if (changed || !keepStep) { S.step = null; S.corner = null; S.station = null; S.vstation = null; S.lastReply = null; }
   if (changed && s) focusViewer(s.id);
   render();
+  if (s) refreshPlan().then(() => { if (S.session && S.session.id === s.id) render(); });
+  else S.plan = null;
+}
+
+/** The session's plan and the next station (GET /next_move; asking arms capture on arrival). */
+async function refreshPlan() {
+  const s = S.session;
+  if (!s || ["touching", "accepted"].includes(s.state) || (s.result && !s.result_stale)) { S.plan = null; return; }
+  try { S.plan = await Api.get(`/sessions/${s.id}/next_move`); } catch (e) { S.plan = { error: e }; }
 }
 
 function focusViewer(id) {
@@ -193,6 +321,10 @@ async function refreshLive() {
 
 function updateLiveTcp() {
   $$(".live-tcp-value").forEach((el) => { el.textContent = S.robotTcp ? vec(S.robotTcp.tcp, 2) : t("touch.no_tcp"); });
+  $$(".live-dist").forEach((el) => {
+    const target = JSON.parse(el.dataset.target);
+    el.textContent = S.robotTcp ? `${num(Math.hypot(...target.map((x, i) => x - S.robotTcp.tcp[i])), 1)} mm` : "—";
+  });
 }
 
 // the live stream: every change of any session, robot TCP pushes, sim moves
@@ -217,9 +349,26 @@ function connectEvents() {
     loadSession(S.sessionId).catch(() => {});
   };
   es.addEventListener("session", onSession);
-  es.addEventListener("calibration", onSession);
+  es.addEventListener("calibration", (e) => { onSession(e); if (S.view === "history") History.render(); });
   es.addEventListener("robot_tcp", (e) => { const ev = JSON.parse(e.data); S.robotTcp = ev; updateLiveTcp(); });
   es.addEventListener("sim", () => refreshLive());
+  // the PLC path: a station captured on arrival (or refused) while the operator watches
+  es.addEventListener("plc", (e) => {
+    const ev = JSON.parse(e.data);
+    if (!S.sessionId || ev.session_id !== S.sessionId) return;
+    if (ev.what === "capturing" && S.plan) { S.plan.status = "capturing"; render(); }
+    if (ev.what === "captured") {
+      S.lastCaptured.calibration = ev.station;
+      S.failed.calibration = null;
+      if (S.station === ev.station) S.station = null; // the next station opens
+      S.step = null;
+      loadSession(S.sessionId).catch(() => {});
+    }
+    if (ev.what === "capture_failed") {
+      showError(new Api.ApiError(ev.error && ev.error.code === "grid_not_found" ? 422 : 409, ev.error || {}));
+      refreshPlan().then(render);
+    }
+  });
 }
 
 function setLive(state) {
@@ -237,7 +386,7 @@ function render() {
   setLive(S.live);
   const s = S.session;
   $("#session-tag").textContent = s ? `${t("session.label")} ${s.id} · ${s.setup.robot_id}/${s.setup.camera_id}` : "";
-  ["wizard", "sessions", "offline"].forEach((v) => {
+  ["wizard", "sessions", "history", "offline"].forEach((v) => {
     $(`#view-${v}`).hidden = S.view !== v;
     $(`#nav-${v}`).classList.toggle("active", S.view === v);
   });
@@ -255,21 +404,30 @@ function renderWizard() {
       <span class="step-icon">${icon}</span><span class="step-text"><span class="step-title">${h(t(`step.${st}`))}</span>
       <span class="step-status">${h(t(`status.${status}`))}</span></span></button></li>`;
   }).join("");
-  $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>`;
+  $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>${actionBarHtml(s, shown)}`;
   const stale = (s && s.stale) || [];
   const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason_item ? say(x.reason_item) : x.reason }))).join("<br>")}</div>` : "";
   const panel = $("#panel");
   const renderers = { setup: renderSetup, touch: () => renderTouch("calibration"), capture: () => renderCapture("calibration"),
     solve: renderSolve, vtouch: () => renderTouch("verification"), vcapture: () => renderCapture("verification"),
     verify: renderVerify, accept: renderAccept };
-  const scroll = panel.scrollTop;
+  const sameStep = panel.dataset.step === shown && panel.dataset.session === String(s ? s.id : "");
+  const scroller = scrollBox();
+  const scroll = scroller.scrollTop;
   panel.innerHTML = staleHtml + renderers[shown]();
   panel.dataset.step = shown;
-  panel.scrollTop = scroll;
+  panel.dataset.session = String(s ? s.id : "");
+  scroller.scrollTop = sameStep ? scroll : 0; // each step opens at its top
   restoreInputs(panel);
   updateBoardLinks();
   I18n.apply(panel);
   updateLiveTcp();
+}
+
+/** What scrolls the wizard's step: the panel, or the whole work area on a narrow screen. */
+function scrollBox() {
+  const work = $(".work");
+  return work && getComputedStyle(work).overflowY === "auto" ? work : $("#panel");
 }
 
 /** The set-up step's "printable board" links follow the board typed in (GET /board). */
@@ -295,8 +453,8 @@ function restoreInputs(root) {
   });
 }
 
-function field(id, labelKey, value, { type = "text", step = null, keep = id } = {}) {
-  return `<label class="field"><span>${h(t(labelKey))}</span><input class="input" id="${id}" data-keep="${keep}" type="${type}" ${step ? `step="${step}"` : ""} value="${h(value ?? "")}"></label>`;
+function field(id, labelKey, value, { type = "text", step = null, keep = id, inputmode = null, required = false } = {}) {
+  return `<label class="field"><span>${h(t(labelKey))}${required ? ` <b class="req">*</b>` : ""}</span><input class="input" id="${id}" data-keep="${keep}" type="${type}" ${step ? `step="${step}"` : ""} ${inputmode ? `inputmode="${inputmode}"` : ""} ${required ? "required" : ""} value="${h(value ?? "")}"></label>`;
 }
 
 function radios(name, options, selected) {
@@ -311,14 +469,16 @@ function renderSetup() {
       <dt>${h(t("setup.robot_id"))}</dt><dd>${h(s.setup.robot_id)}</dd><dt>${h(t("setup.camera_id"))}</dt><dd>${h(s.setup.camera_id)}</dd>
       <dt>${h(t("setup.operator"))}</dt><dd>${h(s.setup.operator || "—")}</dd><dt>${h(t("setup.tolerance"))}</dt><dd>${num(s.setup.tolerance_mm, 3)} mm</dd>
       <dt>${h(t("setup.board"))}</dt><dd>${s.setup.board.cols}×${s.setup.board.rows}, ${num(s.setup.board.spacing_mm, 1)} / ⌀${num(s.setup.board.diameter_mm, 1)} mm</dd>
-      <dt>${h(t("solve.method"))}</dt><dd>${h(t(`method.${s.setup.method}`))}</dd><dt>${h(t("solve.lift"))}</dt><dd>${h(t(`lift.${s.setup.lift}`))}</dd></dl></div>
+      <dt>${h(t("solve.method"))}</dt><dd>${h(t(`method.${s.setup.method}`))}</dd><dt>${h(t("solve.lift"))}</dt><dd>${h(t(`lift.${s.setup.lift}`))}</dd>
+      <dt>${h(t("setup.plan"))}</dt><dd>${h(t(`plan.${s.setup.plan || "recommended"}`))}</dd></dl></div>
       <h3>${h(t("setup.new_title"))}</h3>` : "";
   return `<h2>${h(t("step.setup"))}</h2>${summary}<div class="form-grid">
     ${field("robot_id", "setup.robot_id", "gantry-1")}
     ${field("camera_id", "setup.camera_id", "cam-1")}
-    ${field("operator", "setup.operator", "")}
-    ${field("tolerance_mm", "setup.tolerance", 0.2, { type: "number", step: "0.01" })}
+    ${field("operator", "setup.operator", "", { required: true })}
+    ${field("tolerance_mm", "setup.tolerance", 0.2, { type: "text", inputmode: "decimal" })}
     </div>
+    <div class="form-row"><span class="form-label">${h(t("setup.plan"))}</span>${radios("plan", ["recommended", "paper"], "recommended")}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], "lsq")}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], "plane")}</div>
     <details class="card"><summary>${h(t("setup.board"))}: ${board.cols}×${board.rows}, ${num(board.spacing_mm, 1)} mm</summary><div class="form-grid">
@@ -343,7 +503,9 @@ function renderTouch(phase) {
   const checks = touchChecks(phase);
   const fresh = freshCorners(touches);
   const flagged = checks.filter((c) => !c.ok).map((c) => c.corner);
-  const corner = S.corner && CORNERS.includes(S.corner) ? S.corner : (CORNERS.find((c) => !fresh.includes(c)) || flagged[0] || "A");
+  // the selected corner, else the next untouched one, else a flagged one; none when all are good
+  const corner = S.corner && CORNERS.includes(S.corner) ? S.corner : (CORNERS.find((c) => !fresh.includes(c)) || flagged[0] || null);
+  const provisional = fresh.length < 4;
   const marks = {};
   for (const c of CORNERS) {
     marks[c] = flagged.includes(c) ? "warn" : fresh.includes(c) ? "ok" : (touches[c] && touches[c].stale ? "stale" : "todo");
@@ -351,32 +513,34 @@ function renderTouch(phase) {
   const prefix = phase === "calibration" ? "" : "v";
   const title = phase === "calibration" ? t("step.touch") : t("step.vtouch");
   const intro = phase === "verification" ? `<p class="note">${h(t("vtouch.intro"))}</p>` : "";
-  const t0 = touches[corner];
+  const t0 = corner ? touches[corner] : null;
   const cornerBtns = CORNERS.map((c) => `<button class="btn corner-btn ${marks[c]}${c === corner ? " selected" : ""}" data-action="corner" data-corner="${c}">
       <span class="corner-letter">${c}</span><span class="corner-state">${h(t(`mark.${marks[c]}`))}</span></button>`).join("");
   const live = `<div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small></div>`;
-  const simBtn = isSim() ? `<button class="btn sim big" data-action="touch-sim" data-phase="${phase}" data-corner="${corner}">${h(t("sim.touch", { corner }))}</button>` : "";
-  const typed = `<div class="typed"><span class="form-label">${h(t("touch.typed"))}</span>
-      ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="${prefix}touch_${a}" id="${prefix}touch_${a}" placeholder="${a} mm">`).join("")}
+  const simBtn = isSim() && corner ? `<button class="btn sim" data-action="touch-sim" data-phase="${phase}" data-corner="${corner}">${h(t("sim.touch", { corner }))}</button>` : "";
+  const typed = !corner ? "" : `<div class="typed"><span class="form-label">${h(t("touch.typed"))}</span>
+      ${["x", "y", "z"].map((a) => `<input class="input num" type="text" inputmode="decimal" data-keep="${prefix}touch_${a}" id="${prefix}touch_${a}" placeholder="${a} mm">`).join("")}
       <button class="btn" data-action="touch-typed" data-phase="${phase}" data-corner="${corner}">${h(t("touch.record_typed"))}</button></div>`;
   const rec = t0 ? `<div class="touch-rec ${marks[corner]}">${h(t("touch.recorded", { corner, base: vec(t0.base, 3), source: t(`source.${t0.source}`) }))}
       ${(t0.warning_items || t0.warnings || []).map((w) => `<div class="touch-warning">⚠ ${h(say(w))}</div>`).join("")}</div>` : "";
-  const rows = checks.map((c) => `<tr class="${c.ok ? "ok" : "warn"}"><td class="big-cell">${h(c.corner)}</td><td>${num(c.deviation_mm, 3)} mm</td>
-      <td>${c.ok ? "✓" : "⚠"} ${h(say(c))}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
-  const checksHtml = `<h3>${h(t("touch.check_title"))}</h3>` + (checks.length
+  const rows = checks.map((c) => `<tr class="${c.ok ? (provisional ? "prov" : "ok") : "warn"}"><td class="big-cell">${h(c.corner)}</td><td>${num(c.deviation_mm, 3)} mm</td>
+      <td>${c.ok ? (provisional ? "≈" : "✓") : "⚠"} ${h(c.ok && provisional ? t("touch.provisional", { text: say(c) }) : say(c))}</td><td>${c.ok ? "" : `<button class="btn warn-btn" data-action="retouch" data-phase="${phase}" data-corner="${h(c.corner)}">${h(t("touch.again"))}</button>`}</td></tr>`).join("");
+  const tol = s.touch_tolerance_mm != null ? num(s.touch_tolerance_mm, 2) : "—";
+  const verdict = fresh.length === 4
+    ? `<div class="verdict ${flagged.length ? "fail" : "pass"}" data-testid="touch-verdict"><span class="verdict-word">${flagged.length ? "⚠" : "✓"}</span><span>${h(flagged.length ? t("touch.v_bad", { corners: flagged.join(", "), tol }) : t("touch.v_good", { tol }))}</span></div>` : "";
+  const checksHtml = `<h3>${h(t("touch.check_title"))}</h3><p class="muted small" data-testid="touch-threshold">${h(t("touch.threshold", { tol }))}</p>` + (checks.length
     ? `<table class="table checks"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("touch.deviation"))}</th><th>${h(t("touch.result"))}</th><th></th></tr></thead><tbody>${rows}</tbody></table>`
     : `<p class="muted">${h(t("touch.check_pending"))}</p>`);
-  const done = fresh.length === 4 && !flagged.length
-    ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="${phase === "calibration" ? "capture" : "vcapture"}">${h(t("common.continue"))} →</button></div>` : "";
-  return `<h2>${h(title)}</h2>${intro}<div class="touch-layout">
-      <div class="board-box">${Board.svg(s.setup.board, { highlight: corner, marks, title: t("touch.board_alt") })}
-        <div class="board-caption">${h(t("touch.board_caption", { corner }))}</div></div>
-      <div class="touch-side"><div class="corner-btns">${cornerBtns}</div>
-        <h3 class="touch-target">${h(t("touch.touch_corner", { corner }))}</h3>
+  const target = corner ? `<h3 class="touch-target">${h(t("touch.touch_corner", { corner }))}</h3>
         ${live}
-        <div class="actions">${simBtn}<button class="btn primary big" data-action="touch-robot" data-phase="${phase}" data-corner="${corner}">${h(t("touch.use_robot"))}</button></div>
-        ${typed}${rec}
-      </div></div>${checksHtml}${done}`;
+        <div class="actions">${simBtn}<button class="btn" data-action="touch-robot" data-phase="${phase}" data-corner="${corner}">${h(t("touch.use_robot"))}</button></div>
+        ${typed}` : `<p class="ok-text">✓ ${h(t("touch.all_recorded"))}</p>`;
+  return `<h2>${h(title)}</h2>${verdict}${intro}<div class="touch-layout">
+      <div class="board-box">${Board.svg(s.setup.board, { highlight: corner, marks, title: t("touch.board_alt") })}
+        ${corner ? `<div class="board-caption">${h(t("touch.board_caption", { corner }))}</div>` : ""}</div>
+      <div class="touch-side"><div class="corner-btns">${cornerBtns}</div>
+        ${target}${rec}
+      </div></div>${checksHtml}`;
 }
 
 // --- stations
@@ -404,7 +568,7 @@ function simTarget(phase, name) {
   if (phase === "calibration") {
     const p0 = stationByName(freshStations(stationList("calibration")), "P0");
     const ref = p0 ? p0.tcp : sim.p0_tcp;
-    if (name === "P0") return sim.p0_tcp;
+    if (name === "P0") return sim.suggested_tcp; // where the board is (also after it moved)
     if (name === "PX") return add(ref, [SUGGESTED_MOVE_MM, 0, 0]);
     if (name === "PY") return add(ref, [0, SUGGESTED_MOVE_MM, 0]);
     return add(ref, SIM_EXTRA_OFFSET);
@@ -420,27 +584,48 @@ function stationInstruction(phase, name) {
   return t("capture.instr_extra", { station: name });
 }
 
+function planStations() { return (S.plan && S.plan.stations) || []; }
+
 function renderCapture(phase) {
   const s = S.session;
   const list = stationList(phase);
-  const names = stationNames(phase);
   const fresh = freshStations(list).map((x) => x.name);
-  let name = phase === "calibration" ? S.station : S.vstation;
-  if (!name || (!names.includes(name) && !/^[A-Za-z0-9_-]+$/.test(name))) {
-    name = names.find((n) => !fresh.includes(n)) || names[0];
+  const plan = phase === "calibration" ? planStations() : [];
+  const planNames = plan.map((x) => x.name);
+  const base = phase === "calibration" ? (planNames.length ? planNames : REQUIRED) : VERIFY_NAMES;
+  const names = [...base, ...list.map((x) => x.name).filter((n) => !base.includes(n))];
+  const key = phase === "calibration" ? "station" : "vstation";
+  let name = S[key];
+  if (!name || !/^[A-Za-z0-9_-]+$/.test(name)) {
+    name = phase === "calibration" && planPending(s) ? S.plan.station : names.find((n) => !fresh.includes(n)) || names[0];
   }
   const st = stationByName(list, name);
-  const key = phase === "calibration" ? "station" : "vstation";
   const btns = names.map((n) => {
     const x = stationByName(list, n);
     const mark = !x ? "todo" : x.stale ? "stale" : (x.warnings && x.warnings.length ? "warn" : "ok");
     return `<button class="btn station-btn ${mark}${n === name ? " selected" : ""}" data-action="station" data-key="${key}" data-name="${n}">
       <span class="corner-letter">${h(n)}</span><span class="corner-state">${h(t(`mark.${mark}`))}</span></button>`;
   }).join("") + `<button class="btn station-btn add" data-action="station" data-key="${key}" data-name="${nextExtraName(phase)}">＋ ${h(t("capture.extra"))}</button>`;
-  const target = isSim() ? simTarget(phase, name) : null;
-  const simBtn = isSim() && target ? `<button class="btn sim big" data-action="sim-move" data-tcp="${h(JSON.stringify(target))}">${h(t("sim.move", { tcp: vec(target, 1) }))}</button>` : "";
+  const planEntry = plan.find((x) => x.name === name);
+  const target = planEntry && planEntry.tcp ? planEntry.tcp : (name === "P0" && S.plan && S.plan.tcp) || (isSim() ? simTarget(phase, name) : null);
+  const title = phase === "calibration"
+    ? `${t("step.capture_plan")} · ${t(`plan.kind_${(S.plan && S.plan.plan) || s.setup.plan || "recommended"}`)}`
+    : t("step.vcapture");
+  const done = phase === "calibration" ? plan.filter((x) => fresh.includes(x.name)).length : fresh.length;
+  const total = phase === "calibration" ? plan.length : VERIFY_NAMES.length;
+  const idx = names.indexOf(name) + 1;
+  const progress = total ? `<span class="progress-pill" data-testid="plan-progress">${done}/${total}</span>` : "";
+  const head = `<div class="plan-head">${progress}<div class="plan-target"><b>${h(t("capture.station_n", { station: name, i: idx, n: total || names.length }))}</b>
+      ${target ? `<span>${h(t("capture.target_tcp"))} <b class="mono" data-testid="target-tcp">${vec(target, 1)}</b> mm</span>` : `<span>${h(stationInstruction(phase, name))}</span>`}
+      ${planEntry && planEntry.adds ? `<span class="adds">${h(t("plan.adds"))} ${h(t(`plan.${planEntry.adds}`))}</span>` : ""}</div></div>`;
+  const live = `<div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small>${target ? ` <span class="muted">${h(t("capture.to_target"))} <b class="live-dist" data-target="${h(JSON.stringify(target))}"></b></span>` : ""}</div>`;
+  const p = S.plan;
+  const plc = phase === "calibration" && p && !p.error && p.station === name && p.auto_capture
+    ? `<p class="note plc-note" data-testid="plc-status">${h(t(`plc.${p.status || "moving"}`, { station: name, tol: p.tolerance_mm, s: p.settle_s }))}</p>` : "";
+  const planErr = phase === "calibration" && p && p.error ? `<p class="note fail-note">${h(p.error.message || "")}</p>` : "";
   const canCapture = S.health && S.health.source !== "upload";
-  const captureBtn = canCapture ? `<button class="btn primary big" data-action="capture" data-phase="${phase}" data-name="${name}">${h(st ? t("capture.retake", { station: name }) : t("capture.capture", { station: name }))}</button>` : "";
+  const manual = canCapture ? `<button class="btn" data-action="capture" data-phase="${phase}" data-name="${name}">${h(st ? t("capture.retake", { station: name }) : t("capture.capture_here", { station: name }))}</button>` : "";
+  const jog = isSim() && target ? `<button class="btn sim" data-action="sim-move" data-testid="sim-to-target" data-tcp="${h(JSON.stringify(target))}">${h(t("sim.move", { tcp: vec(target, 1) }))}</button>` : "";
   const up = S.upload;
   const upload = `<details class="card upload" data-open-key="upload" ${!canCapture || S.open.upload || up.image || up.cloud ? "open" : ""}><summary>${h(t("capture.upload_title"))}</summary>
       <label class="dropzone" id="station-drop" data-phase="${phase}" data-name="${name}">
@@ -449,37 +634,76 @@ function renderCapture(phase) {
         <span class="drop-files">${h(t("capture.image"))}: <b>${h(up.image ? up.image.name : "—")}</b> · ${h(t("capture.cloud"))}: <b>${h(up.cloud ? up.cloud.name : "—")}</b></span>
       </label>
       <div class="typed"><span class="form-label">${h(t("capture.tcp"))}</span>
-        ${["x", "y", "z"].map((a) => `<input class="input num" type="number" step="0.001" data-keep="up_tcp_${a}" id="up_tcp_${a}" placeholder="${a} mm">`).join("")}
+        ${["x", "y", "z"].map((a) => `<input class="input num" type="text" inputmode="decimal" data-keep="up_tcp_${a}" id="up_tcp_${a}" placeholder="${a} mm">`).join("")}
         <button class="btn" data-action="fill-tcp">${h(t("capture.use_live_tcp"))}</button></div>
       <div class="progress" id="station-progress" hidden><div class="bar"></div><span class="progress-text"></span></div>
       <div class="actions"><button class="btn primary" data-action="upload-station" data-phase="${phase}" data-name="${name}" ${up.image && up.cloud ? "" : "disabled"}>${h(t("capture.upload", { station: name }))}</button></div>
     </details>`;
-  const result = st ? stationResult(s, st, phase) : `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
-  const title = phase === "calibration" ? t("step.capture") : t("step.vcapture");
-  const vFresh = freshStations(list).length;
+  // what the camera saw: a refused capture first of all, else the selected or the last station
+  const failed = S.failed[phase];
+  const shownSt = st || stationByName(list, S.lastCaptured[phase]);
+  let result = "";
+  if (failed) result += failedResult(s, failed);
+  if (shownSt) result += (shownSt !== st ? `<h3 class="last-title">${h(t("capture.last", { station: shownSt.name }))}</h3>` : "") + stationResult(s, shownSt, phase);
+  if (!result) result = `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
   let cont = "";
-  if (phase === "calibration" && REQUIRED.every((n) => fresh.includes(n))) cont = `<button class="btn primary big" data-action="goto" data-step="solve">${h(t("common.continue"))} →</button>`;
-  if (phase === "verification" && vFresh > 0) cont = `<button class="btn primary big" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: vFresh }))} →</button>`;
-  return `<h2>${h(title)}</h2><div class="station-btns">${btns}</div>
-    <div class="capture-head"><h3>${h(stationInstruction(phase, name))}</h3>
-      <div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small></div></div>
-    <div class="actions">${simBtn}${captureBtn}${cont}</div>${result}${upload}`;
+  if (phase === "calibration" && REQUIRED.every((n) => fresh.includes(n)) && planPending(s)) {
+    cont = `<button class="btn" data-action="goto" data-step="solve">${h(t("capture.solve_now", { n: fresh.length }))}</button>`;
+  }
+  if (phase === "verification" && fresh.length > 0) cont = `<button class="btn" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: fresh.length }))} →</button>`;
+  return `<h2>${h(title)}</h2>${head}${plc}${planErr}
+    <div class="actions">${manual}${cont}</div>${live}
+    ${result}<div class="station-btns">${btns}</div>${isSim() ? simControls(jog) : ""}${upload}`;
+}
+
+/** The simulator's own controls: jog the gantry, put the rig back. */
+function simControls(toTarget = "") {
+  const steps = [1, 10, 50];
+  const jb = (axis, sign) => `<button class="btn jog" data-action="jog" data-axis="${axis}" data-sign="${sign}">${sign > 0 ? "+" : "−"}${"XYZ"[axis]}</button>`;
+  return `<details class="card sim-card" data-open-key="sim" ${S.open.sim ? "open" : ""}><summary>${h(t("sim.controls"))}</summary>
+    ${toTarget ? `<div class="actions">${toTarget}</div>` : ""}<div class="jog-grid">${[0, 1, 2].map((a) => jb(a, -1) + jb(a, 1)).join("")}</div>
+    <div class="row"><span class="form-label">${h(t("sim.jog_step"))}</span>${steps.map((x) => `<button class="btn${S.jogStep === x ? " primary" : ""}" data-action="jog-step" data-step-mm="${x}">${x} mm</button>`).join("")}
+      <button class="btn" data-action="sim-centre">${h(t("sim.to_board"))}</button>
+      <button class="btn danger" data-action="sim-reset">${h(t("sim.reset"))}</button></div></details>`;
+}
+
+/** A refused capture: its image (as the camera saw it) and why it was refused. */
+function failedResult(s, f) {
+  const b = f.body || {};
+  const det = b.detection || {};
+  const [w, hgt] = b.image_size || det.image_size || [4, 3];
+  const reason = b.params && b.params.reason ? say(b.params.reason) : (det.reason || b.message || "");
+  return `<div class="station-result failed" data-testid="failed-capture">
+    <div class="shot" style="aspect-ratio:${w}/${hgt}"><img src="${h(f.url)}" alt="${h(f.name || "")}">${Board.detectionSvg(s.setup.board, det, w, hgt)}</div>
+    <div class="stats"><div class="verdict fail"><span class="verdict-word">✗</span><span>${h(t("capture.refused", { station: f.name || "" }))}</span></div>
+      <p>${h(reason)}</p>${det.blob_count != null ? `<p class="muted">${h(t("capture.blobs", { n: det.blob_count }))}</p>` : ""}
+      <p class="muted">${h(I18n.sayAll(b.hint_items) || b.hint || "")}</p></div></div>`;
 }
 
 function stationResult(s, st, phase) {
   const det = st.detection || {};
   const found = st.circles_found, expected = st.circles_expected;
-  const ok = found === expected;
-  const warnings = (st.warning_items || st.warnings || []).map((w) => `<li>⚠ ${h(say(w))}</li>`).join("");
+  const holes = st.holes || [];
+  const items = st.warning_items || st.warnings || [];
+  const edge = items.some((w) => w && w.code === "board_near_edge");
+  const checks = [
+    [!edge, t(edge ? "capture.v_edge" : "capture.v_in_view")],
+    [found === expected, t("capture.v_circles", { found: found ?? "—", expected: expected ?? "—" })],
+    [!holes.length, holes.length ? t("capture.v_holes", { n: holes.length }) : t("capture.v_no_holes")],
+  ];
+  const good = checks.every((c) => c[0]);
+  const warnings = items.filter((w) => !(w && w.code === "board_near_edge")).map((w) => `<li>⚠ ${h(say(w))}</li>`).join("");
   const url = `${st.image_url}?t=${encodeURIComponent(st.recorded_at)}`;
-  return `<div class="station-result ${st.stale ? "stale" : ""}">
-    <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.setup.board, det, st.width, st.height)}</div>
+  return `<div class="station-result ${st.stale ? "stale" : ""}" data-testid="station-result" data-station="${h(st.name)}">
+    <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.setup.board, det, st.width, st.height, holes)}</div>
     <div class="stats">
-      <div class="stat ${ok ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.circles"))}</span><span class="stat-value" data-testid="circles">${found ?? "—"}/${expected ?? "—"}</span></div>
-      <div class="stat ${st.valid_fraction >= 0.9 ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.valid"))}</span><span class="stat-value">${pct(st.valid_fraction)}</span></div>
-      <div class="stat"><span class="stat-label">${h(t("capture.tcp_used"))}</span><span class="stat-value small">${vec(st.tcp, 2)}</span><span class="stat-label">${h(t(`source.${st.tcp_source}`))}</span></div>
+      <div class="verdict ${good ? "pass" : "warnv"}" data-testid="capture-verdict"><span class="verdict-word">${good ? "✓" : "⚠"}</span><span>${h(t(good ? "capture.v_good" : "capture.v_check", { station: st.name }))}</span></div>
+      <ul class="vchecks">${checks.map(([ok, text]) => `<li class="${ok ? "ok" : "warn"}">${ok ? "✓" : "⚠"} ${h(text)}</li>`).join("")}</ul>
+      <div class="stat ${found === expected ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.circles"))}</span><span class="stat-value" data-testid="circles">${found ?? "—"}/${expected ?? "—"}</span></div>
+      <div class="stat ${st.valid_fraction >= 0.9 ? "ok" : "warn"}"><span class="stat-label">${h(t("capture.valid"))}</span><span class="stat-value small">${pct(st.valid_fraction)}</span></div>
+      <div class="stat"><span class="stat-label">${h(t("capture.tcp_used"))} (${h(t(`source.${st.tcp_source}`))})</span><span class="stat-value small">${vec(st.tcp, 2)}</span></div>
       ${st.stale ? `<div class="stat warn"><span class="stat-value small">${h(t("status.stale"))}</span></div>` : ""}
-      ${warnings ? `<ul class="warnings">${warnings}</ul>` : `<p class="ok-text">✓ ${h(t("capture.no_warnings"))}</p>`}
+      ${warnings ? `<ul class="warnings">${warnings}</ul>` : ""}
     </div></div>`;
 }
 
@@ -490,15 +714,36 @@ function renderSolve() {
   const method = s.result_info && s.result_info.method || s.setup.method;
   const lift = s.result_info && s.result_info.lift || s.setup.lift;
   const canSolve = !["touching", "capturing", "accepted"].includes(s.state);
+  const opts = (r && r.options) || {};
+  const corr = (k) => (S.inputs[k] !== undefined ? S.inputs[k] === "1" : !!opts[k]);
+  const sw = (k) => `<label class="radio switch"><input type="checkbox" id="${k}" data-switch="${k}" ${corr(k) ? "checked" : ""}><span>${h(t(`solve.${k}`))}</span></label>`;
   const options = `<div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], method)}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], lift)}</div>
-    <div class="actions"><button class="btn primary big" data-action="solve" ${canSolve ? "" : "disabled"}>${h(r ? t("solve.again") : t("solve.solve"))}</button></div>`;
-  if (!r) return `<h2>${h(t("step.solve"))}</h2>${options}`;
-  const next = s.state === "solved" || s.state === "ready_to_verify"
-    ? `<button class="btn primary big" data-action="goto" data-step="${s.state === "solved" ? "vtouch" : "verify"}">${h(t("solve.to_verification"))} →</button>` : "";
-  const summary = t("solve.summary", { method: t(`method.${r.method}`), lift: t(`lift.${(s.result_info && s.result_info.lift) || ""}`), n: (r.stations_used || []).length, rms: num(r.camera_rms_mm, 4) });
-  return `<h2>${h(t("step.solve"))}</h2><div class="solve-head"><p>${h(summary)}</p><div class="actions">${next}</div></div>
+    <div class="form-row"><span class="form-label">${h(t("solve.corrections"))}</span><div class="radios">${sw("correct_sensor_scale")}${sw("correct_axes")}</div></div>
+    <p class="muted small">${h(t("solve.corrections_note"))}</p>
+    <div class="actions"><button class="btn ${r ? "" : "primary big"}" data-action="solve" ${canSolve ? "" : "disabled"}>${h(r ? t("solve.again") : t("solve.solve"))}</button></div>`;
+  const planNote = planPending(s) ? `<p class="note">${h(t("solve.plan_pending", { n: freshStations(s.stations).length, total: S.plan.total }))}</p>` : "";
+  if (!r) return `<h2>${h(t("step.solve"))}</h2>${planNote}${options}`;
+  const summary = t("solve.summary_used", { method: t(`method.${r.method}`), lift: t(`lift.${(s.result_info && s.result_info.lift) || ""}`), n: (r.stations_used || []).length });
+  return `<h2>${h(t("step.solve"))}</h2>${solveVerdict(s)}${actionDiagnostics(r)}<p>${h(summary)}</p>
     ${solveResult(s, r)}<details class="card" data-open-key="solve-options" ${S.open["solve-options"] ? "open" : ""}><summary>${h(t("solve.options"))}</summary>${options}</details>`;
+}
+
+/** The solve's verdict: the expected error at the working distance (from the 1σ) against the
+ * tolerance, as the server computed it (backend/verdicts.py). */
+function solveVerdict(s) {
+  const v = s.solve_verdict;
+  if (!v || s.result_stale) return "";
+  const pass = v.verdict === "pass";
+  return `<div class="verdict ${pass ? "pass" : "warnv"}" data-testid="solve-verdict"><span class="verdict-word">${h(t(pass ? "verify.pass" : "solve.warn"))}</span>
+    <span>${h(t(pass ? "solve.v_pass" : "solve.v_warn", { e: num(v.expected_error_mm, 3), d: num(v.working_distance_mm, 0), k: v.sigmas, ke: num(v.sigmas * v.expected_error_mm, 3), tol: num(v.tolerance_mm, 2) }))}</span></div>`;
+}
+
+/** Diagnostics that ask for an action (warnings, errors), above everything else. */
+function actionDiagnostics(r) {
+  const act = (r.diagnostics || []).filter((d) => d.severity !== "info");
+  if (!act.length) return "";
+  return `<div class="card act-card" data-testid="action-diagnostics"><ul class="diags">${act.map((d) => `<li class="diag ${d.severity}"><span class="sev">${{ warning: "⚠", error: "✗" }[d.severity] || "•"}</span><span>${h(diagnosticText(d))}</span>${d.action ? actionButton(d.action) : ""}</li>`).join("")}</ul></div>`;
 }
 
 function matrixHtml(M) {
@@ -510,7 +755,7 @@ function solveResult(s, r) {
   const stale = s.result_stale ? `<div class="note stale-note">${h(t("solve.stale"))}</div>` : "";
   const tol = s.setup.tolerance_mm;
   const outliers = (r.touch_residuals || []).filter((x) => x.weight < 0.5 || x.norm_mm > 0.2);
-  const diag = (r.diagnostics || []).map((d) => {
+  const diag = (r.diagnostics || []).filter((d) => d.severity === "info").map((d) => {
     const act = d.action ? actionButton(d.action) : "";
     return `<li class="diag ${d.severity}"><span class="sev">${{ info: "ℹ", warning: "⚠", error: "✗" }[d.severity] || "•"}</span><span>${h(diagnosticText(d))}</span>${act}</li>`;
   }).join("");
@@ -525,7 +770,7 @@ function solveResult(s, r) {
       <dt>${h(t("solve.translation"))}</dt><dd>${vec(r.T || r.cam2tool.slice(0, 3).map((row) => row[3]), 3)} mm</dd>
       <dt>${h(t("solve.sigma_rot"))}</dt><dd>${vec(r.rotation_sigma_deg, 4)} °</dd>
       <dt>${h(t("solve.sigma_t"))}</dt><dd>${vec(r.translation_sigma_mm, 4)} mm</dd>
-      <dt>${h(t("solve.camera_rms"))}</dt><dd>${num(r.camera_rms_mm, 4)} mm</dd>
+      <dt>${h(t("solve.camera_fit"))}</dt><dd>${num(r.camera_rms_mm, 4)} mm</dd>
       <dt>${h(t("solve.used"))}</dt><dd>${h((r.stations_used || []).join(", "))} · ${h(t(`method.${r.method}`))} · ${h(t(`lift.${r.lift || (r.options && r.options.lift) || ""}`))}</dd></dl></div></div>
     <div class="card"><h3>${h(t("solve.diagnostics"))}</h3><ul class="diags">${diag || `<li>${h(t("solve.no_diag"))}</li>`}</ul></div>
     <div class="card"><h3>${h(t("solve.residuals"))} ${outliers.length ? `<span class="badge warn">${h(t("solve.outliers", { n: outliers.length }))}</span>` : `<span class="badge ok">${h(t("solve.no_outliers"))}</span>`}</h3>
@@ -630,7 +875,7 @@ function renderAccept() {
       ${downloads}<div class="actions"><button class="btn big" data-action="new-session">${h(t("sessions.new"))}</button></div>`;
   }
   return `<h2>${h(t("step.accept"))}</h2><p>${h(t("accept.intro", { mean: num(v.mean_mm), max: num(v.max_mm) }))}</p>
-    <div class="form-grid">${field("cal_name", "accept.name", "")}${field("accepted_by", "accept.by", s.setup.operator || "")}</div>
+    <div class="form-grid">${field("cal_name", "accept.name", "")}${field("accepted_by", "accept.by", s.setup.operator || "", { required: true })}</div>
     <div class="actions"><button class="btn primary big" data-action="accept" ${s.state === "verified" ? "" : "disabled"}>${h(t("accept.accept"))}</button></div>${downloads}`;
 }
 
@@ -650,6 +895,7 @@ async function renderSessions() {
 function showView(v) {
   S.view = v;
   if (v === "sessions") renderSessions();
+  if (v === "history") History.render();
   render();
 }
 
@@ -686,10 +932,13 @@ async function doTouch(phase, corner, body, button) {
   }
 }
 
-/** After a capture, keep showing it (with its detections) until the operator moves on. */
+/** After a capture: its image and verdict stay in view as "last capture", the next station
+ * opens (the selection goes back to the plan's next one). */
 function stayOnCapture(phase, name) {
-  S.step = phase === "calibration" ? "capture" : "vcapture";
-  if (phase === "calibration") S.station = name; else S.vstation = name;
+  S.lastCaptured[phase] = name;
+  S.failed[phase] = null;
+  S.step = null;
+  if (phase === "calibration") S.station = null; else S.vstation = null;
 }
 
 function downloadText(name, text, type = "text/plain") {
@@ -712,9 +961,10 @@ const actions = {
     const checked = (n) => ($(`input[name="${n}"]:checked`) || {}).value;
     const body = {
       robot_id: val("robot_id") || null, camera_id: val("camera_id") || null, operator: val("operator") || null,
-      tolerance_mm: Number(val("tolerance_mm")) || null, method: checked("method"), lift: checked("lift"),
+      tolerance_mm: Number(val("tolerance_mm")) || null, method: checked("method"), lift: checked("lift"), plan: checked("plan"),
       board: { cols: Number(val("board_cols")), rows: Number(val("board_rows")), spacing_mm: Number(val("board_spacing")), diameter_mm: Number(val("board_diameter")) },
     };
+    if (!body.operator) { showError(new Error(t("setup.operator_required"))); $("#operator").focus(); return; }
     const s = await run(() => Api.post("/sessions", body), b);
     if (s) { S.inputs = {}; S.calibration = null; setSession(s, { keepStep: false }); refreshLive(); }
   },
@@ -724,6 +974,38 @@ const actions = {
     const p = readPoint(d.phase === "calibration" ? "touch_" : "vtouch_");
     if (!p) { showError(new Error(t("touch.need_xyz"))); return; }
     doTouch(d.phase, d.corner, { base: p }, b);
+  },
+  // plays the PLC on the simulator: push the plan's TCP; the server captures on arrival
+  "plc-sim": async (d, b) => {
+    const robot = S.session.setup.robot_id || "default";
+    S.station = null;
+    const r = await run(() => Api.post("/robot/tcp", { tcp: JSON.parse(d.tcp), robot_id: robot }), b);
+    if (r) { S.robotTcp = r; if (S.plan) S.plan.status = "settling"; render(); }
+  },
+  "sim-capture": async (d, b) => {
+    // where the board is now (the first verification touch moved it)
+    try { S.sim = await Api.get("/sim"); } catch (e) { /* the jog below reports it */ }
+    const target = simTarget(d.phase, d.name) || JSON.parse(d.tcp);
+    const moved = await run(() => Api.post("/sim/jog", { tcp: target }), b);
+    if (!moved) return;
+    S.sim = moved; S.robotTcp = { tcp: moved.tcp, source: "sim" };
+    return actions.capture(d, b);
+  },
+  jog: async (d, b) => {
+    const delta = [0, 0, 0];
+    delta[Number(d.axis)] = Number(d.sign) * S.jogStep;
+    const r = await run(() => Api.post("/sim/jog", { delta }), b);
+    if (r) { S.sim = r; S.robotTcp = { tcp: r.tcp, source: "sim" }; updateLiveTcp(); }
+  },
+  "jog-step": (d) => { S.jogStep = Number(d.stepMm); render(); },
+  "sim-centre": async (d, b) => {
+    const st = await run(() => Api.get("/sim"), b);
+    if (st) actions["sim-move"]({ tcp: JSON.stringify(st.suggested_tcp) }, b);
+  },
+  "sim-reset": async (d, b) => {
+    if (!(await confirmDialog(t("sim.reset_confirm"), t("sim.reset")))) return;
+    const r = await run(() => Api.post("/sim/reset", {}), b);
+    if (r) { S.sim = r; S.robotTcp = { tcp: r.tcp, source: "sim" }; render(); }
   },
   "sim-move": async (d, b) => {
     const r = await run(() => Api.post("/sim/jog", { tcp: JSON.parse(d.tcp) }), b);
@@ -751,7 +1033,9 @@ const actions = {
   },
   solve: async (d, b) => {
     const checked = (n) => ($(`input[name="${n}"]:checked`) || {}).value;
-    const reply = await run(() => Api.post(`/sessions/${S.sessionId}/solve`, { method: checked("method"), lift: checked("lift") }, { ifMatch: S.session.revision }), b);
+    const sw = (k) => { const el = $(`#${k}`); return el ? el.checked : undefined; };
+    const body = { method: checked("method"), lift: checked("lift"), correct_sensor_scale: sw("correct_sensor_scale"), correct_axes: sw("correct_axes") };
+    const reply = await run(() => Api.post(`/sessions/${S.sessionId}/solve`, body, { ifMatch: S.session.revision }), b);
     if (reply) { S.step = "solve"; afterWrite(reply); }
   },
   verify: async (d, b) => {
@@ -760,6 +1044,7 @@ const actions = {
   },
   accept: async (d, b) => {
     const body = { name: $("#cal_name").value.trim() || null, accepted_by: $("#accepted_by").value.trim() || null };
+    if (!body.accepted_by) { showError(new Error(t("accept.by_required"))); $("#accepted_by").focus(); return; }
     const reply = await run(() => Api.post(`/sessions/${S.sessionId}/accept`, body, { ifMatch: S.session.revision }), b);
     if (reply) { S.step = "accept"; afterWrite(reply); }
   },
@@ -793,10 +1078,11 @@ function setProgress(el, f) {
   $(".progress-text", el).textContent = f >= 1 ? t("upload.processing") : `${(100 * f).toFixed(0)} %`;
 }
 
-function confirmDialog(text) {
+function confirmDialog(text, okLabel = null) {
   const dlg = $("#confirm-dialog");
   $("#confirm-text").textContent = text;
   I18n.apply(dlg);
+  if (okLabel) $("#confirm-ok").textContent = okLabel;
   return new Promise((resolve) => {
     dlg.onclose = () => resolve(dlg.returnValue === "ok");
     dlg.showModal();
@@ -877,6 +1163,7 @@ function wire() {
   document.addEventListener("change", (e) => {
     const el = e.target;
     if (el.id === "board_paper") { S.inputs.board_paper = el.value; updateBoardLinks(); }
+    if (el.dataset && el.dataset.switch) S.inputs[el.dataset.switch] = el.checked ? "1" : "0";
     if (el.id === "station-files") takeStationFiles(Array.from(el.files));
     if (el.id === "bundle-file" && el.files[0]) uploadBundle(el.files[0]);
   });
@@ -894,6 +1181,7 @@ function wire() {
   $("#nav-wizard").addEventListener("click", () => showView("wizard"));
   $("#nav-sessions").addEventListener("click", () => showView("sessions"));
   $("#nav-offline").addEventListener("click", () => showView("offline"));
+  $("#nav-history").addEventListener("click", () => showView("history"));
   $("#sessions-new").addEventListener("click", () => { setSession(null); showView("wizard"); });
   $("#sessions-refresh").addEventListener("click", () => renderSessions());
   $("#lang-toggle").addEventListener("click", async () => {
@@ -901,10 +1189,25 @@ function wire() {
     focusViewer(S.session ? S.session.id : null);  // the 3D view's labels follow the language
     render();
     if (S.view === "sessions") renderSessions();
+    if (S.view === "history") History.render();
   });
+  // viser's "Software WebGL rendering detected" notice covers the view on PCs without a GPU:
+  // the relayed viewer is same-origin, so hide its notifications from here
+  $("#viewer").addEventListener("load", hideViewerNotices);
+}
+
+function hideViewerNotices() {
+  try {
+    const doc = $("#viewer").contentDocument;
+    if (!doc || !doc.head) return;
+    const st = doc.createElement("style");
+    st.textContent = ".mantine-Notifications-root{display:none!important}";
+    doc.head.appendChild(st);
+  } catch (e) { /* another origin: nothing to do */ }
 }
 
 async function main() {
+  Object.assign(actions, History.actions);
   await I18n.init();
   Api.setTokenAsker(askToken);
   wire();

@@ -65,17 +65,19 @@ const Board = (() => {
     return parts.join("");
   }
 
-  /** SVG overlay (image pixel coordinates) of detected centres, corners labelled. */
-  function detectionSvg(board, detection, width, height) {
+  /** SVG overlay (image pixel coordinates) of detected centres, corners labelled; ``holes``
+   * (indices) are circles found in the image without a valid 3D point: drawn red, dashed. */
+  function detectionSvg(board, detection, width, height, holes = []) {
     const parts = [`<svg xmlns="${NS}" class="det-svg" viewBox="0 0 ${width} ${height}" preserveAspectRatio="none">`];
     const pts = (detection && detection.centres_px) || [];
     const corner = {};
     for (const k of ["A", "B", "C", "D"]) corner[cornerIndex(board, k)] = k;
     const r = Math.max(3, (detection && detection.diameter_px ? detection.diameter_px / 2 : 6));
+    const hole = new Set(holes || []);
     pts.forEach((p, i) => {
       if (!p) return;
       const [u, v] = p;
-      parts.push(`<circle cx="${u}" cy="${v}" r="${r}" class="det-ring"/>`);
+      parts.push(`<circle cx="${u}" cy="${v}" r="${hole.has(i) ? r * 1.4 : r}" class="${hole.has(i) ? "det-hole" : "det-ring"}"/>`);
       parts.push(`<line x1="${u - r / 2}" y1="${v}" x2="${u + r / 2}" y2="${v}" class="det-cross"/>`
         + `<line x1="${u}" y1="${v - r / 2}" x2="${u}" y2="${v + r / 2}" class="det-cross"/>`);
       if (corner[i]) parts.push(`<text x="${u + r + 3}" y="${v - r - 2}" class="det-label">${corner[i]}</text>`);

@@ -14,4 +14,5 @@ def health(request: Request) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed."""
     s = request.app.state.settings
     return {"status": "ok", "version": calib_core.__version__, "source": s.source,
-            "auth_required": bool(s.token), "time": time.time()}
+            "auth_required": bool(s.token), "operator_required": bool(s.require_operator),
+            "time": time.time()}

@@ -73,7 +73,7 @@ def make_page(browser, recorder):
     contexts = []
 
     def make(**kw):
-        ctx = browser.new_context(viewport=VIEWPORT, **kw)
+        ctx = browser.new_context(**{"viewport": VIEWPORT, **kw})
         contexts.append(ctx)
         # anything leaving the machine would show here; block it too, so a test run never
         # depends on the network
