@@ -13,8 +13,10 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
+# make run PORT=8765 (default 8000); a taken port is named with the fix before anything starts
+PORT ?= 8000
 run: $(STAMP)
-	$(VENV)/bin/gantrycal serve --source sim
+	$(VENV)/bin/gantrycal serve --source sim --port $(PORT)
 
 test: $(STAMP)
 	bash scripts/ensure-chromium.sh

@@ -49,6 +49,22 @@ def _serve_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _port_taken(host: str, port: int) -> str | None:
+    """Why ``host:port`` cannot be bound (the OS error), or None when it is free."""
+    import socket
+
+    if port == 0:
+        return None
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            return e.strerror or str(e)
+    return None
+
+
 def serve(argv: list[str]) -> int:
     args = _serve_parser().parse_args(argv)
     if not is_loopback_host(args.host) and not args.token and not args.insecure:
@@ -70,17 +86,30 @@ def serve(argv: list[str]) -> int:
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
         log_level=args.log_level, require_operator=not args.operator_optional,
     )
+    taken = _port_taken(args.host, args.port)
+    if taken:
+        print(
+            f"gantrycal serve: port {args.port} on {args.host} is already in use ({taken}) — "
+            "another gantrycal (or another program) is running there.\n"
+            f"  stop it, or start on another port: make run PORT={args.port + 1}  "
+            f"(or gantrycal serve --port {args.port + 1})",
+            file=sys.stderr,
+        )
+        return 2
     import uvicorn
 
     from .app import create_app
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    # the 3D viewer's own websocket server would log its internal port: not a URL to open
+    logging.getLogger("websockets").setLevel(max(logging.WARNING, logging.getLogger().level))
     app = create_app(settings)
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
     host = f"[{shown}]" if ":" in shown else shown
     auth = "token required for writes" if settings.token else "no token"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
           f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+    print(f"\n  Open the wizard in a browser:  http://{host}:{args.port}/\n", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 timeout_graceful_shutdown=3)
     return 0

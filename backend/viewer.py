@@ -144,9 +144,15 @@ class Viewer:
 
     # lifecycle ---------------------------------------------------------------------------
     def start(self) -> Viewer:
+        # viser prints a box with its internal port even when not verbose: the console must
+        # show only the one URL to open (the wizard relays the view at /viser/)
+        import contextlib
+        import io
+
         import viser
 
-        self.server = viser.ViserServer(host=self.host, port=self._want_port, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(host=self.host, port=self._want_port, verbose=False)
         self.server.gui.configure_theme(show_share_button=False, control_width="small")
         self.server.gui.main_panel.minimize()  # the wizard is the control panel
         self.server.scene.set_up_direction("+z")

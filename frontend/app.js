@@ -301,7 +301,10 @@ function setSession(s, { keepStep = true } = {}) {
 async function refreshPlan() {
   const s = S.session;
   if (!s || ["touching", "accepted"].includes(s.state) || (s.result && !s.result_stale)) { S.plan = null; return; }
-  try { S.plan = await Api.get(`/sessions/${s.id}/next_move`); } catch (e) { S.plan = { error: e }; }
+  try { S.plan = await Api.get(`/sessions/${s.id}/next_move`); } catch (e) { S.plan = { error: e }; return; }
+  // the plan saw a capture the session view has not: catch up (events can overtake each other)
+  const have = freshStations(S.session.stations).length;
+  if (S.plan.captured != null && S.plan.captured > have) setTimeout(() => loadSession(s.id).catch(() => {}), 200);
 }
 
 function focusViewer(id) {
@@ -602,7 +605,8 @@ function renderCapture(phase) {
   const st = stationByName(list, name);
   const btns = names.map((n) => {
     const x = stationByName(list, n);
-    const mark = !x ? "todo" : x.stale ? "stale" : (x.warnings && x.warnings.length ? "warn" : "ok");
+    const inPlan = plan.find((e) => e.name === n);
+    const mark = !x ? (inPlan && inPlan.captured ? "ok" : "todo") : x.stale ? "stale" : (x.warnings && x.warnings.length ? "warn" : "ok");
     return `<button class="btn station-btn ${mark}${n === name ? " selected" : ""}" data-action="station" data-key="${key}" data-name="${n}">
       <span class="corner-letter">${h(n)}</span><span class="corner-state">${h(t(`mark.${mark}`))}</span></button>`;
   }).join("") + `<button class="btn station-btn add" data-action="station" data-key="${key}" data-name="${nextExtraName(phase)}">＋ ${h(t("capture.extra"))}</button>`;
@@ -611,7 +615,7 @@ function renderCapture(phase) {
   const title = phase === "calibration"
     ? `${t("step.capture_plan")} · ${t(`plan.kind_${(S.plan && S.plan.plan) || s.setup.plan || "recommended"}`)}`
     : t("step.vcapture");
-  const done = phase === "calibration" ? plan.filter((x) => fresh.includes(x.name)).length : fresh.length;
+  const done = phase === "calibration" ? plan.filter((x) => x.captured || fresh.includes(x.name)).length : fresh.length;
   const total = phase === "calibration" ? plan.length : VERIFY_NAMES.length;
   const idx = names.indexOf(name) + 1;
   const progress = total ? `<span class="progress-pill" data-testid="plan-progress">${done}/${total}</span>` : "";

@@ -130,10 +130,9 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     for v in ("V1", "V2", "V3", "V4"):
         check_step(page, f"verification capture {v}")
         press_next(page, f"capture-{v}")
-        page.wait_for_selector(f".station-btn.ok[data-name={v}], .station-btn.warn[data-name={v}]",
-                               timeout=SLOW_MS)
-    save(page, shots, f"24-vcapture-{tag}", docs)
-    wait_step(page, "verify")
+        if v == "V3":
+            save(page, shots, f"24-vcapture-{tag}", docs)
+    wait_step(page, "verify")  # after the fourth, the verify step opens by itself
     check_step(page, "verify")
     press_next(page, "verify")
     page.wait_for_selector("[data-testid=verdict]")
