@@ -34,12 +34,12 @@ class AnalysisTimeout(Exception):
 def _serve(conn) -> None:  # runs in the worker process
     while True:
         try:
-            name, tcp, cloud, image, board_d, lift = conn.recv()
+            name, tcp, cloud, image, board_d, lift, fit_board = conn.recv()
         except (EOFError, OSError, KeyboardInterrupt):
             return
         try:
             a = analyse_station(Station(name, tcp, cloud, image), Board.from_dict(board_d),
-                                lift=lift)
+                                lift=lift, fit_board=fit_board)
             conn.send(("ok", a))
         except core_errors.CalibError as e:
             conn.send(("calib", type(e).__name__, e.message, e.hint, e.fields))
@@ -77,7 +77,7 @@ class AnalysisWorker:
             if self._proc is None or not self._proc.is_alive():
                 self._start()
 
-    def analyse(self, station: Station, board: Board, *, lift: str,
+    def analyse(self, station: Station, board: Board, *, lift: str, fit_board: bool = False,
                 timeout_s: float) -> StationAnalysis:
         with self._lock:
             if self._proc is None or not self._proc.is_alive():
@@ -85,7 +85,7 @@ class AnalysisWorker:
                 self._start()
             try:
                 self._conn.send((station.name, station.tcp, station.cloud, station.image,
-                                 board.to_dict(), lift))
+                                 board.to_dict(), lift, fit_board))
                 ready = self._conn.poll(timeout_s + (10.0 if self._cold else 0.0))
             except (BrokenPipeError, OSError):
                 self._kill()
@@ -108,12 +108,12 @@ class AnalysisWorker:
 _WORKER = AnalysisWorker()
 
 
-def analyse(station: Station, board: Board, *, lift: str,
+def analyse(station: Station, board: Board, *, lift: str, fit_board: bool = False,
             timeout_s: float | None) -> StationAnalysis:
     """``analyse_station`` with a time limit (None: in this thread, no limit)."""
     if timeout_s is None:
-        return analyse_station(station, board, lift=lift)
-    return _WORKER.analyse(station, board, lift=lift, timeout_s=timeout_s)
+        return analyse_station(station, board, lift=lift, fit_board=fit_board)
+    return _WORKER.analyse(station, board, lift=lift, fit_board=fit_board, timeout_s=timeout_s)
 
 
 def warm() -> None:

@@ -6,6 +6,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from calib_core.options import LiftMethod, Method
+
 Point3 = list[float]
 
 
@@ -26,8 +28,8 @@ class SessionIn(_Body):
     board: BoardIn | None = Field(None, description="default: the simulated rig's board (sim) "
                                   "or the 4×11 default board")
     tolerance_mm: float | None = Field(None, description="verification tolerance, default 0.2")
-    method: Literal["lsq", "paper"] | None = None
-    lift: Literal["plane", "bilinear", "nearest"] | None = None
+    method: Method | None = None
+    lift: LiftMethod | None = None
     robot_id: str | None = Field(None, max_length=64)
     camera_id: str | None = Field(None, max_length=64)
     operator: str | None = Field(None, max_length=128)
@@ -47,12 +49,16 @@ class CaptureIn(_Body):
 
 
 class SolveIn(_Body):
-    method: Literal["lsq", "paper"] | None = None
-    lift: Literal["plane", "bilinear", "nearest"] | None = None
+    """The solve options (calib_core.options.SolveOptions); unset ones: the session's."""
+
+    method: Method | None = None
+    lift: LiftMethod | None = None
     correct_sensor_scale: bool | None = Field(
         None, description="divide the clouds by the sensor scale measured against the board")
     correct_axes: bool | None = Field(
         None, description="map TCPs and touches through the estimated gantry axis matrix")
+    fit_board: bool | None = Field(
+        None, description="replace each station's centres by the rigid board model fitted to them")
 
 
 class VerifyIn(_Body):

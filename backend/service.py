@@ -17,6 +17,7 @@ import uuid
 import zipfile
 from collections import OrderedDict, defaultdict
 from contextlib import contextmanager
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -26,9 +27,10 @@ from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
 from calib_core.messages import sentence
-from calib_core.pipeline import analyse_station, calibrate, check_touches, touch_observations
+from calib_core.options import LIFTS, METHODS, SolveOptions, check_choice
+from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
+from calib_core.pipeline import StationAnalysis, calibrate, check_touches, verify_analyses
 from calib_core.session import Session, Station, check_point3
-from calib_core.verify import verify
 
 from . import analysis as analysis_worker
 from . import workflow as wf
@@ -41,9 +43,6 @@ from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
 
 log = logging.getLogger("gantrycal.backend.service")
 
-METHODS = ("lsq", "paper")
-LIFTS = ("plane", "bilinear", "nearest")
-PHASES = ("calibration", "verification")
 ANALYSIS_CACHE_SIZE = 64
 
 
@@ -109,9 +108,9 @@ class Service:
         self._analyses_lock = threading.Lock()
 
     @staticmethod
-    def _analysis_key(rec: SessionRec, s: StationRec, lift: str) -> tuple:
+    def _analysis_key(rec: SessionRec, s: StationRec, lift: str, fit_board: bool = False) -> tuple:
         return (s.name, tuple(s.tcp), s.image_blob, s.cloud_blob,
-                json.dumps(rec.setup["board"], sort_keys=True), lift)
+                json.dumps(rec.setup["board"], sort_keys=True), lift, fit_board)
 
     def _remember(self, key: tuple, analysis) -> None:
         with self._analyses_lock:
@@ -120,15 +119,23 @@ class Service:
             while len(self._analyses) > ANALYSIS_CACHE_SIZE:
                 self._analyses.popitem(last=False)
 
-    def _cached_analyses(self, rec: SessionRec, stations: dict, lift: str):
-        """Cached analyses of the fresh ``stations`` in order, or None if any is missing."""
+    def _station_analyses(self, rec: SessionRec, stations: dict,
+                          options: SolveOptions) -> list[StationAnalysis]:
+        """The one analyzer: the fresh ``stations`` analysed with the options' lift and board
+        fit, in order, from the cache or else in the time-limited worker (then cached)."""
         out = []
-        with self._analyses_lock:
-            for s in self._fresh(stations).values():
-                a = self._analyses.get(self._analysis_key(rec, s, lift))
-                if a is None:
-                    return None
-                out.append(a)
+        board = None
+        for s in self._fresh(stations).values():
+            key = self._analysis_key(rec, s, options.lift, options.fit_board)
+            with self._analyses_lock:
+                a = self._analyses.get(key)
+            if a is None:
+                board = board or self._board(rec)
+                station = Station(s.name, s.tcp, self._load_npy(s.cloud_blob),
+                                  self._load_npy(s.image_blob) if s.image_blob else None)
+                a = self._timed_analysis(station, board, options.lift, options.fit_board)
+                self._remember(key, a)
+            out.append(a)
         return out
 
     # ------------------------------------------------------------------ helpers
@@ -557,13 +564,14 @@ class Service:
                     station=name, deg=f"{angle:.0f}", axis="XYZ"[axis], move=str(move)))
         return warnings
 
-    def _analyse(self, rec, phase, name, image, cloud, tcp):
-        board = self._board(rec)
-        station = Station(name, tcp, cloud, image)
+    def _timed_analysis(self, station: Station, board: Board, lift: str,
+                        fit_board: bool = False) -> StationAnalysis:
+        """``analyse_station`` in the worker, stopped after ``analysis_timeout_s`` (coded 422)."""
+        name = station.name
         limit = self.settings.analysis_timeout_s
         try:
-            analysis = analysis_worker.analyse(station, board, lift=rec.setup["lift"],
-                                               timeout_s=limit)
+            return analysis_worker.analyse(station, board, lift=lift, fit_board=fit_board,
+                                           timeout_s=limit)
         except analysis_worker.AnalysisTimeout:
             # the detector bounds its own search (calib_core.detect), so this is a safety net:
             # something in detection or lifting took unexpectedly long on this capture
@@ -579,6 +587,10 @@ class Service:
                 "second) — meanwhile check that the whole board is in view and evenly lit",
                 station=name, timeout_s=limit,
             ) from None
+
+    def _analyse(self, rec, phase, name, image, cloud, tcp):
+        station = Station(name, tcp, cloud, image)
+        analysis = self._timed_analysis(station, self._board(rec), rec.setup["lift"])
         det = analysis.detection
         if not det.found:
             hint = det.hint or "capture again with the whole board in view"
@@ -694,7 +706,10 @@ class Service:
         return np.load(io.BytesIO(self.store.read_blob(blob)), allow_pickle=False)
 
     # ------------------------------------------------------------------ solve / verify
-    def _core_session(self, rec: SessionRec, *, verification: bool) -> Session:
+    def _core_session(self, rec: SessionRec, *, verification: bool,
+                      captures: bool = True) -> Session:
+        """The core Session of the fresh data; ``captures`` False: stations left out (the
+        analyzer loads their blobs only on a cache miss)."""
         board = self._board(rec)
         s = Session(board=board, meta={"tolerance_mm": rec.setup["tolerance_mm"],
                                        "robot_id": rec.setup["robot_id"],
@@ -710,33 +725,41 @@ class Service:
 
         s.touches = [s.make_touch(t.base, corner=t.corner)
                      for t in sorted(self._fresh(rec.touches).values(), key=lambda t: t.corner)]
-        s.stations = stations(rec.stations)
+        if captures:
+            s.stations = stations(rec.stations)
         if verification:
             s.verification_touches = [
                 s.make_touch(t.base, corner=t.corner)
                 for t in sorted(self._fresh(rec.verification_touches).values(),
                                 key=lambda t: t.corner)]
-            s.verification_stations = stations(rec.verification_stations)
+            if captures:
+                s.verification_stations = stations(rec.verification_stations)
         return s
+
+    @staticmethod
+    def _solve_options(rec: SessionRec) -> SolveOptions:
+        """The options the stored result was solved with (records before SolveOptions: its
+        method and lift, corrections as the result states them)."""
+        info = rec.result_info or {}
+        if info.get("options"):
+            return SolveOptions.from_dict(info["options"])
+        corr = ((rec.result or {}).get("options") or {}).get("corrections") or {}
+        return SolveOptions.from_dict({"method": info.get("method"), "lift": info.get("lift")},
+                                      method=rec.setup["method"], lift=rec.setup["lift"],
+                                      correct_sensor_scale="sensor_scale_ppm" in corr and bool(
+                                          corr.get("sensor_scale_ppm")))
 
     def solve(self, session_id: str, body: dict, if_match: int | None) -> dict:
         with self._session(session_id, if_match) as rec:
             expected = rec.revision
             new_state = self._advance(rec, wf.Event.SOLVE)
-            method = body.get("method") or rec.setup["method"]
-            lift = body.get("lift") or rec.setup["lift"]
-            _check_choice("method", method, METHODS)
-            _check_choice("lift", lift, LIFTS)
-            session = self._core_session(rec, verification=False)
-            cached = self._cached_analyses(rec, rec.stations, lift)
-            outcome = calibrate(session, method=method, lift=lift,
-                                tolerance_mm=rec.setup["tolerance_mm"], analyses=cached,
-                                correct_sensor_scale=bool(body.get("correct_sensor_scale")),
-                                correct_axes=bool(body.get("correct_axes")))
-            if cached is None:
-                for s, a in zip(self._fresh(rec.stations).values(), outcome.stations,
-                                strict=True):
-                    self._remember(self._analysis_key(rec, s, lift), a)
+            options = SolveOptions.from_dict(body, method=rec.setup["method"],
+                                             lift=rec.setup["lift"])
+            method, lift = options.method, options.lift
+            session = self._core_session(rec, verification=False, captures=False)
+            analyses = self._station_analyses(rec, rec.stations, options)
+            outcome = calibrate(session, options=options, tolerance_mm=rec.setup["tolerance_mm"],
+                                analyses=analyses)
             result = outcome.result.to_dict()
             result["touch_checks"] = outcome.touch_checks
             result["stations"] = [
@@ -744,8 +767,9 @@ class Service:
                 for a in outcome.stations]
             result["timings_ms"] = outcome.timings_ms
             rec.result = jsonable(result)
-            rec.result_info = {"method": method, "lift": lift, "solved_at": time.time(),
-                               "stations": [s.name for s in session.stations]}
+            rec.result_info = {"method": method, "lift": lift, "options": options.to_dict(),
+                               "solved_at": time.time(),
+                               "stations": [a.name for a in outcome.stations]}
             rec.result_stale = False
             became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}",
                                       sentence("stale_resolved", "", method=method, lift=lift))
@@ -771,15 +795,18 @@ class Service:
                 raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
                                         field="tolerance_mm", message_code="err_tolerance_range",
                                         params={"tol": str(tol)})
-            session = self._core_session(rec, verification=True)
-            board = session.board
-            lift = rec.result_info.get("lift", rec.setup["lift"])
-            analyses = self._cached_analyses(rec, rec.verification_stations, lift)
-            if analyses is None:
-                analyses = [analyse_station(s, board, lift=lift)
-                            for s in session.verification_stations]
+            session = self._core_session(rec, verification=True, captures=False)
+            analyses = self._station_analyses(rec, rec.verification_stations,
+                                              self._solve_options(rec))
             usable = [a for a in analyses if a.usable]
-            if not usable:
+            result = None
+            if usable:
+                # the stored result's camera_to_commanded (cam2tool without corrections) on
+                # the raw points, as /transform applies it (calib_core.pipeline)
+                result = verify_analyses(result_from_dict(rec.result), session.board,
+                                         session.verification_touches, analyses,
+                                         tolerance_mm=tol)
+            if result is None:
                 raise Unprocessable("no verification station has a usable grid",
                                     code="degenerate_data",
                                     hint="capture a verification station with the board in view",
@@ -787,12 +814,6 @@ class Service:
                                     hint_items=[sentence("hint_capture_verification",
                                                          "capture a verification station with "
                                                          "the board in view")])
-            # with systematic-error corrections the raw points map through the affine
-            # camera_to_commanded (== cam2tool without corrections)
-            mapping = rec.result.get("camera_to_commanded", rec.result["cam2tool"])
-            result = verify(np.asarray(mapping, float),
-                            touch_observations(board, session.verification_touches),
-                            [a.observation() for a in usable], tolerance_mm=tol)
             event = wf.Event.VERIFY_PASS if result.passed else wf.Event.VERIFY_FAIL
             new_state = wf.advance(state, event)
             rec.verification = jsonable(result.to_dict())
@@ -822,7 +843,8 @@ class Service:
                 "robot_id": rec.setup["robot_id"], "camera_id": rec.setup["camera_id"],
                 "name": name, "accepted_by": body.get("accepted_by") or rec.setup["operator"],
                 "method": rec.result_info["method"], "lift": rec.result_info["lift"],
-                "cam2tool": rec.result["cam2tool"], "result": rec.result,
+                "cam2tool": rec.result["cam2tool"],
+                "result": {**rec.result, "hand_over": self._hand_over(rec)},
                 "verification": {k: v.get(k) for k in ("mean_mm", "rms_mm", "max_mm",
                                                        "tolerance_mm", "passed")}
                 | {"points": len(v.get("points", []))},
@@ -833,6 +855,83 @@ class Service:
             self._cal_cache.clear()
         self.events.publish("calibration", rec.id, what="accepted", calibration_id=cal_id)
         return {**view, "calibration": self.calibration(cal_id)}
+
+    # ------------------------------------------------------------------ stored outcome
+    @staticmethod
+    def _hand_over(rec: SessionRec) -> dict:
+        """What an accepted calibration keeps beside its result to export it again unchanged:
+        the solve options and time, the verification, board and people."""
+        return {"solve_options": Service._solve_options(rec).to_dict(),
+                "solved_at": rec.result_info.get("solved_at"),
+                "verification": rec.verification if not rec.verification_stale else None,
+                "board": rec.setup["board"],
+                "meta": {k: rec.setup.get(k) for k in ("robot_id", "camera_id", "operator",
+                                                        "tolerance_mm")}}
+
+    def stored_calibration(self, session_id: str, *, report: bool = False) -> StoredCalibration:
+        """The session's stored solve outcome (never solved again), for exports and reports.
+
+        ``report``: also the captures and the station analyses (from the analyzer's cache) for
+        the report's thumbnails and warnings.
+        """
+        rec = self.store.load_session(session_id)
+        if rec is None:
+            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+                           hint="list the sessions with GET /api/v1/sessions",
+                           **_no_session(session_id))
+        if rec.result is None or rec.result_stale:
+            stale = rec.result is not None
+            raise Conflict(
+                f"session {session_id}: its data changed after the solve, the solve result is "
+                "stale" if stale else f"session {session_id} has no solve result yet",
+                code="result_stale" if stale else "not_solved",
+                hint="solve the session (POST …/solve), then export", session_id=session_id,
+                message_code="err_result_stale" if stale else "err_not_solved",
+                params={"session_id": str(session_id)},
+                hint_items=[sentence("hint_solve_then_export",
+                                     "solve the session (POST …/solve), then export")])
+        session = self._core_session(rec, verification=True, captures=report)
+        verification = rec.verification if not rec.verification_stale else None
+        stations = v_stations = None
+        if report:
+            options = self._solve_options(rec)
+            stations = self._station_analyses(rec, rec.stations, options)
+            v_stations = self._station_analyses(rec, rec.verification_stations, options)
+        outcome = stored_outcome(rec.result, verification, stations=stations,
+                                 verification_stations=v_stations)
+        return StoredCalibration(outcome, session, _utc(rec.result_info.get("solved_at")))
+
+    def accepted_calibration(self, cal_id: int) -> StoredCalibration:
+        """An accepted calibration as stored at acceptance (immutable), for its exports."""
+        c = self.store.get_calibration(cal_id)
+        if c is None:
+            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
+                           hint="list them with GET /api/v1/calibrations",
+                           **_no_calibration(cal_id))
+        hand = (c.result or {}).get("hand_over") or {}
+        board = Board.from_dict(hand["board"]) if hand.get("board") else Board()
+        meta = {"robot_id": c.robot_id, "camera_id": c.camera_id,
+                **(hand.get("meta") or {}), "calibration_id": c.id}
+        session = Session(board=board, meta=meta)
+        outcome = stored_outcome(c.result, hand.get("verification"))
+        return StoredCalibration(outcome, session, _utc(hand.get("solved_at") or c.accepted_at))
+
+    def station_analysis(self, session_id: str, name: str, *,
+                         lift: str = "plane") -> tuple[StationAnalysis, Board, tuple[int, int]]:
+        """A fresh calibration station's analysis (the analyzer: cache or time-limited worker),
+        its board and image size (w, h) px; None for the analysis if there is no such station.
+        """
+        rec = self.store.load_session(session_id)
+        if rec is None:
+            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+                           hint="list the sessions with GET /api/v1/sessions",
+                           **_no_session(session_id))
+        board = self._board(rec)
+        s = self._fresh(rec.stations).get(name)
+        if s is None:
+            return None, board, (0, 0)
+        a = self._station_analyses(rec, {name: s}, SolveOptions(lift=lift))[0]
+        return a, board, (s.width, s.height)
 
     # ------------------------------------------------------------------ bundles
     def export_bundle(self, session_id: str) -> bytes:
@@ -977,6 +1076,10 @@ class Service:
         return hit
 
 
+def _utc(t: float | None) -> datetime | None:
+    return None if t is None else datetime.fromtimestamp(float(t), UTC)
+
+
 def view_touch(t: TouchRec) -> dict:
     return {"corner": t.corner, "base": t.base, "source": t.source,
             "recorded_at": t.recorded_at, "stale": t.stale, "warnings": t.warnings,
@@ -1023,12 +1126,7 @@ def _pair_text(robot_id, camera_id) -> str:
 
 
 def _check_choice(name: str, value, choices) -> None:
-    if value not in choices:
-        raise InvalidInputError(f"unknown {name} {value!r}", hint=f"use one of {list(choices)}",
-                                field=name, message_code="err_unknown_choice",
-                                params={"name": name, "value": repr(value)},
-                                hint_code="hint_use_one_of",
-                                hint_params={"choices": str(list(choices))})
+    check_choice(name, value, choices)
 
 
 def _check_station_name(name: str) -> None:

@@ -14,6 +14,7 @@ import numpy as np
 
 from . import __version__
 from .errors import CalibError
+from .options import add_solve_arguments
 
 EXIT_BAD_INPUT = 2
 
@@ -80,12 +81,12 @@ def _print_table(outcome, path: str) -> None:
 
 def cmd_solve(args) -> int:
     from .formats import read_bundle
+    from .options import solve_options_from_args
     from .pipeline import calibrate
 
     session = read_bundle(args.path)
-    outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance,
-                        correct_sensor_scale=args.correct_sensor_scale,
-                        correct_axes=args.correct_axes, fit_board=args.fit_board)
+    outcome = calibrate(session, options=solve_options_from_args(args),
+                        tolerance_mm=args.tolerance)
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
@@ -156,16 +157,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="solve a session bundle (folder or .zip)")
     s.add_argument("path")
-    s.add_argument("--method", choices=["lsq", "paper"], default="lsq")
-    s.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
+    add_solve_arguments(s)
     s.add_argument("--tolerance", type=float, default=None, help="verification tolerance, mm")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    s.add_argument("--correct-sensor-scale", action="store_true",
-                   help="divide the clouds by the sensor scale measured against the board")
-    s.add_argument("--fit-board", action="store_true",
-                   help="replace lifted centres by the rigid board model fitted per station")
-    s.add_argument("--correct-axes", action="store_true",
-                   help="map TCPs and touches through the estimated gantry axis matrix (XY)")
     s.set_defaults(func=cmd_solve)
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")

@@ -2,8 +2,10 @@
 
 Each handler takes the arguments after the command name and returns the exit code: 0 ok,
 2 unusable input or options (the message and hint go to stderr, as ``calib_core.cli`` does).
-``export`` and ``report`` read a session bundle (folder or .zip), solve it with
-:func:`calib_core.pipeline.calibrate`, then write the export or report.
+``export`` and ``report`` read a session bundle (folder or .zip) and either solve it with
+:func:`calib_core.pipeline.calibrate` and the same solve options as ``solve``, or, with
+``--result FILE``, take the result ``gantrycal solve --json`` wrote (never solving again), then
+write the export or report.
 """
 
 from __future__ import annotations
@@ -36,20 +38,54 @@ def _parse(parser: argparse.ArgumentParser, argv: list[str] | None):
 
 
 def _add_solve_options(p: argparse.ArgumentParser) -> None:
+    from .options import add_solve_arguments
+
     p.add_argument("path", help="session bundle: a folder with session.json, or a .zip")
-    p.add_argument("--method", choices=["lsq", "paper"], default="lsq")
-    p.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
+    add_solve_arguments(p)
     p.add_argument("--tolerance", type=float, default=None,
                    help="verification tolerance, mm (default: the session's, else 0.2)")
+    p.add_argument("--result", default=None, metavar="FILE",
+                   help="the JSON `gantrycal solve --json` wrote for this bundle: export it "
+                   "as solved (the solve options above are then ignored)")
 
 
-def _solve(args):
+def _read_result(path: str) -> dict:
+    import json
+
+    try:
+        d = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as e:
+        raise InvalidInputError(f"--result {path!r} is not a readable JSON file ({e})",
+                                hint="write it with `gantrycal solve BUNDLE --json > FILE`",
+                                field="result") from None
+    if not isinstance(d, dict):
+        raise InvalidInputError(f"--result {path!r} is not a solve result object",
+                                hint="write it with `gantrycal solve BUNDLE --json > FILE`",
+                                field="result")
+    return d
+
+
+def _solve(args, *, analyses: bool = False):
+    """(session, outcome): solved with the arguments' options, or read from ``--result``
+    (``analyses``: the stations analysed for a report, without solving)."""
     from .formats import read_bundle
-    from .pipeline import calibrate
+    from .options import SolveOptions, solve_options_from_args
+    from .outcome import stored_outcome
+    from .pipeline import analyse_stations, calibrate
 
     session = read_bundle(args.path)
-    outcome = calibrate(session, method=args.method, lift=args.lift,
-                        tolerance_mm=args.tolerance)
+    if args.result is None:
+        outcome = calibrate(session, options=solve_options_from_args(args),
+                            tolerance_mm=args.tolerance)
+        return session, outcome
+    d = _read_result(args.result)
+    outcome = stored_outcome(d, d.get("verification"))
+    if analyses:
+        opts = SolveOptions.from_dict((outcome.result.options or {}).get("solve_options"),
+                                      lift=outcome.lift or None)
+        outcome.stations = analyse_stations(session.stations, session.board, opts)
+        outcome.verification_stations = analyse_stations(session.verification_stations,
+                                                          session.board, opts)
     return session, outcome
 
 
@@ -117,7 +153,7 @@ def report_main(argv: list[str] | None = None) -> int:
         if Path(args.out).suffix.lower() not in (".html", ".htm", ".pdf"):
             raise InvalidInputError(f"--out {args.out!r} must end in .html or .pdf",
                                     hint="e.g. --out report.pdf", field="out")
-        session, outcome = _solve(args)
+        session, outcome = _solve(args, analyses=True)
         p = write_report(outcome, session, args.out, source=str(args.path))
     except CalibError as e:
         return _report_error(e)

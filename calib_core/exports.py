@@ -72,6 +72,11 @@ FILE_SUFFIXES = {
     "conventions": ".conventions.txt",
 }
 
+#: formats that hold only the rigid cam2tool: no place for the affine camera_to_commanded that
+#: systematic-error corrections give, so they refuse such a calibration (json and yaml-opencv
+#: carry it; csv holds verification errors only)
+RIGID_ONLY_FORMATS: tuple[str, ...] = ("matrix", "ros2", "conventions")
+
 DEFAULT_PARENT_FRAME = "tool0"
 DEFAULT_CHILD_FRAME = "camera_optical_frame"
 
@@ -85,6 +90,36 @@ FRAMES = {
     "equivalently the camera's pose in the tool frame",
 }
 UNITS = {"length": "mm", "angle": "deg", "rotation_vector": "rad", "quaternion": "unit"}
+
+
+class AffineNotExportableError(InvalidInputError):
+    """A calibration with corrections asked for in a format that holds only a rigid transform."""
+
+    code = "affine_not_exportable"
+
+
+def check_rigid_export(result: SolveResult, fmt: str) -> None:
+    """Refuse a rigid-only format (:data:`RIGID_ONLY_FORMATS`) when corrections make the
+    run-time map ``camera_to_commanded`` differ from ``cam2tool``.
+
+    Raises
+    ------
+    AffineNotExportableError
+        The format would hand over cam2tool while the calibration applies another map.
+    """
+    if fmt not in RIGID_ONLY_FORMATS or not result.options.get("corrections"):
+        return
+    if np.array_equal(result.camera_to_commanded(), np.asarray(result.cam2tool, float)):
+        return
+    raise AffineNotExportableError(
+        f"the {fmt} format holds only the rigid cam2tool, but this calibration was solved with "
+        "systematic-error corrections: raw camera points map through the affine "
+        "camera_to_commanded, which this format cannot carry",
+        hint="export json or yaml-opencv (both carry camera_to_commanded), or solve without "
+        "corrections",
+        field="format", format=fmt,
+        message_code="err_export_affine", params={"format": fmt},
+        hint_code="hint_export_affine")
 
 
 # --------------------------------------------------------------------------------------------
@@ -378,6 +413,13 @@ def to_yaml_opencv(
     fs.write("rotation_sigma_deg", np.asarray(result.rotation_sigma_deg, float).reshape(3, 1))
     fs.write("translation_sigma_mm",
              np.asarray(result.translation_sigma_mm, float).reshape(3, 1))
+    corr = result.options.get("corrections")
+    if corr:  # the run-time map of raw camera points (docs/systematics.md)
+        fs.write("corrections_note", "systematic-error corrections applied: map raw camera "
+                 "points with camera_to_commanded (p_commanded = M * p_cam + tcp), not cam2tool")
+        fs.write("sensor_scale_ppm", float(corr["sensor_scale_ppm"]))
+        fs.write("axis_matrix", np.asarray(corr["axis_matrix"], float))
+        fs.write("camera_to_commanded", result.camera_to_commanded())
     return fs.releaseAndGetString()
 
 
@@ -520,7 +562,10 @@ def export_text(
     ------
     InvalidInputError
         Unknown format; ``csv`` without verification; bad ROS frame names.
+    AffineNotExportableError
+        A rigid-only format of a calibration solved with corrections (:func:`check_rigid_export`).
     """
+    check_rigid_export(result, fmt)
     if fmt == "json":
         return to_json(result, verification=verification, session=session, created=created)
     if fmt == "yaml-opencv":
@@ -540,6 +585,10 @@ def export_text(
 
 
 def export_outcome(outcome, fmt: str, *, session: Session | None = None, **kw) -> str:
-    """:func:`export_text` of a :class:`calib_core.pipeline.CalibrationOutcome`."""
+    """:func:`export_text` of a :class:`calib_core.pipeline.CalibrationOutcome`.
+
+    ``created`` (in ``kw``) dates json and yaml-opencv; give the stored solve time so the same
+    calibration exports byte-identically every time (default: now).
+    """
     return export_text(fmt, outcome.result, verification=outcome.verification, session=session,
                        **kw)

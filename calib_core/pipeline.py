@@ -7,6 +7,7 @@ it. Frames: centres_cam in the camera frame (mm), TCPs and touches in the base f
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -19,6 +20,7 @@ from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, fit_board_model, lift_centres
 from .messages import sentence as _sentence
+from .options import SolveOptions
 from .session import Session, Station, Touch
 from .solve import (
     Diagnostic,
@@ -46,9 +48,12 @@ __all__ = [
     "CalibrationOutcome",
     "StationAnalysis",
     "analyse_station",
+    "analyse_stations",
     "calibrate",
     "check_touches",
+    "solve_analyses",
     "touch_observations",
+    "verify_analyses",
 ]
 
 
@@ -212,38 +217,33 @@ def _noise_from_meta(meta: dict) -> NoiseModel:
     return n
 
 
-def calibrate(
-    session: Session,
-    *,
-    method: Method = "lsq",
-    lift: LiftMethod = "plane",
-    tolerance_mm: float | None = None,
-    analyses: list[StationAnalysis] | None = None,
-    correct_sensor_scale: bool = False,
-    correct_axes: bool = False,
-    fit_board: bool = False,
-) -> CalibrationOutcome:
-    """Run the whole method on a session (see module docstring).
+def analyse_stations(
+    stations: list[Station], board: Board, options: SolveOptions, *,
+    analyse: Callable[..., StationAnalysis] | None = None,
+) -> list[StationAnalysis]:
+    """Step 1: every station analysed with the options' lift and board fit, in order.
 
-    ``analyses`` may pass already analysed calibration stations (the web service caches them).
-    ``correct_sensor_scale`` divides the camera-frame centres by the sensor scale estimated
-    against the printed board; ``correct_axes`` maps TCPs and touches through the estimated
-    gantry axis matrix (see :class:`calib_core.systematics.Corrections`). Both default off.
-    ``fit_board`` replaces each station's lifted centres by the rigid board model fitted to them.
+    ``analyse``: how one station is analysed, ``analyse(station, board, lift=, fit_board=)``
+    (default :func:`analyse_station`; the web service passes its cached, time-limited analyzer).
+    """
+    fn = analyse or analyse_station
+    return [fn(s, board, lift=options.lift, fit_board=options.fit_board) for s in stations]
+
+
+def solve_analyses(
+    session: Session, analyses: list[StationAnalysis], options: SolveOptions,
+) -> tuple[SolveResult, Systematics]:
+    """Step 2: the solve of analysed calibration stations and the session's touches.
+
+    Returns the result (``options`` records ``corrections``, ``lift`` and ``solve_options``) and
+    the systematic-error estimate.
 
     Raises
     ------
     DegenerateDataError
-        A calibration station whose grid was not found, too few stations, degenerate moves.
+        A station whose grid was not found, too few stations, degenerate moves.
     """
-    t0 = time.perf_counter()
     board = session.board
-    if tolerance_mm is None:
-        tolerance_mm = float(session.meta.get("tolerance_mm", DEFAULT_TOLERANCE_MM))
-    if analyses is None:
-        analyses = [analyse_station(s, board, lift=lift, fit_board=fit_board)
-                    for s in session.stations]
-    t1 = time.perf_counter()
     bad = [a for a in analyses if not a.usable]
     if bad:
         a = bad[0]
@@ -259,38 +259,96 @@ def calibrate(
     noise = _noise_from_meta(session.meta)
     systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
     corr = Corrections()
-    if correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
+    if options.correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
         corr.sensor_scale = 1.0 + systematics.sensor_scale_ppm * 1e-6
-    if correct_axes:
+    if options.correct_axes:
         if not any(k == "XY" for k in systematics.gantry_squareness_deg):
             estimate_axis_matrix(observations)  # raises the specific "needs X and Y" error
         corr.axis_matrix, corr.applied = significant_axis_matrix(systematics)
     if corr.active:
         observations = corr.stations(observations)
         touches = corr.touches(touches)
-    result = solve(observations, touches, method=method, noise=noise)
-    requested = correct_sensor_scale or correct_axes
-    result.options["corrections"] = corr.to_dict() if requested else None
+    result = solve(observations, touches, method=options.method, noise=noise)
+    result.options["corrections"] = corr.to_dict() if options.corrections else None
     for severity, sentence, code, params in systematics.sentences:
         value = params.get("ppm", params.get("deg"))
         result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))
     result.diagnostics.extend(solve_diagnostics(
         result, [a.observation() for a in analyses], board,
         rigidity=[a.rigidity for a in analyses]))
-    result.options["lift"] = lift
+    result.options["lift"] = options.lift
+    result.options["solve_options"] = options.to_dict()
+    return result, systematics
+
+
+def verify_analyses(
+    result: SolveResult, board: Board, touches: list[Touch],
+    analyses: list[StationAnalysis], *, tolerance_mm: float,
+) -> VerificationResult | None:
+    """Step 3: paper eq. 21 on the verification stations that found the grid (None if none).
+
+    Raw camera points and reported TCPs go through ``result.camera_to_commanded()`` (equal to
+    cam2tool without corrections), as ``/transform`` applies the calibration at run time, so
+    the errors are in the controller's commanded axes.
+
+    Raises
+    ------
+    DegenerateDataError
+        No verification touch is seen at any usable verification station.
+    """
+    usable = [a for a in analyses if a.usable]
+    if not usable or not touches:
+        return None
+    return verify(result.camera_to_commanded(), touch_observations(board, touches),
+                  [a.observation() for a in usable], tolerance_mm=tolerance_mm)
+
+
+def calibrate(
+    session: Session,
+    *,
+    method: Method = "lsq",
+    lift: LiftMethod = "plane",
+    tolerance_mm: float | None = None,
+    analyses: list[StationAnalysis] | None = None,
+    correct_sensor_scale: bool = False,
+    correct_axes: bool = False,
+    fit_board: bool = False,
+    options: SolveOptions | None = None,
+) -> CalibrationOutcome:
+    """Run the whole method on a session: analyse, solve, verify (the three steps above).
+
+    ``options`` (or the keyword arguments it bundles) say how: ``correct_sensor_scale`` divides
+    the camera-frame centres by the sensor scale estimated against the printed board;
+    ``correct_axes`` maps TCPs and touches through the estimated gantry axis matrix (see
+    :class:`calib_core.systematics.Corrections`); ``fit_board`` replaces each station's lifted
+    centres by the rigid board model fitted to them. ``analyses`` may pass already analysed
+    calibration stations (the web service caches them).
+
+    Raises
+    ------
+    DegenerateDataError
+        A calibration station whose grid was not found, too few stations, degenerate moves.
+    """
+    if options is None:
+        options = SolveOptions(method=method, lift=lift,
+                               correct_sensor_scale=correct_sensor_scale,
+                               correct_axes=correct_axes, fit_board=fit_board)
+    lift = options.lift
+    t0 = time.perf_counter()
+    board = session.board
+    if tolerance_mm is None:
+        tolerance_mm = float(session.meta.get("tolerance_mm", DEFAULT_TOLERANCE_MM))
+    if analyses is None:
+        analyses = analyse_stations(session.stations, board, options)
+    t1 = time.perf_counter()
+    result, systematics = solve_analyses(session, analyses, options)
     t2 = time.perf_counter()
     verification = None
     v_analyses: list[StationAnalysis] = []
     if session.verification_stations and session.verification_touches:
-        v_analyses = [analyse_station(s, board, lift=lift, fit_board=fit_board)
-                      for s in session.verification_stations]
-        usable = [a for a in v_analyses if a.usable]
-        if usable:
-            v_touches = touch_observations(board, session.verification_touches)
-            v_obs = [a.observation() for a in usable]
-            if corr.active:
-                v_touches, v_obs = corr.touches(v_touches), corr.stations(v_obs)
-            verification = verify(result.cam2tool, v_touches, v_obs, tolerance_mm=tolerance_mm)
+        v_analyses = analyse_stations(session.verification_stations, board, options)
+        verification = verify_analyses(result, board, session.verification_touches, v_analyses,
+                                       tolerance_mm=tolerance_mm)
     t3 = time.perf_counter()
     return CalibrationOutcome(
         result=result,

@@ -1,4 +1,9 @@
-"""Hand-over: exports in controller/ROS conventions, the HTML report, the printable board."""
+"""Hand-over: exports in controller/ROS conventions, the HTML report, the printable board.
+
+Exports and reports are made from the stored solve outcome (``Service.stored_calibration``,
+``Service.accepted_calibration``), never by solving again: what is downloaded is what the
+server applies at ``/transform``.
+"""
 
 from __future__ import annotations
 
@@ -9,46 +14,45 @@ from starlette.concurrency import run_in_threadpool
 
 from calib_core.board import Board
 from calib_core.board_print import board_pdf, board_svg
-from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, export_outcome
-from calib_core.pipeline import calibrate
+from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, ExportFormat, export_outcome
+from calib_core.outcome import StoredCalibration
 from calib_core.report import build_report_html, html_to_pdf
 
 from ..deps import service
-from ..errors import NotFound
-from ..service import Service, _no_session
+from ..service import Service
 
 router = APIRouter(tags=["exports"])
-ExportFormat = Literal["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"]
 
 
-def _solved(svc: Service, session_id: str):
-    rec = svc.store.load_session(session_id)
-    if rec is None:
-        raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                       hint="list the sessions with GET /api/v1/sessions",
-                       **_no_session(session_id))
-    session = svc._core_session(rec, verification=True)
-    outcome = calibrate(session, method=rec.setup["method"], lift=rec.setup["lift"])
-    return session, outcome
+def _export(stored: StoredCalibration, fmt: str, name: str) -> Response:
+    text = export_outcome(stored.outcome, fmt, session=stored.session, created=stored.solved_at)
+    name = f"{name}{FILE_SUFFIXES.get(fmt, '.txt')}"
+    return Response(text, media_type=MEDIA_TYPES.get(fmt, "text/plain"),
+                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 @router.get("/sessions/{session_id}/export", response_class=Response)
 async def export_session(session_id: str, format: ExportFormat = "json",
                          svc: Service = Depends(service)) -> Response:
-    """The solved calibration in one export format (json, yaml-opencv, csv, matrix, ros2, ...)."""
-    session, outcome = await run_in_threadpool(_solved, svc, session_id)
-    text = export_outcome(outcome, format, session=session)
-    name = f"gantrycal-{session_id}{FILE_SUFFIXES.get(format, '.txt')}"
-    return Response(text, media_type=MEDIA_TYPES.get(format, "text/plain"),
-                    headers={"Content-Disposition": f'attachment; filename="{name}"'})
+    """The session's stored calibration in one export format (json, yaml-opencv, csv, ...)."""
+    stored = await run_in_threadpool(svc.stored_calibration, session_id)
+    return _export(stored, format, f"gantrycal-{session_id}")
+
+
+@router.get("/calibrations/{calibration_id}/export", response_class=Response)
+async def export_calibration(calibration_id: int, format: ExportFormat = "json",
+                             svc: Service = Depends(service)) -> Response:
+    """An accepted calibration in one export format, as it was accepted (never changes)."""
+    stored = await run_in_threadpool(svc.accepted_calibration, calibration_id)
+    return _export(stored, format, f"gantrycal-calibration-{calibration_id}")
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)
 async def report(session_id: str, format: Literal["html", "pdf"] = "html",
                  svc: Service = Depends(service)) -> Response:
     """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
-    session, outcome = await run_in_threadpool(_solved, svc, session_id)
-    html = await run_in_threadpool(build_report_html, outcome, session)
+    stored = await run_in_threadpool(lambda: svc.stored_calibration(session_id, report=True))
+    html = await run_in_threadpool(build_report_html, stored.outcome, stored.session)
     if format == "pdf":
         pdf = await run_in_threadpool(html_to_pdf, html)
         name = f"gantrycal-report-{session_id}.pdf"

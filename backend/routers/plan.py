@@ -8,43 +8,33 @@ from fastapi import APIRouter, Depends
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.errors import DegenerateDataError
-from calib_core.pipeline import analyse_station
 from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
 from ..deps import service
-from ..errors import NotFound
-from ..service import Service, _no_session
+from ..service import Service
 
 router = APIRouter(tags=["plan"])
 
 
 def _plan(svc: Service, session_id: str, kind: str) -> dict:
-    rec = svc.store.load_session(session_id)
-    if rec is None:
-        raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                       hint="list the sessions with GET /api/v1/sessions",
-                       **_no_session(session_id))
-    session = svc._core_session(rec, verification=False)
-    first = next((s for s in session.stations if s.name == "P0"), None)
-    if first is None:
+    a, board, (w, h) = svc.station_analysis(session_id, "P0", lift="plane")
+    if a is None:
         raise DegenerateDataError(
             "the plan is computed from the first capture: capture P0 first",
             hint="capture station P0 with the whole board in view",
         )
-    a = analyse_station(first, session.board, lift="plane")
     if not a.usable:
         raise DegenerateDataError(f"P0: the grid was not found ({a.detection.reason})",
                                   hint=a.detection.hint, station="P0")
-    h, w = first.cloud.shape[:2]
     step = max_step_mm(a.detection.centres_px, a.centres_cam, (w, h),
-                       diameter_mm=session.board.diameter_mm)
+                       diameter_mm=board.diameter_mm)
     if step < 10.0:
         raise DegenerateDataError(
             f"the board leaves too little room in the image for moves ({step:.0f} mm)",
             hint="centre the board in the view or move the camera farther away, then capture P0",
             step_mm=step,
         )
-    plan = (recommended_plan if kind == "recommended" else paper_plan)(first.tcp, step_mm=step)
+    plan = (recommended_plan if kind == "recommended" else paper_plan)(a.tcp, step_mm=step)
     return {**plan.to_dict(), "max_step_mm": step, "from_station": "P0"}
 
 

@@ -147,3 +147,41 @@ def test_sensor_scale_correction_reaches_verify_and_transform(client):
         assert r.status_code == 200, r.text
         errs[corr] = np.abs(np.array(r.json()["points_base"]) - corners).max()
     assert errs[True] < 0.06
+
+
+def test_export_reads_the_stored_solve_not_a_new_one(client, solved_id):
+    """The bug of issue 13: after solving with paper + sensor-scale correction the export said
+    lsq, corrections null, and a cam2tool other than the stored one."""
+    sid = solved_id
+    r = client.post(f"/api/v1/sessions/{sid}/solve",
+                    json={"method": "paper", "correct_sensor_scale": True})
+    assert r.status_code == 200, r.text
+    stored = client.get(f"/api/v1/sessions/{sid}").json()["result"]
+    assert stored["options"]["solve_options"]["correct_sensor_scale"] is True
+    d = client.get(f"/api/v1/sessions/{sid}/export", params={"format": "json"}).json()
+    assert d["method"] == "paper"
+    assert d["corrections"] == stored["options"]["corrections"] and d["corrections"]
+    assert np.array_equal(d["cam2tool"], stored["cam2tool"])
+    assert np.array_equal(d["camera_to_commanded"], stored["camera_to_commanded"])
+    # formats without room for the affine map refuse, with a code
+    for fmt in ("matrix", "ros2", "conventions"):
+        r = client.get(f"/api/v1/sessions/{sid}/export", params={"format": fmt})
+        assert r.status_code == 422 and r.json()["code"] == "affine_not_exportable", r.text
+        assert r.json()["message_code"] == "err_export_affine"
+    r = client.get(f"/api/v1/sessions/{sid}/export", params={"format": "yaml-opencv"})
+    assert r.status_code == 200 and "camera_to_commanded" in r.text
+
+
+def test_export_refuses_unsolved_and_stale(client, solved_id):
+    r = client.post("/api/v1/sessions", json={})
+    assert r.status_code in (200, 201)
+    r = client.get(f"/api/v1/sessions/{r.json()['id']}/export")
+    assert r.status_code == 409 and r.json()["code"] == "not_solved"
+    # a redone touch makes the result stale: no export of a result the data no longer gives
+    s = client.get(f"/api/v1/sessions/{solved_id}").json()
+    base = s["touches"]["A"]["base"]
+    r = client.put(f"/api/v1/sessions/{solved_id}/touches/A",
+                   json={"base": [base[0] + 0.05, base[1], base[2]]})
+    assert r.status_code == 200, r.text
+    r = client.get(f"/api/v1/sessions/{solved_id}/export")
+    assert r.status_code == 409 and r.json()["code"] == "result_stale", r.text

@@ -193,7 +193,7 @@ def test_report_cli_pdf_and_bad_suffix(solved, tmp_path, capsys, monkeypatch):
     assert report_main([str(bundle), "--out", str(out), "--method", "lsq"]) == 0
     assert _pdf_pages(out.read_bytes()) == 3
     # the html path with the solve reused (the bundle → solve path ran just above)
-    monkeypatch.setattr(commands_export, "_solve", lambda args: solved)
+    monkeypatch.setattr(commands_export, "_solve", lambda args, **kw: solved)
     out_html = tmp_path / "r.html"
     assert report_main([str(bundle), "--out", str(out_html)]) == 0
     assert_self_contained(out_html.read_text("utf-8"))

@@ -1,0 +1,101 @@
+"""Solve options: one type for the CLI, the API and the store.
+
+The choices are the core ``Literal`` types (:data:`calib_core.solve.Method`,
+:data:`calib_core.lift.LiftMethod`); argparse takes :data:`METHODS` / :data:`LIFTS` as its
+``choices`` and the pydantic models of the API use the same ``Literal`` types, so a method or a
+lift is listed once. A solve stores ``SolveOptions.to_dict()`` beside its result; exports and
+reports read them back with :meth:`SolveOptions.from_dict` instead of guessing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from .errors import InvalidInputError
+from .lift import LiftMethod
+from .solve import Method
+
+#: the solver methods, the default first
+METHODS: tuple[str, ...] = ("lsq", "paper")
+#: the lift methods, the default first
+LIFTS: tuple[str, ...] = ("plane", "bilinear", "nearest")
+
+__all__ = ["LIFTS", "METHODS", "LiftMethod", "Method", "SolveOptions", "check_choice"]
+
+
+def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``choices``, else :class:`InvalidInputError` (coded)."""
+    if value not in choices:
+        raise InvalidInputError(f"unknown {name} {value!r}", hint=f"use one of {list(choices)}",
+                                field=name, message_code="err_unknown_choice",
+                                params={"name": name, "value": repr(value)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": str(list(choices))})
+    return value
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """How a session is solved (see :func:`calib_core.pipeline.calibrate`).
+
+    ``correct_sensor_scale`` / ``correct_axes``: the systematic-error corrections
+    (docs/systematics.md); ``fit_board``: each station's centres replaced by the rigid board
+    model fitted to them.
+    """
+
+    method: Method = "lsq"
+    lift: LiftMethod = "plane"
+    correct_sensor_scale: bool = False
+    correct_axes: bool = False
+    fit_board: bool = False
+
+    def __post_init__(self) -> None:
+        check_choice("method", self.method, METHODS)
+        check_choice("lift", self.lift, LIFTS)
+        for f in ("correct_sensor_scale", "correct_axes", "fit_board"):
+            if type(getattr(self, f)) is not bool:
+                raise InvalidInputError(f"{f} must be true or false, got {getattr(self, f)!r}",
+                                        field=f)
+
+    @property
+    def corrections(self) -> bool:
+        """Whether any systematic-error correction is requested."""
+        return self.correct_sensor_scale or self.correct_axes
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any] | None, **defaults: Any) -> SolveOptions:
+        """Options from a stored dict (unknown keys ignored; ``None`` values take ``defaults``
+        then the class defaults).
+
+        Raises
+        ------
+        InvalidInputError
+            An unknown method or lift, or a flag that is not a bool.
+        """
+        names = {f.name for f in fields(cls)}
+        merged = {k: v for k, v in defaults.items() if k in names and v is not None}
+        merged.update({k: v for k, v in (d or {}).items() if k in names and v is not None})
+        return cls(**merged)
+
+
+def add_solve_arguments(p) -> None:
+    """The solve options as ``argparse`` arguments (``solve``, ``export``, ``report``)."""
+    p.add_argument("--method", choices=METHODS, default="lsq")
+    p.add_argument("--lift", choices=LIFTS, default="plane")
+    p.add_argument("--correct-sensor-scale", action="store_true",
+                   help="divide the clouds by the sensor scale measured against the board")
+    p.add_argument("--fit-board", action="store_true",
+                   help="replace lifted centres by the rigid board model fitted per station")
+    p.add_argument("--correct-axes", action="store_true",
+                   help="map TCPs and touches through the estimated gantry axis matrix (XY)")
+
+
+def solve_options_from_args(args) -> SolveOptions:
+    """:class:`SolveOptions` of arguments added by :func:`add_solve_arguments`."""
+    return SolveOptions(method=args.method, lift=args.lift,
+                        correct_sensor_scale=args.correct_sensor_scale,
+                        correct_axes=args.correct_axes, fit_board=args.fit_board)
