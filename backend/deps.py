@@ -1,8 +1,13 @@
-"""Request-scoped helpers: the service, If-Match, and the bearer-token check."""
+"""Request-scoped helpers: the service, If-Match, and the bearer-token check.
+
+Routers that only read take a narrow dependency (one public method of the service, below)
+instead of the whole service: they cannot reach the store or the service's internals.
+"""
 
 from __future__ import annotations
 
 import hmac
+from collections.abc import Callable
 
 from fastapi import Header, Request
 from starlette.requests import HTTPConnection
@@ -15,6 +20,21 @@ WRITE_METHODS = ("POST", "PUT", "PATCH", "DELETE")
 
 def service(request: Request) -> Service:
     return request.app.state.service
+
+
+def stored_calibration(request: Request) -> Callable:
+    """``(session_id, *, report=False) -> StoredCalibration``: a session's stored outcome."""
+    return request.app.state.service.stored_calibration
+
+
+def accepted_calibration(request: Request) -> Callable:
+    """``(calibration_id) -> StoredCalibration``: an accepted calibration as accepted."""
+    return request.app.state.service.accepted_calibration
+
+
+def station_analysis(request: Request) -> Callable:
+    """``(session_id, name, *, lift) -> (analysis | None, board, (w, h))`` via the analyzer."""
+    return request.app.state.service.station_analysis
 
 
 def if_match(if_match: str | None = Header(None, alias="If-Match")) -> int | None:

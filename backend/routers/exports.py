@@ -7,6 +7,7 @@ server applies at ``/transform``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 from fastapi import APIRouter, Depends, Query, Response
@@ -18,8 +19,7 @@ from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, ExportFormat, export_
 from calib_core.outcome import StoredCalibration
 from calib_core.report import build_report_html, html_to_pdf
 
-from ..deps import service
-from ..service import Service
+from ..deps import accepted_calibration, stored_calibration
 
 router = APIRouter(tags=["exports"])
 
@@ -33,25 +33,25 @@ def _export(stored: StoredCalibration, fmt: str, name: str) -> Response:
 
 @router.get("/sessions/{session_id}/export", response_class=Response)
 async def export_session(session_id: str, format: ExportFormat = "json",
-                         svc: Service = Depends(service)) -> Response:
+                         read: Callable = Depends(stored_calibration)) -> Response:
     """The session's stored calibration in one export format (json, yaml-opencv, csv, ...)."""
-    stored = await run_in_threadpool(svc.stored_calibration, session_id)
+    stored = await run_in_threadpool(read, session_id)
     return _export(stored, format, f"gantrycal-{session_id}")
 
 
 @router.get("/calibrations/{calibration_id}/export", response_class=Response)
 async def export_calibration(calibration_id: int, format: ExportFormat = "json",
-                             svc: Service = Depends(service)) -> Response:
+                             read: Callable = Depends(accepted_calibration)) -> Response:
     """An accepted calibration in one export format, as it was accepted (never changes)."""
-    stored = await run_in_threadpool(svc.accepted_calibration, calibration_id)
+    stored = await run_in_threadpool(read, calibration_id)
     return _export(stored, format, f"gantrycal-calibration-{calibration_id}")
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)
 async def report(session_id: str, format: Literal["html", "pdf"] = "html",
-                 svc: Service = Depends(service)) -> Response:
+                 read: Callable = Depends(stored_calibration)) -> Response:
     """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
-    stored = await run_in_threadpool(lambda: svc.stored_calibration(session_id, report=True))
+    stored = await run_in_threadpool(lambda: read(session_id, report=True))
     html = await run_in_threadpool(build_report_html, stored.outcome, stored.session)
     if format == "pdf":
         pdf = await run_in_threadpool(html_to_pdf, html)

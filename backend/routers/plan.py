@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Literal
 
 from fastapi import APIRouter, Depends
@@ -10,14 +11,13 @@ from starlette.concurrency import run_in_threadpool
 from calib_core.errors import DegenerateDataError
 from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
-from ..deps import service
-from ..service import Service
+from ..deps import station_analysis
 
 router = APIRouter(tags=["plan"])
 
 
-def _plan(svc: Service, session_id: str, kind: str) -> dict:
-    a, board, (w, h) = svc.station_analysis(session_id, "P0", lift="plane")
+def _plan(analysed: Callable, session_id: str, kind: str) -> dict:
+    a, board, (w, h) = analysed(session_id, "P0", lift="plane")
     if a is None:
         raise DegenerateDataError(
             "the plan is computed from the first capture: capture P0 first",
@@ -40,6 +40,6 @@ def _plan(svc: Service, session_id: str, kind: str) -> dict:
 
 @router.get("/sessions/{session_id}/plan")
 async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = "recommended",
-                       svc: Service = Depends(service)) -> dict:
+                       analysed: Callable = Depends(station_analysis)) -> dict:
     """Named station TCPs (base mm) at the longest step that keeps the board in view."""
-    return await run_in_threadpool(_plan, svc, session_id, kind)
+    return await run_in_threadpool(_plan, analysed, session_id, kind)
