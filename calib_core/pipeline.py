@@ -1,7 +1,11 @@
 """Session → detection → lifting → solve → verification, with per-step checks.
 
-This is the one place that strings the core's steps together; the CLI and the web service call
-it. Frames: centres_cam in the camera frame (mm), TCPs and touches in the base frame (mm).
+This is the one place that strings the core's steps together, as three whole steps that the CLI
+and the web service both call: :func:`analyse_stations` (detect + lift every station),
+:func:`solve_analyses` (checks, systematics, corrections, solve, diagnostics) and
+:func:`verify_analyses` (paper eq. 21 through the run-time map); :func:`calibrate` runs all
+three. The service adds only state, caching, the time limit and persistence.
+Frames: centres_cam in the camera frame (mm), TCPs and touches in the base frame (mm).
 """
 
 from __future__ import annotations

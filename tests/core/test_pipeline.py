@@ -141,3 +141,35 @@ def test_fit_board_option_keeps_measured_rigidity(sim):
     assert rot < 0.06 and t < 0.4
     # the rigidity diagnostic describes the measured centres, not the fitted model (0 by design)
     assert all(s.rigidity["rms_mm"] > 1e-4 for s in out.stations)
+
+
+def test_calibrate_is_its_three_steps_and_verifies_through_the_runtime_map():
+    """calibrate == analyse_stations → solve_analyses → verify_analyses; with corrections the
+    verification is eq. 21 on raw points through camera_to_commanded (what /transform does)."""
+    from calib_core.options import SolveOptions
+    from calib_core.pipeline import (
+        analyse_stations,
+        calibrate,
+        solve_analyses,
+        touch_observations,
+        verify_analyses,
+    )
+    from calib_core.simulate import RigConfig, simulate_session
+    from calib_core.verify import verify
+
+    session, _ = simulate_session(4, config=RigConfig(sensor_scale_ppm=300.0))
+    opts = SolveOptions(method="lsq", lift="plane", correct_sensor_scale=True)
+    whole = calibrate(session, options=opts)
+    analyses = analyse_stations(session.stations, session.board, opts)
+    result, _ = solve_analyses(session, analyses, opts)
+    assert np.array_equal(result.cam2tool, whole.result.cam2tool)
+    assert result.options["solve_options"] == opts.to_dict()
+    v_an = analyse_stations(session.verification_stations, session.board, opts)
+    v = verify_analyses(result, session.board, session.verification_touches, v_an,
+                        tolerance_mm=0.2)
+    assert v.to_dict() == whole.verification.to_dict()
+    M = result.camera_to_commanded()
+    assert not np.array_equal(M, result.cam2tool)  # the correction is on
+    raw = verify(M, touch_observations(session.board, session.verification_touches),
+                 [a.observation() for a in v_an if a.usable], tolerance_mm=0.2)
+    assert raw.max_mm == v.max_mm
