@@ -158,7 +158,7 @@ def image_from_intensity(cloud_or_intensity, *, name: str = "cloud") -> np.ndarr
     InvalidInputError
         When there is neither an image nor an intensity channel.
     """
-    from .clouds import CloudData
+    from .cloud import CloudData
 
     if isinstance(cloud_or_intensity, CloudData):
         name = cloud_or_intensity.source

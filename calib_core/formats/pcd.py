@@ -23,7 +23,7 @@ import lzf
 import numpy as np
 
 from ..errors import InvalidInputError
-from .clouds import CloudData, finish_cloud
+from .cloud import CloudData, finish_cloud
 from .limits import MAX_HEADER_BYTES, check_pixels
 
 _TYPES = {

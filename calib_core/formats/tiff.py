@@ -23,7 +23,7 @@ import numpy as np
 import tifffile
 
 from ..errors import InvalidInputError
-from .clouds import CloudData, check_units, check_units_match, finish_cloud
+from .cloud import CloudData, check_units, check_units_match, finish_cloud
 from .intrinsics import Intrinsics, intrinsics_from
 from .limits import check_pixels
 
