@@ -122,14 +122,14 @@ async def _send_413(send, length: int, limit: int) -> None:
 
 
 def _load_viewer_factory():
-    if importlib.util.find_spec("backend.viewer") is None:
-        return None
+    """``backend.viewer.create_viewer`` (imported only when the 3D view is on: viser is slow
+    to import), or None if it fails to import: the service runs without the 3D view."""
     try:
-        mod = importlib.import_module("backend.viewer")
+        from .viewer import create_viewer
     except Exception:  # a broken viewer must not take the calibration service down
         log.exception("backend.viewer failed to import; running without the 3D view")
         return None
-    return getattr(mod, "create_viewer", None)
+    return create_viewer
 
 
 def create_app(settings: Settings) -> FastAPI:

@@ -202,18 +202,7 @@ def install(app: FastAPI) -> None:
 
 
 def _jsonable(d: dict) -> dict:
-    """Core error fields may hold numpy values: make them JSON-friendly."""
-    import numpy as np
+    """Core error fields may hold numpy values (or NaN): make them strict JSON."""
+    from calib_core.jsonable import jsonable
 
-    def conv(v):
-        if isinstance(v, np.ndarray):
-            return v.tolist()
-        if isinstance(v, np.generic):
-            return v.item()
-        if isinstance(v, dict):
-            return {str(k): conv(x) for k, x in v.items()}
-        if isinstance(v, list | tuple):
-            return [conv(x) for x in v]
-        return v
-
-    return conv(d)
+    return jsonable(d)

@@ -4,7 +4,7 @@ It answers the well-formed request (token right, points and tcp given as numbers
 in the cache) straight from ASGI, skipping routing, dependency injection and pydantic. Anything
 else — a bad body, a missing token, an unknown calibration, no tcp — is replayed unchanged
 through the FastAPI route, so errors keep their one shape and their one place
-(backend/errors.py). Both paths compute ``base = cam2tool · p + tcp`` the same way.
+(backend/errors.py). Both paths map with :func:`calib_core.transforms.base_from_camera`.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import hmac
 import json
 
-import numpy as np
+from calib_core.transforms import base_from_camera
 
 PATH = "/api/v1/transform"
 _ALLOWED = {"points", "tcp", "robot_id", "camera_id", "calibration_id", "calibration_name"}
@@ -88,16 +88,10 @@ class TransformFastPath:
                 ids[3] is None or type(ids[3]) is str):
             return None
         try:
-            cal_id, robot_id, camera_id, R, T = self.service.transform_calibration(*ids)
+            cal_id, robot_id, camera_id, camera2tool = self.service.transform_calibration(*ids)
         except Exception:  # not found, ambiguous, ...: the route says why
             return None
-        shift = T + np.asarray(tcp, float)
-        if len(points) == 1:
-            x, y, z = points[0]
-            base = [(R[:, 0] * x + R[:, 1] * y + R[:, 2] * z + shift).tolist()]
-        else:
-            pts = np.asarray(points, float) if points else np.zeros((0, 3))
-            base = (pts @ R.T + shift).tolist()
+        base = base_from_camera(camera2tool, points, tcp).tolist() if points else []
         return json.dumps({"points_base": base, "calibration_id": cal_id, "robot_id": robot_id,
                            "camera_id": camera_id, "tcp": [float(v) for v in tcp],
                            "tcp_source": "request"}, separators=(",", ":")).encode()

@@ -1,8 +1,10 @@
 """The calibration service: sessions driven through the workflow, checks, persistence, events.
 
-Routers call these methods and return what they give; errors are raised (never caught here)
-and mapped to HTTP in :mod:`backend.errors`. Every write is: lock the session → check the
-revision → check the data → compute → one store transaction → publish an event.
+Routers call these methods and return what they give; refusals are raised and mapped to HTTP
+in :mod:`backend.errors` (caught here only to turn an internal condition into a coded refusal:
+a revision conflict, an analysis timeout, a bundle import that must leave nothing behind).
+Every write is: lock the session → check the revision → check the data → compute → one store
+transaction → publish an event.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from calib_core.board import Board
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
+from calib_core.jsonable import jsonable
 from calib_core.messages import sentence
 from calib_core.options import LIFTS, METHODS, SolveOptions, check_choice
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
@@ -44,21 +47,6 @@ from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
 log = logging.getLogger("gantrycal.backend.service")
 
 ANALYSIS_CACHE_SIZE = 64
-
-
-def jsonable(v):
-    """numpy → Python, NaN/inf → None (JSON has no NaN; browsers reject it)."""
-    if isinstance(v, dict):
-        return {str(k): jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return jsonable(v.tolist())
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def npy_bytes(a: np.ndarray) -> bytes:
@@ -1045,7 +1033,9 @@ class Service:
         return jsonable(c.to_dict())
 
     def transform_calibration(self, robot_id, camera_id, calibration_id, calibration_name):
-        """(id, robot_id, camera_id, R (3,3), T (3,)) for /transform, cached."""
+        """(id, robot_id, camera_id, camera_to_commanded (4, 4)) for /transform, cached.
+
+        The stored run-time map of the calibration (cam2tool without corrections)."""
         key = (robot_id, camera_id, calibration_id, calibration_name)
         with self._cal_lock:
             hit = self._cal_cache.get(key)
@@ -1070,7 +1060,7 @@ class Service:
             d = self.active_calibration(robot_id, camera_id)
             c = self.store.get_calibration(d["id"])
         m = np.asarray((c.result or {}).get("camera_to_commanded", c.cam2tool), float)
-        hit = (c.id, c.robot_id, c.camera_id, m[:3, :3].copy(), m[:3, 3].copy())
+        hit = (c.id, c.robot_id, c.camera_id, m)
         with self._cal_lock:
             self._cal_cache[key] = hit
         return hit

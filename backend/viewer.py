@@ -196,7 +196,8 @@ class Viewer:
         sid = event.get("session_id")
         if sid is None:
             return
-        if event.get("type") in ("session_deleted", "deleted") and sid == self._focus:
+        if (event.get("type") == "session" and event.get("what") == "deleted"
+                and sid == self._focus):  # the broker's shape: backend.service publishes it
             self.focus(None)
             return
         with self._lock:

@@ -243,7 +243,6 @@ class Facts:
     verification_max_mm: float | None = None
     tolerance_mm: float = 0.2
     verification_started: bool = False
-    stale: tuple[str, ...] = field(default=())
 
 
 @dataclass(frozen=True)

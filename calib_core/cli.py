@@ -14,6 +14,7 @@ import numpy as np
 
 from . import __version__
 from .errors import CalibError
+from .jsonable import jsonable
 from .options import add_solve_arguments
 
 EXIT_BAD_INPUT = 2
@@ -90,18 +91,10 @@ def cmd_solve(args) -> int:
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
-        print(json.dumps(d, default=_json_default))
+        print(json.dumps(jsonable(d), allow_nan=False))
     else:
         _print_table(outcome, args.path)
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o))
 
 
 def _parse_gross(values) -> dict:

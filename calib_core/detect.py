@@ -501,7 +501,8 @@ def _symmetries(cols: int, rows: int) -> tuple[np.ndarray, ...]:
 
 
 def _pick_labelling(board: Board, pts: np.ndarray, cands) -> tuple[np.ndarray | None, str]:
-    """The proper-handed candidate labelling that fits the board model; (perm, why-not)."""
+    """The proper-handed candidate labelling that fits the board model; (perm, why-not code
+    of :data:`_WHY_NOT`, "" when found)."""
     model = board.points_mm()[:, :2]
     centre = model.mean(axis=0, keepdims=True)
     _, nn = _nearest_distances(pts, 1)
@@ -515,32 +516,28 @@ def _pick_labelling(board: Board, pts: np.ndarray, cands) -> tuple[np.ndarray | 
         if np.sign(np.linalg.det(_jacobian(hm, centre)[0])) == _PROPER_DET_SIGN:
             proper.append(perm)
     if not proper:
-        if fitting:
-            return None, (
-                "the grid appears mirrored (seen from behind, or printed mirror-inverted), "
-                "so no labelling matches the board's right-handed frame"
-            )
-        return None, "the found blobs do not fit the board model"
+        return None, "detect_fail_mirrored" if fitting else "detect_fail_model"
     # 180°-symmetric boards (even rows): point 0 nearest the image's top-left corner
     return min(proper, key=lambda p: float(pts[p[0]].sum())), ""
 
 
 def _order_points(board: Board, pts: np.ndarray) -> tuple[np.ndarray | None, str]:
-    """Order detected grid points by board index with the handedness rule; (perm, why-not).
+    """Order detected grid points by board index with the handedness rule; (perm, why-not
+    code of :data:`_WHY_NOT`).
 
     Fast path: OpenCV's order composed with each board symmetry (its mirror, for odd rows).
     When none fits (OpenCV's order on even-row boards is often wrong), the points are labelled
     from their own lattice.
     """
     perm, why = _pick_labelling(board, pts, _symmetries(board.cols, board.rows))
-    if perm is not None or why.startswith("the grid appears mirrored"):
+    if perm is not None or why == "detect_fail_mirrored":
         return perm, why
     xy = _lattice_coords(pts)
     if xy is None:
-        return None, "the found blobs do not form a regular lattice"
+        return None, "detect_fail_not_lattice"
     cands = _labellings(board, xy)
     if not cands:
-        return None, "the found blobs form a lattice of a different shape than the board"
+        return None, "detect_fail_lattice_shape"
     return _pick_labelling(board, pts, cands)
 
 
@@ -856,7 +853,7 @@ def detect_grid(
                 continue
             perm, why = _order_points(board, pts)
             if perm is None:
-                failures.append(sentence(_FAILURE_CODES.get(why, "text"), why))
+                failures.append(sentence(why, _WHY_NOT[why]))
                 continue
             pts = pts[perm]
             dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
@@ -885,14 +882,14 @@ def _triple(d: np.ndarray) -> tuple[float, float, float]:
     return (float(d.min()), float(np.median(d)), float(d.max()))
 
 
-#: The why-nots of :func:`_order_points` as sentence codes (the wizard translates them).
-_FAILURE_CODES = {
-    "the grid appears mirrored (seen from behind, or printed mirror-inverted), so no labelling "
-    "matches the board's right-handed frame": "detect_fail_mirrored",
-    "the found blobs do not fit the board model": "detect_fail_model",
-    "the found blobs do not form a regular lattice": "detect_fail_not_lattice",
-    "the found blobs form a lattice of a different shape than the board":
-        "detect_fail_lattice_shape",
+#: The why-nots of :func:`_order_points`: sentence code → English (the wizard translates them).
+_WHY_NOT = {
+    "detect_fail_mirrored": "the grid appears mirrored (seen from behind, or printed "
+    "mirror-inverted), so no labelling matches the board's right-handed frame",
+    "detect_fail_model": "the found blobs do not fit the board model",
+    "detect_fail_not_lattice": "the found blobs do not form a regular lattice",
+    "detect_fail_lattice_shape": "the found blobs form a lattice of a different shape than the "
+    "board",
 }
 
 

@@ -37,9 +37,11 @@ import numpy as np
 
 from . import __version__
 from .errors import InvalidInputError
+from .jsonable import jsonable
 from .session import Session
 from .solve import SolveResult
 from .transforms import (
+    euler_from_rotation,
     nearest_rotation,
     quat_from_rotation,
     rotation_from_euler,
@@ -155,62 +157,9 @@ CONVENTIONS: tuple[Convention, ...] = (
 )
 CONVENTION_KEYS = tuple(c.key for c in CONVENTIONS)
 
-# below this |cos(middle angle)| the first and last angles are one rotation about one axis: the
-# last angle is set to 0 (its value is then arbitrary and the first takes the whole turn)
-_GIMBAL_EPS = 1e-12
-
-
-def _zyx_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
-    """(a, b, c) rad with R = Rz(a)·Ry(b)·Rx(c), accurate at and near gimbal lock.
-
-    c is taken first from the last row; a and b then come from R·Rx(c)ᵀ = Rz(a)·Ry(b), whose
-    entries stay well conditioned at b = ±90°, so the three angles always reproduce R (the
-    two-argument method of M. Day, "Extracting Euler angles from a rotation matrix", 2012).
-    """
-    if math.hypot(R[2, 1], R[2, 2]) < _GIMBAL_EPS:
-        c = 0.0
-    else:
-        c = math.atan2(R[2, 1], R[2, 2])
-    cc, sc = math.cos(c), math.sin(c)
-    # M = R · Rx(c)ᵀ (columns 1 and 2 mix)
-    m01 = R[0, 1] * cc - R[0, 2] * sc
-    m11 = R[1, 1] * cc - R[1, 2] * sc
-    m20 = R[2, 0]
-    m22 = R[2, 1] * sc + R[2, 2] * cc
-    a = math.atan2(-m01, m11)
-    b = math.atan2(-m20, m22)
-    return a, b, c
-
-
-def euler_deg_from_rotation(R, convention: str) -> np.ndarray:
-    """Euler angles in degrees, in the order the convention lists them.
-
-    ``convention``: ``euler_zyx_intrinsic`` (A, B, C), ``euler_xyz_fixed`` (W, P, R) or
-    ``euler_xyz_intrinsic`` (Rx, Ry, Rz). Unlike :func:`calib_core.transforms.euler_from_rotation`
-    this stays exact (round trip ≤ 1e-15) within 1e-4 rad of gimbal lock.
-
-    Raises
-    ------
-    InvalidInputError
-        Unknown convention or a matrix that is not 3×3.
-    """
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3):
-        raise InvalidInputError(f"rotation must be 3×3, got {R.shape}", actual_shape=R.shape)
-    if convention == "euler_zyx_intrinsic":
-        a, b, c = _zyx_from_rotation(R)
-        return np.degrees([a, b, c])
-    if convention == "euler_xyz_fixed":
-        a, b, c = _zyx_from_rotation(R)  # same product Rz·Ry·Rx, listed X first
-        return np.degrees([c, b, a])
-    if convention == "euler_xyz_intrinsic":
-        # R = Rx(a)·Ry(b)·Rz(c)  ⇔  Rᵀ = Rz(−c)·Ry(−b)·Rx(−a)
-        zc, yb, xa = _zyx_from_rotation(R.T)
-        return -np.degrees([xa, yb, zc])
-    raise InvalidInputError(
-        f"unknown Euler convention {convention!r}",
-        hint="use euler_zyx_intrinsic, euler_xyz_fixed or euler_xyz_intrinsic",
-    )
+#: the Euler conventions of :data:`CONVENTIONS` → :func:`calib_core.transforms.euler_from_rotation`
+EULER_CONVENTIONS = {"euler_zyx_intrinsic": "ZYX_intrinsic", "euler_xyz_fixed": "XYZ_fixed",
+                     "euler_xyz_intrinsic": "XYZ_intrinsic"}
 
 
 def convention_values(R, key: str) -> np.ndarray:
@@ -228,8 +177,8 @@ def convention_values(R, key: str) -> np.ndarray:
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         raise InvalidInputError(f"rotation must be a finite 3×3, got shape {R.shape}")
     R = nearest_rotation(R)
-    if key.startswith("euler_"):
-        return euler_deg_from_rotation(R, key)
+    if key in EULER_CONVENTIONS:
+        return euler_from_rotation(R, EULER_CONVENTIONS[key])
     if key == "quaternion_wxyz":
         return quat_from_rotation(R)
     if key == "quaternion_xyzw":
@@ -300,21 +249,6 @@ def _check_matrix(cam2tool) -> np.ndarray:
     return M
 
 
-def _plain(o: Any) -> Any:
-    """numpy scalars/arrays → Python numbers/lists; NaN/inf → None (strict JSON)."""
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_plain(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def _timestamp(created: datetime | None) -> str:
     created = created or datetime.now(UTC)
     return created.isoformat(timespec="seconds")
@@ -377,7 +311,7 @@ def to_json_dict(
         "corrections": result.options.get("corrections"),
         "camera_to_commanded": result.camera_to_commanded().tolist(),
     }
-    return _plain(d)
+    return jsonable(d)
 
 
 def to_json(result: SolveResult, **kw) -> str:

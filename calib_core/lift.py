@@ -16,9 +16,9 @@ Methods:
   needed and lens distortion is respected. Assumes the cloud's origin is the camera's optical
   centre (true for structured-light cameras exporting camera-frame clouds).
 
-``fit_board=True`` then fits the rigid board model to all lifted centres (robust Kabsch) and
-returns the model's centres: it averages noise over the whole board, but trusts the printed
-geometry (a print scale error becomes a bias).
+:func:`fit_board_model` (``SolveOptions.fit_board`` in the pipeline) then fits the rigid board
+model to all lifted centres (robust Kabsch) and returns the model's centres: it averages noise
+over the whole board, but trusts the printed geometry (a print scale error becomes a bias).
 """
 
 from __future__ import annotations
@@ -44,7 +44,6 @@ class LiftResult:
     points: np.ndarray
     method: str
     plane_rms_mm: np.ndarray  # (N,) RMS of the local plane fit (plane method), NaN otherwise
-    board_rms_mm: float | None = None  # RMS of the rigid board fit (fit_board only)
 
     @property
     def valid(self) -> np.ndarray:
@@ -104,24 +103,6 @@ def lift_bilinear(cloud, centres_px) -> np.ndarray:
         if wsum > 1e-9:
             out[i] = acc / wsum
     return out
-
-
-def _fit_plane(P):
-    """Robust plane through points P (n, 3): returns (normal, point_on_plane, rms, inliers)."""
-    w = np.ones(len(P))
-    for _ in range(4):
-        m = (w[:, None] * P).sum(0) / w.sum()
-        X = (P - m) * np.sqrt(w)[:, None]
-        _, _, Vt = np.linalg.svd(X, full_matrices=False)
-        n = Vt[2]
-        d = (P - m) @ n
-        s = robust_scale(d, floor=1e-6)
-        w = huber_weights(d / s, 2.0) * (np.abs(d) < 4 * s)
-        if w.sum() < MIN_PLANE_POINTS:
-            break
-    inl = w > 0
-    rms = float(np.sqrt(np.mean(d[inl] ** 2))) if inl.any() else float("nan")
-    return n, m, rms, inl
 
 
 def lift_plane(cloud, centres_px, *, radius_px: float | None = None, max_points: int = 600):
@@ -245,15 +226,13 @@ def lift_centres(
     *,
     method: LiftMethod = "plane",
     radius_px: float | None = None,
-    fit_board: bool = False,
-    board_points=None,
 ) -> LiftResult:
     """Lift sub-pixel centres (N, 2) [u, v] px into the camera frame (N, 3) mm.
 
     Raises
     ------
     InvalidInputError
-        Unknown method, wrong shapes, or ``fit_board`` without ``board_points``.
+        Unknown method or wrong shapes.
     """
     if method == "nearest":
         pts, rms = lift_nearest(cloud, centres_px), None
@@ -269,9 +248,4 @@ def lift_centres(
         )
     if rms is None:
         rms = np.full(len(pts), np.nan)
-    board_rms = None
-    if fit_board:
-        if board_points is None:
-            raise InvalidInputError("fit_board needs the board model points")
-        pts, board_rms = fit_board_model(pts, board_points)
-    return LiftResult(pts, method, rms, board_rms)
+    return LiftResult(pts, method, rms)

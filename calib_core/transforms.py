@@ -71,6 +71,19 @@ def apply_transform(a2b, points) -> np.ndarray:
     return p @ a2b[:3, :3].T + a2b[:3, 3]
 
 
+def base_from_camera(camera2tool, points_cam, tcp) -> np.ndarray:
+    """Camera-frame points (N, 3) mm → base frame (N, 3) mm, seen with the TCP at ``tcp`` (3,).
+
+    ``base = M[:3, :3]·p + M[:3, 3] + tcp``: a gantry's tool frame has the base's axes with its
+    origin at the TCP (docs/conventions.md). ``camera2tool`` (4, 4) is cam2tool, or the affine
+    ``camera_to_commanded`` of a calibration solved with corrections. The one place this map is
+    written (``/transform`` and its fast path use it).
+    """
+    M = np.asarray(camera2tool, dtype=float)
+    p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+    return p @ M[:3, :3].T + (M[:3, 3] + np.asarray(tcp, dtype=float).reshape(3))
+
+
 def rotation_from_rotvec(rotvec) -> np.ndarray:
     """Rodrigues: rotation vector (3,) in radians → (3, 3)."""
     v = np.asarray(rotvec, dtype=float).reshape(3)
@@ -148,6 +161,27 @@ def _rz(a):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+# below this |(R21, R22)| the middle angle is ±90° (gimbal lock): the first and last angles are
+# one rotation about one axis, the last is set to 0 and the first takes the whole turn
+_GIMBAL_EPS = 1e-12
+
+
+def _zyx_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
+    """(a, b, c) rad with R = Rz(a)·Ry(b)·Rx(c), b ∈ [−90°, 90°], exact at and near gimbal lock.
+
+    c is taken first from the last row; a and b then come from R·Rx(c)ᵀ = Rz(a)·Ry(b), whose
+    entries stay well conditioned at b = ±90°, so the three angles always reproduce R (the
+    two-argument method of M. Day, "Extracting Euler angles from a rotation matrix", 2012).
+    """
+    c = 0.0 if np.hypot(R[2, 1], R[2, 2]) < _GIMBAL_EPS else float(np.arctan2(R[2, 1], R[2, 2]))
+    cc, sc = np.cos(c), np.sin(c)
+    # M = R · Rx(c)ᵀ (columns 1 and 2 mix)
+    m01 = R[0, 1] * cc - R[0, 2] * sc
+    m11 = R[1, 1] * cc - R[1, 2] * sc
+    m22 = R[2, 1] * sc + R[2, 2] * cc
+    return float(np.arctan2(-m01, m11)), float(np.arctan2(-R[2, 0], m22)), c
+
+
 def euler_from_rotation(R, convention: EulerConvention = "ZYX_intrinsic") -> np.ndarray:
     """Rotation → three Euler angles in degrees, in the order the convention names.
 
@@ -156,31 +190,27 @@ def euler_from_rotation(R, convention: EulerConvention = "ZYX_intrinsic") -> np.
       returns (w, p, r) — FANUC "W, P, R" and ROS roll/pitch/yaw. Same matrix product as
       ZYX_intrinsic, angles listed in the other order.
     - ``XYZ_intrinsic``: R = Rx(a)·Ry(b)·Rz(c); returns (a, b, c).
+
+    The middle angle lies in [−90°, 90°]; at gimbal lock the last angle (first for
+    XYZ_intrinsic's mirror) is 0. The angles reproduce R to ~1e-15 everywhere, gimbal lock
+    included (:func:`_zyx_from_rotation`). The one Euler extraction of the package (exports and
+    solve results use it).
+
+    Raises
+    ------
+    InvalidInputError
+        Not a proper rotation (tolerance 1e-5), or an unknown convention.
     """
     R = check_rotation(R, tol=1e-5)
-    # atan2 with cos(b) = hypot(...) stays accurate right up to gimbal lock
     if convention in ("ZYX_intrinsic", "XYZ_fixed"):
-        cb = np.hypot(R[0, 0], R[1, 0])
-        b = np.arctan2(-R[2, 0], cb)
-        if cb > 1e-12:
-            a = np.arctan2(R[1, 0], R[0, 0])
-            c = np.arctan2(R[2, 1], R[2, 2])
-        else:  # gimbal lock: put everything in a
-            a = np.arctan2(-R[0, 1], R[1, 1])
-            c = 0.0
-        zyx = np.degrees([a, b, c])
+        zyx = np.degrees(_zyx_from_rotation(R))
         return zyx if convention == "ZYX_intrinsic" else zyx[::-1].copy()
     if convention == "XYZ_intrinsic":
-        cb = np.hypot(R[0, 0], R[0, 1])
-        b = np.arctan2(R[0, 2], cb)
-        if cb > 1e-12:
-            a = np.arctan2(-R[1, 2], R[2, 2])
-            c = np.arctan2(-R[0, 1], R[0, 0])
-        else:
-            a = np.arctan2(R[2, 1], R[1, 1])
-            c = 0.0
-        return np.degrees([a, b, c])
-    raise InvalidInputError(f"unknown Euler convention {convention!r}")
+        # R = Rx(a)·Ry(b)·Rz(c)  ⇔  Rᵀ = Rz(−c)·Ry(−b)·Rx(−a)
+        zc, yb, xa = _zyx_from_rotation(R.T)
+        return -np.degrees([xa, yb, zc])
+    raise InvalidInputError(f"unknown Euler convention {convention!r}",
+                            hint="use ZYX_intrinsic, XYZ_fixed or XYZ_intrinsic")
 
 
 def rotation_from_euler(angles_deg, convention: EulerConvention = "ZYX_intrinsic") -> np.ndarray:

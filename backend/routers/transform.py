@@ -4,6 +4,7 @@ import numpy as np
 from fastapi import APIRouter, Depends
 
 from calib_core.errors import InvalidInputError
+from calib_core.transforms import base_from_camera
 
 from ..deps import service
 from ..errors import PayloadTooLarge
@@ -22,7 +23,7 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
         raise PayloadTooLarge(f"{n} points in one call; the limit is {limit}",
                               code="too_large", hint="split the points over several calls",
                               points=n, limit=limit)
-    cal_id, robot_id, camera_id, R, T = svc.transform_calibration(
+    cal_id, robot_id, camera_id, camera2tool = svc.transform_calibration(
         body.robot_id, body.camera_id, body.calibration_id, body.calibration_name)
     if body.tcp is not None:
         tcp = np.asarray(body.tcp, float)
@@ -43,6 +44,6 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
             f"points[{bad}] must be three finite numbers [x, y, z] in mm",
             hint="drop invalid (NaN) camera points before sending", field=f"points[{bad}]",
         )
-    base = pts @ R.T + T + tcp  # base = cam2tool · p + tcp (docs/conventions.md)
+    base = base_from_camera(camera2tool, pts, tcp)
     return {"points_base": base.tolist(), "calibration_id": cal_id, "robot_id": robot_id,
             "camera_id": camera_id, "tcp": tcp.tolist(), "tcp_source": tcp_source}

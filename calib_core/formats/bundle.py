@@ -22,6 +22,7 @@ import numpy as np
 
 from ..board import Board
 from ..errors import CalibError, InvalidInputError, TooLargeError
+from ..jsonable import jsonable
 from ..messages import sentence
 from ..session import Session, Station, Touch
 from .clouds import load_cloud, write_npy, write_npz
@@ -565,16 +566,6 @@ def read_ground_truth(path: str | Path | bytes) -> dict | None:
 # --------------------------------------------------------------------------- writing
 
 
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"{type(o).__name__} is not JSON serializable")
-
-
 def _safe_stem(name: str, used: set[str]) -> str:
     stem = re.sub(r"[^A-Za-z0-9._-]", "_", name).strip(".") or "station"
     out, k = stem, 1
@@ -629,10 +620,10 @@ def bundle_files(
             "touches": [t.to_dict() for t in session.verification_touches],
             "stations": stations(session.verification_stations, "verify"),
         }
-    text = json.dumps(doc, indent=2, default=_json_default, allow_nan=False)
+    text = json.dumps(jsonable(doc), indent=2, allow_nan=False)
     files = {"session.json": (text + "\n").encode(), **files}
     if ground_truth is not None:
-        gt = json.dumps(ground_truth, indent=2, default=_json_default)
+        gt = json.dumps(jsonable(ground_truth), indent=2, allow_nan=False)
         files["ground_truth.json"] = (gt + "\n").encode()
     return files
 

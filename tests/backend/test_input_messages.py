@@ -199,7 +199,7 @@ def test_detection_failure_details_have_templates():
     from calib_core import detect
 
     en, zh = catalog("en"), catalog("zh-CN")
-    for why, code in detect._FAILURE_CODES.items():
+    for code, why in detect._WHY_NOT.items():
         assert en[f"msg.{code}"] == why
         assert f"msg.{code}" in zh
     for code in ("detect_fail_rms", "detect_fail_too_many_blobs", "blob_detector_default",

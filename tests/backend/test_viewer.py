@@ -85,6 +85,10 @@ def test_viewer_follows_the_session_and_updates_in_place(client):
     viewer.focus(None)
     viewer.redraw()
     assert not viewer._drawn  # every node of the old drawing removed
+    # deleting the session in view drops the focus (the broker's "session"/"deleted" event)
+    viewer.focus(other)
+    assert client.delete(f"/api/v1/sessions/{other}").is_success
+    assert viewer._focus is None
 
 
 def test_relay_serves_the_installed_client_and_its_websocket(client):

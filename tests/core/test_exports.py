@@ -22,7 +22,6 @@ from calib_core.exports import (
     EXPORT_FORMATS,
     JSON_SCHEMA,
     convention_values,
-    euler_deg_from_rotation,
     export_outcome,
     export_text,
     robot_conventions,
@@ -143,7 +142,7 @@ def test_convention_ranges_and_known_values():
 
 def test_euler_exact_at_gimbal_lock_values():
     # at B = +90° only A − C is defined; the last angle is reported 0
-    a, b, c = euler_deg_from_rotation(rz(37.0) @ ry(90.0) @ rx(-123.0), "euler_zyx_intrinsic")
+    a, b, c = convention_values(rz(37.0) @ ry(90.0) @ rx(-123.0), "euler_zyx_intrinsic")
     assert abs(b - 90.0) < 1e-6
     assert np.abs(rz(a) @ ry(b) @ rx(c) - rz(37.0) @ ry(90.0) @ rx(-123.0)).max() < 1e-12
 
