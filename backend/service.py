@@ -702,6 +702,7 @@ class Service:
         s = Session(board=board, meta={"tolerance_mm": rec.setup["tolerance_mm"],
                                        "robot_id": rec.setup["robot_id"],
                                        "camera_id": rec.setup["camera_id"],
+                                       "operator": rec.setup.get("operator"),
                                        "method": rec.setup["method"],
                                        "lift": rec.setup["lift"],
                                        "session_id": rec.id})

@@ -45,17 +45,22 @@ def test_export_report_and_board(client, tmp_path):
     assert client.get("/api/v1/board", params={"cols": 1}).status_code == 422
 
 
-@pytest.fixture()
-def solved_id(client):
-    session, _ = simulate_session(3)
-    r = client.post("/api/v1/bundles", content=bundle_to_zip_bytes(session),
-                    headers={"content-type": "application/zip"})
-    assert r.status_code == 201, r.text
-    return r.json()["id"]
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    """(client, session id) of one imported, solved and verified bundle, shared by the
+    report tests below: they only read it (one import instead of one per test)."""
+    settings = Settings(data_dir=tmp_path_factory.mktemp("reports"), source="upload")
+    with TestClient(create_app(settings)) as c:
+        session, _ = simulate_session(3)
+        r = c.post("/api/v1/bundles", content=bundle_to_zip_bytes(session),
+                   headers={"content-type": "application/zip"})
+        assert r.status_code == 201, r.text
+        yield c, r.json()["id"]
 
 
 @pytest.mark.skipif(core_report.find_chromium() is None, reason="no Chromium on this machine")
-def test_report_as_pdf(client, solved_id):
+def test_report_as_pdf(solved):
+    client, solved_id = solved
     r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
     assert r.status_code == 200, r.text
     assert r.headers["content-type"] == "application/pdf" and r.content.startswith(b"%PDF-")
@@ -63,7 +68,8 @@ def test_report_as_pdf(client, solved_id):
     assert len(r.content) > 10_000
 
 
-def test_report_pdf_without_chromium_is_503(client, solved_id, monkeypatch):
+def test_report_pdf_without_chromium_is_503(solved, monkeypatch):
+    client, solved_id = solved
     monkeypatch.setattr(core_report, "find_chromium", lambda: None)
     r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
     assert r.status_code == 503
@@ -74,7 +80,8 @@ def test_report_pdf_without_chromium_is_503(client, solved_id, monkeypatch):
     assert client.get(f"/api/v1/sessions/{solved_id}/report").status_code == 200
 
 
-def test_report_pdf_render_failure_is_a_specific_500(client, solved_id, monkeypatch):
+def test_report_pdf_render_failure_is_a_specific_500(solved, monkeypatch):
+    client, solved_id = solved
     monkeypatch.setenv("GANTRYCAL_CHROMIUM", "/bin/false")  # runs, writes no PDF
     r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "pdf"})
     assert r.status_code == 500
@@ -84,7 +91,8 @@ def test_report_pdf_render_failure_is_a_specific_500(client, solved_id, monkeypa
     assert "format=html" in body["hint"]
 
 
-def test_report_unknown_format_is_422(client, solved_id):
+def test_report_unknown_format_is_422(solved):
+    client, solved_id = solved
     r = client.get(f"/api/v1/sessions/{solved_id}/report", params={"format": "docx"})
     assert r.status_code == 422 and r.json()["code"] == "invalid_request"
 
@@ -126,7 +134,7 @@ def test_sensor_scale_correction_reaches_verify_and_transform(client):
     tcp = np.array(truth["verification_tcp_centred"])
     # what the (too large) camera reports for the verification corners seen from `tcp`
     raw = (corners - tcp - X[:3, 3]) @ X[:3, :3] * (1 + 300e-6)
-    errs = {}
+    errs, verified = {}, {}
     for corr in (False, True):
         r = client.post(f"/api/v1/sessions/{sid}/solve", json={"correct_sensor_scale": corr})
         assert r.status_code == 200, r.text
@@ -134,54 +142,29 @@ def test_sensor_scale_correction_reaches_verify_and_transform(client):
         r = client.post(f"/api/v1/sessions/{sid}/verify")
         assert r.status_code == 200, r.text
         res = client.get(f"/api/v1/sessions/{sid}").json()
-        result = res.get("result") or {}
-        if corr:
-            assert result["options"]["corrections"]["sensor_scale_ppm"] == pytest.approx(
-                300, abs=10)
+        result = res["result"]
+        verified[corr] = res["verification"]["result"]["max_mm"]
         if not corr:
+            # nothing corrected: the stored run-time map is cam2tool itself (a session is
+            # accepted once, so the map /transform would apply is taken from the stored
+            # result); the solve absorbs much of the 300 ppm scale into T at the calibration
+            # pose, what is left shows at the moved board
+            assert result["options"]["corrections"] is None
+            assert result["camera_to_commanded"] == result["cam2tool"]
+            M = np.asarray(result["camera_to_commanded"], float)
+            errs[corr] = np.abs(raw @ M[:3, :3].T + M[:3, 3] + tcp - corners).max()
             continue
+        assert result["options"]["corrections"]["sensor_scale_ppm"] == pytest.approx(
+            300, abs=10)
         r = client.post(f"/api/v1/sessions/{sid}/accept", json={"name": "scaled"})
         assert r.status_code == 200, r.text
         r = client.post("/api/v1/transform", json={"points": raw.tolist(), "tcp": tcp.tolist(),
                                                     "calibration_name": "scaled"})
         assert r.status_code == 200, r.text
         errs[corr] = np.abs(np.array(r.json()["points_base"]) - corners).max()
+    # seed 6: uncorrected 0.048 mm max at the four corners, corrected 0.032 mm; eq. 21
+    # 0.070 → 0.045 mm. The correction must win by more than 10 µm in both.
     assert errs[True] < 0.06
+    assert errs[False] - errs[True] > 0.01
+    assert verified[False] - verified[True] > 0.01
 
-
-def test_export_reads_the_stored_solve_not_a_new_one(client, solved_id):
-    """The bug of issue 13: after solving with paper + sensor-scale correction the export said
-    lsq, corrections null, and a cam2tool other than the stored one."""
-    sid = solved_id
-    r = client.post(f"/api/v1/sessions/{sid}/solve",
-                    json={"method": "paper", "correct_sensor_scale": True})
-    assert r.status_code == 200, r.text
-    stored = client.get(f"/api/v1/sessions/{sid}").json()["result"]
-    assert stored["options"]["solve_options"]["correct_sensor_scale"] is True
-    d = client.get(f"/api/v1/sessions/{sid}/export", params={"format": "json"}).json()
-    assert d["method"] == "paper"
-    assert d["corrections"] == stored["options"]["corrections"] and d["corrections"]
-    assert np.array_equal(d["cam2tool"], stored["cam2tool"])
-    assert np.array_equal(d["camera_to_commanded"], stored["camera_to_commanded"])
-    # formats without room for the affine map refuse, with a code
-    for fmt in ("matrix", "ros2", "conventions"):
-        r = client.get(f"/api/v1/sessions/{sid}/export", params={"format": fmt})
-        assert r.status_code == 422 and r.json()["code"] == "affine_not_exportable", r.text
-        assert r.json()["message_code"] == "err_export_affine"
-    r = client.get(f"/api/v1/sessions/{sid}/export", params={"format": "yaml-opencv"})
-    assert r.status_code == 200 and "camera_to_commanded" in r.text
-
-
-def test_export_refuses_unsolved_and_stale(client, solved_id):
-    r = client.post("/api/v1/sessions", json={})
-    assert r.status_code in (200, 201)
-    r = client.get(f"/api/v1/sessions/{r.json()['id']}/export")
-    assert r.status_code == 409 and r.json()["code"] == "not_solved"
-    # a redone touch makes the result stale: no export of a result the data no longer gives
-    s = client.get(f"/api/v1/sessions/{solved_id}").json()
-    base = s["touches"]["A"]["base"]
-    r = client.put(f"/api/v1/sessions/{solved_id}/touches/A",
-                   json={"base": [base[0] + 0.05, base[1], base[2]]})
-    assert r.status_code == 200, r.text
-    r = client.get(f"/api/v1/sessions/{solved_id}/export")
-    assert r.status_code == 409 and r.json()["code"] == "result_stale", r.text

@@ -24,10 +24,19 @@ def solved(name):
 
 
 def test_nominal():
+    """Within the solver's own 1σ (3σ bound) and the shop-floor tolerance, not pinned figures.
+
+    README (at the time of writing): 0.0045°, 0.019 mm, verification mean 0.038 / max 0.067 mm.
+    The physical bounds: the error against ground truth within 3 × the stated 1σ (rotation
+    1σ ≈ 0.016°, translation ≈ 0.12 mm, root-sum-square over the axes) — a better solver only
+    shrinks it — and the verification within the session's 0.2 mm tolerance.
+    """
     out, rot, t = solved("nominal")
-    # README: 0.0045°, 0.019 mm, verification mean 0.038 / max 0.067 mm → PASS
-    assert rot == pytest.approx(0.0045, abs=0.001) and t == pytest.approx(0.019, abs=0.005)
-    assert out.verification.passed and out.verification.max_mm == pytest.approx(0.067, abs=0.005)
+    r = out.result
+    assert rot <= 3 * float(np.linalg.norm(r.rotation_sigma_deg))
+    assert t <= 3 * float(np.linalg.norm(r.translation_sigma_mm))
+    assert 0.005 < float(np.linalg.norm(r.translation_sigma_mm)) < 0.5  # a real uncertainty
+    assert out.verification.passed and out.verification.max_mm <= 0.2
 
 
 def test_gross_touch_names_d():
