@@ -727,16 +727,12 @@ class Service:
 
     @staticmethod
     def _solve_options(rec: SessionRec) -> SolveOptions:
-        """The options the stored result was solved with (records before SolveOptions: its
-        method and lift, corrections as the result states them)."""
+        """The options the stored result was solved with (records from before SolveOptions:
+        their method and lift; the corrections they applied are in the result itself)."""
         info = rec.result_info or {}
-        if info.get("options"):
-            return SolveOptions.from_dict(info["options"])
-        corr = ((rec.result or {}).get("options") or {}).get("corrections") or {}
-        return SolveOptions.from_dict({"method": info.get("method"), "lift": info.get("lift")},
-                                      method=rec.setup["method"], lift=rec.setup["lift"],
-                                      correct_sensor_scale="sensor_scale_ppm" in corr and bool(
-                                          corr.get("sensor_scale_ppm")))
+        return SolveOptions.from_dict(info.get("options") or {"method": info.get("method"),
+                                                               "lift": info.get("lift")},
+                                      method=rec.setup["method"], lift=rec.setup["lift"])
 
     def solve(self, session_id: str, body: dict, if_match: int | None) -> dict:
         with self._session(session_id, if_match) as rec:
@@ -898,10 +894,13 @@ class Service:
                            hint="list them with GET /api/v1/calibrations",
                            **_no_calibration(cal_id))
         hand = (c.result or {}).get("hand_over") or {}
-        board = Board.from_dict(hand["board"]) if hand.get("board") else Board()
+        board_d = hand.get("board")
+        if board_d is None and c.session_id:  # accepted before hand_over existed
+            rec = self.store.load_session(c.session_id)
+            board_d = rec.setup["board"] if rec is not None else None
         meta = {"robot_id": c.robot_id, "camera_id": c.camera_id,
-                **(hand.get("meta") or {}), "calibration_id": c.id}
-        session = Session(board=board, meta=meta)
+                "operator": c.accepted_by, **(hand.get("meta") or {}), "calibration_id": c.id}
+        session = Session(board=Board.from_dict(board_d), meta=meta) if board_d else None
         outcome = stored_outcome(c.result, hand.get("verification"))
         return StoredCalibration(outcome, session, _utc(hand.get("solved_at") or c.accepted_at))
 

@@ -5,7 +5,10 @@ the camera frame (the frame the 3D camera delivers its point cloud in) to the to
 ``p_tool = R·p_cam + T``, millimetres. For a gantry the tool frame has the base's axes with its
 origin at the TCP (docs/conventions.md). Read as a pose, it is the camera's pose in the tool
 frame, which is what robot controllers ("tool/camera frame on the flange") and ROS
-(``parent = tool``, ``child = camera``) expect.
+(``parent = tool``, ``child = camera``) expect. With systematic-error corrections the map the
+server applies to raw camera points is the affine ``camera_to_commanded`` instead: json and
+yaml-opencv carry it beside cam2tool, the rigid-only formats (:data:`RIGID_ONLY_FORMATS`)
+refuse (:func:`check_rigid_export`).
 
 Rotations are given from the proper rotation nearest to ``R`` (``nearest_rotation``): the
 ``paper`` method does not orthogonalize R, and a quaternion or Euler angles cannot hold the

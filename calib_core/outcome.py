@@ -121,5 +121,5 @@ class StoredCalibration:
     """
 
     outcome: CalibrationOutcome
-    session: Session
+    session: Session | None  # None: an old record that no longer names its board
     solved_at: datetime | None
