@@ -702,10 +702,11 @@ class Service:
         s = Session(board=board, meta={"tolerance_mm": rec.setup["tolerance_mm"],
                                        "robot_id": rec.setup["robot_id"],
                                        "camera_id": rec.setup["camera_id"],
-                                       "operator": rec.setup.get("operator"),
                                        "method": rec.setup["method"],
                                        "lift": rec.setup["lift"],
                                        "session_id": rec.id})
+        if rec.setup.get("operator"):  # exports name who calibrated (a bundle: no null)
+            s.meta["operator"] = rec.setup["operator"]
 
         def stations(d):
             return [Station(x.name, x.tcp, self._load_npy(x.cloud_blob),
@@ -727,11 +728,13 @@ class Service:
 
     @staticmethod
     def _solve_options(rec: SessionRec) -> SolveOptions:
-        """The options the stored result was solved with (records from before SolveOptions:
-        their method and lift; the corrections they applied are in the result itself)."""
+        """The options the stored result was solved with (``result.options.solve_options``;
+        records from before SolveOptions: their method and lift — the corrections they applied
+        are in the result itself)."""
         info = rec.result_info or {}
-        return SolveOptions.from_dict(info.get("options") or {"method": info.get("method"),
-                                                               "lift": info.get("lift")},
+        stored = ((rec.result or {}).get("options") or {}).get("solve_options")
+        return SolveOptions.from_dict(stored or {"method": info.get("method"),
+                                                 "lift": info.get("lift")},
                                       method=rec.setup["method"], lift=rec.setup["lift"])
 
     def solve(self, session_id: str, body: dict, if_match: int | None) -> dict:
@@ -752,8 +755,7 @@ class Service:
                 for a in outcome.stations]
             result["timings_ms"] = outcome.timings_ms
             rec.result = jsonable(result)
-            rec.result_info = {"method": method, "lift": lift, "options": options.to_dict(),
-                               "solved_at": time.time(),
+            rec.result_info = {"method": method, "lift": lift, "solved_at": time.time(),
                                "stations": [a.name for a in outcome.stations]}
             rec.result_stale = False
             became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}",
