@@ -119,14 +119,14 @@ def _parse_gross(values) -> dict:
 def cmd_simulate(args) -> int:
     from .formats import write_bundle
     from .plan import paper_plan, recommended_plan
-    from .simulate import RigConfig, simulate_session
+    from .simulate import rig_config, simulate_session
 
-    cfg = RigConfig(
-        depth_noise_mm=0.005 * args.noise,
-        image_noise=2.0 * args.noise,
-        robot_repeatability_mm=0.01 * args.noise,
-        touch_noise_mm=0.02 * args.noise,
-        hole_fraction=args.holes,
+    extra = {"hole_fraction": args.holes} if args.holes is not None else {}
+    cfg = rig_config(
+        args.realism,
+        seed=args.seed,
+        noise=args.noise,
+        **extra,
         gross_touch_errors=_parse_gross(args.gross_touch),
         squareness_deg=args.squareness,
         sensor_scale_ppm=args.sensor_scale,
@@ -172,7 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("out", help="output folder, or a path ending in .zip")
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--noise", type=float, default=1.0, help="noise multiplier (1 = default)")
-    m.add_argument("--holes", type=float, default=0.0, help="fraction of board pixels in holes")
+    m.add_argument("--holes", type=float, default=None,
+                   help="fraction of board pixels in holes (default 0; 0.01 at --realism real)")
+    m.add_argument("--realism", choices=["ideal", "real"], default="ideal",
+                   help="ideal: clean rig; real: vignetting, gradient, distortion, blur, depth "
+                   "noise ∝ z², holes on dark circles, specular spot, tilts, robot/touch σ "
+                   "unlike the solver's prior (none of it in the session meta)")
     m.add_argument("--gross-touch", action="append", metavar="CORNER:dx,dy,dz")
     m.add_argument("--plan", choices=["paper", "recommended"], default="paper")
     m.add_argument("--step", type=float, default=None, help="station move length, mm")

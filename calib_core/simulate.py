@@ -25,6 +25,22 @@ area coverage of a locally straight edge, the edge itself exact in board coordin
 optical blur and sensor noise. No rendering shortcut moves a circle: the image of a circle centre
 is the projection of the 3D centre (the blob centroid differs from it by the small perspective
 ellipse offset, which is physics).
+
+Realism (``RigConfig.realism``, ``gantrycal simulate --realism ideal|real``)
+--------------------------------------------------------------------------
+``rig_config("ideal", noise=k)`` is the clean rig above (unit tests use it). ``rig_config("real",
+seed=s, noise=k, **overrides)`` draws a rig harder than a real one from ``s``: vignetting
+(``vignetting``, 25–35 % darker corners) times a left-right illumination gradient
+(``illumination_gradient``, 5–8 %), barrel distortion ``k1``/``k2`` in the rendering camera only
+(the detector and the solver are not told), blur 0.7–1 px, depth noise growing as z²
+(``depth_noise_growth="quadratic"``) plus a smooth depth error fixed to the sensor's pixels
+(``depth_field_mm``), holes on the dark print (``dark_hole_fraction``) and a few elsewhere, a
+specular spot per capture (``specular_gray``: brighter, saturating image; no depth in its core),
+the board tilted 2–10° (``max_tilt_deg`` for the verification poses), robot σ 0.005 mm and touch
+σ 0.03 mm (unlike the solver's default prior), and edge pixels rendered by ``supersample``×
+``supersample`` point samples traced through the lens instead of the exact coverage formula.
+Every figure is in ``truth["config"]`` (ground_truth.json); the session ``meta`` holds only
+``source`` and ``seed``: a real session does not know its own noise.
 """
 
 from __future__ import annotations
@@ -69,14 +85,17 @@ def _board_centre_mm(board: Board) -> np.ndarray:
     return 0.5 * (p.min(axis=0) + p.max(axis=0))
 
 
-def centred_board2base(board: Board, cam2tool: np.ndarray, cam_origin_base) -> np.ndarray:
+def centred_board2base(
+    board: Board, cam2tool: np.ndarray, cam_origin_base, tilt_deg=(1.1, -0.7)
+) -> np.ndarray:
     """Default board pose (4, 4): on the table, centred on the optical axis of a camera.
 
     The board's long axis (board y, along the rows) ≈ base X, turned 4.1° about the vertical,
-    tilted ≈ 1.3°, its centre ``DEFAULT_WORKING_DISTANCE_MM`` along the optical axis of the
+    tilted by the rotation vector ``(tilt_deg[0], tilt_deg[1], 0)`` in degrees about base X and
+    Y (default ≈ 1.3°), its centre ``DEFAULT_WORKING_DISTANCE_MM`` along the optical axis of the
     camera whose origin is at ``cam_origin_base`` (true base mm) with rotation ``cam2tool``.
     """
-    tilt = rotation_from_rotvec(np.radians([1.1, -0.7, 0.0]))
+    tilt = rotation_from_rotvec(np.radians([float(tilt_deg[0]), float(tilt_deg[1]), 0.0]))
     R = tilt @ rotation_from_euler([-90.0 + 4.1, 0.0, 0.0], "ZYX_intrinsic")
     centre_base = np.asarray(cam_origin_base, dtype=float) + (
         DEFAULT_WORKING_DISTANCE_MM * np.asarray(cam2tool, dtype=float)[:3, 2]
@@ -144,6 +163,18 @@ class RigConfig:
     sensor_scale_ppm: float = 0.0  # cloud (1 + s·1e-6) too large about the camera origin
     axis_scale_ppm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     max_range_mm: float = DEFAULT_MAX_RANGE_MM  # farther intersections are invalid (NaN)
+    # ---- realism (all off by default = "ideal"; see realistic_config() / the module docstring)
+    realism: Literal["ideal", "real"] = "ideal"  # a label recorded with the truth
+    vignetting: float = 0.0  # relative darkening at the image corners (0.25 = 25 %)
+    illumination_gradient: float = 0.0  # right edge brighter than the left by this fraction
+    supersample: int = 1  # 1: exact area coverage; n ≥ 2: n×n point samples per edge pixel
+    depth_noise_growth: Literal["constant", "quadratic"] = "constant"  # σ ∝ (z / 470 mm)²
+    depth_field_mm: float = 0.0  # RMS of a smooth depth error field, fixed to the sensor
+    depth_field_px: float = 80.0  # its correlation length (px)
+    dark_hole_fraction: float = 0.0  # fraction of the printed dark area lost in the cloud
+    specular_gray: float = 0.0  # peak of a Gaussian specular spot (grey levels) per capture
+    specular_sigma_px: float = 30.0
+    max_tilt_deg: float = 2.0  # verification board poses are re-tilted 0.2…this
 
     def __post_init__(self) -> None:
         for name, hi in (("width", 8192), ("height", 8192)):
@@ -178,6 +209,33 @@ class RigConfig:
         ):
             setattr(self, name, _in_range(getattr(self, name), name, 0.0, hi))
         self.hole_fraction = _in_range(self.hole_fraction, "hole_fraction", 0.0, 0.9)
+        if self.realism not in ("ideal", "real"):
+            raise InvalidInputError(
+                f"realism must be 'ideal' or 'real', got {self.realism!r}", field="realism"
+            )
+        if self.depth_noise_growth not in ("constant", "quadratic"):
+            raise InvalidInputError(
+                "depth_noise_growth must be 'constant' or 'quadratic', got "
+                f"{self.depth_noise_growth!r}",
+                field="depth_noise_growth",
+            )
+        v = self.supersample
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= v <= 16:
+            raise InvalidInputError(
+                f"supersample must be an integer in [1, 16], got {v!r}", field="supersample"
+            )
+        self.supersample = int(v)
+        for name, lo, hi in (
+            ("vignetting", 0.0, 0.9),
+            ("illumination_gradient", -0.9, 0.9),
+            ("depth_field_mm", 0.0, 10.0),
+            ("depth_field_px", 2.0, 1e4),
+            ("dark_hole_fraction", 0.0, 0.9),
+            ("specular_gray", 0.0, 255.0),
+            ("specular_sigma_px", 1.0, 1e4),
+            ("max_tilt_deg", 0.2, 45.0),
+        ):
+            setattr(self, name, _in_range(getattr(self, name), name, lo, hi))
         self.background_z_mm = _in_range(self.background_z_mm, "background_z_mm", 0.01, 1e4, " mm")
         self.max_range_mm = _in_range(self.max_range_mm, "max_range_mm", 1.0, 1e6, " mm")
         self.squareness_deg = _in_range(self.squareness_deg, "squareness_deg", -10.0, 10.0, "°")
@@ -261,6 +319,17 @@ class RigConfig:
             "sensor_scale_ppm": self.sensor_scale_ppm,
             "axis_scale_ppm": list(self.axis_scale_ppm),
             "max_range_mm": self.max_range_mm,
+            "realism": self.realism,
+            "vignetting": self.vignetting,
+            "illumination_gradient": self.illumination_gradient,
+            "supersample": self.supersample,
+            "depth_noise_growth": self.depth_noise_growth,
+            "depth_field_mm": self.depth_field_mm,
+            "depth_field_px": self.depth_field_px,
+            "dark_hole_fraction": self.dark_hole_fraction,
+            "specular_gray": self.specular_gray,
+            "specular_sigma_px": self.specular_sigma_px,
+            "max_tilt_deg": self.max_tilt_deg,
         }
 
     @classmethod
@@ -338,6 +407,47 @@ def _coverage(s_px: np.ndarray, gx: np.ndarray, gy: np.ndarray) -> np.ndarray:
     return np.clip(cdf, 0.0, 1.0)
 
 
+def _undistort(xd, yd, k1: float, k2: float, *, check: bool = False):
+    """Undistorted normalised coordinates of distorted ones (``x_d = x (1 + k1 r² + k2 r⁴)``).
+
+    Newton on ``r_d = r (1 + k1 r² + k2 r⁴)`` per point; ``check`` raises when it folds over.
+    """
+    rd = np.hypot(xd, yd)
+    r = rd.copy()
+    for _ in range(30):
+        r2 = r * r
+        f = r * (1 + k1 * r2 + k2 * r2 * r2) - rd
+        fp = 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
+        if np.any(fp <= 0):
+            break
+        r = r - f / fp
+    if check:
+        r2 = r * r
+        resid = np.abs(r * (1 + k1 * r2 + k2 * r2 * r2) - rd).max()
+        fp = 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
+        if resid > 1e-12 or np.any(fp <= 0):
+            raise InvalidInputError(
+                f"lens distortion k1={k1:g}, k2={k2:g} is not invertible over the "
+                "image (the distortion folds over)",
+                hint="use a smaller |k1|, |k2|",
+                field="k1",
+            )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(rd > 0, r / rd, 1.0)
+    return xd * f, yd * f
+
+
+def _smooth_field(rng: np.random.Generator, height: int, width: int, cell: float) -> np.ndarray:
+    """Smooth random field (H, W) float32 of unit RMS, correlation length ≈ ``cell`` px."""
+    c = max(2, int(round(cell)))
+    coarse = rng.standard_normal((height // c + 4, width // c + 4)).astype(np.float32)
+    big = cv2.resize(coarse, ((width // c + 4) * c, (height // c + 4) * c),
+                     interpolation=cv2.INTER_CUBIC)
+    f = big[2 * c : 2 * c + height, 2 * c : 2 * c + width]
+    f = f - f.mean()
+    return (f / max(float(np.sqrt(np.mean(f * f))), 1e-12)).astype(np.float32)
+
+
 class SimRig:
     """A deterministic virtual gantry + camera + board (all randomness from ``seed``).
 
@@ -373,6 +483,36 @@ class SimRig:
         cam_base = self.axis_matrix @ self.config.p0_tcp + self.cam2tool[:3, 3]
         centre = self._board_centre_base()
         self.working_distance_mm = float(self.cam2tool[:3, 2] @ (centre - cam_base))
+        self._illumination = self._illumination_map()
+        # the sensor's own smooth depth error, fixed to its pixels (drawn from a generator of
+        # its own so that switching it on does not change the other draws)
+        self._depth_field = None
+        if self.config.depth_field_mm > 0:
+            frng = np.random.default_rng([self.seed, 0x5EED])
+            cfg = self.config
+            self._depth_field = cfg.depth_field_mm * _smooth_field(
+                frng, cfg.height, cfg.width, cfg.depth_field_px
+            )
+
+    def _illumination_map(self) -> np.ndarray | None:
+        """Relative brightness (H, W): vignetting × left-right gradient; None when flat.
+
+        Vignetting ``1 − v (0.6 ρ² + 0.4 ρ⁴)`` with ρ = distance from the principal point over
+        the distance of the farthest image corner (so the corners lose ``v``); the gradient is
+        linear in u, ``1 + g (u − cx) / (W − 1)`` (right minus left = g).
+        """
+        cfg = self.config
+        if cfg.vignetting == 0 and cfg.illumination_gradient == 0:
+            return None
+        cx, cy = cfg.principal_point
+        u = np.arange(cfg.width, dtype=float) - cx
+        v = np.arange(cfg.height, dtype=float) - cy
+        uu, vv = np.meshgrid(u, v)
+        r_corner = max(np.hypot(max(abs(u[0]), abs(u[-1])), max(abs(v[0]), abs(v[-1]))), 1.0)
+        rho2 = (uu * uu + vv * vv) / r_corner**2
+        vig = 1.0 - cfg.vignetting * (0.6 * rho2 + 0.4 * rho2 * rho2)
+        grad = 1.0 + cfg.illumination_gradient * uu / (cfg.width - 1)
+        return (vig * grad).astype(np.float32)
 
     # ----------------------------------------------------------------- camera model
     def _rays(self) -> None:
@@ -382,29 +522,7 @@ class SimRig:
         v = (np.arange(cfg.height, dtype=float) - cy) / cfg.fy
         xd, yd = np.meshgrid(u, v)
         if cfg.k1 or cfg.k2:
-            # undistort: solve r_d = r (1 + k1 r² + k2 r⁴) for r by Newton, per pixel
-            rd = np.hypot(xd, yd)
-            r = rd.copy()
-            for _ in range(30):
-                r2 = r * r
-                f = r * (1 + cfg.k1 * r2 + cfg.k2 * r2 * r2) - rd
-                fp = 1 + 3 * cfg.k1 * r2 + 5 * cfg.k2 * r2 * r2
-                if np.any(fp <= 0):
-                    break
-                r = r - f / fp
-            r2 = r * r
-            resid = np.abs(r * (1 + cfg.k1 * r2 + cfg.k2 * r2 * r2) - rd).max()
-            fp = 1 + 3 * cfg.k1 * r2 + 5 * cfg.k2 * r2 * r2
-            if resid > 1e-12 or np.any(fp <= 0):
-                raise InvalidInputError(
-                    f"lens distortion k1={cfg.k1:g}, k2={cfg.k2:g} is not invertible over the "
-                    "image (the distortion folds over)",
-                    hint="use a smaller |k1|, |k2|",
-                    field="k1",
-                )
-            with np.errstate(invalid="ignore", divide="ignore"):
-                f = np.where(rd > 0, r / rd, 1.0)
-            xd, yd = xd * f, yd * f
+            xd, yd = _undistort(xd, yd, cfg.k1, cfg.k2, check=True)
         self._dx = xd  # ray direction (dx, dy, 1) in the camera frame, per pixel
         self._dy = yd
         self._inv_norm = 1.0 / np.sqrt(xd * xd + yd * yd + 1.0)
@@ -450,7 +568,7 @@ class SimRig:
         """A plausible new board pose near the current one (4, 4), still on the table.
 
         Turned 3–12° about the vertical (staying within ±15° of the start pose's heading),
-        re-tilted ≤ 2°, moved 20–60 mm in X and Y and ±5 mm in
+        re-tilted 0.2…``max_tilt_deg`` (default 2°), moved 20–60 mm in X and Y and ±5 mm in
         Z; the whole board is in view from :meth:`tcp_centred` after :meth:`move_board`.
         """
         rng = self.rng
@@ -466,7 +584,7 @@ class SimRig:
             step = -step
         yaw += step
         tilt_axis = rng.uniform(0, 2 * np.pi)
-        tilt = np.radians(rng.uniform(0.2, 2.0)) * np.array(
+        tilt = np.radians(rng.uniform(0.2, self.config.max_tilt_deg)) * np.array(
             [np.cos(tilt_axis), np.sin(tilt_axis), 0.0]
         )
         R_new = rotation_from_rotvec(tilt) @ rotation_from_euler([yaw, 0, 0], "ZYX_intrinsic")
@@ -575,7 +693,12 @@ class SimRig:
         t = np.where(on_board, t_board, t_bg)
         valid = (t > 0) & (t <= cfg.max_range_mm * self._inv_norm)
         if cfg.depth_noise_mm > 0:
-            t = t + rng.standard_normal(t.shape) * (cfg.depth_noise_mm * self._inv_norm)
+            sigma = cfg.depth_noise_mm * self._inv_norm  # along the ray, in units of t
+            if cfg.depth_noise_growth == "quadratic":  # triangulation: σz ∝ z²
+                sigma = sigma * np.square(np.where(valid, t, 0.0) / DEFAULT_WORKING_DISTANCE_MM)
+            t = t + rng.standard_normal(t.shape) * sigma
+        if self._depth_field is not None:
+            t = t + self._depth_field * self._inv_norm
         cloud = np.empty((cfg.height, cfg.width, 3), dtype=np.float32)
         s = self._scale
         cloud[..., 0] = t * dx * s
@@ -588,10 +711,29 @@ class SimRig:
         invalid = ~valid
         if cfg.hole_fraction > 0:
             invalid |= self._holes(on_board)
-        cloud[invalid] = np.nan
 
         # ---------------- image
-        image = self._shade(bx, by, qx, qy, front)
+        image = self._shade(bx, by, qx, qy, front, board2cam)
+        ink = PAPER_GRAY if self.board.polarity == "light_on_dark" else INK_GRAY
+        if cfg.dark_hole_fraction > 0:
+            # structured light loses the dark (and glossy) print: holes cling to the circles
+            dark = on_board & (np.abs(image - ink) < 0.5 * abs(PAPER_GRAY - INK_GRAY))
+            invalid |= self._holes(dark, cfg.dark_hole_fraction, cell=4)
+        if self._illumination is not None:
+            image = image * self._illumination
+        if cfg.specular_gray > 0 and on_board.any():
+            # a specular highlight somewhere on the board: brightens the image (it may
+            # saturate) and blinds the depth sensor in its core
+            vs, us = np.nonzero(on_board)
+            k = int(rng.integers(len(us)))
+            cx, cy = float(us[k]), float(vs[k])
+            uu = np.arange(cfg.width, dtype=np.float32) - cx
+            vv = np.arange(cfg.height, dtype=np.float32) - cy
+            s2 = np.float32(2.0 * cfg.specular_sigma_px**2)
+            spot = np.exp(-(vv[:, None] ** 2 + uu[None, :] ** 2) / s2)
+            image = image + np.float32(cfg.specular_gray) * spot
+            invalid |= on_board & (spot > 0.5)
+        cloud[invalid] = np.nan
         if cfg.blur_px > 0:
             image = cv2.GaussianBlur(image, (0, 0), sigmaX=cfg.blur_px, sigmaY=cfg.blur_px)
         if cfg.image_noise > 0:
@@ -600,11 +742,11 @@ class SimRig:
             )
         return np.clip(np.rint(image), 0, 255).astype(np.uint8), cloud
 
-    def _holes(self, on_board: np.ndarray) -> np.ndarray:
+    def _holes(self, on_board: np.ndarray, fraction: float | None = None, cell: int = 24):
         # blob-shaped holes: threshold a smooth random field at the quantile that removes the
-        # requested fraction of the board's pixels
+        # requested fraction of the board's (or the masked) pixels
         cfg = self.config
-        cell = 24
+        fraction = cfg.hole_fraction if fraction is None else fraction
         coarse = self.rng.standard_normal((cfg.height // cell + 3, cfg.width // cell + 3)).astype(
             np.float32
         )
@@ -614,11 +756,17 @@ class SimRig:
         vals = field_[on_board]
         if vals.size == 0:
             return np.zeros(on_board.shape, dtype=bool)
-        thr = np.quantile(vals, 1.0 - cfg.hole_fraction)
+        thr = np.quantile(vals, 1.0 - fraction)
         return on_board & (field_ > thr)
 
-    def _shade(self, bx, by, qx, qy, front) -> np.ndarray:
-        """Pixel-integrated printed pattern, float32 gray levels (H, W), before blur/noise."""
+    def _shade(self, bx, by, qx, qy, front, board2cam) -> np.ndarray:
+        """Pixel-integrated printed pattern, float32 gray levels (H, W), before blur/noise.
+
+        ``supersample`` = 1: exact area coverage of the locally straight edge; n ≥ 2: every
+        pixel near an edge is the mean of n×n point samples, each traced through the lens
+        (distortion included) to the board: a renderer that shares no assumption with the
+        detector's coverage model.
+        """
         cfg = self.config
         board = self.board
         if board.polarity == "dark_on_light":
@@ -690,7 +838,136 @@ class SimRig:
             cov_circle[k] = _coverage(sd[near] / g, gx, gy)
         cov_circle = cov_circle.reshape(bx.shape)
         board_gray = paper + (ink - paper) * cov_circle
-        return (TABLE_GRAY + (board_gray - TABLE_GRAY) * cov_rect).astype(np.float32)
+        image = (TABLE_GRAY + (board_gray - TABLE_GRAY) * cov_rect).astype(np.float32)
+        if cfg.supersample > 1:
+            rect_idx = np.flatnonzero(region & (sd_rect > -band))
+            edge = np.union1d(rect_idx, k)
+            if edge.size:
+                image.ravel()[edge] = self._point_sampled(edge, board2cam, paper, ink)
+        return image
+
+    def _point_sampled(self, idx: np.ndarray, board2cam, paper: float, ink: float) -> np.ndarray:
+        """Mean grey of n×n point samples in each pixel ``idx`` (flat indices), (len(idx),)."""
+        cfg = self.config
+        n = cfg.supersample
+        cx, cy = cfg.principal_point
+        off = (np.arange(n) + 0.5) / n - 0.5
+        ou, ov = (a.ravel() for a in np.meshgrid(off, off))
+        out = np.empty(idx.size, dtype=np.float64)
+        o = board2cam[:3, 3]
+        ex, ey, nrm = board2cam[:3, 0], board2cam[:3, 1], board2cam[:3, 2]
+        h = float(nrm @ o)
+        c = self._centre_board
+        hx, hy = self._half_rect
+        board = self.board
+        s = board.spacing_mm
+        radius = 0.5 * board.diameter_mm
+        for start in range(0, idx.size, 8192):
+            sel = idx[start : start + 8192]
+            u = (sel % cfg.width)[:, None] + ou[None, :]
+            v = (sel // cfg.width)[:, None] + ov[None, :]
+            xd, yd = (u - cx) / cfg.fx, (v - cy) / cfg.fy
+            if cfg.k1 or cfg.k2:
+                xd, yd = _undistort(xd, yd, cfg.k1, cfg.k2)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = h / (nrm[0] * xd + nrm[1] * yd + nrm[2])
+            px = (ex[0] * xd + ex[1] * yd + ex[2]) * t - ex @ o  # board frame mm
+            py = (ey[0] * xd + ey[1] * yd + ey[2]) * t - ey @ o
+            on = (t > 0) & (np.abs(px - c[0]) <= hx) & (np.abs(py - c[1]) <= hy)
+            # nearest grid centre: rows r0, r0 + 1 around the sample, the nearest column each
+            r0 = np.clip(np.floor(py / s), 0, board.rows - 1)
+            in_circle = np.zeros(u.shape, dtype=bool)
+            for r in (r0, np.clip(r0 + 1, 0, board.rows - 1)):
+                par = r % 2
+                col = np.clip(np.rint((px / s - par) / 2), 0, board.cols - 1)
+                d2 = (px - (2 * col + par) * s) ** 2 + (py - r * s) ** 2
+                in_circle |= d2 <= radius * radius
+            gray = np.where(on, np.where(in_circle, ink, paper), TABLE_GRAY)
+            out[start : start + sel.size] = gray.mean(axis=1)
+        return out.astype(np.float32)
+
+
+Realism = Literal["ideal", "real"]
+
+#: What ``realism="real"`` draws, per seed (ranges; see :func:`rig_config`).
+REAL_RANGES: dict[str, tuple[float, float]] = {
+    "vignetting": (0.25, 0.35),
+    "illumination_gradient": (0.05, 0.08),  # random sign: left or right brighter
+    "k1": (-0.15, -0.05),  # barrel distortion the solver and the detector are not told about
+    "k2": (-0.05, 0.05),
+    "blur_px": (0.7, 1.0),
+    "board_tilt_deg": (2.0, 10.0),
+    "specular_gray": (35.0, 60.0),
+    "specular_sigma_px": (15.0, 30.0),
+}
+#: Fixed figures of ``realism="real"`` (at ``noise=1``). The robot and touch σ differ from the
+#: solver's default prior on purpose (``solve.NoiseModel``: robot 0.01, touch 0.02 mm).
+REAL_FIXED: dict[str, Any] = {
+    "depth_noise_mm": 0.006,  # at 470 mm, growing with z²
+    "depth_noise_growth": "quadratic",
+    "depth_field_mm": 0.004,
+    "depth_field_px": 90.0,
+    "image_noise": 2.5,
+    "robot_repeatability_mm": 0.005,
+    "touch_noise_mm": 0.03,
+    "hole_fraction": 0.01,
+    "dark_hole_fraction": 0.15,
+    "supersample": 4,
+    "max_tilt_deg": 10.0,
+}
+
+
+def rig_config(
+    realism: Realism = "ideal", *, seed: int = 0, noise: float = 1.0, **overrides: Any
+) -> RigConfig:
+    """A :class:`RigConfig` of the given realism; ``overrides`` are RigConfig fields.
+
+    ``ideal``: today's defaults (``RigConfig()``) with the noise figures (depth, image, robot,
+    touch) times ``noise``. ``real``: a rig harder than a real one, drawn from ``seed`` (each
+    seed its own rig, ranges :data:`REAL_RANGES`, fixed figures :data:`REAL_FIXED`): vignetting
+    25–35 % at the corners, a 5–8 % left-right illumination gradient, barrel lens distortion
+    only the renderer knows, blur 0.7–1 px, depth noise ∝ z² plus a smooth depth error field
+    fixed to the sensor, holes clinging to the dark circles, a specular spot per capture, the
+    board tilted 2–10° (verification poses too), robot σ 0.005 mm and touch σ 0.03 mm (×
+    ``noise``), edge pixels point-sampled 4×4 through the lens. None of it reaches the session
+    ``meta``: it is in the ground truth's ``config`` only.
+
+    Raises
+    ------
+    InvalidInputError
+        Unknown realism, or invalid overrides (as :class:`RigConfig`).
+    """
+    noise = _in_range(noise, "noise", 0.0, 100.0)
+    if realism == "ideal":
+        kw: dict[str, Any] = {
+            "depth_noise_mm": 0.005 * noise,
+            "image_noise": 2.0 * noise,
+            "robot_repeatability_mm": 0.01 * noise,
+            "touch_noise_mm": 0.02 * noise,
+        }
+        kw.update(overrides)
+        return RigConfig(**kw)
+    if realism != "real":
+        raise InvalidInputError(
+            f"realism must be 'ideal' or 'real', got {realism!r}", field="realism"
+        )
+    rng = np.random.default_rng([int(seed), 0x4EA1])
+    draw = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in REAL_RANGES.items()}
+    draw["illumination_gradient"] *= float(rng.choice([-1.0, 1.0]))
+    tilt_dir = rng.uniform(0.0, 2.0 * np.pi)
+    tilt = draw.pop("board_tilt_deg")
+    kw = {**REAL_FIXED, **draw, "realism": "real"}
+    for name in ("depth_noise_mm", "depth_field_mm", "image_noise", "robot_repeatability_mm",
+                 "touch_noise_mm"):
+        kw[name] = kw[name] * noise
+    kw.update(overrides)
+    cfg = RigConfig(**kw)
+    if "board2base" not in overrides:
+        cam_origin = cfg.axis_matrix() @ cfg.p0_tcp + cfg.cam2tool[:3, 3]
+        tilt_deg = (tilt * np.cos(tilt_dir), tilt * np.sin(tilt_dir))
+        kw["board2base"] = centred_board2base(cfg.board, cfg.cam2tool, cam_origin, tilt_deg)
+        cfg = RigConfig(**kw)
+    return cfg
 
 
 def _station_truth(name: str, cap: Capture) -> dict[str, Any]:
