@@ -24,14 +24,22 @@ Pipeline
    camera can only see the printed face, so the board→image homography must have a negative
    Jacobian determinant in (u, v) (A→B then A→C turn counter-clockwise on screen). Candidates of
    the other sign are mirror images and are rejected: a mirrored ordering is a bug.
-5. Each centre is refined by a background-subtracted, coverage-weighted centroid on the float
-   gray image (full bit depth, never the thresholded one), in a window shaped like the circle's
-   image (the circle mapped through the fitted homography, dilated by 2.5 px) so that board
-   edges, clutter and neighbours stay out; a noise-adaptive ramp keeps background noise from
-   getting weight. The centroid is then corrected for the perspective bias (the centroid of a
-   projected circle is the centre of the image ellipse, not the projection of the circle
-   centre) with the fitted homography. Measured: < 0.01 px on noise-free anti-aliased renders
-   at 35° tilt (OpenCV's blob centres: 0.07 px), 0.03 px with noise σ = 6 grey levels and blur.
+5. Each centre is refined by a coverage-weighted centroid on the float gray image (full bit
+   depth, never the thresholded one), in a window shaped like the circle's image (the circle
+   mapped through the fitted homography, dilated by 2.5 px) so that board edges, clutter and
+   neighbours stay out. The patch is first flat-fielded: divided by a quadric fitted to the
+   ring of pixels around the circle (illumination multiplies paper and print alike), so that
+   an illumination gradient or vignetting leaves every pixel's weight equal to its coverage (one
+   background level per window gave the darker side weight and clipped the brighter one: centres
+   moved outward by ~70 ppm of their distance from the image centre under 25 % vignetting). A
+   noise-adaptive ramp keeps background noise from getting weight. The centroid is then
+   corrected for the centroid bias (the area centroid of a circle's image is not the image of
+   its centre: perspective makes the far side smaller, a barrel lens shrinks the outer side),
+   by quadrature of the board→image map: the fitted homography plus a polynomial of what it
+   misses (lens distortion), no camera model needed. Returned: the image of each circle's
+   centre. Measured (benchmarks/detector_bias.py, docs/benchmarks.md): on clean renders with
+   25 % vignetting + 5 % gradient, blur 0.7 px, tilt 35°: 0.0024 px mean error, +2…+3 ppm radial
+   (uint8 quantisation; < 1 ppm on 16-bit renders); OpenCV's blob centres: 0.07 px at 35° tilt.
 
 Orientation ambiguity (read this before using point 0 as corner A)
 ------------------------------------------------------------------
@@ -81,6 +89,9 @@ _MIN_IMAGE_SIDE = 8
 # blur of a focused lens, small enough to keep board edges and noise out.
 _EDGE_MARGIN_PX = 2.5
 _RAMP_SIGMAS = 3.0
+# ... and never narrower than this (contrast units): on the Xema photos of the test data a
+# ramp of 3σ alone (0.04) gave 0.033 px PnP RMS, 0.1 gives 0.025 px; on renders it is neutral
+_RAMP_FLOOR = 0.1
 # An image whose 2nd..98th percentile span is below this many noise σ holds no circles, only
 # noise (pure Gaussian noise spans ~4.1 σ): thresholds inside that span find thousands of specks.
 _MIN_CONTRAST_SIGMAS = 8.0
@@ -574,26 +585,90 @@ def _patches(gray: np.ndarray, centres: np.ndarray, half: int):
     return vals, uu.astype(np.float32), vv.astype(np.float32), inside
 
 
-def _weighted_centroid(vals, uu, vv, win, fg, bg, ramp):
+def _weighted_centroid(cover, uu, vv, win, ramp):
     """Centroid of coverage weights inside ``win``; returns centres (N, 2) px and weight sums.
 
-    On an area-sampled image a pixel's darkness is proportional to how much of it the circle
-    covers, so the weights ``(bg - I) / (bg - fg)`` clipped to [0, 1] make the centroid the
-    area centroid of the imaged circle; the clip keeps texture inside the circle from pulling
-    it. ``ramp`` (per circle, 0..0.2) narrows the linear part to ``[fg + ramp·c, bg - ramp·c]``
-    (c = contrast) so that background noise, which is one-sided after the clip and has the
-    largest lever arm, gets no weight.
+    ``cover`` (N, M) is each pixel's darkness on the flat-fielded patch, 0 on the background
+    and 1 on the circle (see :func:`_flat_field`). On an area-sampled image it is proportional
+    to how much of the pixel the circle covers, so its centroid is the area centroid of the
+    imaged circle; the clip to [0, 1] keeps texture inside the circle from pulling it. ``ramp``
+    (per circle, 0..0.2) narrows the linear part to ``[ramp, 1 − ramp]`` so that background
+    noise, which is one-sided after the clip and has the largest lever arm, gets no weight.
     """
-    contrast = np.maximum(bg - fg, 1e-6)
-    lo = (bg - ramp * contrast).astype(np.float32)
-    span = np.maximum((1.0 - 2.0 * ramp) * contrast, 1e-6).astype(np.float32)
-    wgt = np.clip((lo[:, None] - vals) / span[:, None], 0, 1)
+    span = np.maximum(1.0 - 2.0 * ramp, 1e-6).astype(np.float32)
+    wgt = np.clip((cover - ramp[:, None].astype(np.float32)) / span[:, None], 0, 1)
     wgt *= win
     s = wgt.sum(axis=1, dtype=np.float64)
     safe = np.where(s > 0, s, 1.0)
     u = np.sum(wgt * uu, axis=1, dtype=np.float64) / safe
     v = np.sum(wgt * vv, axis=1, dtype=np.float64) / safe
     return np.column_stack([u, v]), s
+
+
+def _surface_fit(vals, x, y, mask, *, quadric: bool = True):
+    """Per-row least-squares surface over ``mask``: a quadric (plane) in ``x``, ``y``.
+
+    ``vals``, ``x``, ``y``, ``mask`` are (N, M); ``x``, ``y`` should be O(1). One robust pass
+    drops pixels beyond 3 MAD-σ of the first fit (dirt, a neighbour's blur tail). Rows with too
+    few pixels for the surface fall back to a plane, then to their median. Returns the surface
+    (N, M) float64 and the residual σ (N,) of the kept pixels.
+    """
+    cols = [np.ones_like(x), x, y] + ([x * x, x * y, y * y] if quadric else [])
+    A = np.stack(cols, axis=-1).astype(np.float32)  # (N, M, P)
+    v = vals.astype(np.float32)
+    m = mask.astype(np.float32)
+    n_par = A.shape[-1]
+    surf = np.empty_like(v)
+    sigma = np.zeros(len(v))
+    for _ in range(2):
+        Am = (A * m[..., None]).transpose(0, 2, 1)
+        ata = np.matmul(Am, A).astype(np.float64)
+        atb = np.matmul(Am, v[..., None])[..., 0].astype(np.float64)
+        cnt = m.sum(axis=1)
+        ok = cnt >= 3 * n_par
+        ok &= np.linalg.cond(ata) < 1e10
+        coef = np.zeros((len(v), n_par))
+        if ok.any():
+            coef[ok] = np.linalg.solve(ata[ok], atb[ok][..., None])[..., 0]
+        surf = np.matmul(A, coef[..., None].astype(np.float32))[..., 0]
+        if not ok.all():
+            med = _masked_quantile(vals, m > 0, 0.5)
+            surf[~ok] = med[~ok, None]
+        res = np.abs(v - surf)
+        sigma = 1.4826 * _masked_quantile(res, m > 0, 0.5)
+        sigma = np.where(np.isfinite(sigma), sigma, 0.0)
+        m = m * (res <= 3.0 * sigma[:, None] + 1e-6 * np.abs(surf))
+    return surf.astype(np.float64), sigma
+
+
+def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
+    """Darkness (N, M) of each pixel, 0 on the local background and 1 on the circle's print.
+
+    Illumination (a projector's falloff, a gradient, vignetting) multiplies both the paper and
+    the print, so each patch is divided by its local background: a quadric fitted to the ring
+    of pixels around the circle (which the circle's blur does not reach). ``n = I / bg(u, v)``
+    is then 1 on the background and ``f`` (the print/paper ratio, the median of ``n`` over the
+    circle's inner part) on the circle, at every position in the window, and the darkness is
+    ``(1 − n) / (1 − f)``, for either polarity (``light``: circles brighter than the board).
+    A single background level per window instead gives the darker side of the ring weight and
+    clips the brighter side, moving centres towards the dark (outwards under vignetting).
+
+    Returns darkness (N, M) float32, the ramp's noise level in darkness units (N,) and a
+    validity flag per circle (N,).
+    """
+    x = (uu - centres[:, 0:1]) / half
+    y = (vv - centres[:, 1:2]) / half
+    bg, sigma = _surface_fit(vals, x, y, ring)
+    bg_ok = np.all(np.where(ring, bg, 1.0) > 0, axis=1) & np.isfinite(sigma)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n = vals / np.where(bg > 0, bg, np.nan)
+        f = _masked_quantile(n, inner, 0.5)
+        dark = (1.0 - n) / (1.0 - f)[:, None]
+        noise = sigma / np.abs(_masked_quantile(bg, ring, 0.5) * (1.0 - f))
+    contrast_ok = (f > 1.0) if light else (f < 1.0)
+    good = bg_ok & np.isfinite(f) & contrast_ok & (np.abs(1.0 - f) > 1e-3)
+    dark = np.where(good[:, None] & np.isfinite(dark), dark, 0.0).astype(np.float32)
+    return dark, np.where(np.isfinite(noise), noise, 0.0), good
 
 
 def _diameters(gray_dark: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -620,12 +695,13 @@ def _diameters_of(gray_dark: np.ndarray, pts: np.ndarray, which: np.ndarray) -> 
 
 
 def _refine_on_board(
-    gray_dark: np.ndarray,
+    gray: np.ndarray,
     centres: np.ndarray,
     model: np.ndarray,
     hm: np.ndarray,
     rho: float,
     *,
+    light: bool = False,
     iterations: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Intensity-weighted centroids in windows shaped like each circle's image.
@@ -633,15 +709,16 @@ def _refine_on_board(
     Each pixel is mapped to the board plane with the fitted homography (shifted so the window
     follows the measured centre, not the model: lens distortion moves circles by more than the
     edge margin). The window is the circle dilated by ``_EDGE_MARGIN_PX`` in the image; the
-    background level is the median of the next few px outside it (so lighting gradients cancel
-    to first order), the foreground level the median of the circle's inner part. A window
-    hugging the circle keeps out what surrounds it (board edge, clutter, neighbours) and most
-    background noise.
+    patch is flat-fielded by a quadric fitted to the next few px outside it (the local
+    illumination, :func:`_flat_field`), so that neither a gradient nor vignetting moves the
+    centre; the print level is the median of the circle's inner part. A window hugging the
+    circle keeps out what surrounds it (board edge, clutter, neighbours) and most background
+    noise.
 
     Parameters
     ----------
-    gray_dark : ndarray
-        ``(H, W)`` float32, circles darker than the background (light circles inverted).
+    gray : ndarray
+        ``(H, W)`` float32 image as captured (not inverted: illumination multiplies it).
     centres : ndarray
         ``(N, 2)`` px initial centres (u, v), board index order.
     model : ndarray
@@ -650,6 +727,8 @@ def _refine_on_board(
         ``(3, 3)`` homography board mm → image px.
     rho : float
         Circle radius in board mm.
+    light : bool
+        The circles are brighter than the board around them.
 
     Returns
     -------
@@ -664,12 +743,12 @@ def _refine_on_board(
     ring_px = np.maximum(3.0, 0.25 * rho * scale)
     reach = rho * stretch + (_EDGE_MARGIN_PX + ring_px) * stretch / scale
     half = int(np.ceil(np.max(reach))) + 2
-    vals, uu, vv, inside = _patches(gray_dark, centres, half)
+    vals, uu, vv, inside = _patches(gray, centres, half)
     hinv = np.linalg.inv(hm)
     projected = _apply_h(hm, model)
     out = centres.copy()
     sums = np.zeros(len(centres))
-    fg = bg = ramp = None
+    cover = ramp = valid = None
     for _ in range(iterations):
         du = uu - (out[:, 0:1] - projected[:, 0:1]).astype(np.float32)
         dv = vv - (out[:, 1:2] - projected[:, 1:2]).astype(np.float32)
@@ -678,45 +757,104 @@ def _refine_on_board(
         y = (hinv[1, 0] * du + hinv[1, 1] * dv + hinv[1, 2]) / w - model[:, 1:2]
         edge_px = (np.sqrt(x * x + y * y) - rho) * scale[:, None]  # signed distance to edge, px
         win = inside & (edge_px <= _EDGE_MARGIN_PX)
-        if fg is None:
+        if cover is None:
             inner = inside & (edge_px <= -0.4 * rho * scale[:, None])
-            fg = _masked_quantile(vals, inner, 0.5)
             ring = inside & (edge_px > _EDGE_MARGIN_PX)
             ring &= edge_px <= _EDGE_MARGIN_PX + ring_px[:, None]
-            bg = _masked_quantile(vals, ring, 0.5)
-            # noise-adaptive ramp: a few σ of the background (σ from its MAD), in contrast units
-            sigma = 1.4826 * _masked_quantile(np.abs(vals - bg[:, None]), ring, 0.5)
-            ramp = np.clip(_RAMP_SIGMAS * sigma / np.maximum(bg - fg, 1e-6), 0.0, 0.2)
-            ramp = np.where(np.isfinite(ramp), ramp, 0.0)
-        new, sums = _weighted_centroid(vals, uu, vv, win, fg, bg, ramp)
-        good = (sums > 0) & np.isfinite(fg) & np.isfinite(bg) & (bg > fg)
+            cover, noise, valid = _flat_field(vals, uu, vv, centres, ring, inner, half, light)
+            # noise-adaptive ramp: a few σ of the background (σ from the fit's MAD)
+            ramp = np.clip(_RAMP_SIGMAS * noise, _RAMP_FLOOR, 0.2)
+        new, sums = _weighted_centroid(cover, uu, vv, win, ramp)
+        good = (sums > 0) & valid
         # a centre that would leave its circle is not trusted: keep the previous one
         good &= np.hypot(*(new - centres).T) < 0.25 * rho * scale + 1.0
         out = np.where(good[:, None], new, out)
     return out, 2.0 * np.sqrt(np.maximum(sums, 0) / np.pi)
 
 
-def _perspective_bias(hm: np.ndarray, model: np.ndarray, radius_mm: float) -> np.ndarray:
-    """Image-ellipse centre minus projected circle centre for each board circle, (N, 2) px.
+def _monomials(xy: np.ndarray, degree: int) -> np.ndarray:
+    """All monomials ``x^i y^j`` with ``1 <= i + j <= degree`` of (M, 2) points, (M, K)."""
+    x, y = xy[:, 0], xy[:, 1]
+    cols, prev = [], [np.ones_like(x)]
+    for _ in range(degree):  # degree d from degree d − 1: y·(all), then x·(the pure x power)
+        cur = [p * y for p in prev] + [prev[0] * x]
+        cols += cur
+        prev = cur[-1:] + cur[:-1]  # pure x power first
+    return np.stack(cols, axis=1)
 
-    A circle (board plane, centre c, radius ρ) is the conic C; its image is the conic
-    ``H⁻ᵀ C H⁻¹`` whose centre (= area centroid) differs from ``H(c)`` under perspective.
+
+def _board_to_image_map(hm: np.ndarray, model: np.ndarray, centres: np.ndarray):
+    """Smooth map board mm → image px: the homography plus a polynomial of what it misses.
+
+    A lens's distortion bends the grid's image away from any homography by up to a few px; a
+    polynomial (cubic for ≥ 30 circles, quadratic for ≥ 15, none for fewer) in board
+    coordinates fitted to the homography's residuals follows it (no camera model, no principal
+    point needed). Returns ``f(xy)`` for (M, 2) board points → (M, 2) px.
     """
-    hinv = np.linalg.inv(hm)
-    out = np.empty((len(model), 2))
-    for i, (cx, cy) in enumerate(model):
-        conic = np.array(
-            [[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - radius_mm**2]]
-        )
-        m = hinv.T @ conic @ hinv
-        out[i] = np.linalg.solve(m[:2, :2], -m[:2, 2])
-    return out - _apply_h(hm, model)
+    n = len(model)
+    degree = 3 if n >= 30 else 2 if n >= 15 else 0
+    if degree == 0:
+        return lambda xy: _apply_h(hm, xy)
+    mean = model.mean(axis=0)
+    span = max(float(np.abs(model - mean).max()), 1e-9)
+    res = centres - _apply_h(hm, model)
+    A = _monomials((model - mean) / span, degree)
+    coef, *_ = np.linalg.lstsq(A, res - res.mean(axis=0), rcond=None)
+    offset = res.mean(axis=0)
+
+    def f(xy: np.ndarray) -> np.ndarray:
+        return _apply_h(hm, xy) + _monomials((xy - mean) / span, degree) @ coef + offset
+
+    return f
+
+
+@lru_cache(maxsize=4)
+def _disc_nodes(n_r: int = 6, n_t: int = 24) -> tuple[np.ndarray, np.ndarray]:
+    """Quadrature of the unit disc: nodes (K, 2) and weights (K,) summing to 1.
+
+    Gauss–Legendre in r² (uniform area) times the trapezoid rule in angle (exact for
+    trigonometric polynomials of degree < n_t): exact for polynomials of high degree.
+    """
+    g, w = np.polynomial.legendre.leggauss(n_r)
+    r = np.sqrt(0.5 * (g + 1.0))
+    t = (np.arange(n_t) + 0.5) * (2.0 * np.pi / n_t)
+    rr, tt = np.meshgrid(r, t, indexing="ij")
+    nodes = np.stack([rr * np.cos(tt), rr * np.sin(tt)], axis=-1).reshape(-1, 2)
+    weights = np.repeat(w / w.sum(), n_t) / n_t
+    return nodes, weights
+
+
+def _centroid_bias(f, model: np.ndarray, radius_mm: float) -> np.ndarray:
+    """Area centroid of each circle's image minus the image of its centre, (N, 2) px.
+
+    The image of a circle under perspective and lens distortion is not centred on the image of
+    the circle's centre (the far side is smaller, a barrel lens shrinks the outer side): the
+    area centroid is ``∫ f(x) |det Df(x)| dx / ∫ |det Df(x)| dx`` over the disc, computed by
+    quadrature of the board→image map ``f`` (:func:`_board_to_image_map`).
+    """
+    nodes, weights = _disc_nodes()
+    pts = model[:, None, :] + radius_mm * nodes[None, :, :]  # (N, K, 2) board mm
+    flat = pts.reshape(-1, 2)
+    h = 1e-3 * radius_mm
+    fx = (f(flat + [h, 0.0]) - f(flat - [h, 0.0])) / (2 * h)
+    fy = (f(flat + [0.0, h]) - f(flat - [0.0, h])) / (2 * h)
+    det = np.abs(fx[:, 0] * fy[:, 1] - fx[:, 1] * fy[:, 0]).reshape(len(model), -1)
+    img = f(flat).reshape(len(model), -1, 2)
+    wd = det * weights[None, :]
+    centroid = np.sum(img * wd[..., None], axis=1) / wd.sum(axis=1)[:, None]
+    return centroid - f(model)
 
 
 def _refine_and_correct(
-    gray_dark: np.ndarray, pts: np.ndarray, board: Board
+    gray_dark: np.ndarray, pts: np.ndarray, board: Board, gray: np.ndarray | None = None,
+    *, light: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, float]:
-    """Refined, bias-corrected centres (N, 2) px, diameters (N,) px and homography RMS px."""
+    """Refined, bias-corrected centres (N, 2) px, diameters (N,) px and homography RMS px.
+
+    ``gray_dark`` has the circles dark (light circles inverted), for the size estimate; ``gray``
+    is the image as captured (default ``gray_dark``), for the flat-fielded centroid.
+    """
+    gray = gray_dark if gray is None else gray
     model = board.points_mm()[:, :2]
     hm = _homography(model, pts)
     if hm is None:
@@ -727,11 +865,11 @@ def _refine_and_correct(
     diam = _diameters_of(gray_dark, pts, sample)
     det_j = np.abs(np.linalg.det(_jacobian(hm, model[sample])))
     rho = float(np.median(0.5 * diam / np.sqrt(np.maximum(det_j, 1e-12))))
-    centres, diam = _refine_on_board(gray_dark, pts, model, hm, rho)
+    centres, diam = _refine_on_board(gray, pts, model, hm, rho, light=light)
     hm = _homography(model, centres)
     if hm is None:
         return centres, diam, float("nan")
-    centres = centres - _perspective_bias(hm, model, rho)
+    centres = centres - _centroid_bias(_board_to_image_map(hm, model, centres), model, rho)
     hm = _homography(model, centres)
     rms = _rms(hm, model, centres) if hm is not None else float("nan")
     return centres, diam, rms
@@ -860,7 +998,9 @@ def detect_grid(
                 continue
             pts = pts[perm]
             dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
-            centres, diams, rms = _refine_and_correct(dark_img, pts, board)
+            centres, diams, rms = _refine_and_correct(
+                dark_img, pts, board, gray_f, light=pol == "light"
+            )
             _, nn = _nearest_distances(centres, 1)
             if not np.isfinite(rms) or rms > _MAX_RMS_FRACTION * float(np.median(nn)):
                 failures.append(sentence(
