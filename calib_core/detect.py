@@ -27,8 +27,9 @@ Pipeline
 5. Each centre is refined by a coverage-weighted centroid on the float gray image (full bit
    depth, never the thresholded one), in a window shaped like the circle's image (the circle
    mapped through the fitted homography, dilated by 2.5 px) so that board edges, clutter and
-   neighbours stay out. The patch is first flat-fielded: divided by a quadric fitted to the
-   ring of pixels around the circle (illumination multiplies paper and print alike), so that
+   neighbours stay out. The patch is first flat-fielded: divided by the local illumination (a
+   quadric in log brightness fitted to the ring of pixels around the circle and the circle's
+   inner part together; illumination multiplies paper and print alike), so that
    an illumination gradient or vignetting leaves every pixel's weight equal to its coverage (one
    background level per window gave the darker side weight and clipped the brighter one: centres
    moved outward by ~70 ppm of their distance from the image centre under 25 % vignetting). A
@@ -89,8 +90,9 @@ _MIN_IMAGE_SIDE = 8
 # blur of a focused lens, small enough to keep board edges and noise out.
 _EDGE_MARGIN_PX = 2.5
 _RAMP_SIGMAS = 3.0
-# ... and never narrower than this (contrast units): on the Xema photos of the test data a
-# ramp of 3σ alone (0.04) gave 0.033 px PnP RMS, 0.1 gives 0.025 px; on renders it is neutral
+# ... and never narrower than this (contrast units): on the Xema eye-in-hand photos of the test
+# data a ramp of 3σ alone (≈ 0.04) gives 0.028 px median PnP RMS, 0.1 gives 0.023 px; neutral
+# on renders (a ramp symmetric about ½ keeps a symmetric edge profile's centroid)
 _RAMP_FLOOR = 0.1
 # An image whose 2nd..98th percentile span is below this many noise σ holds no circles, only
 # noise (pure Gaussian noise spans ~4.1 σ): thresholds inside that span find thousands of specks.
@@ -605,51 +607,56 @@ def _weighted_centroid(cover, uu, vv, win, ramp):
     return np.column_stack([u, v]), s
 
 
-def _surface_fit(vals, x, y, mask, *, quadric: bool = True):
-    """Per-row least-squares surface over ``mask``: a quadric (plane) in ``x``, ``y``.
+def _illumination_fit(vals, x, y, ring, inner):
+    """Local illumination of each patch from its ring and its circle's inner part together.
 
-    ``vals``, ``x``, ``y``, ``mask`` are (N, M); ``x``, ``y`` should be O(1). One robust pass
-    drops pixels beyond 3 MAD-σ of the first fit (dirt, a neighbour's blur tail). Rows with too
-    few pixels for the surface fall back to a plane, then to their median. Returns the surface
-    (N, M) float64 and the residual σ (N,) of the kept pixels.
+    Model: ``I = L(x, y) · a`` on the ring and ``I = L(x, y) · a · f`` on the inner part, with
+    ``log L`` a quadric and ``f`` the print/background ratio, fitted in ``log I`` with weights
+    ``I²`` (a grey level is a smaller relative error on the brighter side), one robust pass
+    dropping pixels beyond 3 MAD-σ. Using both sides of the edge pins the illumination under
+    the edge itself, whichever side is darker. Returns the background level ``L·a`` (N, M),
+    ``f`` (N,), the residual σ in grey levels (N,) and a success flag (N,).
     """
-    cols = [np.ones_like(x), x, y] + ([x * x, x * y, y * y] if quadric else [])
-    A = np.stack(cols, axis=-1).astype(np.float32)  # (N, M, P)
-    v = vals.astype(np.float32)
-    m = mask.astype(np.float32)
+    ind = inner.astype(np.float32)
+    A = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, ind], axis=-1).astype(np.float32)
+    v = np.maximum(vals.astype(np.float32), 0.5)
+    logv = np.log(v)
+    m = (ring | inner).astype(np.float32) * v * v
+    m /= np.maximum(m.max(axis=1, keepdims=True), 1e-12)
     n_par = A.shape[-1]
-    surf = np.empty_like(v)
+    ok = np.zeros(len(v), dtype=bool)
+    coef = np.zeros((len(v), n_par))
     sigma = np.zeros(len(v))
     for _ in range(2):
         Am = (A * m[..., None]).transpose(0, 2, 1)
         ata = np.matmul(Am, A).astype(np.float64)
-        atb = np.matmul(Am, v[..., None])[..., 0].astype(np.float64)
-        cnt = m.sum(axis=1)
-        ok = cnt >= 3 * n_par
+        atb = np.matmul(Am, logv[..., None])[..., 0].astype(np.float64)
+        ok = ((m > 0) & (ring > 0)).sum(axis=1) >= 18
+        ok &= ((m > 0) & (inner > 0)).sum(axis=1) >= 3
         ok &= np.linalg.cond(ata) < 1e10
         coef = np.zeros((len(v), n_par))
         if ok.any():
             coef[ok] = np.linalg.solve(ata[ok], atb[ok][..., None])[..., 0]
-        surf = np.matmul(A, coef[..., None].astype(np.float32))[..., 0]
-        if not ok.all():
-            med = _masked_quantile(vals, m > 0, 0.5)
-            surf[~ok] = med[~ok, None]
-        res = np.abs(v - surf)
-        sigma = 1.4826 * _masked_quantile(res, m > 0, 0.5)
+        fit = np.exp(np.matmul(A, coef[..., None].astype(np.float32))[..., 0])
+        res = np.abs(v - fit)
+        used = m > 0
+        sigma = 1.4826 * _masked_quantile(res, used, 0.5)
         sigma = np.where(np.isfinite(sigma), sigma, 0.0)
-        m = m * (res <= 3.0 * sigma[:, None] + 1e-6 * np.abs(surf))
-    return surf.astype(np.float64), sigma
+        m = m * (res <= 3.0 * sigma[:, None] + 1e-3 * fit)
+    bg = np.exp(np.matmul(A[..., :6], coef[:, :6, None].astype(np.float32))[..., 0])
+    return bg.astype(np.float64), np.exp(coef[:, 6]), sigma, ok
 
 
 def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
     """Darkness (N, M) of each pixel, 0 on the local background and 1 on the circle's print.
 
     Illumination (a projector's falloff, a gradient, vignetting) multiplies both the paper and
-    the print, so each patch is divided by its local background: a quadric fitted to the ring
-    of pixels around the circle (which the circle's blur does not reach). ``n = I / bg(u, v)``
-    is then 1 on the background and ``f`` (the print/paper ratio, the median of ``n`` over the
-    circle's inner part) on the circle, at every position in the window, and the darkness is
-    ``(1 − n) / (1 − f)``, for either polarity (``light``: circles brighter than the board).
+    the print, so each patch is divided by its local background level ``bg(u, v)``, the
+    illumination fitted to the ring of pixels around the circle (which the circle's blur does
+    not reach) and the circle's inner part together (:func:`_illumination_fit`). ``n = I / bg``
+    is then 1 on the background and ``f`` (the print/background ratio) on the circle, at every
+    position in the window, and the darkness is ``(1 − n) / (1 − f)``, for either polarity
+    (``light``: circles brighter than the board).
     A single background level per window instead gives the darker side of the ring weight and
     clips the brighter side, moving centres towards the dark (outwards under vignetting).
 
@@ -658,11 +665,9 @@ def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
     """
     x = (uu - centres[:, 0:1]) / half
     y = (vv - centres[:, 1:2]) / half
-    bg, sigma = _surface_fit(vals, x, y, ring)
-    bg_ok = np.all(np.where(ring, bg, 1.0) > 0, axis=1) & np.isfinite(sigma)
+    bg, f, sigma, bg_ok = _illumination_fit(vals, x, y, ring, inner)
     with np.errstate(divide="ignore", invalid="ignore"):
         n = vals / np.where(bg > 0, bg, np.nan)
-        f = _masked_quantile(n, inner, 0.5)
         dark = (1.0 - n) / (1.0 - f)[:, None]
         noise = sigma / np.abs(_masked_quantile(bg, ring, 0.5) * (1.0 - f))
     contrast_ok = (f > 1.0) if light else (f < 1.0)
