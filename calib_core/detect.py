@@ -39,8 +39,10 @@ Pipeline
    by quadrature of the board→image map: the fitted homography plus a polynomial of what it
    misses (lens distortion), no camera model needed. Returned: the image of each circle's
    centre. Measured (benchmarks/detector_bias.py, docs/benchmarks.md): on clean renders with
-   25 % vignetting + 5 % gradient, blur 0.7 px, tilt 35°: 0.0024 px mean error, +2…+3 ppm radial
-   (uint8 quantisation; < 1 ppm on 16-bit renders); OpenCV's blob centres: 0.07 px at 35° tilt.
+   25 % vignetting + 5 % gradient, blur 0.7 px, tilt 35°: 0.0025 px mean error (uint8
+   quantisation), +0.4 ppm radial, apparent sensor scale +1 ppm; OpenCV's blob centres: 0.07 px
+   at 35° tilt. Not modelled: light *added* to print and paper alike (a specular spot), which
+   moves the circles under it by up to ~0.15 px.
 
 Orientation ambiguity (read this before using point 0 as corner A)
 ------------------------------------------------------------------
