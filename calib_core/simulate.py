@@ -163,7 +163,7 @@ class RigConfig:
     sensor_scale_ppm: float = 0.0  # cloud (1 + s·1e-6) too large about the camera origin
     axis_scale_ppm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     max_range_mm: float = DEFAULT_MAX_RANGE_MM  # farther intersections are invalid (NaN)
-    # ---- realism (all off by default = "ideal"; see realistic_config() / the module docstring)
+    # ---- realism (all off by default = "ideal"; see rig_config() and the module docstring)
     realism: Literal["ideal", "real"] = "ideal"  # a label recorded with the truth
     vignetting: float = 0.0  # relative darkening at the image corners (0.25 = 25 %)
     illumination_gradient: float = 0.0  # right edge brighter than the left by this fraction
@@ -171,7 +171,7 @@ class RigConfig:
     depth_noise_growth: Literal["constant", "quadratic"] = "constant"  # σ ∝ (z / 470 mm)²
     depth_field_mm: float = 0.0  # RMS of a smooth depth error field, fixed to the sensor
     depth_field_px: float = 80.0  # its correlation length (px)
-    dark_hole_fraction: float = 0.0  # fraction of the printed dark area lost in the cloud
+    dark_hole_fraction: float = 0.0  # fraction of the dark print's pixels lost in the cloud
     specular_gray: float = 0.0  # peak of a Gaussian specular spot (grey levels) per capture
     specular_sigma_px: float = 30.0
     max_tilt_deg: float = 2.0  # verification board poses are re-tilted 0.2…this
@@ -714,10 +714,10 @@ class SimRig:
 
         # ---------------- image
         image = self._shade(bx, by, qx, qy, front, board2cam)
-        ink = PAPER_GRAY if self.board.polarity == "light_on_dark" else INK_GRAY
         if cfg.dark_hole_fraction > 0:
-            # structured light loses the dark (and glossy) print: holes cling to the circles
-            dark = on_board & (np.abs(image - ink) < 0.5 * abs(PAPER_GRAY - INK_GRAY))
+            # structured light loses dark (and glossy) print: the holes cling to the dark areas
+            # (the circles of a dark-on-light board, the board around light circles)
+            dark = on_board & (np.abs(image - INK_GRAY) < 0.5 * (PAPER_GRAY - INK_GRAY))
             invalid |= self._holes(dark, cfg.dark_hole_fraction, cell=4)
         if self._illumination is not None:
             image = image * self._illumination
