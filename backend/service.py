@@ -332,7 +332,7 @@ class Service:
         _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
-            raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
+            raise InvalidInputError(f"the tolerance must be more than 0 and at most 100 mm, got {tol}",
                                     field="tolerance_mm", message_code="err_tolerance_range",
                                     params={"tol": str(tol)})
         now = time.time()
@@ -810,7 +810,7 @@ class Service:
             tol = body.get("tolerance_mm")
             tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
             if not (0 < tol <= 100):
-                raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
+                raise InvalidInputError(f"the tolerance must be more than 0 and at most 100 mm, got {tol}",
                                         field="tolerance_mm", message_code="err_tolerance_range",
                                         params={"tol": str(tol)})
             session = self._core_session(rec, verification=True, captures=False)

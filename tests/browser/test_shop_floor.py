@@ -99,7 +99,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
             check_step(page, f"capture {sorted(seen)[-1]}")
             if "7/14" in seen and not (shots / f"22-capture-plan-{tag}.png").exists():
                 page.wait_for_selector("[data-testid=station-result]", timeout=TIMEOUT_MS)
-                save(page, shots, f"22-capture-plan-{tag}", docs)
+                save(page, shots, f"22-capture-plan-{tag}", True)
         time.sleep(0.3)
     plc.join()
     assert plc.error is None, plc.error

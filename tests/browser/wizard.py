@@ -51,8 +51,11 @@ def shown_step(page) -> str:
     return page.locator("#panel").get_attribute("data-step")
 
 
-def create_session(page, operator: str = "Li Wei") -> None:
+def create_session(page, operator: str = "Li Wei", plan: str = "paper") -> None:
+    """Set up and start; the paper's three stations by default (tapped station by station),
+    the recommended plan is walked by the PLC path in test_shop_floor.py."""
     page.fill("#operator", operator)
+    page.check(f"input[name=plan][value={plan}]")
     tap(page, "[data-action=create]")
     no_error(page)
     page.wait_for_selector("#panel[data-step=touch]")
@@ -69,16 +72,22 @@ def touch_all_on_sim(page, phase_step: str = "touch") -> None:
 
 
 def capture_on_sim(page, name: str) -> None:
+    """Select the station and press the next button (on the simulator it moves the gantry there
+    and captures; a plan station through the PLC path), then wait until it is recorded."""
     page.locator(f"[data-action=station][data-name={name}]").click()
-    tap(page, "[data-action=sim-move]")
+    nxt = page.locator("[data-next-action]")
+    assert nxt.get_attribute("data-next-action").endswith(f"-{name}"), \
+        nxt.get_attribute("data-next-action")
+    nxt.click()
+    idle(page)
     no_error(page)
-    tap(page, f"[data-action=capture][data-name={name}]")
-    no_error(page)
-    page.wait_for_selector(f".station-btn.ok[data-name={name}], "
-                           f".station-btn.warn[data-name={name}]")
-    page.wait_for_selector(".station-result img")
+    page.wait_for_function(
+        "n => S.session && S.session.stations.concat((S.session.verification || {}).stations"
+        " || []).some((s) => s.name === n && !s.stale)", arg=name, timeout=TIMEOUT_MS)
+    idle(page)
 
 
 def continue_to(page, step: str) -> None:
-    tap(page, f"#panel [data-action=goto][data-step={step}]")
+    if shown_step(page) != step:
+        tap(page, f"#next-btn[data-step={step}], .step[data-step={step}]")
     page.wait_for_selector(f"#panel[data-step={step}]")
