@@ -118,7 +118,9 @@ class PlcPlanner:
         self._errors: dict[str, dict] = {}
 
     # --------------------------------------------------------------- the answer
-    def next_move(self, session_id: str) -> dict:
+    def next_move(self, session_id: str, *, arm: bool = True) -> dict:
+        """The next station (see the module docstring); ``arm=False`` only looks (a display
+        that must not make a pushed TCP capture anything)."""
         rec = self.svc.store.load_session(session_id)
         if rec is None:
             from .service import _no_session
@@ -173,7 +175,12 @@ class PlcPlanner:
             if err is not None and err.get("station") != out["station"]:
                 self._errors.pop(session_id, None)
                 err = None
-            if out["tcp"] is not None:
+            if not arm:  # a look that also disarms: after a solve no push captures by itself
+                t = self._armed.get(session_id)
+                if t is None or not t.capturing:
+                    self._disarm_locked(session_id)
+                out["status"] = "capturing" if t is not None and t.capturing else "not_armed"
+            elif out["tcp"] is not None:
                 old = self._armed.get(session_id)
                 same = old is not None and old.station == out["station"] and np.allclose(
                     old.tcp, out["tcp"])

@@ -103,9 +103,9 @@ class Service:
 
         self.failed_captures = FailedCaptures()
 
-    def next_move(self, session_id: str) -> dict:
+    def next_move(self, session_id: str, arm: bool = True) -> dict:
         """The next station of the session's plan for the gantry (backend/plc_plan.py)."""
-        return self.plc.next_move(session_id)
+        return self.plc.next_move(session_id, arm=arm)
 
     @staticmethod
     def _analysis_key(rec: SessionRec, s: StationRec, lift: str, fit_board: bool = False) -> tuple:
@@ -332,7 +332,8 @@ class Service:
         _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
-            raise InvalidInputError(f"the tolerance must be more than 0 and at most 100 mm, got {tol}",
+            raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
+                                    f"got {tol}",
                                     field="tolerance_mm", message_code="err_tolerance_range",
                                     params={"tol": str(tol)})
         now = time.time()
@@ -810,7 +811,8 @@ class Service:
             tol = body.get("tolerance_mm")
             tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
             if not (0 < tol <= 100):
-                raise InvalidInputError(f"the tolerance must be more than 0 and at most 100 mm, got {tol}",
+                raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
+                                    f"got {tol}",
                                         field="tolerance_mm", message_code="err_tolerance_range",
                                         params={"tol": str(tol)})
             session = self._core_session(rec, verification=True, captures=False)

@@ -300,8 +300,10 @@ function setSession(s, { keepStep = true } = {}) {
 /** The session's plan and the next station (GET /next_move; asking arms capture on arrival). */
 async function refreshPlan() {
   const s = S.session;
-  if (!s || ["touching", "accepted"].includes(s.state) || (s.result && !s.result_stale)) { S.plan = null; return; }
-  try { S.plan = await Api.get(`/sessions/${s.id}/next_move`); } catch (e) { S.plan = { error: e }; return; }
+  if (!s || ["touching", "accepted"].includes(s.state)) { S.plan = null; return; }
+  // once solved, the plan is only shown: asking without arming, so no push captures by itself
+  const arm = !(s.result && !s.result_stale);
+  try { S.plan = await Api.get(`/sessions/${s.id}/next_move${arm ? "" : "?arm=false"}`); } catch (e) { S.plan = { error: e }; return; }
   // the plan saw a capture the session view has not: catch up (events can overtake each other)
   const have = freshStations(S.session.stations).length;
   if (S.plan.captured != null && S.plan.captured > have) setTimeout(() => loadSession(s.id).catch(() => {}), 200);
@@ -739,7 +741,7 @@ function solveVerdict(s) {
   const v = s.solve_verdict;
   if (!v || s.result_stale) return "";
   const pass = v.verdict === "pass";
-  return `<div class="verdict ${pass ? "pass" : "warnv"}" data-testid="solve-verdict"><span class="verdict-word">${h(t(pass ? "verify.pass" : "solve.warn"))}</span>
+  return `<div class="verdict ${pass ? "pass" : "warnv"}" data-testid="solve-verdict" data-verdict="${h(v.verdict)}"><span class="verdict-word">${h(t(pass ? "verify.pass" : "solve.warn"))}</span>
     <span>${h(t(pass ? "solve.v_pass" : "solve.v_warn", { e: num(v.expected_error_mm, 3), d: num(v.working_distance_mm, 0), k: v.sigmas, ke: num(v.sigmas * v.expected_error_mm, 3), tol: num(v.tolerance_mm, 2) }))}</span></div>`;
 }
 
@@ -987,13 +989,16 @@ const actions = {
     if (r) { S.robotTcp = r; if (S.plan) S.plan.status = "settling"; render(); }
   },
   "sim-capture": async (d, b) => {
-    // where the board is now (the first verification touch moved it)
-    try { S.sim = await Api.get("/sim"); } catch (e) { /* the jog below reports it */ }
-    const target = simTarget(d.phase, d.name) || JSON.parse(d.tcp);
-    const moved = await run(() => Api.post("/sim/jog", { tcp: target }), b);
-    if (!moved) return;
-    S.sim = moved; S.robotTcp = { tcp: moved.tcp, source: "sim" };
-    return actions.capture(d, b);
+    // one action (the button stays busy throughout): go where the board is now (the first
+    // verification touch moved it), then capture there
+    const reply = await run(async () => {
+      S.sim = await Api.get("/sim");
+      const target = simTarget(d.phase, d.name) || JSON.parse(d.tcp);
+      const moved = await Api.post("/sim/jog", { tcp: target });
+      S.sim = moved; S.robotTcp = { tcp: moved.tcp, source: "sim" };
+      return Api.put(stationPath(d.phase, d.name), { capture: true }, { ifMatch: S.session.revision });
+    }, b);
+    if (reply) { stayOnCapture(d.phase, d.name); afterWrite(reply); refreshLive(); }
   },
   jog: async (d, b) => {
     const delta = [0, 0, 0];

@@ -3,6 +3,8 @@
 "use strict";
 
 const History = (() => {
+  // a calibration does not store its working distance: the comparison states the one it uses
+  const COMPARE_DISTANCE_MM = 450;
   const picked = new Set();
   let compared = null; // {a, b, text}
 
@@ -63,7 +65,7 @@ const History = (() => {
   async function compare() {
     const [a, b] = [...picked].sort((x, y) => x - y);
     const [A, B] = await Promise.all([Api.get(`/calibrations/${a}`), Api.get(`/calibrations/${b}`)]);
-    const d = A.result && A.result.working_distance_mm ? A.result.working_distance_mm : 450;
+    const d = COMPARE_DISTANCE_MM;
     const r = difference(A.cam2tool, B.cam2tool, d);
     compared = t("history.compare_result", { a, b, deg: f(r.deg, 4), mm: f(r.mm, 3), dx: f(r.dt[0], 3), dy: f(r.dt[1], 3), dz: f(r.dt[2], 3), d: f(d, 0), e: f(r.e, 3) });
   }

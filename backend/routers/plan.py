@@ -47,6 +47,6 @@ async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = 
 
 
 @router.get("/sessions/{session_id}/next_move")
-async def next_move(session_id: str, svc: Service = Depends(service)) -> dict:
+async def next_move(session_id: str, arm: bool = True, svc: Service = Depends(service)) -> dict:
     """The next station of the session's plan (or done); arrival at its TCP captures it."""
-    return await run_in_threadpool(svc.next_move, session_id)
+    return await run_in_threadpool(svc.next_move, session_id, arm)

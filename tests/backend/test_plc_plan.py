@@ -190,3 +190,13 @@ def test_solve_verdict_and_touch_threshold_in_the_view(plc_client):
     assert s["touch_tolerance_mm"] == 0.2
     assert 300 < v["working_distance_mm"] < 700 and v["verdict"] in ("pass", "warn")
     assert 0 < v["expected_error_mm"] < 1.0
+
+
+def test_looking_without_arming_never_captures(plc_client):
+    c = plc_client
+    sid = touched_session(c)
+    m = c.get(f"{API}/sessions/{sid}/next_move?arm=false").json()
+    assert m["station"] == "P0" and m["status"] == "not_armed"
+    c.post(f"{API}/robot/tcp", json={"tcp": m["tcp"]})
+    time.sleep(SETTLE_S * 6)
+    assert c.get(f"{API}/sessions/{sid}").json()["stations"] == []

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from server import LiveServer
-from shop_floor import SIZES, PlcPlayer, api, check_step, next_action
+from shop_floor import LAYOUT_JS, SIZES, PlcPlayer, api, check_step, next_action
 from wizard import no_error, open_wizard, shot
 
 TIMEOUT_MS = 60_000
@@ -112,8 +112,9 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     check_step(page, "solve")
     press_next(page, "solve")
     page.wait_for_selector("[data-testid=solve-verdict]", timeout=TIMEOUT_MS)
-    verdict = page.locator("[data-testid=solve-verdict]").inner_text()
-    assert "mm" in verdict and ("PASS" in verdict or "WARN" in verdict or "警告" in verdict)
+    verdict = page.locator("[data-testid=solve-verdict]")
+    assert "mm" in verdict.inner_text()
+    assert verdict.get_attribute("data-verdict") in ("pass", "warn")
     head = page.locator("#panel > p").first.inner_text().lower()
     assert "rms" not in head
     check_step(page, "solved")
@@ -200,3 +201,9 @@ def test_every_step_fits_with_its_next_button(plc_server, make_page, shots, lang
     press_next(page, "accept")
     page.wait_for_selector("[data-testid=accepted]")
     check_step(page, f"{lang} {size} accepted")
+    # the history shows it as the active calibration of its pair, and fits too
+    page.locator("#nav-history").click()
+    page.wait_for_selector("[data-testid=active]", timeout=TIMEOUT_MS)
+    assert page.locator("#history-list tbody tr").count() == 1
+    bad = page.evaluate(LAYOUT_JS)
+    assert not bad, bad

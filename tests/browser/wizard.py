@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-TIMEOUT_MS = 20_000
+TIMEOUT_MS = 60_000  # generous: the panel machine (and CI) may be loaded
 
 
 def open_wizard(page, url: str) -> None:
@@ -75,10 +75,11 @@ def capture_on_sim(page, name: str) -> None:
     """Select the station and press the next button (on the simulator it moves the gantry there
     and captures; a plan station through the PLC path), then wait until it is recorded."""
     page.locator(f"[data-action=station][data-name={name}]").click()
-    nxt = page.locator("[data-next-action]")
-    assert nxt.get_attribute("data-next-action").endswith(f"-{name}"), \
-        nxt.get_attribute("data-next-action")
-    nxt.click()
+    # the plan's next station arrives with next_move, just after the session: wait for it
+    page.wait_for_function(
+        "n => (document.querySelector('[data-next-action]') || {}).dataset?.nextAction"
+        "?.endsWith('-' + n)", arg=name, timeout=TIMEOUT_MS)
+    page.locator("[data-next-action]").click()
     idle(page)
     no_error(page)
     page.wait_for_function(
