@@ -154,9 +154,16 @@ def create_app(settings: Settings) -> FastAPI:
                 app.state.viewer = factory(app, settings)
             except Exception:
                 log.exception("the 3D viewer failed to start; running without it")
+        app.state.opcua = None
+        if settings.opcua_url:  # the OPC UA server beside the REST API (docs/plc.md)
+            from .opcua import start_opcua
+
+            app.state.opcua = await start_opcua(svc, settings)
         try:
             yield
         finally:
+            if app.state.opcua is not None:
+                await app.state.opcua.stop()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer

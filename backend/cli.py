@@ -1,7 +1,8 @@
 """The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
---insecure]`` starts the calibration service; binding to a non-loopback address needs a token
+--insecure --opcua [opc.tcp://HOST:PORT]]`` starts the calibration service (and an OPC UA server
+for PLCs, docs/plc.md); binding to a non-loopback address needs a token
 (``--token`` or ``GANTRYCAL_TOKEN``) unless ``--insecure`` is given.
 """
 
@@ -42,6 +43,9 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
+    p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
+                   help="also serve OPC UA for PLCs (docs/plc.md); default address "
+                   "opc.tcp://<--host>:4840")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -58,6 +62,9 @@ def serve(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 2
+    opcua_url = _opcua_url(args)
+    if opcua_url is None:
+        return 2
     if args.source == "folder" and args.folder is None:
         print("gantrycal serve: --source folder needs --folder DIR", file=sys.stderr)
         return 2
@@ -66,7 +73,7 @@ def serve(argv: list[str]) -> int:
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level,
+        log_level=args.log_level, opcua_url=opcua_url or None,
     )
     import uvicorn
 
@@ -79,9 +86,34 @@ def serve(argv: list[str]) -> int:
     auth = "token required for writes" if settings.token else "no token"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
           f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+    if settings.opcua_url:
+        print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
+              "docs/plc.md)", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 timeout_graceful_shutdown=3)
     return 0
+
+
+def _opcua_url(args) -> str | None:
+    """The --opcua address ('' when off), or None after printing why it is refused."""
+    if args.opcua is None:
+        return ""
+    from .opcua.server import DEFAULT_PORT, parse_url
+
+    host = args.host if ":" not in args.host else f"[{args.host}]"
+    url = args.opcua or f"opc.tcp://{host}:{DEFAULT_PORT}"
+    try:
+        opc_host, _ = parse_url(url)
+    except ValueError as e:
+        print(f"gantrycal serve: {e}", file=sys.stderr)
+        return None
+    if not is_loopback_host(opc_host) and not args.token and not args.insecure:
+        print(f"gantrycal serve: refusing to serve OPC UA on {opc_host} without a token: any "
+              "OPC UA client on the network could change calibrations.\n"
+              "  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
+              "trusted.", file=sys.stderr)
+        return None
+    return url
 
 
 def main(argv: list[str] | None = None) -> int:

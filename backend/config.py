@@ -54,6 +54,8 @@ class Settings:
     #: start the 3D viewer (backend/viewer.py) if that module exists
     viewer: bool = True
     viewer_port: int = 8080
+    #: also serve OPC UA on this opc.tcp:// address (backend/opcua/, docs/plc.md); None: off
+    opcua_url: str | None = None
     log_level: str = "info"
     extra: dict = field(default_factory=dict, compare=False)
 

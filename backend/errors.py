@@ -217,3 +217,30 @@ def _jsonable(d: dict) -> dict:
         return v
 
     return conv(d)
+
+
+def describe(exc: BaseException) -> tuple[int, dict[str, Any]] | None:
+    """(HTTP status, body) the handlers above answer for an expected refusal; None for
+    anything else (a 500). For callers outside HTTP that answer the same code and sentence
+    (the OPC UA methods, backend/opcua/methods.py); pydantic errors as ``invalid_request``."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ApiError):
+        return exc.status, exc.to_dict()
+    if isinstance(exc, InvalidTransition):
+        body = exc.to_dict()
+        body.update(getattr(exc, "session_fields", None) or {})
+        return 409, body
+    if isinstance(exc, PdfRendererMissingError | PdfRenderError):
+        return None
+    if isinstance(exc, CalibError):
+        return (413 if isinstance(exc, TooLargeError) else 422), _jsonable(exc.to_dict())
+    if isinstance(exc, ValidationError):
+        errors = [{"field": _field_path(e.get("loc", ())), "message": e.get("msg", "invalid")}
+                  for e in exc.errors()]
+        first = errors[0] if errors else {"field": "", "message": "invalid request"}
+        return 422, error_body(
+            "invalid_request",
+            f"{first['field']}: {first['message']}" if first["field"] else first["message"],
+            "see docs/api.md or /docs for the expected body", errors=errors)
+    return None

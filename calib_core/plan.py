@@ -99,3 +99,44 @@ def max_step_mm(
     lo, hi = px[ok].min(axis=0), px[ok].max(axis=0)
     room = min(lo[0], W - 1 - hi[0], lo[1], H - 1 - hi[1]) - radius_px - margin_px
     return max(0.0, float(room * mm_per_px * safety))
+
+
+#: verification stations around the centred TCP, as fractions of the plan step (x, y) and mm (z):
+#: spread in XY, and one 60 mm farther from the board (a scale error is invisible at the
+#: calibration distance, backend/workflow.py)
+VERIFICATION_OFFSETS = ((-0.5, -0.3, 0.0), (0.5, -0.3, 0.0), (0.4, 0.3, 0.0), (-0.2, 0.2, 60.0))
+
+
+def verification_plan(
+    p0_tcp, touches_base, verification_touches_base, *, step_mm: float | None = None
+) -> StationPlan:
+    """Verification stations V1–V4 after the board was moved (base frame, mm).
+
+    The centroid of the touched corners is one fixed point of the board: moving the gantry by
+    the centroid's displacement puts that point where P0's camera saw it (the gantry only
+    translates), whatever the board's new rotation. The four stations spread around that TCP.
+
+    Parameters
+    ----------
+    p0_tcp : (3,) P0's TCP, base mm
+    touches_base, verification_touches_base : (K, 3) the same K ≥ 1 corners touched before and
+        after the board moved, in the same order, base mm
+    step_mm : the calibration plan's step (default 40)
+
+    Raises
+    ------
+    DegenerateDataError
+        if the two sets of touches do not pair up.
+    """
+    before = np.asarray(touches_base, dtype=float).reshape(-1, 3)
+    after = np.asarray(verification_touches_base, dtype=float).reshape(-1, 3)
+    if len(before) == 0 or before.shape != after.shape:
+        raise DegenerateDataError(
+            "the verification stations are placed from the same corners touched before and "
+            f"after the board moved: got {len(before)} and {len(after)}",
+            hint="touch the verification corners A–D first")
+    s = float(step_mm or DEFAULT_STEP_MM)
+    centred = np.asarray(p0_tcp, dtype=float) + after.mean(axis=0) - before.mean(axis=0)
+    names = [f"V{i + 1}" for i in range(len(VERIFICATION_OFFSETS))]
+    tcps = [centred + [fx * s, fy * s, z] for fx, fy, z in VERIFICATION_OFFSETS]
+    return StationPlan("verification", names, tcps, s)

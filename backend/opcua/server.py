@@ -1,0 +1,423 @@
+"""The OPC UA server in the service's process: asyncua on the app's event loop.
+
+One address space per server, namespace ``urn:gantrycal`` (:mod:`.nodes`, :mod:`.methods`).
+Security as the HTTP side: with a token, methods need username/password (any user name, the
+token as password) over Basic256Sha256 SignAndEncrypt; anonymous clients (and any client on
+the unencrypted endpoint) read and subscribe only. Without a token everything is open, as the
+REST API is. The server's certificate and key are created on first start in
+``<data-dir>/opcua/`` and kept (renewed when expired).
+
+Changes of any session, TCP or calibration (over REST or OPC UA) come from the service's
+event broker; each refreshes the variables (data-change notifications) and fires a
+BaseEventType event from the ``Gantrycal`` object with the next action as its message.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import json
+import logging
+import math
+import os
+import socket
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+from asyncua import Server, ua
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
+from asyncua.server.user_managers import UserManager
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+import calib_core
+
+from ..config import Settings
+from ..errors import NotFound
+from ..service import Service
+from . import methods, moves, nodes
+
+log = logging.getLogger("gantrycal.backend.opcua")
+
+NAMESPACE = "urn:gantrycal"
+APPLICATION_URI = "urn:gantrycal:server"
+DEFAULT_PORT = 4840
+DEFAULT_URL = f"opc.tcp://127.0.0.1:{DEFAULT_PORT}"
+ROOT = "Gantrycal"
+
+_READ_TYPES = {ua.NodeId(t) for t in USER_TYPES} - {
+    ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary),
+    ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary),
+}
+_ALL_TYPES = {ua.NodeId(t) for t in USER_TYPES}
+
+
+class _Rules(PermissionRuleset):
+    """Reads, browsing and subscriptions for everyone; Call and Write for ``writers`` only."""
+
+    def __init__(self, writers: set[UserRole]) -> None:
+        self.writers = writers
+
+    def check_validity(self, user, action_type_id, body) -> bool:
+        if action_type_id in _READ_TYPES:
+            return True
+        return action_type_id in _ALL_TYPES and user.role in self.writers
+
+
+class _TokenUsers(UserManager):
+    """Anonymous → the read-only role; username + password (any name, the token) → writer.
+
+    With a token, a username is refused on the unencrypted endpoint: ``certificate`` is the
+    client's channel certificate, present only on the Basic256Sha256 SignAndEncrypt one."""
+
+    def __init__(self, token: str | None) -> None:
+        self.token = token
+
+    def get_user(self, iserver, username=None, password=None, certificate=None):
+        if username is None and password is None:
+            return User(role=UserRole.Anonymous)
+        if self.token is None:
+            return User(role=UserRole.User, name=username)
+        if not certificate:
+            log.warning("OPC UA: refused user %r on the unencrypted endpoint", username)
+            return None  # → BadUserAccessDenied
+        if password and hmac.compare_digest(str(password).encode(), self.token.encode()):
+            return User(role=UserRole.User, name=username)
+        log.warning("OPC UA: refused user %r (wrong password)", username)
+        return None
+
+
+class _Server(Server):
+    """asyncua's Server offering only anonymous login on the unencrypted endpoint (token)."""
+
+    anonymous_only_unencrypted = False
+
+    def _set_endpoints(self, policy, mode, level) -> None:
+        saved = self.iserver.supported_tokens
+        if self.anonymous_only_unencrypted and mode == ua.MessageSecurityMode.None_:
+            self.iserver.supported_tokens = (ua.AnonymousIdentityToken,)
+        try:
+            super()._set_endpoints(policy, mode, level)
+        finally:
+            self.iserver.supported_tokens = saved
+
+
+async def ensure_certificate(folder: Path, host: str) -> tuple[Path, Path]:
+    """The server's (certificate DER, private key PEM) in ``folder``: made on first start."""
+    folder.mkdir(parents=True, exist_ok=True)
+    key, cert = folder / "server_key.pem", folder / "server_cert.der"
+    await setup_self_signed_certificate(
+        key, cert, APPLICATION_URI, host, [ExtendedKeyUsageOID.SERVER_AUTH],
+        {"organizationName": "gantrycal"})
+    with contextlib.suppress(OSError):
+        os.chmod(key, 0o600)
+    return cert, key
+
+
+def parse_url(url: str) -> tuple[str, int]:
+    """``opc.tcp://HOST:PORT`` → (host, port); raises ValueError with the reason."""
+    u = urlparse(url)
+    if u.scheme != "opc.tcp" or not u.hostname:
+        raise ValueError(f"the OPC UA address must be opc.tcp://HOST:PORT, got {url!r}")
+    return u.hostname, u.port or DEFAULT_PORT
+
+
+class OpcUaServer:
+    """The address space over one Service; :func:`start_opcua` makes and starts one."""
+
+    def __init__(self, svc: Service, settings: Settings, url: str) -> None:
+        self.svc = svc
+        self.settings = settings
+        self.host, self.port = parse_url(url)
+        h = f"[{self.host}]" if ":" in self.host else self.host
+        self.url = f"opc.tcp://{h}:{self.port}"
+        self.server: _Server | None = None
+        self.ns = 0
+        self._session_id: str | None = None
+        self._busy = 0
+        self._last_error: dict = {}
+        self._change_count = 0
+        self._written: dict[str, str] = {}
+        self._vars: dict[str, tuple[Any, nodes.VarSpec]] = {}
+        self._pairs: dict[tuple[str, str], Any] = {}
+        self._dirty: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._tasks: list[asyncio.Task] = []
+        self._queue = None
+        self._evgen = None
+        self._root = None
+
+    # ------------------------------------------------------------------ for the handlers
+    @property
+    def session_id(self) -> str | None:
+        return self._session_id
+
+    def select(self, session_id: str) -> None:
+        self._session_id = session_id
+        self._kick()
+
+    def require_session(self) -> str:
+        sid = self._session_id
+        if sid is None:
+            raise NotFound("there is no session: start one with StartSession (or in the wizard)",
+                           code="no_active_session", hint="call StartSession first",
+                           message_code="err_opcua_no_session",
+                           hint_items=[{"code": "hint_opcua_start_session", "params": {},
+                                        "message": "call StartSession first"}])
+        return sid
+
+    def default_robot_id(self) -> str:
+        rec = self.svc.store.load_session(self._session_id) if self._session_id else None
+        return (rec.setup.get("robot_id") if rec else None) or "default"
+
+    def next_station(self, session_id: str) -> str:
+        rec = self.svc.store.load_session(session_id)
+        return moves.next_station(self.svc, rec)[0] if rec else ""
+
+    def next_action(self) -> dict | None:
+        sid = self._session_id
+        if sid is None:
+            return None
+        try:
+            return self.svc.get_session(sid)["next_action"]
+        except NotFound:
+            return None
+
+    def busy_begin(self) -> None:
+        self._busy += 1
+        self._kick()
+
+    def busy_end(self) -> None:
+        self._busy -= 1
+        self._kick()
+
+    def set_last_error(self, body: dict) -> None:
+        self._last_error = {"code": body.get("code", ""), "message": body.get("message", "")}
+        self._kick()
+
+    def _kick(self) -> None:
+        if self._loop is None or self._dirty is None:
+            return
+        try:
+            running = asyncio.get_running_loop()
+        except RuntimeError:
+            running = None
+        if running is self._loop:
+            self._dirty.set()
+        else:
+            self._loop.call_soon_threadsafe(self._dirty.set)
+
+    # ------------------------------------------------------------------ start / stop
+    async def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._dirty = asyncio.Event()
+        token = self.settings.token
+        server = _Server(user_manager=_TokenUsers(token))
+        await server.init()
+        server.set_endpoint(self.url)
+        server.set_server_name("gantrycal")
+        await server.set_application_uri(APPLICATION_URI)
+        await server.set_build_info(NAMESPACE, "gantrycal", "gantrycal", calib_core.__version__,
+                                    "0", _now())
+        cert, key = await ensure_certificate(self.settings.data_dir / "opcua",
+                                             socket.gethostname())
+        await server.load_certificate(cert)
+        await server.load_private_key(key)
+        writers = {UserRole.User} if token else {UserRole.User, UserRole.Anonymous}
+        server.set_security_policy([ua.SecurityPolicyType.NoSecurity,
+                                    ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt],
+                                   permission_ruleset=_Rules(writers))
+        server.anonymous_only_unencrypted = bool(token)
+        server.set_identity_tokens([ua.AnonymousIdentityToken, ua.UserNameIdentityToken])
+        self.ns = await server.register_namespace(NAMESPACE)
+        self.server = server
+        await self._build()
+        self._initial_session()
+        try:
+            await server.start()
+        except OSError as e:
+            raise RuntimeError(f"the OPC UA server cannot listen on {self.url}: {e.strerror or e}"
+                               " — is another server on that port? give another with "
+                               "--opcua opc.tcp://HOST:PORT") from None
+        self._queue = self.svc.events.subscribe(None)
+        self._tasks = [asyncio.create_task(self._follow_events()),
+                       asyncio.create_task(self._refresher())]
+        await self._refresh()
+        log.info("OPC UA server on %s (namespace %s = ns=%d; %s)", self.url, NAMESPACE,
+                 self.ns, "username/password + Basic256Sha256 for methods" if token
+                 else "no token: open")
+
+    async def stop(self) -> None:
+        for t in self._tasks:
+            t.cancel()
+        for t in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await t
+        self._tasks = []
+        if self._queue is not None:
+            self.svc.events.unsubscribe(self._queue)
+            self._queue = None
+        if self.server is not None:
+            await self.server.stop()
+            self.server = None
+
+    # ------------------------------------------------------------------ address space
+    def nodeid(self, name: str) -> ua.NodeId:
+        return ua.NodeId(name, self.ns)
+
+    async def _build(self) -> None:
+        server = self.server
+        root = await server.nodes.objects.add_object(self.nodeid(ROOT), f"{self.ns}:{ROOT}")
+        self._root = root
+        folders: dict[str, Any] = {}
+        for spec in nodes.SERVICE_VARS:
+            folder, _, leaf = spec.name.rpartition(".")
+            if folder not in folders:
+                folders[folder] = await root.add_folder(self.nodeid(folder),
+                                                        f"{self.ns}:{folder}")
+            await self._add_var(folders[folder], spec.name, leaf, spec,
+                                nodes.service_values(None, busy=False, change_count=0,
+                                                     last_error={}, auth_required=False,
+                                                     tcp=None, robot_id="", station="",
+                                                     stations_planned=0)[spec.name])
+        self._cal_folder = await root.add_folder(self.nodeid(nodes.CALIBRATIONS_FOLDER),
+                                                 f"{self.ns}:{nodes.CALIBRATIONS_FOLDER}")
+        for spec in methods.METHODS:
+            await root.add_method(
+                self.nodeid(f"{ROOT}.{spec.name}"), f"{self.ns}:{spec.name}",
+                methods.make_callback(self, spec),
+                [methods.argument(a) for a in spec.inputs],
+                [methods.argument(a) for a in (*methods.COMMON_OUTPUTS, *spec.outputs)])
+        await root.write_attribute(ua.AttributeIds.EventNotifier,
+                                   ua.DataValue(ua.Variant(1, ua.VariantType.Byte)))
+        self._evgen = await server.get_event_generator(ua.ObjectIds.BaseEventType, root)
+
+    async def _add_var(self, parent, node_name: str, leaf: str, spec: nodes.VarSpec, value):
+        var = await parent.add_variable(self.nodeid(node_name), f"{self.ns}:{leaf}",
+                                        _variant(spec, value))
+        if spec.length:
+            await var.write_attribute(ua.AttributeIds.ValueRank, ua.DataValue(
+                ua.Variant(ua.ValueRank.OneDimension, ua.VariantType.Int32)))
+            await var.write_attribute(ua.AttributeIds.ArrayDimensions, ua.DataValue(
+                ua.Variant([spec.length], ua.VariantType.UInt32)))
+        await var.write_attribute(ua.AttributeIds.Description, ua.DataValue(
+            ua.Variant(ua.LocalizedText(spec.doc), ua.VariantType.LocalizedText)))
+        self._vars[node_name] = (var, spec)
+        self._written[node_name] = _key(value)
+
+    async def _add_pair(self, robot_id: str, camera_id: str) -> None:
+        prefix = nodes.pair_prefix(robot_id, camera_id)
+        robot_name = prefix.rsplit(".", 1)[0]
+        robot = self._pairs.get((robot_id, None))
+        if robot is None:
+            robot = await self._cal_folder.add_folder(self.nodeid(robot_name),
+                                                      f"{self.ns}:{robot_id}")
+            self._pairs[(robot_id, None)] = robot
+        folder = await robot.add_object(self.nodeid(prefix), f"{self.ns}:{camera_id}")
+        empty = nodes.calibration_values(None)
+        for spec in nodes.CALIBRATION_VARS:
+            await self._add_var(folder, f"{prefix}.{spec.name}", spec.name, spec,
+                                empty[spec.name])
+        self._pairs[(robot_id, camera_id)] = folder
+
+    # ------------------------------------------------------------------ following changes
+    def _initial_session(self) -> None:
+        sessions = self.svc.store.list_sessions()
+        if sessions:
+            self._session_id = max(sessions, key=lambda s: s["updated_at"])["id"]
+
+    async def _follow_events(self) -> None:
+        q = self._queue
+        while True:
+            ev = await q.get()
+            self._change_count += 1
+            if ev.get("type") == "session" and ev.get("session_id"):
+                if ev.get("what") == "deleted":
+                    if ev["session_id"] == self._session_id:
+                        self._session_id = None
+                        self._initial_session()
+                else:
+                    self._session_id = ev["session_id"]
+            self._dirty.set()
+
+    async def _refresher(self) -> None:
+        while True:
+            await self._dirty.wait()
+            self._dirty.clear()
+            try:
+                await self._refresh()
+            except Exception:  # the next change retries; never take the server down
+                log.exception("OPC UA: refreshing the variables failed")
+
+    def _read(self) -> tuple[dict[str, Any], dict[tuple[str, str], dict]]:
+        """Every variable's value (runs in a worker thread: store reads)."""
+        svc = self.svc
+        sid = self._session_id
+        view = rec = None
+        if sid is not None:
+            rec = svc.store.load_session(sid)
+            view = svc.view(rec) if rec is not None else None
+        station, planned = moves.next_station(svc, rec) if rec is not None else ("", 0)
+        robot_id = (rec.setup.get("robot_id") if rec else None) or "default"
+        values = nodes.service_values(
+            view, busy=self._busy > 0, change_count=self._change_count,
+            last_error=self._last_error, auth_required=bool(self.settings.token),
+            tcp=svc.robot.latest(robot_id), robot_id=robot_id, station=station,
+            stations_planned=planned)
+        cals = {(c.robot_id, c.camera_id): c.to_dict()
+                for c in svc.store.active_calibrations()}
+        return values, cals
+
+    async def _refresh(self) -> None:
+        values, cals = await asyncio.to_thread(self._read)
+        for pair in cals:
+            if pair not in self._pairs:
+                await self._add_pair(*pair)
+        for pair in [p for p in self._pairs if p[1] is not None]:
+            prefix = nodes.pair_prefix(*pair)
+            for k, v in nodes.calibration_values(cals.get(pair)).items():
+                values[f"{prefix}.{k}"] = v
+        changed = False
+        for name, value in values.items():
+            key = _key(value)
+            if self._written.get(name) == key:
+                continue
+            var, spec = self._vars[name]
+            await var.write_value(_variant(spec, value))
+            self._written[name] = key
+            changed = changed or name not in ("Robot.LastTcpTime", "Service.Busy")
+        if changed and self._evgen is not None:
+            self._evgen.event.Severity = 100
+            await self._evgen.trigger(message=values["Service.NextActionMessage"])
+
+
+def _now():
+    from datetime import UTC, datetime
+
+    return datetime.now(UTC)
+
+
+
+def _variant(spec: nodes.VarSpec, value) -> ua.Variant:
+    vt = getattr(ua.VariantType, spec.vtype)
+    if spec.vtype == "DateTime" and value is None:
+        return ua.Variant(None, vt)
+    if spec.length:
+        return ua.Variant([float(v) for v in value], vt, is_array=True)
+    return ua.Variant(value, vt)
+
+
+def _key(value) -> str:
+    """Comparable form of a value (NaN equal to NaN)."""
+    if isinstance(value, float) and math.isnan(value):
+        return "nan"
+    return json.dumps(value, default=str)
+
+
+async def start_opcua(svc: Service, settings: Settings) -> OpcUaServer:
+    """Start the OPC UA server of ``settings.opcua_url`` on the running loop."""
+    srv = OpcUaServer(svc, settings, settings.opcua_url or DEFAULT_URL)
+    await srv.start()
+    return srv
