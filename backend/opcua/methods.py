@@ -13,6 +13,7 @@ may be dropped by a client).
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -399,6 +400,7 @@ def make_callback(ctx: OpcUaServer, spec: MethodSpec):
         try:
             args = _check_args(spec, values)
             out = await asyncio.to_thread(spec.handler, ctx, *args)
+            ctx.set_last_error({})
         except Exception as exc:  # every refusal is an answer with the REST code
             described = describe(exc)
             if described is None:
@@ -413,7 +415,8 @@ def make_callback(ctx: OpcUaServer, spec: MethodSpec):
             return _answer(spec, status, http, body, {}, _json_safe(body))
         finally:
             ctx.busy_end()
-        ctx.set_last_error({})
+            with contextlib.suppress(Exception):  # the refresher retries
+                await ctx.sync()
         detail = _success_detail(out)
         na = (out.get("_result") or {}).get("next_action") or ctx.next_action()
         body = {"code": "ok", "message": (na or {}).get("message", ""), "hint": ""}

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from calib_core.transforms import euler_from_rotation, quat_from_rotation
+from calib_core.transforms import euler_from_rotation, nearest_rotation, quat_from_rotation
 
 from .. import workflow as wf
 
@@ -204,6 +204,7 @@ def calibration_values(cal: dict | None) -> dict[str, Any]:
         }
     m = np.asarray(cal["cam2tool"], float)
     R = m[:3, :3]
+    Rn = nearest_rotation(R)  # as the solve result's quaternion and Euler angles
     v = cal.get("verification") or {}
     passed = v.get("passed")
 
@@ -215,8 +216,8 @@ def calibration_values(cal: dict | None) -> dict[str, Any]:
         "SessionId": cal.get("session_id") or "", "AcceptedAt": utc(cal.get("accepted_at")),
         "AcceptedBy": cal.get("accepted_by") or "", "Method": cal.get("method") or "",
         "Cam2Tool": m.reshape(-1).tolist(), "R": R.reshape(-1).tolist(),
-        "T": m[:3, 3].tolist(), "Quaternion": quat_from_rotation(R).tolist(),
-        **{k: euler_from_rotation(R, conv).tolist() for k, conv in EULER.items()},
+        "T": m[:3, 3].tolist(), "Quaternion": quat_from_rotation(Rn).tolist(),
+        **{k: euler_from_rotation(Rn, conv).tolist() for k, conv in EULER.items()},
         "VerificationMeanMm": num(v.get("mean_mm")), "VerificationMaxMm": num(v.get("max_mm")),
         "ToleranceMm": num(v.get("tolerance_mm")), "Passed": bool(passed),
         "Verdict": "" if passed is None else ("PASS" if passed else "FAIL"),

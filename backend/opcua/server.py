@@ -213,6 +213,7 @@ class OpcUaServer:
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
         self._dirty = asyncio.Event()
+        self._sync_lock = asyncio.Lock()
         token = self.settings.token
         server = _Server(user_manager=_TokenUsers(token))
         await server.init()
@@ -244,7 +245,7 @@ class OpcUaServer:
         self._queue = self.svc.events.subscribe(None)
         self._tasks = [asyncio.create_task(self._follow_events()),
                        asyncio.create_task(self._refresher())]
-        await self._refresh()
+        await self.sync()
         log.info("OPC UA server on %s (namespace %s = ns=%d; %s)", self.url, NAMESPACE,
                  self.ns, "username/password + Basic256Sha256 for methods" if token
                  else "no token: open")
@@ -328,26 +329,36 @@ class OpcUaServer:
         if sessions:
             self._session_id = max(sessions, key=lambda s: s["updated_at"])["id"]
 
+    def _apply(self, ev: dict) -> None:
+        self._change_count += 1
+        if ev.get("type") == "session" and ev.get("session_id"):
+            if ev.get("what") == "deleted":
+                if ev["session_id"] == self._session_id:
+                    self._session_id = None
+                    self._initial_session()
+            else:
+                self._session_id = ev["session_id"]
+
     async def _follow_events(self) -> None:
-        q = self._queue
         while True:
-            ev = await q.get()
-            self._change_count += 1
-            if ev.get("type") == "session" and ev.get("session_id"):
-                if ev.get("what") == "deleted":
-                    if ev["session_id"] == self._session_id:
-                        self._session_id = None
-                        self._initial_session()
-                else:
-                    self._session_id = ev["session_id"]
+            self._apply(await self._queue.get())
             self._dirty.set()
+
+    async def sync(self) -> None:
+        """Take in the events already published, then bring every variable up to date (a
+        method answers after this: its effects are readable when the call returns)."""
+        q = self._queue
+        while q is not None and not q.empty():
+            self._apply(q.get_nowait())
+        async with self._sync_lock:
+            await self._refresh()
 
     async def _refresher(self) -> None:
         while True:
             await self._dirty.wait()
             self._dirty.clear()
             try:
-                await self._refresh()
+                await self.sync()
             except Exception:  # the next change retries; never take the server down
                 log.exception("OPC UA: refreshing the variables failed")
 

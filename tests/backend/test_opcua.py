@@ -1,0 +1,390 @@
+"""The OPC UA server (backend/opcua/) driven by an asyncua client, as a PLC would drive it.
+
+Each test starts the app with ``opcua_url`` on a free port; the client runs in its own event
+loop in the test thread while the server runs on the app's loop (TestClient's thread). REST
+calls are made only to compare with, or to show that both interfaces share one session.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+from asyncua import Client, ua
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+from backend.app import create_app
+from backend.config import Settings
+from backend.opcua import nodes
+from backend.opcua.methods import METHODS
+
+from .conftest import API, rotation_error_deg
+
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    from fastapi.testclient import TestClient
+
+NS_URI = "urn:gantrycal"
+TOKEN = "s3cret-token"
+CLIENT_URI = "urn:gantrycal:test-plc"
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "plc.md"
+
+
+def free_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@contextmanager
+def opcua_app(tmp_path, **overrides):
+    url = f"opc.tcp://127.0.0.1:{free_port()}"
+    settings = Settings(data_dir=tmp_path / "data", viewer=False, opcua_url=url,
+                        analysis_timeout_s=None, **overrides)
+    with TestClient(create_app(settings)) as c:
+        yield c, url
+
+
+class Plc:
+    """A thin PLC-like wrapper: calls by method name, outputs by their declared names."""
+
+    def __init__(self, client: Client, ns: int) -> None:
+        self.client, self.ns = client, ns
+        self._outputs: dict[str, list[str]] = {}
+
+    def node(self, name: str):
+        return self.client.get_node(ua.NodeId(name, self.ns))
+
+    async def read(self, name: str):
+        return await self.node(name).read_value()
+
+    async def call(self, method: str, *args) -> dict:
+        node = self.node(f"Gantrycal.{method}")
+        if method not in self._outputs:
+            out = await (await node.get_child("0:OutputArguments")).read_value()
+            self._outputs[method] = [a.Name for a in out]
+        variants = [a if isinstance(a, ua.Variant) else
+                    ua.Variant(a, ua.VariantType.Double) if isinstance(a, list) else
+                    ua.Variant(a) for a in args]
+        req = ua.CallMethodRequest(ObjectId=self.node("Gantrycal").nodeid,
+                                   MethodId=node.nodeid, InputArguments=variants)
+        res = (await self.client.uaclient.call([req]))[0]
+        assert res.StatusCode.is_good(), (method, res.StatusCode)  # refusals are answers
+        out = dict(zip(self._outputs[method], [v.Value for v in res.OutputArguments],
+                       strict=True))
+        out["Status"] = out["Status"].value
+        return out
+
+    async def ok(self, method: str, *args) -> dict:
+        out = await self.call(method, *args)
+        assert out["Status"] == 0 and out["Code"] == "ok", (method, out)
+        return out
+
+
+async def connect(url: str, **kw) -> tuple[Client, Plc]:
+    client = Client(url, timeout=60, watchdog_intervall=60)
+    for k, v in kw.items():
+        setattr(client, k, v)
+    await client.connect()
+    return client, Plc(client, await client.get_namespace_index(NS_URI))
+
+
+class Changes:
+    """Data-change handler: every value seen per node name."""
+
+    def __init__(self, names: dict) -> None:
+        self.names = names
+        self.seen: dict[str, list] = {n: [] for n in names.values()}
+        self.event = asyncio.Event()
+
+    def datachange_notification(self, node, val, data):
+        self.seen[self.names[node.nodeid]].append(val)
+        self.event.set()
+
+
+async def wait_for(predicate, timeout_s: float = 10.0, what: str = ""):
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while loop.time() < end:
+        v = await predicate()
+        if v:
+            return v
+        await asyncio.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+async def drive_moves(plc: Plc) -> list[str]:
+    """NextMove → PushTcp → (auto-capture | Capture) until the plan is done."""
+    taken = []
+    for _ in range(30):
+        m = await plc.ok("NextMove")
+        if m["Done"]:
+            return taken
+        if m["HasTarget"]:
+            await plc.ok("PushTcp", "", m["X"], m["Y"], m["Z"])
+        before = await plc.read("Session.StationsDone") + await plc.read(
+            "Session.VerificationStations")
+        if m["AutoCapture"]:
+            async def captured(before=before):
+                n = await plc.read("Session.StationsDone") + await plc.read(
+                    "Session.VerificationStations")
+                return n > before
+            await wait_for(captured, what=f"the automatic capture of {m['Station']}")
+        else:
+            c = await plc.ok("Capture", m["Station"])
+            assert c["Station"] == m["Station"] and c["CirclesFound"] == 44, c
+        taken.append(m["Station"])
+    raise AssertionError(f"the plan did not finish: {taken}")
+
+
+def test_whole_simulated_flow_over_opcua_only(tmp_path):
+    with opcua_app(tmp_path) as (c, url):
+        async def flow():
+            client, plc = await connect(url)
+            try:
+                names = {plc.node(n).nodeid: n for n in
+                         ("Service.ChangeCount", "Session.State", "Service.NextActionCode")}
+                changes = Changes(names)
+                sub = await client.create_subscription(50, changes)
+                await sub.subscribe_data_change(list(map(client.get_node, names)))
+                assert await plc.read("Service.State") == "idle"
+                s = await plc.ok("StartSession", "gantry1", "cam1", "ada", 0.0, "")
+                sid = s["SessionId"]
+                assert await wait_for(lambda: _eq(plc, "Session.Id", sid), what="Session.Id")
+                for k in "ABCD":
+                    assert await plc.read("Session.Corner") in (k, "")
+                    out = await plc.ok("RecordTouch", k, True,
+                                       ua.Variant([], ua.VariantType.Double))
+                    assert json.loads(out["Detail"])["warnings"] == []
+                await wait_for(lambda: _eq(plc, "Session.State", "capturing"), what="capturing")
+                stations = await drive_moves(plc)
+                assert len(stations) == 14 and stations[:3] == ["P0", "PX", "PY"], stations
+                solved = await plc.ok("Solve")
+                truth = c.get(f"{API}/sim/truth").json()
+                true = np.array(truth["cam2tool"])
+                got = np.array(solved["Cam2Tool"]).reshape(4, 4)
+                assert rotation_error_deg(got[:3, :3], true[:3, :3]) < 0.05
+                assert np.linalg.norm(got[:3, 3] - true[:3, 3]) < 0.3
+                for k in "ABCD":  # the first verification touch moves the simulated board
+                    await plc.ok("RecordTouch", k, True, ua.Variant([], ua.VariantType.Double))
+                assert c.get(f"{API}/sim").json()["board_moves"] == 1
+                v_stations = await drive_moves(plc)
+                assert v_stations == ["V1", "V2", "V3", "V4"]
+                v = await plc.ok("Verify")
+                assert v["Passed"] and v["MaxMm"] < 0.2, v
+                a = await plc.ok("Accept", "ada")
+                await wait_for(lambda: _eq(plc, "Session.State", "accepted"), what="accepted")
+
+                # the active calibration, read back, equals the REST answer
+                pre = nodes.pair_prefix("gantry1", "cam1")
+                active = c.get(f"{API}/calibrations/active",
+                               params={"robot_id": "gantry1", "camera_id": "cam1"}).json()
+                await wait_for(lambda: _eq(plc, f"{pre}.Id", a["CalibrationId"]),
+                               what="the calibration's nodes")
+                assert active["id"] == a["CalibrationId"] and active["session_id"] == sid
+                m = np.array(active["cam2tool"])
+                assert np.allclose(await plc.read(f"{pre}.Cam2Tool"), m.reshape(-1), atol=1e-12)
+                assert np.allclose(await plc.read(f"{pre}.R"), m[:3, :3].reshape(-1))
+                assert np.allclose(await plc.read(f"{pre}.T"), m[:3, 3])
+                q = np.array(await plc.read(f"{pre}.Quaternion"))
+                assert np.allclose(q, active["result"]["quaternion_wxyz"], atol=1e-9)
+                assert np.allclose(await plc.read(f"{pre}.EulerZYXIntrinsic"),
+                                   active["result"]["euler_deg"]["angles"], atol=1e-9)
+                assert await plc.read(f"{pre}.Verdict") == "PASS"
+                assert await plc.read(f"{pre}.VerificationMaxMm") == pytest.approx(
+                    active["verification"]["max_mm"])
+                assert await plc.read(f"{pre}.AcceptedBy") == "ada"
+
+                # Transform over OPC UA == POST /transform
+                rng = np.random.default_rng(3)
+                pts = rng.uniform(-50, 50, (5, 3)) + [0, 0, 300]
+                tcp = [312.5, 190.0, 101.0]
+                t = await plc.ok("Transform", pts.reshape(-1).tolist(), tcp, "gantry1", "cam1")
+                rest = c.post(f"{API}/transform", json={
+                    "points": pts.tolist(), "tcp": tcp, "robot_id": "gantry1",
+                    "camera_id": "cam1"}).json()
+                assert np.allclose(np.reshape(t["Points"], (-1, 3)), rest["points_base"],
+                                   rtol=0, atol=1e-9)
+                assert t["CalibrationId"] == rest["calibration_id"]
+
+                # the PLC's cue: data changes arrived for every state on the way
+                await asyncio.sleep(0.2)
+                states = changes.seen["Session.State"]
+                for st in ("touching", "capturing", "ready_to_solve", "solved",
+                           "ready_to_verify", "verified", "accepted"):
+                    assert st in states, states
+                assert changes.seen["Service.ChangeCount"][-1] > 20
+                await sub.delete()
+            finally:
+                await client.disconnect()
+
+        asyncio.run(flow())
+        # the same session, seen over REST
+        assert c.get(f"{API}/sessions").json()[0]["state"] == "accepted"
+
+
+async def _eq(plc: Plc, name: str, value) -> bool:
+    return await plc.read(name) == value
+
+
+def test_one_session_for_both_interfaces(tmp_path):
+    """Begun in the browser (REST), continued over OPC UA, finished over REST."""
+    with opcua_app(tmp_path) as (c, url):
+        sid = c.post(f"{API}/sessions", json={"operator": "bo"}).json()["id"]
+        for k in "AB":
+            assert c.put(f"{API}/sessions/{sid}/touches/{k}",
+                         json={"from_robot": True}).status_code == 200
+
+        async def plc_part():
+            client, plc = await connect(url)
+            try:
+                await wait_for(lambda: _eq(plc, "Session.Corner", "C"), what="corner C")
+                assert await plc.read("Session.Id") == sid
+                for k in "CD":
+                    await plc.ok("RecordTouch", k, True, ua.Variant([], ua.VariantType.Double))
+                await wait_for(lambda: _eq(plc, "Session.Station", "P0"), what="station P0")
+                assert await plc.read("Service.NextActionCode") == "capture_station"
+            finally:
+                await client.disconnect()
+
+        asyncio.run(plc_part())
+        j = c.get(f"{API}/sessions/{sid}").json()
+        assert j["state"] == "capturing" and sorted(j["touches"]) == list("ABCD")
+        assert c.put(f"{API}/sessions/{sid}/stations/P0",
+                     json={"capture": True}).status_code == 200
+
+
+def test_bad_input_answers_the_documented_code(tmp_path):
+    with opcua_app(tmp_path) as (c, url):
+        async def calls():
+            client, plc = await connect(url)
+            try:
+                out = await plc.call("Solve")
+                assert out["Code"] == "no_active_session" and out["HttpStatus"] == 404
+                assert out["Status"] == ua.StatusCodes.BadNotFound
+                await plc.ok("StartSession", "", "", "", 0.0, "")
+                out = await plc.call("RecordTouch", "E", True,
+                                     ua.Variant([], ua.VariantType.Double))
+                assert (out["Status"], out["HttpStatus"], out["Code"]) == (
+                    ua.StatusCodes.BadInvalidArgument, 422, "invalid_input")
+                assert out["Message"] == "unknown corner 'E'"
+                assert json.loads(out["Detail"])["message_code"] == "err_unknown_corner"
+                out = await plc.call("Solve")
+                assert (out["Status"], out["HttpStatus"], out["Code"]) == (
+                    ua.StatusCodes.BadInvalidState, 409, "invalid_transition")
+                assert json.loads(out["Detail"])["state"] == "touching"
+                out = await plc.call("PushTcp", "", "x", 1.0, 2.0)
+                assert (out["HttpStatus"], out["Code"]) == (422, "invalid_request")
+                assert "X must be a Double" in out["Message"]
+                out = await plc.call("PushTcp", "", 1.0)
+                assert out["Code"] == "invalid_request" and "takes 4 arguments" in out["Message"]
+                out = await plc.call("StartSession", "r" * 65, "", "", 0.0, "")
+                assert out["Code"] == "invalid_request" and "robot_id" in out["Message"]
+                out = await plc.call("StartSession", "", "", "", -1.0, "")
+                assert (out["HttpStatus"], out["Code"]) == (422, "invalid_input")
+                out = await plc.call("Transform", [1.0, 2.0, 3.0, 4.0],
+                                     ua.Variant([], ua.VariantType.Double), "", "")
+                assert out["Code"] == "invalid_input" and "triples" in out["Message"]
+                out = await plc.call("Transform", [1.0, 2.0, 3.0],
+                                     ua.Variant([], ua.VariantType.Double), "", "")
+                assert (out["HttpStatus"], out["Code"]) == (404, "no_active_calibration")
+                rest = c.post(f"{API}/transform", json={"points": [[1, 2, 3]]}).json()
+                assert out["Message"] == rest["message"]
+                await wait_for(lambda: _eq(plc, "Service.LastErrorCode",
+                                           "no_active_calibration"), what="LastErrorCode")
+            finally:
+                await client.disconnect()
+
+        asyncio.run(calls())
+
+
+async def _client_cert(folder: Path) -> tuple[Path, Path]:
+    cert, key = folder / "plc_cert.der", folder / "plc_key.pem"
+    await setup_self_signed_certificate(key, cert, CLIENT_URI, "plc",
+                                        [ExtendedKeyUsageOID.CLIENT_AUTH], {})
+    return cert, key
+
+
+async def _secure(url: str, cert: Path, key: Path, username=None, password=None) -> Client:
+    client = Client(url, timeout=60, watchdog_intervall=60)
+    client.application_uri = CLIENT_URI
+    await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key),
+                              mode=ua.MessageSecurityMode.SignAndEncrypt)
+    if username is not None:
+        client.set_user(username)
+        client.set_password(password)
+    await client.connect()
+    return client
+
+
+def test_token_security_and_certificates(tmp_path):
+    with opcua_app(tmp_path, token=TOKEN) as (c, url):
+        async def checks():
+            cert, key = await _client_cert(tmp_path)
+            # what is offered: anonymous only unencrypted; username only encrypted
+            probe = Client(url, timeout=60, watchdog_intervall=60)
+            eps = await probe.connect_and_get_server_endpoints()
+            offered = {(e.SecurityMode, e.SecurityPolicyUri.rsplit("#", 1)[-1]):
+                       {t.TokenType for t in e.UserIdentityTokens} for e in eps}
+            assert offered == {
+                (ua.MessageSecurityMode.None_, "None"): {ua.UserTokenType.Anonymous},
+                (ua.MessageSecurityMode.SignAndEncrypt, "Basic256Sha256"): {
+                    ua.UserTokenType.Anonymous, ua.UserTokenType.UserName}}
+
+            # anonymous: reads, no methods
+            client, plc = await connect(url)
+            try:
+                assert await plc.read("Service.AuthRequired") is True
+                req = ua.CallMethodRequest(ObjectId=plc.node("Gantrycal").nodeid,
+                                           MethodId=plc.node("Gantrycal.Solve").nodeid)
+                with pytest.raises(ua.uaerrors.BadUserAccessDenied):
+                    await client.uaclient.call([req])
+            finally:
+                await client.disconnect()
+            # wrong password: refused at login; the right one over an unencrypted channel too
+            with pytest.raises(ua.uaerrors.BadUserAccessDenied):
+                await _secure(url, cert, key, "plc", "wrong")
+            plain = Client(url, timeout=60, watchdog_intervall=60)
+            plain.set_user("plc")
+            plain.set_password(TOKEN)
+            with pytest.raises(ua.UaError):
+                await plain.connect()
+            # username + token over Basic256Sha256 SignAndEncrypt: methods work
+            client = await _secure(url, cert, key, "plc", TOKEN)
+            try:
+                plc = Plc(client, await client.get_namespace_index(NS_URI))
+                s = await plc.ok("StartSession", "r", "c", "eve", 0.0, "")
+                assert c.get(f"{API}/sessions/{s['SessionId']}").json()["setup"][
+                    "operator"] == "eve"
+            finally:
+                await client.disconnect()
+
+        asyncio.run(checks())
+    folder = tmp_path / "data" / "opcua"
+    first = (folder / "server_cert.der").read_bytes()
+    assert (folder / "server_key.pem").stat().st_mode & 0o077 == 0
+    with opcua_app(tmp_path, token=TOKEN):
+        pass
+    assert (folder / "server_cert.der").read_bytes() == first  # kept, not re-made
+
+
+def test_docs_list_every_node_and_method():
+    text = DOCS.read_text(encoding="utf-8")
+    for spec in nodes.SERVICE_VARS:
+        assert f"`{spec.name}`" in text, spec.name
+    for spec in nodes.CALIBRATION_VARS:
+        assert f"`.{spec.name}`" in text, spec.name
+    for m in METHODS:
+        assert f"`Gantrycal.{m.name}`" in text, m.name
+        for a in (*m.inputs, *m.outputs):
+            assert a.name in text, (m.name, a.name)
