@@ -233,6 +233,18 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path):
         assert c.get(f"{API}/sessions").json()[0]["state"] == "accepted"
 
 
+class Events:
+    def __init__(self) -> None:
+        self.messages: list[str] = []
+
+    def event_notification(self, event):
+        self.messages.append(event.Message.Text)
+
+
+async def _true(value) -> bool:
+    return bool(value)
+
+
 async def _eq(plc: Plc, name: str, value) -> bool:
     return await plc.read(name) == value
 
@@ -250,8 +262,13 @@ def test_one_session_for_both_interfaces(tmp_path):
             try:
                 await wait_for(lambda: _eq(plc, "Session.Corner", "C"), what="corner C")
                 assert await plc.read("Session.Id") == sid
+                events = Events()
+                sub = await client.create_subscription(50, events)
+                await sub.subscribe_events(plc.node("Gantrycal"))
                 for k in "CD":
                     await plc.ok("RecordTouch", k, True, ua.Variant([], ua.VariantType.Double))
+                await wait_for(lambda: _true(any("capture P0" in m for m in events.messages)),
+                               what="an event with the next action")
                 await wait_for(lambda: _eq(plc, "Session.Station", "P0"), what="station P0")
                 assert await plc.read("Service.NextActionCode") == "capture_station"
             finally:
@@ -357,7 +374,7 @@ def test_token_security_and_certificates(tmp_path):
             plain = Client(url, timeout=60, watchdog_intervall=60)
             plain.set_user("plc")
             plain.set_password(TOKEN)
-            with pytest.raises(ua.UaError):
+            with pytest.raises(ua.uaerrors.BadUserAccessDenied):
                 await plain.connect()
             # username + token over Basic256Sha256 SignAndEncrypt: methods work
             client = await _secure(url, cert, key, "plc", TOKEN)
