@@ -164,6 +164,7 @@ def create_app(settings: Settings) -> FastAPI:
         finally:
             if app.state.opcua is not None:
                 await app.state.opcua.stop()
+            svc.plc.close()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer
