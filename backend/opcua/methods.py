@@ -107,6 +107,7 @@ def push_tcp(ctx: OpcUaServer, robot_id: str, x: float, y: float, z: float) -> d
     svc = ctx.svc
     entry = svc.robot.push(body.tcp, body.robot_id)  # as POST /robot/tcp (routers/robot.py)
     svc.events.publish("robot_tcp", None, **entry)
+    svc.plc.on_tcp(body.robot_id, entry["tcp"])  # arrival at a planned station: capture it
     return {}
 
 

@@ -15,7 +15,6 @@ from calib_core.messages import sentence
 from calib_core.plan import (
     VERIFICATION_OFFSETS,
     StationPlan,
-    max_step_mm,
     paper_plan,
     recommended_plan,
     verification_plan,
@@ -23,12 +22,10 @@ from calib_core.plan import (
 
 from .. import workflow as wf
 from ..errors import ApiError, Conflict
+from ..plc_plan import plan_kind, station_plan
 from ..service import Service
 from ..store import SessionRec
 from .nodes import phase_of
-
-#: the smallest plan step that still determines the rotation (routers/plan.py)
-MIN_STEP_MM = 10.0
 
 
 def _fresh(d: dict) -> dict:
@@ -36,25 +33,13 @@ def _fresh(d: dict) -> dict:
 
 
 def calibration_plan(rec: SessionRec) -> StationPlan | None:
-    """The session's calibration plan from its stored P0 (None before P0 or without room).
+    """The session's calibration plan (backend/plc_plan.py), None before P0 or without room.
 
     Pure: reads the stored detection of P0, arms nothing."""
-    p0 = _fresh(rec.stations).get("P0")
-    det = (p0.summary.get("detection") or {}) if p0 is not None else {}
-    centres_px, centres_cam = det.get("centres_px"), (p0.summary.get("centres_cam")
-                                                      if p0 is not None else None)
-    if not centres_px or not centres_cam:
-        return None
-    cam = np.array([[np.nan if v is None else v for v in p] for p in centres_cam], float)
     try:
-        step = max_step_mm(np.asarray(centres_px, float), cam, (p0.width, p0.height),
-                           diameter_mm=float(rec.setup["board"]["diameter_mm"]))
-    except CalibError:
+        return station_plan(rec, plan_kind(rec))
+    except (ApiError, CalibError):
         return None
-    if step < MIN_STEP_MM:
-        return None
-    kind = rec.setup.get("plan") or "recommended"
-    return (paper_plan if kind == "paper" else recommended_plan)(p0.tcp, step_mm=step)
 
 
 def verification_move(svc: Service, rec: SessionRec) -> dict:
@@ -98,29 +83,7 @@ def next_move(svc: Service, session_id: str) -> dict:
     phase = phase_of(rec.state)
     if phase == "verification":
         return verification_move(svc, rec)
-    return _plan_move(rec)
-
-
-def _plan_move(rec: SessionRec) -> dict:
-    """The next station of the calibration plan (the PLC captures it with Capture)."""
-    if rec.state == wf.State.TOUCHING.value:
-        raise Conflict("the stations come after the corner touches: touch A–D first",
-                       code="plan_touch_first", hint="touch the corners A–D first, then capture "
-                       "the stations", state=rec.state)
-    plan = calibration_plan(rec)
-    fresh = _fresh(rec.stations)
-    common = {"plan": rec.setup.get("plan") or "recommended", "auto_capture": False}
-    if plan is None:
-        return {**common, "station": "P0", "tcp": None, "index": 1,
-                "total": 3 if common["plan"] == "paper" else 14, "captured": 0}
-    todo = [(i, n, t) for i, (n, t) in enumerate(zip(plan.names, plan.tcps, strict=True))
-            if n not in fresh]
-    if not todo:
-        return {**common, "done": True, "total": len(plan.names), "captured": len(plan.names)}
-    i, name, tcp = todo[0]
-    return {**common, "station": name, "tcp": np.asarray(tcp).tolist(), "index": i + 1,
-            "total": len(plan.names), "captured": len(plan.names) - len(todo),
-            "step_mm": plan.step_mm}
+    return svc.next_move(session_id)
 
 
 def next_station(svc: Service, rec: SessionRec) -> tuple[str, int]:
@@ -136,7 +99,7 @@ def next_station(svc: Service, rec: SessionRec) -> tuple[str, int]:
         return "", 0
     plan = calibration_plan(rec)
     if plan is None:
-        kind = rec.setup.get("plan") or "recommended"
-        return ("P0" if "P0" not in _fresh(rec.stations) else ""), (3 if kind == "paper" else 14)
+        names = (paper_plan if plan_kind(rec) == "paper" else recommended_plan)(np.zeros(3)).names
+        return ("P0" if "P0" not in _fresh(rec.stations) else ""), len(names)
     fresh = _fresh(rec.stations)
     return next((n for n in plan.names if n not in fresh), ""), len(plan.names)

@@ -331,6 +331,13 @@ class OpcUaServer:
 
     def _apply(self, ev: dict) -> None:
         self._change_count += 1
+        if ev.get("type") == "plc":  # the automatic capture on arrival (backend/plc_plan.py)
+            if ev.get("what") == "capture_failed":
+                err = ev.get("error") or {}
+                self._last_error = {"code": err.get("code", ""),
+                                    "message": err.get("message", "")}
+            elif ev.get("what") == "captured":
+                self._last_error = {}
         if ev.get("type") == "session" and ev.get("session_id"):
             if ev.get("what") == "deleted":
                 if ev["session_id"] == self._session_id:

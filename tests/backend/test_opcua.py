@@ -25,6 +25,7 @@ from backend.app import create_app
 from backend.config import Settings
 from backend.opcua import nodes
 from backend.opcua.methods import METHODS
+from backend.opcua.server import ensure_certificate
 
 from .conftest import API, rotation_error_deg
 
@@ -50,7 +51,7 @@ def free_port() -> int:
 def opcua_app(tmp_path, **overrides):
     url = f"opc.tcp://127.0.0.1:{free_port()}"
     settings = Settings(data_dir=tmp_path / "data", viewer=False, opcua_url=url,
-                        analysis_timeout_s=None, **overrides)
+                        analysis_timeout_s=None, plc_settle_s=0.1, **overrides)
     with TestClient(create_app(settings)) as c:
         yield c, url
 
@@ -123,8 +124,9 @@ async def wait_for(predicate, timeout_s: float = 10.0, what: str = ""):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-async def drive_moves(plc: Plc) -> list[str]:
-    """NextMove → PushTcp → (auto-capture | Capture) until the plan is done."""
+async def drive_moves(plc: Plc) -> list[tuple[str, bool]]:
+    """NextMove → PushTcp → (auto-capture | Capture) until the plan is done; returns
+    (station, captured by the server on arrival)."""
     taken = []
     for _ in range(30):
         m = await plc.ok("NextMove")
@@ -143,7 +145,7 @@ async def drive_moves(plc: Plc) -> list[str]:
         else:
             c = await plc.ok("Capture", m["Station"])
             assert c["Station"] == m["Station"] and c["CirclesFound"] == 44, c
-        taken.append(m["Station"])
+        taken.append((m["Station"], m["AutoCapture"]))
     raise AssertionError(f"the plan did not finish: {taken}")
 
 
@@ -158,7 +160,7 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path):
                 sub = await client.create_subscription(50, changes)
                 await sub.subscribe_data_change(list(map(client.get_node, names)))
                 assert await plc.read("Service.State") == "idle"
-                s = await plc.ok("StartSession", "gantry1", "cam1", "ada", 0.0, "")
+                s = await plc.ok("StartSession", "gantry1", "cam1", "ada", 0.0, "recommended")
                 sid = s["SessionId"]
                 assert await wait_for(lambda: _eq(plc, "Session.Id", sid), what="Session.Id")
                 for k in "ABCD":
@@ -167,8 +169,9 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path):
                                        ua.Variant([], ua.VariantType.Double))
                     assert json.loads(out["Detail"])["warnings"] == []
                 await wait_for(lambda: _eq(plc, "Session.State", "capturing"), what="capturing")
-                stations = await drive_moves(plc)
-                assert len(stations) == 14 and stations[:3] == ["P0", "PX", "PY"], stations
+                stations = await drive_moves(plc)  # the PLC-driven plan: capture on arrival
+                assert len(stations) == 14 and [n for n, _ in stations[:3]] == [
+                    "P0", "PX", "PY"] and all(auto for _, auto in stations), stations
                 solved = await plc.ok("Solve")
                 truth = c.get(f"{API}/sim/truth").json()
                 true = np.array(truth["cam2tool"])
@@ -178,8 +181,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path):
                 for k in "ABCD":  # the first verification touch moves the simulated board
                     await plc.ok("RecordTouch", k, True, ua.Variant([], ua.VariantType.Double))
                 assert c.get(f"{API}/sim").json()["board_moves"] == 1
-                v_stations = await drive_moves(plc)
-                assert v_stations == ["V1", "V2", "V3", "V4"]
+                v_stations = await drive_moves(plc)  # the PLC calls Capture
+                assert v_stations == [(f"V{i}", False) for i in range(1, 5)]
                 v = await plc.ok("Verify")
                 assert v["Passed"] and v["MaxMm"] < 0.2, v
                 a = await plc.ok("Accept", "ada")
@@ -390,8 +393,7 @@ def test_token_security_and_certificates(tmp_path):
     folder = tmp_path / "data" / "opcua"
     first = (folder / "server_cert.der").read_bytes()
     assert (folder / "server_key.pem").stat().st_mode & 0o077 == 0
-    with opcua_app(tmp_path, token=TOKEN):
-        pass
+    asyncio.run(ensure_certificate(folder, socket.gethostname()))  # what the next start does
     assert (folder / "server_cert.der").read_bytes() == first  # kept, not re-made
 
 
