@@ -407,3 +407,36 @@ def test_docs_list_every_node_and_method():
         assert f"`Gantrycal.{m.name}`" in text, m.name
         for a in (*m.inputs, *m.outputs):
             assert a.name in text, (m.name, a.name)
+
+
+def test_serve_opcua_address_and_public_bind(capsys):
+    from backend import cli
+
+    def url(*argv):
+        return cli._opcua_url(cli._serve_parser().parse_args(list(argv)))
+
+    assert url() == ""  # off
+    assert url("--opcua") == "opc.tcp://127.0.0.1:4840"
+    assert url("--opcua", "opc.tcp://localhost:4999") == "opc.tcp://localhost:4999"
+    assert url("--host", "0.0.0.0", "--opcua", "--token", "t") == "opc.tcp://0.0.0.0:4840"
+    assert url("--opcua", "opc.tcp://0.0.0.0:4840", "--insecure") == "opc.tcp://0.0.0.0:4840"
+    assert url("--opcua", "opc.tcp://0.0.0.0:4840") is None
+    assert "refusing to serve OPC UA on 0.0.0.0 without a token" in capsys.readouterr().err
+    assert url("--opcua", "http://127.0.0.1:4840") is None
+    assert "must be opc.tcp://HOST:PORT" in capsys.readouterr().err
+    assert cli.serve(["--opcua", "opc.tcp://10.1.2.3:4840"]) == 2
+
+
+def test_opcua_sentences_have_both_templates():
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    codes = set()
+    for f in (root / "backend" / "opcua").glob("*.py"):
+        codes |= set(re.findall(r'(?:message_code=|sentence\()"(\w+)"', f.read_text("utf-8")))
+        codes |= set(re.findall(r'"code": "(hint_opcua\w+)"', f.read_text("utf-8")))
+    assert {"err_opcua_no_session", "err_opcua_no_station_due"} <= codes
+    for lang in ("en", "zh-CN"):
+        cat = json.loads((root / "frontend" / "i18n" / f"{lang}.json").read_text("utf-8"))
+        assert not [c for c in codes if f"msg.{c}" not in cat], lang
+        assert "na.start_session" in cat
