@@ -27,7 +27,11 @@ from typing import Any
 from urllib.parse import urlparse
 
 from asyncua import Server, ua
-from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.cert_gen import (
+    dump_private_key_as_pem,
+    generate_private_key,
+    setup_self_signed_certificate,
+)
 from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
 from asyncua.server.user_managers import UserManager
 from cryptography.x509.oid import ExtendedKeyUsageOID
@@ -108,11 +112,15 @@ async def ensure_certificate(folder: Path, host: str) -> tuple[Path, Path]:
     """The server's (certificate DER, private key PEM) in ``folder``: made on first start."""
     folder.mkdir(parents=True, exist_ok=True)
     key, cert = folder / "server_key.pem", folder / "server_cert.der"
+    if not key.is_file():  # written 0600 from the first byte (asyncua would use the umask)
+        pem = dump_private_key_as_pem(generate_private_key())
+        fd = os.open(key, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "wb") as f:
+            f.write(pem)
+    # makes the certificate if missing, expired or not for this host (the key is kept)
     await setup_self_signed_certificate(
         key, cert, APPLICATION_URI, host, [ExtendedKeyUsageOID.SERVER_AUTH],
         {"organizationName": "gantrycal"})
-    with contextlib.suppress(OSError):
-        os.chmod(key, 0o600)
     return cert, key
 
 
@@ -211,6 +219,8 @@ class OpcUaServer:
 
     # ------------------------------------------------------------------ start / stop
     async def start(self) -> None:
+        if self.settings.log_level != "debug":  # asyncua logs every call's arguments at INFO
+            logging.getLogger("asyncua").setLevel(logging.WARNING)
         self._loop = asyncio.get_running_loop()
         self._dirty = asyncio.Event()
         self._sync_lock = asyncio.Lock()
