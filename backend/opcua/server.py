@@ -5,7 +5,8 @@ Security as the HTTP side: with a token, methods need username/password (any use
 token as password) over Basic256Sha256 SignAndEncrypt; anonymous clients (and any client on
 the unencrypted endpoint) read and subscribe only. Without a token everything is open, as the
 REST API is. The server's certificate and key are created on first start in
-``<data-dir>/opcua/`` and kept (renewed when expired).
+``<data-dir>/opcua/`` and kept (renewed when expired); client certificates placed in
+``<data-dir>/opcua/trusted/`` make a trust list (empty: any client certificate).
 
 Changes of any session, TCP or calibration (over REST or OPC UA) come from the service's
 event broker; each refreshes the variables (data-change notifications) and fires a
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import hashlib
 import hmac
 import json
 import logging
@@ -27,6 +29,7 @@ from typing import Any
 from urllib.parse import urlparse
 
 from asyncua import Server, ua
+from asyncua.common.utils import ServiceError
 from asyncua.crypto.cert_gen import (
     dump_private_key_as_pem,
     generate_private_key,
@@ -34,6 +37,8 @@ from asyncua.crypto.cert_gen import (
 )
 from asyncua.crypto.permission_rules import USER_TYPES, PermissionRuleset, User, UserRole
 from asyncua.server.user_managers import UserManager
+from cryptography import x509
+from cryptography.hazmat.primitives.serialization import Encoding
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 import calib_core
@@ -122,6 +127,49 @@ async def ensure_certificate(folder: Path, host: str) -> tuple[Path, Path]:
         key, cert, APPLICATION_URI, host, [ExtendedKeyUsageOID.SERVER_AUTH],
         {"organizationName": "gantrycal"})
     return cert, key
+
+
+def _trusted_ders(folder: Path) -> set[bytes]:
+    """The client certificates (DER bytes) in ``folder`` (``.der``, ``.pem``, ``.crt``)."""
+    out = set()
+    for f in sorted(folder.glob("*")) if folder.is_dir() else ():
+        if f.suffix.lower() not in (".der", ".pem", ".crt"):
+            continue
+        try:
+            data = f.read_bytes()
+            cert = (x509.load_pem_x509_certificate(data) if data.lstrip().startswith(b"-----")
+                    else x509.load_der_x509_certificate(data))
+        except (OSError, ValueError):
+            log.warning("OPC UA: %s is not a certificate; ignored", f)
+            continue
+        out.add(cert.public_bytes(Encoding.DER))
+    return out
+
+
+def client_certificate_check(folder: Path):
+    """The asyncua certificate validator of the trust list ``folder/trusted``.
+
+    An empty (or missing) list accepts every client certificate (the token authorises, as on
+    HTTP); otherwise only the certificates in it, read again at every connection, so dropping
+    a file there needs no restart. A refused certificate is copied to ``folder/rejected``
+    (move it to ``trusted`` to accept that client)."""
+    trusted_dir, rejected_dir = folder / "trusted", folder / "rejected"
+
+    async def validate(cert, app_description) -> None:
+        trusted = await asyncio.to_thread(_trusted_ders, trusted_dir)
+        der = cert.public_bytes(Encoding.DER)
+        if not trusted or der in trusted:
+            return
+        name = hashlib.sha1(der).hexdigest()[:16]
+        with contextlib.suppress(OSError):
+            rejected_dir.mkdir(parents=True, exist_ok=True)
+            (rejected_dir / f"{name}.der").write_bytes(der)
+        log.warning("OPC UA: refused the client certificate of %s (not in %s; copied to %s)",
+                    getattr(app_description, "ApplicationUri", "?"), trusted_dir,
+                    rejected_dir / f"{name}.der")
+        raise ServiceError(ua.StatusCodes.BadCertificateUntrusted)
+
+    return validate
 
 
 def parse_url(url: str) -> tuple[str, int]:
@@ -236,6 +284,8 @@ class OpcUaServer:
                                              socket.gethostname())
         await server.load_certificate(cert)
         await server.load_private_key(key)
+        (self.settings.data_dir / "opcua" / "trusted").mkdir(exist_ok=True)
+        server.set_certificate_validator(client_certificate_check(self.settings.data_dir / "opcua"))
         writers = {UserRole.User} if token else {UserRole.User, UserRole.Anonymous}
         server.set_security_policy([ua.SecurityPolicyType.NoSecurity,
                                     ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt],

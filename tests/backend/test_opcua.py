@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import shutil
 import socket
 import warnings
 from contextlib import contextmanager
@@ -388,6 +389,16 @@ def test_token_security_and_certificates(tmp_path):
                     "operator"] == "eve"
             finally:
                 await client.disconnect()
+            # a trust list (any certificate in trusted/): other clients refused, kept aside
+            folder = tmp_path / "data" / "opcua"
+            shutil.copy(folder / "server_cert.der", folder / "trusted" / "other.der")
+            with pytest.raises(ua.uaerrors.BadCertificateUntrusted):
+                await _secure(url, cert, key, "plc", TOKEN)
+            rejected = list((folder / "rejected").glob("*.der"))
+            assert [p.read_bytes() for p in rejected] == [cert.read_bytes()]
+            shutil.move(rejected[0], folder / "trusted" / "plc.der")  # the admin trusts it
+            client = await _secure(url, cert, key, "plc", TOKEN)  # no restart needed
+            await client.disconnect()
 
         asyncio.run(checks())
     folder = tmp_path / "data" / "opcua"
