@@ -159,7 +159,7 @@ def next_move(ctx: OpcUaServer) -> dict:
            "Index": int(m.get("index") or 0), "Total": int(m.get("total") or 0),
            "Done": bool(m.get("done")), "HasTarget": tcp is not None and not m.get("done"),
            "AutoCapture": bool(m.get("auto_capture")) and tcp is not None,
-           "_extra": {"next_move": m}}
+           "_extra": {"next_move": {k: v for k, v in m.items() if k != "stations"}}}
     if out["HasTarget"]:
         out["X"], out["Y"], out["Z"] = (float(v) for v in tcp)
     return out

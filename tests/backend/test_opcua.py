@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import logging
 import shutil
 import socket
 import warnings
@@ -113,6 +114,9 @@ class Changes:
         self.seen[self.names[node.nodeid]].append(val)
         self.event.set()
 
+    def status_change_notification(self, status):
+        pass
+
 
 async def wait_for(predicate, timeout_s: float = 10.0, what: str = ""):
     loop = asyncio.get_running_loop()
@@ -150,7 +154,8 @@ async def drive_moves(plc: Plc) -> list[tuple[str, bool]]:
     raise AssertionError(f"the plan did not finish: {taken}")
 
 
-def test_whole_simulated_flow_over_opcua_only(tmp_path):
+def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
+    caplog.set_level(logging.WARNING)
     with opcua_app(tmp_path) as (c, url):
         async def flow():
             client, plc = await connect(url)
@@ -235,6 +240,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path):
         asyncio.run(flow())
         # the same session, seen over REST
         assert c.get(f"{API}/sessions").json()[0]["state"] == "accepted"
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert errors == [], errors
 
 
 class Events:
