@@ -176,9 +176,11 @@ def verify(ctx: OpcUaServer) -> dict:
     sid = ctx.require_session()
     r = ctx.svc.verify(sid, {}, None)
     v = r["verification"]["result"] or {}
-    return {"MeanMm": float(v.get("mean_mm") or math.nan),
-            "MaxMm": float(v.get("max_mm") or math.nan), "Passed": bool(v.get("passed")),
-            "_result": r}
+    def num(x) -> float:
+        return math.nan if x is None else float(x)
+
+    return {"MeanMm": num(v.get("mean_mm")), "MaxMm": num(v.get("max_mm")),
+            "Passed": bool(v.get("passed")), "_result": r}
 
 
 def accept(ctx: OpcUaServer, operator: str) -> dict:
