@@ -28,6 +28,8 @@ from backend.config import Settings
 from backend.opcua import nodes
 from backend.opcua.methods import METHODS
 from backend.opcua.server import ensure_certificate
+from scripts import play_plc_opcua as play_plc
+from scripts.play_plc_opcua import Plc, connect, drive_moves
 
 from .conftest import API, rotation_error_deg
 
@@ -58,50 +60,6 @@ def opcua_app(tmp_path, **overrides):
         yield c, url
 
 
-class Plc:
-    """A thin PLC-like wrapper: calls by method name, outputs by their declared names."""
-
-    def __init__(self, client: Client, ns: int) -> None:
-        self.client, self.ns = client, ns
-        self._outputs: dict[str, list[str]] = {}
-
-    def node(self, name: str):
-        return self.client.get_node(ua.NodeId(name, self.ns))
-
-    async def read(self, name: str):
-        return await self.node(name).read_value()
-
-    async def call(self, method: str, *args) -> dict:
-        node = self.node(f"Gantrycal.{method}")
-        if method not in self._outputs:
-            out = await (await node.get_child("0:OutputArguments")).read_value()
-            self._outputs[method] = [a.Name for a in out]
-        variants = [a if isinstance(a, ua.Variant) else
-                    ua.Variant(a, ua.VariantType.Double) if isinstance(a, list) else
-                    ua.Variant(a) for a in args]
-        req = ua.CallMethodRequest(ObjectId=self.node("Gantrycal").nodeid,
-                                   MethodId=node.nodeid, InputArguments=variants)
-        res = (await self.client.uaclient.call([req]))[0]
-        assert res.StatusCode.is_good(), (method, res.StatusCode)  # refusals are answers
-        out = dict(zip(self._outputs[method], [v.Value for v in res.OutputArguments],
-                       strict=True))
-        out["Status"] = out["Status"].value
-        return out
-
-    async def ok(self, method: str, *args) -> dict:
-        out = await self.call(method, *args)
-        assert out["Status"] == 0 and out["Code"] == "ok", (method, out)
-        return out
-
-
-async def connect(url: str, **kw) -> tuple[Client, Plc]:
-    client = Client(url, timeout=60, watchdog_intervall=60)
-    for k, v in kw.items():
-        setattr(client, k, v)
-    await client.connect()
-    return client, Plc(client, await client.get_namespace_index(NS_URI))
-
-
 class Changes:
     """Data-change handler: every value seen per node name."""
 
@@ -119,39 +77,7 @@ class Changes:
 
 
 async def wait_for(predicate, timeout_s: float = 10.0, what: str = ""):
-    loop = asyncio.get_running_loop()
-    end = loop.time() + timeout_s
-    while loop.time() < end:
-        v = await predicate()
-        if v:
-            return v
-        await asyncio.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-async def drive_moves(plc: Plc) -> list[tuple[str, bool]]:
-    """NextMove → PushTcp → (auto-capture | Capture) until the plan is done; returns
-    (station, captured by the server on arrival)."""
-    taken = []
-    for _ in range(30):
-        m = await plc.ok("NextMove")
-        if m["Done"]:
-            return taken
-        if m["HasTarget"]:
-            await plc.ok("PushTcp", "", m["X"], m["Y"], m["Z"])
-        before = await plc.read("Session.StationsDone") + await plc.read(
-            "Session.VerificationStations")
-        if m["AutoCapture"]:
-            async def captured(before=before):
-                n = await plc.read("Session.StationsDone") + await plc.read(
-                    "Session.VerificationStations")
-                return n > before
-            await wait_for(captured, what=f"the automatic capture of {m['Station']}")
-        else:
-            c = await plc.ok("Capture", m["Station"])
-            assert c["Station"] == m["Station"] and c["CirclesFound"] == 44, c
-        taken.append((m["Station"], m["AutoCapture"]))
-    raise AssertionError(f"the plan did not finish: {taken}")
+    return await play_plc.wait_for(predicate, timeout_s, what)
 
 
 def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
@@ -238,8 +164,11 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
                 await client.disconnect()
 
         asyncio.run(flow())
-        # the same session, seen over REST
-        assert c.get(f"{API}/sessions").json()[0]["state"] == "accepted"
+        # the same session, seen over REST: every station saw the whole board
+        j = c.get(f"{API}/sessions/{c.get(f'{API}/sessions').json()[0]['id']}").json()
+        assert j["state"] == "accepted"
+        assert [s["circles_found"] for s in j["stations"] + j["verification"]["stations"]] == \
+            [44] * 18
     errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
     assert errors == [], errors
 
@@ -387,15 +316,12 @@ def test_token_security_and_certificates(tmp_path):
             plain.set_password(TOKEN)
             with pytest.raises(ua.uaerrors.BadUserAccessDenied):
                 await plain.connect()
-            # username + token over Basic256Sha256 SignAndEncrypt: methods work
-            client = await _secure(url, cert, key, "plc", TOKEN)
-            try:
-                plc = Plc(client, await client.get_namespace_index(NS_URI))
-                s = await plc.ok("StartSession", "r", "c", "eve", 0.0, "")
-                assert c.get(f"{API}/sessions/{s['SessionId']}").json()["setup"][
-                    "operator"] == "eve"
-            finally:
-                await client.disconnect()
+            # username + token over Basic256Sha256 SignAndEncrypt: the whole paper-plan
+            # calibration, as scripts/play_plc_opcua.py plays it
+            assert await play_plc.play(url, "paper", TOKEN, tmp_path / "plc") == 0
+            newest = c.get(f"{API}/sessions").json()[0]
+            assert newest["state"] == "accepted" and newest["operator"] == "play-plc"
+            assert len(c.get(f"{API}/sessions/{newest['id']}").json()["stations"]) == 3
             # a trust list (any certificate in trusted/): other clients refused, kept aside
             folder = tmp_path / "data" / "opcua"
             shutil.copy(folder / "server_cert.der", folder / "trusted" / "other.der")
