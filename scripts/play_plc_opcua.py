@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import socket
 import sys
 from pathlib import Path
 
@@ -124,7 +125,7 @@ async def connect(url: str, *, token: str | None = None, cert_dir: Path | None =
         folder = cert_dir or Path(".")
         folder.mkdir(parents=True, exist_ok=True)
         cert, key = folder / "plc_cert.der", folder / "plc_key.pem"
-        await setup_self_signed_certificate(key, cert, CLIENT_URI, "play-plc",
+        await setup_self_signed_certificate(key, cert, CLIENT_URI, socket.gethostname(),
                                             [ExtendedKeyUsageOID.CLIENT_AUTH], {})
         client.application_uri = CLIENT_URI
         await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key),
@@ -145,7 +146,9 @@ async def play(url: str, plan: str, token: str | None, cert_dir: Path | None) ->
         print("touched A–D; the calibration stations:")
         await drive_moves(plc, log=print)
         cam2tool = (await plc.ok("Solve"))["Cam2Tool"]
-        print("solved: cam2tool rows", [cam2tool[i:i + 4] for i in (0, 4, 8)])
+        print("solved: cam2tool =")
+        for i in (0, 4, 8, 12):
+            print("  " + "  ".join(f"{v:10.4f}" for v in cam2tool[i:i + 4]))
         for k in "ABCD":  # the first verification touch moves the simulated board
             await plc.ok("RecordTouch", k, True, NO_BASE)
         print("verification touches done; the verification stations:")
