@@ -96,6 +96,9 @@ CALIBRATION_VARS: tuple[VarSpec, ...] = (
     VarSpec("Method", "String", "solver (lsq, paper)", "→ method"),
     VarSpec("Cam2Tool", "Double", "cam2tool 4×4, row-major: X_tool = R·X_cam + T", "→ cam2tool",
             16),
+    VarSpec("CameraToCommanded", "Double", "the 4×4 (row-major) that Transform and /transform "
+            "apply: base = M·p + tcp; equals Cam2Tool unless solved with systematic-error "
+            "corrections (then [A⁻¹R/s, A⁻¹T])", "→ result.camera_to_commanded", 16),
     VarSpec("R", "Double", "its rotation 3×3, row-major", "→ cam2tool[:3][:3]", 9),
     VarSpec("T", "Double", "its translation [x, y, z] mm", "→ cam2tool[:3][3]", 3),
     VarSpec("Quaternion", "Double", "its rotation as a unit quaternion [w, x, y, z], w ≥ 0",
@@ -197,7 +200,8 @@ def calibration_values(cal: dict | None) -> dict[str, Any]:
     if cal is None:
         return {
             "Id": 0, "Name": "", "SessionId": "", "AcceptedAt": None, "AcceptedBy": "",
-            "Method": "", "Cam2Tool": [math.nan] * 16, "R": [math.nan] * 9, "T": _nan3(),
+            "Method": "", "Cam2Tool": [math.nan] * 16, "CameraToCommanded": [math.nan] * 16,
+            "R": [math.nan] * 9, "T": _nan3(),
             "Quaternion": [math.nan] * 4, **{k: _nan3() for k in EULER},
             "VerificationMeanMm": math.nan, "VerificationMaxMm": math.nan,
             "ToleranceMm": math.nan, "Passed": False, "Verdict": "",
@@ -215,7 +219,10 @@ def calibration_values(cal: dict | None) -> dict[str, Any]:
         "Id": int(cal["id"]), "Name": cal.get("name") or "",
         "SessionId": cal.get("session_id") or "", "AcceptedAt": utc(cal.get("accepted_at")),
         "AcceptedBy": cal.get("accepted_by") or "", "Method": cal.get("method") or "",
-        "Cam2Tool": m.reshape(-1).tolist(), "R": R.reshape(-1).tolist(),
+        "Cam2Tool": m.reshape(-1).tolist(),
+        "CameraToCommanded": np.asarray((cal.get("result") or {}).get("camera_to_commanded", m),
+                                        float).reshape(-1).tolist(),
+        "R": R.reshape(-1).tolist(),
         "T": m[:3, 3].tolist(), "Quaternion": quat_from_rotation(Rn).tolist(),
         **{k: euler_from_rotation(Rn, conv).tolist() for k, conv in EULER.items()},
         "VerificationMeanMm": num(v.get("mean_mm")), "VerificationMaxMm": num(v.get("max_mm")),

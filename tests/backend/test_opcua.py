@@ -129,6 +129,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
                 assert active["id"] == a["CalibrationId"] and active["session_id"] == sid
                 m = np.array(active["cam2tool"])
                 assert np.allclose(await plc.read(f"{pre}.Cam2Tool"), m.reshape(-1), atol=1e-12)
+                assert np.allclose(await plc.read(f"{pre}.CameraToCommanded"),
+                                   np.reshape(active["result"]["camera_to_commanded"], -1))
                 assert np.allclose(await plc.read(f"{pre}.R"), m[:3, :3].reshape(-1))
                 assert np.allclose(await plc.read(f"{pre}.T"), m[:3, 3])
                 q = np.array(await plc.read(f"{pre}.Quaternion"))
