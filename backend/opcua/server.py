@@ -374,9 +374,10 @@ class OpcUaServer:
         robot = self._pairs.get((robot_id, None))
         if robot is None:
             robot = await self._cal_folder.add_folder(self.nodeid(robot_name),
-                                                      f"{self.ns}:{robot_id}")
+                                                      ua.QualifiedName(robot_id, self.ns))
             self._pairs[(robot_id, None)] = robot
-        folder = await robot.add_object(self.nodeid(prefix), f"{self.ns}:{camera_id}")
+        folder = await robot.add_object(self.nodeid(prefix),
+                                        ua.QualifiedName(camera_id, self.ns))
         empty = nodes.calibration_values(None)
         for spec in nodes.CALIBRATION_VARS:
             await self._add_var(folder, f"{prefix}.{spec.name}", spec.name, spec,
