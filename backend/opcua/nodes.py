@@ -38,8 +38,8 @@ SERVICE_VARS: tuple[VarSpec, ...] = (
     VarSpec("Service.State", "String", "the active session's state (touching, capturing, "
             "ready_to_solve, solved, ready_to_verify, verified, verification_failed, accepted), "
             "or `idle` when there is no session", "GET /sessions/{id} → state"),
-    VarSpec("Service.Busy", "Boolean", "true while a method call of this server is running",
-            "—"),
+    VarSpec("Service.Busy", "Boolean", "true while a method call of this server, or an "
+            "automatic capture on arrival, is running", "GET /sessions/{id}/next_move → status"),
     VarSpec("Service.ChangeCount", "UInt32", "counts the changes (any session, TCP, "
             "calibration, over REST or OPC UA); subscribe to it as the cue to read again",
             "GET /events (SSE) → seq"),

@@ -193,6 +193,7 @@ class OpcUaServer:
         self.ns = 0
         self._session_id: str | None = None
         self._busy = 0
+        self._capturing = False  # an automatic capture on arrival is running
         self._last_error: dict = {}
         self._change_count = 0
         self._written: dict[str, str] = {}
@@ -393,6 +394,7 @@ class OpcUaServer:
     def _apply(self, ev: dict) -> None:
         self._change_count += 1
         if ev.get("type") == "plc":  # the automatic capture on arrival (backend/plc_plan.py)
+            self._capturing = ev.get("what") == "capturing"
             if ev.get("what") == "capture_failed":
                 err = ev.get("error") or {}
                 self._last_error = {"code": err.get("code", ""),
@@ -441,7 +443,7 @@ class OpcUaServer:
         station, planned = moves.next_station(svc, rec) if rec is not None else ("", 0)
         robot_id = (rec.setup.get("robot_id") if rec else None) or "default"
         values = nodes.service_values(
-            view, busy=self._busy > 0, change_count=self._change_count,
+            view, busy=self._busy > 0 or self._capturing, change_count=self._change_count,
             last_error=self._last_error, auth_required=bool(self.settings.token),
             tcp=svc.robot.latest(robot_id), robot_id=robot_id, station=station,
             stations_planned=planned)

@@ -87,7 +87,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
             client, plc = await connect(url)
             try:
                 names = {plc.node(n).nodeid: n for n in
-                         ("Service.ChangeCount", "Session.State", "Service.NextActionCode")}
+                         ("Service.ChangeCount", "Session.State", "Service.NextActionCode",
+                          "Service.Busy")}
                 changes = Changes(names)
                 sub = await client.create_subscription(50, changes)
                 await sub.subscribe_data_change(list(map(client.get_node, names)))
@@ -161,6 +162,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
                            "ready_to_verify", "verified", "accepted"):
                     assert st in states, states
                 assert changes.seen["Service.ChangeCount"][-1] > 20
+                assert True in changes.seen["Service.Busy"]  # while capturing or solving
+                assert await plc.read("Service.Busy") is False
                 await sub.delete()
             finally:
                 await client.disconnect()
