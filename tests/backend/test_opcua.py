@@ -91,7 +91,8 @@ def test_whole_simulated_flow_over_opcua_only(tmp_path, caplog):
                           "Service.Busy")}
                 changes = Changes(names)
                 sub = await client.create_subscription(50, changes)
-                await sub.subscribe_data_change(list(map(client.get_node, names)))
+                await sub.subscribe_data_change(list(map(client.get_node, names)),
+                                               queuesize=256)  # every change, none merged
                 assert await plc.read("Service.State") == "idle"
                 s = await plc.ok("StartSession", "gantry1", "cam1", "ada", 0.0, "recommended")
                 sid = s["SessionId"]
