@@ -1,7 +1,11 @@
 """Core commands of ``gantrycal``: solve, simulate, inspect, board, export, report.
 
 ``backend.cli`` adds ``serve`` and delegates everything else here, so the core CLI works
-without the web stack (``python -m calib_core ...``). Exit codes: 0 ok, 2 unusable input.
+without the web stack (``python -m calib_core ...``). Exit codes (for scripts): 0 ok (solved
+and, where the session has verification, PASS); 2 refused (unusable or inconsistent input, also
+a gross mistake with a fix that ``--apply-fix`` was not given for); 3 solved but the verification
+FAILed. With ``--json`` a refusal is one JSON object on stdout, ``{"error": {"code", "message",
+"params", "hint", "problems", ...}}``: the API's error body (backend/errors.py) under "error".
 """
 
 from __future__ import annotations
@@ -16,6 +20,8 @@ from . import __version__
 from .errors import CalibError
 
 EXIT_BAD_INPUT = 2
+EXIT_VERIFICATION_FAILED = 3
+MAX_FIXES = 3  # --apply-fix: one mistake at a time, a few at most
 
 
 def _fmt_vec(v, digits=4) -> str:
@@ -79,19 +85,40 @@ def _print_table(outcome, path: str) -> None:
 
 
 def cmd_solve(args) -> int:
+    from .consistency import InconsistentDataError, apply_fix
     from .formats import read_bundle
     from .pipeline import calibrate
 
     session = read_bundle(args.path)
-    outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance,
-                        correct_sensor_scale=args.correct_sensor_scale,
-                        correct_axes=args.correct_axes, fit_board=args.fit_board)
+    applied = []
+    while True:
+        try:
+            outcome = calibrate(session, method=args.method, lift=args.lift,
+                                tolerance_mm=args.tolerance,
+                                correct_sensor_scale=args.correct_sensor_scale,
+                                correct_axes=args.correct_axes, fit_board=args.fit_board)
+            break
+        except InconsistentDataError as e:
+            fix = e.fields.get("fix")
+            if not (args.apply_fix and fix) or len(applied) >= MAX_FIXES:
+                raise
+            changes = apply_fix(session, fix)
+            applied.append({"code": e.fields.get("mistake"), "action": fix["action"],
+                            "label": fix["label"]["message"], "changes": changes})
+            if not args.json:
+                print(f"fix applied ({e.fields.get('mistake')}): {fix['label']['message']}: "
+                      f"{'; '.join(changes)}", file=sys.stderr)
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
+        d["fixes_applied"] = applied
         print(json.dumps(d, default=_json_default))
     else:
         _print_table(outcome, args.path)
+        for a in applied:
+            print(f"fix applied ({a['code']}): {a['label']}: {'; '.join(a['changes'])}")
+    if outcome.verification is not None and not outcome.verification.passed:
+        return EXIT_VERIFICATION_FAILED
     return 0
 
 
@@ -148,6 +175,8 @@ def cmd_simulate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .simulate import MISTAKES
+
     p = argparse.ArgumentParser(
         prog="gantrycal", description="Hand-eye calibration for gantry robots with a 3D camera"
     )
@@ -166,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace lifted centres by the rigid board model fitted per station")
     s.add_argument("--correct-axes", action="store_true",
                    help="map TCPs and touches through the estimated gantry axis matrix (XY)")
+    s.add_argument("--apply-fix", action="store_true",
+                   help="when a gross mistake is named with an unambiguous fix (corner names, "
+                   "swapped or sign-flipped TCPs, cloud units, mirrored camera), apply it and "
+                   "solve (else exit 2 with the fix printed)")
     s.set_defaults(func=cmd_solve)
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")
@@ -178,8 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
     m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
     m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
-    m.add_argument("--mistake", choices=["py_along_x", "metres_as_mm", "sign_flip"],
-                   default=None, help="simulate an operator's gross protocol mistake")
+    m.add_argument("--mistake", choices=list(MISTAKES), default=None,
+                   help="simulate an operator's gross protocol mistake")
     m.add_argument("--axis-scale", type=float, nargs=3, default=(0.0, 0.0, 0.0),
                    metavar=("X", "Y", "Z"), help="gantry axis scale errors, ppm")
     m.set_defaults(func=cmd_simulate)
@@ -199,13 +232,30 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def report_error(e: CalibError) -> int:
-    """Print a core error as ``error:`` / ``hint:`` lines (and bundle problems) on stderr."""
+def error_body(e: CalibError) -> dict:
+    """The API's error body of a core error (always with params, hint and problems)."""
+    d = {"code": e.code, "message": e.message, "params": {}, "hint": e.hint, "problems": [],
+         **e.fields}
+    d["params"] = d.get("params") or {}
+    d["problems"] = d.get("problems") or []
+    return json.loads(json.dumps(d, default=_json_default))
+
+
+def report_error(e: CalibError, *, as_json: bool = False) -> int:
+    """Print a core error: ``error:`` / ``hint:`` lines (bundle problems, the offered fix) on
+    stderr, or with ``as_json`` one ``{"error": {...}}`` object on stdout."""
+    if as_json:
+        print(json.dumps({"error": error_body(e)}))
+        return EXIT_BAD_INPUT
     print(f"error: {e.message}", file=sys.stderr)
     if e.hint:
         print(f"hint: {e.hint}", file=sys.stderr)
     for prob in e.fields.get("problems", []) or []:
         print(f"  {prob.get('path', '')}: {prob.get('message', '')}", file=sys.stderr)
+    fix = e.fields.get("fix")
+    if fix:
+        print(f"fix: {fix['label']['message']} — run again with --apply-fix to apply it",
+              file=sys.stderr)
     return EXIT_BAD_INPUT
 
 
@@ -231,13 +281,16 @@ def main(argv: list[str] | None = None) -> int:
         try:
             return _delegate(module, fn, argv[1:])
         except CalibError as e:
-            return report_error(e)
+            return report_error(e, as_json="--json" in argv)
     args = build_parser().parse_args(argv)
+    as_json = bool(getattr(args, "json", False))
     try:
         return int(args.func(args) or 0)
     except CalibError as e:
-        return report_error(e)
+        return report_error(e, as_json=as_json)
     except FileNotFoundError as e:
+        if as_json:
+            return report_error(CalibError(str(e), hint="check the path"), as_json=True)
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -250,7 +250,7 @@ def fit_rigid(
     for o, sh in zip(stations, shapes, strict=True):
         if not sh.faces_camera:
             sides.append({"path": f"station {o.name}", "kind": "camera_side", "item": sentence(
-                "side_camera", f"station {o.name}: in the camera's cloud the board's printed face "
+                "side_camera", "in the camera's cloud the board's printed face "
                 "points away from the camera", station=o.name)})
     centre = np.mean(q @ Rb.T + tb, axis=0)
     if (stations[0].tcp - centre) @ Rb[:, 2] < 0:
@@ -296,6 +296,13 @@ class Hypothesis:
 
 def _vec(v) -> str:
     return "[" + ", ".join(f"{x:.1f}" for x in v) + "]"
+
+
+def _angle_deg(a, b) -> float:
+    na, nb = np.linalg.norm(a), np.linalg.norm(b)
+    if na < 1e-9 or nb < 1e-9:
+        return 0.0
+    return float(np.degrees(np.arccos(np.clip(a @ b / (na * nb), -1.0, 1.0))))
 
 
 def _relabel(board: Board, touches, mapping: dict[str, str]):
@@ -476,7 +483,18 @@ def _stale_hypotheses(board, touches, stations, noise, sigma) -> list[Hypothesis
         copied = [o.name for o in stations if o is not s
                   and np.linalg.norm(o.tcp - s.tcp) < 0.05]
         params = {"station": s.name, "tcp": _vec(s.tcp), "seen": _vec(seen), "mm": _mm(off, 1)}
-        if copied:
+        p0 = stations[0]
+        seen_move, rec_move = seen - p0.tcp, s.tcp - p0.tcp
+        along = [o.name for o in stations[1:] if o is not s and _angle_deg(
+            seen_move, o.tcp - p0.tcp) < 15 and _angle_deg(rec_move, o.tcp - p0.tcp) > 45]
+        if i > 0 and along:
+            item = sentence("station_moved_wrong_axis", f"Station {s.name}: the camera saw it "
+                            f"move the same way as {along[0]} ({_vec(seen_move)} mm from "
+                            f"{p0.name}), not the recorded {_vec(rec_move)} mm: it was moved "
+                            f"along the wrong axis. Move along the axis the step names and "
+                            f"capture {s.name} again.", other=along[0], reference=p0.name,
+                            move=_vec(rec_move), seen_move=_vec(seen_move), station=s.name)
+        elif copied:
             item = sentence("station_tcp_copied", f"Station {s.name}: its recorded TCP "
                             f"{_vec(s.tcp)} mm is the same as {copied[0]}'s, but the camera saw "
                             f"it at {_vec(seen)} mm ({_mm(off, 1)} mm away): the TCP was copied "

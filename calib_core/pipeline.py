@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from .board import Board
+from .consistency import ConsistencyReport, check_consistency
 from .detect import Detection, detect_grid
 from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
@@ -189,6 +190,7 @@ class CalibrationOutcome:
     lift: str
     timings_ms: dict[str, float]
     systematics: Systematics | None = None
+    consistency: ConsistencyReport | None = None
 
     def to_dict(self) -> dict[str, Any]:
         r = self.result.to_dict()
@@ -200,6 +202,7 @@ class CalibrationOutcome:
             "verification_stations": [s.to_dict() for s in self.verification_stations],
             "touch_checks": self.touch_checks,
             "systematics": self.systematics.to_dict() if self.systematics else None,
+            "consistency": self.consistency.to_dict() if self.consistency else None,
             "timings_ms": self.timings_ms,
         }
 
@@ -235,6 +238,9 @@ def calibrate(
     ------
     DegenerateDataError
         A calibration station whose grid was not found, too few stations, degenerate moves.
+    InconsistentDataError
+        Touches, moves and board disagree beyond the noise (calib_core.consistency): names the
+        mistake and its fix, or says no single mistake explains it.
     """
     t0 = time.perf_counter()
     board = session.board
@@ -254,9 +260,11 @@ def calibrate(
         )
     touches = touch_observations(board, session.touches)
     observations = [a.observation() for a in analyses]
+    noise = _noise_from_meta(session.meta)
+    # gross mistakes (names, swapped/flipped TCPs, units, mirrored camera) before any number
+    consistency = check_consistency(board, touches, observations, noise=noise)
     check_protocol(observations)
     check_move_signs(observations)
-    noise = _noise_from_meta(session.meta)
     systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
     corr = Corrections()
     if correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
@@ -300,6 +308,7 @@ def calibrate(
         touch_checks=check_touches(board, session.touches),
         lift=lift,
         systematics=systematics,
+        consistency=consistency,
         timings_ms={
             "analyse_stations": (t1 - t0) * 1e3,
             "solve": (t2 - t1) * 1e3,

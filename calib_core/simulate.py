@@ -30,7 +30,7 @@ ellipse offset, which is physics).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any
 
 import cv2
 import numpy as np
@@ -704,6 +704,17 @@ def _station_truth(name: str, cap: Capture) -> dict[str, Any]:
     }
 
 
+MISTAKES = ("py_along_x", "metres_as_mm", "sign_flip", "corners_mirrored", "corners_rotated_180",
+            "corners_columns_reversed", "touch_other_corner", "touch_neighbour",
+            "stations_swapped", "stale_tcp", "copied_tcp", "inches_as_mm", "left_handed")
+_NAME_MISTAKES = {
+    "corners_mirrored": {"A": "C", "B": "D", "C": "A", "D": "B"},
+    "corners_rotated_180": {"A": "D", "B": "C", "C": "B", "D": "A"},
+    "corners_columns_reversed": {"A": "B", "B": "A", "C": "D", "D": "C"},
+    "touch_other_corner": {"C": "D"},
+}
+
+
 def simulate_session(
     seed: int,
     *,
@@ -711,14 +722,20 @@ def simulate_session(
     station_tcps: list | None = None,
     verification: bool = True,
     verification_tcps: list | None = None,
-    mistake: Literal["py_along_x", "metres_as_mm", "sign_flip"] | None = None,
+    mistake: str | None = None,
 ) -> tuple[Session, dict[str, Any]]:
     """Simulate a whole paper-style session (§4.1) and return it with its ground truth.
 
     ``mistake`` simulates an operator's gross protocol mistake (recorded in ``truth["mistake"]``):
     ``py_along_x`` — PY was jogged along X but recorded as the Y move; ``metres_as_mm`` — every
     cloud is written in metres while the session says mm; ``sign_flip`` — PY's recorded TCP move
-    has the wrong sign.
+    has the wrong sign; and the rest of :data:`MISTAKES` (calib_core.consistency names each):
+    ``corners_mirrored`` / ``corners_rotated_180`` / ``corners_columns_reversed`` — the corner
+    names of another generator (A↔C B↔D / A↔D B↔C / A↔B C↔D); ``touch_other_corner`` — touch C
+    taken on corner D; ``touch_neighbour`` — touch A taken on circle (1, 0); ``stations_swapped``
+    — PX and PY TCPs swapped; ``stale_tcp`` — PY carries an old TCP 150 mm away; ``copied_tcp``
+    — PY carries PX's TCP; ``inches_as_mm`` — clouds in inches; ``left_handed`` — clouds with x
+    negated (a mirrored camera frame).
 
     Calibration: touches A–D, stations P0, PX, PY (+ S3, S4, ... for extra ``station_tcps``,
     commanded base mm; default the paper's P0, P0 + 40 mm X, P0 + 40 mm Y). Verification
@@ -748,23 +765,26 @@ def simulate_session(
         "corners_base": {k: rig.true_corner_base(k).tolist() for k in CORNER_NAMES},
     }
 
-    def touch_all(touches: list) -> None:
+    def touch_all(touches: list, mistakes: bool = False) -> None:
+        names = _NAME_MISTAKES.get(mistake, {}) if mistakes else {}
         for k in CORNER_NAMES:
-            touches.append(session.make_touch(rig.touch(corner=k), corner=k))
+            if mistakes and mistake == "touch_neighbour" and k == "A":
+                base = rig.touch(circle=(1, 0))
+            else:
+                base = rig.touch(corner=names.get(k, k))
+            touches.append(session.make_touch(base, corner=k))
 
     def station_name(i: int) -> str:
         return _CAPTURE_NAMES[i] if i < len(_CAPTURE_NAMES) else f"S{i}"
 
-    touch_all(session.touches)
+    if mistake is not None and mistake not in MISTAKES:
+        raise InvalidInputError(f"unknown mistake {mistake!r}", hint=", ".join(MISTAKES))
+    touch_all(session.touches, mistakes=True)
     if station_tcps is None:
         p0 = rig.config.p0_tcp
         station_tcps = [p0, p0 + [40.0, 0.0, 0.0], p0 + [0.0, 40.0, 0.0]]
     truth["stations"] = []
     truth["mistake"] = mistake
-    if mistake not in (None, "py_along_x", "metres_as_mm", "sign_flip"):
-        raise InvalidInputError(
-            f"unknown mistake {mistake!r}", hint="py_along_x, metres_as_mm or sign_flip"
-        )
     for i, tcp in enumerate(station_tcps):
         name = station_name(i)
         tcp = check_point3(tcp, name=f"station {name} tcp")
@@ -778,9 +798,20 @@ def simulate_session(
             reported = tcp.copy()  # the operator typed the intended Y move
         if mistake == "sign_flip" and i == 2:
             reported = 2 * np.asarray(station_tcps[0], float) - cap.tcp_reported
+        if mistake == "stale_tcp" and i == 2:  # an old pushed TCP, far away
+            reported = reported + np.array([120.0, -90.0, 0.0])
         cloud = cap.cloud / 1000.0 if mistake == "metres_as_mm" else cap.cloud
+        if mistake == "inches_as_mm":
+            cloud = cap.cloud / 25.4
+        if mistake == "left_handed":
+            cloud = cap.cloud * np.array([-1.0, 1.0, 1.0], np.float32)
         session.stations.append(Station(name, reported, cloud, cap.image))
         truth["stations"].append(_station_truth(name, cap))
+    if mistake == "stations_swapped":
+        px, py = session.stations[1], session.stations[2]
+        px.tcp, py.tcp = py.tcp.copy(), px.tcp.copy()
+    if mistake == "copied_tcp":
+        session.stations[2].tcp = session.stations[1].tcp.copy()
 
     if verification:
         rig.move_board(rig.random_board_pose())

@@ -133,9 +133,9 @@ def test_sensor_scale_correction_through_the_pipeline():
 @pytest.mark.parametrize(
     ("mistake", "match"),
     [
-        ("py_along_x", "saw PX and PY move the same way"),
-        ("metres_as_mm", "metres declared as mm"),
-        ("sign_flip", "PY: its move looks recorded with the wrong sign"),
+        ("py_along_x", "PY: the camera saw it move the same way as PX"),
+        ("metres_as_mm", "clouds are in metres but declared as mm"),
+        ("sign_flip", "PY: its recorded move from P0 .* has the wrong sign"),
     ],
 )
 def test_simulated_protocol_mistakes_are_clear_errors(mistake, match):
