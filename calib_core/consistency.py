@@ -39,6 +39,9 @@ GROSS_MM = 2.0  # a disagreement below this is left to the solver's robust weigh
 K_SIGMA = 10.0  # ... and one above K_SIGMA·σ (3D) of its measurement is beyond the noise
 DROP = 10.0  # an alternative must shrink the worst disagreement by more than this
 CAMERA_SIGMA_MM = (0.01, 0.5)  # clip of the camera noise measured from board rigidity
+FIT_POINTS = 60  # camera points in the fit, spread over the stations (all checked after it)
+MAX_ITERATIONS = 15
+PRUNE = 5.0  # alternatives starting this many tolerances off are not refined
 UNIT_FACTORS = {"m": 1000.0, "in": 25.4}  # cloud unit → mm per unit
 LABEL_PERMUTATIONS = {
     "corners_mirrored": {"A": "C", "B": "D", "C": "A", "D": "B"},
@@ -76,6 +79,19 @@ class StationShape:
     rms_mm: float  # rigid residual RMS (3D), camera units
     scale: float  # similarity scale camera / board
     faces_camera: bool  # the printed face (board +z) points toward the camera origin
+
+
+_SHAPES: dict[tuple, StationShape | None] = {}
+
+
+def _shape(board: Board, centres_cam: np.ndarray) -> StationShape | None:
+    """:func:`station_shape`, memoised on the exact centres (hypotheses reuse stations)."""
+    key = (board, centres_cam.tobytes())
+    if key not in _SHAPES:
+        if len(_SHAPES) > 256:
+            _SHAPES.clear()
+        _SHAPES[key] = station_shape(board, centres_cam)
+    return _SHAPES[key]
 
 
 def station_shape(board: Board, centres_cam: np.ndarray) -> StationShape | None:
@@ -135,7 +151,7 @@ class RigidFit:
 
 def camera_sigma_mm(board: Board, stations: list[StationObservation]) -> float:
     """Camera-point noise per axis, mm, from the board's rigidity in each station (clipped)."""
-    rms = [s.rms_mm for s in (station_shape(board, o.centres_cam) for o in stations) if s]
+    rms = [s.rms_mm for s in (_shape(board, o.centres_cam) for o in stations) if s]
     if not rms:
         return CAMERA_SIGMA_MM[1]
     return float(np.clip(np.median(rms) / np.sqrt(3), *CAMERA_SIGMA_MM))
@@ -172,14 +188,19 @@ def fit_rigid(
     *,
     noise: NoiseModel | None = None,
     sigma_camera_mm: float | None = None,
+    refine: bool = True,
 ) -> RigidFit | None:
     """Fit the rigid model of the module docstring; None when the data cannot be fitted
-    (no station with ≥ 4 circles, fewer than 3 touches and no two non-parallel moves)."""
+    (no station with ≥ 4 circles, fewer than 3 touches and no two non-parallel moves).
+
+    ``refine=False``: a start whose worst disagreement is above ``PRUNE``× the tolerance is
+    returned unrefined (it cannot become consistent; this keeps the alternatives cheap)."""
     noise = noise or NoiseModel()
-    stations = [o for o in stations if station_shape(board, o.centres_cam) is not None]
+    shapes = [_shape(board, o.centres_cam) for o in stations]
+    stations = [o for o, sh in zip(stations, shapes, strict=True) if sh is not None]
+    shapes = [sh for sh in shapes if sh is not None]
     if not stations or not touches:
         return None
-    shapes = [station_shape(board, o.centres_cam) for o in stations]
     inits = _init_rotations(board, touches, stations, shapes)
     if not inits:
         return None
@@ -187,40 +208,47 @@ def fit_rigid(
     sc = float(np.hypot(sc, noise.robot_mm))
     st = float(max(noise.touch_mm, 0.02))
     q = board.points_mm()
-    C, TCP, QC, owner = [], [], [], []
+    C, TCP, QC, owner, sub = [], [], [], [], []
+    per_station = max(4, FIT_POINTS // len(stations))
     for i, o in enumerate(stations):
-        vis = o.visible
+        vis = np.flatnonzero(o.visible)
         C.append(o.centres_cam[vis])
-        TCP.append(np.repeat(o.tcp[None], vis.sum(), axis=0))
+        TCP.append(np.repeat(o.tcp[None], len(vis), axis=0))
         QC.append(q[vis])
-        owner.append(np.full(vis.sum(), i))
-    C, TCP, QC, owner = map(np.concatenate, (C, TCP, QC, owner))
+        owner.append(np.full(len(vis), i))
+        keep = np.zeros(len(vis), bool)  # spread circles of each station, corners included
+        keep[np.unique(np.linspace(0, len(vis) - 1, min(per_station, len(vis))).round()
+                       .astype(int))] = True
+        sub.append(keep)
+    C, TCP, QC, owner, sub = map(np.concatenate, (C, TCP, QC, owner, sub))
     P = np.array([t.base for t in touches])
     QT = q[[t.index for t in touches]]
-    n_c, n_t = len(C), len(P)
+    Cs, TCPs, QCs = C[sub], TCP[sub], QC[sub]
+    n_c, n_t = len(Cs), len(P)
+    J = np.zeros((3 * (n_c + n_t), 12))
+    J[: 3 * n_c, 3:6] = np.tile(np.eye(3) / sc, (n_c, 1))
+    J[: 3 * n_c, 9:12] = np.tile(-np.eye(3) / sc, (n_c, 1))
+    J[3 * n_c:, 9:12] = np.tile(-np.eye(3) / st, (n_t, 1))
 
-    def residuals(R, T, Rb, tb):
-        rc = (C @ R.T + T + TCP - (QC @ Rb.T + tb)) / sc
+    def residuals(R, T, Rb, tb, Cx=C, TCPx=TCP, QCx=QC):
+        rc = (Cx @ R.T + T + TCPx - (QCx @ Rb.T + tb)) / sc
         rt = (P - (QT @ Rb.T + tb)) / st
         return rc, rt
 
+    def cost_of(R, T, Rb, tb):
+        rc, rt = residuals(R, T, Rb, tb, Cs, TCPs, QCs)
+        return float((rc**2).sum() + (rt**2).sum()), rc, rt
+
     def run(R, Rb):
         tb = np.mean(P - QT @ Rb.T, axis=0)
-        T = np.mean(QC @ Rb.T + tb - C @ R.T - TCP, axis=0)
+        T = np.mean(QCs @ Rb.T + tb - Cs @ R.T - TCPs, axis=0)
         lam = 1e-6
-        cost = None
-        for _ in range(30):
-            rc, rt = residuals(R, T, Rb, tb)
-            cost = float((rc**2).sum() + (rt**2).sum())
-            RC, RBq, RBt = C @ R.T, QC @ Rb.T, QT @ Rb.T
-            J = np.zeros((3 * (n_c + n_t), 12))
+        cost, rc, rt = cost_of(R, T, Rb, tb)
+        for _ in range(MAX_ITERATIONS):
             # d(R·c)/dω = −[R·c]×, for both rotations (left perturbation)
-            J[: 3 * n_c, 0:3] = (-skew_rows(RC) / sc).reshape(-1, 3)
-            J[: 3 * n_c, 3:6] = np.tile(np.eye(3) / sc, (n_c, 1))
-            J[: 3 * n_c, 6:9] = (skew_rows(RBq) / sc).reshape(-1, 3)
-            J[: 3 * n_c, 9:12] = np.tile(-np.eye(3) / sc, (n_c, 1))
-            J[3 * n_c:, 6:9] = (skew_rows(RBt) / st).reshape(-1, 3)
-            J[3 * n_c:, 9:12] = np.tile(-np.eye(3) / st, (n_t, 1))
+            J[: 3 * n_c, 0:3] = (-skew_rows(Cs @ R.T) / sc).reshape(-1, 3)
+            J[: 3 * n_c, 6:9] = (skew_rows(QCs @ Rb.T) / sc).reshape(-1, 3)
+            J[3 * n_c:, 6:9] = (skew_rows(QT @ Rb.T) / st).reshape(-1, 3)
             r = np.concatenate([rc.ravel(), rt.ravel()])
             H = J.T @ J
             g = J.T @ r
@@ -228,21 +256,38 @@ def fit_rigid(
             R2 = rotation_from_rotvec(step[0:3]) @ R
             Rb2 = rotation_from_rotvec(step[6:9]) @ Rb
             T2, tb2 = T + step[3:6], tb + step[9:12]
-            rc2, rt2 = residuals(R2, T2, Rb2, tb2)
-            new = float((rc2**2).sum() + (rt2**2).sum())
+            new, rc2, rt2 = cost_of(R2, T2, Rb2, tb2)
             if new <= cost:
-                R, T, Rb, tb, lam = R2, T2, Rb2, tb2, max(lam / 10, 1e-9)
-                if cost - new < 1e-10 * max(cost, 1.0):
-                    cost = new
+                done = cost - new < 1e-8 * max(cost, 1.0)
+                R, T, Rb, tb, lam, cost, rc, rt = R2, T2, Rb2, tb2, max(lam / 10, 1e-9), new, \
+                    rc2, rt2
+                if done:
                     break
-                cost = new
             else:
                 lam *= 10
                 if lam > 1e6:
                     break
         return cost, R, T, Rb, tb
 
-    cost, R, T, Rb, tb = min((run(R0, Rb0) for R0, Rb0 in inits), key=lambda x: x[0])
+    tol_c = max(GROSS_MM, K_SIGMA * np.sqrt(3) * sc)
+    tol_t = max(GROSS_MM, K_SIGMA * np.sqrt(3) * st)
+
+    def start(R, Rb):
+        tb = np.mean(P - QT @ Rb.T, axis=0)
+        T = np.mean(QC @ Rb.T + tb - C @ R.T - TCP, axis=0)
+        rc, rt = residuals(R, T, Rb, tb)
+        worst = max(float(np.max(np.linalg.norm(rc, axis=1)) * sc / tol_c),
+                    float(np.max(np.linalg.norm(rt, axis=1)) * st / tol_t))
+        return worst, (R, T, Rb, tb)
+
+    starts = sorted((start(R0, Rb0) for R0, Rb0 in inits), key=lambda x: x[0])
+    if refine or starts[0][0] < PRUNE:
+        # consistent data start close to their fit (the touches and the camera each give the
+        # board's rotation): only those near it are refined; the rest stay as they start
+        cost, R, T, Rb, tb = min((run(*x[1][::2]) for x in starts[:2 if refine else 1]),
+                                 key=lambda x: x[0])
+    else:
+        R, T, Rb, tb = starts[0][1]
     rc, rt = residuals(R, T, Rb, tb)
     norms_c = np.linalg.norm(rc, axis=1) * sc
     worst = {o.name: float(norms_c[owner == i].max()) for i, o in enumerate(stations)}
@@ -393,26 +438,53 @@ def _touch_hypotheses(board: Board, touches) -> list[Hypothesis]:
     return out
 
 
-def _station_hypotheses(stations: list[StationObservation]) -> list[Hypothesis]:
+def _suspect_stations(board: Board, touches, stations) -> list[int]:
+    """Stations whose move disagrees with the camera under the rotation the touches give
+    (indices; all of them when the touches cannot give it). Prunes the station hypotheses."""
+    shapes = [_shape(board, o.centres_cam) for o in stations]
+    idx = [t.index for t in touches]
+    if len(set(idx)) < 3:
+        return list(range(len(stations)))
+    q = board.points_mm()
+    R_b, _ = _kabsch(q[idx], np.array([t.base for t in touches]))
+    R = R_b @ shapes[0].R.T
+    bad = [i for i in range(1, len(stations))
+           if np.linalg.norm(stations[i].tcp - stations[0].tcp + R @ (shapes[i].t - shapes[0].t))
+           > GROSS_MM]
+    return bad if 0 < len(bad) < len(stations) - 1 else list(range(len(stations)))
+
+
+def _station_hypotheses(stations: list[StationObservation],
+                        suspects: list[int] | None = None) -> list[Hypothesis]:
     out = []
     n = len(stations)
     p0 = stations[0]
-    for i in range(n):
-        for j in range(i + 1, n):
-            a, b = stations[i], stations[j]
-            sw = list(stations)
-            sw[i] = StationObservation(a.name, b.tcp, a.centres_cam)
-            sw[j] = StationObservation(b.name, a.tcp, b.centres_cam)
-            item = sentence("stations_swapped", f"The TCPs of {a.name} and {b.name} are "
-                            "swapped: exchanged, the moves match what the camera saw. Swap "
-                            "them, or enter both again.", a=a.name, b=b.name)
-            fix = {"action": "swap_tcps", "changes": {"stations": [a.name, b.name]},
-                   "label": sentence("fix_swap_tcps", f"Swap {a.name} and {b.name}",
-                                     a=a.name, b=b.name)}
-            out.append(Hypothesis("stations_swapped", item, [], sw, fix, sentence(
-                "hint_swap_tcps", f"swap the TCPs of {a.name} and {b.name}, or enter both "
-                "again", a=a.name, b=b.name)))
+    sus = set(range(n) if suspects is None else suspects)
+    if len(sus) == n and n > 3:
+        pairs = [(0, j) for j in range(1, n)]  # P0's TCP swapped: every move disagrees
+        pairs += [(i, j) for i in range(1, n) for j in range(i + 1, n)
+                  if i <= 2 and j <= 3]  # ... or the first named ones
+    else:
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if i in sus and j in sus]
+        if len(sus) == 1:
+            pairs += [(min(i, j), max(i, j)) for i in sus for j in range(n) if j != i]
+    for i, j in sorted(set(pairs)):
+        a, b = stations[i], stations[j]
+        sw = list(stations)
+        sw[i] = StationObservation(a.name, b.tcp, a.centres_cam)
+        sw[j] = StationObservation(b.name, a.tcp, b.centres_cam)
+        item = sentence("stations_swapped", f"The TCPs of {a.name} and {b.name} are "
+                        "swapped: exchanged, the moves match what the camera saw. Swap "
+                        "them, or enter both again.", a=a.name, b=b.name)
+        fix = {"action": "swap_tcps", "changes": {"stations": [a.name, b.name]},
+               "label": sentence("fix_swap_tcps", f"Swap {a.name} and {b.name}",
+                                 a=a.name, b=b.name)}
+        out.append(Hypothesis("stations_swapped", item, [], sw, fix, sentence(
+            "hint_swap_tcps", f"swap the TCPs of {a.name} and {b.name}, or enter both "
+            "again", a=a.name, b=b.name)))
     for i in range(1, n):
+        if i not in sus:
+            continue
         s = stations[i]
         m = s.tcp - p0.tcp
         axes = [a for a in range(3) if abs(m[a]) >= 5.0]
@@ -470,9 +542,11 @@ def _stale_hypotheses(board, touches, stations, noise, sigma) -> list[Hypothesis
     out = []
     if len(stations) < 2:
         return out
-    for i, s in enumerate(stations):
+    for i in _suspect_stations(board, touches, stations):
+        s = stations[i]
         rest = stations[:i] + stations[i + 1:]
-        fit = fit_rigid(board, touches, rest, noise=noise, sigma_camera_mm=sigma)
+        fit = fit_rigid(board, touches, rest, noise=noise, sigma_camera_mm=sigma,
+                        refine=False)
         if fit is None or not fit.consistent:
             continue
         q = board.points_mm()
@@ -602,7 +676,7 @@ def analyse(
     enough with three touches. Returns ``checked=False`` when there is too little to tell.
     """
     noise = noise or NoiseModel()
-    stations = [o for o in stations if station_shape(board, o.centres_cam) is not None]
+    stations = [o for o in stations if _shape(board, o.centres_cam) is not None]
     if not stations or len({t.index for t in touches}) < 3:
         return ConsistencyReport(checked=False)
     sigma = camera_sigma_mm(board, stations)
@@ -618,32 +692,46 @@ def analyse(
         tt = h.touches or touches
         ss = h.stations or stations
         sg = camera_sigma_mm(board, ss) if h.code in ("cloud_units",) else sigma
-        h.fit = h.fit or fit_rigid(board, tt, ss, noise=noise, sigma_camera_mm=sg)
+        h.fit = h.fit or fit_rigid(board, tt, ss, noise=noise, sigma_camera_mm=sg,
+                                   refine=False)
         if h.fit is None or not h.fit.consistent:
             return False
         return bool(base.sides) and not h.fit.sides or \
             base.worst_mm > DROP * max(h.fit.worst_mm, 1e-9)
 
-    specific = [*_label_hypotheses(board, touches), *_touch_hypotheses(board, touches),
-                *(_station_hypotheses(stations) if len(stations) >= 2 else []),
-                *_cloud_hypotheses(stations)]
-    candidates = [h for h in specific if fits(h)]
-    if not candidates:
-        candidates = [h for h in _stale_hypotheses(board, touches, stations, noise, sigma)
-                      if fits(h)]
+    # tiers by what they change (all names / the clouds, one touch, station TCPs, one TCP
+    # free): the first tier with a fitting alternative answers; rivals are sought within it
+    tiers = [
+        lambda: [*_label_hypotheses(board, touches), *_cloud_hypotheses(stations)],
+        lambda: _touch_hypotheses(board, touches),
+        lambda: (_station_hypotheses(stations, _suspect_stations(board, touches, stations))
+                 if len(stations) >= 2 else []),
+        lambda: _stale_hypotheses(board, touches, stations, noise, sigma),
+    ]
+    candidates, order = [], []
+    for tier in tiers:
+        hyps = tier()
+        order = [id(h) for h in hyps]
+        candidates = [h for h in hyps if fits(h)]
+        if candidates:
+            break
     if candidates:
         candidates.sort(key=lambda h: h.fit.worst_mm)
         best = candidates[0]
         # a rival counts when it fits about as well (within 3× of the best's worst residual)
         rivals = [h for h in candidates[1:] if h.fit.worst_mm < 3 * max(best.fit.worst_mm,
                                                                          base.tol_camera_mm / 3)]
+        if rivals:  # equally good: name them in the fixed order of the hypothesis lists
+            group = sorted([best, *rivals], key=lambda h: order.index(id(h)))
+            best, rivals = group[0], group[1:]
         report.finding, report.alternatives = best, rivals
         report.disagreements = base.disagreements(touches)
         return report
     if len(touches) >= 4:
         for j, t in enumerate(touches):
             rest = touches[:j] + touches[j + 1:]
-            f = fit_rigid(board, rest, stations, noise=noise, sigma_camera_mm=sigma)
+            f = fit_rigid(board, rest, stations, noise=noise, sigma_camera_mm=sigma,
+                          refine=False)
             if f is not None and f.consistent:
                 report.consistent = True  # the solver's robust weights handle one bad touch
                 report.note = sentence("one_touch_off", f"touch {t.label} is "
@@ -664,6 +752,55 @@ def check_consistency(board, touches, stations, *, noise=None) -> ConsistencyRep
 
 # ---------------------------------------------------------------------------------------------
 # applying a fix to a session (the CLI's --apply-fix; the service applies its own records)
+
+
+def apply_fix_observations(fix: dict[str, Any], board: Board,
+                           touches: list[TouchObservation],
+                           stations: list[StationObservation]):
+    """``fix`` applied to observations (copies): ``(touches, stations)``. Touch indices follow
+    ``touches``, station names ``stations``. Raises as :func:`apply_fix`."""
+    action, ch = fix["action"], fix["changes"]
+    touches, stations = list(touches), list(stations)
+    by_name = {s.name: i for i, s in enumerate(stations)}
+
+    def restation(name, tcp=None, centres=None):
+        i = by_name[name]
+        s = stations[i]
+        stations[i] = StationObservation(s.name, s.tcp if tcp is None else tcp,
+                                         s.centres_cam if centres is None else centres)
+
+    if action == "rename_corners":
+        touches = [TouchObservation(board.corner_index(ch["rename"][t.label]), t.base,
+                                    ch["rename"][t.label]) if t.label in ch["rename"] else t
+                   for t in touches]
+    elif action == "rename_touch":
+        t = touches[ch["index"]]
+        touches[ch["index"]] = TouchObservation(board.corner_index(ch["corner"]), t.base,
+                                                ch["corner"])
+    elif action == "drop_touch":
+        t = touches[ch["index"]]
+        if ch.get("circle"):
+            r, c = ch["circle"]
+            touches[ch["index"]] = TouchObservation(board.index(r, c), t.base, f"({r}, {c})")
+        else:
+            del touches[ch["index"]]
+    elif action == "swap_tcps":
+        a, b = ch["stations"]
+        ta, tb = stations[by_name[a]].tcp, stations[by_name[b]].tcp
+        restation(a, tcp=tb)
+        restation(b, tcp=ta)
+    elif action == "set_tcp":
+        restation(ch["station"], tcp=np.asarray(ch["tcp"], float))
+    elif action == "scale_clouds":
+        for s in list(stations):
+            restation(s.name, centres=s.centres_cam * float(ch["factor"]))
+    elif action == "mirror_x":
+        for s in list(stations):
+            restation(s.name, centres=s.centres_cam * [-1.0, 1.0, 1.0])
+    else:
+        raise DegenerateDataError(f"fix {action!r} cannot be applied automatically",
+                                  hint="follow the hint: measure again")
+    return touches, stations
 
 
 def apply_fix(session, fix: dict[str, Any]) -> list[str]:
@@ -734,6 +871,7 @@ __all__ = [
     "RigidFit",
     "analyse",
     "apply_fix",
+    "apply_fix_observations",
     "check_consistency",
     "fit_rigid",
 ]
