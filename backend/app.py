@@ -33,6 +33,7 @@ from .routers import (
     calibrations,
     events,
     exports,
+    fixes,
     health,
     plan,
     robot,
@@ -183,7 +184,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan):
+              transform, sim, events, exports, plan, fixes):
         app.include_router(r.router, prefix=API)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too

@@ -130,7 +130,7 @@ def apply(rec: SessionRec, fix: dict[str, Any], store) -> list[str]:
             if c:  # lifted centres are linear in the cloud: transform them alike
                 s.summary["centres_cam"] = [[None if v is None else float(v) * f
                                              for v, f in zip(p, m, strict=True)] for p in c]
-        done.append("clouds ×" + (f"{ch['factor']:g}" if action == "scale_clouds" else "(−1, 1, 1)"))
+        done.append(f"clouds × {m.tolist()}")
     else:
         raise Conflict(f"the fix {action!r} cannot be applied by the server",
                        code="fix_not_applicable", hint="follow the sentence: measure again")

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from calib_core.board import Board
+from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
@@ -31,6 +32,7 @@ from calib_core.session import Session, Station, check_point3
 from calib_core.verify import verify
 
 from . import analysis as analysis_worker
+from . import fixes
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -107,6 +109,7 @@ class Service:
         # reuse them instead of detecting and lifting every station again
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
         self._analyses_lock = threading.Lock()
+        self._consistency = fixes.ConsistencyCache()  # gross-mistake analysis per session data
 
     @staticmethod
     def _analysis_key(rec: SessionRec, s: StationRec, lift: str) -> tuple:
@@ -283,7 +286,45 @@ class Service:
             },
             "stale": stale_list,
             "calibration_id": rec.calibration_id,
+            **self._consistency_view(rec),
         })
+
+    def _consistency_view(self, rec: SessionRec) -> dict[str, Any]:
+        """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes
+        applied so far and, while the data disagree, ``next_action`` = fix the mistake."""
+        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.setup.get("_fixes", [])}
+        if rec.state == wf.State.ACCEPTED.value:
+            return out
+        c = fixes.view(rec, self._consistency.report(rec, self._board(rec)))
+        out["consistency"] = c
+        if c and not c["consistent"]:
+            out["next_action"] = {"code": "fix_mistake", "message": c["message"],
+                                  "message_code": "fix_mistake", "fix": c["fix"], "params": {
+                                      "mistake": sentence(c["message_code"], c["message"],
+                                                          **c["params"])}}
+        return out
+
+    def apply_fix(self, session_id: str, code: str, if_match: int | None) -> dict:
+        """Apply the fix the consistency analysis offers now for mistake ``code``."""
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            self._precheck(rec, "calibration")
+            offered = fixes.offered_fix(rec, self._consistency.report(rec, self._board(rec)))
+            if offered is None or offered["code"] != code:
+                raise Conflict(
+                    f"no fix for {code!r} is offered for this session's data now",
+                    code="fix_not_offered", hint="reload the session: its consistency shows "
+                    "what is offered", message_code="err_fix_not_offered",
+                    params={"code": code}, hint_items=[sentence(
+                        "hint_reload_consistency", "reload the session: its consistency shows "
+                        "what is offered")],
+                    offered=None if offered is None else offered["code"])
+            fixes.apply(rec, offered, self.store)
+            became = self._mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
+                                      sentence("stale_fix_applied", f"fix {code} applied",
+                                               mistake=code))
+            view, _ = self._save(rec, expected, "fix_applied", code=code)
+            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
 
     def _station_view(self, rec: SessionRec, s: StationRec, phase: str) -> dict:
         base = f"/api/v1/sessions/{rec.id}/{'' if phase == 'calibration' else 'verification/'}"
@@ -729,10 +770,15 @@ class Service:
             _check_choice("lift", lift, LIFTS)
             session = self._core_session(rec, verification=False)
             cached = self._cached_analyses(rec, rec.stations, lift)
-            outcome = calibrate(session, method=method, lift=lift,
-                                tolerance_mm=rec.setup["tolerance_mm"], analyses=cached,
-                                correct_sensor_scale=bool(body.get("correct_sensor_scale")),
-                                correct_axes=bool(body.get("correct_axes")))
+            try:
+                outcome = calibrate(session, method=method, lift=lift,
+                                    tolerance_mm=rec.setup["tolerance_mm"], analyses=cached,
+                                    correct_sensor_scale=bool(body.get("correct_sensor_scale")),
+                                    correct_axes=bool(body.get("correct_axes")))
+            except InconsistentDataError as e:  # 422 naming the mistake, with the fix's route
+                e.fields["fix"] = fixes.offered_fix(
+                    rec, self._consistency.report(rec, self._board(rec)))
+                raise
             if cached is None:
                 for s, a in zip(self._fresh(rec.stations).values(), outcome.stations,
                                 strict=True):

@@ -517,9 +517,8 @@ def _cloud_hypotheses(stations: list[StationObservation]) -> list[Hypothesis]:
     out = []
     for unit, f in UNIT_FACTORS.items():
         sc = [StationObservation(o.name, o.tcp, o.centres_cam * f) for o in stations]
-        name = {"m": "metres", "in": "inches"}[unit]
-        item = sentence("cloud_units", f"The clouds are in {name} but declared as mm: the board "
-                        f"measures {f:g}× too small in them. Declare the clouds' units as {unit} "
+        item = sentence("cloud_units", f"The clouds are in {unit}, not mm: the board measures "
+                        f"{f:g}× too small in them. Declare the clouds' units as {unit} "
                         "(\"units\" in session.json, or the upload's units), or export them in "
                         "mm.", unit=unit, factor=f"{f:g}")
         fix = {"action": "scale_clouds", "changes": {"factor": f, "unit": unit},
@@ -613,11 +612,11 @@ class ConsistencyReport:
         if self.finding is not None:
             item = self.finding.item
             if self.alternatives:
-                alts = [a.code for a in self.alternatives]
+                other = self.alternatives[0].item
                 return sentence("mistake_ambiguous", f"{item['message']} (or: "
-                                f"{'; '.join(a.item['message'] for a in self.alternatives)}) — "
-                                "the data cannot tell these apart yet: capture the next "
-                                "station or check by hand.", first=item, others=alts)
+                                f"{other['message']}) — the data cannot tell these apart yet: "
+                                "capture the next station or check by hand.", first=item,
+                                other=other)
             return item
         return sentence("no_single_mistake", f"Touches, moves and the board disagree by up to "
                         f"{_mm(self.worst_mm)} mm, far beyond the noise, and no single mistake "

@@ -134,7 +134,7 @@ def test_sensor_scale_correction_through_the_pipeline():
     ("mistake", "match"),
     [
         ("py_along_x", "PY: the camera saw it move the same way as PX"),
-        ("metres_as_mm", "clouds are in metres but declared as mm"),
+        ("metres_as_mm", "clouds are in m, not mm"),
         ("sign_flip", "PY: its recorded move from P0 .* has the wrong sign"),
     ],
 )
