@@ -256,6 +256,7 @@ function renderWizard() {
       <span class="step-status">${h(t(`status.${status}`))}</span></span></button></li>`;
   }).join("");
   $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>`;
+  Mistake.render(s); // gross mistake named by the server, with its one-click fix (mistake.js)
   const stale = (s && s.stale) || [];
   const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason_item ? say(x.reason_item) : x.reason }))).join("<br>")}</div>` : "";
   const panel = $("#panel");
@@ -858,6 +859,7 @@ function wireDropzone(el, onFiles) {
 // ------------------------------------------------------------------ start
 
 function wire() {
+  Mistake.wire({ session: () => S.session, run, afterWrite });
   document.addEventListener("click", (e) => {
     const b = e.target.closest("[data-action]");
     if (!b || b.disabled || S.busy) return;
