@@ -407,7 +407,9 @@ def test_degenerate_solve_is_422_not_500(upload_client, sim_files):
     upload_station(c, sid, "PY", (far, sim_files.stations["PX"][1], sim_files.stations["PX"][2]))
     r = c.post(f"{API}/sessions/{sid}/solve")
     assert r.status_code == 422, r.text
-    assert r.json()["code"] == "degenerate_data"
+    # PY's capture is PX's but its TCP is 40 mm further: the consistency check names it first
+    assert r.json()["code"] == "inconsistent_data"
+    assert r.json()["mistake"] == "station_tcp_stale" and "PY" in r.json()["message"]
     assert c.get(f"{API}/sessions/{sid}").json()["state"] == "ready_to_solve"
 
 
