@@ -18,6 +18,8 @@ import numpy as np
 
 from . import __version__
 from .errors import CalibError
+from .jsonable import jsonable
+from .options import add_solve_arguments
 
 EXIT_BAD_INPUT = 2
 EXIT_VERIFICATION_FAILED = 3
@@ -87,16 +89,15 @@ def _print_table(outcome, path: str) -> None:
 def cmd_solve(args) -> int:
     from .consistency import InconsistentDataError, apply_fix
     from .formats import read_bundle
+    from .options import solve_options_from_args
     from .pipeline import calibrate
 
     session = read_bundle(args.path)
+    options = solve_options_from_args(args)
     applied = []
     while True:
         try:
-            outcome = calibrate(session, method=args.method, lift=args.lift,
-                                tolerance_mm=args.tolerance,
-                                correct_sensor_scale=args.correct_sensor_scale,
-                                correct_axes=args.correct_axes, fit_board=args.fit_board)
+            outcome = calibrate(session, options=options, tolerance_mm=args.tolerance)
             break
         except InconsistentDataError as e:
             fix = e.fields.get("fix")
@@ -112,7 +113,7 @@ def cmd_solve(args) -> int:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
         d["fixes_applied"] = applied
-        print(json.dumps(d, default=_json_default))
+        print(json.dumps(jsonable(d), allow_nan=False))
     else:
         _print_table(outcome, args.path)
         for a in applied:
@@ -120,14 +121,6 @@ def cmd_solve(args) -> int:
     if outcome.verification is not None and not outcome.verification.passed:
         return EXIT_VERIFICATION_FAILED
     return 0
-
-
-def _json_default(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o))
 
 
 def _parse_gross(values) -> dict:
@@ -146,14 +139,14 @@ def _parse_gross(values) -> dict:
 def cmd_simulate(args) -> int:
     from .formats import write_bundle
     from .plan import paper_plan, recommended_plan
-    from .simulate import RigConfig, simulate_session
+    from .simulate import rig_config, simulate_session
 
-    cfg = RigConfig(
-        depth_noise_mm=0.005 * args.noise,
-        image_noise=2.0 * args.noise,
-        robot_repeatability_mm=0.01 * args.noise,
-        touch_noise_mm=0.02 * args.noise,
-        hole_fraction=args.holes,
+    extra = {"hole_fraction": args.holes} if args.holes is not None else {}
+    cfg = rig_config(
+        args.realism,
+        seed=args.seed,
+        noise=args.noise,
+        **extra,
         gross_touch_errors=_parse_gross(args.gross_touch),
         squareness_deg=args.squareness,
         sensor_scale_ppm=args.sensor_scale,
@@ -185,16 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("solve", help="solve a session bundle (folder or .zip)")
     s.add_argument("path")
-    s.add_argument("--method", choices=["lsq", "paper"], default="lsq")
-    s.add_argument("--lift", choices=["plane", "bilinear", "nearest"], default="plane")
+    add_solve_arguments(s)
     s.add_argument("--tolerance", type=float, default=None, help="verification tolerance, mm")
     s.add_argument("--json", action="store_true", help="one JSON object on stdout")
-    s.add_argument("--correct-sensor-scale", action="store_true",
-                   help="divide the clouds by the sensor scale measured against the board")
-    s.add_argument("--fit-board", action="store_true",
-                   help="replace lifted centres by the rigid board model fitted per station")
-    s.add_argument("--correct-axes", action="store_true",
-                   help="map TCPs and touches through the estimated gantry axis matrix (XY)")
     s.add_argument("--apply-fix", action="store_true",
                    help="when a gross mistake is named with an unambiguous fix (corner names, "
                    "swapped or sign-flipped TCPs, cloud units, mirrored camera), apply it and "
@@ -205,7 +191,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("out", help="output folder, or a path ending in .zip")
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--noise", type=float, default=1.0, help="noise multiplier (1 = default)")
-    m.add_argument("--holes", type=float, default=0.0, help="fraction of board pixels in holes")
+    m.add_argument("--holes", type=float, default=None,
+                   help="fraction of board pixels in holes (default 0; 0.01 at --realism real)")
+    m.add_argument("--realism", choices=["ideal", "real"], default="ideal",
+                   help="ideal: clean rig; real: vignetting, gradient, distortion, blur, depth "
+                   "noise ∝ z², holes on dark circles, specular spot, tilts, robot/touch σ "
+                   "unlike the solver's prior (none of it in the session meta)")
     m.add_argument("--gross-touch", action="append", metavar="CORNER:dx,dy,dz")
     m.add_argument("--plan", choices=["paper", "recommended"], default="paper")
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
@@ -238,7 +229,7 @@ def error_body(e: CalibError) -> dict:
          **e.fields}
     d["params"] = d.get("params") or {}
     d["problems"] = d.get("problems") or []
-    return json.loads(json.dumps(d, default=_json_default))
+    return jsonable(d)
 
 
 def report_error(e: CalibError, *, as_json: bool = False) -> int:

@@ -221,18 +221,31 @@ def test_too_little_data_says_nothing():
 # rendered simulator sessions through the pipeline
 
 
-@pytest.mark.parametrize("mistake,code", [
-    ("corners_mirrored", "corners_mirrored"),
-    ("stations_swapped", "stations_swapped"),
-    ("left_handed", "camera_left_handed"),
-    ("inches_as_mm", "cloud_units"),
-    ("touch_neighbour", "touch_on_neighbour_circle"),
-])
-def test_rendered_session_is_refused_with_the_code_and_the_fix_gives_the_truth(mistake, code):
+def test_clean_rendered_real_sessions_are_not_accused():
     from calib_core.pipeline import calibrate
-    from calib_core.simulate import simulate_session
+    from calib_core.simulate import rig_config, simulate_session
 
-    session, truth = simulate_session(7, verification=False, mistake=mistake)
+    for seed in (1, 2):
+        session, _ = simulate_session(seed, config=rig_config("real", seed=seed),
+                                      verification=False)
+        assert calibrate(session).consistency["consistent"]
+
+
+@pytest.mark.parametrize("mistake,code,realism", [
+    ("corners_mirrored", "corners_mirrored", "real"),
+    ("stations_swapped", "stations_swapped", "ideal"),
+    ("left_handed", "camera_left_handed", "real"),
+    ("inches_as_mm", "cloud_units", "ideal"),
+    ("touch_neighbour", "touch_on_neighbour_circle", "ideal"),
+])
+def test_rendered_session_is_refused_with_the_code_and_the_fix_gives_the_truth(mistake, code,
+                                                                                realism):
+    """``realism="real"``: the harsher renderer (vignetting, distortion, depth field, ...)."""
+    from calib_core.pipeline import calibrate
+    from calib_core.simulate import rig_config, simulate_session
+
+    session, truth = simulate_session(7, config=rig_config(realism, seed=7),
+                                      verification=False, mistake=mistake)
     with pytest.raises(InconsistentDataError) as e:
         calibrate(session)
     assert e.value.fields["mistake"] == code
@@ -240,7 +253,7 @@ def test_rendered_session_is_refused_with_the_code_and_the_fix_gives_the_truth(m
     assert fix is not None and e.value.fields["message_code"]
     apply_fix(session, fix)
     out = calibrate(session)
-    assert out.consistency.consistent
+    assert out.consistency["consistent"]
     true = np.asarray(truth["cam2tool"])
     assert rotation_angle_deg(out.result.R, true[:3, :3]) < 0.05
     assert np.linalg.norm(out.result.T - true[:3, 3]) < 0.3
