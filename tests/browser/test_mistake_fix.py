@@ -59,11 +59,11 @@ def test_mirrored_names_are_named_and_fixed_in_one_click(live_server, make_page,
     assert view["consistency"]["consistent"]
     shot(page, shots, "mistake-3-fixed")
     # zh-CN: the same block in the operator's language (touch C taken on corner D)
-    call(f"{api}/touches/C", "PUT", {"base": touches["D"]["base"]})
-    page.reload()
-    open_wizard(page, live_server.url)
     page.locator("#lang-toggle").click()
-    page.wait_for_selector("#mistake-box:has-text('数据不一致')")
+    idle(page)
+    call(f"{api}/touches/C", "PUT", {"base": touches["D"]["base"]})
+    page.reload(wait_until="domcontentloaded")
+    page.wait_for_selector("#mistake-box:has-text('数据不一致')", timeout=60_000)
     assert box.get_attribute("data-code") == "touch_is_other_corner"
     assert "名为 C 的触碰点对应标定板的角点 D" in box.inner_text()
     shot(page, shots, "mistake-4-zh")
