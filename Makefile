@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint bench clean
+.PHONY: run test test-mistakes lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,6 +21,9 @@ test: $(STAMP)
 	bash scripts/ensure-pdf-tools.sh
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
+
+test-mistakes: $(STAMP)
+	GANTRYCAL_MISTAKE_SWEEP=1 $(PY) -m pytest -q tests/core/test_consistency.py
 
 bench: $(STAMP)
 	$(PY) benchmarks/accuracy.py

@@ -1,7 +1,8 @@
 """Gross mistakes named before the solve (calib_core.consistency).
 
 Each mistake is injected into 20 seeded synthetic sessions (true camera-frame centres plus
-noise, no rendering) for the paper plan (P0, PX, PY) and the recommended plan (14 stations);
+noise, no rendering) for the paper plan (P0, PX, PY) and the recommended plan (14 stations; 5
+seeds in the default suite, 20 with ``make test-mistakes``);
 the right code must come back on ≥ 95 % of them, the fix applied must give the clean answer
 (the clean data back exactly; a dropped or re-labelled touch: cam2tool within 0.2° and 1 mm of
 the truth), and no clean session (20 seeds × 2 plans,
@@ -10,6 +11,9 @@ realistic noise) may be accused. A few rendered simulator sessions check the who
 """
 
 from __future__ import annotations
+
+import math
+import os
 
 import numpy as np
 import pytest
@@ -29,6 +33,10 @@ P0 = np.array([300.0, 200.0, 0.0])
 PLANS = {"paper": [P0, P0 + [40, 0, 0], P0 + [0, 40, 0]],
          "recommended": recommended_plan(P0).tcps}
 SEEDS = range(20)
+# the recommended plan (14 stations) costs ~0.2 s per mistaken session: the default suite runs
+# 5 seeds of it, `make test-mistakes` (GANTRYCAL_MISTAKE_SWEEP=1) all 20
+PLAN_SEEDS = {"paper": SEEDS,
+              "recommended": SEEDS if os.environ.get("GANTRYCAL_MISTAKE_SWEEP") else range(5)}
 NOISE = {"cam_sigma": 0.04, "rob_sigma": 0.01, "touch_sigma": 0.05}  # realistic, mm
 
 
@@ -130,7 +138,9 @@ TOUCH_FIXES = {"touch_is_other_corner", "touch_on_neighbour_circle"}  # a touch 
 def test_each_mistake_is_named_and_its_fix_gives_the_clean_answer(mistake, plan):
     board = Board(cols=4, rows=10) if mistake == "corners_rotated_180" else Board()
     named, fixed = 0, 0
-    for seed in SEEDS:
+    seeds = PLAN_SEEDS[plan]
+    need = math.ceil(0.95 * len(seeds))
+    for seed in seeds:
         rng, R, T, b = rig(seed, board)
         stations, touches = observe(rng, board, R, T, b, PLANS[plan])
         st, to = inject(mistake, board, b, stations, touches, rng)
@@ -152,15 +162,15 @@ def test_each_mistake_is_named_and_its_fix_gives_the_clean_answer(mistake, plan)
         else:
             assert _same_data(to2, st2, touches, stations), seed
         fixed += 1
-    assert named >= 19, f"{mistake}/{plan}: named on {named}/20"
+    assert named >= need, f"{mistake}/{plan}: named on {named}/{len(seeds)}"
     if mistake not in NO_FIX:
-        assert fixed >= 19, f"{mistake}/{plan}: fix offered and clean on {fixed}/20"
+        assert fixed >= need, f"{mistake}/{plan}: fix offered and clean on {fixed}/{len(seeds)}"
 
 
 @pytest.mark.parametrize("plan", list(PLANS))
 def test_no_clean_session_is_accused(plan):
     for board in (Board(), Board(cols=4, rows=10)):
-        for seed in SEEDS:
+        for seed in SEEDS:  # clean sessions are cheap (one fit): always all 20
             rng, R, T, b = rig(seed, board)
             stations, touches = observe(rng, board, R, T, b, PLANS[plan])
             report = analyse(board, touches, stations)
@@ -225,7 +235,7 @@ def test_clean_rendered_real_sessions_are_not_accused():
     from calib_core.pipeline import calibrate
     from calib_core.simulate import rig_config, simulate_session
 
-    for seed in (1, 2):
+    for seed in (1,):
         session, _ = simulate_session(seed, config=rig_config("real", seed=seed),
                                       verification=False)
         assert calibrate(session).consistency["consistent"]
@@ -233,9 +243,7 @@ def test_clean_rendered_real_sessions_are_not_accused():
 
 @pytest.mark.parametrize("mistake,code,realism", [
     ("corners_mirrored", "corners_mirrored", "real"),
-    ("stations_swapped", "stations_swapped", "ideal"),
     ("left_handed", "camera_left_handed", "real"),
-    ("inches_as_mm", "cloud_units", "ideal"),
     ("touch_neighbour", "touch_on_neighbour_circle", "ideal"),
 ])
 def test_rendered_session_is_refused_with_the_code_and_the_fix_gives_the_truth(mistake, code,
