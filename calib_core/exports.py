@@ -5,7 +5,10 @@ the camera frame (the frame the 3D camera delivers its point cloud in) to the to
 ``p_tool = R·p_cam + T``, millimetres. For a gantry the tool frame has the base's axes with its
 origin at the TCP (docs/conventions.md). Read as a pose, it is the camera's pose in the tool
 frame, which is what robot controllers ("tool/camera frame on the flange") and ROS
-(``parent = tool``, ``child = camera``) expect.
+(``parent = tool``, ``child = camera``) expect. With systematic-error corrections the map the
+server applies to raw camera points is the affine ``camera_to_commanded`` instead: json and
+yaml-opencv carry it beside cam2tool, the rigid-only formats (:data:`RIGID_ONLY_FORMATS`)
+refuse (:func:`check_rigid_export`).
 
 Rotations are given from the proper rotation nearest to ``R`` (``nearest_rotation``): the
 ``paper`` method does not orthogonalize R, and a quaternion or Euler angles cannot hold the
@@ -37,9 +40,11 @@ import numpy as np
 
 from . import __version__
 from .errors import InvalidInputError
+from .jsonable import jsonable
 from .session import Session
 from .solve import SolveResult
 from .transforms import (
+    euler_from_rotation,
     nearest_rotation,
     quat_from_rotation,
     rotation_from_euler,
@@ -72,6 +77,11 @@ FILE_SUFFIXES = {
     "conventions": ".conventions.txt",
 }
 
+#: formats that hold only the rigid cam2tool: no place for the affine camera_to_commanded that
+#: systematic-error corrections give, so they refuse such a calibration (json and yaml-opencv
+#: carry it; csv holds verification errors only)
+RIGID_ONLY_FORMATS: tuple[str, ...] = ("matrix", "ros2", "conventions")
+
 DEFAULT_PARENT_FRAME = "tool0"
 DEFAULT_CHILD_FRAME = "camera_optical_frame"
 
@@ -85,6 +95,36 @@ FRAMES = {
     "equivalently the camera's pose in the tool frame",
 }
 UNITS = {"length": "mm", "angle": "deg", "rotation_vector": "rad", "quaternion": "unit"}
+
+
+class AffineNotExportableError(InvalidInputError):
+    """A calibration with corrections asked for in a format that holds only a rigid transform."""
+
+    code = "affine_not_exportable"
+
+
+def check_rigid_export(result: SolveResult, fmt: str) -> None:
+    """Refuse a rigid-only format (:data:`RIGID_ONLY_FORMATS`) when corrections make the
+    run-time map ``camera_to_commanded`` differ from ``cam2tool``.
+
+    Raises
+    ------
+    AffineNotExportableError
+        The format would hand over cam2tool while the calibration applies another map.
+    """
+    if fmt not in RIGID_ONLY_FORMATS or not result.options.get("corrections"):
+        return
+    if np.array_equal(result.camera_to_commanded(), np.asarray(result.cam2tool, float)):
+        return
+    raise AffineNotExportableError(
+        f"the {fmt} format holds only the rigid cam2tool, but this calibration was solved with "
+        "systematic-error corrections: raw camera points map through the affine "
+        "camera_to_commanded, which this format cannot carry",
+        hint="export json or yaml-opencv (both carry camera_to_commanded), or solve without "
+        "corrections",
+        field="format", format=fmt,
+        message_code="err_export_affine", params={"format": fmt},
+        hint_code="hint_export_affine")
 
 
 # --------------------------------------------------------------------------------------------
@@ -120,62 +160,9 @@ CONVENTIONS: tuple[Convention, ...] = (
 )
 CONVENTION_KEYS = tuple(c.key for c in CONVENTIONS)
 
-# below this |cos(middle angle)| the first and last angles are one rotation about one axis: the
-# last angle is set to 0 (its value is then arbitrary and the first takes the whole turn)
-_GIMBAL_EPS = 1e-12
-
-
-def _zyx_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
-    """(a, b, c) rad with R = Rz(a)·Ry(b)·Rx(c), accurate at and near gimbal lock.
-
-    c is taken first from the last row; a and b then come from R·Rx(c)ᵀ = Rz(a)·Ry(b), whose
-    entries stay well conditioned at b = ±90°, so the three angles always reproduce R (the
-    two-argument method of M. Day, "Extracting Euler angles from a rotation matrix", 2012).
-    """
-    if math.hypot(R[2, 1], R[2, 2]) < _GIMBAL_EPS:
-        c = 0.0
-    else:
-        c = math.atan2(R[2, 1], R[2, 2])
-    cc, sc = math.cos(c), math.sin(c)
-    # M = R · Rx(c)ᵀ (columns 1 and 2 mix)
-    m01 = R[0, 1] * cc - R[0, 2] * sc
-    m11 = R[1, 1] * cc - R[1, 2] * sc
-    m20 = R[2, 0]
-    m22 = R[2, 1] * sc + R[2, 2] * cc
-    a = math.atan2(-m01, m11)
-    b = math.atan2(-m20, m22)
-    return a, b, c
-
-
-def euler_deg_from_rotation(R, convention: str) -> np.ndarray:
-    """Euler angles in degrees, in the order the convention lists them.
-
-    ``convention``: ``euler_zyx_intrinsic`` (A, B, C), ``euler_xyz_fixed`` (W, P, R) or
-    ``euler_xyz_intrinsic`` (Rx, Ry, Rz). Unlike :func:`calib_core.transforms.euler_from_rotation`
-    this stays exact (round trip ≤ 1e-15) within 1e-4 rad of gimbal lock.
-
-    Raises
-    ------
-    InvalidInputError
-        Unknown convention or a matrix that is not 3×3.
-    """
-    R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3):
-        raise InvalidInputError(f"rotation must be 3×3, got {R.shape}", actual_shape=R.shape)
-    if convention == "euler_zyx_intrinsic":
-        a, b, c = _zyx_from_rotation(R)
-        return np.degrees([a, b, c])
-    if convention == "euler_xyz_fixed":
-        a, b, c = _zyx_from_rotation(R)  # same product Rz·Ry·Rx, listed X first
-        return np.degrees([c, b, a])
-    if convention == "euler_xyz_intrinsic":
-        # R = Rx(a)·Ry(b)·Rz(c)  ⇔  Rᵀ = Rz(−c)·Ry(−b)·Rx(−a)
-        zc, yb, xa = _zyx_from_rotation(R.T)
-        return -np.degrees([xa, yb, zc])
-    raise InvalidInputError(
-        f"unknown Euler convention {convention!r}",
-        hint="use euler_zyx_intrinsic, euler_xyz_fixed or euler_xyz_intrinsic",
-    )
+#: the Euler conventions of :data:`CONVENTIONS` → :func:`calib_core.transforms.euler_from_rotation`
+EULER_CONVENTIONS = {"euler_zyx_intrinsic": "ZYX_intrinsic", "euler_xyz_fixed": "XYZ_fixed",
+                     "euler_xyz_intrinsic": "XYZ_intrinsic"}
 
 
 def convention_values(R, key: str) -> np.ndarray:
@@ -193,8 +180,8 @@ def convention_values(R, key: str) -> np.ndarray:
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
         raise InvalidInputError(f"rotation must be a finite 3×3, got shape {R.shape}")
     R = nearest_rotation(R)
-    if key.startswith("euler_"):
-        return euler_deg_from_rotation(R, key)
+    if key in EULER_CONVENTIONS:
+        return euler_from_rotation(R, EULER_CONVENTIONS[key])
     if key == "quaternion_wxyz":
         return quat_from_rotation(R)
     if key == "quaternion_xyzw":
@@ -265,21 +252,6 @@ def _check_matrix(cam2tool) -> np.ndarray:
     return M
 
 
-def _plain(o: Any) -> Any:
-    """numpy scalars/arrays → Python numbers/lists; NaN/inf → None (strict JSON)."""
-    if isinstance(o, dict):
-        return {str(k): _plain(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_plain(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _plain(o.tolist())
-    if isinstance(o, np.generic):
-        o = o.item()
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o
-
-
 def _timestamp(created: datetime | None) -> str:
     created = created or datetime.now(UTC)
     return created.isoformat(timespec="seconds")
@@ -342,7 +314,7 @@ def to_json_dict(
         "corrections": result.options.get("corrections"),
         "camera_to_commanded": result.camera_to_commanded().tolist(),
     }
-    return _plain(d)
+    return jsonable(d)
 
 
 def to_json(result: SolveResult, **kw) -> str:
@@ -378,6 +350,13 @@ def to_yaml_opencv(
     fs.write("rotation_sigma_deg", np.asarray(result.rotation_sigma_deg, float).reshape(3, 1))
     fs.write("translation_sigma_mm",
              np.asarray(result.translation_sigma_mm, float).reshape(3, 1))
+    corr = result.options.get("corrections")
+    if corr:  # the run-time map of raw camera points (docs/systematics.md)
+        fs.write("corrections_note", "systematic-error corrections applied: map raw camera "
+                 "points with camera_to_commanded (p_commanded = M * p_cam + tcp), not cam2tool")
+        fs.write("sensor_scale_ppm", float(corr["sensor_scale_ppm"]))
+        fs.write("axis_matrix", np.asarray(corr["axis_matrix"], float))
+        fs.write("camera_to_commanded", result.camera_to_commanded())
     return fs.releaseAndGetString()
 
 
@@ -520,7 +499,10 @@ def export_text(
     ------
     InvalidInputError
         Unknown format; ``csv`` without verification; bad ROS frame names.
+    AffineNotExportableError
+        A rigid-only format of a calibration solved with corrections (:func:`check_rigid_export`).
     """
+    check_rigid_export(result, fmt)
     if fmt == "json":
         return to_json(result, verification=verification, session=session, created=created)
     if fmt == "yaml-opencv":
@@ -540,6 +522,10 @@ def export_text(
 
 
 def export_outcome(outcome, fmt: str, *, session: Session | None = None, **kw) -> str:
-    """:func:`export_text` of a :class:`calib_core.pipeline.CalibrationOutcome`."""
+    """:func:`export_text` of a :class:`calib_core.pipeline.CalibrationOutcome`.
+
+    ``created`` (in ``kw``) dates json and yaml-opencv; give the stored solve time so the same
+    calibration exports byte-identically every time (default: now).
+    """
     return export_text(fmt, outcome.result, verification=outcome.verification, session=session,
                        **kw)

@@ -26,6 +26,7 @@ from asyncua import ua
 
 from calib_core.errors import InvalidInputError
 from calib_core.messages import sentence
+from calib_core.transforms import base_from_camera
 
 from ..errors import Conflict, PayloadTooLarge, describe, error_body
 from ..models import AcceptIn, RobotTcpIn, SessionIn, TouchIn, TransformIn
@@ -207,8 +208,8 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
     body = TransformIn.model_validate({
         "points": [flat[3 * i:3 * i + 3] for i in range(n)], "tcp": list(tcp) or None,
         "robot_id": robot_id or None, "camera_id": camera_id or None})
-    cal_id, robot, camera, R, T = svc.transform_calibration(body.robot_id, body.camera_id,
-                                                            None, None)
+    cal_id, robot, camera, camera2tool = svc.transform_calibration(body.robot_id,
+                                                                   body.camera_id, None, None)
     if body.tcp is not None:
         p = np.asarray(body.tcp, float)
         if p.shape != (3,) or not np.isfinite(p).all():
@@ -222,7 +223,7 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
         raise InvalidInputError(
             f"points[{bad}] must be three finite numbers [x, y, z] in mm",
             hint="drop invalid (NaN) camera points before sending", field=f"points[{bad}]")
-    base = pts @ R.T + T + p  # base = cam2tool · p + tcp (docs/conventions.md)
+    base = base_from_camera(camera2tool, pts, p)  # the one place this map is written
     return {"Points": base.reshape(-1).tolist(), "CalibrationId": int(cal_id),
             "_extra": {"calibration_id": cal_id, "robot_id": robot, "camera_id": camera,
                        "tcp": p.tolist()}}
