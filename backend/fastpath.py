@@ -14,14 +14,16 @@ import json
 
 import numpy as np
 
+from calib_core.session import MAX_COORD_MM
+
 PATH = "/api/v1/transform"
 _ALLOWED = {"points", "tcp", "robot_id", "camera_id", "calibration_id", "calibration_name"}
 _HEADERS = [(b"content-type", b"application/json")]
 
 
 def _num(v) -> bool:
-    return (type(v) is float or type(v) is int) and v == v and v not in (
-        float("inf"), float("-inf"))
+    # a real coordinate: not bool, finite, within ±MAX_COORD_MM (else the route explains)
+    return (type(v) is float or type(v) is int) and -MAX_COORD_MM <= v <= MAX_COORD_MM
 
 
 class TransformFastPath:
@@ -69,7 +71,7 @@ class TransformFastPath:
                 return None
         try:
             req = json.loads(body)
-        except ValueError:
+        except (ValueError, RecursionError):
             return None
         if type(req) is not dict or not req.keys() <= _ALLOWED:
             return None
@@ -100,4 +102,5 @@ class TransformFastPath:
             base = (pts @ R.T + shift).tolist()
         return json.dumps({"points_base": base, "calibration_id": cal_id, "robot_id": robot_id,
                            "camera_id": camera_id, "tcp": [float(v) for v in tcp],
-                           "tcp_source": "request"}, separators=(",", ":")).encode()
+                           "tcp_source": "request"}, separators=(",", ":"),
+                          allow_nan=False).encode()

@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-Point3 = list[float]
+from calib_core.session import MAX_COORD_MM
+
+#: a coordinate, mm: a real JSON number (not true/false, not "1"), finite, within ±10⁶ mm
+Coord = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORD_MM,
+                               le=MAX_COORD_MM)]
+#: any other real number of a body (a JSON number, finite)
+Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Count = Annotated[int, Field(strict=True)]
+Point3 = list[Coord]
 
 
 class _Body(BaseModel):
@@ -14,10 +22,10 @@ class _Body(BaseModel):
 
 
 class BoardIn(_Body):
-    cols: int = 4
-    rows: int = 11
-    spacing_mm: float = 12.0
-    diameter_mm: float = 9.0
+    cols: Count = 4
+    rows: Count = 11
+    spacing_mm: Number = 12.0
+    diameter_mm: Number = 9.0
     polarity: Literal["dark_on_light", "light_on_dark"] = "dark_on_light"
     pattern: Literal["asymmetric_circles"] = "asymmetric_circles"
 
@@ -25,7 +33,7 @@ class BoardIn(_Body):
 class SessionIn(_Body):
     board: BoardIn | None = Field(None, description="default: the simulated rig's board (sim) "
                                   "or the 4×11 default board")
-    tolerance_mm: float | None = Field(None, description="verification tolerance, default 0.2")
+    tolerance_mm: Number | None = Field(None, description="verification tolerance, default 0.2")
     method: Literal["lsq", "paper"] | None = None
     lift: Literal["plane", "bilinear", "nearest"] | None = None
     robot_id: str | None = Field(None, max_length=64)
@@ -36,8 +44,9 @@ class SessionIn(_Body):
 
 class TouchIn(_Body):
     base: Point3 | None = Field(None, description="touched circle centre, base frame mm")
-    from_robot: bool = Field(False, description="use the TCP last pushed by the gateway "
-                             "(or the simulated rig's touch)")
+    from_robot: Annotated[bool, Field(strict=True)] = Field(
+        False, description="use the TCP last pushed by the gateway (or the simulated rig's "
+        "touch)")
 
 
 class CaptureIn(_Body):
@@ -56,7 +65,7 @@ class SolveIn(_Body):
 
 
 class VerifyIn(_Body):
-    tolerance_mm: float | None = None
+    tolerance_mm: Number | None = None
 
 
 class AcceptIn(_Body):
@@ -85,5 +94,5 @@ class JogIn(_Body):
 
 
 class BoardPoseIn(_Body):
-    board2base: list[list[float]] | None = Field(None, description="4×4; omit for a random "
+    board2base: list[list[Coord]] | None = Field(None, description="4×4; omit for a random "
                                                  "plausible new pose")
