@@ -47,7 +47,7 @@ def _parse_tcp(value) -> list[float] | None:
     text = str(value).strip()
     try:
         v = json.loads(text if text.startswith("[") else f"[{text}]")
-    except ValueError:
+    except (ValueError, RecursionError):
         raise InvalidInputError(f"tcp must be [x, y, z] in mm, got {text!r}",
                                 field="tcp") from None
     return v

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 from pathlib import Path
 
 from ..errors import InvalidInputError
@@ -18,7 +20,9 @@ def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, st
     Raises
     ------
     InvalidInputError
-        When a path does not exist or is not a file.
+        When the data is empty (0 bytes); when a path has a NUL byte or is longer than the
+        system allows, does not exist, is a folder, a device or a pipe (``/dev/zero``, a
+        FIFO: reading would never end), or cannot be read.
     """
     if isinstance(path_or_bytes, bytes | bytearray | memoryview):
         data = bytes(path_or_bytes)
@@ -26,16 +30,79 @@ def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, st
     else:
         path = Path(path_or_bytes)
         shown = name or path.name
-        if not path.is_file():
+        data = _read_regular_file(path, shown)
+    if not data:
+        raise InvalidInputError(f"{shown}: the file is empty (0 bytes)",
+                                hint="the camera software did not finish writing it: export "
+                                "it again", message_code="err_file_empty",
+                                params={"name": shown}, hint_code="hint_file_empty", file=shown)
+    return data, shown, ext_of(name if name else shown)
+
+
+_HINT_PATH = "check the path; paths in session.json are relative to session.json"
+
+
+def _path_error(code: str, shown: str, file_path: str, message: str,
+                **params) -> InvalidInputError:
+    return InvalidInputError(message, hint=_HINT_PATH, message_code=code,
+                             params={"name": shown, **params}, hint_code="hint_check_path",
+                             file=file_path)
+
+
+def _read_regular_file(path: Path, shown: str) -> bytes:
+    """The bytes of a regular file; every way a path can fail is an InvalidInputError."""
+    text = str(path)
+    if "\x00" in text:
+        shown = shown.replace("\x00", "\\0")
+        raise _path_error("err_path_nul", shown, text.replace("\x00", "\\0"),
+                          f"{shown}: the path contains a NUL byte")
+    try:
+        st = path.stat()
+    except OSError as e:
+        if e.errno == errno.ENAMETOOLONG:
+            shown = shown[:60] + "…" if len(shown) > 60 else shown
+            raise _path_error("err_path_too_long", shown, text[:60] + "…",
+                              f"{shown}: the path is longer than the system allows "
+                              f"({len(text)} characters)", n=str(len(text))) from None
+        if e.errno in (errno.ENOENT, errno.ENOTDIR):
             raise InvalidInputError(
                 f"{shown}: file not found ({path})",
                 hint="check the path; paths in session.json are relative to session.json",
-                message_code="err_file_not_found", params={"name": shown, "path": str(path)},
-                hint_code="hint_check_path",
-                file=str(path),
-            )
-        data = path.read_bytes()
-    return data, shown, ext_of(name if name else shown)
+                message_code="err_file_not_found", params={"name": shown, "path": text},
+                hint_code="hint_check_path", file=text,
+            ) from None
+        raise _path_error("err_path_unreadable", shown, text,
+                          f"{shown}: cannot be read ({e.strerror or 'error'})",
+                          reason=e.strerror or "error") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise _path_error("err_path_is_dir", shown, text,
+                          f"{shown}: is a folder, not a file ({path})", path=text)
+    if not stat.S_ISREG(st.st_mode):
+        raise _path_error("err_path_not_regular", shown, text,
+                          f"{shown}: is not a regular file (a device, pipe or socket: {path})",
+                          path=text)
+    try:
+        return path.read_bytes()
+    except OSError as e:
+        raise _path_error("err_path_unreadable", shown, text,
+                          f"{shown}: cannot be read ({e.strerror or 'error'})",
+                          reason=e.strerror or "error") from None
+
+
+def is_dir(path: Path) -> bool:
+    """``path.is_dir()`` that is False (not an OSError) for an overlong or NUL-byte path."""
+    try:
+        return path.is_dir()
+    except (OSError, ValueError):
+        return False
+
+
+def is_file(path: Path) -> bool:
+    """``path.is_file()`` that is False (not an OSError) for an overlong or NUL-byte path."""
+    try:
+        return path.is_file()
+    except (OSError, ValueError):
+        return False
 
 
 def ext_of(name: str) -> str:

@@ -90,7 +90,10 @@ def load_image(path_or_bytes: Source, *, name: str | None = None,
         size = _header_size(data, ext)
         if size is not None:
             check_pixels(size[0], size[1], name=shown, max_pixels=max_pixels)
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        try:
+            img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+        except cv2.error:  # OpenCV asserts on some malformed buffers: same as undecodable
+            img = None
         if img is None:
             raise InvalidInputError(
                 f"{shown}: could not decode the {ext[1:].upper()} image (corrupt or truncated)",

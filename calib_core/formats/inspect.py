@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibError, InvalidInputError
+from ._io import is_dir, read_source
 from .clouds import CLOUD_EXTENSIONS, depth_stats, detect_units, load_cloud
 from .images import IMAGE_EXTENSIONS, load_image
 from .intrinsics import intrinsics_from, read_param_txt
@@ -49,7 +50,7 @@ def _cloud_summary(path: Path, units: str | None, intrinsics) -> dict:
 def _depth_only_summary(path: Path) -> dict:
     from .tiff import read_tiff_array
 
-    a = read_tiff_array(path.read_bytes(), name=path.name).astype(np.float64)
+    a = read_tiff_array(read_source(path, None)[0], name=path.name).astype(np.float64)
     valid = np.isfinite(a) & (a > 0)
     med, lo, hi = depth_stats(np.where(valid, a, np.nan))
     h, w = a.shape[:2]
@@ -89,7 +90,7 @@ def inspect_file(path: str | Path, *, units: str | None = None, intrinsics=None)
         intrinsics = (intrinsics_from(json.loads(ip.read_text())) if ip.suffix == ".json"
                       else read_param_txt(ip))
     ext = p.suffix.lower()
-    if p.is_dir() or ext == ".zip" or p.name == "session.json":
+    if is_dir(p) or ext == ".zip" or p.name == "session.json":
         from .bundle import read_bundle
 
         s = read_bundle(p)
@@ -102,12 +103,12 @@ def inspect_file(path: str | Path, *, units: str | None = None, intrinsics=None)
             "verification_touches": len(s.verification_touches),
             "verification_stations": len(s.verification_stations), "meta": s.meta,
         }
-    if not p.is_file():
-        raise InvalidInputError(f"{p}: file not found", file=str(p))
+    # a NUL byte, an overlong path, a device (/dev/zero) or a FIFO: refused before reading
+    data, _, _ = read_source(p, None)
     if ext in (".tif", ".tiff"):
         from .tiff import read_tiff_array
 
-        a = read_tiff_array(p.read_bytes(), name=p.name)
+        a = read_tiff_array(data, name=p.name)
         if a.dtype in (np.uint8,) or (a.ndim == 3 and a.shape[-1] in (3, 4) and
                                       not np.issubdtype(a.dtype, np.floating)):
             ext = ".png"  # an 8-bit / colour TIFF is an image
