@@ -863,6 +863,7 @@ class Service:
                 hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
+        _check_import_stations(session)
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -1040,6 +1041,25 @@ def _check_station_name(name: str) -> None:
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
+
+
+def _check_import_stations(session: Session) -> None:
+    """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
+    for s in session.stations + session.verification_stations:
+        _check_station_name(s.name)
+    names = [s.name for s in session.stations]
+    missing = [n for n in wf.REQUIRED_STATIONS if n not in names]
+    if missing:
+        shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+        raise InvalidInputError(
+            f"the service's wizard needs calibration stations named P0, PX and PY; this "
+            f"bundle has {shown} (missing {', '.join(missing)})",
+            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
+            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
+            field="calibration.stations", missing=missing,
+            message_code="err_import_station_roles",
+            params={"names": shown, "missing": ", ".join(missing)},
+            hint_code="hint_import_station_roles")
 
 
 def _check_zip(data: bytes, settings: Settings) -> None:

@@ -24,13 +24,17 @@ from ..board import Board
 from ..errors import CalibError, InvalidInputError, TooLargeError
 from ..messages import sentence
 from ..session import Session, Station, Touch
+from ._io import _read_regular_file, is_dir, is_file
 from .clouds import load_cloud, write_npy, write_npz
 from .images import encode_png, image_from_intensity, load_image
 from .intrinsics import intrinsics_from, intrinsics_problems
 from .limits import (
     MAX_BUNDLE_BYTES,
     MAX_BUNDLE_FILES,
+    MAX_BUNDLE_STATIONS,
+    MAX_BUNDLE_TOUCHES,
     MAX_COMPRESSION_RATIO,
+    MAX_COORD_MM,
     RATIO_CHECK_MIN_BYTES,
 )
 
@@ -77,9 +81,10 @@ def _member_problem(name: str) -> dict | None:
 
 
 class _FolderSource:
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, *, max_total_bytes: int = MAX_BUNDLE_BYTES) -> None:
         self.root = root.resolve()
         self.label = str(root)
+        self.max_total_bytes = self.budget = max_total_bytes  # the zip's cap, for folders too
 
     def read(self, rel: str) -> bytes:
         p = (self.root / rel).resolve()
@@ -87,12 +92,21 @@ class _FolderSource:
             raise InvalidInputError(f"{rel}: resolves outside the bundle folder (symlink?)",
                                     file=rel, message_code="err_bundle_outside_folder",
                                     params={"name": rel})
-        if not p.is_file():
+        if not p.exists():
             raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
                                     hint="paths in session.json are relative to session.json",
                                     message_code="err_bundle_file_missing",
                                     params={"name": rel}, hint_code="hint_bundle_paths")
-        return p.read_bytes()
+        data = _read_regular_file(p, rel)  # refuses folders, devices and FIFOs
+        self.budget -= len(data)
+        if self.budget < 0:
+            raise TooLargeError(
+                f"{self.label}: the bundle's files add up to more than the limit of "
+                f"{self.max_total_bytes:,} bytes", hint="split the session or decimate the "
+                "clouds", file=self.label, message_code="err_bundle_folder_size",
+                params={"label": self.label, "max": f"{self.max_total_bytes:,}"},
+                hint_code="hint_bundle_split")
+        return data
 
 
 class _ZipSource:
@@ -185,11 +199,11 @@ def _open_source(path, **caps) -> _ZipSource | _FolderSource:
     if isinstance(path, bytes | bytearray | memoryview):
         return _ZipSource(bytes(path), "<zip bytes>", **caps)
     p = Path(path)
-    if p.is_dir():
-        return _FolderSource(p)
-    if p.is_file() and p.name == "session.json":
-        return _FolderSource(p.parent)
-    if p.is_file():
+    if is_dir(p):
+        return _FolderSource(p, max_total_bytes=caps["max_total_bytes"])
+    if is_file(p) and p.name == "session.json":
+        return _FolderSource(p.parent, max_total_bytes=caps["max_total_bytes"])
+    if is_file(p):
         if p.stat().st_size > caps["max_total_bytes"]:
             raise TooLargeError(f"{p.name}: {p.stat().st_size:,} bytes is over the limit",
                                 file=str(p), message_code="err_bundle_file_over",
@@ -230,12 +244,21 @@ class _Problems:
 
 
 def _is_number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+    return (isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+            and abs(v) <= MAX_COORD_MM)
 
 
 def _point3(v, path: str, probs: _Problems) -> np.ndarray | None:
     if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
         return np.array(v, dtype=float)
+    if isinstance(v, list) and len(v) == 3 and all(
+            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
+            for x in v):
+        shown = json.dumps(v)[:120]
+        probs.add(path, f"each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
+                        f"{shown}", code="bundle_point3_range",
+                  params={"max": f"{MAX_COORD_MM:,.0f}", "value": shown})
+        return None
     probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}",
               code="bundle_point3", params={"value": json.dumps(v)})
     return None
@@ -390,6 +413,8 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
         if "image" in s:
             try:
                 image = load_image(src.read(s["image"]), name=s["image"])
+            except TooLargeError:
+                raise  # a cap: stop reading, not one problem among others
             except CalibError as e:
                 probs.add_error(f"{p}.image", e)
                 continue
@@ -397,6 +422,8 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
             cloud = load_cloud(src.read(s["cloud"]), name=s["cloud"], units=units,
                                intrinsics=camera,
                                image_shape=None if image is None else image.shape[:2])
+        except TooLargeError:
+            raise
         except CalibError as e:
             probs.add_error(f"{p}.cloud", e)
             continue
@@ -417,12 +444,25 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
     return out
 
 
+def _check_count(lst, path: str, cap: int, what: str) -> None:
+    """Refuse an over-long touch or station list before any of its files is read."""
+    if isinstance(lst, list) and len(lst) > cap:
+        raise TooLargeError(
+            f"{path}: {len(lst):,} {what}, more than the limit of {cap}",
+            hint="a session has a few stations and four touches per section; split it",
+            field=path, count=len(lst), limit=cap, message_code="err_bundle_count",
+            params={"path": path, "n": f"{len(lst):,}", "what": what, "max": str(cap)},
+            hint_code="hint_bundle_count")
+
+
 def _parse_section(d, path: str, ctx: dict, session, src, probs: _Problems):
     if not isinstance(d, dict):
         probs.add(path, f"must be an object {{touches, stations}}, got {json.dumps(d)[:80]}",
                   code="bundle_section_object", params={"value": json.dumps(d)[:80]})
         return [], []
     _unknown(d, SECTION_KEYS, path, probs)
+    _check_count(d.get("touches"), f"{path}.touches", MAX_BUNDLE_TOUCHES, "touches")
+    _check_count(d.get("stations"), f"{path}.stations", MAX_BUNDLE_STATIONS, "stations")
     if "touches" not in d:
         probs.add(f"{path}.touches", "missing: a list of touched circles (may be empty)",
                   code="bundle_missing_touches")
@@ -542,6 +582,12 @@ def read_bundle(
         ) from None
     try:
         doc = json.loads(raw.decode("utf-8"))
+    except RecursionError:
+        raise InvalidInputError(f"{label}: nested too deeply to be a session file",
+                                hint="session.json is a few levels deep; regenerate it",
+                                file=label, message_code="err_bundle_json_deep",
+                                params={"label": label},
+                                hint_code="hint_bundle_json_deep") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise InvalidInputError(f"{label}: not valid JSON ({e})",
                                 hint="check commas and quotes; the file must be UTF-8",
@@ -559,7 +605,10 @@ def read_ground_truth(path: str | Path | bytes) -> dict | None:
         raw = src.read("ground_truth.json")
     except InvalidInputError:
         return None
-    return json.loads(raw.decode("utf-8"))
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (RecursionError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # ground truth is optional (simulated sessions only)
 
 
 # --------------------------------------------------------------------------- writing

@@ -8,6 +8,7 @@ caps are module constants (defaults) and keyword arguments where a caller may ne
 from __future__ import annotations
 
 from ..errors import TooLargeError
+from ..session import MAX_COORD_MM as _MAX_COORD_MM
 
 #: Largest organized cloud or image, in pixels (a 50 MP camera is far beyond today's
 #: structured-light sensors, which are 0.3–12 MP).
@@ -23,6 +24,15 @@ MAX_BUNDLE_BYTES = 2 * 1024**3
 MAX_BUNDLE_FILES = 2000
 MAX_COMPRESSION_RATIO = 250.0
 RATIO_CHECK_MIN_BYTES = 1024 * 1024
+
+#: Bundles: stations and touches per section (calibration, verification), checked in
+#: session.json before any image or cloud is read. A plan uses 3–12 stations and 4 touches;
+#: 100 stations of a 1.3 MP camera are ~1 GB of clouds in memory.
+MAX_BUNDLE_STATIONS = 100
+MAX_BUNDLE_TOUCHES = 100
+
+#: Coordinates (touches, TCPs, cloud points), mm: defined beside check_point3
+MAX_COORD_MM = _MAX_COORD_MM
 
 
 def check_pixels(width: int, height: int, *, name: str, max_pixels: int = MAX_PIXELS) -> None:
