@@ -154,7 +154,7 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(CalibError)
     async def _calib(request: Request, exc: CalibError):
         status = 413 if isinstance(exc, TooLargeError) else 422
-        return _json(status, _jsonable(exc.to_dict()))
+        return _json(status, _scrubbed(_jsonable(exc.to_dict()), request))
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
@@ -199,6 +199,27 @@ def install(app: FastAPI) -> None:
                 "retry; if it happens again, send the server log to support",
             ),
         )
+
+
+def _scrubbed(body: dict, request: Request) -> dict:
+    """The last guard on 4xx bodies: no library reprs, no paths of the server's own files
+    (its data folder, the installed libraries) in any string of the body."""
+    from calib_core.formats._io import scrub_reprs
+
+    settings = getattr(request.app.state, "settings", None)
+    data_dir = str(settings.data_dir.resolve()) if settings is not None else None
+
+    def conv(v):
+        if isinstance(v, str):
+            v = scrub_reprs(v)
+            return v.replace(data_dir, "(data folder)") if data_dir else v
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(body)
 
 
 def _jsonable(d: dict) -> dict:

@@ -17,9 +17,12 @@ from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 
-from fastapi import APIRouter, Body, FastAPI, Request, WebSocket
+from fastapi import APIRouter, Depends, FastAPI, Request, WebSocket
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse
+from pydantic import BaseModel, Field
 from starlette.websockets import WebSocketDisconnect
+
+from .deps import require_token
 
 log = logging.getLogger("gantrycal.backend.viser_relay")
 
@@ -34,6 +37,13 @@ def client_html() -> bytes:
 
     path = Path(viser.__file__).parent / "client" / "build" / "index.html"
     return path.read_bytes()
+
+
+class FocusIn(BaseModel):
+    """``PUT /viser/focus``: which session the 3D view shows, and the labels' language."""
+
+    session_id: str | None = Field(None, max_length=64)
+    lang: str | None = Field(None, max_length=16)
 
 
 def _unavailable() -> JSONResponse:
@@ -54,23 +64,19 @@ def make_router(port_of: Callable[[], int | None],
     ``focus(session_id)`` tells the viewer which session the wizard shows; it changes only the
     picture, never session data.
     """
-    router = APIRouter(include_in_schema=False)
+    # the token rule on the router itself: viewer.install() puts these routes in front of the
+    # app's, where the app-wide dependency does not reach them
+    router = APIRouter(include_in_schema=False, dependencies=[Depends(require_token)])
 
     @router.put("/viser/focus")
-    async def viser_focus(request: Request, body: dict = Body(...)):
-        sid = body.get("session_id") if isinstance(body, dict) else None
-        lang = body.get("lang") if isinstance(body, dict) else None
+    async def viser_focus(request: Request, body: FocusIn):
         viewer = getattr(request.app.state, "viewer", None)
-        if isinstance(lang, str) and viewer is not None and hasattr(viewer, "set_language"):
-            viewer.set_language(lang)  # the scene's few labels follow the wizard's language
-        if sid is not None and not isinstance(sid, str):
-            return JSONResponse({"code": "invalid_request", "message": "session_id must be a "
-                                 "string or null", "hint": '{"session_id": "<id>"}'},
-                                status_code=422)
+        if body.lang is not None and viewer is not None and hasattr(viewer, "set_language"):
+            viewer.set_language(body.lang)  # the scene's few labels follow the wizard's language
         if focus is None or port_of() is None:
             return _unavailable()
-        focus(sid)
-        return {"session_id": sid}
+        focus(body.session_id)
+        return {"session_id": body.session_id}
 
     @router.get("/viser")
     async def viser_redirect():
@@ -92,11 +98,21 @@ def make_router(port_of: Callable[[], int | None],
 
 def install(app: FastAPI, port_of, focus=None) -> None:
     """Put the relay routes first on ``app`` (ahead of a static mount at ``/``), once."""
-    if any(getattr(r, "path", None) == "/viser/" for r in app.router.routes):
+    if any(getattr(r, "path", None) == "/viser/" for r in _flat_routes(app.router.routes)):
         return
     router = make_router(port_of, focus)
     for route in reversed(router.routes):
         app.router.routes.insert(0, route)
+
+
+def _flat_routes(routes):
+    """Routes, with those of included routers (FastAPI keeps those as one entry) spread out."""
+    for r in routes:
+        inner = getattr(r, "original_router", None)
+        if inner is not None:
+            yield from _flat_routes(inner.routes)
+        else:
+            yield r
 
 
 async def relay(ws: WebSocket, port: int | None) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -87,6 +88,39 @@ def _read_regular_file(path: Path, shown: str) -> bytes:
         raise _path_error("err_path_unreadable", shown, text,
                           f"{shown}: cannot be read ({e.strerror or 'error'})",
                           reason=e.strerror or "error") from None
+
+
+_ENUM_REPR = re.compile(r"<(\w+)\.(\w+): [^>]*>")  # <COMPRESSION.LZW: 5> → LZW
+_OBJECT_REPR = re.compile(r"<[\w.]+ object at 0x[0-9a-fA-F]+>")  # <ast.Call object at 0x…>
+_OTHER_REPR = re.compile(r"<[^<>]{1,80}>")  # <class 'x'>, <built-in …>
+_BYTES_REPR = re.compile(r"""\bb(['"])(?:\\.|(?!\1).){0,400}?\1""")  # b'\x93NUMPY…'
+_LIB_PATH = re.compile(r"(?:/[\w.+-]+)+/(?:site-packages|dist-packages|lib/python[\d.]+)/\S*")
+
+
+def scrub_reprs(text: str) -> str:
+    """``text`` without library reprs (enum, object, byte) and installed-library paths."""
+    text = _ENUM_REPR.sub(r"\2", text)
+    text = _OBJECT_REPR.sub("an expression", text)
+    text = _BYTES_REPR.sub("other bytes", text)
+    return _LIB_PATH.sub("", text)
+
+
+def plain_detail(e: BaseException | str, max_len: int = 160) -> str:
+    """A library's exception text without its internals, for a user-facing sentence.
+
+    Enum reprs become their name, object and byte reprs and installed-library paths are
+    dropped (``<ast.Call object at 0x7f…>``, ``b'\x93NUMPY'``), and the rest is cut short.
+    """
+    text = str(e) if not isinstance(e, str) else e
+    text = _ENUM_REPR.sub(r"\2", text)
+    text = _OBJECT_REPR.sub("an expression", text)
+    text = _OTHER_REPR.sub("", text)
+    text = _BYTES_REPR.sub("other bytes", text)
+    text = _LIB_PATH.sub("", text)
+    text = " ".join(text.split())
+    if not text:
+        text = type(e).__name__ if isinstance(e, BaseException) else "unreadable"
+    return text if len(text) <= max_len else text[: max_len - 1] + "…"
 
 
 def is_dir(path: Path) -> bool:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import io
 import json
 import re
+import struct
 import zipfile
 import zlib
 from datetime import datetime
@@ -24,7 +25,7 @@ from ..board import Board
 from ..errors import CalibError, InvalidInputError, TooLargeError
 from ..messages import sentence
 from ..session import Session, Station, Touch
-from ._io import _read_regular_file, is_dir, is_file
+from ._io import _read_regular_file, is_dir, is_file, plain_detail
 from .clouds import load_cloud, write_npy, write_npz
 from .images import encode_png, image_from_intensity, load_image
 from .intrinsics import intrinsics_from, intrinsics_problems
@@ -109,6 +110,12 @@ class _FolderSource:
         return data
 
 
+#: what zipfile raises on a damaged archive (bad offsets give ValueError "negative seek",
+#: an unknown method NotImplementedError, a bad password RuntimeError)
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError,
+               NotImplementedError, RuntimeError, struct.error)
+
+
 class _ZipSource:
     def __init__(self, data: bytes, label: str, *, max_total_bytes: int, max_files: int,
                  max_ratio: float) -> None:
@@ -116,11 +123,11 @@ class _ZipSource:
         try:
             self.zf = zipfile.ZipFile(io.BytesIO(data))
             infos = self.zf.infolist()
-        except (zipfile.BadZipFile, OSError) as e:
-            raise InvalidInputError(f"{label}: not a valid zip file ({e})",
+        except _ZIP_ERRORS as e:
+            raise InvalidInputError(f"{label}: not a valid zip file ({plain_detail(e)})",
                                     hint="zip the bundle folder again", file=label,
                                     message_code="err_bundle_not_zip",
-                                    params={"label": label, "detail": str(e)},
+                                    params={"label": label, "detail": plain_detail(e)},
                                     hint_code="hint_bundle_rezip") from None
         if len(infos) > max_files:
             raise TooLargeError(
@@ -189,10 +196,10 @@ class _ZipSource:
                                     params={"name": rel}, hint_code="hint_bundle_paths")
         try:
             return self.zf.read(info)  # zipfile stops at the declared size and checks the CRC
-        except (zipfile.BadZipFile, zlib.error, OSError, EOFError) as e:
-            raise InvalidInputError(f"{rel}: corrupt zip member ({e})", file=rel,
+        except _ZIP_ERRORS as e:
+            raise InvalidInputError(f"{rel}: corrupt zip member ({plain_detail(e)})", file=rel,
                                     message_code="err_bundle_member_corrupt",
-                                    params={"name": rel, "detail": str(e)}) from None
+                                    params={"name": rel, "detail": plain_detail(e)}) from None
 
 
 def _open_source(path, **caps) -> _ZipSource | _FolderSource:
@@ -589,10 +596,10 @@ def read_bundle(
                                 params={"label": label},
                                 hint_code="hint_bundle_json_deep") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InvalidInputError(f"{label}: not valid JSON ({e})",
+        raise InvalidInputError(f"{label}: not valid JSON ({plain_detail(e)})",
                                 hint="check commas and quotes; the file must be UTF-8",
                                 file=label, message_code="err_bundle_json",
-                                params={"label": label, "detail": str(e)},
+                                params={"label": label, "detail": plain_detail(e)},
                                 hint_code="hint_bundle_json") from None
     return parse_session(doc, src, label=label)
 

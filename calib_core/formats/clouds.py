@@ -9,14 +9,17 @@ checks the declared units against the depth range and converts metres to millime
 from __future__ import annotations
 
 import io
+import struct
+import tokenize
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
 
 from ..errors import InvalidInputError, TooLargeError
-from ._io import TIFF_MAGICS, Source, read_source
+from ._io import TIFF_MAGICS, Source, plain_detail, read_source
 from .limits import MAX_PIXELS, check_pixels
 
 Units = Literal["mm", "m"]
@@ -261,11 +264,12 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
             shape, fortran, dtype = np.lib.format.read_array_header_1_0(fp)
         else:
             shape, fortran, dtype = np.lib.format.read_array_header_2_0(fp)
-    except (ValueError, OSError, SyntaxError) as e:
+    except (ValueError, OSError, SyntaxError, TypeError, KeyError, EOFError, RecursionError,
+            tokenize.TokenError) as e:  # numpy parses the header with ast/tokenize
         raise InvalidInputError(
-            f"{name}: not a valid .npy file ({e})",
+            f"{name}: not a valid .npy file ({plain_detail(e)})",
             hint="save with numpy.save(path, xyz) — shape (H, W, 3), float32",
-            message_code="err_npy_invalid", params={"name": name, "error": str(e)},
+            message_code="err_npy_invalid", params={"name": name, "error": plain_detail(e)},
             hint_code="hint_npy_save",
             file=name,
         ) from None
@@ -312,15 +316,21 @@ def read_npy(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
                         image_shape=image_shape)
 
 
+#: what zipfile raises on a damaged archive (bad offsets: ValueError "negative seek"; an
+#: unknown method: NotImplementedError; encryption: RuntimeError)
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, OSError, EOFError, ValueError,
+               NotImplementedError, RuntimeError, struct.error)
+
+
 def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> CloudData:
     """``.npz`` with key ``xyz`` (H, W, 3) and optional ``intensity`` (H, W), ``image``."""
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
-    except zipfile.BadZipFile as e:
+    except _ZIP_ERRORS as e:
         raise InvalidInputError(
-            f"{name}: not a valid .npz (zip) file ({e})",
+            f"{name}: not a valid .npz (zip) file ({plain_detail(e)})",
             hint="save with numpy.savez(path, xyz=xyz, intensity=gray)",
-            message_code="err_npz_invalid", params={"name": name, "error": str(e)},
+            message_code="err_npz_invalid", params={"name": name, "error": plain_detail(e)},
             hint_code="hint_npz_save",
             file=name,
         ) from None
@@ -342,12 +352,12 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
                 try:
                     with zf.open(members[key]) as fp:
                         arrays[key] = read_npy_stream(fp, name=f"{name}[{key}]")
-                except (zipfile.BadZipFile, EOFError, OSError) as e:
+                except _ZIP_ERRORS as e:
                     raise InvalidInputError(
-                        f"{name}: array '{key}' is corrupt ({e})",
+                        f"{name}: array '{key}' is corrupt ({plain_detail(e)})",
                         hint="the file was cut short or damaged; export it again",
                         message_code="err_npz_corrupt",
-                        params={"name": name, "key": key, "error": str(e)},
+                        params={"name": name, "key": key, "error": plain_detail(e)},
                         hint_code="hint_cut_short_damaged",
                         file=name,
                     ) from None

@@ -12,9 +12,9 @@ import struct
 import cv2
 import numpy as np
 
-from ..errors import InvalidInputError
+from ..errors import CalibError, InvalidInputError
 from ..session import check_image
-from ._io import TIFF_MAGICS, Source, read_source
+from ._io import TIFF_MAGICS, Source, plain_detail, read_source
 from .limits import MAX_PIXELS, check_pixels
 
 IMAGE_EXTENSIONS = (".png", ".bmp", ".jpg", ".jpeg", ".tif", ".tiff")
@@ -117,6 +117,9 @@ def load_image(path_or_bytes: Source, *, name: str | None = None,
 def _read_tiff_image(data: bytes, shown: str, max_pixels: int) -> np.ndarray:
     import tifffile
 
+    from .tiff import check_ifd_chain
+
+    check_ifd_chain(data, name=shown)
     try:
         with tifffile.TiffFile(io.BytesIO(data)) as tf:
             page = tf.pages[0]
@@ -126,11 +129,14 @@ def _read_tiff_image(data: bytes, shown: str, max_pixels: int) -> np.ndarray:
                 check_pixels(hw[1], hw[0], name=shown, max_pixels=max_pixels)
             img = page.asarray()
             photometric = page.photometric
-    except (tifffile.TiffFileError, ValueError, OSError, IndexError) as e:
+    except CalibError:
+        raise
+    except Exception as e:  # noqa: BLE001 - tifffile and its codecs on hostile bytes raise
+        # anything (TiffFileError, ValueError, KeyError, imagecodecs.DeflateError, ...)
         raise InvalidInputError(
-            f"{shown}: could not read the TIFF image ({e})",
+            f"{shown}: could not read the TIFF image ({plain_detail(e)})",
             hint="the file is corrupt or truncated; export it again",
-            message_code="err_tiff_image_read", params={"name": shown, "error": str(e)},
+            message_code="err_tiff_image_read", params={"name": shown, "error": plain_detail(e)},
             hint_code="hint_corrupt_export_again",
             file=shown,
         ) from None

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidInputError
+from ._io import plain_detail
 
 #: Distortion vector lengths OpenCV accepts: (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [τx τy]]]]).
 DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
@@ -100,7 +101,7 @@ def read_param_txt(path_or_text) -> Intrinsics:
     try:
         v = [float(t) for t in text.split()]
     except ValueError as e:
-        raise InvalidInputError(f"param.txt: not a list of numbers ({e})") from None
+        raise InvalidInputError(f"param.txt: not a list of numbers ({plain_detail(e)})") from None
     if len(v) < 14:
         raise InvalidInputError(
             f"param.txt: needs 14 numbers (3×3 K row-major + 5 distortion), got {len(v)}"

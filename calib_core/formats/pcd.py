@@ -23,6 +23,7 @@ import lzf
 import numpy as np
 
 from ..errors import InvalidInputError
+from ._io import plain_detail
 from .clouds import CloudData, finish_cloud
 from .limits import MAX_HEADER_BYTES, check_pixels
 
@@ -85,8 +86,9 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         points = int(hdr["POINTS"][0]) if "POINTS" in hdr else width * height
         viewpoint = [float(v) for v in hdr.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
     except (ValueError, IndexError) as e:
-        raise _bad(name, f"malformed PCD header ({e})", code="err_pcd_header_malformed",
-                   params={"detail": str(e)}) from None
+        raise _bad(name, f"malformed PCD header ({plain_detail(e)})",
+                   code="err_pcd_header_malformed",
+                   params={"detail": plain_detail(e)}) from None
     types = [t.upper() for t in hdr["TYPE"]]
     for f, s, t, c in zip(fields, size, types, count, strict=True):
         if (t, s) not in _TYPES or c < 1:
@@ -187,7 +189,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
     try:
         table = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2, comments=None)
     except ValueError as e:
-        raise _bad(name, f"malformed ascii data ({e})",
+        raise _bad(name, f"malformed ascii data ({plain_detail(e)})",
                    hint=f"each line must hold {ncols} numbers (nan for invalid points)") from None
     if table.size == 0:
         table = table.reshape(0, ncols)

@@ -21,6 +21,7 @@ import re
 import numpy as np
 
 from ..errors import InvalidInputError
+from ._io import plain_detail
 from .clouds import CloudData, finish_cloud
 from .limits import MAX_HEADER_BYTES, check_pixels
 
@@ -158,7 +159,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             table = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2, skiprows=skip,
                                max_rows=n, comments=None)
         except ValueError as e:
-            raise _bad(name, f"malformed ascii vertex data ({e})") from None
+            raise _bad(name, f"malformed ascii vertex data ({plain_detail(e)})") from None
         if table.shape != (n, len(props)):
             raise _bad(name, f"the header promises {n:,} vertices of {len(props)} values, but "
                              f"the file has {table.shape[0]:,} lines of "

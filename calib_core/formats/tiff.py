@@ -16,13 +16,15 @@ need the ``imagecodecs`` package; without it this module undoes the predictor it
 from __future__ import annotations
 
 import io
+import struct
 import zlib
 
 import cv2
 import numpy as np
 import tifffile
 
-from ..errors import InvalidInputError
+from ..errors import CalibError, InvalidInputError
+from ._io import plain_detail
 from .clouds import CloudData, check_units, check_units_match, finish_cloud
 from .intrinsics import Intrinsics, intrinsics_from
 from .limits import check_pixels
@@ -58,8 +60,9 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
         try:
             raw = zlib.decompress(raw) if page.compression != 1 else raw
         except zlib.error as e:
-            raise _bad(name, f"corrupt compressed strip ({e})", code="err_tiff_corrupt_strip",
-                       params={"detail": str(e)}) from None
+            raise _bad(name, f"corrupt compressed strip ({plain_detail(e)})",
+                       code="err_tiff_corrupt_strip",
+                       params={"detail": plain_detail(e)}) from None
         r = min(rows_per_strip, h - row)
         need = r * w * spp * bps
         if len(raw) < need:
@@ -73,8 +76,60 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
     return arr.astype(f"=f{bps}")
 
 
+#: more IFDs than any camera file has (one page per image): beyond it, refuse
+MAX_IFDS = 4096
+
+
+def check_ifd_chain(data: bytes, *, name: str) -> None:
+    """Walk the TIFF's IFD chain from the header: refuse a loop (an IFD pointing back to an
+    earlier one) or more than ``MAX_IFDS`` IFDs (an offset outside the file: the reader's
+    "could not read").
+
+    A looping chain is a corrupt (or hostile) file; libraries stop at the loop and read
+    whatever the last IFD describes, which is how a loop became "a 4×4 depth map".
+
+    Raises
+    ------
+    InvalidInputError
+        ``err_tiff_ifd_loop`` or ``err_tiff_ifd_many``.
+    """
+    if len(data) < 8 or data[:2] not in (b"II", b"MM"):
+        return  # not a TIFF header: the reader says so
+    e = "<" if data[:2] == b"II" else ">"
+    big = struct.unpack(e + "H", data[2:4])[0] == 43
+    if big:
+        if len(data) < 16:
+            return
+        offset = struct.unpack(e + "Q", data[8:16])[0]
+        cnt_fmt, cnt_size, entry, next_fmt, next_size = "Q", 8, 20, "Q", 8
+    else:
+        offset = struct.unpack(e + "I", data[4:8])[0]
+        cnt_fmt, cnt_size, entry, next_fmt, next_size = "H", 2, 12, "I", 4
+    seen: set[int] = set()
+    while offset:
+        if offset in seen:
+            raise _ifd_error(name, "err_tiff_ifd_loop", "its IFD chain loops back on itself")
+        if len(seen) >= MAX_IFDS:
+            raise _ifd_error(name, "err_tiff_ifd_many", f"it has more than {MAX_IFDS} IFDs",
+                             max=str(MAX_IFDS))
+        if offset + cnt_size > len(data):
+            return  # truncated: the reader says it cannot read the file
+        seen.add(offset)
+        n = struct.unpack(e + cnt_fmt, data[offset:offset + cnt_size])[0]
+        at = offset + cnt_size + n * entry
+        if at + next_size > len(data):
+            return
+        offset = struct.unpack(e + next_fmt, data[at:at + next_size])[0]
+
+
+def _ifd_error(name: str, code: str, why: str, **params) -> InvalidInputError:
+    return _bad(name, f"corrupt TIFF: {why}", hint="the file is corrupt or truncated; export "
+                "it again", code=code, params=params, hint_code="hint_corrupt_export_again")
+
+
 def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
     """First page of a TIFF as an array, with the pixel cap checked from the header."""
+    check_ifd_chain(data, name=name)
     try:
         with tifffile.TiffFile(io.BytesIO(data)) as tf:
             page = tf.pages[0]
@@ -87,10 +142,13 @@ def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
                         raise
                     return _undo_float_predictor(tf, page, name)
             return page.asarray()
-    except (tifffile.TiffFileError, ValueError, OSError, IndexError, EOFError) as e:
-        raise _bad(name, f"could not read the TIFF file ({e})",
+    except CalibError:
+        raise
+    except Exception as e:  # noqa: BLE001 - tifffile and its codecs on hostile bytes raise
+        # anything (TiffFileError, ValueError, KeyError, imagecodecs.DeflateError, ...)
+        raise _bad(name, f"could not read the TIFF file ({plain_detail(e)})",
                    hint="the file is corrupt or truncated; export it again",
-                   code="err_tiff_unreadable", params={"detail": str(e)},
+                   code="err_tiff_unreadable", params={"detail": plain_detail(e)},
                    hint_code="hint_corrupt_export_again") from None
 
 
