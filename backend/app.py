@@ -28,6 +28,7 @@ from .config import Settings
 from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
+from .http_limits import BodyDeadline, UploadSlots
 from .routers import (
     bundles,
     calibrations,
@@ -186,7 +187,10 @@ def create_app(settings: Settings) -> FastAPI:
               transform, sim, events, exports, plan):
         app.include_router(r.router, prefix=API)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
-    app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too
+    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
+    app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
+    app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
+                       min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["*"], allow_headers=["*"],

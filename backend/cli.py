@@ -42,6 +42,12 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
+    p.add_argument("--header-timeout", type=float, default=10.0,
+                   help="seconds a client has to send a request's headers (slow-loris guard)")
+    p.add_argument("--body-idle-timeout", type=float, default=10.0,
+                   help="seconds between two parts of a request body before it is dropped")
+    p.add_argument("--max-concurrent-uploads", type=int, default=2,
+                   help="large uploads (> 1 MB) read at once; one more is answered 503")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -66,7 +72,9 @@ def serve(argv: list[str]) -> int:
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level,
+        log_level=args.log_level, header_timeout_s=args.header_timeout,
+        max_concurrent_uploads=args.max_concurrent_uploads,
+        body_idle_timeout_s=args.body_idle_timeout,
     )
     import uvicorn
 
@@ -79,8 +87,10 @@ def serve(argv: list[str]) -> int:
     auth = "token required for writes" if settings.token else "no token"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
           f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+    from .http_limits import uvicorn_options
+
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3)
+                timeout_graceful_shutdown=3, **uvicorn_options(settings))
     return 0
 
 

@@ -36,6 +36,13 @@ class Settings:
     #: largest bundle zip accepted by POST /bundles, and its largest uncompressed size
     max_bundle_bytes: int = 512 * MB
     max_bundle_uncompressed_bytes: int = 2048 * MB
+    #: the request head must arrive within this long (slow-loris guard, backend/http_limits.py)
+    header_timeout_s: float = 10.0
+    #: each body chunk within this long; the whole body at this rate or faster
+    body_idle_timeout_s: float = 10.0
+    body_min_rate_bps: float = 256 * 1024
+    #: large request bodies (> 1 MB) in flight at once (one more: 503); bundle imports: 1
+    max_concurrent_uploads: int = 2
     #: largest number of points in one /transform call
     max_transform_points: int = 100_000
     #: browser origins allowed by CORS (empty = CORS closed)

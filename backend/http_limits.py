@@ -1,0 +1,243 @@
+"""Connection and upload limits the framework does not give: header and body read timeouts,
+a cap on header size, and a cap on concurrent large uploads.
+
+- :class:`GuardedHttpToolsProtocol` — uvicorn's httptools protocol, plus: the request head
+  (request line + headers) must arrive within ``header_timeout_s`` of the connection (or of
+  the first byte of the next keep-alive request) and within ``max_header_bytes``; otherwise
+  the server answers 408 / 431 and closes. Without it a slow-loris client holds a
+  connection for ever (uvicorn arms its keep-alive timer only after a response).
+- :class:`BodyDeadline` — ASGI: each body chunk must come within ``body_idle_timeout_s``
+  and the whole body within ``body_timeout_s(length)`` = 30 s + length / ``body_min_rate``
+  (at most 1 h); else 408 and the request is dropped. Only while the body is being read:
+  a route waiting for a disconnect (the SSE stream) is not timed.
+- :class:`UploadSlots` — ASGI: at most ``max_concurrent_uploads`` request bodies over 1 MB
+  (or chunked) in flight, and one bundle import; one more is answered 503 ``busy_uploads``
+  with ``Retry-After`` at once, before its body is read. Memory for uploads is then bounded
+  by slots × the body caps (docs/reliability.md).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+log = logging.getLogger("gantrycal.backend.limits")
+
+LARGE_BODY_BYTES = 1024 * 1024
+BUNDLES_PATH = "/api/v1/bundles"
+
+
+def _error_bytes(code: str, message: str, hint: str) -> bytes:
+    return json.dumps({"code": code, "message": message, "hint": hint}).encode()
+
+
+class GuardedHttpToolsProtocol(HttpToolsProtocol):
+    """uvicorn's httptools protocol with a deadline and a size cap on the request head."""
+
+    header_timeout_s = 10.0
+    max_header_bytes = 64 * 1024
+
+    def connection_made(self, transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._head_timer = None
+        self._head_bytes = 0
+        self._arm_head()
+
+    def _arm_head(self) -> None:
+        if getattr(self, "_head_timer", None) is None:
+            self._head_bytes = 0
+            self._head_timer = self.loop.call_later(self.header_timeout_s, self._head_late)
+
+    def _disarm_head(self) -> None:
+        if getattr(self, "_head_timer", None) is not None:
+            self._head_timer.cancel()
+            self._head_timer = None
+
+    def _refuse(self, status: bytes, body: bytes) -> None:
+        self._disarm_head()
+        if self.transport.is_closing():
+            return
+        self.transport.write(b"HTTP/1.1 " + status + b"\r\ncontent-type: application/json\r\n"
+                             b"content-length: " + str(len(body)).encode() +
+                             b"\r\nconnection: close\r\n\r\n" + body)
+        self.transport.close()
+
+    def _head_late(self) -> None:
+        self._head_timer = None
+        log.info("closing a connection whose request head took over %.0f s",
+                 self.header_timeout_s)
+        self._refuse(b"408 Request Timeout", _error_bytes(
+            "header_timeout", f"the request headers did not arrive within "
+            f"{self.header_timeout_s:g} s", "send the whole request head at once"))
+
+    def data_received(self, data: bytes) -> None:
+        if self._head_timer is not None:
+            self._head_bytes += len(data)
+            if self._head_bytes > self.max_header_bytes + 1024 * 1024:
+                # far past the cap with no head parsed yet (a body may share the chunk)
+                self._refuse(b"431 Request Header Fields Too Large", _error_bytes(
+                    "headers_too_large", f"the request head is over {self.max_header_bytes} "
+                    "bytes", "send fewer or shorter headers"))
+                return
+        super().data_received(data)
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._arm_head()  # a keep-alive request: its head is timed again
+
+    def on_header(self, name: bytes, value: bytes) -> None:
+        self._head_size = getattr(self, "_head_size", 0) + len(name) + len(value)
+        super().on_header(name, value)
+
+    def on_headers_complete(self) -> None:
+        size, self._head_size = getattr(self, "_head_size", 0), 0
+        self._disarm_head()
+        if size + len(self.url) > self.max_header_bytes:
+            self._refuse(b"431 Request Header Fields Too Large", _error_bytes(
+                "headers_too_large", f"the request head is over {self.max_header_bytes} bytes",
+                "send fewer or shorter headers"))
+            return
+        super().on_headers_complete()
+
+    def connection_lost(self, exc) -> None:
+        self._disarm_head()
+        super().connection_lost(exc)
+
+
+class _BodyTimeout(Exception):
+    pass
+
+
+class BodyDeadline:
+    """Time limits on reading a request body (see the module docstring)."""
+
+    def __init__(self, app, *, idle_timeout_s: float = 10.0, min_rate_bps: float = 256 * 1024,
+                 base_timeout_s: float = 30.0, max_timeout_s: float = 3600.0) -> None:
+        self.app = app
+        self.idle = idle_timeout_s
+        self.rate = min_rate_bps
+        self.base = base_timeout_s
+        self.cap = max_timeout_s
+
+    def body_timeout_s(self, length: int | None) -> float:
+        if length is None:
+            return self.cap
+        return min(self.base + length / self.rate, self.cap)
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = None
+        for k, v in scope.get("headers", ()):
+            if k == b"content-length":
+                try:
+                    length = int(v)
+                except ValueError:
+                    pass
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.body_timeout_s(length)
+        done = timed_out = started = False
+
+        async def timed_receive():
+            nonlocal done, timed_out
+            if done:
+                return await receive()  # after the body: e.g. waiting for a disconnect
+            left = deadline - loop.time()
+            try:
+                msg = await asyncio.wait_for(receive(), max(0.0, min(self.idle, left)))
+            except TimeoutError:
+                timed_out = True
+                raise _BodyTimeout from None
+            if msg["type"] != "http.request" or not msg.get("more_body", False):
+                done = True
+            return msg
+
+        async def send_408():
+            nonlocal started
+            started = True
+            log.info("dropping %s %s: the body was not read in time", scope.get("method"),
+                     scope.get("path"))
+            body = _error_bytes("body_timeout", "the request body did not arrive in time "
+                                f"(each part within {self.idle:g} s, the whole at "
+                                f"{self.rate / 1024:.0f} KB/s or faster)",
+                                "check the network and send the body again")
+            await send({"type": "http.response.start", "status": 408,
+                        "headers": [(b"content-type", b"application/json"),
+                                    (b"content-length", str(len(body)).encode()),
+                                    (b"connection", b"close")]})
+            await send({"type": "http.response.body", "body": body})
+
+        async def guarded_send(msg):
+            # the framework turns a failing body read into its own 400: answer 408 instead
+            nonlocal started
+            if timed_out:
+                if not started:
+                    await send_408()
+                return
+            if msg["type"] == "http.response.start":
+                started = True
+            await send(msg)
+
+        try:
+            await self.app(scope, timed_receive, guarded_send)
+        except _BodyTimeout:
+            if not started:
+                await send_408()
+
+
+class UploadSlots:
+    """At most N large request bodies at once, and one bundle import (503 beyond)."""
+
+    def __init__(self, app, *, max_uploads: int = 2, max_bundles: int = 1) -> None:
+        self.app = app
+        self.max_uploads = max_uploads
+        self.max_bundles = max_bundles
+        self.in_flight = {"uploads": 0, "bundles": 0}
+
+    @staticmethod
+    def _large(scope) -> bool:
+        chunked = False
+        for k, v in scope.get("headers", ()):
+            if k == b"content-length":
+                try:
+                    return int(v) > LARGE_BODY_BYTES
+                except ValueError:
+                    return True
+            if k == b"transfer-encoding" and b"chunked" in v.lower():
+                chunked = True
+        return chunked
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http" or scope.get("method") not in ("POST", "PUT"):
+            return await self.app(scope, receive, send)
+        kind = "bundles" if scope["path"] == BUNDLES_PATH else "uploads"
+        if kind == "uploads" and not self._large(scope):
+            return await self.app(scope, receive, send)
+        cap = self.max_bundles if kind == "bundles" else self.max_uploads
+        if self.in_flight[kind] >= cap:  # one event loop: no lock needed
+            what = "bundle import" if kind == "bundles" else "large upload"
+            body = json.dumps({
+                "code": "busy_uploads", "message": f"the server is busy with {cap} {what}"
+                f"{'s' if cap > 1 else ''} already; this one was not read",
+                "hint": "retry in a few seconds (see Retry-After)", "limit": cap}).encode()
+            await send({"type": "http.response.start", "status": 503,
+                        "headers": [(b"content-type", b"application/json"),
+                                    (b"content-length", str(len(body)).encode()),
+                                    (b"retry-after", b"2"), (b"connection", b"close")]})
+            await send({"type": "http.response.body", "body": body})
+            return
+        self.in_flight[kind] += 1
+        try:
+            await self.app(scope, receive, send)
+        finally:
+            self.in_flight[kind] -= 1
+
+
+def uvicorn_options(settings) -> dict:
+    """Keyword arguments for ``uvicorn.run``/``uvicorn.Config`` that apply these limits."""
+    GuardedHttpToolsProtocol.header_timeout_s = settings.header_timeout_s
+    return {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": 5,
+            "h11_max_incomplete_event_size": GuardedHttpToolsProtocol.max_header_bytes}

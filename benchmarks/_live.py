@@ -1,0 +1,106 @@
+"""A real ``gantrycal serve`` process on loopback for the soak scripts and live tests."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+API = "/api/v1"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def request(conn, method, path, body=None, headers=None):
+    h = dict(headers or {})
+    if isinstance(body, dict | list):
+        body = json.dumps(body).encode()
+        h.setdefault("Content-Type", "application/json")
+    conn.request(method, path, body=body, headers=h)
+    r = conn.getresponse()
+    return r.status, r.read()
+
+
+class Server:
+    """``gantrycal serve`` in a subprocess (its own process group); ``kill()`` is SIGKILL."""
+
+    def __init__(self, data_dir, *args: str, port: int | None = None, log=None) -> None:
+        self.data_dir = str(data_dir)
+        self.args = list(args)
+        self.port = port or free_port()
+        self.log = log
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 60) -> Server:
+        env = {**os.environ, "PYTHONPATH": str(ROOT)}
+        env.pop("GANTRYCAL_TOKEN", None)
+        out = self.log if self.log is not None else subprocess.DEVNULL
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "backend.cli", "serve", "--port", str(self.port),
+             "--data-dir", self.data_dir, "--no-viewer", "--log-level", "warning",
+             *self.args], cwd=ROOT, env=env, stdout=out, stderr=out, start_new_session=True)
+        deadline = time.time() + timeout_s
+        while time.time() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited with {self.proc.returncode}")
+            try:
+                if request(self.conn(2), "GET", f"{API}/health")[0] == 200:
+                    return self
+            except OSError:
+                time.sleep(0.05)
+        self.kill()
+        raise RuntimeError("server did not start")
+
+    def conn(self, timeout: float = 60) -> http.client.HTTPConnection:
+        return http.client.HTTPConnection("127.0.0.1", self.port, timeout=timeout)
+
+    def rss_mb(self) -> float:
+        """Resident memory of the server process and its children (the analysis worker)."""
+        total = 0
+        pids = [self.proc.pid]
+        try:
+            kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text()
+            pids += [int(p) for p in kids.split()]
+        except OSError:
+            pass
+        for pid in pids:
+            try:
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    if line.startswith("VmRSS:"):
+                        total += int(line.split()[1])
+            except OSError:
+                pass
+        return total / 1024
+
+    def kill(self) -> None:
+        """SIGKILL the server and its process group (the analysis worker too)."""
+        if self.proc is not None and self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, 9)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(10)
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.kill()
+
+    def __enter__(self) -> Server:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
