@@ -29,6 +29,7 @@ from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
 from .http_limits import BodyDeadline, UploadSlots
+from .models import ERROR_RESPONSES
 from .routers import (
     bundles,
     calibrations,
@@ -185,7 +186,7 @@ def create_app(settings: Settings) -> FastAPI:
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
               transform, sim, events, exports, plan):
-        app.include_router(r.router, prefix=API)
+        app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
     app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)

@@ -96,3 +96,25 @@ class JogIn(_Body):
 class BoardPoseIn(_Body):
     board2base: list[list[Coord]] | None = Field(None, description="4×4; omit for a random "
                                                  "plausible new pose")
+
+
+class ErrorOut(BaseModel):
+    """Every error body (backend/errors.py); further fields depend on the error."""
+
+    model_config = ConfigDict(extra="allow")
+    code: str
+    message: str
+    hint: str = ""
+
+
+#: the error answers of every API route, for OpenAPI (clients and schemathesis read them)
+ERROR_RESPONSES = {
+    status: {"model": ErrorOut, "description": text} for status, text in (
+        (401, "no token (the server has one)"), (403, "wrong token"),
+        (404, "no such session, station, calibration or route"),
+        (405, "method not allowed"), (408, "the request was not sent in time"),
+        (409, "the session is not in a state to do this"),
+        (412, "If-Match revision is stale"), (413, "too large"),
+        (422, "bad or unusable data (the message says what and where)"),
+        (503, "busy with uploads, or a part (viewer, PDF renderer) is unavailable"))
+}

@@ -899,7 +899,7 @@ class Service:
 
     # ------------------------------------------------------------------ calibrations
     def calibration(self, cal_id: int) -> dict:
-        c = self.store.get_calibration(cal_id)
+        c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            hint="list them with GET /api/v1/calibrations",
@@ -937,7 +937,7 @@ class Service:
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id)
+        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -954,7 +954,7 @@ class Service:
         if hit is not None:
             return hit
         if calibration_id is not None:
-            c = self.store.get_calibration(calibration_id)
+            c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
                                hint="list them with GET /api/v1/calibrations",
@@ -1021,6 +1021,11 @@ def _pair_text(robot_id, camera_id) -> str:
              else ""]
     parts = [p for p in parts if p]
     return (" for " + " and ".join(parts)) if parts else ""
+
+
+def _db_id(value) -> bool:
+    """An id the database can hold (SQLite integers are 64-bit): larger ones exist nowhere."""
+    return isinstance(value, int) and 0 <= value < 2**63
 
 
 def _check_choice(name: str, value, choices) -> None:

@@ -74,8 +74,7 @@ class SimulatedRig:
     def move_board(self, board2base=None) -> np.ndarray:
         """Put the board at ``board2base`` (4×4), or at a random plausible new pose."""
         with self._lock:
-            pose = self.rig.random_board_pose() if board2base is None else np.asarray(
-                board2base, dtype=float)
+            pose = self.rig.random_board_pose() if board2base is None else _pose4(board2base)
             self.rig.move_board(pose)
             self.board_moves += 1
             self._save()
@@ -101,3 +100,18 @@ class SimulatedRig:
                 "board2base": self.rig.board2base.tolist(),
                 "corners_base": {k: self.rig.true_corner_base(k).tolist() for k in "ABCD"},
             }
+
+
+def _pose4(value) -> np.ndarray:
+    """A 4×4 of finite numbers, or the InvalidInputError saying so (ragged lists included)."""
+    from calib_core.errors import InvalidInputError
+
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != (4, 4) or not np.isfinite(a).all():
+        raise InvalidInputError("board2base must be a 4×4 matrix of finite numbers (rows of "
+                                "four)", field="board2base",
+                                hint="omit it for a random plausible new pose")
+    return a

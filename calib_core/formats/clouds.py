@@ -9,6 +9,7 @@ checks the declared units against the depth range and converts metres to millime
 from __future__ import annotations
 
 import io
+import math
 import struct
 import tokenize
 import zipfile
@@ -279,7 +280,15 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
             hint="save a plain float32 array: numpy.save(path, xyz.astype('float32'))",
             file=name,
         )
-    n = int(np.prod(shape, dtype=np.int64)) if shape else 1
+    if (not all(isinstance(d, int) and d >= 0 for d in shape) or dtype.kind not in "biuf"
+            or dtype.itemsize == 0 or dtype.subdtype is not None):
+        raise InvalidInputError(
+            f"{name}: not a numeric array (shape {shape}, dtype {dtype.str})",
+            hint="save with numpy.save(path, xyz) — shape (H, W, 3), float32",
+            message_code="err_npy_not_numeric",
+            params={"name": name, "shape": str(shape), "dtype": dtype.str},
+            hint_code="hint_npy_save", file=name)
+    n = math.prod(shape)  # Python ints: no overflow for hostile shapes
     if n > max_pixels * 4:
         raise TooLargeError(
             f"{name}: array of shape {shape} is larger than the limit of {max_pixels:,} pixels",

@@ -91,7 +91,7 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
                    params={"detail": plain_detail(e)}) from None
     types = [t.upper() for t in hdr["TYPE"]]
     for f, s, t, c in zip(fields, size, types, count, strict=True):
-        if (t, s) not in _TYPES or c < 1:
+        if (t, s) not in _TYPES or not 1 <= c <= MAX_FIELD_COUNT:
             raise _bad(name, f"field {f!r} has unsupported TYPE {t} SIZE {s} COUNT {c}",
                        hint="PCD types are F (4/8 bytes), U and I (1/2/4/8 bytes), COUNT ≥ 1",
                        code="err_pcd_field_type",
@@ -113,6 +113,10 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
                    hint_code="hint_pcd_data_kinds")
     return {"fields": fields, "size": size, "type": types, "count": count, "width": width,
             "height": height, "points": points, "viewpoint": viewpoint, "data": kind}, pos
+
+
+#: largest COUNT of one field (PCL's widest descriptors, VFH, have 308)
+MAX_FIELD_COUNT = 4096
 
 
 def _dtype(hdr: dict) -> np.dtype:

@@ -19,7 +19,7 @@ import zipfile
 import cv2
 import numpy as np
 import tifffile
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from calib_core.errors import CalibError
@@ -159,8 +159,12 @@ def _bounded(fn, data: bytes) -> None:
     assert peak <= MEMORY_BOUND(len(data)), (peak, len(data))
 
 
+# long runs do not shrink a failure (the unshrunk case is printed; shrinking a mutated file can
+# take longer than the run itself)
+_PHASES = (Phase.explicit, Phase.generate) if EXAMPLES > 1000 else tuple(Phase)
 _SETTINGS = settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
-                     suppress_health_check=list(HealthCheck))
+                     suppress_health_check=list(HealthCheck), phases=_PHASES,
+                     print_blob=True)
 CLOUDS, IMAGES = cloud_seeds(), image_seeds()
 
 
