@@ -76,6 +76,12 @@ def serve(argv: list[str]) -> int:
         max_concurrent_uploads=args.max_concurrent_uploads,
         body_idle_timeout_s=args.body_idle_timeout,
     )
+    problem = _data_dir_problem(settings.data_dir)
+    if problem:
+        print(f"gantrycal serve: the data folder {settings.data_dir} {problem}.\n"
+              "  give a writable --data-dir (sessions and calibrations are stored there).",
+              file=sys.stderr)
+        return 2
     import uvicorn
 
     from .app import create_app
@@ -92,6 +98,22 @@ def serve(argv: list[str]) -> int:
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 timeout_graceful_shutdown=3, **uvicorn_options(settings))
     return 0
+
+
+def _data_dir_problem(data_dir: Path) -> str | None:
+    """Why the server cannot store anything in ``data_dir`` (read-only, full, ...), or None."""
+    import errno
+
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        probe = data_dir / f".gantrycal-write-probe-{os.getpid()}"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        return {errno.EROFS: "is on a read-only file system", errno.ENOSPC: "is on a full disk",
+                errno.EACCES: "is not writable (permission denied)"}.get(
+                    e.errno, f"cannot be written ({e.strerror})")
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,12 +12,16 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
   :class:`Forbidden` → 403
 - request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
+- a full data folder (ENOSPC) → 507 ``storage_full``; a read-only one (EROFS) → 503
+  ``storage_read_only``; nothing of the request is saved (the store writes atomically)
 - anything else → a logged 500 with a generic message (never the exception text)
 """
 
 from __future__ import annotations
 
+import errno
 import logging
+import sqlite3
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -187,6 +191,34 @@ def install(app: FastAPI) -> None:
             message = f"no endpoint {request.method} {request.url.path}"
         headers = getattr(exc, "headers", None)
         return _json(exc.status_code, error_body(code, message, hint), headers)
+
+    @app.exception_handler(OSError)
+    async def _storage(request: Request, exc: OSError):
+        """A full or read-only data folder: the server's state, said plainly (not a 500)."""
+        return await _storage_error(request, exc.errno, exc)
+
+    @app.exception_handler(sqlite3.OperationalError)
+    async def _sqlite(request: Request, exc: sqlite3.OperationalError):
+        text = str(exc).lower()
+        code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
+                or "read-only" in text else None)
+        return await _storage_error(request, code, exc)
+
+    async def _storage_error(request: Request, code, exc: Exception):
+        if code in (errno.ENOSPC, errno.EDQUOT):
+            log.error("data folder full on %s %s: %s", request.method, request.url.path, exc)
+            return _json(507, error_body(
+                "storage_full", "the server's data folder is full: nothing from this request "
+                "was saved", "free disk space on the server (or move its --data-dir), then "
+                "send the request again"))
+        if code == errno.EROFS:
+            log.error("data folder read-only on %s %s: %s", request.method, request.url.path,
+                      exc)
+            return _json(503, error_body(
+                "storage_read_only", "the server's data folder is read-only: nothing from this "
+                "request was saved", "make the data folder writable (remount it read-write), "
+                "then send the request again"))
+        return await _unexpected(request, exc)
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):

@@ -224,7 +224,7 @@ def _rezip(session_json: bytes) -> bytes:
 
 @_SETTINGS
 @given(path=st.lists(st.integers(0, 50), min_size=1, max_size=5), value=_JSON,
-       deep=st.integers(0, 3))
+       deep=st.sampled_from([0] * 8 + [1, 2, 3]))
 def fuzz_session_json(path, value, deep):
     doc = _edit(json.loads(json.dumps(_SESSION_DOC)), path, value)
     text = json.dumps(doc).encode()

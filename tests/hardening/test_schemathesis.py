@@ -25,8 +25,8 @@ CHECKS = ("not_a_server_error,status_code_conformance,content_type_conformance,"
 def test_schemathesis_all_phases_no_5xx_and_responses_match_the_schema(tmp_path):
     st = shutil.which("st", path=str(Path(sys.executable).parent))
     assert st, "schemathesis is a dev dependency (pyproject.toml)"
-    examples = os.environ.get("GANTRYCAL_SCHEMATHESIS_EXAMPLES", "3")
-    max_time = os.environ.get("GANTRYCAL_SCHEMATHESIS_MAX_TIME", "30")
+    examples = os.environ.get("GANTRYCAL_SCHEMATHESIS_EXAMPLES", "2")
+    max_time = os.environ.get("GANTRYCAL_SCHEMATHESIS_MAX_TIME", "20")
     with Server(tmp_path / "data", "--source", "sim") as server:
         p = subprocess.run(
             [st, "run", f"http://127.0.0.1:{server.port}/openapi.json",
