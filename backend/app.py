@@ -159,6 +159,7 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
+            robot_tcp.flush()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer

@@ -19,6 +19,7 @@ per robot id is kept and persisted), or the simulated rig's TCP.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -33,6 +34,8 @@ from calib_core.session import check_point3
 from .errors import Conflict, NotFound, Unprocessable
 from .sim_rig import SimulatedRig
 from .store import Store
+
+log = logging.getLogger("gantrycal.backend.sources")
 
 IMAGE_EXTS = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg")
 CLOUD_EXTS = (".npy", ".npz", ".pcd", ".ply")
@@ -218,15 +221,40 @@ class RobotTcp:
         self._lock = threading.Lock()
         self._latest: dict[str, dict] = dict(store.get_kv(self._KV, {}) or {})
 
+    #: pushes are persisted at most this often (the latest wins): a gateway pushing at 50 Hz
+    #: must not wait for one fsync per push; a kill loses at most this much of the stream,
+    #: which the gateway repeats anyway (touches use the in-memory latest)
+    PERSIST_EVERY_S = 0.2
+
     def push(self, tcp, robot_id: str) -> dict:
         p = check_point3(tcp, name="tcp")
         entry = {"tcp": p.tolist(), "robot_id": robot_id, "at": time.time()}
         with self._lock:
             self._latest[robot_id] = entry
-            self.store.set_kv(self._KV, self._latest)
+            if getattr(self, "_flush_timer", None) is None:
+                self._flush_timer = threading.Timer(self.PERSIST_EVERY_S, self._flush)
+                self._flush_timer.daemon = True
+                self._flush_timer.start()
         if self.rig is not None:  # on the sim, the gateway's TCP is where the gantry is
             self.rig.jog(p)
         return entry
+
+    def _flush(self) -> None:
+        with self._lock:
+            self._flush_timer = None
+            latest = dict(self._latest)
+        try:
+            self.store.set_kv(self._KV, latest)
+        except Exception:  # a full/read-only disk: the in-memory TCP still serves touches
+            log.exception("persisting the robot TCP failed")
+
+    def flush(self) -> None:
+        """Persist the latest TCPs now (shutdown, tests)."""
+        with self._lock:
+            t, self._flush_timer = getattr(self, "_flush_timer", None), None
+        if t is not None:
+            t.cancel()
+        self._flush()
 
     def latest(self, robot_id: str) -> dict | None:
         if self.rig is not None:
