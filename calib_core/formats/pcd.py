@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InvalidInputError
 from ._io import plain_detail
-from .clouds import CloudData, finish_cloud
+from .cloud import CloudData, finish_cloud
 from .limits import MAX_HEADER_BYTES, check_pixels
 
 _TYPES = {

@@ -25,7 +25,7 @@ import tifffile
 
 from ..errors import CalibError, InvalidInputError
 from ._io import plain_detail
-from .clouds import CloudData, check_units, check_units_match, finish_cloud
+from .cloud import CloudData, check_units, check_units_match, finish_cloud
 from .intrinsics import Intrinsics, intrinsics_from
 from .limits import check_pixels
 
