@@ -4,7 +4,7 @@ with bounded memory (peak allocation per case ≤ ``MEMORY_BOUND(len(data))``).
 
 Seeds are small valid files made by our own writers; mutations flip, insert, delete and
 truncate bytes, rewrite header numbers (sizes, counts, offsets) and splice chunks. The number
-of cases per parser: ``GANTRYCAL_FUZZ_EXAMPLES`` (CI default 300; ``make soak`` 10 000).
+of cases per parser: ``GANTRYCAL_FUZZ_EXAMPLES`` (CI: 2 000 in all; ``make soak`` 10 000 each).
 """
 
 from __future__ import annotations
@@ -37,7 +37,14 @@ from calib_core.formats import (
 )
 from calib_core.formats.images import encode_png
 
-EXAMPLES = int(os.environ.get("GANTRYCAL_FUZZ_EXAMPLES", "300"))
+#: cases per fuzzer: CI's slice (2 000 in all; the bundle ones read whole bundles, slower), or
+#: GANTRYCAL_FUZZ_EXAMPLES for every fuzzer (``make soak``: 10 000)
+_CI = {"clouds": 800, "images": 600, "session_json": 300, "bundle_zip": 300}
+EXAMPLES = int(os.environ.get("GANTRYCAL_FUZZ_EXAMPLES", "0"))
+
+
+def _n(name: str) -> int:
+    return EXAMPLES or _CI[name]
 INTR = {"fx": 500.0, "fy": 500.0, "cx": 4.0, "cy": 3.0}
 
 
@@ -162,13 +169,16 @@ def _bounded(fn, data: bytes) -> None:
 # long runs do not shrink a failure (the unshrunk case is printed; shrinking a mutated file can
 # take longer than the run itself)
 _PHASES = (Phase.explicit, Phase.generate) if EXAMPLES > 1000 else tuple(Phase)
-_SETTINGS = settings(max_examples=EXAMPLES, deadline=None, database=None, derandomize=True,
-                     suppress_health_check=list(HealthCheck), phases=_PHASES,
-                     print_blob=True)
+
+
+def _settings(name: str):
+    return settings(max_examples=_n(name), deadline=None, database=None, derandomize=True,
+                    suppress_health_check=list(HealthCheck), phases=_PHASES,
+                    print_blob=True)
 CLOUDS, IMAGES = cloud_seeds(), image_seeds()
 
 
-@_SETTINGS
+@_settings("clouds")
 @given(case=mutated(CLOUDS))
 def fuzz_clouds(case):
     name, data = case
@@ -176,7 +186,7 @@ def fuzz_clouds(case):
     _bounded(lambda: load_cloud(data), data)  # by sniffing, no name
 
 
-@_SETTINGS
+@_settings("images")
 @given(case=mutated(IMAGES))
 def fuzz_images(case):
     name, data = case
@@ -222,7 +232,7 @@ def _rezip(session_json: bytes) -> bytes:
     return buf.getvalue()
 
 
-@_SETTINGS
+@_settings("session_json")
 @given(path=st.lists(st.integers(0, 50), min_size=1, max_size=5), value=_JSON,
        deep=st.sampled_from([0] * 8 + [1, 2, 3]))
 def fuzz_session_json(path, value, deep):
@@ -234,7 +244,7 @@ def fuzz_session_json(path, value, deep):
     _bounded(lambda: read_bundle(data), data)
 
 
-@_SETTINGS
+@_settings("bundle_zip")
 @given(case=mutated({"b.zip": BUNDLE}))
 def fuzz_bundle_zip(case):
     _, data = case

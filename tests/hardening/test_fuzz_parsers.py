@@ -1,5 +1,5 @@
 """The parser fuzzers (tests/hardening/fuzz_parsers.py) as tests: only documented errors,
-bounded memory. ``GANTRYCAL_FUZZ_EXAMPLES`` sets the cases per fuzzer (CI: 300)."""
+bounded memory. ``GANTRYCAL_FUZZ_EXAMPLES`` sets the cases per fuzzer (CI: 2 000 in all)."""
 
 from __future__ import annotations
 
