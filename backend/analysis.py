@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
-import os
 import threading
 
 from calib_core import errors as core_errors
@@ -33,10 +32,6 @@ class AnalysisTimeout(Exception):
 
 
 def _serve(conn) -> None:  # runs in the worker process
-    try:  # background compute: the web process (PLC /transform, status) wins the CPU
-        os.nice(10)
-    except (AttributeError, OSError):  # Windows, or not allowed
-        pass
     while True:
         try:
             name, tcp, cloud, image, board_d, lift, fit_board = conn.recv()
