@@ -35,6 +35,7 @@ from .routers import (
     calibrations,
     events,
     exports,
+    fixes,
     health,
     plan,
     robot,
@@ -186,7 +187,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan):
+              transform, sim, events, exports, plan, fixes):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
