@@ -28,6 +28,8 @@ from .config import Settings
 from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
+from .http_limits import BodyDeadline, UploadSlots
+from .models import ERROR_RESPONSES
 from .routers import (
     bundles,
     calibrations,
@@ -166,6 +168,7 @@ def create_app(settings: Settings) -> FastAPI:
             if app.state.opcua is not None:
                 await app.state.opcua.stop()
             svc.plc.close()
+            robot_tcp.flush()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer
@@ -193,9 +196,12 @@ def create_app(settings: Settings) -> FastAPI:
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
               transform, sim, events, exports, plan, fixes):
-        app.include_router(r.router, prefix=API)
+        app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
-    app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too
+    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
+    app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
+    app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
+                       min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["*"], allow_headers=["*"],

@@ -46,6 +46,12 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
                    help="also serve OPC UA for PLCs (docs/plc.md); default address "
                    "opc.tcp://<--host>:4840")
+    p.add_argument("--header-timeout", type=float, default=10.0,
+                   help="seconds a client has to send a request's headers (slow-loris guard)")
+    p.add_argument("--body-idle-timeout", type=float, default=10.0,
+                   help="seconds between two parts of a request body before it is dropped")
+    p.add_argument("--max-concurrent-uploads", type=int, default=2,
+                   help="large uploads (> 1 MB) read at once; one more is answered 503")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -74,7 +80,16 @@ def serve(argv: list[str]) -> int:
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
         log_level=args.log_level, opcua_url=opcua_url or None,
+        header_timeout_s=args.header_timeout,
+        max_concurrent_uploads=args.max_concurrent_uploads,
+        body_idle_timeout_s=args.body_idle_timeout,
     )
+    problem = _data_dir_problem(settings.data_dir)
+    if problem:
+        print(f"gantrycal serve: the data folder {settings.data_dir} {problem}.\n"
+              "  give a writable --data-dir (sessions and calibrations are stored there).",
+              file=sys.stderr)
+        return 2
     import uvicorn
 
     from .app import create_app
@@ -89,8 +104,10 @@ def serve(argv: list[str]) -> int:
     if settings.opcua_url:
         print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
               "docs/plc.md)", flush=True)
+    from .http_limits import uvicorn_options
+
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3)
+                timeout_graceful_shutdown=3, **uvicorn_options(settings))
     return 0
 
 
@@ -114,6 +131,20 @@ def _opcua_url(args) -> str | None:
               "trusted.", file=sys.stderr)
         return None
     return url
+def _data_dir_problem(data_dir: Path) -> str | None:
+    """Why the server cannot store anything in ``data_dir`` (read-only, full, ...), or None."""
+    import errno
+
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        probe = data_dir / f".gantrycal-write-probe-{os.getpid()}"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        return {errno.EROFS: "is on a read-only file system", errno.ENOSPC: "is on a full disk",
+                errno.EACCES: "is not writable (permission denied)"}.get(
+                    e.errno, f"cannot be written ({e.strerror})")
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1023,6 +1023,7 @@ class Service:
                 hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
+        _check_import_stations(session)
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -1058,7 +1059,7 @@ class Service:
 
     # ------------------------------------------------------------------ calibrations
     def calibration(self, cal_id: int) -> dict:
-        c = self.store.get_calibration(cal_id)
+        c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            hint="list them with GET /api/v1/calibrations",
@@ -1096,7 +1097,7 @@ class Service:
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id)
+        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -1115,7 +1116,7 @@ class Service:
         if hit is not None:
             return hit
         if calibration_id is not None:
-            c = self.store.get_calibration(calibration_id)
+            c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
                                hint="list them with GET /api/v1/calibrations",
@@ -1188,6 +1189,11 @@ def _pair_text(robot_id, camera_id) -> str:
     return (" for " + " and ".join(parts)) if parts else ""
 
 
+def _db_id(value) -> bool:
+    """An id the database can hold (SQLite integers are 64-bit): larger ones exist nowhere."""
+    return isinstance(value, int) and 0 <= value < 2**63
+
+
 def _check_choice(name: str, value, choices) -> None:
     check_choice(name, value, choices)
 
@@ -1201,6 +1207,25 @@ def _check_station_name(name: str) -> None:
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
+
+
+def _check_import_stations(session: Session) -> None:
+    """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
+    for s in session.stations + session.verification_stations:
+        _check_station_name(s.name)
+    names = [s.name for s in session.stations]
+    missing = [n for n in wf.REQUIRED_STATIONS if n not in names]
+    if missing:
+        shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+        raise InvalidInputError(
+            f"the service's wizard needs calibration stations named P0, PX and PY; this "
+            f"bundle has {shown} (missing {', '.join(missing)})",
+            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
+            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
+            field="calibration.stations", missing=missing,
+            message_code="err_import_station_roles",
+            params={"names": shown, "missing": ", ".join(missing)},
+            hint_code="hint_import_station_roles")
 
 
 def _check_zip(data: bytes, settings: Settings) -> None:

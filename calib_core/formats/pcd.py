@@ -23,6 +23,7 @@ import lzf
 import numpy as np
 
 from ..errors import InvalidInputError
+from ._io import plain_detail
 from .cloud import CloudData, finish_cloud
 from .limits import MAX_HEADER_BYTES, check_pixels
 
@@ -85,11 +86,12 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         points = int(hdr["POINTS"][0]) if "POINTS" in hdr else width * height
         viewpoint = [float(v) for v in hdr.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
     except (ValueError, IndexError) as e:
-        raise _bad(name, f"malformed PCD header ({e})", code="err_pcd_header_malformed",
-                   params={"detail": str(e)}) from None
+        raise _bad(name, f"malformed PCD header ({plain_detail(e)})",
+                   code="err_pcd_header_malformed",
+                   params={"detail": plain_detail(e)}) from None
     types = [t.upper() for t in hdr["TYPE"]]
     for f, s, t, c in zip(fields, size, types, count, strict=True):
-        if (t, s) not in _TYPES or c < 1:
+        if (t, s) not in _TYPES or not 1 <= c <= MAX_FIELD_COUNT:
             raise _bad(name, f"field {f!r} has unsupported TYPE {t} SIZE {s} COUNT {c}",
                        hint="PCD types are F (4/8 bytes), U and I (1/2/4/8 bytes), COUNT ≥ 1",
                        code="err_pcd_field_type",
@@ -111,6 +113,10 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
                    hint_code="hint_pcd_data_kinds")
     return {"fields": fields, "size": size, "type": types, "count": count, "width": width,
             "height": height, "points": points, "viewpoint": viewpoint, "data": kind}, pos
+
+
+#: largest COUNT of one field (PCL's widest descriptors, VFH, have 308)
+MAX_FIELD_COUNT = 4096
 
 
 def _dtype(hdr: dict) -> np.dtype:
@@ -187,7 +193,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
     try:
         table = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2, comments=None)
     except ValueError as e:
-        raise _bad(name, f"malformed ascii data ({e})",
+        raise _bad(name, f"malformed ascii data ({plain_detail(e)})",
                    hint=f"each line must hold {ncols} numbers (nan for invalid points)") from None
     if table.size == 0:
         table = table.reshape(0, ncols)
