@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 from calib_core.options import LiftMethod, Method
+from calib_core.session import MAX_COORD_MM
 
-Point3 = list[float]
+#: a coordinate, mm: a real JSON number (not true/false, not "1"), finite, within ±10⁶ mm
+Coord = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORD_MM,
+                               le=MAX_COORD_MM)]
+#: any other real number of a body (a JSON number, finite)
+Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+Count = Annotated[int, Field(strict=True)]
+Point3 = list[Coord]
 
 
 class _Body(BaseModel):
@@ -16,10 +23,10 @@ class _Body(BaseModel):
 
 
 class BoardIn(_Body):
-    cols: int = 4
-    rows: int = 11
-    spacing_mm: float = 12.0
-    diameter_mm: float = 9.0
+    cols: Count = 4
+    rows: Count = 11
+    spacing_mm: Number = 12.0
+    diameter_mm: Number = 9.0
     polarity: Literal["dark_on_light", "light_on_dark"] = "dark_on_light"
     pattern: Literal["asymmetric_circles"] = "asymmetric_circles"
 
@@ -27,7 +34,7 @@ class BoardIn(_Body):
 class SessionIn(_Body):
     board: BoardIn | None = Field(None, description="default: the simulated rig's board (sim) "
                                   "or the 4×11 default board")
-    tolerance_mm: float | None = Field(None, description="verification tolerance, default 0.2")
+    tolerance_mm: Number | None = Field(None, description="verification tolerance, default 0.2")
     method: Method | None = None
     lift: LiftMethod | None = None
     robot_id: str | None = Field(None, max_length=64)
@@ -40,8 +47,9 @@ class SessionIn(_Body):
 
 class TouchIn(_Body):
     base: Point3 | None = Field(None, description="touched circle centre, base frame mm")
-    from_robot: bool = Field(False, description="use the TCP last pushed by the gateway "
-                             "(or the simulated rig's touch)")
+    from_robot: Annotated[bool, Field(strict=True)] = Field(
+        False, description="use the TCP last pushed by the gateway (or the simulated rig's "
+        "touch)")
 
 
 class CaptureIn(_Body):
@@ -64,7 +72,7 @@ class SolveIn(_Body):
 
 
 class VerifyIn(_Body):
-    tolerance_mm: float | None = None
+    tolerance_mm: Number | None = None
 
 
 class AcceptIn(_Body):
@@ -93,5 +101,29 @@ class JogIn(_Body):
 
 
 class BoardPoseIn(_Body):
-    board2base: list[list[float]] | None = Field(None, description="4×4; omit for a random "
+    board2base: list[list[Coord]] | None = Field(None, description="4×4; omit for a random "
                                                  "plausible new pose")
+
+
+class ErrorOut(BaseModel):
+    """Every error body (backend/errors.py); further fields depend on the error."""
+
+    model_config = ConfigDict(extra="allow")
+    code: str
+    message: str
+    hint: str = ""
+
+
+#: the error answers of every API route, for OpenAPI (clients and schemathesis read them)
+ERROR_RESPONSES = {
+    status: {"model": ErrorOut, "description": text} for status, text in (
+        (401, "no token (the server has one)"), (403, "wrong token"),
+        (404, "no such session, station, calibration or route"),
+        (405, "method not allowed"), (408, "the request was not sent in time"),
+        (409, "the session is not in a state to do this"),
+        (412, "If-Match revision is stale"), (413, "too large"),
+        (422, "bad or unusable data (the message says what and where)"),
+        (507, "the server's data folder is full (nothing was saved)"),
+        (503, "busy with uploads, a read-only data folder, or a part (viewer, PDF "
+               "renderer) is unavailable"))
+}

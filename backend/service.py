@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from calib_core.board import Board
+from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
@@ -36,7 +37,7 @@ from calib_core.pipeline import StationAnalysis, calibrate, check_touches, verif
 from calib_core.session import Session, Station, check_point3
 
 from . import analysis as analysis_worker
-from . import verdicts
+from . import fixes, verdicts
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -95,6 +96,7 @@ class Service:
         # reuse them instead of detecting and lifting every station again
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
         self._analyses_lock = threading.Lock()
+        self._consistency = fixes.ConsistencyCache()  # gross-mistake analysis per session data
         from .plc_plan import PlcPlanner
 
         self.plc = PlcPlanner(self, tolerance_mm=settings.plc_tolerance_mm,
@@ -292,7 +294,45 @@ class Service:
             },
             "stale": stale_list,
             "calibration_id": rec.calibration_id,
+            **self._consistency_view(rec),
         })
+
+    def _consistency_view(self, rec: SessionRec) -> dict[str, Any]:
+        """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes
+        applied so far and, while the data disagree, ``next_action`` = fix the mistake."""
+        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.setup.get("_fixes", [])}
+        if rec.state == wf.State.ACCEPTED.value:
+            return out
+        c = fixes.view(rec, self._consistency.report(rec, self._board(rec)))
+        out["consistency"] = c
+        if c and not c["consistent"]:
+            out["next_action"] = {"code": "fix_mistake", "message": c["message"],
+                                  "message_code": "fix_mistake", "fix": c["fix"], "params": {
+                                      "mistake": sentence(c["message_code"], c["message"],
+                                                          **c["params"])}}
+        return out
+
+    def apply_fix(self, session_id: str, code: str, if_match: int | None) -> dict:
+        """Apply the fix the consistency analysis offers now for mistake ``code``."""
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            self._precheck(rec, "calibration")
+            offered = fixes.offered_fix(rec, self._consistency.report(rec, self._board(rec)))
+            if offered is None or offered["code"] != code:
+                raise Conflict(
+                    f"no fix for {code!r} is offered for this session's data now",
+                    code="fix_not_offered", hint="reload the session: its consistency shows "
+                    "what is offered", message_code="err_fix_not_offered",
+                    params={"code": code}, hint_items=[sentence(
+                        "hint_reload_consistency", "reload the session: its consistency shows "
+                        "what is offered")],
+                    offered=None if offered is None else offered["code"])
+            fixes.apply(rec, offered, self.store)
+            became = self._mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
+                                      sentence("stale_fix_applied", f"fix {code} applied",
+                                               mistake=code))
+            view, _ = self._save(rec, expected, "fix_applied", code=code)
+            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
 
     def _station_view(self, rec: SessionRec, s: StationRec, phase: str) -> dict:
         base = f"/api/v1/sessions/{rec.id}/{'' if phase == 'calibration' else 'verification/'}"
@@ -778,8 +818,13 @@ class Service:
             method, lift = options.method, options.lift
             session = self._core_session(rec, verification=False, captures=False)
             analyses = self._station_analyses(rec, rec.stations, options)
-            outcome = calibrate(session, options=options, tolerance_mm=rec.setup["tolerance_mm"],
-                                analyses=analyses)
+            try:
+                outcome = calibrate(session, options=options,
+                                    tolerance_mm=rec.setup["tolerance_mm"], analyses=analyses)
+            except InconsistentDataError as e:  # 422 naming the mistake, with the fix's route
+                e.fields["fix"] = fixes.offered_fix(
+                    rec, self._consistency.report(rec, self._board(rec)))
+                raise
             result = outcome.result.to_dict()
             result["touch_checks"] = outcome.touch_checks
             result["stations"] = [
@@ -991,6 +1036,7 @@ class Service:
                 hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
+        _check_import_stations(session)
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -1026,7 +1072,7 @@ class Service:
 
     # ------------------------------------------------------------------ calibrations
     def calibration(self, cal_id: int) -> dict:
-        c = self.store.get_calibration(cal_id)
+        c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            hint="list them with GET /api/v1/calibrations",
@@ -1064,7 +1110,7 @@ class Service:
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id)
+        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -1083,7 +1129,7 @@ class Service:
         if hit is not None:
             return hit
         if calibration_id is not None:
-            c = self.store.get_calibration(calibration_id)
+            c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
                                hint="list them with GET /api/v1/calibrations",
@@ -1156,6 +1202,11 @@ def _pair_text(robot_id, camera_id) -> str:
     return (" for " + " and ".join(parts)) if parts else ""
 
 
+def _db_id(value) -> bool:
+    """An id the database can hold (SQLite integers are 64-bit): larger ones exist nowhere."""
+    return isinstance(value, int) and 0 <= value < 2**63
+
+
 def _check_choice(name: str, value, choices) -> None:
     check_choice(name, value, choices)
 
@@ -1169,6 +1220,25 @@ def _check_station_name(name: str) -> None:
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
+
+
+def _check_import_stations(session: Session) -> None:
+    """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
+    for s in session.stations + session.verification_stations:
+        _check_station_name(s.name)
+    names = [s.name for s in session.stations]
+    missing = [n for n in wf.REQUIRED_STATIONS if n not in names]
+    if missing:
+        shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+        raise InvalidInputError(
+            f"the service's wizard needs calibration stations named P0, PX and PY; this "
+            f"bundle has {shown} (missing {', '.join(missing)})",
+            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
+            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
+            field="calibration.stations", missing=missing,
+            message_code="err_import_station_roles",
+            params={"names": shown, "missing": ", ".join(missing)},
+            hint_code="hint_import_station_roles")
 
 
 def _check_zip(data: bytes, settings: Settings) -> None:

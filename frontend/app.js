@@ -59,6 +59,7 @@ function stepStatus(step, s) {
     touch_corner: "touch", capture_station: "capture", solve: "solve",
     start_verification: "vtouch", verification_touch: "vtouch", verification_station: "vcapture",
     verify: "verify", redo_verification: "verify", accept: "accept",
+    fix_mistake: freshStations(s.stations).length > 1 ? "capture" : "touch",
   }[code];
   if (state === "accepted") return "done";
   if (planPending(s)) {
@@ -153,6 +154,10 @@ function nextAction(s, shown) {
     return { key: `touch-${corner}`, label: t(fresh.includes(corner) ? "touch.again_corner" : "touch.record_corner", { corner }), action: "touch-robot", data: { phase, corner } };
   };
   const noStations = !freshStations(s.stations).length;
+  // the numbers disagree (mistake.js shows why): its one-click fix is the next step, if any
+  if (s.next_action && s.next_action.code === "fix_mistake" && s.consistency && s.consistency.fix) {
+    return { key: "fix-mistake", label: `${t("mistake.apply")}: ${say(s.consistency.fix.label)}`, action: "fix-mistake" };
+  }
   // a flagged corner is the next thing to fix, wherever the operator looks before capturing
   if ((shown === "touch" || (cur === "capture" && noStations)) && flaggedCorners("calibration").length) return touchNext("calibration", "touch");
   if (shown === "vtouch" && flaggedCorners("verification").length) return touchNext("verification", "vtouch");
@@ -410,6 +415,7 @@ function renderWizard() {
       <span class="step-status">${h(t(`status.${status}`))}</span></span></button></li>`;
   }).join("");
   $("#instruction").innerHTML = `<span class="instr-label">${h(t("common.next"))}</span><span id="instruction-text">${h(instructionText(s))}</span>${actionBarHtml(s, shown)}`;
+  Mistake.render(s); // gross mistake named by the server, with its one-click fix (mistake.js)
   const stale = (s && s.stale) || [];
   const staleHtml = stale.length ? `<div class="note stale-note">${stale.map((x) => h(t(`stale.${x.what}`, { reason: x.reason_item ? say(x.reason_item) : x.reason }))).join("<br>")}</div>` : "";
   const panel = $("#panel");
@@ -1000,6 +1006,7 @@ const actions = {
     }, b);
     if (reply) { stayOnCapture(d.phase, d.name); afterWrite(reply); refreshLive(); }
   },
+  "fix-mistake": () => { const b = $("#mistake-apply"); if (b) b.click(); },
   jog: async (d, b) => {
     const delta = [0, 0, 0];
     delta[Number(d.axis)] = Number(d.sign) * S.jogStep;
@@ -1153,6 +1160,7 @@ function wireDropzone(el, onFiles) {
 // ------------------------------------------------------------------ start
 
 function wire() {
+  Mistake.wire({ session: () => S.session, run, afterWrite });
   document.addEventListener("click", (e) => {
     const b = e.target.closest("[data-action]");
     if (!b || b.disabled || S.busy) return;
