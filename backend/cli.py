@@ -43,8 +43,9 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
-    p.add_argument("--operator-optional", action="store_true",
-                   help="allow sessions without an operator name (required by default)")
+    p.add_argument("--require-operator", action="store_true",
+                   help="refuse sessions without an operator name and accepting without who "
+                   "accepts (the wizard always asks for both)")
     p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
                    help="also serve OPC UA for PLCs (docs/plc.md); default address "
                    "opc.tcp://<--host>:4840")
@@ -100,7 +101,7 @@ def serve(argv: list[str]) -> int:
         log_level=args.log_level, opcua_url=opcua_url or None,
         header_timeout_s=args.header_timeout,
         max_concurrent_uploads=args.max_concurrent_uploads,
-        body_idle_timeout_s=args.body_idle_timeout, require_operator=not args.operator_optional,
+        body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
     )
     problem = _data_dir_problem(settings.data_dir)
     if problem:
