@@ -941,6 +941,7 @@ async function doTouch(phase, corner, body, button) {
     S.step = phase === "calibration" ? "touch" : "vtouch";
     S.corner = null;
     afterWrite(reply);
+    if (phase === "verification" && isSim()) refreshLive().then(render); // the board moved
   }
 }
 

@@ -72,19 +72,20 @@ def touch_all_on_sim(page, phase_step: str = "touch") -> None:
 
 
 def capture_on_sim(page, name: str) -> None:
-    """Select the station and press the next button (on the simulator it moves the gantry there
-    and captures; a plan station through the PLC path), then wait until it is recorded."""
+    """Select the station, jog the simulator to its target (Simulator card) and capture it by
+    hand, then wait until it is recorded and the plan has moved on. (The PLC path and the next
+    button are tested in test_shop_floor.py.)"""
     page.locator(f"[data-action=station][data-name={name}]").click()
-    # the plan's next station arrives with next_move, just after the session: wait for it
-    page.wait_for_function(
-        "n => (document.querySelector('[data-next-action]') || {}).dataset?.nextAction"
-        "?.endsWith('-' + n)", arg=name, timeout=TIMEOUT_MS)
-    page.locator("[data-next-action]").click()
-    idle(page)
+    page.locator(".sim-card").evaluate("d => { d.open = true; }")
+    tap(page, "[data-testid=sim-to-target]")
+    no_error(page)
+    tap(page, f"#panel [data-action=capture][data-name={name}]")
     no_error(page)
     page.wait_for_function(
         "n => S.session && S.session.stations.concat((S.session.verification || {}).stations"
         " || []).some((s) => s.name === n && !s.stale)", arg=name, timeout=TIMEOUT_MS)
+    page.wait_for_function("n => !S.plan || S.plan.error || S.plan.done || S.plan.station !== n",
+                           arg=name, timeout=TIMEOUT_MS)
     idle(page)
 
 
