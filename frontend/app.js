@@ -490,6 +490,9 @@ function renderSetup() {
     ${field("tolerance_mm", "setup.tolerance", 0.2, { type: "text", inputmode: "decimal" })}
     </div>
     <div class="form-row"><span class="form-label">${h(t("setup.plan"))}</span>${radios("plan", ["recommended", "paper"], "recommended")}</div>
+    <details class="card" data-open-key="noise" ${S.open.noise ? "open" : ""}><summary>${h(t("setup.noise"))}</summary><div class="form-grid">
+      ${field("robot_repeatability_mm", "setup.robot_repeatability", "", { inputmode: "decimal" })}${field("touch_sigma_mm", "setup.touch_sigma", "", { inputmode: "decimal" })}
+    </div><p class="muted small">${h(t("setup.noise_note"))}</p></details>
     <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], "lsq")}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], "plane")}</div>
     <details class="card"><summary>${h(t("setup.board"))}: ${board.cols}×${board.rows}, ${num(board.spacing_mm, 1)} mm</summary><div class="form-grid">
@@ -977,6 +980,7 @@ const actions = {
       tolerance_mm: Number(val("tolerance_mm")) || null, method: checked("method"), lift: checked("lift"), plan: checked("plan"),
       board: { cols: Number(val("board_cols")), rows: Number(val("board_rows")), spacing_mm: Number(val("board_spacing")), diameter_mm: Number(val("board_diameter")) },
     };
+    for (const k of ["robot_repeatability_mm", "touch_sigma_mm"]) { const v = val(k); if (v !== "") body[k] = Number(v); }
     if (!body.operator) { showError(new Error(t("setup.operator_required"))); $("#operator").focus(); return; }
     const s = await run(() => Api.post("/sessions", body), b);
     if (s) { S.inputs = {}; S.calibration = null; setSession(s, { keepStep: false }); refreshLive(); }
