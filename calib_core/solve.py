@@ -29,12 +29,12 @@ from typing import Any, Literal
 import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
+from .joint import GROUPS, JointProblem
 from .robust import danish_mean, danish_weights, huber_weights, robust_scale
 from .transforms import (
     euler_from_rotation,
     nearest_rotation,
     quat_from_rotation,
-    rotation_from_rotvec,
     skew,
     transform_from,
 )
@@ -42,6 +42,37 @@ from .transforms import (
 Method = Literal["paper", "lsq"]
 MIN_MOVE_MM = 10.0
 MIN_MOVE_ANGLE_DEG = 20.0
+DEFAULT_ROBOT_MM = 0.01  # 1σ per axis: a good gantry's repeatability
+DEFAULT_TOUCH_MM = 0.02  # 1σ per axis: a careful contact touch with a pointed tool
+#: least redundancy (≈ degrees of freedom) of a group for its σ to be estimated, not the prior
+MIN_REDUNDANCY = {"camera": 10.0, "robot": 2.0, "touch": 2.0}
+SIGMA_FLOOR_MM = 1e-4
+NOISE_MISMATCH = 2.0  # a finding when estimate and setting differ by more than this factor
+MAX_REWEIGHT = 12
+SIGMA_RTOL = 0.02  # variance components settled: changes below 2 % of σ (no effect on R, T)
+MAX_SIGMA_MM = 1.0  # refuse a translation 1σ above this
+MAX_SIGMA_DEG = 1.0  # or a rotation 1σ above this
+MAX_TRANSLATION_MM = 2000.0  # or |T| above this
+
+
+class UncertainSolutionError(DegenerateDataError):
+    """The solve ran but the data do not determine its answer (σ or |T| out of bounds).
+
+    Fields: ``what`` (translation, rotation, translation_length, not_finite), ``value``,
+    ``limit``, and ``reason`` (a sentence: the likeliest cause).
+    """
+
+    code = "uncertain_solution"
+
+    def __init__(self, message: str, *, what: str, value: float, limit: float,
+                 reason: dict[str, Any], unit: str = "") -> None:
+        hint = reason["message"]
+        super().__init__(
+            f"{message}; refusing to give a result", hint=hint,
+            message_code=f"err_uncertain_{what}",
+            params={"value": _big(value), "limit": f"{limit:g}", "unit": unit},
+            hint_code=reason["code"], hint_params=reason["params"],
+            what=what, value=value, limit=limit, reason=reason)
 
 
 @dataclass
@@ -82,11 +113,18 @@ class TouchObservation:
 
 @dataclass
 class NoiseModel:
-    """1σ per axis, mm: robot repeatability, contact touch, camera centre (None = estimated)."""
+    """Prior 1σ per axis, mm: robot repeatability, contact touch, camera centre (None = none).
 
-    robot_mm: float = 0.01
-    touch_mm: float = 0.02
+    With ``estimate`` (default) ``solve_lsq`` replaces each by its variance-component estimate
+    where the data have the redundancy (see :mod:`calib_core.joint`); ``estimate=False`` uses
+    them as given (the camera σ is then still taken from the residuals when ``camera_mm`` is
+    None).
+    """
+
+    robot_mm: float = DEFAULT_ROBOT_MM
+    touch_mm: float = DEFAULT_TOUCH_MM
     camera_mm: float | None = None
+    estimate: bool = True
 
 
 @dataclass
@@ -146,6 +184,9 @@ class SolveResult:
     diagnostics: list[Diagnostic] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     options: dict[str, Any] = field(default_factory=dict)
+    #: noise the solve used, 1σ per axis mm: camera_mm, robot_mm, touch_mm, source per
+    #: component ("estimated" from the residuals or the "prior" setting), redundancy, prior
+    noise: dict[str, Any] | None = None
 
     @property
     def R(self) -> np.ndarray:
@@ -199,6 +240,7 @@ class SolveResult:
             "warnings": self.warnings,
             "options": self.options,
             "camera_to_commanded": self.camera_to_commanded().tolist(),
+            "noise": self.noise,
         }
 
 
@@ -263,11 +305,8 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
     centred = tcps - tcps.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
     u = moves / lengths[:, None]
-    best = 0.0
-    for i in range(len(u)):
-        for j in range(i + 1, len(u)):
-            ang = np.degrees(np.arccos(np.clip(abs(u[i] @ u[j]), -1, 1)))
-            best = max(best, ang)
+    cos = np.abs(u @ u.T)  # all pairs of moves at once (S² small dot products)
+    best = float(np.degrees(np.arccos(np.clip(cos.min(), -1, 1)))) if len(u) > 1 else 0.0
     if sv[1] < 1e-3 * sv[0] or best < MIN_MOVE_ANGLE_DEG:
         raise DegenerateDataError(
             f"the station moves are (nearly) parallel (largest angle between moves {best:.1f}°): "
@@ -348,7 +387,7 @@ def solve_paper(
             {"params": {"value": f"{orth:.1e}"}},
         )
     )
-    return SolveResult(
+    result = SolveResult(
         method="paper",
         cam2tool=cam2tool,
         rotation_sigma_deg=np.full(3, np.nan),
@@ -358,6 +397,8 @@ def solve_paper(
         stations_used=[p0.name, px.name, py.name],
         diagnostics=diags,
     )
+    check_determined(result)
+    return result
 
 
 # ---------------------------------------------------------------------------------------------
@@ -395,124 +436,6 @@ def procrustes_rotation(
     return U @ D @ Vt
 
 
-class _JointProblem:
-    """Whitened joint least squares for a fixed R; unknowns per axis: [T, t_1..t_S, b_1..b_K].
-
-    Rows: camera observations (R·c_sk + T + t_s − b_k)·√w/σ_c, robot (t_s − t̂_s)/σ_r and
-    touches (b_k − b̂_k)·√w_ka/σ_t. All but the touch rows are the same for x, y and z; touch
-    weights are per axis, because a bad contact touch is usually off along one jog axis.
-    For a fixed R the problem is linear, so R alone is optimized (variable projection).
-    """
-
-    def __init__(self, C, vis, tcps, touch_k, touch_base, w_cam, w_touch, noise, sigma_c):
-        S = C.shape[0]
-        self.C, self.S = C, S
-        self.circles = np.flatnonzero(vis.any(axis=0))
-        col_of = -np.ones(C.shape[1], dtype=int)
-        col_of[self.circles] = np.arange(len(self.circles))
-        K = len(self.circles)
-        self.cam_s, self.cam_k = np.nonzero(vis)
-        n_cam = len(self.cam_s)
-        self.n_cam = n_cam
-        n_rows = n_cam + S + len(touch_k)
-        A = np.zeros((n_rows, 1 + S + K))
-        self.cam_scale = np.sqrt(w_cam[self.cam_s, self.cam_k]) / sigma_c
-        r = np.arange(n_cam)
-        A[r, 0] = self.cam_scale
-        A[r, 1 + self.cam_s] = self.cam_scale
-        A[r, 1 + S + col_of[self.cam_k]] = -self.cam_scale
-        y = np.zeros((n_rows, 3))
-        rob = n_cam + np.arange(S)
-        A[rob, 1 + np.arange(S)] = 1.0 / noise.robot_mm
-        y[rob] = tcps / noise.robot_mm
-        self.touch_rows = n_cam + S + np.arange(len(touch_k))
-        self.touch_cols = 1 + S + col_of[touch_k]
-        ts = np.sqrt(w_touch) / noise.touch_mm  # (n_touch, 3)
-        y[self.touch_rows] = touch_base * ts
-        self.A = []
-        self.Q = []
-        self.Rf = []
-        for axis in range(3):
-            if axis and np.array_equal(ts[:, axis], ts[:, axis - 1]):
-                # same touch weights as the previous axis (the usual case): same factorization
-                self.A.append(self.A[-1])
-                self.Q.append(self.Q[-1])
-                self.Rf.append(self.Rf[-1])
-                continue
-            Aa = A.copy()
-            Aa[self.touch_rows, self.touch_cols] = ts[:, axis]
-            q, rf = np.linalg.qr(Aa)
-            self.A.append(Aa)
-            self.Q.append(q)
-            self.Rf.append(rf)
-        self.y_fixed = y
-
-    def rhs(self, R):
-        y = self.y_fixed.copy()
-        rc = self.C[self.cam_s, self.cam_k] @ R.T
-        y[: self.n_cam] = -rc * self.cam_scale[:, None]
-        return y, rc
-
-    def project(self, M):
-        """Residual-maker P = I − A A⁺, per axis column of M (rows, 3)."""
-        if self.Q[0] is self.Q[1] is self.Q[2]:
-            q = self.Q[0]
-            return M - q @ (q.T @ M)
-        out = np.empty_like(M)
-        for a in range(3):
-            q = self.Q[a]
-            out[:, a] = M[:, a] - q @ (q.T @ M[:, a])
-        return out
-
-    def d_rhs(self, rc):
-        """∂y/∂ω_j for R ← exp([ω])·R, as a list of three (rows, 3) arrays."""
-        out = []
-        x, y, z = (rc * -self.cam_scale[:, None]).T
-        zero = np.zeros_like(x)
-        for cols in ((zero, -z, y), (z, zero, -x), (-y, x, zero)):  # e_j × (R c)
-            dy = np.zeros_like(self.y_fixed)
-            dy[: self.n_cam] = np.column_stack(cols)
-            out.append(dy)
-        return out
-
-    def linear_solution(self, y):
-        return np.stack(
-            [np.linalg.solve(self.Rf[a], self.Q[a].T @ y[:, a]) for a in range(3)], axis=1
-        )
-
-    def optimize_rotation(self, R, iters: int = 10):
-        for _ in range(iters):
-            y, rc = self.rhs(R)
-            res = self.project(y).ravel()
-            J = np.column_stack([self.project(d).ravel() for d in self.d_rhs(rc)])
-            step = np.linalg.lstsq(J, -res, rcond=None)[0]
-            R = rotation_from_rotvec(step) @ R
-            if np.linalg.norm(step) < 1e-11:
-                break
-        return R
-
-    def covariance(self, R, theta, y):
-        """(Σ_ω (3, 3) rad², Σ_T (3, 3) mm²), scaled by max(1, χ²/dof)."""
-        res = y - np.stack([self.A[a] @ theta[:, a] for a in range(3)], axis=1)
-        n_par = 3 * self.A[0].shape[1] + 3
-        s2 = max(float((res**2).sum()) / max(res.size - n_par, 1), 1.0)
-        _, rc = self.rhs(R)
-        D = self.d_rhs(rc)
-        PD = [self.project(d) for d in D]
-        info = np.array([[float((PD[i] * D[j]).sum()) for j in range(3)] for i in range(3)])
-        cov_w = s2 * np.linalg.inv(info)
-        var_T = np.zeros(3)
-        G = np.zeros((3, 3))  # ∂T/∂ω through the linear part
-        for a in range(3):
-            AtA_inv = np.linalg.inv(self.A[a].T @ self.A[a])
-            var_T[a] = s2 * AtA_inv[0, 0]
-            pinv_row = AtA_inv[0] @ self.A[a].T
-            for j in range(3):
-                G[a, j] = pinv_row @ D[j][:, a]
-        cov_T = np.diag(var_T) + G @ cov_w @ G.T
-        return cov_w, cov_T, res
-
-
 def solve_lsq(
     stations: list[StationObservation],
     touches: list[TouchObservation],
@@ -520,7 +443,14 @@ def solve_lsq(
     noise: NoiseModel | None = None,
     refine: bool = True,
 ) -> SolveResult:
-    """Default solver (see module docstring). Any N ≥ 3 stations with ≥ 2 non-parallel moves."""
+    """Default solver (see module docstring). Any N ≥ 3 stations with ≥ 2 non-parallel moves.
+
+    Raises
+    ------
+    DegenerateDataError
+        As :func:`solve`; also :class:`UncertainSolutionError` when the data do not determine
+        the answer (1σ over 1 mm / 1°, or |T| over 2 m).
+    """
     noise = noise or NoiseModel()
     stations, touches = _check_inputs(stations, touches)
     diags = _check_moves(stations)
@@ -534,7 +464,6 @@ def solve_lsq(
         )
     C = np.where(vis[..., None], Cn, 0.0)
     tcps = np.array([s.tcp for s in stations])
-    S, N = vis.shape
 
     # 1) rotation: Procrustes over all displacements, Huber re-weighting against bad lifts
     R = procrustes_rotation(stations)
@@ -556,61 +485,225 @@ def solve_lsq(
         ]
     )
     T, w_touch = _robust_mean_per_axis(per_touch, noise.touch_mm)
+    w_touch = _keep_two_per_axis(w_touch, per_touch - T)
     touch_res = per_touch - T
     resid = _displacement_residuals(Cn, tcps, R, vis)
-    sigma_c = noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4)
+    sigma = {
+        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4),
+        "robot": noise.robot_mm,
+        "touch": noise.touch_mm,
+    }
+    source = {"camera": "estimated" if noise.camera_mm is None else "prior",
+              "robot": "prior", "touch": "prior"}
+    redundancy = {g: float("nan") for g in sigma}
     sig_R = np.full(3, np.nan)
     sig_T = np.full(3, np.nan)
 
-    # 3) joint refinement of R, T, true TCPs and circle positions; robust weights re-estimated
+    # 3) joint refinement of R, T, true TCPs and circle positions (calib_core/joint.py); robust
+    #    weights and variance components re-estimated from its residuals until they settle
     if refine:
-        for it in range(4):
-            prob = _JointProblem(
-                C, vis, tcps, touch_k, touch_base, w_cam, w_touch, noise, sigma_c
-            )
-            R = prob.optimize_rotation(R)
-            y, _ = prob.rhs(R)
-            theta = prob.linear_solution(y)
-            T = theta[0]
-            touch_res = touch_base - theta[prob.touch_cols]
-            if it == 3:
+        # groups held at their prior: the camera when its σ is given; a group whose redundancy
+        # stays below MIN_REDUNDANCY once the iteration settled (then solved again without it)
+        fixed = {"camera"} if noise.camera_mm is not None else set()
+        if not noise.estimate:
+            fixed |= {"robot", "touch"}
+        for _attempt in range(2):
+            for it in range(MAX_REWEIGHT):
+                prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                                    sigma["camera"], sigma["robot"], sigma["touch"])
+                R, theta, H, theta_d, PD = prob.optimize_rotation(R)
+                T = theta[0]
+                cam_res, rob_res, touch_res = prob.residuals(R, theta)
+                if it == MAX_REWEIGHT - 1:
+                    break
+                new_sigma = dict(sigma)
+                if noise.estimate:
+                    h_cam, h_rob, h_touch = prob.leverages(H, theta_d, PD)
+                    groups = {
+                        "camera": (prob.w_cam_obs[:, None] * cam_res**2, 1 - h_cam,
+                                   np.repeat(prob.w_cam_obs[:, None], 3, axis=1)),
+                        "robot": (rob_res**2, 1 - h_rob, np.ones_like(rob_res)),
+                        "touch": (w_touch * touch_res**2, 1 - h_touch, w_touch),
+                    }
+                    for g, (wv2, red, w) in groups.items():
+                        if g in fixed:
+                            continue
+                        use = w >= 0.5  # rows the robust weights dropped carry no redundancy
+                        redundancy[g] = float(red[use].sum())
+                        if redundancy[g] > 0.5:  # Förstner: σ² ← Σ w·v² / r
+                            new_sigma[g] = max(float(np.sqrt(wv2[use].sum() / redundancy[g])),
+                                               SIGMA_FLOOR_MM)
+                            source[g] = "estimated"
+                elif noise.camera_mm is None:
+                    cam_norm = np.linalg.norm(cam_res, axis=1)
+                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
+                scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * new_sigma["touch"])
+                w_touch_new = _keep_two_per_axis(danish_weights(touch_res / scale_t, 1.5),
+                                                 touch_res)
+                cam_norm = np.linalg.norm(cam_res, axis=1)
+                w_cam_new = np.zeros_like(w_cam)
+                w_cam_new[prob.cam_s, prob.circles[prob.cam_col]] = huber_weights(
+                    cam_norm / (new_sigma["camera"] * np.sqrt(3)), 2.5)
+                done = np.allclose(w_touch_new, w_touch, atol=1e-4) and all(
+                    abs(new_sigma[g] - sigma[g]) < SIGMA_RTOL * sigma[g] for g in sigma)
+                w_touch, w_cam, sigma = w_touch_new, w_cam_new, new_sigma
+                if done:  # the weights of this fit are (to 1e-4 / 2 %) the re-estimated ones
+                    break
+            weak = {g for g in ("robot", "touch") if g not in fixed
+                    and not redundancy[g] >= MIN_REDUNDANCY[g]}
+            if not weak:
                 break
-            scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * noise.touch_mm)
-            w_touch_new = danish_weights(touch_res / scale_t, 1.5)
-            cam_res = np.stack([prob.A[a][: prob.n_cam] @ theta[:, a] for a in range(3)], 1)
-            cam_res = (cam_res - y[: prob.n_cam]) / prob.cam_scale[:, None]
-            cam_norm = np.linalg.norm(cam_res, axis=1)
-            sigma_c_new = noise.camera_mm or max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
-            w_cam_new = np.zeros_like(w_cam)
-            w_cam_new[prob.cam_s, prob.cam_k] = huber_weights(
-                cam_norm / (sigma_c_new * np.sqrt(3)), 2.5
-            )
-            done = (
-                np.allclose(w_touch_new, w_touch, atol=1e-6)
-                and abs(sigma_c_new - sigma_c) < 1e-3 * sigma_c
-            )
-            w_touch, w_cam, sigma_c = w_touch_new, w_cam_new, sigma_c_new
-            if done:  # the weights of this fit are (to 1e-6) the re-estimated ones
-                break
-        cov_w, cov_T, _ = prob.covariance(R, theta, y)
+            for g in weak:  # too little redundancy to estimate: back to the setting
+                sigma[g], source[g] = getattr(noise, f"{g}_mm"), "prior"
+            fixed |= weak
+        chi2 = (float((prob.w_cam_obs[:, None] * cam_res**2).sum()) / sigma["camera"] ** 2
+                + float((rob_res**2).sum()) / sigma["robot"] ** 2
+                + float((w_touch * touch_res**2).sum()) / sigma["touch"] ** 2)
+        dof = 3 * (prob.n_cam + prob.S + len(touches)) - 3 * (1 + prob.S + prob.K) - 3
+        s2 = max(chi2 / max(dof, 1), 1.0)
+        # an estimated σ² from r degrees of freedom is itself uncertain: widen the covariance
+        # by the Student-t variance factor r/(r − 2) of each estimated group (≈ 1 for the
+        # camera, 1.3–1.7 for robot and touches of the 3-station plan), else 1σ under-covers
+        infl = {g: (_t_variance_factor(redundancy[g]) if source[g] == "estimated" else 1.0)
+                for g in sigma}
+        cov_prob = prob
+        if any(f > 1.0 + 1e-3 for f in infl.values()):
+            cov_prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                                    *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
+        _, theta_c, H_c, theta_d_c, _ = cov_prob.optimize_rotation(R, iters=0)
+        cov_w, cov_T = cov_prob.covariance(R, theta_c, H_c, theta_d_c, s2)
         sig_R = np.degrees(np.sqrt(np.diag(cov_w)))
         sig_T = np.sqrt(np.diag(cov_T))
+    noise_out = {
+        "camera_mm": float(sigma["camera"]),
+        "robot_mm": float(sigma["robot"]),
+        "touch_mm": float(sigma["touch"]),
+        "source": source,
+        "redundancy": redundancy,
+        "prior": {"robot_mm": noise.robot_mm, "touch_mm": noise.touch_mm,
+                  "camera_mm": noise.camera_mm},
+    }
+    diags.extend(_noise_findings(noise_out))
     cam2tool = transform_from(R, T)
     residuals = [
         TouchResidual(t.label, t.index, touch_res[i], float(w_touch[i].min()))
         for i, t in enumerate(touches)
     ]
-    return SolveResult(
+    result = SolveResult(
         method="lsq",
         cam2tool=cam2tool,
         rotation_sigma_deg=sig_R,
         translation_sigma_mm=sig_T,
         touch_residuals=residuals,
-        camera_rms_mm=float(sigma_c),
+        camera_rms_mm=float(sigma["camera"]),
         stations_used=[s.name for s in stations],
         diagnostics=diags,
-        options={"noise": dict(noise.__dict__), "refine": refine},
+        options={"noise": {"robot_mm": noise.robot_mm, "touch_mm": noise.touch_mm,
+                           "camera_mm": noise.camera_mm}, "refine": refine},
+        noise=noise_out,
     )
+    check_determined(result)
+    return result
+
+
+def _t_variance_factor(r: float) -> float:
+    """r/(r − 2): variance of Student's t with r dof (capped at 2 for r < 4)."""
+    return 2.0 if not r >= 4 else r / (r - 2)
+
+
+def _keep_two_per_axis(w, res):
+    """Never let the robust weights drop an axis below two touches (or all, if fewer).
+
+    Danish weights are per axis; if fewer than two touches keep weight ≥ 0.5 on an axis, the
+    two closest to the current estimate on that axis get full weight back, so no axis of the
+    circle positions is left without touch information (the 718 km case).
+    """
+    w = np.array(w, dtype=float)
+    need = min(2, len(w))
+    for a in range(w.shape[1]):
+        if (w[:, a] >= 0.5).sum() < need:
+            keep = np.argsort(np.abs(res[:, a]))[:need]
+            w[keep, a] = 1.0
+    return w
+
+
+def _noise_findings(noise: dict) -> list[Diagnostic]:
+    """A warning per component whose estimate and setting differ by more than 2×."""
+    out = []
+    words = {"touch": "touches", "robot": "robot positions"}
+    for g in ("touch", "robot"):
+        prior = noise["prior"][f"{g}_mm"]
+        est = noise[f"{g}_mm"]
+        if noise["source"][g] != "estimated" or not prior:
+            continue
+        if est > NOISE_MISMATCH * prior or est < prior / NOISE_MISMATCH:
+            m, p = f"{est:.3f}", f"{prior:.3f}"
+            setting = "--touch-sigma" if g == "touch" else "--robot-repeatability"
+            out.append(Diagnostic(
+                f"noise_{g}_mismatch", "warning",
+                f"The {words[g]} scatter {m} mm (1σ per axis), the setting says {p} mm: the "
+                f"solve uses the measured value; correct the setting ({setting}) if it is wrong.",
+                est, {"params": {"measured": m, "setting": p, "flag": setting},
+                      "setting_mm": prior}))
+    return out
+
+
+def check_determined(result: SolveResult) -> None:
+    """Refuse a result the data do not determine (never a confident wrong number).
+
+    Raises
+    ------
+    UncertainSolutionError
+        A 1σ over 1 mm or 1°, a non-finite number, or a translation longer than 2 m.
+    """
+    T = result.T
+    sig_R, sig_T = result.rotation_sigma_deg, result.translation_sigma_mm
+    finite_sig = not (np.all(np.isnan(sig_R)) and np.all(np.isnan(sig_T)))  # paper: no σ
+    reason = _uncertainty_reason(result)
+    if not np.all(np.isfinite(result.cam2tool)) or (
+            finite_sig and not (np.all(np.isfinite(sig_R)) and np.all(np.isfinite(sig_T)))):
+        raise UncertainSolutionError(
+            "the solve gave no finite answer: the data do not determine it",
+            what="not_finite", value=float("nan"), limit=float("nan"), reason=reason)
+    if finite_sig and (sig_T.max() > MAX_SIGMA_MM or sig_R.max() > MAX_SIGMA_DEG):
+        if sig_T.max() / MAX_SIGMA_MM >= sig_R.max() / MAX_SIGMA_DEG:
+            what, value, limit, unit = "translation", float(sig_T.max()), MAX_SIGMA_MM, "mm"
+        else:
+            what, value, limit, unit = "rotation", float(sig_R.max()), MAX_SIGMA_DEG, "°"
+        raise UncertainSolutionError(
+            f"the {what} is not determined by this data: its 1σ is {_big(value)} {unit} "
+            f"(a result needs 1σ ≤ {limit:g} {unit})", what=what, value=value, limit=limit,
+            reason=reason, unit=unit)
+    norm = float(np.linalg.norm(T))
+    if norm > MAX_TRANSLATION_MM:
+        raise UncertainSolutionError(
+            f"the camera-to-tool translation comes out {_big(norm)} mm long (more than "
+            f"{MAX_TRANSLATION_MM:g} mm): no real camera mount is that far from the tool",
+            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM, reason=reason,
+            unit="mm")
+
+
+def _big(x: float) -> str:
+    return f"{x:.3g}" if abs(x) < 1e4 else f"{x:.2e}"
+
+
+def _uncertainty_reason(result: SolveResult) -> dict[str, Any]:
+    """The likeliest cause of an undetermined result, as a sentence."""
+    worst = max((t.norm_mm for t in result.touch_residuals), default=0.0)
+    noise = result.noise or {}
+    if worst > 1.0:
+        v = f"{worst:.3g}"
+        return {"code": "uncertain_touches_disagree", "params": {"mm": v}, "message":
+                f"the touches disagree with the camera by up to {v} mm: check the corner names "
+                "(A–D as printed on the board, not mirrored), the touched circles and the units"}
+    if noise.get("robot_mm", 0.0) > 1.0:
+        v = f"{noise['robot_mm']:.3g}"
+        return {"code": "uncertain_tcps_disagree", "params": {"mm": v}, "message":
+                f"the station TCPs disagree with what the camera saw by about {v} mm: check "
+                "the TCP of each station (axis order, signs, units)"}
+    return {"code": "uncertain_geometry", "params": {}, "message":
+            "the stations and touches do not pin it down: move farther, in both X and Y, "
+            "and touch all four corners"}
 
 
 def _displacement_residuals(Cn, tcps, R, vis):
@@ -681,6 +774,8 @@ __all__ = [
     "StationObservation",
     "TouchObservation",
     "TouchResidual",
+    "UncertainSolutionError",
+    "check_determined",
     "procrustes_rotation",
     "solve",
     "solve_lsq",

@@ -106,8 +106,9 @@ def test_gross_touch_error_is_rejected_and_named(method):
         worst = max(bad.touch_residuals, key=lambda t: t.norm_mm)
         assert worst.label == "D" and worst.weight < 0.05
         assert worst.residual_mm[1] == pytest.approx(1.0, abs=0.1)
-    # the paper reports ≤ 0.03 mm for this case; lsq's per-axis weights: measured max ≈ 0.014
-    assert max(shifts) < (0.02 if method == "lsq" else 0.05)
+    # the paper reports ≤ 0.03 mm for this case. lsq measured max 0.035 mm (0.014 before the
+    # touch σ was estimated from the data: with D rejected it comes from 3 touches, not 4)
+    assert max(shifts) < (0.04 if method == "lsq" else 0.05)
 
 
 def test_fewer_than_three_stations():

@@ -1,0 +1,229 @@
+"""Joint weighted least squares of the gantry model for a fixed R, by block elimination.
+
+Model and sign convention: :mod:`calib_core.solve` (``b_k = R·c_sk + T + t_s``). Per base axis
+the unknowns are θ = [T, t_1..t_S, b_1..b_K] (translation, true TCPs, circle base positions) and
+the whitened rows are
+
+- camera  (R·c_sk + T + t_s − b_k)·√w_sk / σ_c      one per circle seen at a station,
+- robot   (t_s − t̂_s) / σ_r                        one per station,
+- touch   (b_k − b̂_k)·√w_ja / σ_t                  one per touch (weights per axis).
+
+R enters only the right-hand side, so for a fixed R the problem is linear: R alone is optimized
+(variable projection, Gauss–Newton on the projected residual P·y(R), P = I − A·A⁺).
+
+Cost. The normal matrix N = AᵀA has a diagonal TCP block (each t_s couples only to T and to the
+circles it sees) and a diagonal circle block. We eliminate the TCPs by Schur complement and
+factor the (1 + K) × (1 + K) remainder: O(S·K² + K³) per axis instead of a dense
+O((S + K)³) QR of all rows — linear in the number of stations S for a fixed board (K circles).
+
+Variance components (Förstner / Helmert): each group g (camera, robot, touch) gets
+σ²_g ← Σ_g w·v² / r_g, with r_g = Σ_g (1 − h_ii) its redundancy (h = hat-matrix diagonal of
+the whitened Jacobian, rotation included). Iterated with the robust weights in
+:func:`calib_core.solve.solve_lsq`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .transforms import rotation_from_rotvec
+
+GROUPS = ("camera", "robot", "touch")
+
+
+class JointProblem:
+    """Whitened joint least squares for a fixed R (see the module docstring).
+
+    Parameters
+    ----------
+    C : (S, N, 3) camera-frame centres, mm (0 where not seen); vis (S, N) bool
+    tcps : (S, 3) commanded TCPs, base mm
+    touch_k : (J,) board indices of the touches; touch_base (J, 3) base mm
+    w_cam : (S, N) robust weights of the camera points; w_touch (J, 3) per axis
+    sigma_c, sigma_r, sigma_t : 1σ per axis of camera centres, robot, touches (mm)
+    """
+
+    def __init__(self, C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                 sigma_c, sigma_r, sigma_t):
+        S, N = vis.shape
+        self.S = S
+        self.circles = np.flatnonzero(vis.any(axis=0))
+        col_of = -np.ones(N, dtype=int)
+        col_of[self.circles] = np.arange(len(self.circles))
+        K = self.K = len(self.circles)
+        self.cam_s, cam_k = np.nonzero(vis)
+        self.cam_col = col_of[cam_k]
+        self.c_obs = C[self.cam_s, cam_k]  # (n_cam, 3)
+        self.n_cam = len(self.cam_s)
+        self.w_cam_obs = w_cam[self.cam_s, cam_k]
+        self.cam_scale = np.sqrt(self.w_cam_obs) / sigma_c  # (n_cam,)
+        self.tcps = tcps
+        self.sigma = {"camera": sigma_c, "robot": sigma_r, "touch": sigma_t}
+        self.touch_col = col_of[touch_k]
+        self.touch_base = touch_base
+        self.w_touch = w_touch
+        self.touch_scale = np.sqrt(w_touch) / sigma_t  # (J, 3)
+        q = self.cam_scale**2
+        self.q = q
+        # normal-matrix blocks shared by the three axes (only the touch diagonal differs)
+        n_TT = q.sum()
+        n_Tt = np.bincount(self.cam_s, q, S)
+        n_Tb = -np.bincount(self.cam_col, q, K)
+        self.d_t = n_Tt + 1.0 / sigma_r**2  # diagonal TCP block
+        n_tb = np.zeros((S, K))
+        n_tb[self.cam_s, self.cam_col] = -q  # each (station, circle) pair occurs once
+        self.N_tz = np.column_stack([n_Tt, n_tb])  # (S, 1 + K): TCPs × [T, circles]
+        self.B = self.N_tz / self.d_t[:, None]  # D_t⁻¹·N_tz
+        schur_t = self.N_tz.T @ self.B  # N_zt·D_t⁻¹·N_tz
+        d_b_cam = np.bincount(self.cam_col, q, K)
+        self.Z = []  # per axis: inverse of the reduced [T, circles] matrix = N⁻¹ on that block
+        for a in range(3):
+            if a and np.array_equal(self.touch_scale[:, a], self.touch_scale[:, a - 1]):
+                self.Z.append(self.Z[-1])  # same touch weights as the previous axis (usual)
+                continue
+            M = np.zeros((1 + K, 1 + K))
+            M[0, 0] = n_TT
+            M[0, 1:] = M[1:, 0] = n_Tb
+            M[1:, 1:][np.diag_indices(K)] = d_b_cam + np.bincount(
+                self.touch_col, self.touch_scale[:, a] ** 2, K)
+            M -= schur_t
+            self.Z.append(np.linalg.inv(M))
+        # fixed (R-independent) part of Aᵀy: robot and touch rows
+        self.g_fixed = np.zeros((3, 1 + S + K))
+        self.g_fixed[:, 1:1 + S] = (tcps / sigma_r**2).T
+        for a in range(3):
+            self.g_fixed[a, 1 + S:] = np.bincount(
+                self.touch_col, self.touch_scale[:, a] ** 2 * touch_base[:, a], K)
+
+    # ------------------------------------------------------------------ linear algebra
+    def _At_cam(self, v):
+        """Aᵀ of camera-row vectors v (n_cam, m) → (1 + S + K, m)."""
+        sv = v * self.cam_scale[:, None]
+        m = v.shape[1]
+        out = np.empty((1 + self.S + self.K, m))
+        out[0] = sv.sum(axis=0)
+        cols = np.arange(m)
+        out[1:1 + self.S] = np.bincount(
+            (self.cam_s[:, None] * m + cols).ravel(), sv.ravel(), self.S * m).reshape(self.S, m)
+        out[1 + self.S:] = -np.bincount(
+            (self.cam_col[:, None] * m + cols).ravel(), sv.ravel(), self.K * m
+        ).reshape(self.K, m)
+        return out
+
+    def _A_cam(self, x):
+        """Camera rows of A·x for x (1 + S + K, m) → (n_cam, m)."""
+        return self.cam_scale[:, None] * (
+            x[0][None] + x[1 + self.cam_s] - x[1 + self.S + self.cam_col])
+
+    def _solve_normal(self, a, g):
+        """N_a⁻¹·g for g (1 + S + K, m) by eliminating the TCPs (Schur complement)."""
+        S = self.S
+        g_t, g_z = g[1:1 + S], np.concatenate([g[:1], g[1 + S:]])
+        x_z = self.Z[a] @ (g_z - self.B.T @ g_t)
+        x_t = (g_t - self.N_tz @ x_z) / self.d_t[:, None]
+        return np.concatenate([x_z[:1], x_t, x_z[1:]])
+
+    def rhs_cam(self, R):
+        """Whitened camera right-hand side −(R·c)·√w/σ_c (n_cam, 3) and R·c (n_cam, 3)."""
+        rc = self.c_obs @ R.T
+        return -rc * self.cam_scale[:, None], rc
+
+    def _d_rhs(self, rc):
+        """∂y/∂ω_j (camera rows) for R ← exp([ω])·R: (3 j, n_cam, 3 axes)."""
+        v = -rc * self.cam_scale[:, None]
+        x, y, z = v.T
+        zero = np.zeros_like(x)
+        return np.stack([np.column_stack(c) for c in
+                         ((zero, -z, y), (z, zero, -x), (-y, x, zero))])  # e_j × v
+
+    def linear_solution(self, R):
+        """θ (1 + S + K, 3) for this R, plus what the rotation step needs.
+
+        Returns θ, θ_d (3 j, p, 3 axes) = N⁻¹AᵀD_j, D (3, n_cam, 3), and the camera rows of the
+        projected right-hand side P·y (n_cam, 3) and derivatives P·D (3, n_cam, 3).
+        """
+        y, rc = self.rhs_cam(R)
+        D = self._d_rhs(rc)
+        # columns [y_a, D_0a, D_1a, D_2a] for a = x, y, z: the camera rows of A are the same for
+        # every axis, so Aᵀ is applied to all twelve at once
+        Y = np.concatenate([y[None], D]).transpose(1, 2, 0).reshape(self.n_cam, 12)
+        G = self._At_cam(Y)
+        G[:, 0::4] += self.g_fixed.T
+        if self.Z[0] is self.Z[1] is self.Z[2]:
+            X = self._solve_normal(0, G)
+        else:
+            X = np.concatenate([self._solve_normal(a, G[:, 4 * a:4 * a + 4]) for a in range(3)],
+                               axis=1)
+        P = (Y - self._A_cam(X)).reshape(self.n_cam, 3, 4)
+        Xr = X.reshape(-1, 3, 4)
+        theta = Xr[:, :, 0]
+        theta_d = Xr[:, :, 1:].transpose(2, 0, 1)
+        return theta, theta_d, D, P[:, :, 0], P[:, :, 1:].transpose(2, 0, 1)
+
+    def optimize_rotation(self, R, iters: int = 10):
+        """Gauss–Newton on the projected residual; returns (R, θ, H = DᵀPD, θ_d, P·D).
+
+        A step below 1e-7 rad is applied to R and, to first order, to θ (θ += θ_d·step: the
+        neglected term is ~1e-14 mm) without solving again.
+        """
+        sol = self.linear_solution(R)
+        for _ in range(iters):
+            theta, theta_d, D, Py, PD = sol
+            H = np.einsum("ina,jna->ij", D, PD)
+            step = -np.linalg.solve(H, np.einsum("ina,na->i", D, Py))
+            R = rotation_from_rotvec(step) @ R
+            if np.linalg.norm(step) < 1e-7:
+                theta = theta + np.einsum("jpa,j->pa", theta_d, step)
+                Py = Py + np.einsum("jna,j->na", PD, step)
+                return R, theta, H, theta_d, PD
+            sol = self.linear_solution(R)
+        theta, theta_d, D, Py, PD = sol
+        H = np.einsum("ina,jna->ij", D, PD)
+        return R, theta, H, theta_d, PD
+
+    # ------------------------------------------------------------------ residuals, statistics
+    def residuals(self, R, theta):
+        """Unwhitened residuals (mm): camera R·c + T + t − b (n_cam, 3), robot t − t̂ (S, 3),
+        touch t̂ouch − b (J, 3: the touch minus the estimated circle position)."""
+        S = self.S
+        T, t, b = theta[0], theta[1:1 + S], theta[1 + S:]
+        cam = self.c_obs @ R.T + T + t[self.cam_s] - b[self.cam_col]
+        return cam, t - self.tcps, self.touch_base - b[self.touch_col]
+
+    def leverages(self, H, theta_d, PD):
+        """Hat-matrix diagonal of every whitened row (rotation included): camera (n_cam, 3),
+        robot (S, 3), touch (J, 3)."""
+        S = self.S
+        h_cam = np.empty((self.n_cam, 3))
+        h_rob = np.empty((S, 3))
+        h_touch = np.empty((len(self.touch_col), 3))
+        # rotation part: (P·D)_row · H⁻¹ · (P·D)_rowᵀ; P·D on robot/touch rows is −A·N⁻¹AᵀD
+        Hinv = np.linalg.inv(H)
+        kk = 1 + self.cam_col
+        cache = {}
+        for a in range(3):
+            Z = self.Z[a]
+            if id(Z) not in cache:
+                X = -self.B @ Z  # N⁻¹ block TCPs × [T, circles]
+                inv_tt = 1.0 / self.d_t - np.einsum("sz,sz->s", X, self.B)
+                cache[id(Z)] = X, inv_tt, (
+                    Z[0, 0] + inv_tt[self.cam_s] + Z[kk, kk] + 2 * X[self.cam_s, 0]
+                    - 2 * Z[0, kk] - 2 * X[self.cam_s, kk])
+            X, inv_tt, h = cache[id(Z)]
+            h_cam[:, a] = self.q * h + np.einsum("in,ij,jn->n", PD[:, :, a], Hinv, PD[:, :, a])
+            h_rob[:, a] = inv_tt / self.sigma["robot"] ** 2
+            h_touch[:, a] = self.touch_scale[:, a] ** 2 * Z[1 + self.touch_col, 1 + self.touch_col]
+            # rotation contribution on robot and touch rows
+            xd = theta_d[:, :, a]  # (3, p)
+            pd_rob = -(xd[:, 1:1 + S] / self.sigma["robot"]).T  # (S, 3)
+            pd_touch = -(xd[:, 1 + S + self.touch_col] * self.touch_scale[:, a]).T  # (J, 3)
+            h_rob[:, a] += np.einsum("si,ij,sj->s", pd_rob, Hinv, pd_rob)
+            h_touch[:, a] += np.einsum("si,ij,sj->s", pd_touch, Hinv, pd_touch)
+        return h_cam, h_rob, h_touch
+
+    def covariance(self, R, theta, H, theta_d, s2: float = 1.0):
+        """(Σ_ω (3, 3) rad², Σ_T (3, 3) mm²) of the joint fit, scaled by s2."""
+        cov_w = s2 * np.linalg.inv(H)
+        var_T = np.array([s2 * self.Z[a][0, 0] for a in range(3)])
+        G = theta_d[:, 0, :].T  # ∂T_a/∂ω_j = (N⁻¹AᵀD_j)_T
+        return cov_w, np.diag(var_T) + G @ cov_w @ G.T
