@@ -32,6 +32,12 @@ class SessionIn(_Body):
     camera_id: str | None = Field(None, max_length=64)
     operator: str | None = Field(None, max_length=128)
     notes: str | None = Field(None, max_length=2000)
+    robot_repeatability_mm: float | None = Field(
+        None, ge=1e-4, le=5.0, description="robot repeatability, 1σ per axis mm (solver prior, "
+        "default 0.01; estimated from the data where the stations allow)")
+    touch_sigma_mm: float | None = Field(
+        None, ge=1e-4, le=5.0, description="touch accuracy, 1σ per axis mm (solver prior, "
+        "default 0.02; estimated from the data where the touches allow)")
 
 
 class TouchIn(_Body):

@@ -26,7 +26,13 @@ from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
 from calib_core.messages import sentence
-from calib_core.pipeline import analyse_station, calibrate, check_touches, touch_observations
+from calib_core.pipeline import (
+    NOISE_SETTINGS,
+    analyse_station,
+    calibrate,
+    check_touches,
+    touch_observations,
+)
 from calib_core.session import Session, Station, check_point3
 from calib_core.verify import verify
 
@@ -325,6 +331,8 @@ class Service:
                 "robot_id": body.get("robot_id") or "default",
                 "camera_id": body.get("camera_id") or "default",
                 "operator": body.get("operator"), "notes": body.get("notes"),
+                # noise settings (solver priors, calib_core.pipeline.NOISE_SETTINGS)
+                **{k: float(body[k]) for k in NOISE_SETTINGS if body.get(k) is not None},
             },
         )
         self.store.create_session(rec)
@@ -701,7 +709,9 @@ class Service:
                                        "camera_id": rec.setup["camera_id"],
                                        "method": rec.setup["method"],
                                        "lift": rec.setup["lift"],
-                                       "session_id": rec.id})
+                                       "session_id": rec.id,
+                                       **{k: rec.setup[k] for k in NOISE_SETTINGS
+                                          if rec.setup.get(k) is not None}})
 
         def stations(d):
             return [Station(x.name, x.tcp, self._load_npy(x.cloud_blob),

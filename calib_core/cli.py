@@ -41,6 +41,10 @@ def _print_table(outcome, path: str) -> None:
     if np.all(np.isfinite(r.rotation_sigma_deg)):
         print(f"1σ rotation (deg, about tool x/y/z): {_fmt_vec(r.rotation_sigma_deg, 4)}")
         print(f"1σ translation (mm): {_fmt_vec(r.translation_sigma_mm, 4)}")
+    if r.noise:
+        n = r.noise
+        print("noise (1σ per axis, mm): " + ", ".join(
+            f"{g} {n[f'{g}_mm']:.4f} ({n['source'][g]})" for g in ("camera", "robot", "touch")))
     print("\ntouches (residual = touch − solver's estimate, base mm):")
     for t in r.touch_residuals:
         print(
@@ -83,6 +87,10 @@ def cmd_solve(args) -> int:
     from .pipeline import calibrate
 
     session = read_bundle(args.path)
+    for key, value in (("robot_repeatability_mm", args.robot_repeatability),
+                       ("touch_sigma_mm", args.touch_sigma)):
+        if value is not None:  # the flag overrides the bundle's setting
+            session.meta[key] = value
     outcome = calibrate(session, method=args.method, lift=args.lift, tolerance_mm=args.tolerance,
                         correct_sensor_scale=args.correct_sensor_scale,
                         correct_axes=args.correct_axes, fit_board=args.fit_board)
@@ -166,6 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace lifted centres by the rigid board model fitted per station")
     s.add_argument("--correct-axes", action="store_true",
                    help="map TCPs and touches through the estimated gantry axis matrix (XY)")
+    s.add_argument("--robot-repeatability", type=float, default=None, metavar="MM",
+                   help="robot repeatability, 1σ per axis mm (prior; default: the session's "
+                   "robot_repeatability_mm or 0.01). Estimated from the data where it can be")
+    s.add_argument("--touch-sigma", type=float, default=None, metavar="MM",
+                   help="touch accuracy, 1σ per axis mm (prior; default: the session's "
+                   "touch_sigma_mm or 0.02). Estimated from the data where it can be")
     s.set_defaults(func=cmd_solve)
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")

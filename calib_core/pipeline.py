@@ -48,6 +48,7 @@ __all__ = [
     "analyse_station",
     "calibrate",
     "check_touches",
+    "noise_from_meta",
     "touch_observations",
 ]
 
@@ -204,11 +205,37 @@ class CalibrationOutcome:
         }
 
 
-def _noise_from_meta(meta: dict) -> NoiseModel:
+#: session ``meta`` keys of the noise settings (1σ per axis, mm) and their accepted range
+NOISE_SETTINGS = {"robot_repeatability_mm": "robot_mm", "touch_sigma_mm": "touch_mm"}
+NOISE_SETTING_RANGE_MM = (1e-4, 5.0)
+
+
+def noise_from_meta(meta: dict) -> NoiseModel:
+    """The solver's noise prior from the session settings (defaults where absent).
+
+    Raises
+    ------
+    InvalidInputError
+        A setting that is not a number in [0.0001, 5] mm.
+    """
     n = NoiseModel()
-    for key, attr in (("robot_repeatability_mm", "robot_mm"), ("touch_sigma_mm", "touch_mm")):
-        if key in meta:
-            setattr(n, attr, float(meta[key]))
+    lo, hi = NOISE_SETTING_RANGE_MM
+    for key, attr in NOISE_SETTINGS.items():
+        if meta.get(key) is None:
+            continue
+        try:
+            v = float(meta[key])
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not lo <= v <= hi:
+            raise InvalidInputError(
+                f"{key} must be a number of mm in [{lo:g}, {hi:g}], got {meta[key]!r}",
+                hint="give the robot's repeatability and the touch accuracy as 1σ per axis "
+                     "in mm (e.g. 0.01 and 0.02), or leave them out for the defaults",
+                field=key, message_code="err_noise_setting_range",
+                params={"key": key, "lo": f"{lo:g}", "hi": f"{hi:g}", "value": repr(meta[key])},
+                hint_code="hint_noise_setting")
+        setattr(n, attr, v)
     return n
 
 
@@ -256,7 +283,7 @@ def calibrate(
     observations = [a.observation() for a in analyses]
     check_protocol(observations)
     check_move_signs(observations)
-    noise = _noise_from_meta(session.meta)
+    noise = noise_from_meta(session.meta)
     systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
     corr = Corrections()
     if correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):

@@ -398,6 +398,15 @@ def solve_paper(
         diagnostics=diags,
     )
     check_determined(result)
+    # the paper gives no σ; its touches' own scatter still tells when T is not determined
+    if w.sum() > 1.5:
+        spread = np.sqrt((w[:, None] * (t_i - T) ** 2).sum(axis=0) / (w.sum() - 1) / w.sum())
+        if spread.max() > MAX_SIGMA_MM:
+            raise UncertainSolutionError(
+                f"the translation is not determined by this data: its 1σ is "
+                f"{_big(spread.max())} mm (a result needs 1σ ≤ {MAX_SIGMA_MM:g} mm)",
+                what="translation", value=float(spread.max()), limit=MAX_SIGMA_MM,
+                reason=_uncertainty_reason(result), unit="mm")
     return result
 
 
