@@ -205,20 +205,20 @@ class JointProblem:
             Z = self.Z[a]
             if id(Z) not in cache:
                 X = -self.B @ Z  # N⁻¹ block TCPs × [T, circles]
-                inv_tt = 1.0 / self.d_t - np.einsum("sz,sz->s", X, self.B)
+                inv_tt = 1.0 / self.d_t - (X * self.B).sum(axis=1)
                 cache[id(Z)] = X, inv_tt, (
                     Z[0, 0] + inv_tt[self.cam_s] + Z[kk, kk] + 2 * X[self.cam_s, 0]
                     - 2 * Z[0, kk] - 2 * X[self.cam_s, kk])
             X, inv_tt, h = cache[id(Z)]
-            h_cam[:, a] = self.q * h + np.einsum("in,ij,jn->n", PD[:, :, a], Hinv, PD[:, :, a])
+            h_cam[:, a] = self.q * h + ((Hinv @ PD[:, :, a]) * PD[:, :, a]).sum(axis=0)
             h_rob[:, a] = inv_tt / self.sigma["robot"] ** 2
             h_touch[:, a] = self.touch_scale[:, a] ** 2 * Z[1 + self.touch_col, 1 + self.touch_col]
             # rotation contribution on robot and touch rows
             xd = theta_d[:, :, a]  # (3, p)
             pd_rob = -(xd[:, 1:1 + S] / self.sigma["robot"]).T  # (S, 3)
             pd_touch = -(xd[:, 1 + S + self.touch_col] * self.touch_scale[:, a]).T  # (J, 3)
-            h_rob[:, a] += np.einsum("si,ij,sj->s", pd_rob, Hinv, pd_rob)
-            h_touch[:, a] += np.einsum("si,ij,sj->s", pd_touch, Hinv, pd_touch)
+            h_rob[:, a] += ((pd_rob @ Hinv) * pd_rob).sum(axis=1)
+            h_touch[:, a] += ((pd_touch @ Hinv) * pd_touch).sum(axis=1)
         return h_cam, h_rob, h_touch
 
     def covariance(self, R, theta, H, theta_d, s2: float = 1.0):

@@ -108,12 +108,17 @@ def test_plans_and_max_step(sim):
 def test_cli_solve_json_and_errors(tmp_path, sim):
     session, truth = sim
     path = write_bundle(session, tmp_path / "s", ground_truth=truth)
-    r = subprocess.run([sys.executable, "-m", "calib_core", "solve", str(path), "--json"],
+    r = subprocess.run([sys.executable, "-m", "calib_core", "solve", str(path), "--json",
+                        "--robot-repeatability", "0.004", "--touch-sigma", "0.05"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    for key in ("cam2tool", "R", "T", "verification", "diagnostics", "warnings"):
+    for key in ("cam2tool", "R", "T", "verification", "diagnostics", "warnings", "noise"):
         assert key in d
+    assert d["noise"]["prior"] == {"robot_mm": 0.004, "touch_mm": 0.05, "camera_mm": None}
+    r = subprocess.run([sys.executable, "-m", "calib_core", "solve", str(path),
+                        "--touch-sigma", "0"], capture_output=True, text=True, timeout=120)
+    assert r.returncode != 0 and "touch_sigma_mm must be a number" in r.stderr
     assert set(d["verification"]) >= {"mean_mm", "rms_mm", "max_mm", "points"}
     assert np.allclose(np.array(d["cam2tool"])[:3, :3], d["R"])
     r = subprocess.run([sys.executable, "-m", "calib_core", "solve", str(tmp_path / "nope")],
@@ -122,6 +127,7 @@ def test_cli_solve_json_and_errors(tmp_path, sim):
     r = subprocess.run([sys.executable, "-m", "calib_core", "solve", str(path)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "PASS" in r.stdout and "cam2tool" in r.stdout
+    assert "noise (1σ per axis, mm): camera" in r.stdout
 
 
 def test_core_is_pure():

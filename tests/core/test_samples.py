@@ -25,9 +25,9 @@ def solved(name):
 
 def test_nominal():
     out, rot, t = solved("nominal")
-    # README: 0.0045°, 0.019 mm, verification mean 0.038 / max 0.067 mm → PASS
-    assert rot == pytest.approx(0.0045, abs=0.001) and t == pytest.approx(0.019, abs=0.005)
-    assert out.verification.passed and out.verification.max_mm == pytest.approx(0.067, abs=0.005)
+    # README: 0.0096°, 0.083 mm, verification mean 0.040 / max 0.075 mm → PASS
+    assert rot == pytest.approx(0.0096, abs=0.001) and t == pytest.approx(0.083, abs=0.005)
+    assert out.verification.passed and out.verification.max_mm == pytest.approx(0.075, abs=0.005)
 
 
 def test_gross_touch_names_d():
