@@ -6,19 +6,29 @@ ratio to the 5-station solve. Stations: the paper's three, then random moves of 
 X, Y and Z around P0; 44 circles (4 × 11 board), four touched corners, the default noise
 (camera 0.01, robot 0.01, touch 0.02 mm).
 
-Usage: python benchmarks/solve_time.py [--stations 3 5 ...] [--repeats 7]
+Usage: python benchmarks/solve_time.py [--stations 3 5 ...] [--repeats 7] [--baseline-rev REV]
+``--baseline-rev`` also times the solver of that git revision (its calib_core exported to a
+temp dir and run in a subprocess on the same sessions) in an extra column.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+if os.environ.get("GANTRYCAL_CORE"):  # --baseline-rev: that revision's calib_core first
+    sys.path.insert(0, os.environ["GANTRYCAL_CORE"])
 
 from calib_core.solve import solve_lsq  # noqa: E402
 from tests.core.synthetic import P0, PAPER_TCPS, observe, random_rig  # noqa: E402
@@ -38,28 +48,62 @@ def session(n: int, seed: int):
                    touch_sigma=0.02)
 
 
+def times(counts, repeats):
+    rows = {}
+    for n in counts:
+        t = []
+        for rep in range(repeats):
+            stations, touches = session(n, rep)
+            c0 = time.process_time()
+            solve_lsq(stations, touches)
+            t.append(time.process_time() - c0)
+        rows[n] = float(np.median(t)) * 1e3
+    return rows
+
+
+def baseline(rev, counts, repeats):
+    """Median CPU ms of the solver at git revision ``rev`` (subprocess, same sessions)."""
+    with tempfile.TemporaryDirectory() as d:
+        tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "calib_core"],
+                             capture_output=True, check=True).stdout
+        tf = Path(d) / "core.tar"
+        tf.write_bytes(tar)
+        with tarfile.open(tf) as t:
+            t.extractall(d, filter="data")
+        out = subprocess.run(
+            [sys.executable, __file__, "--json", "--repeats", str(repeats), "--stations",
+             *map(str, counts)], env={**os.environ, "GANTRYCAL_CORE": d},
+            capture_output=True, text=True, check=True).stdout
+    return {int(k): v for k, v in json.loads(out).items()}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stations", type=int, nargs="+", default=list(COUNTS))
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--baseline-rev", default=None)
+    ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    rows = {}
-    for n in args.stations:
-        times = []
-        for rep in range(args.repeats):
-            stations, touches = session(n, rep)
-            c0 = time.process_time()
-            solve_lsq(stations, touches)
-            times.append(time.process_time() - c0)
-        rows[n] = float(np.median(times)) * 1e3
-    print("## Solve time vs stations: `python benchmarks/solve_time.py`\n")
+    rows = times(args.stations, args.repeats)
+    if args.json:
+        print(json.dumps(rows))
+        return
+    base = baseline(args.baseline_rev, args.stations, args.repeats) if args.baseline_rev \
+        else None
+    cmd = "python benchmarks/solve_time.py" + (
+        f" --baseline-rev {args.baseline_rev}" if base else "")
+    print(f"## Solve time vs stations: `{cmd}`\n")
     print(f"median CPU ms over {args.repeats} sessions (44 circles, 4 touches)\n")
-    print("| stations | CPU ms | ÷ 5-station time |")
-    print("|---|---|---|")
-    ref = rows.get(5)
+    hdr = "| stations | CPU ms | ÷ 5-station time |"
+    if base:
+        hdr += f" {args.baseline_rev} (dense) CPU ms | ÷ 5-station time |"
+    print(hdr)
+    print("|" + "---|" * (hdr.count("|") - 1))
     for n, ms in rows.items():
-        ratio = f"{ms / ref:.1f}×" if ref else "–"
-        print(f"| {n} | {ms:.1f} | {ratio} |")
+        line = f"| {n} | {ms:.1f} | " + (f"{ms / rows[5]:.1f}× |" if 5 in rows else "– |")
+        if base:
+            line += f" {base[n]:.1f} | " + (f"{base[n] / base[5]:.1f}× |" if 5 in base else "– |")
+        print(line)
 
 
 if __name__ == "__main__":
