@@ -18,7 +18,21 @@ Methods (same result type):
   (det = +1); T by robust IRLS over every touched circle seen at every station; then a joint
   weighted least-squares refinement of R, T, the true TCPs and every circle's base position,
   weighting robot, touch and camera noise (variable projection: for a fixed R the problem is
-  linear). 1σ uncertainties come from its covariance.
+  linear; it is solved by eliminating the TCPs, calib_core/joint.py, so the cost grows
+  linearly with the stations). 1σ uncertainties come from its covariance.
+
+Noise model (lsq). Robot repeatability and touch accuracy are settings (:class:`NoiseModel`,
+session meta ``robot_repeatability_mm`` / ``touch_sigma_mm``), used as *priors*: the camera,
+robot and touch variances are re-estimated from the residuals (Förstner's variance-component
+estimation, σ²_g = Σ w·v² / r_g with r_g the group's redundancy from the hat matrix), iterated
+with the robust weights. A group whose redundancy stays below ``MIN_REDUNDANCY`` (e.g. a single
+touch) keeps its prior. The result's ``noise`` says which; a setting more than 2× off the
+estimate is a warning. The covariance is widened by r/(r − 2) per estimated group (Student-t),
+so the 1σ of a 3-station session stays honest though its σ's come from few residuals.
+
+Refusal. Robust weights never leave an axis with fewer than two touches. A result whose 1σ
+exceeds 1 mm or 1° or whose |T| exceeds 2 m is not returned: :class:`UncertainSolutionError`
+names the likeliest reason (e.g. mirrored corner names).
 """
 
 from __future__ import annotations
