@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from calib_core.errors import InvalidInputError
 from calib_core.joint import JointProblem
@@ -229,3 +231,16 @@ def test_a_weak_rotation_is_refused_not_returned():
     with pytest.raises(UncertainSolutionError) as e:
         solve(st, to)
     assert e.value.fields["what"] in ("rotation", "translation")
+
+
+@settings(max_examples=50, deadline=None)
+@given(n=st.integers(1, 8), seed=st.integers(0, 10_000))
+def test_keep_two_per_axis_property(n, seed):
+    """Any weights: every axis keeps min(2, n) touches at weight ≥ 0.5, others unchanged."""
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0, 1, (n, 3)) ** 4
+    res = rng.normal(size=(n, 3))
+    kept = _keep_two_per_axis(w, res)
+    assert np.all((kept >= 0.5).sum(axis=0) >= min(2, n))
+    changed = kept != w
+    assert np.all(kept[changed] == 1.0)
