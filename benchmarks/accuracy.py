@@ -204,7 +204,8 @@ def plan_table(results, plan, noise, n):
         a = np.array([x[:2] for x in ok])
         med, p90 = np.median(a, axis=0), np.percentile(a, 90, axis=0)
         ratio = med / orc
-        cov = np.mean(np.concatenate([x[2] for x in ok]) < 2) if ok[0][2] is not None else np.nan
+        z = np.concatenate([x[2] for x in ok])
+        cov = np.mean(z < 2) if np.isfinite(z).any() else np.nan  # paper: no σ
         cov_s = "–" if not np.isfinite(cov) else f"{cov:.0%}"
         print(f"| {name} | {med[0]:.4f} [{p90[0]:.4f}] | {med[1]:.4f} [{p90[1]:.4f}] | "
               f"{ratio[0]:.2f} / {ratio[1]:.2f} | {cov_s} | {refused} |")

@@ -712,6 +712,8 @@ def _big(x: float) -> str:
 
 def _uncertainty_reason(result: SolveResult) -> dict[str, Any]:
     """The likeliest cause of an undetermined result, as a sentence."""
+    if result is None:
+        return {"code": "uncertain_geometry", "params": {}, "message": _GEOMETRY_REASON}
     worst = max((t.norm_mm for t in result.touch_residuals), default=0.0)
     noise = result.noise or {}
     if worst > 1.0:
@@ -724,9 +726,11 @@ def _uncertainty_reason(result: SolveResult) -> dict[str, Any]:
         return {"code": "uncertain_tcps_disagree", "params": {"mm": v}, "message":
                 f"the station TCPs disagree with what the camera saw by about {v} mm: check "
                 "the TCP of each station (axis order, signs, units)"}
-    return {"code": "uncertain_geometry", "params": {}, "message":
-            "the stations and touches do not pin it down: move farther, in both X and Y, "
-            "and touch all four corners"}
+    return {"code": "uncertain_geometry", "params": {}, "message": _GEOMETRY_REASON}
+
+
+_GEOMETRY_REASON = ("the stations and touches do not pin it down: move farther, in both X and "
+                    "Y, and touch all four corners")
 
 
 def _displacement_residuals(Cn, tcps, R, vis):
@@ -784,7 +788,13 @@ def solve(
     if method == "paper":
         return solve_paper(stations, touches)
     if method == "lsq":
-        return solve_lsq(stations, touches, noise=noise)
+        try:
+            return solve_lsq(stations, touches, noise=noise)
+        except np.linalg.LinAlgError:  # a singular system: the data do not determine it
+            raise UncertainSolutionError(
+                "the solve gave no finite answer: the data do not determine it",
+                what="not_finite", value=float("nan"), limit=float("nan"),
+                reason=_uncertainty_reason(None)) from None
     raise InvalidInputError(
         f"unknown solve method {method!r}", hint="use 'lsq' (default) or 'paper'", field="method"
     )
