@@ -238,18 +238,26 @@ def main(argv=None):
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--noise", type=float, nargs="+", default=[1.0, 3.0])
     ap.add_argument("--jobs", type=int, default=1, help="render processes")
-    ap.add_argument("--cache", default=None, help="cache folder (default: in the temp dir)")
+    ap.add_argument("--cache", default=None,
+                    help="cache folder (default: in the temp dir); a subfolder per code version")
     ap.add_argument("--no-cache", action="store_true")
+    ap.add_argument("--cached-only", action="store_true",
+                    help="use only the sessions already in the cache (the tables say how many)")
     args = ap.parse_args(argv)
     cache = None
     if not args.no_cache:
-        cache = Path(args.cache or Path(tempfile.gettempdir()) / f"gantrycal-acc-{_cache_key()}")
+        # keyed by the source of the simulator, detector and lift: never mix their versions
+        cache = Path(args.cache or Path(tempfile.gettempdir()) / "gantrycal-acc") / _cache_key()
         cache.mkdir(parents=True, exist_ok=True)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     cases = [(plan, noise) for noise in args.noise
              for plan in (("paper", "recommended") if noise == 1.0 else ("paper",))]
+    # seed-major order: stopped early (--cached-only later), every case has as many seeds
     tasks = [(args.realism, noise, plan, s, str(cache) if cache else None)
-             for plan, noise in cases for s in seeds]
+             for s in seeds for plan, noise in cases]
+    if args.cached_only and cache:
+        tasks = [t for t in tasks
+                 if (cache / f"{t[0]}-n{t[1]:g}-{t[2]}-{t[3]}.npz").exists()]
     t0 = time.time()
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
