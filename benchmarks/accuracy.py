@@ -241,13 +241,16 @@ def main(argv=None):
     ap.add_argument("--cache", default=None,
                     help="cache folder (default: in the temp dir); a subfolder per code version")
     ap.add_argument("--no-cache", action="store_true")
+    ap.add_argument("--cache-key", default=None, help="re-table the cached sessions of an "
+                    "earlier code version (default: this code's key)")
     ap.add_argument("--cached-only", action="store_true",
                     help="use only the sessions already in the cache (the tables say how many)")
     args = ap.parse_args(argv)
     cache = None
     if not args.no_cache:
         # keyed by the source of the simulator, detector and lift: never mix their versions
-        cache = Path(args.cache or Path(tempfile.gettempdir()) / "gantrycal-acc") / _cache_key()
+        cache = Path(args.cache or Path(tempfile.gettempdir()) / "gantrycal-acc") / (
+            args.cache_key or _cache_key())
         cache.mkdir(parents=True, exist_ok=True)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     cases = [(plan, noise) for noise in args.noise
