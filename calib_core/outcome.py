@@ -60,6 +60,7 @@ def result_from_dict(d: dict[str, Any]) -> SolveResult:
             diagnostics=diags,
             warnings=list(d.get("warnings", [])),
             options=dict(d.get("options") or {}),
+            noise=d.get("noise"),  # absent in records from before the noise model
         )
     except (KeyError, TypeError, ValueError) as e:
         raise InvalidInputError(f"not a stored solve result ({type(e).__name__}: {e})",
