@@ -28,6 +28,8 @@ from .config import Settings
 from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
+from .http_limits import BodyDeadline, UploadSlots
+from .models import ERROR_RESPONSES
 from .routers import (
     bundles,
     calibrations,
@@ -155,9 +157,18 @@ def create_app(settings: Settings) -> FastAPI:
                 app.state.viewer = factory(app, settings)
             except Exception:
                 log.exception("the 3D viewer failed to start; running without it")
+        app.state.opcua = None
+        if settings.opcua_url:  # the OPC UA server beside the REST API (docs/plc.md)
+            from .opcua import start_opcua
+
+            app.state.opcua = await start_opcua(svc, settings)
         try:
             yield
         finally:
+            if app.state.opcua is not None:
+                await app.state.opcua.stop()
+            svc.plc.close()
+            robot_tcp.flush()
             if hasattr(camera, "close"):
                 camera.close()
             v = app.state.viewer
@@ -185,9 +196,12 @@ def create_app(settings: Settings) -> FastAPI:
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
               transform, sim, events, exports, plan, fixes):
-        app.include_router(r.router, prefix=API)
+        app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
-    app.add_middleware(BodyLimit, settings=settings)  # outermost: caps the fast path too
+    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
+    app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
+    app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
+                       min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=list(settings.cors_origins),
                            allow_methods=["*"], allow_headers=["*"],

@@ -12,12 +12,16 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
   :class:`Forbidden` → 403
 - request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
+- a full data folder (ENOSPC) → 507 ``storage_full``; a read-only one (EROFS) → 503
+  ``storage_read_only``; nothing of the request is saved (the store writes atomically)
 - anything else → a logged 500 with a generic message (never the exception text)
 """
 
 from __future__ import annotations
 
+import errno
 import logging
+import sqlite3
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -154,7 +158,7 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(CalibError)
     async def _calib(request: Request, exc: CalibError):
         status = 413 if isinstance(exc, TooLargeError) else 422
-        return _json(status, _jsonable(exc.to_dict()))
+        return _json(status, _scrubbed(_jsonable(exc.to_dict()), request))
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError):
@@ -188,6 +192,34 @@ def install(app: FastAPI) -> None:
         headers = getattr(exc, "headers", None)
         return _json(exc.status_code, error_body(code, message, hint), headers)
 
+    @app.exception_handler(OSError)
+    async def _storage(request: Request, exc: OSError):
+        """A full or read-only data folder: the server's state, said plainly (not a 500)."""
+        return await _storage_error(request, exc.errno, exc)
+
+    @app.exception_handler(sqlite3.OperationalError)
+    async def _sqlite(request: Request, exc: sqlite3.OperationalError):
+        text = str(exc).lower()
+        code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
+                or "read-only" in text else None)
+        return await _storage_error(request, code, exc)
+
+    async def _storage_error(request: Request, code, exc: Exception):
+        if code in (errno.ENOSPC, errno.EDQUOT):
+            log.error("data folder full on %s %s: %s", request.method, request.url.path, exc)
+            return _json(507, error_body(
+                "storage_full", "the server's data folder is full: nothing from this request "
+                "was saved", "free disk space on the server (or move its --data-dir), then "
+                "send the request again"))
+        if code == errno.EROFS:
+            log.error("data folder read-only on %s %s: %s", request.method, request.url.path,
+                      exc)
+            return _json(503, error_body(
+                "storage_read_only", "the server's data folder is read-only: nothing from this "
+                "request was saved", "make the data folder writable (remount it read-write), "
+                "then send the request again"))
+        return await _unexpected(request, exc)
+
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception):
         log.exception("unexpected error on %s %s", request.method, request.url.path)
@@ -201,8 +233,56 @@ def install(app: FastAPI) -> None:
         )
 
 
+def _scrubbed(body: dict, request: Request) -> dict:
+    """The last guard on 4xx bodies: no library reprs, no paths of the server's own files
+    (its data folder, the installed libraries) in any string of the body."""
+    from calib_core.formats._io import scrub_reprs
+
+    settings = getattr(request.app.state, "settings", None)
+    data_dir = str(settings.data_dir.resolve()) if settings is not None else None
+
+    def conv(v):
+        if isinstance(v, str):
+            v = scrub_reprs(v)
+            return v.replace(data_dir, "(data folder)") if data_dir else v
+        if isinstance(v, dict):
+            return {k: conv(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [conv(x) for x in v]
+        return v
+
+    return conv(body)
+
+
 def _jsonable(d: dict) -> dict:
     """Core error fields may hold numpy values (or NaN): make them strict JSON."""
     from calib_core.jsonable import jsonable
 
     return jsonable(d)
+
+
+def describe(exc: BaseException) -> tuple[int, dict[str, Any]] | None:
+    """(HTTP status, body) the handlers above answer for an expected refusal; None for
+    anything else (a 500). For callers outside HTTP that answer the same code and sentence
+    (the OPC UA methods, backend/opcua/methods.py); pydantic errors as ``invalid_request``."""
+    from pydantic import ValidationError
+
+    if isinstance(exc, ApiError):
+        return exc.status, exc.to_dict()
+    if isinstance(exc, InvalidTransition):
+        body = exc.to_dict()
+        body.update(getattr(exc, "session_fields", None) or {})
+        return 409, body
+    if isinstance(exc, PdfRendererMissingError | PdfRenderError):
+        return None
+    if isinstance(exc, CalibError):
+        return (413 if isinstance(exc, TooLargeError) else 422), _jsonable(exc.to_dict())
+    if isinstance(exc, ValidationError):
+        errors = [{"field": _field_path(e.get("loc", ())), "message": e.get("msg", "invalid")}
+                  for e in exc.errors()]
+        first = errors[0] if errors else {"field": "", "message": "invalid request"}
+        return 422, error_body(
+            "invalid_request",
+            f"{first['field']}: {first['message']}" if first["field"] else first["message"],
+            "see docs/api.md or /docs for the expected body", errors=errors)
+    return None

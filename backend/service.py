@@ -43,7 +43,7 @@ from calib_core.pipeline import (
 from calib_core.session import Session, Station, check_point3
 
 from . import analysis as analysis_worker
-from . import fixes
+from . import fixes, verdicts
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -103,6 +103,17 @@ class Service:
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
         self._analyses_lock = threading.Lock()
         self._consistency = fixes.ConsistencyCache()  # gross-mistake analysis per session data
+        from .plc_plan import PlcPlanner
+
+        self.plc = PlcPlanner(self, tolerance_mm=settings.plc_tolerance_mm,
+                              settle_s=settings.plc_settle_s)
+        from .failed_captures import FailedCaptures
+
+        self.failed_captures = FailedCaptures()
+
+    def next_move(self, session_id: str) -> dict:
+        """The next station of the session's plan for the gantry (backend/plc_plan.py)."""
+        return self.plc.next_move(session_id)
 
     @staticmethod
     def _analysis_key(rec: SessionRec, s: StationRec, lift: str, fit_board: bool = False) -> tuple:
@@ -277,6 +288,8 @@ class Service:
             "result": rec.result,
             "result_info": rec.result_info,
             "result_stale": rec.result_stale,
+            "solve_verdict": verdicts.solve_verdict(rec),
+            "touch_tolerance_mm": verdicts.touch_tolerance_mm(),
             "verification": {
                 "started": rec.verification_started,
                 "touches": touches(rec.verification_touches),
@@ -339,6 +352,9 @@ class Service:
             "warning_items": s.summary.get("warning_items")
             or [sentence("text", w) for w in s.summary.get("warnings", [])],
             "detection": s.summary.get("detection"),
+            # circles found in the image without a valid 3D point (holes in the cloud)
+            "holes": [i for i, p in enumerate(s.summary.get("centres_cam") or [])
+                      if p is None or None in p],
             "image_url": f"{base}stations/{s.name}/image.png",
         }
 
@@ -353,6 +369,8 @@ class Service:
         lift = body.get("lift") or "plane"
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
+        plan = body.get("plan") or "recommended"
+        _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
             raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
@@ -367,6 +385,7 @@ class Service:
                 "robot_id": body.get("robot_id") or "default",
                 "camera_id": body.get("camera_id") or "default",
                 "operator": body.get("operator"), "notes": body.get("notes"),
+                "plan": plan,
                 # noise settings (solver priors, calib_core.pipeline.NOISE_SETTINGS)
                 **{k: float(body[k]) for k in NOISE_SETTINGS if body.get(k) is not None},
             },
@@ -686,7 +705,13 @@ class Service:
     def _record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
         tcp = check_point3(tcp, name=f"station {name} tcp")
         move_warnings = self._check_move(rec, phase, name, tcp)
-        station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        try:
+            station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        except Unprocessable as e:  # show the operator what the camera saw
+            e.fields["image_url"] = self.failed_captures.remember(rec.id, phase, name, image)
+            e.fields["image_size"] = [int(cloud.shape[1]), int(cloud.shape[0])]
+            raise
+        self.failed_captures.forget(rec.id, phase)
         stations = rec.stations_of(phase)
         redone = name in stations
         fresh = set(self._fresh(stations)) | {name}
@@ -1008,6 +1033,7 @@ class Service:
                 hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
+        _check_import_stations(session)
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -1043,7 +1069,7 @@ class Service:
 
     # ------------------------------------------------------------------ calibrations
     def calibration(self, cal_id: int) -> dict:
-        c = self.store.get_calibration(cal_id)
+        c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            hint="list them with GET /api/v1/calibrations",
@@ -1081,7 +1107,7 @@ class Service:
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id)
+        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -1100,7 +1126,7 @@ class Service:
         if hit is not None:
             return hit
         if calibration_id is not None:
-            c = self.store.get_calibration(calibration_id)
+            c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
                                hint="list them with GET /api/v1/calibrations",
@@ -1173,6 +1199,11 @@ def _pair_text(robot_id, camera_id) -> str:
     return (" for " + " and ".join(parts)) if parts else ""
 
 
+def _db_id(value) -> bool:
+    """An id the database can hold (SQLite integers are 64-bit): larger ones exist nowhere."""
+    return isinstance(value, int) and 0 <= value < 2**63
+
+
 def _check_choice(name: str, value, choices) -> None:
     check_choice(name, value, choices)
 
@@ -1186,6 +1217,25 @@ def _check_station_name(name: str) -> None:
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
+
+
+def _check_import_stations(session: Session) -> None:
+    """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
+    for s in session.stations + session.verification_stations:
+        _check_station_name(s.name)
+    names = [s.name for s in session.stations]
+    missing = [n for n in wf.REQUIRED_STATIONS if n not in names]
+    if missing:
+        shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+        raise InvalidInputError(
+            f"the service's wizard needs calibration stations named P0, PX and PY; this "
+            f"bundle has {shown} (missing {', '.join(missing)})",
+            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
+            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
+            field="calibration.stations", missing=missing,
+            message_code="err_import_station_roles",
+            params={"names": shown, "missing": ", ".join(missing)},
+            hint_code="hint_import_station_roles")
 
 
 def _check_zip(data: bytes, settings: Settings) -> None:
