@@ -543,8 +543,10 @@ def build_report_html(outcome, session: Session, *, created: datetime | None = N
         _result_section(result),
         _setup_section(session, result, outcome),
         "<section class='page'>" + _touch_section(session, result, outcome) +
-        _diagnostics_section(result, outcome) + _stations_section(session, outcome) +
-        "</section>",
+        _diagnostics_section(result, outcome) + "</section>",
+        # the stations get a page of their own: diagnostics grew (consistency, noise) and
+        # thumbnails split across a page break read as missing stations
+        "<section class='page'>" + _stations_section(session, outcome) + "</section>",
         "<section class='page'>" + _verification_section(outcome.verification) + "</section>",
         f"<footer>gantrycal {_e(__version__)} · report generated {_e(date)} · "
         "units mm and degrees unless stated</footer>",

@@ -157,7 +157,8 @@ def test_pdf_pages_text_and_images(solved, report_html, tmp_path, artifacts):
     session, outcome = solved
     pdf = html_to_pdf(report_html)
     assert pdf.startswith(b"%PDF-")
-    assert _pdf_pages(pdf) == 3  # summary · touches/diagnostics/stations · verification
+    # summary · touches/diagnostics · stations · verification
+    assert _pdf_pages(pdf) == 4
     out = artifacts / "report.pdf"
     out.write_bytes(pdf)
     (artifacts / "report.html").write_text(report_html, encoding="utf-8")
@@ -176,7 +177,7 @@ def test_pdf_pages_text_and_images(solved, report_html, tmp_path, artifacts):
             old.unlink()
         subprocess.run(["pdftoppm", "-r", "70", "-png", str(out),
                         str(artifacts / "report-page")], check=True, timeout=60)
-        assert len(list(artifacts.glob("report-page-*.png"))) == 3
+        assert len(list(artifacts.glob("report-page-*.png"))) == 4
 
 
 @needs_chromium
@@ -191,7 +192,7 @@ def test_report_cli_pdf_and_bad_suffix(solved, tmp_path, capsys, monkeypatch):
     assert "must end in .html or .pdf" in capsys.readouterr().err
     out = tmp_path / "r.pdf"
     assert report_main([str(bundle), "--out", str(out), "--method", "lsq"]) == 0
-    assert _pdf_pages(out.read_bytes()) == 3
+    assert _pdf_pages(out.read_bytes()) == 4
     # the html path with the solve reused (the bundle → solve path ran just above)
     monkeypatch.setattr(commands_export, "_solve", lambda args, **kw: solved)
     out_html = tmp_path / "r.html"
