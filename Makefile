@@ -19,6 +19,7 @@ run: $(STAMP)
 test: $(STAMP)
 	bash scripts/ensure-chromium.sh
 	bash scripts/ensure-pdf-tools.sh
+	bash scripts/ensure-postgres.sh
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
 

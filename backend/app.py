@@ -134,7 +134,8 @@ def _load_viewer_factory():
 
 def create_app(settings: Settings) -> FastAPI:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
-    store = open_store(settings.data_dir)
+    store = open_store(settings.store or settings.data_dir, data_dir=settings.data_dir,
+                       cell_id=settings.cell_id, fallback_sqlite=settings.store_fallback)
     broker = EventBroker()
     rig = SimulatedRig(settings.sim_seed, store) if settings.source == "sim" else None
     camera = make_camera(settings, rig)
@@ -167,6 +168,8 @@ def create_app(settings: Settings) -> FastAPI:
                     except Exception:
                         log.exception("viewer %s failed", name)
                     break
+            if store.kind != "sqlite":  # its pool and listener thread (SQLite: one handle)
+                store.close()
 
     app = FastAPI(
         title="gantrycal",

@@ -1,8 +1,10 @@
 """The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
---insecure]`` starts the calibration service; binding to a non-loopback address needs a token
-(``--token`` or ``GANTRYCAL_TOKEN``) unless ``--insecure`` is given.
+--insecure --store postgresql://… --cell-id C --fallback-sqlite]`` starts the calibration
+service; binding to a non-loopback address needs a token (``--token`` or ``GANTRYCAL_TOKEN``)
+unless ``--insecure`` is given. ``gantrycal db …`` and ``gantrycal registry …`` are in
+backend/registry_cli.py.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import socket
 import sys
 from pathlib import Path
 
@@ -42,6 +45,15 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
+    p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
+                   help="postgresql://user:pass@host/db: the plant's calibration registry "
+                   "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
+    p.add_argument("--cell-id", default=os.environ.get("GANTRYCAL_CELL_ID"),
+                   help="this cell's name in the registry's records and audit "
+                   "(default $GANTRYCAL_CELL_ID, else the host name)")
+    p.add_argument("--fallback-sqlite", action="store_true",
+                   help="if the database is unreachable at start-up, run on --data-dir's "
+                   "SQLite (said in /health) instead of refusing to start")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -66,19 +78,38 @@ def serve(argv: list[str]) -> int:
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level,
+        log_level=args.log_level, store=args.store or None,
+        cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
     )
     import uvicorn
 
     from .app import create_app
+    from .migrations import SchemaError
+    from .store import StoreUnavailable
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    app = create_app(settings)
+    try:
+        app = create_app(settings)
+    except StoreUnavailable as e:
+        print(f"gantrycal serve: cannot open the calibration store {e.where}: {e.reason}\n"
+              "  check the URL, that the database server runs and accepts this host/user, "
+              "or start with --fallback-sqlite to run on this cell's local SQLite",
+              file=sys.stderr)
+        return 2
+    except SchemaError as e:
+        print(f"gantrycal serve: {e}", file=sys.stderr)
+        return 2
+    store = app.state.store
+    if store.fallback_reason:
+        print(f"gantrycal: WARNING running on the local SQLite store: {store.fallback_reason}",
+              file=sys.stderr, flush=True)
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
     host = f"[{shown}]" if ":" in shown else shown
     auth = "token required for writes" if settings.token else "no token"
+    where = store.describe().get("url") or "sqlite"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
-          f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+          f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
+          f"{settings.cell_id}; {auth})", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 timeout_graceful_shutdown=3)
     return 0
@@ -88,6 +119,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "serve":
         return serve(argv[1:])
+    if argv and argv[0] in ("db", "registry"):
+        from . import registry_cli
+
+        return (registry_cli.db_main if argv[0] == "db" else registry_cli.registry_main)(
+            argv[1:])
     try:
         from calib_core import cli as core_cli
     except ImportError as e:
@@ -99,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if argv in ([], ["-h"], ["--help"]):
-        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n")
+        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n"
+              "gantrycal db      schema migrations (gantrycal db upgrade|status)\n"
+              "gantrycal registry  list|show|activate|audit|export calibrations\n")
     return core_cli.main(argv)
 
 

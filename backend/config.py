@@ -1,7 +1,8 @@
 """Server settings: one frozen dataclass, filled from the command line or the environment.
 
 Environment variables (all optional) mirror the ``gantrycal serve`` flags:
-``GANTRYCAL_TOKEN``, ``GANTRYCAL_DATA_DIR``, ``GANTRYCAL_SOURCE``, ``GANTRYCAL_FOLDER``.
+``GANTRYCAL_TOKEN``, ``GANTRYCAL_DATA_DIR``, ``GANTRYCAL_SOURCE``, ``GANTRYCAL_FOLDER``,
+``GANTRYCAL_STORE`` (a ``postgresql://`` URL), ``GANTRYCAL_CELL_ID``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,12 @@ class Settings:
     viewer: bool = True
     viewer_port: int = 8080
     log_level: str = "info"
+    #: ``postgresql://user:pass@host/db``: the plant's registry (None: SQLite in data_dir)
+    store: str | None = None
+    #: this server's name in the registry's records and audit (e.g. "cell-3")
+    cell_id: str | None = None
+    #: the database unreachable at start-up: run on data_dir's SQLite (said in /health)
+    store_fallback: bool = False
     extra: dict = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
@@ -80,6 +87,10 @@ class Settings:
             env["source"] = os.environ["GANTRYCAL_SOURCE"]
         if os.environ.get("GANTRYCAL_FOLDER"):
             env["folder"] = Path(os.environ["GANTRYCAL_FOLDER"])
+        if os.environ.get("GANTRYCAL_STORE"):
+            env["store"] = os.environ["GANTRYCAL_STORE"]
+        if os.environ.get("GANTRYCAL_CELL_ID"):
+            env["cell_id"] = os.environ["GANTRYCAL_CELL_ID"]
         env.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**env)
 

@@ -11,6 +11,8 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
   with the current ``state`` and ``next_action``
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
   :class:`Forbidden` → 403
+- :class:`~backend.store.StoreUnavailable` (database unreachable, connection lost mid-write:
+  rolled back) → 503 ``store_unavailable`` with the reason and ``Retry-After``
 - request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
 - anything else → a logged 500 with a generic message (never the exception text)
 """
@@ -26,8 +28,10 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib_core.errors import CalibError, TooLargeError
+from calib_core.messages import sentence
 from calib_core.report import PdfRendererMissingError, PdfRenderError
 
+from .store import StoreUnavailable
 from .workflow import InvalidTransition
 
 log = logging.getLogger("gantrycal.backend")
@@ -120,6 +124,32 @@ def install(app: FastAPI) -> None:
     async def _api_error(request: Request, exc: ApiError):
         headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
         return _json(exc.status, exc.to_dict(), headers)
+
+    @app.exception_handler(StoreUnavailable)
+    async def _store_unavailable(request: Request, exc: StoreUnavailable):
+        log.warning("store unavailable on %s %s: %s", request.method, request.url.path,
+                    exc.reason)
+        where = exc.where or "the database"
+        if exc.outcome_unknown:
+            code, msg = "err_store_outcome_unknown", (
+                f"the connection to {where} broke while this change was being committed "
+                f"({exc.reason}): it may or may not have been saved")
+            hint = ("reload (GET) and look before you retry: a retried write of a saved "
+                    "change is refused as stale, never applied twice")
+            hint_code = "hint_store_reload_check"
+        else:
+            code, msg = "err_store_unavailable", (
+                f"the calibration database {where} is unreachable ({exc.reason}); nothing "
+                "from this request was saved")
+            hint = f"retry in {exc.retry_after_s} s; if it lasts, check the database server"
+            hint_code = "hint_store_retry"
+        body = error_body("store_unavailable", msg, hint, reason=exc.reason, store=where,
+                          outcome_unknown=exc.outcome_unknown,
+                          retry_after_s=exc.retry_after_s, message_code=code,
+                          params={"store": where, "reason": exc.reason},
+                          hint_items=[sentence(hint_code, hint,
+                                               seconds=str(exc.retry_after_s))])
+        return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(InvalidTransition)
     async def _transition(request: Request, exc: InvalidTransition):

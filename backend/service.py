@@ -37,7 +37,15 @@ from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unproces
 from .events import EventBroker
 from .sim_rig import SimulatedRig
 from .sources import CameraSource, RobotTcp
-from .store import RevisionConflict, SessionRec, StationRec, Store, TouchRec
+from .store import (
+    NameTaken,
+    RevisionConflict,
+    SessionRec,
+    StationRec,
+    Store,
+    StoreUnavailable,
+    TouchRec,
+)
 
 log = logging.getLogger("gantrycal.backend.service")
 
@@ -103,6 +111,10 @@ class Service:
         self._locks_guard = threading.Lock()
         self._cal_cache: dict[tuple, Any] = {}
         self._cal_lock = threading.Lock()
+        # bumped by every invalidation: a lookup that started before one does not fill the cache
+        self._cal_gen = 0
+        # another server on the same database accepted/activated: drop the cached answers
+        store.watch_calibrations(self._invalidate_calibrations)
         # StationAnalysis of stored stations (deterministic in their inputs): solve and verify
         # reuse them instead of detecting and lifting every station again
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
@@ -172,6 +184,11 @@ class Service:
                                         "actual": str(e.actual), "expected": str(e.expected)},
                                 hint_items=[sentence("hint_reload_retry",
                                                      "reload the session and retry")]) from None
+        except NameTaken as e:  # another server took the name between our check and write
+            raise Conflict(str(e), code="name_taken", hint="choose another name", name=e.name,
+                           message_code="err_name_taken", params={"name": repr(e.name)},
+                           hint_items=[sentence("hint_choose_name", "choose another name")]
+                           ) from None
         view = self.view(rec)
         self.events.publish(
             "session", rec.id, what=what, state=rec.state, revision=rec.revision,
@@ -362,7 +379,8 @@ class Service:
         """Remove the capture files no session or calibration names any more (after a delete)."""
         try:
             files, size = self.store.collect_blobs()
-        except OSError:  # the delete itself went through: the files go at the next collection
+        except (OSError, StoreUnavailable):  # the delete itself went through: the files go
+            # at the next collection
             log.exception("collecting unreferenced capture files failed")
             return
         if files:
@@ -829,8 +847,7 @@ class Service:
             }
             rec.state = new_state.value
             view, cal_id = self._save(rec, expected, "accepted", calibration=cal)
-        with self._cal_lock:
-            self._cal_cache.clear()
+        self._invalidate_calibrations()
         self.events.publish("calibration", rec.id, what="accepted", calibration_id=cal_id)
         return {**view, "calibration": self.calibration(cal_id)}
 
@@ -940,16 +957,22 @@ class Service:
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
-        with self._cal_lock:
-            self._cal_cache.clear()
+        self._invalidate_calibrations()
         self.events.publish("calibration", c.session_id, what="activated", calibration_id=c.id)
         return jsonable(c.to_dict())
 
+    def _invalidate_calibrations(self) -> None:
+        with self._cal_lock:
+            self._cal_gen += 1
+            self._cal_cache.clear()
+
     def transform_calibration(self, robot_id, camera_id, calibration_id, calibration_name):
-        """(id, robot_id, camera_id, R (3,3), T (3,)) for /transform, cached."""
+        """(id, robot_id, camera_id, R (3,3), T (3,)) for /transform, cached (only while the
+        store reports every change: :attr:`Store.caching_safe`)."""
         key = (robot_id, camera_id, calibration_id, calibration_name)
         with self._cal_lock:
             hit = self._cal_cache.get(key)
+            gen = self._cal_gen
         if hit is not None:
             return hit
         if calibration_id is not None:
@@ -973,7 +996,8 @@ class Service:
         m = np.asarray((c.result or {}).get("camera_to_commanded", c.cam2tool), float)
         hit = (c.id, c.robot_id, c.camera_id, m[:3, :3].copy(), m[:3, 3].copy())
         with self._cal_lock:
-            self._cal_cache[key] = hit
+            if gen == self._cal_gen and self.store.caching_safe:
+                self._cal_cache[key] = hit
         return hit
 
 

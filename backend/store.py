@@ -4,14 +4,18 @@
 with ``synchronous=FULL`` under ``data_dir``). Images and clouds are content-hashed files written
 atomically (temp file + fsync + rename + directory fsync) *before* the row that names them is
 committed, so a ``kill -9`` at any moment leaves either the old or the new session, never a row
-pointing at a half-written file. A PostgreSQL store would implement the same methods
-(``open_store`` picks the implementation from a URL).
+pointing at a half-written file. :class:`backend.store_pg.PostgresStore` implements the same
+methods on a server database shared by many cells (``open_store`` picks the implementation from
+a URL); both schemas come from the versioned files in ``backend/migrations``.
 
 Blobs are shared by content (two sessions that upload the same cloud name one file), so a blob
 is removed only by :meth:`Store.collect_blobs`, never with the session that named it: it
 deletes the files that no row of any table names any more (sessions, stations, calibrations,
 key/values), except those written since their row was last committed (in flight). One server
 process per data dir (the in-flight record lives in that process).
+
+Registry records (calibrations, the audit of accepts and activations) carry the ``cell_id`` of
+the server that wrote them.
 """
 
 from __future__ import annotations
@@ -28,6 +32,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import migrations
+
 PHASES = ("calibration", "verification")
 
 
@@ -37,6 +43,26 @@ class RevisionConflict(Exception):
     def __init__(self, session_id: str, expected: int, actual: int | None) -> None:
         super().__init__(f"session {session_id} is at revision {actual}, not {expected}")
         self.session_id, self.expected, self.actual = session_id, expected, actual
+
+
+class NameTaken(Exception):
+    """Another calibration already has this name (a concurrent accept took it)."""
+
+    def __init__(self, name: str) -> None:
+        super().__init__(f"a calibration named {name!r} already exists")
+        self.name = name
+
+
+class StoreUnavailable(Exception):
+    """The database cannot be reached (or the connection broke mid-transaction, which then
+    rolled back). ``reason`` says why; the request can be retried after ``retry_after_s``."""
+
+    def __init__(self, reason: str, *, where: str = "", retry_after_s: int = 2,
+                 outcome_unknown: bool = False) -> None:
+        super().__init__(reason)
+        self.reason, self.where, self.retry_after_s = reason, where, retry_after_s
+        #: the connection broke while COMMIT was under way: the write may have gone through
+        self.outcome_unknown = outcome_unknown
 
 
 @dataclass
@@ -108,6 +134,7 @@ class CalibrationRec:
     result: dict[str, Any]
     verification: dict[str, Any] | None
     active: bool
+    cell_id: str | None = None  # the cell (server) that accepted it
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -115,6 +142,27 @@ class CalibrationRec:
 
 class Store:
     """Interface of every store. Methods are thread-safe; each write is one transaction."""
+
+    kind = "none"
+    #: the cell (server) this store writes as; shown in the registry's records and audit
+    cell_id: str | None = None
+    #: the store was opened instead of the configured one (the reason, for /health)
+    fallback_reason: str | None = None
+
+    def describe(self) -> dict[str, Any]:
+        """What /health says about the store."""
+        return {"kind": self.kind, "cell_id": self.cell_id,
+                "fallback": self.fallback_reason is not None, "reason": self.fallback_reason}
+
+    @property
+    def caching_safe(self) -> bool:
+        """True while every change of the active calibrations reaches
+        :meth:`watch_calibrations` listeners (so answers may be cached until they fire)."""
+        return True
+
+    def watch_calibrations(self, fn) -> None:
+        """Call ``fn()`` after the active calibrations may have changed outside this store
+        object (another server on the same database). One process alone: never."""
 
     # blobs ------------------------------------------------------------------------------
     def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
@@ -163,7 +211,12 @@ class Store:
     def active_calibrations(self, robot_id=None, camera_id=None) -> list[CalibrationRec]:
         raise NotImplementedError
 
-    def activate_calibration(self, calibration_id: int) -> CalibrationRec | None:
+    def activate_calibration(self, calibration_id: int, actor: str | None = None
+                             ) -> CalibrationRec | None:
+        raise NotImplementedError
+
+    def list_audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
+        """Accepts and activations, newest first: at, cell_id, action, actor, calibration."""
         raise NotImplementedError
 
     # key/values -------------------------------------------------------------------------
@@ -177,34 +230,33 @@ class Store:
         pass
 
 
-def open_store(url_or_dir: str | Path) -> Store:
-    """``postgresql://...`` is the planned extension point; anything else is a data dir."""
+def is_database_url(s: str | Path | None) -> bool:
+    return str(s or "").startswith(("postgres://", "postgresql://"))
+
+
+def open_store(url_or_dir: str | Path, *, data_dir: str | Path | None = None,
+               cell_id: str | None = None, fallback_sqlite: bool = False,
+               upgrade: bool = False) -> Store:
+    """``postgresql://...``: :class:`backend.store_pg.PostgresStore` (blobs under ``data_dir``);
+    anything else is a data dir (SQLite, migrated on open). ``fallback_sqlite``: when the
+    database cannot be reached, open ``data_dir``'s SQLite instead and say so in
+    :meth:`Store.describe`. A server schema older than the code is refused unless ``upgrade``
+    (``gantrycal db upgrade``); a newer one always."""
     s = str(url_or_dir)
-    if s.startswith(("postgres://", "postgresql://")):
-        raise NotImplementedError("PostgreSQL store is not implemented yet; use a data dir")
-    return SqliteStore(Path(s))
+    if not is_database_url(s):
+        return SqliteStore(Path(s), cell_id=cell_id)
+    from .store_pg import PostgresStore
 
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS sessions (
-  id TEXT PRIMARY KEY, created_at REAL NOT NULL, updated_at REAL NOT NULL,
-  revision INTEGER NOT NULL, state TEXT NOT NULL, body TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS touches (
-  session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
-  phase TEXT NOT NULL, corner TEXT NOT NULL, body TEXT NOT NULL,
-  PRIMARY KEY (session_id, phase, corner));
-CREATE TABLE IF NOT EXISTS stations (
-  session_id TEXT NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
-  phase TEXT NOT NULL, name TEXT NOT NULL, body TEXT NOT NULL,
-  PRIMARY KEY (session_id, phase, name));
-CREATE TABLE IF NOT EXISTS calibrations (
-  id INTEGER PRIMARY KEY AUTOINCREMENT, session_id TEXT, robot_id TEXT NOT NULL,
-  camera_id TEXT NOT NULL, name TEXT UNIQUE, accepted_at REAL NOT NULL, accepted_by TEXT,
-  method TEXT NOT NULL, lift TEXT NOT NULL, cam2tool TEXT NOT NULL, result TEXT NOT NULL,
-  verification TEXT, active INTEGER NOT NULL DEFAULT 0);
-CREATE INDEX IF NOT EXISTS calibrations_pair ON calibrations(robot_id, camera_id);
-CREATE TABLE IF NOT EXISTS kv (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-"""
+    if data_dir is None:
+        raise ValueError("a PostgreSQL store needs a data dir for the capture files")
+    try:
+        return PostgresStore(s, Path(data_dir), cell_id=cell_id, upgrade=upgrade)
+    except StoreUnavailable as e:
+        if not fallback_sqlite:
+            raise
+        st = SqliteStore(Path(data_dir), cell_id=cell_id)
+        st.fallback_reason = f"{e.where or 'the database'} unreachable at start-up: {e.reason}"
+        return st
 
 # a blob name as put_blob makes it: sha256 hex + suffix
 _BLOB_NAME = re.compile(r"[0-9a-f]{64}\.[A-Za-z0-9]{1,8}")
@@ -223,26 +275,20 @@ _SESSION_BODY_FIELDS = (
 )
 
 
-class SqliteStore(Store):
-    """SQLite (WAL, synchronous=FULL) + content-hashed blob files under ``data_dir``."""
+class BlobFiles:
+    """Content-hashed blob files under ``blob_dir`` (shared by both stores). The subclass sets
+    ``_lock`` and ``blob_dir``, calls :meth:`_init_blobs`, yields every text column that may
+    name a blob from :meth:`_reference_texts` and calls :meth:`_committed` after each commit."""
 
-    def __init__(self, data_dir: Path) -> None:
-        self.data_dir = Path(data_dir)
-        self.blob_dir = self.data_dir / "blobs"
+    def _init_blobs(self) -> None:
         self.blob_dir.mkdir(parents=True, exist_ok=True)
-        self.db_path = self.data_dir / "gantrycal.sqlite3"
-        self._lock = threading.RLock()
-        self._db = sqlite3.connect(
-            self.db_path, check_same_thread=False, isolation_level=None, timeout=30
-        )
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.execute("PRAGMA foreign_keys=ON")
-        self._db.executescript(_SCHEMA)
         # blob name → time.monotonic() of each put_blob whose row is not committed yet; the
         # thread that wrote a blob commits its row (one request, one thread) and releases it
         self._in_flight: dict[str, list[float]] = {}
         self._mine = threading.local()
+
+    def _reference_texts(self):
+        raise NotImplementedError
 
     # blobs ------------------------------------------------------------------------------
     def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
@@ -294,10 +340,9 @@ class SqliteStore(Store):
         removed, freed = 0, 0
         with self._lock:
             referenced: set[str] = set()
-            for query in _BLOB_REFERENCES:
-                for (text,) in self._db.execute(query):
-                    if text:
-                        referenced.update(_BLOB_NAME.findall(text))
+            for text in self._reference_texts():
+                if text:
+                    referenced.update(_BLOB_NAME.findall(text))
             now = time.monotonic()
             for name, times in list(self._in_flight.items()):
                 times[:] = [t for t in times if now - t <= _IN_FLIGHT_S]
@@ -321,13 +366,45 @@ class SqliteStore(Store):
                     _fsync_dir(sub)
         return removed, freed
 
+
+class SqliteStore(BlobFiles, Store):
+    """SQLite (WAL, synchronous=FULL) + content-hashed blob files under ``data_dir``."""
+
+    kind = "sqlite"
+
+    def __init__(self, data_dir: Path, cell_id: str | None = None) -> None:
+        self.data_dir = Path(data_dir)
+        self.blob_dir = self.data_dir / "blobs"
+        self.cell_id = cell_id
+        self.data_dir.mkdir(parents=True, exist_ok=True)
+        self.db_path = self.data_dir / "gantrycal.sqlite3"
+        self._lock = threading.RLock()
+        self._db = sqlite3.connect(
+            self.db_path, check_same_thread=False, isolation_level=None, timeout=30
+        )
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA foreign_keys=ON")
+        try:  # the same numbered migrations as PostgreSQL; a newer schema is refused
+            migrations.upgrade(self._db, "sqlite", where=str(self.db_path))
+        except BaseException:
+            self._db.close()
+            raise
+        self._init_blobs()
+
+    def _reference_texts(self):
+        for query in _BLOB_REFERENCES:
+            for (text,) in self._db.execute(query):
+                yield text
+
     # sessions ---------------------------------------------------------------------------
     def create_session(self, rec: SessionRec) -> SessionRec:
         with self._lock, _tx(self._db) as db:
             db.execute(
-                "INSERT INTO sessions(id, created_at, updated_at, revision, state, body) "
-                "VALUES (?,?,?,?,?,?)",
-                (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec)),
+                "INSERT INTO sessions(id, created_at, updated_at, revision, state, body, "
+                "cell_id) VALUES (?,?,?,?,?,?,?)",
+                (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec),
+                 self.cell_id),
             )
             self._write_children(db, rec)
         self._committed()
@@ -424,21 +501,44 @@ class SqliteStore(Store):
             "UPDATE calibrations SET active=0 WHERE robot_id=? AND camera_id=?",
             (c["robot_id"], c["camera_id"]),
         )
+        if c.get("name") is not None and db.execute(
+                "SELECT 1 FROM calibrations WHERE name=?", (c["name"],)).fetchone():
+            raise NameTaken(c["name"])
         cur = db.execute(
             "INSERT INTO calibrations(session_id, robot_id, camera_id, name, accepted_at, "
-            "accepted_by, method, lift, cam2tool, result, verification, active) "
-            "VALUES (?,?,?,?,?,?,?,?,?,?,?,1)",
+            "accepted_by, method, lift, cam2tool, result, verification, active, cell_id) "
+            "VALUES (?,?,?,?,?,?,?,?,?,?,?,1,?)",
             (
                 c.get("session_id"), c["robot_id"], c["camera_id"], c.get("name"), now,
                 c.get("accepted_by"), c["method"], c["lift"], json.dumps(c["cam2tool"]),
-                json.dumps(c["result"]), json.dumps(c.get("verification")),
+                json.dumps(c["result"]), json.dumps(c.get("verification")), self.cell_id,
             ),
         )
-        return int(cur.lastrowid)
+        cal_id = int(cur.lastrowid)
+        self._audit(db, now, "accepted", c.get("accepted_by"), cal_id, c.get("session_id"),
+                    c["robot_id"], c["camera_id"], {"name": c.get("name")})
+        return cal_id
+
+    def _audit(self, db, at, action, actor, cal_id, session_id, robot_id, camera_id, detail):
+        db.execute(
+            "INSERT INTO audit(at, cell_id, action, actor, calibration_id, session_id, "
+            "robot_id, camera_id, detail) VALUES (?,?,?,?,?,?,?,?,?)",
+            (at, self.cell_id, action, actor, cal_id, session_id, robot_id, camera_id,
+             json.dumps(detail)),
+        )
+
+    def list_audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
+        where, args = self._pair_where(robot_id, camera_id)
+        with self._lock:
+            rows = self._db.execute(
+                f"SELECT {_AUDIT_COLS} FROM audit {where} ORDER BY id DESC LIMIT ?",
+                (*args, int(limit)),
+            ).fetchall()
+        return [audit_row(r) for r in rows]
 
     _CAL_COLS = (
         "id, session_id, robot_id, camera_id, name, accepted_at, accepted_by, method, lift, "
-        "cam2tool, result, verification, active"
+        "cam2tool, result, verification, active, cell_id"
     )
 
     @staticmethod
@@ -448,6 +548,7 @@ class SqliteStore(Store):
             accepted_at=row[5], accepted_by=row[6], method=row[7], lift=row[8],
             cam2tool=json.loads(row[9]), result=json.loads(row[10]),
             verification=json.loads(row[11]) if row[11] else None, active=bool(row[12]),
+            cell_id=row[13],
         )
 
     def _select_cals(self, where: str, args: tuple) -> list[CalibrationRec]:
@@ -484,17 +585,20 @@ class SqliteStore(Store):
     def active_calibrations(self, robot_id=None, camera_id=None):
         return self._select_cals(*self._pair_where(robot_id, camera_id, "active=1"))
 
-    def activate_calibration(self, calibration_id: int):
+    def activate_calibration(self, calibration_id: int, actor: str | None = None):
         with self._lock, _tx(self._db) as db:
             row = db.execute(
-                "SELECT robot_id, camera_id FROM calibrations WHERE id=?", (calibration_id,)
+                "SELECT robot_id, camera_id, session_id FROM calibrations WHERE id=?",
+                (calibration_id,),
             ).fetchone()
             if row is None:
                 return None
-            db.execute(
-                "UPDATE calibrations SET active=(id=?) WHERE robot_id=? AND camera_id=?",
-                (calibration_id, row[0], row[1]),
-            )
+            # two statements: the one-active index is checked row by row
+            db.execute("UPDATE calibrations SET active=0 WHERE robot_id=? AND camera_id=? "
+                       "AND active=1", (row[0], row[1]))
+            db.execute("UPDATE calibrations SET active=1 WHERE id=?", (calibration_id,))
+            self._audit(db, time.time(), "activated", actor, int(calibration_id), row[2],
+                        row[0], row[1], {})
         return self.get_calibration(calibration_id)
 
     # key/values -------------------------------------------------------------------------
@@ -531,6 +635,18 @@ class _tx:
             self.db.execute("COMMIT")
         else:
             self.db.execute("ROLLBACK")
+
+
+_AUDIT_COLS = ("id, at, cell_id, action, actor, calibration_id, session_id, robot_id, "
+               "camera_id, detail")
+
+
+def audit_row(row) -> dict[str, Any]:
+    """One audit row (columns as ``_AUDIT_COLS``) as a dict."""
+    keys = [k.strip() for k in _AUDIT_COLS.split(",")]
+    d = dict(zip(keys, row, strict=True))
+    d["detail"] = json.loads(d["detail"]) if d["detail"] else {}
+    return d
 
 
 def _body(rec: SessionRec) -> str:

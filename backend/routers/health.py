@@ -11,7 +11,9 @@ router = APIRouter(tags=["health"])
 
 @router.api_route("/health", methods=["GET", "HEAD"])
 def health(request: Request) -> dict:
-    """Liveness and what this server is: version, camera source, whether a token is needed."""
+    """Liveness and what this server is: version, camera source, whether a token is needed,
+    the store (kind, cell, fallback to SQLite and why, database reachable)."""
     s = request.app.state.settings
     return {"status": "ok", "version": calib_core.__version__, "source": s.source,
-            "auth_required": bool(s.token), "time": time.time()}
+            "auth_required": bool(s.token), "time": time.time(),
+            "store": request.app.state.store.describe()}

@@ -121,3 +121,27 @@ def solved_upload_session(c, sim_files: SimFiles, verification=True) -> str:
 def rotation_error_deg(Ra, Rb) -> float:
     c = (np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2
     return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+@pytest.fixture(scope="session")
+def pg_cluster():
+    """One throw-away PostgreSQL cluster for the test run (tests/backend/pg_cluster.py)."""
+    from .pg_cluster import Cluster
+
+    try:
+        cluster = Cluster().start()
+    except (RuntimeError, OSError) as e:
+        pytest.skip(f"no PostgreSQL server for the tests: {e}")
+    except Exception as e:  # initdb/pg_ctl failed: say what it printed
+        out = getattr(e, "stderr", b"") or b""
+        pytest.skip(f"the test PostgreSQL cluster did not start: {e} {out.decode()[-400:]}")
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture
+def pg_url(pg_cluster):
+    """A fresh, empty database on the test cluster (dropped afterwards)."""
+    name = pg_cluster.new_database()
+    yield pg_cluster.url(name)
+    pg_cluster.drop_database(name)

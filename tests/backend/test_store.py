@@ -1,4 +1,6 @@
-"""backend/store.py: atomic content-hashed blobs, session round trip, revisions, history."""
+"""The store suite, on SQLite (backend/store.py) and on a real PostgreSQL server
+(backend/store_pg.py, a throw-away cluster the run starts: tests/backend/pg_cluster.py):
+atomic content-hashed blobs, session round trip, revisions, history, blob collection."""
 
 from __future__ import annotations
 
@@ -10,13 +12,35 @@ import pytest
 
 from backend import store as store_module
 from backend.store import (
+    NameTaken,
     RevisionConflict,
     SessionRec,
     SqliteStore,
     StationRec,
+    StoreUnavailable,
     TouchRec,
     open_store,
 )
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def make(request, tmp_path):
+    """``make(data_dir=tmp_path)`` opens a store of the kind (each call: another connection,
+    as another server would have; PostgreSQL: one fresh database per test)."""
+    opened = []
+    url = request.getfixturevalue("pg_url") if request.param == "postgresql" else None
+
+    def _make(data_dir=tmp_path, cell_id="cell-A"):
+        st = (SqliteStore(data_dir, cell_id=cell_id) if url is None else
+              open_store(url, data_dir=data_dir, cell_id=cell_id, upgrade=True))
+        opened.append(st)
+        return st
+
+    _make.kind = request.param
+    _make.url = url
+    yield _make
+    for st in opened:
+        st.close()
 
 
 def session(sid="s1") -> SessionRec:
@@ -25,8 +49,8 @@ def session(sid="s1") -> SessionRec:
                       setup={"board": {}, "robot_id": "r", "camera_id": "c"})
 
 
-def test_blobs_are_content_hashed_and_written_once(tmp_path):
-    st = SqliteStore(tmp_path)
+def test_blobs_are_content_hashed_and_written_once(tmp_path, make):
+    st = make()
     a = st.put_blob(b"hello", ".npy")
     assert a == st.put_blob(b"hello", ".npy")  # same content, same file
     assert a.startswith("2cf24dba") and a.endswith(".npy")
@@ -39,8 +63,8 @@ def test_blobs_are_content_hashed_and_written_once(tmp_path):
             st.blob_path(bad)
 
 
-def test_a_failed_blob_write_leaves_no_file(tmp_path, monkeypatch):
-    st = SqliteStore(tmp_path)
+def test_a_failed_blob_write_leaves_no_file(tmp_path, monkeypatch, make):
+    st = make()
 
     def boom(fd):
         raise OSError("disk full")
@@ -51,8 +75,8 @@ def test_a_failed_blob_write_leaves_no_file(tmp_path, monkeypatch):
     assert [p for p in (tmp_path / "blobs").rglob("*") if p.is_file()] == []
 
 
-def test_session_round_trip_and_revisions(tmp_path):
-    st = SqliteStore(tmp_path)
+def test_session_round_trip_and_revisions(tmp_path, make):
+    st = make()
     rec = st.create_session(session())
     rec.touches["A"] = TouchRec("A", [1.0, 2.0, 3.0], "typed", 1.0, warnings=["w"])
     rec.stations["P0"] = StationRec("P0", [0, 0, 0], "sim", "i.npy", "c.npy", 4, 5,
@@ -61,7 +85,7 @@ def test_session_round_trip_and_revisions(tmp_path):
     rec.state = "capturing"
     saved, _ = st.save_session(rec, 1)
     assert saved.revision == 2
-    back = SqliteStore(tmp_path).load_session("s1")  # a second connection sees it all
+    back = make().load_session("s1")  # a second connection sees it all
     assert back.revision == 2 and back.state == "capturing"
     assert back.touches["A"] == rec.touches["A"]
     assert back.stations["P0"] == rec.stations["P0"]
@@ -72,16 +96,17 @@ def test_session_round_trip_and_revisions(tmp_path):
     assert st.delete_session("s1") and st.load_session("s1") is None
 
 
-def test_concurrent_writers_on_one_revision_one_wins(tmp_path):
-    st = SqliteStore(tmp_path)
+def test_concurrent_writers_on_one_revision_one_wins(tmp_path, make):
+    st = make()
+    other = make()  # another connection (PostgreSQL: as a second server would)
     st.create_session(session())
     results = []
 
     def write(i):
-        rec = st.load_session("s1")
+        rec = (st, other)[i % 2].load_session("s1")
         rec.setup["writer"] = i
         try:
-            st.save_session(rec, 1)
+            (st, other)[i % 2].save_session(rec, 1)
             results.append(i)
         except RevisionConflict:
             pass
@@ -95,8 +120,8 @@ def test_concurrent_writers_on_one_revision_one_wins(tmp_path):
     assert st.load_session("s1").setup["writer"] == results[0]
 
 
-def test_calibration_history_one_active_per_pair(tmp_path):
-    st = SqliteStore(tmp_path)
+def test_calibration_history_one_active_per_pair(tmp_path, make):
+    st = make()
     st.create_session(session())
 
     def accept(robot, name=None):
@@ -114,16 +139,71 @@ def test_calibration_history_one_active_per_pair(tmp_path):
     assert [x.id for x in st.active_calibrations("r1")] == [a]
     assert st.get_calibration(c).active  # another pair is untouched
     assert st.activate_calibration(999) is None
+    assert st.get_calibration(a).cell_id == "cell-A"
+    audit = st.list_audit("r1")
+    assert [(x["action"], x["calibration_id"], x["cell_id"]) for x in audit] == [
+        ("activated", a, "cell-A"), ("accepted", b, "cell-A"), ("accepted", a, "cell-A")]
+    with pytest.raises(NameTaken):  # the name is the registry's, not the session's
+        accept("r3", "first")
+    assert [x.id for x in st.list_calibrations("r3")] == []
 
 
-def test_kv_and_store_url(tmp_path):
-    st = open_store(tmp_path)
+def test_concurrent_accepts_on_one_pair_leave_one_active(tmp_path, make):
+    stores = [make() for _ in range(4)]
+    for i in range(8):
+        stores[0].create_session(session(f"s{i}"))
+    barrier = threading.Barrier(8)
+
+    def accept(i):
+        st = stores[i % 4]
+        rec = st.load_session(f"s{i}")
+        barrier.wait()
+        st.save_session(rec, 1, {"session_id": rec.id, "robot_id": "r", "camera_id": "c",
+                                 "method": "lsq", "lift": "plane", "cam2tool": [[1.0]],
+                                 "result": {}})
+
+    threads = [threading.Thread(target=accept, args=(i,)) for i in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(stores[1].list_calibrations("r", "c")) == 8
+    active = stores[2].active_calibrations("r", "c")
+    assert len(active) == 1 and active[0].id == max(c.id for c in stores[3].list_calibrations())
+
+
+def test_kv(tmp_path, make):
+    st = make()
     assert st.get_kv("k", "d") == "d"
     st.set_kv("k", {"a": [1, 2]})
     st.set_kv("k", {"a": [3]})
     assert st.get_kv("k") == {"a": [3]}
-    with pytest.raises(NotImplementedError, match="PostgreSQL"):
+    if make.kind == "postgresql":  # one database, many cells: each its own key/values
+        other = make(tmp_path / "b", cell_id="cell-B")
+        assert other.get_kv("k") is None
+        other.set_kv("k", 1)
+        assert st.get_kv("k") == {"a": [3]}
+
+
+def test_store_url_picks_the_store(tmp_path):
+    assert isinstance(open_store(tmp_path), SqliteStore)
+    with pytest.raises(ValueError, match="data dir"):
         open_store("postgresql://db/gantrycal")
+    with pytest.raises(StoreUnavailable, match="cannot connect") as e:
+        open_store(f"postgresql://u:secret@127.0.0.1:{_closed_port()}/x", data_dir=tmp_path)
+    assert "secret" not in str(e.value) + e.value.where
+    st = open_store(f"postgresql://u:secret@127.0.0.1:{_closed_port()}/x", data_dir=tmp_path,
+                    fallback_sqlite=True)
+    assert isinstance(st, SqliteStore) and st.describe()["fallback"] is True
+    assert "cannot connect" in st.describe()["reason"]
+
+
+def _closed_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]  # nothing listens there once closed
 
 
 def _blob_files(tmp_path):
@@ -136,8 +216,8 @@ def _with_station(st, sid, image, cloud):
     st.save_session(rec, 1)
 
 
-def test_collect_blobs_removes_only_what_nothing_names(tmp_path):
-    st = SqliteStore(tmp_path)
+def test_collect_blobs_removes_only_what_nothing_names(tmp_path, make):
+    st = make()
     shared, only_a, only_b = st.put_blob(b"shared"), st.put_blob(b"a"), st.put_blob(b"b", ".png")
     _with_station(st, "a", only_a, shared)
     _with_station(st, "b", only_b, shared)  # same content hash: one file, two sessions
@@ -158,8 +238,8 @@ def test_collect_blobs_removes_only_what_nothing_names(tmp_path):
     assert (tmp_path / "blobs" / "notes.txt").is_file()
 
 
-def test_collect_blobs_keeps_blobs_whose_row_is_not_committed(tmp_path, monkeypatch):
-    st = SqliteStore(tmp_path)
+def test_collect_blobs_keeps_blobs_whose_row_is_not_committed(tmp_path, monkeypatch, make):
+    st = make()
     _with_station(st, "a", None, st.put_blob(b"cloud"))
     assert st.delete_session("a")
     # another request uploads the same content but has not saved its session yet
