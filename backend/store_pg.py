@@ -125,9 +125,21 @@ class PostgresStore(BlobFiles, Store):
                 yield conn
                 committing = True
                 conn.commit()
+        except PoolTimeout:
+            raise StoreUnavailable(self._why_no_connection(), where=self.where) from None
         except _LOST as e:
             raise StoreUnavailable(_reason(e), where=self.where,
                                    outcome_unknown=committing) from None
+
+    def _why_no_connection(self) -> str:
+        """The pool had no connection in time: ask the server directly why."""
+        try:
+            with psycopg.connect(self.url, **{**_CONNECT, "connect_timeout": 2}):
+                pass
+        except _LOST as e:
+            return _reason(e)
+        return (f"all {self._pool.max_size} connections of this server stayed busy for "
+                f"{self._pool.timeout:.0f} s")
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()
@@ -169,8 +181,9 @@ class PostgresStore(BlobFiles, Store):
                         conn.execute("SELECT 1")  # a dead connection raises here
             except Exception as e:
                 if not self._stop.is_set():
-                    log.warning("listening for calibration changes failed (%s); "
-                                "/transform answers are not cached until it is back", e)
+                    (log.warning if self._listening else log.debug)(
+                        "listening for calibration changes failed (%s); /transform answers "
+                        "are not cached until it is back", _reason(e))
             if self._listening:
                 self._listening = False
                 self._fire()

@@ -5,8 +5,13 @@
 - Station upload: a 728×544 image (PNG) + organized cloud (.npy, 4.75 MB) as multipart → the
   detection summary. Target ≤ 300 ms.
 
-Usage: ``python benchmarks/api.py [--seconds 5] [--clients 16] [--uploads 10]``
-The server and the clients share this machine's cores: the figures include that contention.
+- With ``--store``: the same against the PostgreSQL store, plus the first ``/transform`` after
+  each activation (the answer cache dropped by NOTIFY: one database round trip).
+
+Usage: ``python benchmarks/api.py [--seconds 5] [--clients 16] [--uploads 10]
+[--store sqlite|pg-temp|postgresql://…]`` (``pg-temp``: a throw-away cluster of Debian's
+postgresql, as the tests start it). The server and the clients share this machine's cores: the
+figures include that contention.
 """
 
 from __future__ import annotations
@@ -60,13 +65,15 @@ def request(conn, method, path, body=None, headers=None):
     return r.status, data
 
 
-def start_server(data_dir: str):
+def start_server(data_dir: str, store: str | None = None):
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     env.pop("GANTRYCAL_TOKEN", None)
+    env.pop("GANTRYCAL_STORE", None)
+    extra = ["--store", store] if store else []
     proc = subprocess.Popen(
         [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir",
-         data_dir, "--source", "upload", "--no-viewer", "--log-level", "warning"],
+         data_dir, "--source", "upload", "--no-viewer", "--log-level", "warning", *extra],
         cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
     deadline = time.time() + 30
@@ -150,11 +157,35 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--clients", type=int, default=16)
     ap.add_argument("--uploads", type=int, default=10)
+    ap.add_argument("--store", default="sqlite",
+                    help="sqlite (default), pg-temp (a throw-away local cluster) or a "
+                    "postgresql:// URL (its schema is upgraded first)")
     args = ap.parse_args(argv)
+    cluster, store = None, None
+    if args.store == "pg-temp":
+        from tests.backend.pg_cluster import Cluster
 
+        cluster = Cluster().start()
+        store = cluster.url(cluster.new_database())
+    elif args.store != "sqlite":
+        store = args.store
+    if store:
+        from backend.cli import main as cli_main
+
+        if cli_main(["db", "upgrade", "--store", store]) != 0:
+            raise SystemExit("could not upgrade the database schema")
+    try:
+        return run(args, store)
+    finally:
+        if cluster is not None:
+            cluster.stop()
+
+
+def run(args, store: str | None) -> int:
     session, _ = simulate_session(3)
+    flips = []
     with tempfile.TemporaryDirectory() as data_dir:
-        proc, port = start_server(data_dir)
+        proc, port = start_server(data_dir, store)
         try:
             conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
             # an accepted calibration: the simulated session through POST /bundles
@@ -169,6 +200,28 @@ def main(argv=None) -> int:
             for n in (1, 100):
                 r = bench_transform(port, args.clients, args.seconds, n)
                 rows.append((f"/transform, {n} point(s)/call, {args.clients} clients", r))
+
+            if store:
+                # the first /transform after each activation: cache dropped, one DB read
+                conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
+                status, data = request(conn, "POST", f"{API}/bundles",
+                                       bundle_to_zip_bytes(session),
+                                       {"Content-Type": "application/zip"})
+                sid_b = json.loads(data)["id"]
+                status, data = request(conn, "POST", f"{API}/sessions/{sid_b}/accept", {})
+                ids = [json.loads(data)["calibration"]["id"]]
+                status, data = request(conn, "GET", f"{API}/calibrations")
+                ids.append(next(c["id"] for c in json.loads(data) if c["id"] != ids[0]))
+                body_t = {"points": [[1.0, 2.0, 450.0]], "tcp": [300.0, 200.0, 100.0]}
+                for i in range(60):
+                    want = ids[i % 2]
+                    request(conn, "POST", f"{API}/calibrations/{want}/activate")
+                    t0 = time.perf_counter()
+                    while True:  # until the NOTIFY has landed: the answer names `want`
+                        status, data = request(conn, "POST", f"{API}/transform", body_t)
+                        if json.loads(data)["calibration_id"] == want:
+                            break
+                    flips.append(time.perf_counter() - t0)
 
             # station uploads: redo P0 of a fresh session (same work every time)
             conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
@@ -194,8 +247,9 @@ def main(argv=None) -> int:
             proc.terminate()
             proc.wait(10)
 
+    kind = "SQLite" if not store else "PostgreSQL " + _pg_version(store)
     print(f"gantrycal API benchmark — {os.cpu_count()} CPU(s), loopback, real uvicorn "
-          f"({_server_stack()}), one asyncio client process")
+          f"({_server_stack()}), one asyncio client process, {kind} store")
     print()
     print(f"{'case':48} {'req':>7} {'req/s':>8} {'p50 ms':>8} {'p99 ms':>8} {'max ms':>8} "
           f"{'errors':>6}")
@@ -208,6 +262,12 @@ def main(argv=None) -> int:
           f"{statistics.median(up) * 1e3:8.1f} {pct(up, 99) * 1e3:8.1f} {max(up) * 1e3:8.1f} "
           f"{0:6d}")
     print(f"  ({mb:.1f} MB multipart: 728×544 PNG + cloud .npy; {found} circles found)")
+    if flips:
+        print(f"{'first /transform after an activation':48} {len(flips):7d} {'':>8} "
+              f"{statistics.median(flips) * 1e3:8.2f} {pct(flips, 99) * 1e3:8.2f} "
+              f"{max(flips) * 1e3:8.2f} {0:6d}")
+        print("  (activate on the same server, then /transform until it names the new "
+              "calibration: NOTIFY + one database read)")
     ok_t = all(r["p99_ms"] <= 10 and r["errors"] == 0 for _, r in rows[:1])
     ok_u = statistics.median(up) <= 0.3
     print()
@@ -215,6 +275,13 @@ def main(argv=None) -> int:
           f"{'met' if ok_t else 'NOT met'}; upload ≤ 300 ms (median): "
           f"{'met' if ok_u else 'NOT met'}")
     return 0
+
+
+def _pg_version(url: str) -> str:
+    import psycopg
+
+    with psycopg.connect(url) as conn:
+        return conn.execute("SHOW server_version").fetchone()[0].split()[0]
 
 
 if __name__ == "__main__":
