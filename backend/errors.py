@@ -12,7 +12,9 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
   :class:`Forbidden` → 403
 - :class:`~backend.store.StoreUnavailable` (database unreachable, connection lost mid-write:
-  rolled back) → 503 ``store_unavailable`` with the reason and ``Retry-After``
+  rolled back) → 503 ``store_unavailable`` with the reason and ``Retry-After``;
+  :class:`~backend.store.BlobMissing` (a session whose captures are on another cell) → 409
+  ``capture_not_on_this_cell``
 - request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
 - anything else → a logged 500 with a generic message (never the exception text)
 """
@@ -31,7 +33,7 @@ from calib_core.errors import CalibError, TooLargeError
 from calib_core.messages import sentence
 from calib_core.report import PdfRendererMissingError, PdfRenderError
 
-from .store import StoreUnavailable
+from .store import BlobMissing, StoreUnavailable
 from .workflow import InvalidTransition
 
 log = logging.getLogger("gantrycal.backend")
@@ -150,6 +152,17 @@ def install(app: FastAPI) -> None:
                           hint_items=[sentence(hint_code, hint,
                                                seconds=str(exc.retry_after_s))])
         return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
+
+    @app.exception_handler(BlobMissing)
+    async def _blob_missing(request: Request, exc: BlobMissing):
+        msg = (f"the capture file {exc.name} is not on this cell ({exc.cell_id or 'this server'}"
+               f", {exc.blob_dir}): a session keeps its captures on the cell that took them")
+        hint = "open the session on the cell that took it (GET /api/v1/sessions shows cell_id)"
+        return _json(409, error_body(
+            "capture_not_on_this_cell", msg, hint, blob=exc.name, cell_id=exc.cell_id,
+            message_code="err_capture_not_on_this_cell",
+            params={"blob": exc.name, "cell": str(exc.cell_id or "-")},
+            hint_items=[sentence("hint_open_on_its_cell", hint)]))
 
     @app.exception_handler(InvalidTransition)
     async def _transition(request: Request, exc: InvalidTransition):

@@ -53,6 +53,15 @@ class NameTaken(Exception):
         self.name = name
 
 
+class BlobMissing(FileNotFoundError):
+    """A record names a capture file this cell's data dir does not have: on a shared database
+    the captures stay on the cell that took them."""
+
+    def __init__(self, name: str, blob_dir: Path, cell_id: str | None) -> None:
+        super().__init__(f"capture file {name} is not in {blob_dir}")
+        self.name, self.blob_dir, self.cell_id = name, blob_dir, cell_id
+
+
 class StoreUnavailable(Exception):
     """The database cannot be reached (or the connection broke mid-transaction, which then
     rolled back). ``reason`` says why; the request can be retried after ``retry_after_s``."""
@@ -290,6 +299,12 @@ class BlobFiles:
     def _reference_texts(self):
         raise NotImplementedError
 
+    def read_blob(self, name: str) -> bytes:
+        try:
+            return self.blob_path(name).read_bytes()
+        except FileNotFoundError:
+            raise BlobMissing(name, self.blob_dir, self.cell_id) from None
+
     # blobs ------------------------------------------------------------------------------
     def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
         digest = hashlib.sha256(data).hexdigest()
@@ -441,7 +456,7 @@ class SqliteStore(BlobFiles, Store):
     def list_sessions(self) -> list[dict[str, Any]]:
         with self._lock:
             rows = self._db.execute(
-                "SELECT id, created_at, updated_at, revision, state, body FROM sessions "
+                "SELECT id, created_at, updated_at, revision, state, body, cell_id FROM sessions "
                 "ORDER BY created_at DESC"
             ).fetchall()
         out = []
@@ -451,6 +466,7 @@ class SqliteStore(BlobFiles, Store):
                 "id": r[0], "created_at": r[1], "updated_at": r[2], "revision": r[3],
                 "state": r[4], "robot_id": setup.get("robot_id"),
                 "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
+                "cell_id": r[6],
             })
         return out
 

@@ -151,6 +151,12 @@ def test_two_cells_one_registry(cells, bundle, pg_url, capsys):
     assert cal1["cell_id"] == winner
     status, cals = b.req("GET", "/calibrations")
     assert [c["id"] for c in cals] == [cal1["id"]]  # one calibration, not two
+    # the session's captures stay on cell A: B says so instead of failing
+    status, body = b.req("GET", f"/sessions/{s1['id']}/stations/P0/image.png")
+    assert status == 409 and body["code"] == "capture_not_on_this_cell", body
+    assert body["cell_id"] == "cell-B"
+    status, sessions = b.req("GET", "/sessions")
+    assert [x["cell_id"] for x in sessions] == ["cell-A"]
     ta, tb = _transform(a), _transform(b)
     assert ta["calibration_id"] == tb["calibration_id"] == cal1["id"]
     assert ta["points_base"] == tb["points_base"]
