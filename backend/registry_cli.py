@@ -4,9 +4,9 @@
 migrations (backend/migrations). ``gantrycal registry list|show|activate|audit|export`` reads and
 changes the calibration registry: the same store the servers use (``--store`` /
 ``$GANTRYCAL_STORE``, else the SQLite of ``--data-dir``). An activation on PostgreSQL reaches
-every server's ``/transform`` through NOTIFY; on SQLite the server of that data dir keeps its
-cached answer until its own next accept/activate (use the API there). Exit codes: 0 done,
-1 not found, 2 bad use / store unreachable / schema mismatch.
+every server's ``/transform`` through NOTIFY; on SQLite the server of that data dir sees the
+commit at its next ``/transform`` (``PRAGMA data_version``). Exit codes: 0 done, 1 not found,
+2 bad use / store unreachable / schema mismatch.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ def _cal_line(c) -> str:
             f"{'-' if mx is None else f'{mx:.3f}':>7}")
 
 
-_HEAD = (f"{'id':>5} A {'robot':<12} {'camera':<12} {'name':<16} {'accepted (UTC)':<17} "
+_HEAD = (f"{'id':>5} A {'robot':<12} {'camera':<12} {'name':<16} {'accepted (UTC)':<18} "
          f"{'by':<10} {'cell':<10} {'meth':<5} {'max_mm':>7}")
 
 

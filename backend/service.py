@@ -970,6 +970,8 @@ class Service:
         """(id, robot_id, camera_id, R (3,3), T (3,)) for /transform, cached (only while the
         store reports every change: :attr:`Store.caching_safe`)."""
         key = (robot_id, camera_id, calibration_id, calibration_name)
+        if self.store.changed_elsewhere():  # e.g. `gantrycal registry activate` on SQLite
+            self._invalidate_calibrations()
         with self._cal_lock:
             hit = self._cal_cache.get(key)
             gen = self._cal_gen

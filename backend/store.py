@@ -173,6 +173,11 @@ class Store:
         """Call ``fn()`` after the active calibrations may have changed outside this store
         object (another server on the same database). One process alone: never."""
 
+    def changed_elsewhere(self) -> bool:
+        """True if another connection committed since the last call (cheap; polled by the
+        /transform cache of a store without change notifications)."""
+        return False
+
     # blobs ------------------------------------------------------------------------------
     def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
         raise NotImplementedError
@@ -406,6 +411,18 @@ class SqliteStore(BlobFiles, Store):
             self._db.close()
             raise
         self._init_blobs()
+        # data_version of a second connection moves whenever another connection commits (this
+        # store's own, or `gantrycal registry activate` in another process); its own lock, so
+        # /transform never waits behind a write or a blob collection
+        self._version_db = sqlite3.connect(self.db_path, check_same_thread=False)
+        self._version_lock = threading.Lock()
+        self._data_version = self._version_db.execute("PRAGMA data_version").fetchone()[0]
+
+    def changed_elsewhere(self) -> bool:
+        with self._version_lock:
+            v = self._version_db.execute("PRAGMA data_version").fetchone()[0]
+            changed, self._data_version = v != self._data_version, v
+        return changed
 
     def _reference_texts(self):
         for query in _BLOB_REFERENCES:
@@ -634,6 +651,8 @@ class SqliteStore(BlobFiles, Store):
     def close(self) -> None:
         with self._lock:
             self._db.close()
+        with self._version_lock:
+            self._version_db.close()
 
 
 class _tx:

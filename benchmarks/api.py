@@ -5,8 +5,9 @@
 - Station upload: a 728×544 image (PNG) + organized cloud (.npy, 4.75 MB) as multipart → the
   detection summary. Target ≤ 300 ms.
 
-- With ``--store``: the same against the PostgreSQL store, plus the first ``/transform`` after
-  each activation (the answer cache dropped by NOTIFY: one database round trip).
+- With ``--store``: the same against the PostgreSQL store, plus the time from an activation by
+  another database client (as ``gantrycal registry activate``) until ``/transform`` answers
+  with it (the server's cache dropped by NOTIFY, then one database read).
 
 Usage: ``python benchmarks/api.py [--seconds 5] [--clients 16] [--uploads 10]
 [--store sqlite|pg-temp|postgresql://…]`` (``pg-temp``: a throw-away cluster of Debian's
@@ -213,15 +214,21 @@ def run(args, store: str | None) -> int:
                 status, data = request(conn, "GET", f"{API}/calibrations")
                 ids.append(next(c["id"] for c in json.loads(data) if c["id"] != ids[0]))
                 body_t = {"points": [[1.0, 2.0, 450.0]], "tcp": [300.0, 200.0, 100.0]}
+                from backend.store import open_store
+
+                # activated from here, as `gantrycal registry activate` does at a desk: the
+                # server learns of it only through NOTIFY
+                desk = open_store(store, data_dir=data_dir + "/desk", cell_id="bench-desk")
                 for i in range(60):
                     want = ids[i % 2]
-                    request(conn, "POST", f"{API}/calibrations/{want}/activate")
+                    desk.activate_calibration(want, actor="benchmark")
                     t0 = time.perf_counter()
                     while True:  # until the NOTIFY has landed: the answer names `want`
                         status, data = request(conn, "POST", f"{API}/transform", body_t)
                         if json.loads(data)["calibration_id"] == want:
                             break
                     flips.append(time.perf_counter() - t0)
+                desk.close()
 
             # station uploads: redo P0 of a fresh session (same work every time)
             conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
@@ -266,8 +273,8 @@ def run(args, store: str | None) -> int:
         print(f"{'first /transform after an activation':48} {len(flips):7d} {'':>8} "
               f"{statistics.median(flips) * 1e3:8.2f} {pct(flips, 99) * 1e3:8.2f} "
               f"{max(flips) * 1e3:8.2f} {0:6d}")
-        print("  (activate on the same server, then /transform until it names the new "
-              "calibration: NOTIFY + one database read)")
+        print("  (activated by another database client, then /transform until it names the "
+              "new calibration: NOTIFY + one database read)")
     ok_t = all(r["p99_ms"] <= 10 and r["errors"] == 0 for _, r in rows[:1])
     ok_u = statistics.median(up) <= 0.3
     print()

@@ -215,3 +215,27 @@ def test_a_lost_database_is_503_with_retry_after_and_nothing_half_written(
         r = c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
         assert r.status_code == 200, r.text
         assert c.get(f"{API}/health").json()["store"]["reachable"] is True
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_an_activation_from_the_desk_reaches_a_running_servers_transform(kind, tmp_path,
+                                                                           request):
+    url = request.getfixturevalue("pg_url") if kind == "postgresql" else None
+    data = tmp_path / "data"
+    st = (open_store(url, data_dir=data, upgrade=True) if url else SqliteStore(data))
+    rec = st.create_session(session())
+    _, first = st.save_session(rec, 1, CAL)
+    _, second = st.save_session(rec, 2, {**CAL, "cam2tool": [
+        [1.0, 0, 0, 5], [0, 1.0, 0, 6], [0, 0, 1.0, 7], [0, 0, 0, 1]]})
+    st.close()
+    where = ["--store", url] if url else ["--data-dir", str(data)]
+    body = {"points": [[0.0, 0.0, 0.0]], "tcp": [0.0, 0.0, 0.0]}
+    with make_client(tmp_path, store=url) as c:
+        r = c.post(f"{API}/transform", json=body).json()
+        assert r["calibration_id"] == second and r["points_base"] == [[5.0, 6.0, 7.0]]
+        assert main(["registry", "activate", str(first), *where]) == 0
+        t0 = time.monotonic()
+        while (r := c.post(f"{API}/transform", json=body).json())["calibration_id"] != first:
+            assert time.monotonic() - t0 < 1.0, "the server still answers from its cache"
+            time.sleep(0.02)
+        assert r["points_base"] == [[1.0, 2.0, 3.0]]
