@@ -59,8 +59,7 @@ def db_main(argv: list[str]) -> int:
     try:
         if args.cmd == "upgrade":
             before = _db_version(args, dialect)
-            st = _open(args, upgrade=True)
-            st.close()
+            _upgrade(args, dialect)
             after = _db_version(args, dialect)
             print(f"{_where(args)}: schema {before} → {after} "
                   f"({after - before} migration(s) applied; code knows "
@@ -83,6 +82,24 @@ def _where(args) -> str:
 
         return safe_url(args.store)
     return str(args.data_dir / "gantrycal.sqlite3")
+
+
+def _upgrade(args, dialect: str) -> None:
+    if dialect == "sqlite":
+        from .store import SqliteStore
+
+        SqliteStore(args.data_dir).close()  # opening migrates
+        return
+    import psycopg
+
+    from .store_pg import _CONNECT, _reason, safe_url
+
+    try:
+        with psycopg.connect(args.store, autocommit=True, **_CONNECT) as conn:
+            migrations.upgrade(conn, dialect, where=safe_url(args.store))
+    except (psycopg.OperationalError, psycopg.InterfaceError) as e:
+        raise StoreUnavailable(f"cannot connect: {_reason(e)}",
+                               where=safe_url(args.store)) from None
 
 
 def _db_version(args, dialect: str) -> int:

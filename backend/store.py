@@ -294,8 +294,9 @@ class BlobFiles:
     ``_lock`` and ``blob_dir``, calls :meth:`_init_blobs`, yields every text column that may
     name a blob from :meth:`_reference_texts` and calls :meth:`_committed` after each commit."""
 
-    def _init_blobs(self) -> None:
-        self.blob_dir.mkdir(parents=True, exist_ok=True)
+    def _init_blobs(self, create: bool = True) -> None:
+        if create:  # else made by the first put_blob
+            self.blob_dir.mkdir(parents=True, exist_ok=True)
         # blob name → time.monotonic() of each put_blob whose row is not committed yet; the
         # thread that wrote a blob commits its row (one request, one thread) and releases it
         self._in_flight: dict[str, list[float]] = {}
@@ -369,7 +370,8 @@ class BlobFiles:
                 if not times:
                     del self._in_flight[name]
             keep = referenced | self._in_flight.keys()
-            for sub in sorted(self.blob_dir.iterdir()):
+            subs = sorted(self.blob_dir.iterdir()) if self.blob_dir.is_dir() else []
+            for sub in subs:
                 if not sub.is_dir() or len(sub.name) != 2:
                     continue
                 changed = False

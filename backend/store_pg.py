@@ -92,7 +92,7 @@ class PostgresStore(BlobFiles, Store):
         self.blob_dir = self.data_dir / "blobs"
         self.cell_id = cell_id
         self._lock = threading.RLock()
-        self._init_blobs()
+        self._init_blobs(create=False)  # a desk's `gantrycal registry` writes no captures
         try:
             with psycopg.connect(url, autocommit=True, **_CONNECT) as conn:
                 if upgrade:
