@@ -614,8 +614,12 @@ def test_service_calibration_errors_render(tmp_path):
         def save_session(self, rec, expected, calibration):
             raise RevisionConflict("s1", expected, expected + 1)
 
+        def changed_elsewhere(self):
+            return False
+
     svc = Service.__new__(Service)
     svc.store, svc._cal_lock, svc._cal_cache = Store(), threading.Lock(), {}
+    svc._cal_gen = 0
     cases = [
         ("err_calibration_not_found", lambda: svc.calibration(7)),
         ("err_calibration_not_found", lambda: svc.transform_calibration(None, None, 7, None)),
