@@ -93,13 +93,22 @@ class Server:
         self.log.close()
 
 
-@pytest.fixture
-def cells(pg_url, tmp_path):
+@pytest.fixture(scope="module")
+def plant_db(pg_cluster):
+    name = pg_cluster.new_database()
+    yield pg_cluster.url(name)
+    pg_cluster.drop_database(name)
+
+
+@pytest.fixture(scope="module")
+def cells(plant_db, tmp_path_factory):
+    """Cells A and B (one server each, own data dirs) on one database, for this module."""
     from backend.cli import main
 
-    assert main(["db", "upgrade", "--store", pg_url]) == 0  # the one upgrade of the plant
-    a = Server(pg_url, tmp_path / "a", "cell-A").start()
-    b = Server(pg_url, tmp_path / "b", "cell-B").start()
+    tmp = tmp_path_factory.mktemp("cells")
+    assert main(["db", "upgrade", "--store", plant_db]) == 0  # the one upgrade of the plant
+    a = Server(plant_db, tmp / "a", "cell-A").start()
+    b = Server(plant_db, tmp / "b", "cell-B").start()
     try:
         yield a.wait_ready(), b.wait_ready()
     finally:
@@ -125,7 +134,7 @@ def _transform(server: Server) -> dict:
     return body
 
 
-def test_two_cells_one_registry(cells, bundle, pg_url, capsys):
+def test_two_cells_one_registry(cells, bundle, plant_db, capsys):
     a, b = cells
     s1 = _import(a, bundle)
     assert s1["state"] == "verified"
@@ -181,7 +190,7 @@ def test_two_cells_one_registry(cells, bundle, pg_url, capsys):
     from backend.cli import main
 
     capsys.readouterr()
-    assert main(["registry", "audit", "--store", pg_url]) == 0
+    assert main(["registry", "audit", "--store", plant_db]) == 0
     audit = capsys.readouterr().out.splitlines()
     assert "activated" in audit[0] and "on cell cell-B" in audit[0]
     assert "accepted" in audit[1] and "on cell cell-A" in audit[1]
@@ -208,10 +217,12 @@ def _hammer(server: Server, acked: list, stop: threading.Event) -> None:
         n += 1
 
 
-@pytest.mark.parametrize("victim", [0, 1])
-def test_kill9_of_a_cell_loses_no_acknowledged_write(cells, victim):
-    servers = list(cells)
-    dead, alive = servers[victim], servers[1 - victim]
+def test_kill9_of_either_cell_loses_no_acknowledged_write(cells):
+    for victim in (0, 1):
+        _kill9_while_writing(cells[victim], cells[1 - victim])
+
+
+def _kill9_while_writing(dead: Server, alive: Server) -> None:
     acked: list[tuple[str, list | None]] = []  # (session, None) or (session, touch A)
     stop = threading.Event()
     writers = [threading.Thread(target=_hammer, args=(dead, acked, stop)) for _ in range(3)]
