@@ -70,6 +70,11 @@ def serve(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.store and not args.store.startswith(("postgresql://", "postgres://")):
+        print(f"gantrycal serve: --store takes a postgresql://user:pass@host/db URL, not "
+              f"{args.store.split('://')[0]!r}; the local SQLite store is --data-dir DIR",
+              file=sys.stderr)
+        return 2
     if args.source == "folder" and args.folder is None:
         print("gantrycal serve: --source folder needs --folder DIR", file=sys.stderr)
         return 2

@@ -34,8 +34,15 @@ def _store_args(p: argparse.ArgumentParser) -> None:
 
 
 def _open(args, upgrade: bool = False):
+    _check_url(args)
     target = args.store if args.store else args.data_dir
     return open_store(target, data_dir=args.data_dir, cell_id=args.cell_id, upgrade=upgrade)
+
+
+def _check_url(args) -> None:
+    if args.store and not is_database_url(args.store):
+        raise ValueError(f"--store takes a postgresql://user:pass@host/db URL, not "
+                         f"{args.store.split('://')[0]!r}; the SQLite store is --data-dir DIR")
 
 
 def _fail(prog: str, e: Exception) -> int:
@@ -57,6 +64,7 @@ def db_main(argv: list[str]) -> int:
     prog = f"gantrycal db {args.cmd}"
     dialect = "postgresql" if is_database_url(args.store) else "sqlite"
     try:
+        _check_url(args)
         if args.cmd == "upgrade":
             before = _db_version(args, dialect)
             _upgrade(args, dialect)
@@ -71,7 +79,7 @@ def db_main(argv: list[str]) -> int:
                      if have < know else "NEWER than this gantrycal: upgrade gantrycal")
             print(f"{_where(args)}: schema {have}, code {know} ({state})")
             return 0 if have == know else 1
-    except (StoreUnavailable, migrations.SchemaError) as e:
+    except (StoreUnavailable, migrations.SchemaError, ValueError) as e:
         return _fail(prog, e)
     return 0
 
@@ -172,7 +180,7 @@ def registry_main(argv: list[str]) -> int:
     prog = f"gantrycal registry {args.cmd}"
     try:
         st = _open(args)
-    except (StoreUnavailable, migrations.SchemaError) as e:
+    except (StoreUnavailable, migrations.SchemaError, ValueError) as e:
         return _fail(prog, e)
     try:
         return _registry(st, args, prog)

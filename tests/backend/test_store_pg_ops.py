@@ -153,6 +153,14 @@ def test_serve_with_an_unreachable_database_is_a_clear_startup_error(tmp_path):
     assert "--fallback-sqlite" in r.stderr and "hunter2" not in r.stderr
 
 
+def test_a_store_that_is_not_a_postgresql_url_is_refused(tmp_path, capsys):
+    assert main(["serve", "--store", "mysql://db/x", "--data-dir", str(tmp_path)]) == 2
+    assert "--store takes a postgresql://" in capsys.readouterr().err
+    assert main(["registry", "list", "--store", "sqlite:///x"]) == 2
+    assert "--store takes a postgresql://" in capsys.readouterr().err
+    assert main(["db", "upgrade", "--store", "x.db"]) == 2
+
+
 def test_fallback_to_the_local_sqlite_is_said_in_health(tmp_path):
     with make_client(tmp_path, store=_dead_url(), store_fallback=True, cell_id="c9") as c:
         h = c.get(f"{API}/health").json()["store"]
