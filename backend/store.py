@@ -419,9 +419,16 @@ class SqliteStore(BlobFiles, Store):
         self._version_db = sqlite3.connect(self.db_path, check_same_thread=False)
         self._version_lock = threading.Lock()
         self._data_version = self._version_db.execute("PRAGMA data_version").fetchone()[0]
+        self._version_polled = time.monotonic()
 
     def changed_elsewhere(self) -> bool:
+        # at most every 0.1 s: /transform stays free of database calls (a change from another
+        # process is seen within 0.1 s)
+        now = time.monotonic()
+        if now - self._version_polled < 0.1:
+            return False
         with self._version_lock:
+            self._version_polled = now
             v = self._version_db.execute("PRAGMA data_version").fetchone()[0]
             changed, self._data_version = v != self._data_version, v
         return changed
