@@ -22,6 +22,13 @@ def active_calibration(robot_id: str | None = None, camera_id: str | None = None
     return svc.active_calibration(robot_id, camera_id)
 
 
+@router.get("/calibrations/audit")
+def audit(robot_id: str | None = None, camera_id: str | None = None, limit: int = 200,
+          svc: Service = Depends(service)) -> list[dict]:
+    """Accepts and activations, newest first: at, cell_id, action, actor, calibration_id."""
+    return svc.store.list_audit(robot_id, camera_id, max(1, min(int(limit), 10_000)))
+
+
 @router.get("/calibrations/{calibration_id}")
 def get_calibration(calibration_id: int, svc: Service = Depends(service)) -> dict:
     """One calibration of the history, with its full solve result."""

@@ -14,6 +14,8 @@ def health(request: Request) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed,
     the store (kind, cell, fallback to SQLite and why, database reachable)."""
     s = request.app.state.settings
-    return {"status": "ok", "version": calib_core.__version__, "source": s.source,
-            "auth_required": bool(s.token), "time": time.time(),
-            "store": request.app.state.store.describe()}
+    store = request.app.state.store.describe()
+    # still 200 (the process lives); "degraded" while the database cannot be reached
+    status = "ok" if store.get("reachable", True) else "degraded"
+    return {"status": status, "version": calib_core.__version__, "source": s.source,
+            "auth_required": bool(s.token), "time": time.time(), "store": store}

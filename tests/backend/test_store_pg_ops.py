@@ -216,13 +216,18 @@ def test_a_lost_database_is_503_with_retry_after_and_nothing_half_written(
             r = c.get(f"{API}/sessions")
             assert r.status_code == 503 and "Retry-After" in r.headers, r.text
             assert "not currently accepting connections" in r.json()["reason"]
-            h = c.get(f"{API}/health").json()["store"]
+            health = c.get(f"{API}/health").json()
+            h = health["store"]
             assert h["kind"] == "postgresql" and h["reachable"] is False
+            assert health["status"] == "degraded"
         finally:
             _terminate(pg_url, allow=True)
         r = c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
         assert r.status_code == 200, r.text
         assert c.get(f"{API}/health").json()["store"]["reachable"] is True
+        (line,) = c.get(f"{API}/calibrations/audit").json()
+        assert line["action"] == "accepted" and line["cell_id"] == "A"
+        assert line["calibration_id"] == r.json()["calibration"]["id"]
 
 
 @pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
