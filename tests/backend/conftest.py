@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import warnings
 from dataclasses import dataclass
 
@@ -129,12 +130,15 @@ def pg_cluster():
     from .pg_cluster import Cluster
 
     try:
-        cluster = Cluster().start()
-    except (RuntimeError, OSError) as e:
+        cluster = Cluster()
+    except RuntimeError as e:  # the package is not installed (and could not be)
         pytest.skip(f"no PostgreSQL server for the tests: {e}")
-    except Exception as e:  # initdb/pg_ctl failed: say what it printed
-        out = getattr(e, "stderr", b"") or b""
-        pytest.skip(f"the test PostgreSQL cluster did not start: {e} {out.decode()[-400:]}")
+    try:
+        cluster.start()
+    except subprocess.CalledProcessError as e:  # installed but broken: a failure, not a skip
+        cluster.stop()
+        pytest.fail(f"the test PostgreSQL cluster did not start: {e}\n"
+                    f"{(e.stderr or b'').decode()[-800:]}")
     yield cluster
     cluster.stop()
 
