@@ -379,8 +379,8 @@ class Service:
         """Remove the capture files no session or calibration names any more (after a delete)."""
         try:
             files, size = self.store.collect_blobs()
-        except (OSError, StoreUnavailable):  # the delete itself went through: the files go
-            # at the next collection
+        except (OSError, StoreUnavailable):
+            # the delete itself went through: the files go at the next collection
             log.exception("collecting unreferenced capture files failed")
             return
         if files:
