@@ -136,8 +136,8 @@ def install(app: FastAPI) -> None:
             code, msg = "err_store_outcome_unknown", (
                 f"the connection to {where} broke while this change was being committed "
                 f"({exc.reason}): it may or may not have been saved")
-            hint = ("reload (GET) and look before you retry: a retried write of a saved "
-                    "change is refused as stale, never applied twice")
+            hint = ("reload (GET) and look before you retry: a retry with the same If-Match "
+                    "is refused as stale if the change was saved, never applied twice")
             hint_code = "hint_store_reload_check"
         else:
             code, msg = "err_store_unavailable", (

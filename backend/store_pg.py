@@ -105,7 +105,12 @@ class PostgresStore(BlobFiles, Store):
             url, kwargs=_CONNECT, min_size=1, max_size=pool_size, timeout=wait_s,
             check=ConnectionPool.check_connection, name="gantrycal", open=False,
             reconnect_timeout=float("inf"))
-        self._pool.open(wait=True, timeout=10)
+        try:
+            self._pool.open(wait=True, timeout=10)
+        except PoolTimeout:  # gone between the check above and now
+            self._pool.close()
+            raise StoreUnavailable(f"cannot connect: {self._why_no_connection()}",
+                                   where=self.where) from None
         self._watchers: list = []
         self._listening = False
         self._stop = threading.Event()
