@@ -16,7 +16,7 @@ import pytest
 
 from backend import migrations
 from backend.cli import main
-from backend.store import SessionRec, SqliteStore, open_store
+from backend.store import RevisionConflict, SessionRec, SqliteStore, open_store
 from backend.store_pg import PostgresStore
 
 from .conftest import API, make_client
@@ -252,3 +252,30 @@ def test_an_activation_from_the_desk_reaches_a_running_servers_transform(kind, t
             assert time.monotonic() - t0 < 1.0, "the server still answers from its cache"
             time.sleep(0.02)
         assert r["points_base"] == [[1.0, 2.0, 3.0]]
+
+
+def test_a_connection_lost_during_commit_says_the_outcome_is_unknown(tmp_path, pg_url,
+                                                                     monkeypatch):
+    from backend.store import StoreUnavailable
+
+    st = open_store(pg_url, data_dir=tmp_path, upgrade=True)
+    try:
+        st.create_session(session())
+        real_commit = psycopg.Connection.commit
+
+        def commit_then_lose_the_answer(self):
+            real_commit(self)  # the server committed; the client never hears so
+            raise psycopg.OperationalError("server closed the connection unexpectedly")
+
+        rec = st.load_session("s1")
+        rec.state = "capturing"
+        monkeypatch.setattr(psycopg.Connection, "commit", commit_then_lose_the_answer)
+        with pytest.raises(StoreUnavailable) as e:
+            st.save_session(rec, 1)
+        assert e.value.outcome_unknown and "closed the connection" in e.value.reason
+        monkeypatch.setattr(psycopg.Connection, "commit", real_commit)
+        assert st.load_session("s1").revision == 2  # it did go through: a retry is stale
+        with pytest.raises(RevisionConflict):
+            st.save_session(st.load_session("s1"), 1)
+    finally:
+        st.close()
