@@ -176,16 +176,12 @@ def test_two_cells_one_registry(cells, bundle, plant_db, capsys):
     assert status == 200, body
     acked = time.monotonic()
     cal2 = body["calibration"]["id"]
-    while _transform(b)["calibration_id"] != cal2:
-        assert time.monotonic() - acked < 1.0, "cell B still answers with the old calibration"
-        time.sleep(0.02)
+    _answers_within_a_second(b, cal2, acked)
     # and a roll-back on B reaches A
     status, body = b.req("POST", f"/calibrations/{cal1['id']}/activate")
     assert status == 200, body
     acked = time.monotonic()
-    while _transform(a)["calibration_id"] != cal1["id"]:
-        assert time.monotonic() - acked < 1.0, "cell A still answers with the newer calibration"
-        time.sleep(0.02)
+    _answers_within_a_second(a, cal1["id"], acked)
 
     from backend.cli import main
 
@@ -195,6 +191,18 @@ def test_two_cells_one_registry(cells, bundle, plant_db, capsys):
     assert "activated" in audit[0] and "on cell cell-B" in audit[0]
     assert "accepted" in audit[1] and "on cell cell-A" in audit[1]
     assert f"on cell {winner}" in audit[2]
+
+
+def _answers_within_a_second(server: Server, cal_id: int, acked: float) -> None:
+    """Every /transform sent a second or more after ``acked`` answers with ``cal_id`` (the
+    time a request spends in a loaded machine's queues is not the registry's delay)."""
+    while True:
+        sent = time.monotonic()
+        got = _transform(server)["calibration_id"]
+        if got == cal_id:
+            return
+        assert sent - acked < 1.0, f"cell {server.cell} still answers with calibration {got}"
+        time.sleep(0.02)
 
 
 def _hammer(server: Server, acked: list, stop: threading.Event) -> None:
@@ -228,7 +236,7 @@ def _kill9_while_writing(dead: Server, alive: Server) -> None:
     writers = [threading.Thread(target=_hammer, args=(dead, acked, stop)) for _ in range(3)]
     for t in writers:
         t.start()
-    deadline = time.time() + 20
+    deadline = time.time() + 40  # a loaded machine is slow, the kill must come mid-stream
     while len(acked) < 20 and time.time() < deadline:
         time.sleep(0.01)
     dead.kill9()

@@ -248,8 +248,11 @@ def test_an_activation_from_the_desk_reaches_a_running_servers_transform(kind, t
         assert r["calibration_id"] == second and r["points_base"] == [[5.0, 6.0, 7.0]]
         assert main(["registry", "activate", str(first), *where]) == 0
         t0 = time.monotonic()
-        while (r := c.post(f"{API}/transform", json=body).json())["calibration_id"] != first:
-            assert time.monotonic() - t0 < 1.0, "the server still answers from its cache"
+        while True:  # every /transform sent a second after the activation answers with it
+            sent = time.monotonic()
+            if (r := c.post(f"{API}/transform", json=body).json())["calibration_id"] == first:
+                break
+            assert sent - t0 < 1.0, "the server still answers from its cache"
             time.sleep(0.02)
         assert r["points_base"] == [[1.0, 2.0, 3.0]]
 
