@@ -61,6 +61,10 @@ _CONNECT = {"connect_timeout": 5, "keepalives": 1, "keepalives_idle": 5,
             "keepalives_interval": 2, "keepalives_count": 2,
             "application_name": "gantrycal"}
 _LOST = (psycopg.OperationalError, psycopg.InterfaceError, PoolTimeout)
+# the pool retries a lost connection with a doubling delay (1, 2, 4 s) for this long, then gives
+# up until the next request asks again (a fresh first attempt): the delay after an outage stays
+# a few seconds however long the outage was
+RECONNECT_S = 8.0
 
 
 def safe_url(url: str) -> str:
@@ -104,7 +108,7 @@ class PostgresStore(BlobFiles, Store):
         self._pool = ConnectionPool(
             url, kwargs=_CONNECT, min_size=1, max_size=pool_size, timeout=wait_s,
             check=ConnectionPool.check_connection, name="gantrycal", open=False,
-            reconnect_timeout=float("inf"))
+            reconnect_timeout=RECONNECT_S)
         try:
             self._pool.open(wait=True, timeout=10)
         except PoolTimeout:  # gone between the check above and now
@@ -143,8 +147,8 @@ class PostgresStore(BlobFiles, Store):
                 pass
         except _LOST as e:
             return _reason(e)
-        return (f"all {self._pool.max_size} connections of this server stayed busy for "
-                f"{self._pool.timeout:.0f} s")
+        return (f"none of this server's {self._pool.max_size} database connections came free "
+                f"within {self._pool.timeout:.0f} s (all busy, or reconnecting after an outage)")
 
     def describe(self) -> dict[str, Any]:
         d = super().describe()

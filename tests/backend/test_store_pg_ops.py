@@ -222,7 +222,10 @@ def test_a_lost_database_is_503_with_retry_after_and_nothing_half_written(
             assert health["status"] == "degraded"
         finally:
             _terminate(pg_url, allow=True)
-        r = c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
+        deadline = time.monotonic() + 15
+        while (r := c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
+               ).status_code == 503 and time.monotonic() < deadline:
+            time.sleep(float(r.headers["retry-after"]))  # as a client told to retry does
         assert r.status_code == 200, r.text
         assert c.get(f"{API}/health").json()["store"]["reachable"] is True
         (line,) = c.get(f"{API}/calibrations/audit").json()
