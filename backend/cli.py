@@ -1,10 +1,11 @@
 """The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
---insecure --store postgresql://… --cell-id C --fallback-sqlite]`` starts the calibration
-service; binding to a non-loopback address needs a token (``--token`` or ``GANTRYCAL_TOKEN``)
-unless ``--insecure`` is given. ``gantrycal db …`` and ``gantrycal registry …`` are in
-backend/registry_cli.py.
+--insecure --opcua [opc.tcp://HOST:PORT] --store postgresql://… --cell-id C
+--fallback-sqlite]`` starts the calibration service (and an OPC UA server for PLCs,
+docs/plc.md); binding to a non-loopback address needs a token (``--token`` or
+``GANTRYCAL_TOKEN``) unless ``--insecure`` is given. ``gantrycal db …`` and
+``gantrycal registry …`` are in backend/registry_cli.py.
 """
 
 from __future__ import annotations
@@ -45,6 +46,15 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
+    p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
+                   help="also serve OPC UA for PLCs (docs/plc.md); default address "
+                   "opc.tcp://<--host>:4840")
+    p.add_argument("--header-timeout", type=float, default=10.0,
+                   help="seconds a client has to send a request's headers (slow-loris guard)")
+    p.add_argument("--body-idle-timeout", type=float, default=10.0,
+                   help="seconds between two parts of a request body before it is dropped")
+    p.add_argument("--max-concurrent-uploads", type=int, default=2,
+                   help="large uploads (> 1 MB) read at once; one more is answered 503")
     p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
                    help="postgresql://user:pass@host/db: the plant's calibration registry "
                    "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
@@ -75,6 +85,9 @@ def serve(argv: list[str]) -> int:
               f"{args.store.split('://')[0]!r}; the local SQLite store is --data-dir DIR",
               file=sys.stderr)
         return 2
+    opcua_url = _opcua_url(args)
+    if opcua_url is None:
+        return 2
     if args.source == "folder" and args.folder is None:
         print("gantrycal serve: --source folder needs --folder DIR", file=sys.stderr)
         return 2
@@ -83,9 +96,19 @@ def serve(argv: list[str]) -> int:
         folder=args.folder, token=args.token or None, insecure=args.insecure,
         cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level, store=args.store or None,
+        log_level=args.log_level, opcua_url=opcua_url or None,
+        header_timeout_s=args.header_timeout,
+        max_concurrent_uploads=args.max_concurrent_uploads,
+        body_idle_timeout_s=args.body_idle_timeout,
+        store=args.store or None,
         cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
     )
+    problem = _data_dir_problem(settings.data_dir)
+    if problem:
+        print(f"gantrycal serve: the data folder {settings.data_dir} {problem}.\n"
+              "  give a writable --data-dir (sessions and calibrations are stored there).",
+              file=sys.stderr)
+        return 2
     import uvicorn
 
     from .app import create_app
@@ -115,9 +138,50 @@ def serve(argv: list[str]) -> int:
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
           f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
           f"{settings.cell_id}; {auth})", flush=True)
+    if settings.opcua_url:
+        print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
+              "docs/plc.md)", flush=True)
+    from .http_limits import uvicorn_options
+
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3)
+                timeout_graceful_shutdown=3, **uvicorn_options(settings))
     return 0
+
+
+def _opcua_url(args) -> str | None:
+    """The --opcua address ('' when off), or None after printing why it is refused."""
+    if args.opcua is None:
+        return ""
+    from .opcua.server import DEFAULT_PORT, parse_url
+
+    host = args.host if ":" not in args.host else f"[{args.host}]"
+    url = args.opcua or f"opc.tcp://{host}:{DEFAULT_PORT}"
+    try:
+        opc_host, _ = parse_url(url)
+    except ValueError as e:
+        print(f"gantrycal serve: {e}", file=sys.stderr)
+        return None
+    if not is_loopback_host(opc_host) and not args.token and not args.insecure:
+        print(f"gantrycal serve: refusing to serve OPC UA on {opc_host} without a token: any "
+              "OPC UA client on the network could change calibrations.\n"
+              "  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
+              "trusted.", file=sys.stderr)
+        return None
+    return url
+def _data_dir_problem(data_dir: Path) -> str | None:
+    """Why the server cannot store anything in ``data_dir`` (read-only, full, ...), or None."""
+    import errno
+
+    try:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        probe = data_dir / f".gantrycal-write-probe-{os.getpid()}"
+        probe.write_bytes(b"x")
+        probe.unlink()
+    except OSError as e:
+        return {errno.EROFS: "is on a read-only file system", errno.ENOSPC: "is on a full disk",
+                errno.EACCES: "is not writable (permission denied)"}.get(
+                    e.errno, f"cannot be written ({e.strerror})")
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:

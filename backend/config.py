@@ -37,6 +37,13 @@ class Settings:
     #: largest bundle zip accepted by POST /bundles, and its largest uncompressed size
     max_bundle_bytes: int = 512 * MB
     max_bundle_uncompressed_bytes: int = 2048 * MB
+    #: the request head must arrive within this long (slow-loris guard, backend/http_limits.py)
+    header_timeout_s: float = 10.0
+    #: each body chunk within this long; the whole body at this rate or faster
+    body_idle_timeout_s: float = 10.0
+    body_min_rate_bps: float = 256 * 1024
+    #: large request bodies (> 1 MB) in flight at once (one more: 503); bundle imports: 1
+    max_concurrent_uploads: int = 2
     #: largest number of points in one /transform call
     max_transform_points: int = 100_000
     #: browser origins allowed by CORS (empty = CORS closed)
@@ -50,11 +57,17 @@ class Settings:
     edge_margin_px: float = 12.0
     #: verification touches this close to the calibration ones: "the board did not move"
     board_moved_min_mm: float = 2.0
+    #: PLC-driven plan (backend/plc_plan.py): arrival = pushed TCP within this many mm of the
+    #: target, still there this many seconds later
+    plc_tolerance_mm: float = 0.5
+    plc_settle_s: float = 0.5
     #: station analysis runs in a worker process killed after this long (None: in-thread)
     analysis_timeout_s: float | None = 5.0
     #: start the 3D viewer (backend/viewer.py) if that module exists
     viewer: bool = True
     viewer_port: int = 8080
+    #: also serve OPC UA on this opc.tcp:// address (backend/opcua/, docs/plc.md); None: off
+    opcua_url: str | None = None
     log_level: str = "info"
     #: ``postgresql://user:pass@host/db``: the plant's registry (None: SQLite in data_dir)
     store: str | None = None

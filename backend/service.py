@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from calib_core.board import Board
+from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
@@ -36,6 +37,7 @@ from calib_core.pipeline import StationAnalysis, calibrate, check_touches, verif
 from calib_core.session import Session, Station, check_point3
 
 from . import analysis as analysis_worker
+from . import fixes, verdicts
 from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
@@ -106,6 +108,18 @@ class Service:
         # reuse them instead of detecting and lifting every station again
         self._analyses: OrderedDict[tuple, Any] = OrderedDict()
         self._analyses_lock = threading.Lock()
+        self._consistency = fixes.ConsistencyCache()  # gross-mistake analysis per session data
+        from .plc_plan import PlcPlanner
+
+        self.plc = PlcPlanner(self, tolerance_mm=settings.plc_tolerance_mm,
+                              settle_s=settings.plc_settle_s)
+        from .failed_captures import FailedCaptures
+
+        self.failed_captures = FailedCaptures()
+
+    def next_move(self, session_id: str) -> dict:
+        """The next station of the session's plan for the gantry (backend/plc_plan.py)."""
+        return self.plc.next_move(session_id)
 
     @staticmethod
     def _analysis_key(rec: SessionRec, s: StationRec, lift: str, fit_board: bool = False) -> tuple:
@@ -285,6 +299,8 @@ class Service:
             "result": rec.result,
             "result_info": rec.result_info,
             "result_stale": rec.result_stale,
+            "solve_verdict": verdicts.solve_verdict(rec),
+            "touch_tolerance_mm": verdicts.touch_tolerance_mm(),
             "verification": {
                 "started": rec.verification_started,
                 "touches": touches(rec.verification_touches),
@@ -295,7 +311,45 @@ class Service:
             },
             "stale": stale_list,
             "calibration_id": rec.calibration_id,
+            **self._consistency_view(rec),
         })
+
+    def _consistency_view(self, rec: SessionRec) -> dict[str, Any]:
+        """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes
+        applied so far and, while the data disagree, ``next_action`` = fix the mistake."""
+        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.setup.get("_fixes", [])}
+        if rec.state == wf.State.ACCEPTED.value:
+            return out
+        c = fixes.view(rec, self._consistency.report(rec, self._board(rec)))
+        out["consistency"] = c
+        if c and not c["consistent"]:
+            out["next_action"] = {"code": "fix_mistake", "message": c["message"],
+                                  "message_code": "fix_mistake", "fix": c["fix"], "params": {
+                                      "mistake": sentence(c["message_code"], c["message"],
+                                                          **c["params"])}}
+        return out
+
+    def apply_fix(self, session_id: str, code: str, if_match: int | None) -> dict:
+        """Apply the fix the consistency analysis offers now for mistake ``code``."""
+        with self._session(session_id, if_match) as rec:
+            expected = rec.revision
+            self._precheck(rec, "calibration")
+            offered = fixes.offered_fix(rec, self._consistency.report(rec, self._board(rec)))
+            if offered is None or offered["code"] != code:
+                raise Conflict(
+                    f"no fix for {code!r} is offered for this session's data now",
+                    code="fix_not_offered", hint="reload the session: its consistency shows "
+                    "what is offered", message_code="err_fix_not_offered",
+                    params={"code": code}, hint_items=[sentence(
+                        "hint_reload_consistency", "reload the session: its consistency shows "
+                        "what is offered")],
+                    offered=None if offered is None else offered["code"])
+            fixes.apply(rec, offered, self.store)
+            became = self._mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
+                                      sentence("stale_fix_applied", f"fix {code} applied",
+                                               mistake=code))
+            view, _ = self._save(rec, expected, "fix_applied", code=code)
+            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
 
     def _station_view(self, rec: SessionRec, s: StationRec, phase: str) -> dict:
         base = f"/api/v1/sessions/{rec.id}/{'' if phase == 'calibration' else 'verification/'}"
@@ -309,6 +363,9 @@ class Service:
             "warning_items": s.summary.get("warning_items")
             or [sentence("text", w) for w in s.summary.get("warnings", [])],
             "detection": s.summary.get("detection"),
+            # circles found in the image without a valid 3D point (holes in the cloud)
+            "holes": [i for i, p in enumerate(s.summary.get("centres_cam") or [])
+                      if p is None or None in p],
             "image_url": f"{base}stations/{s.name}/image.png",
         }
 
@@ -323,6 +380,8 @@ class Service:
         lift = body.get("lift") or "plane"
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
+        plan = body.get("plan") or "recommended"
+        _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
             raise InvalidInputError(f"tolerance_mm must be in (0, 100] mm, got {tol}",
@@ -337,6 +396,7 @@ class Service:
                 "robot_id": body.get("robot_id") or "default",
                 "camera_id": body.get("camera_id") or "default",
                 "operator": body.get("operator"), "notes": body.get("notes"),
+                "plan": plan,
             },
         )
         self.store.create_session(rec)
@@ -655,7 +715,13 @@ class Service:
     def _record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
         tcp = check_point3(tcp, name=f"station {name} tcp")
         move_warnings = self._check_move(rec, phase, name, tcp)
-        station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        try:
+            station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+        except Unprocessable as e:  # show the operator what the camera saw
+            e.fields["image_url"] = self.failed_captures.remember(rec.id, phase, name, image)
+            e.fields["image_size"] = [int(cloud.shape[1]), int(cloud.shape[0])]
+            raise
+        self.failed_captures.forget(rec.id, phase)
         stations = rec.stations_of(phase)
         redone = name in stations
         fresh = set(self._fresh(stations)) | {name}
@@ -764,8 +830,13 @@ class Service:
             method, lift = options.method, options.lift
             session = self._core_session(rec, verification=False, captures=False)
             analyses = self._station_analyses(rec, rec.stations, options)
-            outcome = calibrate(session, options=options, tolerance_mm=rec.setup["tolerance_mm"],
-                                analyses=analyses)
+            try:
+                outcome = calibrate(session, options=options,
+                                    tolerance_mm=rec.setup["tolerance_mm"], analyses=analyses)
+            except InconsistentDataError as e:  # 422 naming the mistake, with the fix's route
+                e.fields["fix"] = fixes.offered_fix(
+                    rec, self._consistency.report(rec, self._board(rec)))
+                raise
             result = outcome.result.to_dict()
             result["touch_checks"] = outcome.touch_checks
             result["stations"] = [
@@ -969,6 +1040,7 @@ class Service:
                 hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
+        _check_import_stations(session)
         created = self.create_session(body)
         sid = created["id"]
         try:
@@ -1004,7 +1076,7 @@ class Service:
 
     # ------------------------------------------------------------------ calibrations
     def calibration(self, cal_id: int) -> dict:
-        c = self.store.get_calibration(cal_id)
+        c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            hint="list them with GET /api/v1/calibrations",
@@ -1042,7 +1114,7 @@ class Service:
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id)
+        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -1069,7 +1141,7 @@ class Service:
         if hit is not None:
             return hit
         if calibration_id is not None:
-            c = self.store.get_calibration(calibration_id)
+            c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
                 raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
                                hint="list them with GET /api/v1/calibrations",
@@ -1143,6 +1215,11 @@ def _pair_text(robot_id, camera_id) -> str:
     return (" for " + " and ".join(parts)) if parts else ""
 
 
+def _db_id(value) -> bool:
+    """An id the database can hold (SQLite integers are 64-bit): larger ones exist nowhere."""
+    return isinstance(value, int) and 0 <= value < 2**63
+
+
 def _check_choice(name: str, value, choices) -> None:
     check_choice(name, value, choices)
 
@@ -1156,6 +1233,25 @@ def _check_station_name(name: str) -> None:
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
+
+
+def _check_import_stations(session: Session) -> None:
+    """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
+    for s in session.stations + session.verification_stations:
+        _check_station_name(s.name)
+    names = [s.name for s in session.stations]
+    missing = [n for n in wf.REQUIRED_STATIONS if n not in names]
+    if missing:
+        shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
+        raise InvalidInputError(
+            f"the service's wizard needs calibration stations named P0, PX and PY; this "
+            f"bundle has {shown} (missing {', '.join(missing)})",
+            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
+            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
+            field="calibration.stations", missing=missing,
+            message_code="err_import_station_roles",
+            params={"names": shown, "missing": ", ".join(missing)},
+            hint_code="hint_import_station_roles")
 
 
 def _check_zip(data: bytes, settings: Settings) -> None:

@@ -30,6 +30,8 @@ class SimulatedRig:
         self.store = store
         self.tcp = np.array(self.rig.config.p0_tcp, dtype=float)
         self.board_moves = 0
+        #: where the board starts (centred in view at the start TCP): reset() returns it here
+        self.start_board2base = self.rig.board2base.copy()
         saved = store.get_kv(_KV) if store is not None else None
         if saved:
             self.tcp = np.array(saved["tcp"], dtype=float)
@@ -74,12 +76,20 @@ class SimulatedRig:
     def move_board(self, board2base=None) -> np.ndarray:
         """Put the board at ``board2base`` (4×4), or at a random plausible new pose."""
         with self._lock:
-            pose = self.rig.random_board_pose() if board2base is None else np.asarray(
-                board2base, dtype=float)
+            pose = self.rig.random_board_pose() if board2base is None else _pose4(board2base)
             self.rig.move_board(pose)
             self.board_moves += 1
             self._save()
             return self.rig.board2base.copy()
+
+    def reset(self) -> None:
+        """The board back at its start pose and the gantry at the start TCP (a new session on
+        the simulator starts from the same rig, also after a restart)."""
+        with self._lock:
+            self.rig.move_board(self.start_board2base)
+            self.tcp = np.array(self.rig.config.p0_tcp, dtype=float)
+            self.board_moves = 0
+            self._save()
 
     def state(self) -> dict:
         with self._lock:
@@ -101,3 +111,18 @@ class SimulatedRig:
                 "board2base": self.rig.board2base.tolist(),
                 "corners_base": {k: self.rig.true_corner_base(k).tolist() for k in "ABCD"},
             }
+
+
+def _pose4(value) -> np.ndarray:
+    """A 4×4 of finite numbers, or the InvalidInputError saying so (ragged lists included)."""
+    from calib_core.errors import InvalidInputError
+
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != (4, 4) or not np.isfinite(a).all():
+        raise InvalidInputError("board2base must be a 4×4 matrix of finite numbers (rows of "
+                                "four)", field="board2base",
+                                hint="omit it for a random plausible new pose")
+    return a

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from .board import Board
+from .consistency import check_consistency
 from .detect import Detection, detect_grid
 from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
@@ -198,6 +199,7 @@ class CalibrationOutcome:
     lift: str
     timings_ms: dict[str, float]
     systematics: Systematics | None = None
+    consistency: dict[str, Any] | None = None  # ConsistencyReport.to_dict() of the solve
 
     def to_dict(self) -> dict[str, Any]:
         r = self.result.to_dict()
@@ -209,6 +211,7 @@ class CalibrationOutcome:
             "verification_stations": [s.to_dict() for s in self.verification_stations],
             "touch_checks": self.touch_checks,
             "systematics": self.systematics.to_dict() if self.systematics else None,
+            "consistency": self.consistency,
             "timings_ms": self.timings_ms,
         }
 
@@ -246,6 +249,9 @@ def solve_analyses(
     ------
     DegenerateDataError
         A station whose grid was not found, too few stations, degenerate moves.
+    InconsistentDataError
+        Touches, moves and board disagree beyond the noise (calib_core.consistency): names the
+        mistake and its fix, or says no single mistake explains it.
     """
     board = session.board
     bad = [a for a in analyses if not a.usable]
@@ -258,9 +264,16 @@ def solve_analyses(
         )
     touches = touch_observations(board, session.touches)
     observations = [a.observation() for a in analyses]
+    noise = _noise_from_meta(session.meta)
+    # gross mistakes (names, swapped/flipped TCPs, units, mirrored camera) before any number
+    consistency = check_consistency(board, touches, observations, noise=noise)
+    consistency_item = _sentence(
+        "data_consistent", f"Touches, moves and the board agree: the largest disagreement is "
+        f"{consistency.worst_mm:.2f} mm (a gross mistake would exceed "
+        f"{consistency.tolerance_mm:.2f} mm).", mm=f"{consistency.worst_mm:.2f}",
+        limit=f"{consistency.tolerance_mm:.2f}")
     check_protocol(observations)
     check_move_signs(observations)
-    noise = _noise_from_meta(session.meta)
     systematics = estimate_systematics(observations, board, robot_sigma_mm=noise.robot_mm)
     corr = Corrections()
     if options.correct_sensor_scale and np.isfinite(systematics.sensor_scale_ppm):
@@ -280,6 +293,11 @@ def solve_analyses(
     result.diagnostics.extend(solve_diagnostics(
         result, [a.observation() for a in analyses], board,
         rigidity=[a.rigidity for a in analyses]))
+    if consistency.checked:
+        result.diagnostics.append(Diagnostic(
+            "data_consistent", "info", consistency_item["message"], consistency.worst_mm,
+            {"message_code": "data_consistent", "params": consistency_item["params"],
+             "consistency": consistency.to_dict()}))
     result.options["lift"] = options.lift
     result.options["solve_options"] = options.to_dict()
     return result, systematics
@@ -362,6 +380,8 @@ def calibrate(
         touch_checks=check_touches(board, session.touches),
         lift=lift,
         systematics=systematics,
+        consistency=next((d.extra["consistency"] for d in result.diagnostics
+                          if d.code == "data_consistent"), None),
         timings_ms={
             "analyse_stations": (t1 - t0) * 1e3,
             "solve": (t2 - t1) * 1e3,

@@ -11,7 +11,8 @@ from starlette.concurrency import run_in_threadpool
 from calib_core.errors import DegenerateDataError
 from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
-from ..deps import station_analysis
+from ..deps import service, station_analysis
+from ..service import Service
 
 router = APIRouter(tags=["plan"])
 
@@ -43,3 +44,9 @@ async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = 
                        analysed: Callable = Depends(station_analysis)) -> dict:
     """Named station TCPs (base mm) at the longest step that keeps the board in view."""
     return await run_in_threadpool(_plan, analysed, session_id, kind)
+
+
+@router.get("/sessions/{session_id}/next_move")
+async def next_move(session_id: str, svc: Service = Depends(service)) -> dict:
+    """The next station of the session's plan (or done); arrival at its TCP captures it."""
+    return await run_in_threadpool(svc.next_move, session_id)
