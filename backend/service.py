@@ -33,7 +33,13 @@ from calib_core.jsonable import jsonable
 from calib_core.messages import sentence
 from calib_core.options import LIFTS, METHODS, SolveOptions, check_choice
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
-from calib_core.pipeline import StationAnalysis, calibrate, check_touches, verify_analyses
+from calib_core.pipeline import (
+    NOISE_SETTINGS,
+    StationAnalysis,
+    calibrate,
+    check_touches,
+    verify_analyses,
+)
 from calib_core.session import Session, Station, check_point3
 
 from . import analysis as analysis_worker
@@ -397,6 +403,8 @@ class Service:
                 "camera_id": body.get("camera_id") or "default",
                 "operator": body.get("operator"), "notes": body.get("notes"),
                 "plan": plan,
+                # noise settings (solver priors, calib_core.pipeline.NOISE_SETTINGS)
+                **{k: float(body[k]) for k in NOISE_SETTINGS if body.get(k) is not None},
             },
         )
         self.store.create_session(rec)
@@ -788,7 +796,9 @@ class Service:
                                        "camera_id": rec.setup["camera_id"],
                                        "method": rec.setup["method"],
                                        "lift": rec.setup["lift"],
-                                       "session_id": rec.id})
+                                       "session_id": rec.id,
+                                       **{k: rec.setup[k] for k in NOISE_SETTINGS
+                                          if rec.setup.get(k) is not None}})
         if rec.setup.get("operator"):  # exports name who calibrated (a bundle: no null)
             s.meta["operator"] = rec.setup["operator"]
 

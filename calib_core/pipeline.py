@@ -56,6 +56,7 @@ __all__ = [
     "analyse_stations",
     "calibrate",
     "check_touches",
+    "noise_from_meta",
     "solve_analyses",
     "touch_observations",
     "verify_analyses",
@@ -216,11 +217,37 @@ class CalibrationOutcome:
         }
 
 
-def _noise_from_meta(meta: dict) -> NoiseModel:
+#: session ``meta`` keys of the noise settings (1σ per axis, mm) and their accepted range
+NOISE_SETTINGS = {"robot_repeatability_mm": "robot_mm", "touch_sigma_mm": "touch_mm"}
+NOISE_SETTING_RANGE_MM = (1e-4, 5.0)
+
+
+def noise_from_meta(meta: dict) -> NoiseModel:
+    """The solver's noise prior from the session settings (defaults where absent).
+
+    Raises
+    ------
+    InvalidInputError
+        A setting that is not a number in [0.0001, 5] mm.
+    """
     n = NoiseModel()
-    for key, attr in (("robot_repeatability_mm", "robot_mm"), ("touch_sigma_mm", "touch_mm")):
-        if key in meta:
-            setattr(n, attr, float(meta[key]))
+    lo, hi = NOISE_SETTING_RANGE_MM
+    for key, attr in NOISE_SETTINGS.items():
+        if meta.get(key) is None:
+            continue
+        try:
+            v = float(meta[key])
+        except (TypeError, ValueError):
+            v = float("nan")
+        if not lo <= v <= hi:
+            raise InvalidInputError(
+                f"{key} must be a number of mm in [{lo:g}, {hi:g}], got {meta[key]!r}",
+                hint="give the robot's repeatability and the touch accuracy as 1σ per axis "
+                     "in mm (e.g. 0.01 and 0.02), or leave them out for the defaults",
+                field=key, message_code="err_noise_setting_range",
+                params={"key": key, "lo": f"{lo:g}", "hi": f"{hi:g}", "value": repr(meta[key])},
+                hint_code="hint_noise_setting")
+        setattr(n, attr, v)
     return n
 
 
@@ -264,7 +291,7 @@ def solve_analyses(
         )
     touches = touch_observations(board, session.touches)
     observations = [a.observation() for a in analyses]
-    noise = _noise_from_meta(session.meta)
+    noise = noise_from_meta(session.meta)
     # gross mistakes (names, swapped/flipped TCPs, units, mirrored camera) before any number
     consistency = check_consistency(board, touches, observations, noise=noise)
     consistency_item = _sentence(
