@@ -1,9 +1,11 @@
 """The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
---insecure --opcua [opc.tcp://HOST:PORT]]`` starts the calibration service (and an OPC UA server
-for PLCs, docs/plc.md); binding to a non-loopback address needs a token
-(``--token`` or ``GANTRYCAL_TOKEN``) unless ``--insecure`` is given.
+--insecure --opcua [opc.tcp://HOST:PORT] --store postgresql://… --cell-id C
+--fallback-sqlite]`` starts the calibration service (and an OPC UA server for PLCs,
+docs/plc.md); binding to a non-loopback address needs a token (``--token`` or
+``GANTRYCAL_TOKEN``) unless ``--insecure`` is given. ``gantrycal db …`` and
+``gantrycal registry …`` are in backend/registry_cli.py.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import socket
 import sys
 from pathlib import Path
 
@@ -52,6 +55,15 @@ def _serve_parser() -> argparse.ArgumentParser:
                    help="seconds between two parts of a request body before it is dropped")
     p.add_argument("--max-concurrent-uploads", type=int, default=2,
                    help="large uploads (> 1 MB) read at once; one more is answered 503")
+    p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
+                   help="postgresql://user:pass@host/db: the plant's calibration registry "
+                   "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
+    p.add_argument("--cell-id", default=os.environ.get("GANTRYCAL_CELL_ID"),
+                   help="this cell's name in the registry's records and audit "
+                   "(default $GANTRYCAL_CELL_ID, else the host name)")
+    p.add_argument("--fallback-sqlite", action="store_true",
+                   help="if the database is unreachable at start-up, run on --data-dir's "
+                   "SQLite (said in /health) instead of refusing to start")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
     return p
@@ -68,6 +80,11 @@ def serve(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 2
+    if args.store and not args.store.startswith(("postgresql://", "postgres://")):
+        print(f"gantrycal serve: --store takes a postgresql://user:pass@host/db URL, not "
+              f"{args.store.split('://')[0]!r}; the local SQLite store is --data-dir DIR",
+              file=sys.stderr)
+        return 2
     opcua_url = _opcua_url(args)
     if opcua_url is None:
         return 2
@@ -83,6 +100,8 @@ def serve(argv: list[str]) -> int:
         header_timeout_s=args.header_timeout,
         max_concurrent_uploads=args.max_concurrent_uploads,
         body_idle_timeout_s=args.body_idle_timeout,
+        store=args.store or None,
+        cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
     )
     problem = _data_dir_problem(settings.data_dir)
     if problem:
@@ -93,14 +112,32 @@ def serve(argv: list[str]) -> int:
     import uvicorn
 
     from .app import create_app
+    from .migrations import SchemaError
+    from .store import StoreUnavailable
 
     logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    app = create_app(settings)
+    try:
+        app = create_app(settings)
+    except StoreUnavailable as e:
+        print(f"gantrycal serve: cannot open the calibration store {e.where}: {e.reason}\n"
+              "  check the URL, that the database server runs and accepts this host/user, "
+              "or start with --fallback-sqlite to run on this cell's local SQLite",
+              file=sys.stderr)
+        return 2
+    except SchemaError as e:
+        print(f"gantrycal serve: {e}", file=sys.stderr)
+        return 2
+    store = app.state.store
+    if store.fallback_reason:
+        print(f"gantrycal: WARNING running on the local SQLite store: {store.fallback_reason}",
+              file=sys.stderr, flush=True)
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
     host = f"[{shown}]" if ":" in shown else shown
     auth = "token required for writes" if settings.token else "no token"
+    where = store.describe().get("url") or "sqlite"
     print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
-          f"{settings.source}; data {settings.data_dir.resolve()}; {auth})", flush=True)
+          f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
+          f"{settings.cell_id}; {auth})", flush=True)
     if settings.opcua_url:
         print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
               "docs/plc.md)", flush=True)
@@ -151,6 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "serve":
         return serve(argv[1:])
+    if argv and argv[0] in ("db", "registry"):
+        from . import registry_cli
+
+        return (registry_cli.db_main if argv[0] == "db" else registry_cli.registry_main)(
+            argv[1:])
     try:
         from calib_core import cli as core_cli
     except ImportError as e:
@@ -162,7 +204,9 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     if argv in ([], ["-h"], ["--help"]):
-        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n")
+        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n"
+              "gantrycal db      schema migrations (gantrycal db upgrade|status)\n"
+              "gantrycal registry  list|show|activate|audit|export calibrations\n")
     return core_cli.main(argv)
 
 

@@ -11,6 +11,10 @@ Every error body has one shape: ``{"code", "message", "hint", ...fields}``.
   with the current ``state`` and ``next_action``
 - :class:`NotFound` → 404; :class:`StaleRevision` → 412; :class:`Unauthorized` → 401;
   :class:`Forbidden` → 403
+- :class:`~backend.store.StoreUnavailable` (database unreachable, connection lost mid-write:
+  rolled back) → 503 ``store_unavailable`` with the reason and ``Retry-After``;
+  :class:`~backend.store.BlobMissing` (a session whose captures are on another cell) → 409
+  ``capture_not_on_this_cell``
 - request validation (FastAPI/pydantic) → 422 ``invalid_request`` with each bad field
 - a full data folder (ENOSPC) → 507 ``storage_full``; a read-only one (EROFS) → 503
   ``storage_read_only``; nothing of the request is saved (the store writes atomically)
@@ -30,8 +34,10 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib_core.errors import CalibError, TooLargeError
+from calib_core.messages import sentence
 from calib_core.report import PdfRendererMissingError, PdfRenderError
 
+from .store import BlobMissing, StoreUnavailable
 from .workflow import InvalidTransition
 
 log = logging.getLogger("gantrycal.backend")
@@ -124,6 +130,43 @@ def install(app: FastAPI) -> None:
     async def _api_error(request: Request, exc: ApiError):
         headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
         return _json(exc.status, exc.to_dict(), headers)
+
+    @app.exception_handler(StoreUnavailable)
+    async def _store_unavailable(request: Request, exc: StoreUnavailable):
+        log.warning("store unavailable on %s %s: %s", request.method, request.url.path,
+                    exc.reason)
+        where = exc.where or "the database"
+        if exc.outcome_unknown:
+            code, msg = "err_store_outcome_unknown", (
+                f"the connection to {where} broke while this change was being committed "
+                f"({exc.reason}): it may or may not have been saved")
+            hint = ("reload (GET) and look before you retry: a retry with the same If-Match "
+                    "is refused as stale if the change was saved, never applied twice")
+            hint_code = "hint_store_reload_check"
+        else:
+            code, msg = "err_store_unavailable", (
+                f"the calibration database {where} is unreachable ({exc.reason}); nothing "
+                "from this request was saved")
+            hint = f"retry in {exc.retry_after_s} s; if it lasts, check the database server"
+            hint_code = "hint_store_retry"
+        body = error_body("store_unavailable", msg, hint, reason=exc.reason, store=where,
+                          outcome_unknown=exc.outcome_unknown,
+                          retry_after_s=exc.retry_after_s, message_code=code,
+                          params={"store": where, "reason": exc.reason},
+                          hint_items=[sentence(hint_code, hint,
+                                               seconds=str(exc.retry_after_s))])
+        return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
+
+    @app.exception_handler(BlobMissing)
+    async def _blob_missing(request: Request, exc: BlobMissing):
+        msg = (f"the capture file {exc.name} is not on this cell ({exc.cell_id or 'this server'}"
+               f", {exc.blob_dir}): a session keeps its captures on the cell that took them")
+        hint = "open the session on the cell that took it (GET /api/v1/sessions shows cell_id)"
+        return _json(409, error_body(
+            "capture_not_on_this_cell", msg, hint, blob=exc.name, cell_id=exc.cell_id,
+            message_code="err_capture_not_on_this_cell",
+            params={"blob": exc.name, "cell": str(exc.cell_id or "-")},
+            hint_items=[sentence("hint_open_on_its_cell", hint)]))
 
     @app.exception_handler(InvalidTransition)
     async def _transition(request: Request, exc: InvalidTransition):
