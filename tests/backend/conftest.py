@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import warnings
 from dataclasses import dataclass
 
@@ -121,3 +122,30 @@ def solved_upload_session(c, sim_files: SimFiles, verification=True) -> str:
 def rotation_error_deg(Ra, Rb) -> float:
     c = (np.trace(np.asarray(Ra).T @ np.asarray(Rb)) - 1) / 2
     return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+@pytest.fixture(scope="session")
+def pg_cluster():
+    """One throw-away PostgreSQL cluster for the test run (tests/backend/pg_cluster.py)."""
+    from .pg_cluster import Cluster
+
+    try:
+        cluster = Cluster()
+    except RuntimeError as e:  # the package is not installed (and could not be)
+        pytest.skip(f"no PostgreSQL server for the tests: {e}")
+    try:
+        cluster.start()
+    except subprocess.CalledProcessError as e:  # installed but broken: a failure, not a skip
+        cluster.stop()
+        pytest.fail(f"the test PostgreSQL cluster did not start: {e}\n"
+                    f"{(e.stderr or b'').decode()[-800:]}")
+    yield cluster
+    cluster.stop()
+
+
+@pytest.fixture
+def pg_url(pg_cluster):
+    """A fresh, empty database on the test cluster (dropped afterwards)."""
+    name = pg_cluster.new_database()
+    yield pg_cluster.url(name)
+    pg_cluster.drop_database(name)
