@@ -70,6 +70,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     page.locator("[data-next-action=create]").click()
     assert page.locator("#error-box").is_visible()
     page.fill("#operator", "Li Wei")
+    page.locator("#error-close").click()
     save(page, shots, f"20-setup-{tag}", docs)
     press_next(page, "create")
     wait_step(page, "touch")
