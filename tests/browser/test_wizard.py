@@ -123,7 +123,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
 
 def check_board_download(page) -> None:
     """The set-up step offers the printable board for the board typed in, as PDF and SVG."""
-    page.locator("details.card summary").first.click()
+    page.locator("details.card:has(#board_spacing) > summary").click()
     page.fill("#board_spacing", "15")
     page.select_option("#board_paper", "A3")
     with page.expect_download() as dl:
@@ -141,7 +141,7 @@ def check_board_download(page) -> None:
     href = page.locator("[data-testid=board-svg]").get_attribute("href")
     assert "spacing_mm=15" in href and "paper=A3" in href and "cols=4" in href
     page.fill("#board_spacing", "12")  # back to the rig's board for the session
-    page.locator("details.card summary").first.click()
+    page.locator("details.card:has(#board_spacing) > summary").click()
 
 
 # three or more ASCII words in a row (numbers, units such as "mm"/"ppm" and ids such as "P0" or
