@@ -33,11 +33,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks._live import API, free_port, request  # noqa: E402
 from calib_core.formats import bundle_to_zip_bytes, write_npy  # noqa: E402
 from calib_core.formats.images import encode_png  # noqa: E402
 from calib_core.simulate import simulate_session  # noqa: E402
-
-API = "/api/v1"
 
 
 def _server_stack() -> str:
@@ -47,23 +46,6 @@ def _server_stack() -> str:
     http = "httptools" if importlib.util.find_spec("httptools") else "h11"
     loop = "uvloop" if importlib.util.find_spec("uvloop") else "asyncio"
     return f"{http} + {loop}"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def request(conn, method, path, body=None, headers=None):
-    h = dict(headers or {})
-    if isinstance(body, dict | list):
-        body = json.dumps(body).encode()
-        h.setdefault("Content-Type", "application/json")
-    conn.request(method, path, body=body, headers=h)
-    r = conn.getresponse()
-    data = r.read()
-    return r.status, data
 
 
 def start_server(data_dir: str, store: str | None = None):
