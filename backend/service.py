@@ -48,6 +48,7 @@ from . import workflow as wf
 from .config import Settings
 from .errors import Conflict, NotFound, PayloadTooLarge, StaleRevision, Unprocessable
 from .events import EventBroker
+from .session_steps import step_fields
 from .sim_rig import SimulatedRig
 from .sources import CameraSource, RobotTcp
 from .store import (
@@ -291,7 +292,7 @@ class Service:
             or (s["what"] == "verification_data" and any(
                 i.stale for i in [*rec.verification_touches.values(),
                                   *rec.verification_stations.values()])))]
-        return jsonable({
+        out = jsonable({
             "id": rec.id,
             "state": rec.state,
             "revision": rec.revision,
@@ -319,6 +320,10 @@ class Service:
             "calibration_id": rec.calibration_id,
             **self._consistency_view(rec),
         })
+        # the step bar as the server decides it (backend/session_steps.py)
+        out.update(step_fields(rec, self._facts(rec), camera_kind=self.camera.kind,
+                               mistake=out["next_action"]["code"] == "fix_mistake"))
+        return out
 
     def _consistency_view(self, rec: SessionRec) -> dict[str, Any]:
         """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes

@@ -243,6 +243,15 @@ class Facts:
     verification_max_mm: float | None = None
     tolerance_mm: float = 0.2
     verification_started: bool = False
+    # --- what the step bar needs beyond the next action (see :func:`steps_view`)
+    flagged_corners: frozenset[str] = frozenset()  # calibration touches the check flags
+    flagged_verification_corners: frozenset[str] = frozenset()
+    result: str = "none"  # "none" | "fresh" | "stale"
+    verification_result: str = "none"  # "none" | "pass" | "fail" | "stale"
+    verification_data_stale: bool = False  # a verification touch or station is stale
+    plan_stations: tuple[str, ...] = ()  # the names of the session's station plan, in order
+    camera_captures: bool = True  # the server's camera source captures by itself (not upload)
+    mistake: bool = False  # the data disagree (a gross mistake is named, backend/fixes.py)
 
 
 @dataclass(frozen=True)
@@ -343,3 +352,133 @@ def next_action(state: State, facts: Facts) -> NextAction:
             {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"},
         )
     return NextAction("done", "This calibration is accepted and active; nothing left to do.")
+
+
+# --------------------------------------------------------------------------- the step bar
+
+#: the wizard's steps, in order (frontend/app.js draws them; the server says their status)
+STEPS = ("setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept")
+#: why a step has its status (the browser's "reason.<code>" texts)
+STEP_REASONS = (
+    "mistake", "plan_stations_left", "verification_stations_left", "corner_flagged",
+    "needs_touches", "needs_stations", "result_stale", "needs_solve", "verification_data_stale",
+    "needs_verification_touches", "verification_failed", "verification_stale",
+    "needs_verification_data", "needs_passed_verification",
+)
+#: the step of each state's next action (SOLVED: see :func:`current_step`)
+_STEP_OF_STATE = {
+    S.TOUCHING: "touch", S.CAPTURING: "capture", S.READY_TO_SOLVE: "solve",
+    S.READY_TO_VERIFY: "verify", S.VERIFIED: "accept", S.VERIFICATION_FAILED: "verify",
+}
+
+
+def plan_pending(state: State, facts: Facts) -> bool:
+    """The session's plan still has stations to capture before the solve."""
+    return (State(state) in (S.CAPTURING, S.READY_TO_SOLVE) and facts.result != "fresh"
+            and any(n not in facts.stations for n in facts.plan_stations))
+
+
+def verification_stations_left(state: State, facts: Facts) -> bool:
+    """Verification walks the recommended stations first (a capturing camera source); the
+    operator may still verify earlier."""
+    return (State(state) is S.READY_TO_VERIFY and facts.verification_result == "none"
+            and facts.camera_captures
+            and facts.verification_stations < RECOMMENDED_VERIFICATION_STATIONS)
+
+
+def current_step(state: State, facts: Facts) -> tuple[str, str | None]:
+    """The one step the session is at and why (``reason``: None, ``mistake``,
+    ``plan_stations_left`` or ``verification_stations_left``)."""
+    state = State(state)
+    if state is S.ACCEPTED:
+        return "accept", None
+    if facts.mistake:  # the fix is about the touches until the moves tell rows from columns
+        return ("capture" if len(facts.stations) > 1 else "touch"), "mistake"
+    if plan_pending(state, facts):
+        return "capture", "plan_stations_left"
+    if verification_stations_left(state, facts):
+        return "vcapture", "verification_stations_left"
+    if state is S.SOLVED:  # as next_action: touch A–D again, then capture
+        touched = facts.verification_started and set(CORNERS) <= facts.verification_corners
+        return ("vcapture" if touched else "vtouch"), None
+    return _STEP_OF_STATE[state], None
+
+
+def _other_step(step: str, state: State, facts: Facts) -> tuple[str, str | None]:
+    """(status, reason) of a step that is not the current one."""
+    allowed = set(allowed_events(state))
+    touched = set(CORNERS) <= facts.corners
+    solved = facts.result == "fresh"
+    v_corners = len(set(CORNERS) & facts.verification_corners)
+    vr = facts.verification_result
+    if step == "setup":
+        return "done", None
+    if step == "touch":
+        if facts.flagged_corners:
+            return "warn", "corner_flagged"
+        return ("done", None) if touched else ("todo", None)
+    if step == "capture":
+        if set(REQUIRED_STATIONS) <= set(facts.stations):
+            return "done", None
+        return ("todo", None) if allowed & {E.STATION, E.STATIONS_DONE} else (
+            "blocked", "needs_touches")
+    if step == "solve":
+        if solved:
+            return "done", None
+        if facts.result == "stale":
+            return "stale", "result_stale"
+        if E.SOLVE in allowed:
+            return "todo", None
+        return "blocked", "needs_stations" if touched else "needs_touches"
+    if step in ("vtouch", "vcapture"):
+        if not solved:
+            return (("stale", "verification_data_stale") if facts.verification_data_stale
+                    else ("blocked", "needs_solve"))
+        if step == "vtouch":
+            if facts.flagged_verification_corners:
+                return "warn", "corner_flagged"
+            if v_corners == 4:
+                return "done", None
+            if facts.verification_data_stale and v_corners == 0:
+                return "stale", "verification_data_stale"
+            return "todo", None
+        if facts.verification_stations > 0:
+            return "done", None
+        return ("todo", None) if v_corners == 4 else ("blocked", "needs_verification_touches")
+    if step == "verify":
+        if vr == "pass":
+            return "done", None
+        if vr == "fail":
+            return "failed", "verification_failed"
+        if vr == "stale":
+            return "stale", "verification_stale"
+        if state is S.READY_TO_VERIFY:
+            return "todo", None
+        return "blocked", "needs_verification_data"
+    # accept
+    if state is S.VERIFICATION_FAILED:
+        return "blocked", "verification_failed"
+    return "blocked", "needs_passed_verification"
+
+
+def steps_view(state: State, facts: Facts) -> dict:
+    """What the wizard draws in its step bar, decided here rather than mirrored in the browser:
+    the events the state allows, the current step, and each step's status (``done``,
+    ``current``, ``todo``, ``warn``, ``stale``, ``failed``, ``blocked``) with a reason code for
+    all but done/todo. Exactly one step is ``current_step``; its status is ``current`` (or
+    ``failed`` after a failed verification); an accepted session has every step done."""
+    state = State(state)
+    cur, cur_reason = current_step(state, facts)
+    steps = []
+    for step in STEPS:
+        if state is S.ACCEPTED:
+            status, reason = "done", None
+        elif step == cur:
+            failed = step == "verify" and state is S.VERIFICATION_FAILED
+            status, reason = ("failed", "verification_failed") if failed else (
+                "current", cur_reason)
+        else:
+            status, reason = _other_step(step, state, facts)
+        steps.append({"step": step, "status": status, "reason": reason})
+    return {"allowed_events": [e.value for e in allowed_events(state)],
+            "current_step": cur, "steps": steps}

@@ -23,7 +23,6 @@ const S = {
   lastCaptured: {}, // phase → name of the station captured last
   jogStep: 10,
 };
-const PLAN_STATES = ["capturing", "ready_to_solve"];
 
 const $ = (sel, root = document) => root.querySelector(sel);
 const $$ = (sel, root = document) => Array.from(root.querySelectorAll(sel));
@@ -42,74 +41,25 @@ function freshStations(list) { return (list || []).filter((s) => !s.stale); }
 function stationByName(list, name) { return (list || []).find((s) => s.name === name); }
 function verif(s) { return (s && s.verification) || {}; }
 
+/** The step bar as the server decides it (session view: ``current_step``, ``steps`` with
+ * ``status`` + ``reason``, ``allowed_events``; backend/workflow.py steps_view): not mirrored. */
+function stepOf(s, step) { return ((s && s.steps) || []).find((x) => x.step === step) || {}; }
 function stepStatus(step, s) {
   if (!s) return step === "setup" ? "current" : "blocked";
-  const state = s.state;
-  const touchesDone = freshCorners(s.touches).length === 4;
-  const names = freshStations(s.stations).map((x) => x.name);
-  const stationsDone = REQUIRED.every((n) => names.includes(n));
-  const solved = s.result && !s.result_stale;
-  const v = verif(s);
-  const vCorners = freshCorners(v.touches).length;
-  const vStations = freshStations(v.stations).length;
-  const vStale = Object.values(v.touches || {}).some((x) => x.stale) || (v.stations || []).some((x) => x.stale);
-  const vr = v.result && !v.result_stale ? v.result : null;
-  const code = s.next_action && s.next_action.code;
-  const current = {
-    touch_corner: "touch", capture_station: "capture", solve: "solve",
-    start_verification: "vtouch", verification_touch: "vtouch", verification_station: "vcapture",
-    verify: "verify", redo_verification: "verify", accept: "accept",
-    fix_mistake: freshStations(s.stations).length > 1 ? "capture" : "touch",
-  }[code];
-  if (state === "accepted") return "done";
-  if (planPending(s)) {
-    if (step === "capture") return "current";
-    if (step === "solve") return "todo";
-  }
-  if (verifyMore(s)) {
-    if (step === "vcapture") return "current";
-    if (step === "verify") return "todo";
-  }
-  if (step === current) return step === "verify" && code === "redo_verification" ? "failed" : "current";
-  switch (step) {
-    case "setup": return "done";
-    case "touch":
-      if ((s.touch_checks || []).some((c) => !c.ok)) return "warn";
-      return touchesDone ? "done" : "todo";
-    case "capture": return stationsDone ? "done" : (touchesDone ? "todo" : "blocked");
-    case "solve":
-      if (solved) return "done";
-      if (s.result && s.result_stale) return "stale";
-      return touchesDone && stationsDone ? "todo" : "blocked";
-    case "vtouch":
-      if (!solved) return vStale ? "stale" : "blocked";
-      if ((v.touch_checks || []).some((c) => !c.ok)) return "warn";
-      return vCorners === 4 ? "done" : (vStale && vCorners === 0 ? "stale" : "todo");
-    case "vcapture":
-      if (!solved) return vStale ? "stale" : "blocked";
-      return vStations > 0 ? "done" : (vCorners === 4 ? "todo" : "blocked");
-    case "verify":
-      if (vr) return vr.passed ? "done" : "failed";
-      if (v.result && v.result_stale) return "stale";
-      return "blocked";
-    case "accept": return "blocked";
-  }
-  return "todo";
+  return stepOf(s, step).status || "blocked";
 }
+function stepReason(step, s) { return s ? stepOf(s, step).reason || null : null; }
+/** The session's state allows one of these events (the server's ``allowed_events``). */
+function allows(s, ...events) { return !!s && (s.allowed_events || []).some((e) => events.includes(e)); }
 
-/** The plan still has stations to capture before the solve (the wizard walks it by default). */
+/** The plan still has stations to capture before the solve (the server says so; GET
+ * next_move says which one and where). */
 function planPending(s = S.session) {
   const p = S.plan;
-  return !!(s && p && !p.done && !p.error && p.station && PLAN_STATES.includes(s.state) && !(s.result && !s.result_stale));
+  return !!(s && p && !p.done && !p.error && p.station && stepReason("capture", s) === "plan_stations_left");
 }
 
-function currentStep(s) {
-  if (!s) return "setup";
-  if (planPending(s)) return "capture";
-  if (verifyMore(s)) return "vcapture";
-  for (const st of STEPS) if (["current", "failed"].includes(stepStatus(st, s))) return st;
-  return s.state === "accepted" ? "accept" : "setup";
-}
+function currentStep(s) { return s ? s.current_step || "setup" : "setup"; }
 
 function shownStep() { return S.step || currentStep(S.session); }
 
@@ -169,7 +119,7 @@ function nextAction(s, shown) {
       case "vtouch": return touchNext("verification", "vtouch") || go("vcapture");
       case "vcapture": return captureAction("verification", nextVerifyName());
       case "verify":
-        if (s.state === "verification_failed" && verif(s).result && !verif(s).result_stale) return go("vtouch", t("verify.retouch"));
+        if (stepStatus("verify", s) === "failed") return go("vtouch", t("verify.retouch"));
         return { key: "verify", label: t("verify.verify"), action: "verify" };
       case "accept": return { key: "accept", label: t("accept.accept"), action: "accept" };
     }
@@ -177,14 +127,6 @@ function nextAction(s, shown) {
   if (shown === "solve" && cur === "vtouch") return go("vtouch", `${t("solve.to_verification")} →`);
   if (shown === "verify" && cur === "accept") return go("accept", `${t("verify.to_accept")} →`);
   return go(cur);
-}
-
-/** Verification: capture up to the recommended four stations before verifying (a camera
- * source); the operator may verify earlier from the verify step. */
-function verifyMore(s) {
-  const v = verif(s);
-  return s.state === "ready_to_verify" && !v.result && freshStations(v.stations).length < VERIFY_NAMES.length
-    && !!S.health && S.health.source !== "upload";
 }
 
 function nextRequired() {
@@ -305,7 +247,7 @@ function setSession(s, { keepStep = true } = {}) {
 /** The session's plan and the next station (GET /next_move; asking arms capture on arrival). */
 async function refreshPlan() {
   const s = S.session;
-  if (!s || ["touching", "accepted"].includes(s.state)) { S.plan = null; return; }
+  if (!allows(s, "station", "stations_done")) { S.plan = null; return; }
   // once solved, the plan is only shown: asking without arming, so no push captures by itself
   const arm = !(s.result && !s.result_stale);
   try { S.plan = await Api.get(`/sessions/${s.id}/next_move${arm ? "" : "?arm=false"}`); } catch (e) { S.plan = { error: e }; return; }
@@ -408,9 +350,10 @@ function renderWizard() {
   const shown = shownStep();
   $("#stepper").innerHTML = STEPS.map((st, i) => {
     const status = stepStatus(st, s);
+    const reason = stepReason(st, s);
     const icon = { done: "✓", current: "▶", stale: "!", warn: "!", blocked: "○", failed: "✗", todo: String(i + 1) }[status];
     return `<li><button class="step ${status}${st === shown ? " shown" : ""}" data-action="goto" data-step="${st}"
-      data-status="${status}" ${status === "blocked" ? "disabled" : ""} aria-current="${st === shown}">
+      data-status="${status}" ${reason ? `data-reason="${h(reason)}" title="${h(t(`reason.${reason}`))}"` : ""} ${status === "blocked" ? "disabled" : ""} aria-current="${st === shown}">
       <span class="step-icon">${icon}</span><span class="step-text"><span class="step-title">${h(t(`step.${st}`))}</span>
       <span class="step-status">${h(t(`status.${status}`))}</span></span></button></li>`;
   }).join("");
@@ -626,11 +569,12 @@ function renderCapture(phase) {
   const title = phase === "calibration"
     ? `${t("step.capture_plan")} · ${t(`plan.kind_${(S.plan && S.plan.plan) || s.setup.plan || "recommended"}`)}`
     : t("step.vcapture");
-  const done = phase === "calibration" ? plan.filter((x) => x.captured || fresh.includes(x.name)).length : fresh.length;
-  const total = phase === "calibration" ? plan.length : VERIFY_NAMES.length;
+  // one count: the shown station's place in the plan ("7/14" = the 7th of 14), as the
+  // instruction says it; the station buttons below show which are captured
+  const total = phase === "calibration" ? plan.length || names.length : VERIFY_NAMES.length;
   const idx = names.indexOf(name) + 1;
-  const progress = total ? `<span class="progress-pill" data-testid="plan-progress">${done}/${total}</span>` : "";
-  const head = `<div class="plan-head">${progress}<div class="plan-target"><b>${h(t("capture.station_n", { station: name, i: idx, n: total || names.length }))}</b>
+  const progress = `<span class="progress-pill" data-testid="plan-progress" title="${h(t("capture.captured_n", { n: fresh.length }))}">${idx}/${Math.max(total, idx)}</span>`;
+  const head = `<div class="plan-head">${progress}<div class="plan-target"><b>${h(t("capture.station", { station: name }))}</b>
       ${target ? `<span>${h(t("capture.target_tcp"))} <b class="mono" data-testid="target-tcp">${vec(target, 1)}</b> mm</span>` : `<span>${h(stationInstruction(phase, name))}</span>`}
       ${planEntry && planEntry.adds ? `<span class="adds">${h(t("plan.adds"))} ${h(t(`plan.${planEntry.adds}`))}</span>` : ""}</div></div>`;
   const live = `<div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small>${target ? ` <span class="muted">${h(t("capture.to_target"))} <b class="live-dist" data-target="${h(JSON.stringify(target))}"></b></span>` : ""}</div>`;
@@ -728,7 +672,7 @@ function renderSolve() {
   const r = s.result;
   const method = s.result_info && s.result_info.method || s.setup.method;
   const lift = s.result_info && s.result_info.lift || s.setup.lift;
-  const canSolve = !["touching", "capturing", "accepted"].includes(s.state);
+  const canSolve = allows(s, "solve");
   const opts = (r && r.options) || {};
   const corr = (k) => (S.inputs[k] !== undefined ? S.inputs[k] === "1" : !!opts[k]);
   const sw = (k) => `<label class="radio switch"><input type="checkbox" id="${k}" data-switch="${k}" ${corr(k) ? "checked" : ""}><span>${h(t(`solve.${k}`))}</span></label>`;
@@ -830,7 +774,7 @@ function renderVerify() {
   const s = S.session;
   const v = verif(s);
   const r = v.result;
-  const canVerify = ["ready_to_verify", "verified", "verification_failed"].includes(s.state);
+  const canVerify = allows(s, "verify_pass", "verify_fail");
   let out = `<h2>${h(t("step.verify"))}</h2><p class="muted">${h(t("verify.intro", { n: freshStations(v.stations).length, tol: s.setup.tolerance_mm }))}</p>
     <div class="actions"><button class="btn primary big" data-action="verify" ${canVerify ? "" : "disabled"}>${h(r ? t("verify.again") : t("verify.verify"))}</button>
     <button class="btn" data-action="goto" data-step="vcapture">${h(t("verify.more_stations"))}</button></div>`;
@@ -865,7 +809,7 @@ function verifyResult(s, r, stale) {
       <span>${h(t("verify.summary", { mean: num(r.mean_mm), max: num(r.max_mm), rms: num(r.rms_mm), tol: num(tol, 3), n: r.points.length }))}</span></div>
     <div class="card">${barChart(r.points, tol)}</div>
     <div class="card scroll"><table class="table"><thead><tr><th>${h(t("verify.station"))}</th><th>${h(t("touch.corner"))}</th><th>${h(t("verify.error"))} (x, y, z) mm</th><th>|e| mm</th><th></th></tr></thead><tbody>${rows}</tbody></table></div>
-    ${r.passed && s.state === "verified" ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="accept">${h(t("verify.to_accept"))} →</button></div>` : ""}
+    ${r.passed && allows(s, "accept") ? `<div class="actions"><button class="btn primary big" data-action="goto" data-step="accept">${h(t("verify.to_accept"))} →</button></div>` : ""}
     ${!r.passed ? `<div class="note fail-note">${h(t("verify.fail_help"))}<div class="actions"><button class="btn warn-btn" data-action="goto" data-step="vtouch">${h(t("verify.retouch"))}</button><button class="btn warn-btn" data-action="goto" data-step="touch">${h(t("verify.redo_calibration"))}</button></div></div>` : ""}`;
 }
 
@@ -891,7 +835,7 @@ function renderAccept() {
   }
   return `<h2>${h(t("step.accept"))}</h2><p>${h(t("accept.intro", { mean: num(v.mean_mm), max: num(v.max_mm) }))}</p>
     <div class="form-grid">${field("cal_name", "accept.name", "")}${field("accepted_by", "accept.by", s.setup.operator || "", { required: true })}</div>
-    <div class="actions"><button class="btn primary big" data-action="accept" ${s.state === "verified" ? "" : "disabled"}>${h(t("accept.accept"))}</button></div>${downloads}`;
+    <div class="actions"><button class="btn primary big" data-action="accept" ${allows(s, "accept") ? "" : "disabled"}>${h(t("accept.accept"))}</button></div>${downloads}`;
 }
 
 // --- sessions

@@ -6,6 +6,8 @@ import json
 import re
 from pathlib import Path
 
+from backend.workflow import STEP_REASONS
+
 FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
 
 
@@ -47,6 +49,8 @@ def test_dynamic_key_families_are_complete():
         "method": ["lsq", "paper"],
         "lift": ["plane", "bilinear", "nearest"],
         "stale": ["result", "verification_result", "verification_data"],
+        # the step reasons the server gives (backend/workflow.py steps_view)
+        "reason": list(STEP_REASONS),
     }
     missing = [f"{f}.{k}" for f, ks in families.items() for k in ks if f"{f}.{k}" not in en]
     assert not missing, missing
