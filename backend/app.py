@@ -30,6 +30,7 @@ from .events import EventBroker
 from .fastpath import TransformFastPath
 from .http_limits import BodyDeadline, UploadSlots
 from .models import ERROR_RESPONSES
+from .preview import CameraPreview
 from .routers import (
     bundles,
     calibrations,
@@ -38,6 +39,7 @@ from .routers import (
     fixes,
     health,
     plan,
+    preview,
     robot,
     sessions,
     sim,
@@ -195,10 +197,11 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.store = store
     app.state.events = broker
     app.state.sim = rig
+    app.state.preview = CameraPreview(rig, settings.source)  # live preview (sim only)
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan, fixes):
+              transform, sim, events, exports, plan, fixes, preview):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too

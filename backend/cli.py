@@ -17,7 +17,7 @@ import socket
 import sys
 from pathlib import Path
 
-from .config import MB, SOURCES, Settings, is_loopback_host
+from .config import MB, SOURCES, Settings, env_flag, is_loopback_host
 
 
 def _serve_parser() -> argparse.ArgumentParser:
@@ -46,9 +46,11 @@ def _serve_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
-    p.add_argument("--require-operator", action="store_true",
+    p.add_argument("--require-operator", action=argparse.BooleanOptionalAction,
+                   default=env_flag("GANTRYCAL_REQUIRE_OPERATOR", True),
                    help="refuse sessions without an operator name and accepting without who "
-                   "accepts (the wizard always asks for both)")
+                   "accepts (default; --no-require-operator or GANTRYCAL_REQUIRE_OPERATOR=0 "
+                   "for a test bench)")
     p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
                    help="also serve OPC UA for PLCs (docs/plc.md); default address "
                    "opc.tcp://<--host>:4840")

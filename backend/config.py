@@ -2,7 +2,8 @@
 
 Environment variables (all optional) mirror the ``gantrycal serve`` flags:
 ``GANTRYCAL_TOKEN``, ``GANTRYCAL_DATA_DIR``, ``GANTRYCAL_SOURCE``, ``GANTRYCAL_FOLDER``,
-``GANTRYCAL_STORE`` (a ``postgresql://`` URL), ``GANTRYCAL_CELL_ID``.
+``GANTRYCAL_STORE`` (a ``postgresql://`` URL), ``GANTRYCAL_CELL_ID``,
+``GANTRYCAL_REQUIRE_OPERATOR`` (``0`` = ``--no-require-operator``).
 """
 
 from __future__ import annotations
@@ -57,8 +58,9 @@ class Settings:
     edge_margin_px: float = 12.0
     #: verification touches this close to the calibration ones: "the board did not move"
     board_moved_min_mm: float = 2.0
-    #: sessions need an operator and accepting needs who accepts (the wizard asks for both)
-    require_operator: bool = False
+    #: sessions need an operator and accepting needs who accepts (the wizard asks for both);
+    #: on by default (traceability), off with --no-require-operator / GANTRYCAL_REQUIRE_OPERATOR=0
+    require_operator: bool = True
     #: PLC-driven plan (backend/plc_plan.py): arrival = pushed TCP within this many mm of the
     #: target, still there this many seconds later
     plc_tolerance_mm: float = 0.5
@@ -106,6 +108,8 @@ class Settings:
             env["store"] = os.environ["GANTRYCAL_STORE"]
         if os.environ.get("GANTRYCAL_CELL_ID"):
             env["cell_id"] = os.environ["GANTRYCAL_CELL_ID"]
+        if os.environ.get("GANTRYCAL_REQUIRE_OPERATOR"):
+            env["require_operator"] = env_flag("GANTRYCAL_REQUIRE_OPERATOR", True)
         env.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**env)
 
@@ -120,6 +124,14 @@ class Settings:
     def url(self) -> str:
         host = self.host if ":" not in self.host else f"[{self.host}]"
         return f"http://{host}:{self.port}"
+
+
+def env_flag(name: str, default: bool) -> bool:
+    """An on/off environment variable: ``0``, ``false``, ``no``, ``off`` are off."""
+    value = os.environ.get(name, "").strip().lower()
+    if not value:
+        return default
+    return value not in ("0", "false", "no", "off")
 
 
 def is_loopback_host(host: str) -> bool:

@@ -391,11 +391,6 @@ class Service:
         lift = body.get("lift") or "plane"
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
-        if self.settings.require_operator and not (body.get("operator") or "").strip():
-            raise InvalidInputError(
-                "the operator's name is missing: this server records who made each calibration",
-                field="operator", message_code="err_operator_required",
-                hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
@@ -404,6 +399,11 @@ class Service:
                                     f"got {tol}",
                                     field="tolerance_mm", message_code="err_tolerance_range",
                                     params={"tol": str(tol)})
+        if self.settings.require_operator and not (body.get("operator") or "").strip():
+            raise InvalidInputError(
+                "the operator's name is missing: this server records who made each calibration",
+                field="operator", message_code="err_operator_required",
+                hint="type the operator's name in the set-up")
         now = time.time()
         rec = SessionRec(
             id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,

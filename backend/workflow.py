@@ -392,8 +392,8 @@ def current_step(state: State, facts: Facts) -> tuple[str, str | None]:
     state = State(state)
     if state is S.ACCEPTED:
         return "accept", None
-    if facts.mistake:  # the fix is about the touches until the moves tell rows from columns
-        return ("capture" if len(facts.stations) > 1 else "touch"), "mistake"
+    if facts.mistake:  # named from P0 on: the fix, or the move that tells which one, is next
+        return ("capture" if facts.stations else "touch"), "mistake"
     if plan_pending(state, facts):
         return "capture", "plan_stations_left"
     if verification_stations_left(state, facts):

@@ -214,7 +214,7 @@ def run(args, store: str | None) -> int:
 
             # station uploads: redo P0 of a fresh session (same work every time)
             conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
-            status, data = request(conn, "POST", f"{API}/sessions", {})
+            status, data = request(conn, "POST", f"{API}/sessions", {"operator": "bench"})
             sid2 = json.loads(data)["id"]
             for t in session.touches:
                 request(conn, "PUT", f"{API}/sessions/{sid2}/touches/{t.corner}",

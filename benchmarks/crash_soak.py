@@ -112,7 +112,8 @@ def run_step(conn, step, ack: dict, sid: str | None):
     kind, arg = step
     if kind == "create":
         status, data = request(conn, "POST", f"{API}/sessions", {"robot_id": "gantry1",
-                                                                 "camera_id": "cam1"})
+                                                                 "camera_id": "cam1",
+                                                                 "operator": "soak"})
         assert status == 201, data[:200]
         v = json.loads(data)
         ack.update(revision=v["revision"], touches={}, stations={})

@@ -238,7 +238,8 @@ def main(argv=None) -> int:
                                    {"Content-Type": "application/zip"})
             assert status == 201, data[:300]
             sid = json.loads(data)["id"]
-            assert request(conn, "POST", f"{API}/sessions/{sid}/accept", {})[0] == 200
+            assert request(conn, "POST", f"{API}/sessions/{sid}/accept",
+                           {"accepted_by": "bench"})[0] == 200
             print(f"gantrycal PLC load — {os.cpu_count()} CPU(s), loopback, real uvicorn, "
                   f"{args.seconds:.0f} s per phase, one asyncio client process")
             for phase in args.phases.split(","):

@@ -667,9 +667,21 @@ class SimRig:
         facing = board2cam[:3, 2] @ board2cam[:3, 3] < 0
         return inside.all(axis=1) & facing
 
-    def _render(self, board2cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def preview_image(self, tcp_commanded, seed: int = 0) -> np.ndarray:
+        """The image the camera would take at a commanded TCP (base mm), for a live preview:
+        no repeatability noise, and image noise from its own generator (``seed``), so the rig's
+        random stream — and with it every later capture — is untouched. uint8 (H, W)."""
+        cmd = check_point3(tcp_commanded, name="tcp_commanded")
+        cam2base = self.cam2tool.copy()
+        cam2base[:3, 3] += self.axis_matrix @ cmd
+        board2cam = invert_transform(cam2base) @ self.board2base
+        image, _ = self._render(board2cam, np.random.default_rng(seed))
+        return image
+
+    def _render(self, board2cam: np.ndarray,
+                rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         cfg = self.config
-        rng = self.rng
+        rng = self.rng if rng is None else rng
         dx, dy = self._dx, self._dy
         o = board2cam[:3, 3]
         ex, ey, n = board2cam[:3, 0], board2cam[:3, 1], board2cam[:3, 2]
@@ -710,7 +722,7 @@ class SimRig:
             ) * np.float32(cfg.xy_noise_mm * s)
         invalid = ~valid
         if cfg.hole_fraction > 0:
-            invalid |= self._holes(on_board)
+            invalid |= self._holes(on_board, rng=rng)
 
         # ---------------- image
         image = self._shade(bx, by, qx, qy, front, board2cam)
@@ -718,7 +730,7 @@ class SimRig:
             # structured light loses dark (and glossy) print: the holes cling to the dark areas
             # (the circles of a dark-on-light board, the board around light circles)
             dark = on_board & (np.abs(image - INK_GRAY) < 0.5 * (PAPER_GRAY - INK_GRAY))
-            invalid |= self._holes(dark, cfg.dark_hole_fraction, cell=4)
+            invalid |= self._holes(dark, cfg.dark_hole_fraction, cell=4, rng=rng)
         if self._illumination is not None:
             image = image * self._illumination
         if cfg.specular_gray > 0 and on_board.any():
@@ -742,12 +754,14 @@ class SimRig:
             )
         return np.clip(np.rint(image), 0, 255).astype(np.uint8), cloud
 
-    def _holes(self, on_board: np.ndarray, fraction: float | None = None, cell: int = 24):
+    def _holes(self, on_board: np.ndarray, fraction: float | None = None, cell: int = 24,
+               rng: np.random.Generator | None = None):
         # blob-shaped holes: threshold a smooth random field at the quantile that removes the
         # requested fraction of the board's (or the masked) pixels
         cfg = self.config
         fraction = cfg.hole_fraction if fraction is None else fraction
-        coarse = self.rng.standard_normal((cfg.height // cell + 3, cfg.width // cell + 3)).astype(
+        rng = self.rng if rng is None else rng
+        coarse = rng.standard_normal((cfg.height // cell + 3, cfg.width // cell + 3)).astype(
             np.float32
         )
         field_ = cv2.resize(

@@ -56,7 +56,7 @@ function allows(s, ...events) { return !!s && (s.allowed_events || []).some((e) 
  * next_move says which one and where). */
 function planPending(s = S.session) {
   const p = S.plan;
-  return !!(s && p && !p.done && !p.error && p.station && stepReason("capture", s) === "plan_stations_left");
+  return !!(s && p && !p.done && !p.error && p.station && currentStep(s) === "capture");
 }
 
 function currentStep(s) { return s ? s.current_step || "setup" : "setup"; }
@@ -376,6 +376,7 @@ function renderWizard() {
   updateBoardLinks();
   I18n.apply(panel);
   updateLiveTcp();
+  schedulePreview();
 }
 
 /** What scrolls the wizard's step: the panel, or the whole work area on a narrow screen. */
@@ -611,8 +612,67 @@ function renderCapture(phase) {
   }
   if (phase === "verification" && fresh.length > 0) cont = `<button class="btn" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: fresh.length }))} →</button>`;
   return `<h2>${h(title)}</h2>${head}${plc}${planErr}
-    <div class="actions">${manual}${cont}</div>${live}
+    <div class="actions">${manual}${cont}</div>${live}${previewHtml()}
     ${result}<div class="station-btns">${btns}</div>${isSim() ? simControls(jog) : ""}${upload}`;
+}
+
+// ------------------------------------------------------------------ live preview
+// GET /camera/preview.jpg while a capture step is on screen, ~1 Hz, one request at a time,
+// If-None-Match so a still gantry costs a 304 (the server renders at most 2/s, backend/preview.py)
+const PREVIEW_MS = 1000;
+S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, timer: null, busy: false };
+
+function previewHtml() {
+  if (!S.health) return "";
+  if (!S.health.preview) return `<p class="muted small" data-testid="no-preview">${h(t("preview.none"))}</p>`;
+  return `<div class="preview-card" data-testid="live-preview"><div class="shot" style="aspect-ratio:${(S.sim && S.sim.image_size || [4, 3]).join("/")}">
+      <img id="preview-img" alt="${h(t("preview.title"))}" ${S.preview.url ? `src="${S.preview.url}"` : ""}></div>
+    <div><h3>${h(t("preview.title"))}</h3><p id="preview-text" class="small">${h(previewText())}</p></div></div>`;
+}
+
+function previewText() {
+  const p = S.preview;
+  if (p.found == null) return t("preview.waiting");
+  const tcp = vec(p.tcp, 1);
+  return p.found > 0 ? t("preview.found", { found: p.found, expected: p.expected, tcp }) : t("preview.not_found", { tcp });
+}
+
+function previewWanted() {
+  return S.view === "wizard" && !!S.health && !!S.health.preview && !!S.session
+    && ["capture", "vcapture"].includes(shownStep()) && document.visibilityState === "visible";
+}
+
+function schedulePreview() {
+  if (!S.preview.timer && previewWanted()) S.preview.timer = setTimeout(tickPreview, 0);
+}
+
+async function tickPreview() {
+  const p = S.preview;
+  p.timer = null;
+  if (!previewWanted()) return;
+  if (!p.busy) {
+    p.busy = true;
+    try {
+      const r = await fetch(`${Api.base}/camera/preview.jpg`, { headers: p.etag ? { "If-None-Match": p.etag } : {} });
+      if (r.status === 200) {
+        const url = URL.createObjectURL(await r.blob());
+        if (p.url) URL.revokeObjectURL(p.url);
+        p.url = url;
+        p.etag = r.headers.get("ETag");
+      }
+      if (r.status === 200 || r.status === 304) {
+        p.found = Number(r.headers.get("X-Circles-Found"));
+        p.expected = Number(r.headers.get("X-Circles-Expected"));
+        p.tcp = (r.headers.get("X-Preview-Tcp") || "").split(",").map(Number);
+      }
+      const img = $("#preview-img");
+      if (img && p.url && img.getAttribute("src") !== p.url) img.src = p.url;
+      const txt = $("#preview-text");
+      if (txt) txt.textContent = previewText();
+    } catch (e) { /* the live dot shows a lost server; the preview just pauses */ }
+    p.busy = false;
+  }
+  if (previewWanted()) p.timer = setTimeout(tickPreview, PREVIEW_MS);
 }
 
 /** The simulator's own controls: jog the gantry, put the rig back. */

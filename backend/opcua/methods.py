@@ -238,7 +238,8 @@ METHODS: tuple[MethodSpec, ...] = (
                "arriving at the planned station captures it", "POST /robot/tcp", push_tcp),
     MethodSpec("StartSession", (Arg("RobotId", "String", "'' = default"),
                                 Arg("CameraId", "String", "'' = default"),
-                                Arg("Operator", "String", "who calibrates"),
+                                Arg("Operator", "String", "who calibrates (required "
+                                    "unless the server runs with --no-require-operator)"),
                                 Arg("ToleranceMm", _D3, "verification tolerance, 0 = 0.2"),
                                 Arg("Plan", "String", "recommended, paper, '' = recommended")),
                (Arg("SessionId", "String", "the new session, now the active one"),),

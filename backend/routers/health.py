@@ -19,4 +19,5 @@ def health(request: Request) -> dict:
     status = "ok" if store.get("reachable", True) else "degraded"
     return {"status": status, "version": calib_core.__version__, "source": s.source,
             "auth_required": bool(s.token), "operator_required": bool(s.require_operator),
+            "preview": request.app.state.preview.available,
             "time": time.time(), "store": store}

@@ -88,6 +88,10 @@ def upload_station(c: TestClient, sid: str, name: str, files, *, phase="calibrat
 
 
 def new_session(c: TestClient, **body) -> dict:
+    """A new session; with an operator unless the test says otherwise (operator=None): the
+    server requires one by default."""
+    body.setdefault("operator", "ada")
+    body = {k: v for k, v in body.items() if v is not None}
     r = c.post(f"{API}/sessions", json=body)
     assert r.status_code == 201, r.text
     return r.json()
@@ -102,9 +106,9 @@ def touch_all(c, sid, touches: dict, phase="calibration"):
     return last.json()
 
 
-def solved_upload_session(c, sim_files: SimFiles, verification=True) -> str:
+def solved_upload_session(c, sim_files: SimFiles, verification=True, **body) -> str:
     """Upload the whole simulated session through the API; returns the session id."""
-    sid = new_session(c, board=sim_files.board)["id"]
+    sid = new_session(c, board=sim_files.board, **body)["id"]
     touch_all(c, sid, sim_files.touches)
     for name, f in sim_files.stations.items():
         r = upload_station(c, sid, name, f)

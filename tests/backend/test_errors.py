@@ -47,7 +47,8 @@ def test_token_required_on_writes_and_transform(tmp_path):
                      403, "bad_token")
         assert_error(c.post(f"{API}/transform", json={"points": [], "tcp": [0, 0, 0]}),
                      401, "unauthorized")
-        ok = c.post(f"{API}/sessions", json={}, headers={"Authorization": "Bearer s3cret"})
+        ok = c.post(f"{API}/sessions", json={"operator": "ada"},
+                    headers={"Authorization": "Bearer s3cret"})
         assert ok.status_code == 201
         sid = ok.json()["id"]
         assert_error(c.delete(f"{API}/sessions/{sid}"), 401, "unauthorized")

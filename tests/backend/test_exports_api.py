@@ -114,7 +114,7 @@ def test_station_plan_from_the_first_capture(client):
     r = client.get(f"/api/v1/sessions/{sid}/plan", params={"kind": "paper"})
     assert r.status_code == 200 and len(r.json()["stations"]) == 3
     assert client.get(f"/api/v1/sessions/{sid}/plan", params={"kind": "x"}).status_code == 422
-    r = client.post("/api/v1/sessions", json={})
+    r = client.post("/api/v1/sessions", json={"operator": "ada"})
     if r.status_code in (200, 201):
         r2 = client.get(f"/api/v1/sessions/{r.json()['id']}/plan")
         assert r2.status_code == 422 and "capture P0 first" in r2.json()["message"]

@@ -39,7 +39,7 @@ ENDPOINTS = [
        if_match=st.one_of(st.none(), st.sampled_from(["1", "2", "x", "*", '"1"'])))
 def test_no_500_for_any_json_body(tmp_path_factory, endpoint, body, x, if_match):
     c = _client(tmp_path_factory)
-    sid = c.post(f"{API}/sessions", json={}).json()["id"]
+    sid = c.post(f"{API}/sessions", json={"operator": "ada"}).json()["id"]
     method, path = endpoint
     headers = {"If-Match": if_match} if if_match else {}
     r = c.request(method, API + path.format(sid=sid, x=x), json=body, headers=headers)

@@ -235,7 +235,10 @@ def test_bad_input_answers_the_documented_code(tmp_path):
                 out = await plc.call("Solve")
                 assert out["Code"] == "no_active_session" and out["HttpStatus"] == 404
                 assert out["Status"] == ua.StatusCodes.BadNotFound
-                await plc.ok("StartSession", "", "", "", 0.0, "")
+                out = await plc.call("StartSession", "", "", "", 0.0, "")  # no operator
+                assert (out["HttpStatus"], out["Code"]) == (422, "invalid_input")
+                assert json.loads(out["Detail"])["field"] == "operator"
+                await plc.ok("StartSession", "", "", "bo", 0.0, "")
                 out = await plc.call("RecordTouch", "E", True,
                                      ua.Variant([], ua.VariantType.Double))
                 assert (out["Status"], out["HttpStatus"], out["Code"]) == (

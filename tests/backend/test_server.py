@@ -146,7 +146,7 @@ def test_sigkill_mid_flow_loses_nothing_acknowledged(server_factory, tmp_path):
 def test_sse_over_real_http_sees_writes_of_another_client(server_factory):
     srv = server_factory()
     c = httpx.Client(base_url=srv.url + API, timeout=30)
-    sid = c.post("/sessions", json={}).json()["id"]
+    sid = c.post("/sessions", json={"operator": "ada"}).json()["id"]
     got: list[dict] = []
     ready = threading.Event()
 
@@ -202,7 +202,7 @@ def test_token_on_a_real_server(server_factory):
     assert "token required" in srv.first_line
     r = httpx.post(f"{srv.url}{API}/sessions", json={})
     assert r.status_code == 401 and r.json()["code"] == "unauthorized"
-    r = httpx.post(f"{srv.url}{API}/sessions", json={},
+    r = httpx.post(f"{srv.url}{API}/sessions", json={"operator": "ada"},
                    headers={"Authorization": "Bearer tok"})
     assert r.status_code == 201
 

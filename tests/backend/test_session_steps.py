@@ -65,16 +65,19 @@ def test_one_current_step_and_known_codes(state, facts):
     assert steps["setup"]["status"] == "done" and v["current_step"] != "setup"
 
 
-def test_mistake_at_p0_reads_now_on_touch_only():
-    """Issue 14 nit: with the mistake block shown after P0, Touch and Capture both read "now"."""
+def test_mistake_at_p0_reads_now_on_one_step_only():
+    """Issue 14 nit: with the mistake block shown after P0, Touch and Capture both read "now".
+    The flow stays at the capture (the fix is offered there, or the next move tells which)."""
     f = Facts(corners=frozenset("ABCD"), stations=("P0",), plan_stations=PLAN, mistake=True)
     v = steps_view(S.CAPTURING, f)
     steps = by_step(v)
-    assert v["current_step"] == "touch" and steps["touch"]["reason"] == "mistake"
-    assert steps["capture"]["status"] == "todo"
-    # once the moves tell rows from columns the fix is about the stations
-    v = steps_view(S.CAPTURING, replace(f, stations=("P0", "PX", "PY")))
-    assert v["current_step"] == "capture" and by_step(v)["touch"]["status"] == "done"
+    assert v["current_step"] == "capture" and steps["capture"]["reason"] == "mistake"
+    assert [x["step"] for x in v["steps"] if x["status"] == "current"] == ["capture"]
+    assert steps["touch"]["status"] == "done"
+    # a complete paper plan: the same, and the solve waits
+    v = steps_view(S.READY_TO_SOLVE, replace(f, stations=("P0", "PX", "PY"),
+                                             plan_stations=plan_names("paper")))
+    assert v["current_step"] == "capture" and by_step(v)["solve"]["status"] == "todo"
 
 
 def test_plan_pending_keeps_capture_current_with_solve_possible():

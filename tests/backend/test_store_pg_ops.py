@@ -166,7 +166,8 @@ def test_fallback_to_the_local_sqlite_is_said_in_health(tmp_path):
         h = c.get(f"{API}/health").json()["store"]
         assert h["kind"] == "sqlite" and h["fallback"] is True and h["cell_id"] == "c9"
         assert "unreachable at start-up" in h["reason"] and "hunter2" not in h["reason"]
-        assert c.post(f"{API}/sessions", json={}).status_code == 201  # it works, locally
+        # it works, locally
+        assert c.post(f"{API}/sessions", json={"operator": "ada"}).status_code == 201
 
 
 def _terminate(pg_url: str, *, allow: bool) -> None:

@@ -227,7 +227,7 @@ def test_every_option_combination_over_the_api(api):
         assert r.status_code == 200, r.text
         r = client.get(f"/api/v1/sessions/{sid}/export")
         assert r.status_code == 409 and r.json()["code"] == "result_stale", r.text
-        r = client.post("/api/v1/sessions", json={})
+        r = client.post("/api/v1/sessions", json={"operator": "ada"})
         r = client.get(f"/api/v1/sessions/{r.json()['id']}/report")
         assert r.status_code == 409 and r.json()["code"] == "not_solved", r.text
 

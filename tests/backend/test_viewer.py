@@ -21,7 +21,7 @@ def client(tmp_path):
 
 
 def _flow(c, solve=True, verify=True) -> str:
-    sid = c.post("/api/v1/sessions", json={}).json()["id"]
+    sid = c.post("/api/v1/sessions", json={"operator": "ada"}).json()["id"]
     for k in "ABCD":
         assert c.put(f"/api/v1/sessions/{sid}/touches/{k}", json={"from_robot": True}).is_success
     p0 = c.get("/api/v1/sim").json()["p0_tcp"]

@@ -49,7 +49,7 @@ FREEZE_FLOW = """
     with TestClient(create_app(Settings(data_dir=Path(d), viewer=False, source="upload")),
                     raise_server_exceptions=False) as c:
         A = "/api/v1"
-        sid = c.post(A + "/sessions", json={}).json()["id"]
+        sid = c.post(A + "/sessions", json={"operator": "ada"}).json()["id"]
         for k, b in {"A": [0, 0, 0], "B": [36, 0, 0], "C": [0, 120, 0]}.items():
             c.put(f"{A}/sessions/{sid}/touches/{k}", json={"base": b})
         r = c.put(f"{A}/sessions/{sid}/touches/D", json={"base": [1.7e308, 1e307, 0]})

@@ -85,7 +85,7 @@ def test_second_large_upload_is_503_while_one_is_in_flight(server):
                            b"x" * 2_000_000, {"Content-Type": "multipart/form-data; boundary=b"})
     assert status == 503 and json.loads(body)["code"] == "busy_uploads"
     # small requests are not counted
-    assert request(server.conn(5), "POST", f"{API}/sessions", {})[0] == 201
+    assert request(server.conn(5), "POST", f"{API}/sessions", {"operator": "ada"})[0] == 201
     first.close()
     time.sleep(0.3)
     status, _ = request(server.conn(10), "PUT", f"{API}/sessions/x/stations/P0",

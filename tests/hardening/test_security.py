@@ -109,7 +109,7 @@ def test_viser_focus_caps_the_session_id(app_with_viewer):
 def test_error_bodies_carry_no_library_reprs_or_server_paths(tmp_path, case):
     settings = Settings(data_dir=tmp_path / "data", viewer=False, source="upload")
     with TestClient(create_app(settings), raise_server_exceptions=False) as c:
-        sid = c.post("/api/v1/sessions", json={}).json()["id"]
+        sid = c.post("/api/v1/sessions", json={"operator": "ada"}).json()["id"]
         for k, b in {"A": [0, 0, 0], "B": [36, 0, 0], "C": [0, 120, 0], "D": [36, 120, 0]
                      }.items():
             c.put(f"/api/v1/sessions/{sid}/touches/{k}", json={"base": b})

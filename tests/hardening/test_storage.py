@@ -51,7 +51,8 @@ def test_full_disk_is_507_and_nothing_is_half_written(tiny_fs, sim_files):
     settings = Settings(data_dir=tiny_fs / "data", viewer=False, source="upload",
                         analysis_timeout_s=None)
     with TestClient(create_app(settings), raise_server_exceptions=False) as c:
-        sid = c.post("/api/v1/sessions", json={"board": sim_files.board}).json()["id"]
+        sid = c.post("/api/v1/sessions",
+                     json={"board": sim_files.board, "operator": "ada"}).json()["id"]
         for k, base in sim_files.touches.items():
             assert c.put(f"/api/v1/sessions/{sid}/touches/{k}", json={"base": base}
                          ).status_code == 200
@@ -89,7 +90,7 @@ def test_read_only_data_folder_at_start_is_a_clear_refusal(tiny_fs):
 def test_read_only_while_running_is_503_storage_read_only(tmp_path, monkeypatch):
     settings = Settings(data_dir=tmp_path / "data", viewer=False)
     with TestClient(create_app(settings), raise_server_exceptions=False) as c:
-        sid = c.post("/api/v1/sessions", json={}).json()["id"]
+        sid = c.post("/api/v1/sessions", json={"operator": "ada"}).json()["id"]
         store = c.app.state.store
 
         def ro(*a, **k):
