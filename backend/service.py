@@ -381,7 +381,9 @@ class Service:
         }
 
     # ------------------------------------------------------------------ sessions
-    def create_session(self, body: dict) -> dict:
+    def create_session(self, body: dict, *, from_bundle: bool = False) -> dict:
+        """A new session. ``from_bundle``: an import keeps the operator its bundle names, or
+        none (accepting it then needs ``accepted_by``)."""
         board_d = body.get("board")
         if board_d is None:
             board = self.sim.board if self.sim is not None else Board()
@@ -399,7 +401,8 @@ class Service:
                                     f"got {tol}",
                                     field="tolerance_mm", message_code="err_tolerance_range",
                                     params={"tol": str(tol)})
-        if self.settings.require_operator and not (body.get("operator") or "").strip():
+        if (self.settings.require_operator and not from_bundle
+                and not (body.get("operator") or "").strip()):
             raise InvalidInputError(
                 "the operator's name is missing: this server records who made each calibration",
                 field="operator", message_code="err_operator_required",
@@ -1069,7 +1072,7 @@ class Service:
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         _check_import_stations(session)
-        created = self.create_session(body)
+        created = self.create_session(body, from_bundle=True)
         sid = created["id"]
         try:
             for t in session.touches:

@@ -156,7 +156,8 @@ def test_sensor_scale_correction_reaches_verify_and_transform(client):
             continue
         assert result["options"]["corrections"]["sensor_scale_ppm"] == pytest.approx(
             300, abs=10)
-        r = client.post(f"/api/v1/sessions/{sid}/accept", json={"name": "scaled"})
+        r = client.post(f"/api/v1/sessions/{sid}/accept",
+                        json={"name": "scaled", "accepted_by": "ada"})
         assert r.status_code == 200, r.text
         r = client.post("/api/v1/transform", json={"points": raw.tolist(), "tcp": tcp.tolist(),
                                                     "calibration_name": "scaled"})

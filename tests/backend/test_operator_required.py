@@ -59,3 +59,20 @@ def test_a_test_bench_turns_it_off(tmp_path, monkeypatch):
 def test_the_environment_flag(monkeypatch, value, expected):
     monkeypatch.setenv("GANTRYCAL_REQUIRE_OPERATOR", value)
     assert Settings.from_env().require_operator is expected
+
+
+def test_a_bundle_import_keeps_its_operator_or_none(tmp_path):
+    from calib_core.formats import bundle_to_zip_bytes
+    from calib_core.simulate import simulate_session
+
+    session, _ = simulate_session(3)
+    assert "operator" not in session.meta
+    with make_client(tmp_path, source="upload") as c:
+        r = c.post(f"{API}/bundles", content=bundle_to_zip_bytes(session),
+                   headers={"content-type": "application/zip"})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        assert r.json()["setup"]["operator"] is None
+        assert c.post(f"{API}/sessions/{sid}/verify").json()["state"] == "verified"
+        r = c.post(f"{API}/sessions/{sid}/accept", json={})
+        assert r.status_code == 422 and r.json()["field"] == "accepted_by"

@@ -172,7 +172,8 @@ def test_two_cells_one_registry(cells, bundle, plant_db, capsys):
 
     # B has the first one cached; a newer accept on A reaches B's /transform within a second
     s2 = _import(a, bundle)
-    status, body = a.req("POST", f"/sessions/{s2['id']}/accept", {"name": "second"})
+    status, body = a.req("POST", f"/sessions/{s2['id']}/accept",
+                         {"name": "second", "accepted_by": "ada"})
     assert status == 200, body
     acked = time.monotonic()
     cal2 = body["calibration"]["id"]

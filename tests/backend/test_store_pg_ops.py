@@ -199,7 +199,8 @@ def test_a_lost_database_is_503_with_retry_after_and_nothing_half_written(
             conn.execute("SELECT pg_terminate_backend(pg_backend_pid())")
 
         monkeypatch.setattr(PostgresStore, "_write_children", cut)
-        r = c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
+        r = c.post(f"{API}/sessions/{sid}/accept",
+                   json={"name": "n1", "accepted_by": "ada"})
         assert r.status_code == 503, r.text
         assert r.headers["retry-after"] == "2"
         e = r.json()
@@ -224,7 +225,8 @@ def test_a_lost_database_is_503_with_retry_after_and_nothing_half_written(
         finally:
             _terminate(pg_url, allow=True)
         deadline = time.monotonic() + 15
-        while (r := c.post(f"{API}/sessions/{sid}/accept", json={"name": "n1"})
+        body = {"name": "n1", "accepted_by": "ada"}
+        while (r := c.post(f"{API}/sessions/{sid}/accept", json=body)
                ).status_code == 503 and time.monotonic() < deadline:
             time.sleep(float(r.headers["retry-after"]))  # as a client told to retry does
         assert r.status_code == 200, r.text

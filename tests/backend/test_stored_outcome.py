@@ -248,7 +248,8 @@ def test_accepted_calibrations_transform_and_survive_a_restart(api):
             sid = _import(client, bundle)
             s = _solve_verify(client, sid, opts)
             texts = _api_exports(client, f"/api/v1/sessions/{sid}/export")
-            r = client.post(f"/api/v1/sessions/{sid}/accept", json={"name": f"pick-{i}"})
+            r = client.post(f"/api/v1/sessions/{sid}/accept",
+                            json={"name": f"pick-{i}", "accepted_by": "ada"})
             assert r.status_code == 200, r.text
             cal_id = r.json()["calibration"]["id"]
             cal_texts = _api_exports(client, f"/api/v1/calibrations/{cal_id}/export")

@@ -26,6 +26,18 @@ def check_step(page, where: str) -> None:
     assert not bad, f"{where}: {bad}"
 
 
+def check_all_sizes(page, where: str, back_to: str) -> None:
+    """:func:`check_step` at 1280×800, 1024×768 and 800×600 (the page re-laid out at each),
+    then back at ``back_to``: one walk of the plan checks every size."""
+    for size, (w, h) in SIZES.items():
+        page.set_viewport_size({"width": w, "height": h})
+        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => r()))")
+        check_step(page, f"{where} at {size}")
+    w, h = SIZES[back_to]
+    page.set_viewport_size({"width": w, "height": h})
+    page.evaluate("() => new Promise((r) => requestAnimationFrame(() => r()))")
+
+
 def next_action(page) -> str:
     return page.locator("[data-next-action]").get_attribute("data-next-action")
 

@@ -1,7 +1,8 @@
 """The wizard on the shop floor (issue 14): the recommended plan driven by the PLC path, the one
 next button always in view, nothing overflowing — at 1280×800, 1024×768 and 800×600, in English
-and 简体中文. The whole flow runs at one size per language; the other sizes check every step of
-a session prepared through the API."""
+and 简体中文. The whole plan is walked once per language (its screenshots at one size); at every
+step the page is re-laid out at the three sizes and checked there, so the six combinations are
+checked on the way without walking the plan six times."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from pathlib import Path
 
 import pytest
 from server import LiveServer
-from shop_floor import LAYOUT_JS, SIZES, PlcPlayer, api, check_step, next_action
+from shop_floor import LAYOUT_JS, SIZES, PlcPlayer, api, check_all_sizes, check_step, next_action
 from wizard import no_error, open_wizard, shot
 
 TIMEOUT_MS = 60_000
@@ -20,11 +21,14 @@ pytestmark = pytest.mark.browser
 DOC_IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
 SETTLE_S = 0.2
 SLOW_MS = 90_000
+#: the size each language walks the plan (and takes its screenshots) at
+BASE_SIZE = {"en": "1280x800", "zh-CN": "800x600"}
 
 
-@pytest.fixture
-def plc_server(tmp_path):
-    srv = LiveServer(tmp_path / "data", plc_settle_s=SETTLE_S, require_operator=True).start()
+@pytest.fixture(scope="module")
+def plc_server(tmp_path_factory):
+    """One server for both languages (a new session on the simulator resets the rig)."""
+    srv = LiveServer(tmp_path_factory.mktemp("plc") / "data", plc_settle_s=SETTLE_S).start()
     yield srv
     srv.stop()
 
@@ -57,16 +61,22 @@ def save(page, shots, name, docs: bool):
         (DOC_IMG / p.name).write_bytes(p.read_bytes())
 
 
-@pytest.mark.parametrize("lang,size", [("en", "1280x800"), ("zh-CN", "800x600")])
-def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, size):
+@pytest.mark.parametrize("lang", ["en", "zh-CN"])
+def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
+    size = BASE_SIZE[lang]
     page = page_for(make_page, lang, size)
     docs = lang == "en"
     tag = f"{lang}-{size}"
+
+    def sizes(where):
+        check_all_sizes(page, where, size)
+
     open_wizard(page, plc_server.url)
     wait_step(page, "setup")
     assert page.locator("input[name=plan][value=recommended]").is_checked()
-    check_step(page, "setup")
-    # the operator is required: the next button refuses without one and says so
+    sizes("setup")
+    # the operator is required (the server's default): the next button refuses without one
+    assert page.evaluate("S.health.operator_required") is True
     page.locator("[data-next-action=create]").click()
     assert page.locator("#error-box").is_visible()
     page.fill("#operator", "Li Wei")
@@ -74,20 +84,27 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     save(page, shots, f"20-setup-{tag}", docs)
     press_next(page, "create")
     wait_step(page, "touch")
-
+    assert stepper(page) == {"setup": "done", "touch": "current", "capture": "blocked",
+                             "solve": "blocked", "vtouch": "blocked", "vcapture": "blocked",
+                             "verify": "blocked", "accept": "blocked"}
+    sizes("touch A")
     for c in "ABCD":
         check_step(page, f"touch {c}")
         press_next(page, f"touch-{c}")
         page.wait_for_selector(f".corner-btn.ok[data-corner={c}]", timeout=TIMEOUT_MS)
     page.wait_for_selector("[data-testid=touch-verdict]")
     assert "0.20" in page.locator("[data-testid=touch-threshold]").inner_text()
-    check_step(page, "touch done")
+    sizes("touch done")
     save(page, shots, f"21-touch-{tag}", docs)
     press_next(page, "goto-capture")
     wait_step(page, "capture")
     page.wait_for_selector("[data-testid=plan-progress]")
-    assert page.locator("[data-testid=plan-progress]").inner_text() == "0/14"
-    check_step(page, "capture 0/14")
+    # one count: the pill and the instruction both say station 1 of 14
+    assert page.locator("[data-testid=plan-progress]").inner_text() == "1/14"
+    assert "1/14" in page.locator("#instruction-text").inner_text()
+    page.wait_for_selector("#preview-text:not(:empty)", timeout=TIMEOUT_MS)
+    page.wait_for_function("S.preview.found === 44", timeout=TIMEOUT_MS)  # the live view
+    sizes("capture 1/14")
 
     # the PLC plays the plan; the operator only watches
     sid = page.evaluate("S.sessionId")
@@ -95,11 +112,20 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     plc.start()
     seen = set()
     while plc.is_alive():
-        if page.locator("[data-testid=plan-progress]").count():
-            seen.add(page.locator("[data-testid=plan-progress]").inner_text())
-            check_step(page, f"capture {sorted(seen)[-1]}")
-            if "7/14" in seen and not (shots / f"22-capture-plan-{tag}.png").exists():
+        # the pill and the instruction read in one go (a render may come between two reads)
+        pill, instr = page.evaluate(
+            "() => [(document.querySelector('[data-testid=plan-progress]') || {}).textContent,"
+            " document.querySelector('#instruction-text').textContent]")
+        if pill:
+            if pill not in seen:
+                seen.add(pill)
+                assert pill in instr, (pill, instr)  # one count on the screen
+                check_step(page, f"capture {pill}")
+                nows = page.locator(".step[data-status=current]").all()
+                assert len(nows) == 1, [n.get_attribute("data-step") for n in nows]
+            if pill == "8/14" and not (shots / f"22-capture-plan-{tag}.png").exists():
                 page.wait_for_selector("[data-testid=station-result]", timeout=TIMEOUT_MS)
+                sizes("capture 8/14")
                 save(page, shots, f"22-capture-plan-{tag}", True)
         time.sleep(0.3)
     plc.join()
@@ -109,8 +135,9 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     wait_step(page, "solve")  # the plan done, the wizard opened the solve step by itself
     s = api(plc_server.url, f"/sessions/{sid}")
     assert len([x for x in s["stations"] if not x["stale"]]) == 14
+    assert s["current_step"] == "solve" and "solve" in s["allowed_events"]
 
-    check_step(page, "solve")
+    sizes("solve")
     press_next(page, "solve")
     page.wait_for_selector("[data-testid=solve-verdict]", timeout=TIMEOUT_MS)
     verdict = page.locator("[data-testid=solve-verdict]")
@@ -118,10 +145,11 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
     assert verdict.get_attribute("data-verdict") in ("pass", "warn")
     head = page.locator("#panel > p").first.inner_text().lower()
     assert "rms" not in head
-    check_step(page, "solved")
+    sizes("solved")
     save(page, shots, f"23-solve-{tag}", docs)
     press_next(page, "goto-vtouch")
     wait_step(page, "vtouch")
+    sizes("verification touch A")
     for c in "ABCD":
         check_step(page, f"verification touch {c}")
         press_next(page, f"touch-{c}")
@@ -129,82 +157,44 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang, 
                                f".corner-btn.warn[data-corner={c}]", timeout=SLOW_MS)
     press_next(page, "goto-vcapture")
     wait_step(page, "vcapture")
+    sizes("verification capture V1")
     for v in ("V1", "V2", "V3", "V4"):
         check_step(page, f"verification capture {v}")
         press_next(page, f"capture-{v}")
         if v == "V3":
             save(page, shots, f"24-vcapture-{tag}", docs)
     wait_step(page, "verify")  # after the fourth, the verify step opens by itself
-    check_step(page, "verify")
+    sizes("verify")
     press_next(page, "verify")
     page.wait_for_selector("[data-testid=verdict]")
-    check_step(page, "verified")
+    sizes("verified")
     save(page, shots, f"25-verify-{tag}", docs)
     press_next(page, "goto-accept")
     wait_step(page, "accept")
-    check_step(page, "accept")
+    sizes("accept")
     assert page.locator("#accepted_by").input_value() == "Li Wei"
     press_next(page, "accept")
     page.wait_for_selector("[data-testid=accepted]")
-    check_step(page, "accepted")
+    assert set(stepper(page).values()) == {"done"}
+    sizes("accepted")
     save(page, shots, f"26-accepted-{tag}", docs)
     assert next_action(page) == "new-session"
-
-
-def prepared_session(base: str) -> str:
-    """A verified session through the API: 3 of the 14 plan stations, 2 verification stations."""
-    sid = api(base, "/sessions", {"operator": "Li Wei", "robot_id": "gantry-1"})["id"]
-    for c in "ABCD":
-        api_put(base, f"/sessions/{sid}/touches/{c}", {"from_robot": True})
-    for _ in range(3):
-        m = api(base, f"/sessions/{sid}/next_move")
-        api_put(base, f"/sessions/{sid}/stations/{m['station']}",
-                {"capture": True, "tcp": m["tcp"]})
-    api(base, f"/sessions/{sid}/solve", {})
-    for c in "ABCD":
-        api_put(base, f"/sessions/{sid}/verification/touches/{c}", {"from_robot": True})
-    centre = api(base, "/sim")["suggested_tcp"]
-    for i, d in enumerate(([-20, -10, 0], [15, 10, 60])):
-        tcp = [a + b for a, b in zip(centre, d, strict=True)]
-        api_put(base, f"/sessions/{sid}/verification/stations/V{i + 1}",
-                {"capture": True, "tcp": tcp})
-    r = api(base, f"/sessions/{sid}/verify", {})
-    assert r["state"] == "verified", r["state"]
-    return sid
-
-
-def api_put(base, path, body):
-    import json
-    import urllib.request
-
-    req = urllib.request.Request(base + "/api/v1" + path, data=json.dumps(body).encode(),
-                                 method="PUT", headers={"Content-Type": "application/json"})
-    with urllib.request.urlopen(req, timeout=30) as r:
-        return json.loads(r.read())
-
-
-@pytest.mark.parametrize("lang,size", [("en", "1024x768"), ("zh-CN", "1024x768"),
-                                       ("en", "800x600"), ("zh-CN", "1280x800")])
-def test_every_step_fits_with_its_next_button(plc_server, make_page, shots, lang, size):
-    sid = prepared_session(plc_server.url)
-    page = page_for(make_page, lang, size)
-    page.goto(f"{plc_server.url}/?session={sid}")
-    page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
-    for step in ("setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"):
-        page.locator(f".step[data-step={step}]").click()
-        wait_step(page, step)
-        page.wait_for_timeout(150)
-        check_step(page, f"{lang} {size} {step}")
-        if step == "capture":
-            assert page.locator("[data-testid=plan-progress]").inner_text() == "3/14"
-        if size == "800x600":
-            shot(page, shots, f"30-{step}-{lang}-{size}")
-    press_next(page, "accept")
-    page.wait_for_selector("[data-testid=accepted]")
-    check_step(page, f"{lang} {size} accepted")
+    if lang == "zh-CN":
+        # every step of the accepted session fits when revisited (the longer language)
+        for step in ("setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify"):
+            page.locator(f".step[data-step={step}]").click()
+            wait_step(page, step)
+            sizes(f"revisited {step}")
     # the history shows it as the active calibration of its pair, and fits too
     page.locator("#nav-history").click()
     page.wait_for_selector("[data-testid=active]", timeout=TIMEOUT_MS)
-    assert page.locator("#history-list tbody tr").count() == 1
-    bad = page.evaluate(LAYOUT_JS)
-    assert not bad, bad
+    assert page.locator("#history-list tbody tr").count() >= 1
+    for w, h in SIZES.values():
+        page.set_viewport_size({"width": w, "height": h})
+        bad = page.evaluate(LAYOUT_JS)
+        assert not bad, bad
+
+
+def stepper(page) -> dict:
+    return page.evaluate("Object.fromEntries([...document.querySelectorAll('.step')]"
+                         ".map((b) => [b.dataset.step, b.dataset.status]))")

@@ -34,7 +34,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     open_wizard(page, live_server.url)
     assert page.locator("#sim-badge").is_visible()
     assert "set-up" in page.locator("#instruction-text").inner_text().lower()
-    shot(page, shots, "01-setup", viewer_wait_ms=1500)
+    shot(page, shots, "01-setup")
     check_board_download(page)
 
     create_session(page)
@@ -51,7 +51,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     # the geometry check appears as soon as two corners exist
     page.wait_for_selector("table.checks tbody tr")
     assert "circle C" in page.locator("#instruction-text").inner_text()
-    shot(page, shots, "02-touch", viewer_wait_ms=800)
+    shot(page, shots, "02-touch")
     for corner in "CD":
         tap(page, f"[data-action=touch-sim][data-corner={corner}]")
         no_error(page)
@@ -61,7 +61,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
 
     capture_on_sim(page, "P0")
     assert page.locator("[data-testid=circles]").inner_text() == "44/44"
-    shot(page, shots, "03-capture-P0", viewer_wait_ms=1500)
+    shot(page, shots, "03-capture-P0")
     capture_on_sim(page, "PX")
     capture_on_sim(page, "PY")
     assert page.locator(".step[data-step=capture]").get_attribute("data-status") == "done"
@@ -74,7 +74,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     page.wait_for_selector("[data-testid=matrix]")
     assert "ZYX" in page.locator("#panel").inner_text()
     assert page.locator(".step[data-step=solve]").get_attribute("data-status") == "done"
-    shot(page, shots, "04-solve", viewer_wait_ms=2500)
+    shot(page, shots, "04-solve")
     check_zh_solve(page, shots)
 
     continue_to(page, "vtouch")
@@ -83,7 +83,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     continue_to(page, "vcapture")
     for name in ("V1", "V2", "V3", "V4"):
         capture_on_sim(page, name)
-    shot(page, shots, "06-verification-capture", viewer_wait_ms=1000)
+    shot(page, shots, "06-verification-capture")
     continue_to(page, "verify")
     tap(page, "[data-action=verify]")
     no_error(page)
@@ -92,7 +92,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     assert "PASS" in verdict.inner_text()
     assert page.locator("[data-testid=chart] rect.bar-ok").count() == 16
     assert page.locator("[data-testid=chart] .tol-line").count() == 1
-    shot(page, shots, "07-verify", viewer_wait_ms=2500)
+    shot(page, shots, "07-verify")
 
     continue_to(page, "accept")
     page.fill("#cal_name", "gantry-1 line 3")
