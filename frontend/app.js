@@ -603,16 +603,16 @@ function renderCapture(phase) {
   const failed = S.failed[phase];
   const shownSt = st || stationByName(list, S.lastCaptured[phase]);
   let result = "";
-  if (failed) result += failedResult(s, failed);
+  const failedHtml = failed ? failedResult(s, failed) : ""; // above the live view: first of all
   if (shownSt) result += (shownSt !== st ? `<h3 class="last-title">${h(t("capture.last", { station: shownSt.name }))}</h3>` : "") + stationResult(s, shownSt, phase);
-  if (!result) result = `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
+  if (!result && !failed) result = `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
   let cont = "";
   if (phase === "calibration" && REQUIRED.every((n) => fresh.includes(n)) && planPending(s)) {
     cont = `<button class="btn" data-action="goto" data-step="solve">${h(t("capture.solve_now", { n: fresh.length }))}</button>`;
   }
   if (phase === "verification" && fresh.length > 0) cont = `<button class="btn" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: fresh.length }))} →</button>`;
   return `<h2>${h(title)}</h2>${head}${plc}${planErr}
-    <div class="actions">${manual}${cont}</div>${live}${previewHtml()}
+    <div class="actions">${manual}${cont}</div>${live}${failedHtml}${previewHtml()}
     ${result}<div class="station-btns">${btns}</div>${isSim() ? simControls(jog) : ""}${upload}`;
 }
 

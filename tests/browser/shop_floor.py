@@ -30,12 +30,17 @@ def check_all_sizes(page, where: str, back_to: str) -> None:
     """:func:`check_step` at 1280×800, 1024×768 and 800×600 (the page re-laid out at each),
     then back at ``back_to``: one walk of the plan checks every size."""
     for size, (w, h) in SIZES.items():
-        page.set_viewport_size({"width": w, "height": h})
-        page.evaluate("() => new Promise((r) => requestAnimationFrame(() => r()))")
+        resize(page, w, h)
         check_step(page, f"{where} at {size}")
-    w, h = SIZES[back_to]
+    resize(page, *SIZES[back_to])
+
+
+def resize(page, w: int, h: int) -> None:
+    # reading the layout (the checks do) lays the page out at the new size: no frame to wait
+    # for (animation frames can stall for seconds while the software-rendered 3D view draws)
     page.set_viewport_size({"width": w, "height": h})
-    page.evaluate("() => new Promise((r) => requestAnimationFrame(() => r()))")
+    got = page.evaluate("() => [innerWidth, innerHeight]")
+    assert got == [w, h], f"the page is {got[0]}×{got[1]} after resizing to {w}×{h}"
 
 
 def next_action(page) -> str:

@@ -11,7 +11,16 @@ from pathlib import Path
 
 import pytest
 from server import LiveServer
-from shop_floor import LAYOUT_JS, SIZES, PlcPlayer, api, check_all_sizes, check_step, next_action
+from shop_floor import (
+    LAYOUT_JS,
+    SIZES,
+    PlcPlayer,
+    api,
+    check_all_sizes,
+    check_step,
+    next_action,
+    resize,
+)
 from wizard import no_error, open_wizard, shot
 
 TIMEOUT_MS = 60_000
@@ -190,7 +199,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     page.wait_for_selector("[data-testid=active]", timeout=TIMEOUT_MS)
     assert page.locator("#history-list tbody tr").count() >= 1
     for w, h in SIZES.values():
-        page.set_viewport_size({"width": w, "height": h})
+        resize(page, w, h)
         bad = page.evaluate(LAYOUT_JS)
         assert not bad, bad
 
