@@ -46,7 +46,7 @@ class Server:
         env.pop("GANTRYCAL_TOKEN", None)
         out = self.log if self.log is not None else subprocess.DEVNULL
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--port", str(self.port),
+            [sys.executable, "-m", "cli", "serve", "--port", str(self.port),
              "--data-dir", self.data_dir, "--no-viewer", "--log-level", "warning",
              *self.args], cwd=ROOT, env=env, stdout=out, stderr=out, start_new_session=True)
         deadline = time.time() + timeout_s

@@ -55,7 +55,7 @@ def start_server(data_dir: str, store: str | None = None):
     env.pop("GANTRYCAL_STORE", None)
     extra = ["--store", store] if store else []
     proc = subprocess.Popen(
-        [sys.executable, "-m", "backend.cli", "serve", "--port", str(port), "--data-dir",
+        [sys.executable, "-m", "cli", "serve", "--port", str(port), "--data-dir",
          data_dir, "--source", "upload", "--no-viewer", "--log-level", "warning", *extra],
         cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     elif args.store != "sqlite":
         store = args.store
     if store:
-        from backend.cli import main as cli_main
+        from cli.main import main as cli_main
 
         if cli_main(["db", "upgrade", "--store", store]) != 0:
             raise SystemExit("could not upgrade the database schema")

@@ -81,21 +81,3 @@ class SolveOptions:
         merged.update({k: v for k, v in (d or {}).items() if k in names and v is not None})
         return cls(**merged)
 
-
-def add_solve_arguments(p) -> None:
-    """The solve options as ``argparse`` arguments (``solve``, ``export``, ``report``)."""
-    p.add_argument("--method", choices=METHODS, default="lsq")
-    p.add_argument("--lift", choices=LIFTS, default="plane")
-    p.add_argument("--correct-sensor-scale", action="store_true",
-                   help="divide the clouds by the sensor scale measured against the board")
-    p.add_argument("--fit-board", action="store_true",
-                   help="replace lifted centres by the rigid board model fitted per station")
-    p.add_argument("--correct-axes", action="store_true",
-                   help="map TCPs and touches through the estimated gantry axis matrix (XY)")
-
-
-def solve_options_from_args(args) -> SolveOptions:
-    """:class:`SolveOptions` of arguments added by :func:`add_solve_arguments`."""
-    return SolveOptions(method=args.method, lift=args.lift,
-                        correct_sensor_scale=args.correct_sensor_scale,
-                        correct_axes=args.correct_axes, fit_board=args.fit_board)

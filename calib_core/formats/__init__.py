@@ -19,7 +19,7 @@ from .bundle import (
 )
 from .clouds import CloudData, load_cloud, write_npy, write_npz
 from .images import image_from_intensity, load_image
-from .inspect import inspect_file, inspect_main
+from .inspect import inspect_file
 from .intrinsics import Intrinsics, intrinsics_from, read_param_txt
 from .pcd import read_pcd, write_pcd
 from .ply import read_ply, write_ply
@@ -32,7 +32,6 @@ __all__ = [
     "depth_to_xyz",
     "image_from_intensity",
     "inspect_file",
-    "inspect_main",
     "intrinsics_from",
     "load_cloud",
     "load_image",

@@ -1,19 +1,16 @@
-"""``gantrycal inspect FILE``: what a cloud, image or bundle file holds, before using it.
+"""What a cloud, image or bundle file holds, before using it (``gantrycal inspect FILE``).
 
-:func:`inspect_file` returns a JSON-friendly dict; :func:`inspect_main` is the command
-line (the CLI module wires it as a sub-command).
+:func:`inspect_file` returns a JSON-friendly dict; the command line is ``cli/inspect.py``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import CalibError, InvalidInputError
+from ..errors import InvalidInputError
 from ._io import is_dir, read_source
 from .clouds import CLOUD_EXTENSIONS, depth_stats, detect_units, load_cloud
 from .images import IMAGE_EXTENSIONS, load_image
@@ -126,68 +123,3 @@ def inspect_file(path: str | Path, *, units: str | None = None, intrinsics=None)
              "bundles: a folder or .zip with session.json",
         file=str(p),
     )
-
-
-_LABELS = [
-    ("kind", "kind"), ("format", "format"), ("size", "size (W×H)"),
-    ("valid_fraction", "valid points"), ("depth_range_mm", "depth range"),
-    ("depth_range_file_units", "depth range"), ("units_detected", "units detected"),
-    ("units_read_as", "read as"), ("fields", "fields"), ("dtype", "dtype"),
-    ("channels", "channels"), ("viewpoint", "VIEWPOINT"), ("touches", "touches"),
-    ("stations", "stations"), ("verification_stations", "verification stations"),
-    ("note", "note"),
-]
-
-
-def format_table(info: dict) -> str:
-    """The readable two-column table printed by ``gantrycal inspect``."""
-    rows = [("file", info["file"])]
-    for key, label in _LABELS:
-        if key not in info:
-            continue
-        v = info[key]
-        if key == "valid_fraction":
-            v = f"{100 * v:.1f} %"
-        elif key == "depth_range_mm":
-            v = f"{v[0]:.1f}–{v[1]:.1f} mm (1st–99th percentile)"
-        elif key == "depth_range_file_units":
-            v = f"{v[0]:g}–{v[1]:g} (file units, 1st–99th percentile)"
-        elif key == "fields":
-            v = " ".join(v)
-        elif key == "stations":
-            v = ", ".join(f"{s['name']} {s['size']}" for s in v)
-        elif key == "viewpoint":
-            v = " ".join(f"{x:g}" for x in v) + " (ignored: clouds must be in the camera frame)"
-        rows.append((label, str(v)))
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
-
-
-def inspect_main(argv: list[str] | None = None) -> int:
-    """``gantrycal inspect FILE [--json] [--units mm|m] [--intrinsics param.txt|camera.json]``.
-
-    Returns 0, or 1 with the error message on stderr for an unreadable file.
-    """
-    ap = argparse.ArgumentParser(prog="gantrycal inspect",
-                                 description="Describe a point cloud, image or session bundle.")
-    ap.add_argument("file")
-    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    ap.add_argument("--units", choices=["mm", "m"], help="declared units (default: detected)")
-    ap.add_argument("--intrinsics", help="param.txt or camera JSON, for depth-map TIFFs")
-    args = ap.parse_args(argv)
-    try:
-        info = inspect_file(args.file, units=args.units, intrinsics=args.intrinsics)
-    except CalibError as e:
-        print(f"error: {e.message}", file=sys.stderr)
-        if e.hint:
-            print(f"hint: {e.hint}", file=sys.stderr)
-        return 1
-    except OSError as e:
-        print(f"error: {args.file}: {e}", file=sys.stderr)
-        return 1
-    print(json.dumps(info, indent=2, ensure_ascii=False) if args.json else format_table(info))
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(inspect_main())

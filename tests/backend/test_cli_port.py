@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import socket
 
-from backend.cli import serve
+from cli.main import main
 
 
 def test_taken_port_is_named_with_the_fix(tmp_path, capsys):
@@ -12,7 +12,7 @@ def test_taken_port_is_named_with_the_fix(tmp_path, capsys):
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        rc = serve(["--port", str(port), "--data-dir", str(tmp_path), "--no-viewer"])
+        rc = main(["serve", "--port", str(port), "--data-dir", str(tmp_path), "--no-viewer"])
     out = capsys.readouterr()
     assert rc == 2
     assert f"port {port}" in out.err and "already in use" in out.err

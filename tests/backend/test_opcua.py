@@ -360,21 +360,24 @@ def test_docs_list_every_node_and_method():
 
 
 def test_serve_opcua_address_and_public_bind(capsys):
-    from backend import cli
+    from cli.errors import CommandError
+    from cli.main import build_parser, main
+    from cli.serve import opcua_url
 
     def url(*argv):
-        return cli._opcua_url(cli._serve_parser().parse_args(list(argv)))
+        return opcua_url(build_parser().parse_args(["serve", *argv]))
 
     assert url() == ""  # off
     assert url("--opcua") == "opc.tcp://127.0.0.1:4840"
     assert url("--opcua", "opc.tcp://localhost:4999") == "opc.tcp://localhost:4999"
     assert url("--host", "0.0.0.0", "--opcua", "--token", "t") == "opc.tcp://0.0.0.0:4840"
     assert url("--opcua", "opc.tcp://0.0.0.0:4840", "--insecure") == "opc.tcp://0.0.0.0:4840"
-    assert url("--opcua", "opc.tcp://0.0.0.0:4840") is None
-    assert "refusing to serve OPC UA on 0.0.0.0 without a token" in capsys.readouterr().err
-    assert url("--opcua", "http://127.0.0.1:4840") is None
-    assert "must be opc.tcp://HOST:PORT" in capsys.readouterr().err
-    assert cli.serve(["--opcua", "opc.tcp://10.1.2.3:4840"]) == 2
+    with pytest.raises(CommandError, match="refusing to serve OPC UA on 0.0.0.0 without a token"):
+        url("--opcua", "opc.tcp://0.0.0.0:4840")
+    with pytest.raises(CommandError, match="must be opc.tcp://HOST:PORT"):
+        url("--opcua", "http://127.0.0.1:4840")
+    assert main(["serve", "--opcua", "opc.tcp://10.1.2.3:4840"]) == 2
+    assert "gantrycal serve: refusing to serve OPC UA on 10.1.2.3" in capsys.readouterr().err
 
 
 def test_opcua_sentences_have_both_templates():

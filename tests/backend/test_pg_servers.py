@@ -43,7 +43,7 @@ class Server:
             self.log.close()
         self.log = open(self.data_dir.parent / f"{self.cell}.log", "ab")  # noqa: SIM115
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--port", str(self.port),
+            [sys.executable, "-m", "cli", "serve", "--port", str(self.port),
              "--data-dir", str(self.data_dir), "--source", "upload", "--no-viewer",
              "--store", self.url, "--cell-id", self.cell, "--log-level", "warning"],
             cwd=ROOT, env=env, stdout=self.log, stderr=self.log)
@@ -103,7 +103,7 @@ def plant_db(pg_cluster):
 @pytest.fixture(scope="module")
 def cells(plant_db, tmp_path_factory):
     """Cells A and B (one server each, own data dirs) on one database, for this module."""
-    from backend.cli import main
+    from cli.main import main
 
     tmp = tmp_path_factory.mktemp("cells")
     assert main(["db", "upgrade", "--store", plant_db]) == 0  # the one upgrade of the plant
@@ -183,7 +183,7 @@ def test_two_cells_one_registry(cells, bundle, plant_db, capsys):
     acked = time.monotonic()
     _answers_within_a_second(a, cal1["id"], acked)
 
-    from backend.cli import main
+    from cli.main import main
 
     capsys.readouterr()
     assert main(["registry", "audit", "--store", plant_db]) == 0

@@ -16,7 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
-from backend import cli
+from cli.main import main as gantrycal
 
 ROOT = Path(__file__).resolve().parents[2]
 API = "/api/v1"
@@ -35,7 +35,7 @@ class Server:
         env = {**os.environ, "PYTHONPATH": str(ROOT)}
         env.pop("GANTRYCAL_TOKEN", None)
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "backend.cli", "serve", "--port", str(self.port),
+            [sys.executable, "-m", "cli", "serve", "--port", str(self.port),
              "--data-dir", str(data_dir), "--source", "sim", "--no-viewer",
              "--log-level", "warning", *args],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -209,9 +209,9 @@ def test_token_on_a_real_server(server_factory):
 
 def test_serve_refuses_a_public_bind_without_token(capsys, monkeypatch):
     monkeypatch.delenv("GANTRYCAL_TOKEN", raising=False)
-    assert cli.main(["serve", "--host", "0.0.0.0"]) == 2
+    assert gantrycal(["serve", "--host", "0.0.0.0"]) == 2
     assert "refusing to bind 0.0.0.0 without a token" in capsys.readouterr().err
-    assert cli.main(["serve", "--source", "folder"]) == 2
+    assert gantrycal(["serve", "--source", "folder"]) == 2
 
 
 def test_serve_allows_a_public_bind_with_token_or_insecure(monkeypatch):
@@ -221,24 +221,15 @@ def test_serve_allows_a_public_bind_with_token_or_insecure(monkeypatch):
     monkeypatch.setattr(uvicorn, "run", lambda app, **kw: calls.append(kw))
     monkeypatch.chdir(ROOT)
     for extra in (["--token", "t"], ["--insecure"]):
-        assert cli.main(["serve", "--host", "0.0.0.0", "--no-viewer", "--data-dir",
+        assert gantrycal(["serve", "--host", "0.0.0.0", "--no-viewer", "--data-dir",
                          str(ROOT / "tests" / "artifacts" / "cli-data"), *extra]) == 0
     assert [c["host"] for c in calls] == ["0.0.0.0", "0.0.0.0"]
 
 
-def test_other_subcommands_go_to_the_core_cli(monkeypatch):
-    import calib_core.cli
-
-    seen = []
-    monkeypatch.setattr(calib_core.cli, "main", lambda argv: seen.append(argv) or 0)
-    assert cli.main(["solve", "x.zip", "--json"]) == 0
-    assert seen == [["solve", "x.zip", "--json"]]
-
-
-def test_serve_works_without_the_core_cli(monkeypatch, capsys):
-    import calib_core
-
-    monkeypatch.setitem(sys.modules, "calib_core.cli", None)  # import fails
-    monkeypatch.delattr(calib_core, "cli", raising=False)
-    assert cli.main(["solve", "x"]) == 2
-    assert "gantrycal serve" in capsys.readouterr().err
+def test_offline_commands_do_not_start_the_web_stack():
+    code = ("import sys; from cli.main import main; rc = main(['solve', 'nope']); "
+            "bad = [m for m in ('fastapi', 'starlette', 'uvicorn', 'viser', 'pydantic', "
+            "'backend.app', 'backend.store') if m in sys.modules]; print(rc, bad)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       cwd=ROOT)
+    assert r.stdout.split() == ["2", "[]"], r.stdout + r.stderr

@@ -15,9 +15,9 @@ import psycopg
 import pytest
 
 from backend import migrations
-from backend.cli import main
 from backend.store import RevisionConflict, SessionRec, SqliteStore, open_store
 from backend.store_pg import PostgresStore
+from cli.main import main
 
 from .conftest import API, make_client
 from .pg_cluster import free_port
@@ -145,7 +145,7 @@ def _dead_url() -> str:
 
 def test_serve_with_an_unreachable_database_is_a_clear_startup_error(tmp_path):
     r = subprocess.run(
-        [sys.executable, "-m", "backend.cli", "serve", "--port", "0", "--no-viewer",
+        [sys.executable, "-m", "cli", "serve", "--port", "0", "--no-viewer",
          "--data-dir", str(tmp_path), "--store", _dead_url()],
         cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2, r.stderr

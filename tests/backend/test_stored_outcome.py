@@ -275,8 +275,7 @@ def test_accepted_calibrations_transform_and_survive_a_restart(api):
 
 def test_every_option_combination_over_the_cli(tmp_path, small_session, analysed_once,
                                                capsys):
-    from calib_core.cli import main
-    from calib_core.commands_export import export_main, report_main
+    from cli.main import main
 
     session, _ = small_session
     bundle = str(write_bundle(session, tmp_path / "bundle"))
@@ -288,7 +287,7 @@ def test_every_option_combination_over_the_cli(tmp_path, small_session, analysed
         path.write_text(json.dumps(stored))
         texts: dict[str, str | int] = {}
         for fmt in EXPORT_FORMATS:
-            code = export_main([bundle, "--result", str(path), "--format", fmt])
+            code = main(["export", bundle, "--result", str(path), "--format", fmt])
             out, err = capsys.readouterr()
             if code == 2 and "affine camera_to_commanded" in err:
                 texts[fmt] = 422
@@ -297,13 +296,13 @@ def test_every_option_combination_over_the_cli(tmp_path, small_session, analysed
                 texts[fmt] = out
         check_exports(texts, stored, stored["verification"])
         if i == len(COMBOS) - 3:  # corrections on: the export's own solve gives the same
-            assert export_main([bundle, "--format", "json", *_flags(opts)]) == 0
+            assert main(["export", bundle, "--format", "json", *_flags(opts)]) == 0
             d = json.loads(capsys.readouterr().out)
             assert d["cam2tool"] == stored["cam2tool"]
             assert d["camera_to_commanded"] == stored["camera_to_commanded"]
         if i == 0:  # uncorrected (the API's report: corrected)
             out = tmp_path / "report.html"
-            assert report_main([bundle, "--result", str(path), "--out", str(out)]) == 0
+            assert main(["report", bundle, "--result", str(path), "--out", str(out)]) == 0
             html = out.read_text("utf-8")
             assert _matrix_table(np.asarray(stored["cam2tool"], float)) in html
             assert _verdict(verification_from_dict(stored["verification"])) in html

@@ -220,23 +220,23 @@ def test_pdf_renders_at_scale_and_has_text(tmp_path, artifacts):
 
 
 def test_board_cli(tmp_path, capsys):
-    from calib_core.commands_export import board_main
+    from cli.main import main
 
     out = tmp_path / "b.svg"
-    assert board_main(["--format", "svg", "--paper", "A4", "--out", str(out)]) == 0
+    assert main(["board", "--format", "svg", "--paper", "A4", "--out", str(out)]) == 0
     assert len(_circles(_svg(out.read_text()))) == 44
     out = tmp_path / "b.pdf"
-    assert board_main(["--paper", "A3", "--cols", "7", "--rows", "13", "--spacing", "15",
+    assert main(["board", "--paper", "A3", "--cols", "7", "--rows", "13", "--spacing", "15",
                        "--diameter", "11", "--polarity", "light_on_dark", "--out",
                        str(out)]) == 0
     assert out.read_bytes() == board_pdf(BOARDS[1], paper="A3")
     capsys.readouterr()
-    assert board_main(["--paper", "A4", "--cols", "7", "--rows", "13", "--spacing", "15",
+    assert main(["board", "--paper", "A4", "--cols", "7", "--rows", "13", "--spacing", "15",
                        "--diameter", "11", "--out", str(tmp_path / "c.pdf")]) == 0
     assert "warning: WARNING: the board" in capsys.readouterr().err
-    assert board_main(["--out", str(tmp_path / "b.png")]) == 2
+    assert main(["board", "--out", str(tmp_path / "b.png")]) == 2
     assert "cannot tell the format" in capsys.readouterr().err
-    assert board_main(["--diameter", "20", "--out", str(tmp_path / "d.svg")]) == 2
+    assert main(["board", "--diameter", "20", "--out", str(tmp_path / "d.svg")]) == 2
     assert "overlap" in capsys.readouterr().err
-    assert board_main(["--format", "svg", "--out", "-"]) == 0
+    assert main(["board", "--format", "svg", "--out", "-"]) == 0
     assert capsys.readouterr().out.startswith("<?xml")

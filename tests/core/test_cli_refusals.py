@@ -7,9 +7,9 @@ import json
 
 import pytest
 
-from calib_core.cli import main
 from calib_core.formats import write_bundle
 from calib_core.simulate import simulate_session
+from cli.main import main
 
 
 @pytest.fixture(scope="module")

@@ -382,30 +382,31 @@ def bundle(solved, tmp_path_factory):
 
 def test_export_cli_json_to_file_and_matrix_to_stdout(solved, bundle, tmp_path, capsys,
                                                       monkeypatch):
-    from calib_core import commands_export
+    import cli.export
+    from cli.main import main
 
     _, outcome, _ = solved
     out = tmp_path / "cal.json"
-    assert commands_export.export_main([str(bundle), "--format", "json", "--out", str(out)]) == 0
+    assert main(["export", str(bundle), "--format", "json", "--out", str(out)]) == 0
     d = json.loads(out.read_text())
     # the bundle round trip is bit-exact, so the CLI's solve equals the fixture's
     np.testing.assert_allclose(np.array(d["cam2tool"]), outcome.result.cam2tool, atol=1e-9)
     assert d["session"]["operator"] == "J. Doe"
     # stdout path: reuse the solved outcome (the solve itself was exercised above)
-    monkeypatch.setattr(commands_export, "_solve", lambda args: (solved[0], outcome))
+    monkeypatch.setattr(cli.export, "_solve", lambda args: (solved[0], outcome))
     capsys.readouterr()
-    assert commands_export.export_main([str(bundle), "--format", "matrix"]) == 0
+    assert main(["export", str(bundle), "--format", "matrix"]) == 0
     M = np.loadtxt(io.StringIO(capsys.readouterr().out), comments="#")
     np.testing.assert_allclose(M, outcome.result.cam2tool, atol=1e-12)
 
 
 def test_export_cli_errors(tmp_path, capsys):
-    from calib_core.commands_export import export_main
+    from cli.main import main
 
-    assert export_main([str(tmp_path / "missing"), "--format", "json"]) == 2
+    assert main(["export", str(tmp_path / "missing"), "--format", "json"]) == 2
     err = capsys.readouterr().err
     assert "error:" in err
-    assert export_main([str(tmp_path), "--format", "xml"]) == 2  # argparse choice
+    assert main(["export", str(tmp_path), "--format", "xml"]) == 2  # argparse choice
     assert "invalid choice" in capsys.readouterr().err
-    assert export_main(["--help"]) == 0
+    assert main(["export", "--help"]) == 0
     assert re.search(r"--format", capsys.readouterr().out)

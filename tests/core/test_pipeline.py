@@ -133,7 +133,7 @@ def test_cli_solve_json_and_errors(tmp_path, sim):
 def test_core_is_pure():
     code = (
         "import sys, calib_core, calib_core.pipeline, calib_core.formats, calib_core.simulate, "
-        "calib_core.cli; bad = [m for m in ('fastapi', 'pydantic', 'viser', 'starlette', "
+        "calib_core.options; bad = [m for m in ('fastapi', 'pydantic', 'viser', 'starlette', "
         "'uvicorn') if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)

@@ -182,19 +182,19 @@ def test_pdf_pages_text_and_images(solved, report_html, tmp_path, artifacts):
 
 @needs_chromium
 def test_report_cli_pdf_and_bad_suffix(solved, tmp_path, capsys, monkeypatch):
-    from calib_core import commands_export
-    from calib_core.commands_export import report_main
+    import cli.export
     from calib_core.formats import write_bundle
+    from cli.main import main
 
     session, outcome = solved
     bundle = write_bundle(session, tmp_path / "bundle")
-    assert report_main([str(bundle), "--out", str(tmp_path / "r.txt")]) == 2
+    assert main(["report", str(bundle), "--out", str(tmp_path / "r.txt")]) == 2
     assert "must end in .html or .pdf" in capsys.readouterr().err
     out = tmp_path / "r.pdf"
-    assert report_main([str(bundle), "--out", str(out), "--method", "lsq"]) == 0
+    assert main(["report", str(bundle), "--out", str(out), "--method", "lsq"]) == 0
     assert _pdf_pages(out.read_bytes()) == 4
     # the html path with the solve reused (the bundle → solve path ran just above)
-    monkeypatch.setattr(commands_export, "_solve", lambda args, **kw: solved)
+    monkeypatch.setattr(cli.export, "_solve", lambda args, **kw: solved)
     out_html = tmp_path / "r.html"
-    assert report_main([str(bundle), "--out", str(out_html)]) == 0
+    assert main(["report", str(bundle), "--out", str(out_html)]) == 0
     assert_self_contained(out_html.read_text("utf-8"))

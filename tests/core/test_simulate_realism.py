@@ -7,7 +7,6 @@ import json
 import numpy as np
 import pytest
 
-from calib_core.cli import main as cli_main
 from calib_core.errors import InvalidInputError
 from calib_core.simulate import (
     DEFAULT_WORKING_DISTANCE_MM,
@@ -20,6 +19,7 @@ from calib_core.simulate import (
     simulate_session,
 )
 from calib_core.solve import NoiseModel
+from cli.main import main as cli_main
 
 QUIET = dict(image_noise=0.0, depth_noise_mm=0.0, robot_repeatability_mm=0.0, touch_noise_mm=0.0)
 NOISE_KEYS = ("robot_repeatability_mm", "touch_sigma_mm", "touch_noise_mm", "depth_noise_mm",

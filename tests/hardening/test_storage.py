@@ -78,7 +78,7 @@ def test_full_disk_is_507_and_nothing_is_half_written(tiny_fs, sim_files):
 def test_read_only_data_folder_at_start_is_a_clear_refusal(tiny_fs):
     (tiny_fs / "data").mkdir()
     subprocess.run(["mount", "-o", "remount,ro", str(tiny_fs)], check=True)
-    p = subprocess.run([sys.executable, "-m", "backend.cli", "serve", "--data-dir",
+    p = subprocess.run([sys.executable, "-m", "cli", "serve", "--data-dir",
                         str(tiny_fs / "data"), "--no-viewer", "--port", "0"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60,
                        env={**os.environ, "PYTHONPATH": str(ROOT)})

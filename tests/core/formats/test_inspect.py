@@ -1,4 +1,4 @@
-"""inspect_file / inspect_main (``gantrycal inspect``)."""
+"""inspect_file and ``gantrycal inspect`` (cli/inspect.py)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import pytest
 from calib_core.errors import InvalidInputError
 from calib_core.formats import write_bundle, write_npy
 from calib_core.formats.images import encode_png
-from calib_core.formats.inspect import inspect_file, inspect_main
+from calib_core.formats.inspect import inspect_file
 from calib_core.formats.pcd import write_pcd
 from calib_core.formats.tiff import write_tiff_depth
+from cli.main import main
 
 from .conftest import synthetic_cloud, synthetic_session
 
@@ -54,15 +55,15 @@ def test_inspect_depth_image_bundle(files):
     assert b["kind"] == "bundle" and [s["name"] for s in b["stations"]] == ["P0", "P1", "P2"]
 
 
-def test_inspect_main(files, capsys):
-    assert inspect_main([str(files / "c.pcd")]) == 0
+def test_inspect_command(files, capsys):
+    assert main(["inspect", str(files / "c.pcd")]) == 0
     out = capsys.readouterr().out
     assert "size (W×H)      40×30" in out and "units detected  m" in out
-    assert inspect_main([str(files / "c.npy"), "--json"]) == 0
+    assert main(["inspect", str(files / "c.npy"), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["format"] == "npy"
-    assert inspect_main([str(files / "b.zip")]) == 0
+    assert main(["inspect", str(files / "b.zip")]) == 0
     assert "P0 40×30" in capsys.readouterr().out
     for bad, msg in (("bad.pcd", "no DATA line"), ("x.obj", "unknown file type '.obj'"),
                      ("absent.npy", "file not found")):
-        assert inspect_main([str(files / bad)]) == 1
+        assert main(["inspect", str(files / bad)]) == 1
         assert msg in capsys.readouterr().err

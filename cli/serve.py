@@ -1,30 +1,32 @@
-"""The ``gantrycal`` console script: ``serve`` here, every other subcommand in calib_core.
+"""``gantrycal serve``: the calibration service (REST API + wizard, optionally OPC UA).
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
 --insecure --opcua [opc.tcp://HOST:PORT] --store postgresql://… --cell-id C
---fallback-sqlite]`` starts the calibration service (and an OPC UA server for PLCs,
-docs/plc.md); binding to a non-loopback address needs a token (``--token`` or
-``GANTRYCAL_TOKEN``) unless ``--insecure`` is given. ``gantrycal db …`` and
-``gantrycal registry …`` are in backend/registry_cli.py.
+--fallback-sqlite]``; binding to a non-loopback address needs a token (``--token`` or
+``GANTRYCAL_TOKEN``) unless ``--insecure`` is given (docs/api.md, docs/plc.md). Every refusal
+is checked before anything starts and exits 2 with the fix.
 """
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import socket
 import sys
 from pathlib import Path
 
-from .config import MB, SOURCES, Settings, is_loopback_host
+from .errors import CommandError
+
+_NEEDS_TOKEN = ("\n  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
+                "trusted.")
 
 
-def _serve_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="gantrycal serve",
-        description="Run the calibration service (REST API + wizard).",
-    )
+def add_parser(sub) -> None:
+    from backend.config import SOURCES
+
+    p = sub.add_parser("serve", help="run the calibration service (REST API + wizard)",
+                       description="Run the calibration service (REST API + wizard).")
+    # defaults from the GANTRYCAL_* environment (backend/config.py), read when the parser is made
     p.add_argument("--host", default="127.0.0.1", help="bind address (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     p.add_argument("--data-dir", type=Path,
@@ -69,13 +71,11 @@ def _serve_parser() -> argparse.ArgumentParser:
                    "SQLite (said in /health) instead of refusing to start")
     p.add_argument("--log-level", default="info",
                    choices=["critical", "error", "warning", "info", "debug"])
-    return p
+    p.set_defaults(run=run)
 
 
 def _port_taken(host: str, port: int) -> str | None:
     """Why ``host:port`` cannot be bound (the OS error), or None when it is free."""
-    import socket
-
     if port == 0:
         return None
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -88,118 +88,33 @@ def _port_taken(host: str, port: int) -> str | None:
     return None
 
 
-def serve(argv: list[str]) -> int:
-    args = _serve_parser().parse_args(argv)
-    if not is_loopback_host(args.host) and not args.token and not args.insecure:
-        print(
-            f"gantrycal serve: refusing to bind {args.host} without a token: anyone on the "
-            "network could change calibrations.\n"
-            "  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
-            "trusted.",
-            file=sys.stderr,
-        )
-        return 2
-    if args.store and not args.store.startswith(("postgresql://", "postgres://")):
-        print(f"gantrycal serve: --store takes a postgresql://user:pass@host/db URL, not "
-              f"{args.store.split('://')[0]!r}; the local SQLite store is --data-dir DIR",
-              file=sys.stderr)
-        return 2
-    opcua_url = _opcua_url(args)
-    if opcua_url is None:
-        return 2
-    if args.source == "folder" and args.folder is None:
-        print("gantrycal serve: --source folder needs --folder DIR", file=sys.stderr)
-        return 2
-    settings = Settings(
-        host=args.host, port=args.port, data_dir=args.data_dir, source=args.source,
-        folder=args.folder, token=args.token or None, insecure=args.insecure,
-        cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
-        sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
-        log_level=args.log_level, opcua_url=opcua_url or None,
-        header_timeout_s=args.header_timeout,
-        max_concurrent_uploads=args.max_concurrent_uploads,
-        body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
-        store=args.store or None,
-        cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
-    )
-    problem = _data_dir_problem(settings.data_dir)
-    if problem:
-        print(f"gantrycal serve: the data folder {settings.data_dir} {problem}.\n"
-              "  give a writable --data-dir (sessions and calibrations are stored there).",
-              file=sys.stderr)
-        return 2
-    taken = _port_taken(args.host, args.port)
-    if taken:
-        print(
-            f"gantrycal serve: port {args.port} on {args.host} is already in use ({taken}) — "
-            "another gantrycal (or another program) is running there.\n"
-            f"  stop it, or start on another port: make run PORT={args.port + 1}  "
-            f"(or gantrycal serve --port {args.port + 1})",
-            file=sys.stderr,
-        )
-        return 2
-    import uvicorn
+def opcua_url(args) -> str:
+    """The --opcua address ('' when off).
 
-    from .app import create_app
-    from .migrations import SchemaError
-    from .store import StoreUnavailable
+    Raises
+    ------
+    CommandError
+        A malformed address, or a non-loopback one without a token.
+    """
+    from backend.config import is_loopback_host
 
-    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
-    # the 3D viewer's own websocket server would log its internal port: not a URL to open
-    logging.getLogger("websockets").setLevel(max(logging.WARNING, logging.getLogger().level))
-    try:
-        app = create_app(settings)
-    except StoreUnavailable as e:
-        print(f"gantrycal serve: cannot open the calibration store {e.where}: {e.reason}\n"
-              "  check the URL, that the database server runs and accepts this host/user, "
-              "or start with --fallback-sqlite to run on this cell's local SQLite",
-              file=sys.stderr)
-        return 2
-    except SchemaError as e:
-        print(f"gantrycal serve: {e}", file=sys.stderr)
-        return 2
-    store = app.state.store
-    if store.fallback_reason:
-        print(f"gantrycal: WARNING running on the local SQLite store: {store.fallback_reason}",
-              file=sys.stderr, flush=True)
-    shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
-    host = f"[{shown}]" if ":" in shown else shown
-    auth = "token required for writes" if settings.token else "no token"
-    where = store.describe().get("url") or "sqlite"
-    print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
-          f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
-          f"{settings.cell_id}; {auth})", flush=True)
-    print(f"\n  Open the wizard in a browser:  http://{host}:{args.port}/\n", flush=True)
-    if settings.opcua_url:
-        print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
-              "docs/plc.md)", flush=True)
-    from .http_limits import uvicorn_options
-
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
-                timeout_graceful_shutdown=3, **uvicorn_options(settings))
-    return 0
-
-
-def _opcua_url(args) -> str | None:
-    """The --opcua address ('' when off), or None after printing why it is refused."""
     if args.opcua is None:
         return ""
-    from .opcua.server import DEFAULT_PORT, parse_url
+    from backend.opcua.server import DEFAULT_PORT, parse_url
 
     host = args.host if ":" not in args.host else f"[{args.host}]"
     url = args.opcua or f"opc.tcp://{host}:{DEFAULT_PORT}"
     try:
         opc_host, _ = parse_url(url)
     except ValueError as e:
-        print(f"gantrycal serve: {e}", file=sys.stderr)
-        return None
+        raise CommandError(str(e)) from None
     if not is_loopback_host(opc_host) and not args.token and not args.insecure:
-        print(f"gantrycal serve: refusing to serve OPC UA on {opc_host} without a token: any "
-              "OPC UA client on the network could change calibrations.\n"
-              "  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
-              "trusted.", file=sys.stderr)
-        return None
+        raise CommandError(f"refusing to serve OPC UA on {opc_host} without a token: any "
+                           "OPC UA client on the network could change calibrations."
+                           + _NEEDS_TOKEN)
     return url
+
+
 def _data_dir_problem(data_dir: Path) -> str | None:
     """Why the server cannot store anything in ``data_dir`` (read-only, full, ...), or None."""
     import errno
@@ -216,31 +131,91 @@ def _data_dir_problem(data_dir: Path) -> str | None:
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "serve":
-        return serve(argv[1:])
-    if argv and argv[0] in ("db", "registry"):
-        from . import registry_cli
+def settings_from_args(args):
+    """The server's :class:`~backend.config.Settings` of the ``serve`` flags.
 
-        return (registry_cli.db_main if argv[0] == "db" else registry_cli.registry_main)(
-            argv[1:])
+    Raises
+    ------
+    CommandError
+        A public bind without a token, a store that is not a PostgreSQL URL, a bad --opcua,
+        ``--source folder`` without ``--folder``, an unwritable data folder, a taken port.
+    """
+    from backend.config import MB, Settings, is_loopback_host
+
+    if not is_loopback_host(args.host) and not args.token and not args.insecure:
+        raise CommandError(f"refusing to bind {args.host} without a token: anyone on the "
+                           "network could change calibrations." + _NEEDS_TOKEN)
+    if args.store and not args.store.startswith(("postgresql://", "postgres://")):
+        raise CommandError(f"--store takes a postgresql://user:pass@host/db URL, not "
+                           f"{args.store.split('://')[0]!r}; the local SQLite store is "
+                           "--data-dir DIR")
+    url = opcua_url(args)
+    if args.source == "folder" and args.folder is None:
+        raise CommandError("--source folder needs --folder DIR")
+    settings = Settings(
+        host=args.host, port=args.port, data_dir=args.data_dir, source=args.source,
+        folder=args.folder, token=args.token or None, insecure=args.insecure,
+        cors_origins=tuple(args.cors_origin), max_upload_bytes=int(args.max_upload_mb * MB),
+        sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
+        log_level=args.log_level, opcua_url=url or None,
+        header_timeout_s=args.header_timeout,
+        max_concurrent_uploads=args.max_concurrent_uploads,
+        body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
+        store=args.store or None,
+        cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
+    )
+    problem = _data_dir_problem(settings.data_dir)
+    if problem:
+        raise CommandError(f"the data folder {settings.data_dir} {problem}.\n"
+                           "  give a writable --data-dir (sessions and calibrations are stored "
+                           "there).")
+    taken = _port_taken(args.host, args.port)
+    if taken:
+        raise CommandError(
+            f"port {args.port} on {args.host} is already in use ({taken}) — "
+            "another gantrycal (or another program) is running there.\n"
+            f"  stop it, or start on another port: make run PORT={args.port + 1}  "
+            f"(or gantrycal serve --port {args.port + 1})")
+    return settings
+
+
+def run(args) -> int:
+    settings = settings_from_args(args)
+    import uvicorn
+
+    from backend.app import create_app
+    from backend.http_limits import uvicorn_options
+    from backend.migrations import SchemaError
+    from backend.store import StoreUnavailable
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    # the 3D viewer's own websocket server would log its internal port: not a URL to open
+    logging.getLogger("websockets").setLevel(max(logging.WARNING, logging.getLogger().level))
     try:
-        from calib_core import cli as core_cli
-    except ImportError as e:
-        if argv in ([], ["-h"], ["--help"]):
-            print("usage: gantrycal serve [--host --port --data-dir --source ...]\n"
-                  "(the offline commands are not installed)")
-            return 0
-        print(f"gantrycal: the offline commands are unavailable ({e}); `gantrycal serve` works",
-              file=sys.stderr)
-        return 2
-    if argv in ([], ["-h"], ["--help"]):
-        print("gantrycal serve   run the calibration service (gantrycal serve --help)\n"
-              "gantrycal db      schema migrations (gantrycal db upgrade|status)\n"
-              "gantrycal registry  list|show|activate|audit|export calibrations\n")
-    return core_cli.main(argv)
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+        app = create_app(settings)
+    except StoreUnavailable as e:
+        raise CommandError(
+            f"cannot open the calibration store {e.where}: {e.reason}\n"
+            "  check the URL, that the database server runs and accepts this host/user, "
+            "or start with --fallback-sqlite to run on this cell's local SQLite",
+            code="store_unavailable") from None
+    except SchemaError as e:
+        raise CommandError(str(e), code=e.code) from None
+    store = app.state.store
+    if store.fallback_reason:
+        print(f"gantrycal: WARNING running on the local SQLite store: {store.fallback_reason}",
+              file=sys.stderr, flush=True)
+    shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
+    host = f"[{shown}]" if ":" in shown else shown
+    auth = "token required for writes" if settings.token else "no token"
+    where = store.describe().get("url") or "sqlite"
+    print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
+          f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
+          f"{settings.cell_id}; {auth})", flush=True)
+    print(f"\n  Open the wizard in a browser:  http://{host}:{args.port}/\n", flush=True)
+    if settings.opcua_url:
+        print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
+              "docs/plc.md)", flush=True)
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
+                timeout_graceful_shutdown=3, **uvicorn_options(settings))
+    return 0

@@ -1,0 +1,7 @@
+"""``python -m cli …`` = ``gantrycal …``."""
+
+import sys
+
+from .main import main
+
+sys.exit(main())

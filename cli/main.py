@@ -1,0 +1,51 @@
+"""The ``gantrycal`` command: one parser tree, one error handler (``cli/errors.py``).
+
+``serve`` (cli/serve.py), ``db`` (cli/db.py), ``registry`` (cli/registry.py) need the backend;
+``solve``, ``simulate``, ``inspect``, ``export``, ``report``, ``board`` use calib_core only and
+never import the web stack (a test checks it). Each command module adds its parser with
+``add_parser(sub)`` and sets ``run``; :func:`main` parses and hands ``args`` to
+:func:`cli.errors.run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from calib_core import __version__
+
+from . import board, db, export, inspect, registry, serve, simulate, solve
+from .errors import run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The whole command tree (defaults from the GANTRYCAL_* environment, read now)."""
+    p = argparse.ArgumentParser(
+        prog="gantrycal", description="Hand-eye calibration for gantry robots with a 3D camera")
+    p.add_argument("--version", action="version", version=f"gantrycal {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    serve.add_parser(sub)
+    db.add_parser(sub)
+    registry.add_parser(sub)
+    solve.add_parser(sub)
+    simulate.add_parser(sub)
+    inspect.add_parser(sub)
+    export.add_parsers(sub)
+    board.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``gantrycal ARGV``; returns the exit code (cli/errors.py; argparse's 0/2 for
+    ``--help`` and usage errors)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as e:  # --help, --version (0) or a usage error (2), printed by argparse
+        return int(e.code or 0)
+    args.prog = " ".join(["gantrycal", args.command, *([args.cmd] if "cmd" in args else [])])
+    return run(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,135 @@
+"""``gantrycal registry list|show|activate|audit|export``: the calibration registry from a desk.
+
+The same store the servers use (``--store`` / ``$GANTRYCAL_STORE``, else the SQLite of
+``--data-dir``; flags in ``cli/db.py``). An activation on PostgreSQL reaches every server's
+``/transform`` through NOTIFY; on SQLite the server of that data dir sees the commit at its
+next ``/transform`` (``PRAGMA data_version``). ``show``/``activate`` of an unknown calibration
+exit 1.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from .db import add_store_arguments, check_store_url
+from .errors import EXIT_NEGATIVE, CommandError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "registry", help="list|show|activate|audit|export calibrations",
+        description="The calibration registry: which calibration is active on which "
+        "robot/camera, who accepted it, when, on which cell, with what verification.")
+    rsub = p.add_subparsers(dest="cmd", required=True)
+    q = rsub.add_parser("list", help="calibrations, newest first (* = active)")
+    q.add_argument("--robot")
+    q.add_argument("--camera")
+    q.add_argument("--active", action="store_true", help="only the active ones")
+    q.add_argument("--json", action="store_true")
+    q = rsub.add_parser("show", help="one calibration (id or name) with its audit")
+    q.add_argument("calibration", help="id or name")
+    q = rsub.add_parser("activate", help="make a calibration the active one of its pair")
+    q.add_argument("calibration", help="id or name")
+    q.add_argument("--by", help="who does it (written into the audit)")
+    q = rsub.add_parser("audit", help="accepts and activations, newest first")
+    q.add_argument("--robot")
+    q.add_argument("--camera")
+    q.add_argument("--limit", type=int, default=50)
+    q = rsub.add_parser("export", help="the registry as one JSON document")
+    q.add_argument("--robot")
+    q.add_argument("--camera")
+    q.add_argument("--active", action="store_true", help="only the active calibrations")
+    q.add_argument("-o", "--output", type=Path, help="write here (default: stdout)")
+    for q in rsub.choices.values():
+        add_store_arguments(q)
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from backend.store import open_store
+
+    check_store_url(args)
+    target = args.store if args.store else args.data_dir
+    st = open_store(target, data_dir=args.data_dir, cell_id=args.cell_id)
+    try:
+        return _registry(st, args)
+    finally:
+        st.close()
+
+
+def _cal_line(c) -> str:
+    v = c.verification or {}
+    mx = v.get("max_mm")
+    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(c.accepted_at))
+    return (f"{c.id:>5} {'*' if c.active else ' '} {c.robot_id:<12} {c.camera_id:<12} "
+            f"{(c.name or '-'):<16} {when}Z  {(c.accepted_by or '-'):<10} "
+            f"{(c.cell_id or '-'):<10} {c.method:<5} "
+            f"{'-' if mx is None else f'{mx:.3f}':>7}")
+
+
+_HEAD = (f"{'id':>5} A {'robot':<12} {'camera':<12} {'name':<16} {'accepted (UTC)':<18} "
+         f"{'by':<10} {'cell':<10} {'meth':<5} {'max_mm':>7}")
+
+
+def _find(st, ref: str):
+    c = st.get_calibration(int(ref)) if ref.isdigit() else None
+    return c or st.find_calibration_by_name(ref)
+
+
+def _registry(st, args) -> int:
+    if args.cmd == "list":
+        cals = (st.active_calibrations if args.active else st.list_calibrations)(
+            args.robot, args.camera)
+        if args.json:
+            print(json.dumps([_summary(c) for c in cals], indent=2))
+            return 0
+        print(_HEAD)
+        for c in cals:
+            print(_cal_line(c))
+        if not cals:
+            print("(no calibrations)")
+        return 0
+    if args.cmd in ("show", "activate"):
+        c = _find(st, args.calibration)
+        if c is None:
+            raise CommandError(f"no calibration {args.calibration!r} (see `gantrycal registry "
+                               "list`)", code="not_found", exit_code=EXIT_NEGATIVE)
+        if args.cmd == "activate":
+            c = st.activate_calibration(c.id, actor=args.by)
+            print(f"calibration {c.id} is now active for robot {c.robot_id!r} camera "
+                  f"{c.camera_id!r}")
+            return 0
+        d = c.to_dict()
+        d["audit"] = [a for a in st.list_audit(c.robot_id, c.camera_id, limit=1000)
+                      if a["calibration_id"] == c.id]
+        print(json.dumps(d, indent=2))
+        return 0
+    if args.cmd == "audit":
+        for a in st.list_audit(args.robot, args.camera, args.limit):
+            when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(a["at"]))
+            print(f"{when}Z  {a['action']:<9} calibration {a['calibration_id']:<5} "
+                  f"robot {a['robot_id']!r} camera {a['camera_id']!r} by {a['actor'] or '-'} "
+                  f"on cell {a['cell_id'] or '-'}")
+        return 0
+    # export
+    cals = (st.active_calibrations if args.active else st.list_calibrations)(
+        args.robot, args.camera)
+    doc = {"format": "gantrycal-registry", "version": 1, "exported_at": time.time(),
+           "store": st.describe().get("url") or st.kind,
+           "calibrations": [c.to_dict() for c in cals],
+           "audit": st.list_audit(args.robot, args.camera, limit=100_000)}
+    text = json.dumps(doc, indent=2)
+    if args.output:
+        args.output.write_text(text + "\n")
+        print(f"wrote {len(cals)} calibration(s) to {args.output}")
+    else:
+        print(text)
+    return 0
+
+
+def _summary(c) -> dict:
+    d = c.to_dict()
+    d.pop("result")
+    return d
