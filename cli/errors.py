@@ -116,9 +116,7 @@ def run(args) -> int:
     """Run the parsed command ``args.run(args)``; a known error becomes its refusal."""
     try:
         return int(args.run(args) or 0)
-    except Exception as e:
-        if _describe(e, args.prog, None) is None:
-            raise
+    except Exception as e:  # report() re-raises what it does not know (a bug)
         return report(e, prog=args.prog, as_json=bool(getattr(args, "json", False)),
                       refused_exit=getattr(args, "refused_exit", EXIT_REFUSED),
                       subject=getattr(args, "path", None) or getattr(args, "file", None))

@@ -224,12 +224,3 @@ def test_serve_allows_a_public_bind_with_token_or_insecure(monkeypatch):
         assert gantrycal(["serve", "--host", "0.0.0.0", "--no-viewer", "--data-dir",
                          str(ROOT / "tests" / "artifacts" / "cli-data"), *extra]) == 0
     assert [c["host"] for c in calls] == ["0.0.0.0", "0.0.0.0"]
-
-
-def test_offline_commands_do_not_start_the_web_stack():
-    code = ("import sys; from cli.main import main; rc = main(['solve', 'nope']); "
-            "bad = [m for m in ('fastapi', 'starlette', 'uvicorn', 'viser', 'pydantic', "
-            "'backend.app', 'backend.store') if m in sys.modules]; print(rc, bad)")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                       cwd=ROOT)
-    assert r.stdout.split() == ["2", "[]"], r.stdout + r.stderr

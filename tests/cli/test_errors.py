@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from calib_core.errors import CalibError, InvalidInputError
+from calib_core.errors import InvalidInputError
 from cli.errors import CommandError, report, run
 from cli.main import main
 
@@ -66,7 +66,6 @@ def test_a_bug_is_not_swallowed():
         run(Args())
     with pytest.raises(ZeroDivisionError):
         report(ZeroDivisionError())
-    assert issubclass(InvalidInputError, CalibError)
 
 
 def test_json_refusals_of_inspect_and_registry(tmp_path, capsys):

@@ -1,10 +1,13 @@
 """cli/main.py: the one parser tree (every command answers --help), core choices reused,
-and the direction of imports (calib_core never imports cli or backend)."""
+and the direction of imports (calib_core never imports cli or backend; the offline commands
+never load the web stack)."""
 
 from __future__ import annotations
 
 import argparse
 import ast
+import subprocess
+import sys
 from pathlib import Path
 from typing import get_args
 
@@ -75,3 +78,12 @@ def test_calib_core_never_imports_cli_or_backend():
             found += [f"{f.relative_to(ROOT)}: {n}" for n in names
                       if n.split(".")[0] in ("cli", "backend")]
     assert found == []
+
+
+def test_offline_commands_never_load_the_web_stack():
+    code = ("import sys; from cli.main import main; rc = main(['solve', 'nope']); "
+            "bad = [m for m in ('fastapi', 'starlette', 'uvicorn', 'viser', 'pydantic', "
+            "'backend.app', 'backend.store') if m in sys.modules]; print(rc, bad)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                       cwd=ROOT)
+    assert r.stdout.split() == ["2", "[]"], r.stdout + r.stderr
