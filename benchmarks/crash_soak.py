@@ -18,6 +18,7 @@ Prints one line per round and a summary; exits 1 on the first lost write.
 from __future__ import annotations
 
 import argparse
+import http.client
 import json
 import random
 import sys
@@ -203,7 +204,9 @@ def main(argv=None) -> int:
                         continue
                     run_step(conn, steps[i], ledger.sessions[sid], sid)
                     i += 1
-            except (OSError, ConnectionError) as e:  # the kill
+            # the kill: a refused/reset connection, or a response cut off mid-body
+            # (an unread answer is not an acknowledgement)
+            except (OSError, ConnectionError, http.client.HTTPException) as e:
                 kind = type(e).__name__
             timer.join()
             kills += 1
