@@ -9,6 +9,7 @@ is checked before anything starts and exits 2 with the fix.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import socket
@@ -48,9 +49,13 @@ def add_parser(sub) -> None:
     p.add_argument("--no-viewer", action="store_true", help="do not start the 3D viewer")
     p.add_argument("--viewer-port", type=int, default=8080,
                    help="internal port of the 3D viewer (127.0.0.1 only; relayed at /viser/)")
-    p.add_argument("--require-operator", action="store_true",
+    from backend.config import env_flag
+
+    p.add_argument("--require-operator", action=argparse.BooleanOptionalAction,
+                   default=env_flag("GANTRYCAL_REQUIRE_OPERATOR", True),
                    help="refuse sessions without an operator name and accepting without who "
-                   "accepts (the wizard always asks for both)")
+                   "accepts (default; --no-require-operator or GANTRYCAL_REQUIRE_OPERATOR=0 "
+                   "for a test bench)")
     p.add_argument("--opcua", nargs="?", const="", default=None, metavar="opc.tcp://HOST:PORT",
                    help="also serve OPC UA for PLCs (docs/plc.md); default address "
                    "opc.tcp://<--host>:4840")

@@ -6,10 +6,14 @@ from __future__ import annotations
 
 import pytest
 
-from backend.cli import _serve_parser
 from backend.config import Settings
+from cli.main import build_parser
 
 from .conftest import API, make_client, new_session, solved_upload_session
+
+
+def serve_args(*argv):
+    return build_parser().parse_args(["serve", *argv])
 
 
 def test_a_session_without_an_operator_is_refused_by_default(client):
@@ -46,12 +50,12 @@ def test_a_test_bench_turns_it_off(tmp_path, monkeypatch):
     with make_client(tmp_path, require_operator=False) as c:
         assert c.get(f"{API}/health").json()["operator_required"] is False
         assert new_session(c, operator=None)["setup"]["operator"] is None
-    assert _serve_parser().parse_args([]).require_operator is True
-    assert _serve_parser().parse_args(["--no-require-operator"]).require_operator is False
+    assert serve_args().require_operator is True
+    assert serve_args("--no-require-operator").require_operator is False
     monkeypatch.setenv("GANTRYCAL_REQUIRE_OPERATOR", "0")
     assert Settings.from_env().require_operator is False
-    assert _serve_parser().parse_args([]).require_operator is False
-    assert _serve_parser().parse_args(["--require-operator"]).require_operator is True
+    assert serve_args().require_operator is False
+    assert serve_args("--require-operator").require_operator is True
 
 
 @pytest.mark.parametrize("value,expected", [("1", True), ("yes", True), ("off", False),
