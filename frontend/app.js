@@ -71,6 +71,9 @@ function flaggedCorners(phase) {
 
 function instructionText(s) {
   if (!s) return t("na.setup");
+  // a flagged corner before the first capture: the action bar's button re-touches it
+  const flagged = flaggedCorners("calibration");
+  if (currentStep(s) === "capture" && flagged.length && !freshStations(s.stations).length) return t("na.retouch", { corner: flagged[0] });
   if (planPending(s)) {
     const p = S.plan;
     return t(p.tcp ? "na.plan_station" : "na.plan_p0", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });

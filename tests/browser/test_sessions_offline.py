@@ -232,6 +232,9 @@ def test_a_bad_touch_is_flagged_and_touched_again(live_server, make_page, shots)
     assert page.locator(".corner-btn.warn[data-corner=D]").count() == 1
     assert page.locator(".step[data-step=touch]").get_attribute("data-status") == "warn"
     assert "touch D again" in page.locator(".touch-rec").inner_text()
+    # the NEXT sentence and its button say the same: touch D again (not "capture P0")
+    assert "touch D again" in page.locator("#instruction-text").inner_text()
+    assert page.locator("[data-next-action]").get_attribute("data-next-action") == "touch-D"
     shot(page, shots, "15-touch-flagged")
     again.click()
     assert page.locator(".corner-ring.hi[data-corner=D]").count() == 1

@@ -120,6 +120,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     plc = PlcPlayer(plc_server.url, sid, timeout_s=400)
     plc.start()
     seen = set()
+    shot_taken = False
     while plc.is_alive():
         # the pill and the instruction read in one go (a render may come between two reads)
         pill, instr = page.evaluate(
@@ -132,7 +133,8 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
                 check_step(page, f"capture {pill}")
                 nows = page.locator(".step[data-status=current]").all()
                 assert len(nows) == 1, [n.get_attribute("data-step") for n in nows]
-            if pill == "8/14" and not (shots / f"22-capture-plan-{tag}.png").exists():
+            if pill == "8/14" and not shot_taken:
+                shot_taken = True
                 page.wait_for_selector("[data-testid=station-result]", timeout=TIMEOUT_MS)
                 sizes("capture 8/14")
                 save(page, shots, f"22-capture-plan-{tag}", True)

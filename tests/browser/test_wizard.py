@@ -38,7 +38,7 @@ def test_sim_flow_to_accepted_calibration(live_server, make_page, shots, recorde
     check_board_download(page)
 
     create_session(page)
-    # the stepper mirrors the state machine: set up done, touch current, the rest blocked
+    # the step bar as the server decides it: set up done, touch current, the rest blocked
     assert page.locator(".step[data-step=setup]").get_attribute("data-status") == "done"
     assert page.locator(".step[data-step=touch]").get_attribute("data-status") == "current"
     assert page.locator(".step[data-step=solve]").get_attribute("data-status") == "blocked"
