@@ -623,7 +623,7 @@ function renderCapture(phase) {
 // GET /camera/preview.jpg while a capture step is on screen, ~1 Hz, one request at a time,
 // If-None-Match so a still gantry costs a 304 (the server renders at most 2/s, backend/preview.py)
 const PREVIEW_MS = 1000;
-S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, timer: null, busy: false };
+S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, loop: false };
 
 function previewHtml() {
   if (!S.health) return "";
@@ -645,37 +645,34 @@ function previewWanted() {
     && ["capture", "vcapture"].includes(shownStep()) && document.visibilityState === "visible";
 }
 
+/** One polling loop at most: started by a render that shows a capture step, it ends by itself
+ * when none is shown. */
 function schedulePreview() {
-  if (!S.preview.timer && previewWanted()) S.preview.timer = setTimeout(tickPreview, 0);
+  if (!S.preview.loop && previewWanted()) { S.preview.loop = true; tickPreview(); }
 }
 
 async function tickPreview() {
   const p = S.preview;
-  p.timer = null;
-  if (!previewWanted()) return;
-  if (!p.busy) {
-    p.busy = true;
-    try {
-      const r = await fetch(`${Api.base}/camera/preview.jpg`, { headers: p.etag ? { "If-None-Match": p.etag } : {} });
-      if (r.status === 200) {
-        const url = URL.createObjectURL(await r.blob());
-        if (p.url) URL.revokeObjectURL(p.url);
-        p.url = url;
-        p.etag = r.headers.get("ETag");
-      }
-      if (r.status === 200 || r.status === 304) {
-        p.found = Number(r.headers.get("X-Circles-Found"));
-        p.expected = Number(r.headers.get("X-Circles-Expected"));
-        p.tcp = (r.headers.get("X-Preview-Tcp") || "").split(",").map(Number);
-      }
-      const img = $("#preview-img");
-      if (img && p.url && img.getAttribute("src") !== p.url) img.src = p.url;
-      const txt = $("#preview-text");
-      if (txt) txt.textContent = previewText();
-    } catch (e) { /* the live dot shows a lost server; the preview just pauses */ }
-    p.busy = false;
-  }
-  if (previewWanted()) p.timer = setTimeout(tickPreview, PREVIEW_MS);
+  if (!previewWanted()) { p.loop = false; return; }
+  try {
+    const r = await fetch(`${Api.base}/camera/preview.jpg`, { cache: "no-store", headers: p.etag ? { "If-None-Match": p.etag } : {} });
+    if (r.status === 200) {
+      const url = URL.createObjectURL(await r.blob());
+      if (p.url) URL.revokeObjectURL(p.url);
+      p.url = url;
+      p.etag = r.headers.get("ETag");
+    }
+    if (r.status === 200 || r.status === 304) {
+      p.found = Number(r.headers.get("X-Circles-Found"));
+      p.expected = Number(r.headers.get("X-Circles-Expected"));
+      p.tcp = (r.headers.get("X-Preview-Tcp") || "").split(",").map(Number);
+    }
+    const img = $("#preview-img");
+    if (img && p.url && img.getAttribute("src") !== p.url) img.src = p.url;
+    const txt = $("#preview-text");
+    if (txt) txt.textContent = previewText();
+  } catch (e) { /* the live dot shows a lost server; the preview just pauses */ }
+  setTimeout(tickPreview, PREVIEW_MS);
 }
 
 /** The simulator's own controls: jog the gantry, put the rig back. */

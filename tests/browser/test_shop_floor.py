@@ -119,13 +119,14 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     sid = page.evaluate("S.sessionId")
     plc = PlcPlayer(plc_server.url, sid, timeout_s=400)
     plc.start()
-    seen = set()
+    seen, previews = set(), set()
     shot_taken = False
     while plc.is_alive():
         # the pill and the instruction read in one go (a render may come between two reads)
         pill, instr = page.evaluate(
             "() => [(document.querySelector('[data-testid=plan-progress]') || {}).textContent,"
             " document.querySelector('#instruction-text').textContent]")
+        previews.add(page.evaluate("JSON.stringify(S.preview.tcp)"))
         if pill:
             if pill not in seen:
                 seen.add(pill)
@@ -143,6 +144,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     assert plc.error is None, plc.error
     assert len(plc.captured) == 14 and plc.captured[:3] == ["P0", "PX", "PY"]
     assert len(seen) >= 5, seen  # the operator saw the progress move
+    assert len(previews) >= 5, previews  # and the live view follow the gantry
     wait_step(page, "solve")  # the plan done, the wizard opened the solve step by itself
     s = api(plc_server.url, f"/sessions/{sid}")
     assert len([x for x in s["stations"] if not x["stale"]]) == 14
