@@ -200,7 +200,7 @@ def create_app(settings: Settings) -> FastAPI:
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
               transform, sim, events, exports, plan, fixes):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
-    app.add_middleware(TransformFastPath, service=svc, settings=settings)
+    app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
     app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,

@@ -123,11 +123,11 @@ class PlcPlanner:
         that must not make a pushed TCP capture anything)."""
         rec = self.svc.store.load_session(session_id)
         if rec is None:
-            from .service import _no_session
+            from .records import no_session
 
             raise NotFound(f"no session {session_id!r}", code="session_not_found",
                            hint="list the sessions with GET /api/v1/sessions",
-                           session_id=session_id, **_no_session(session_id))
+                           session_id=session_id, **no_session(session_id))
         state = wf.State(rec.state)
         kind = plan_kind(rec)
         if state is wf.State.TOUCHING:
@@ -229,7 +229,7 @@ class PlcPlanner:
             body = {"capture": True}
             if self.svc.camera.kind == "folder":
                 body["file"] = self._new_pair_since(t.arrived_wall)
-            self.svc.put_station_capture(sid, "calibration", t.station, body, None)
+            self.svc.sessions.put_station_capture(sid, "calibration", t.station, body, None)
         except Exception as e:  # reported to the PLC (next_move) and the wizard (event)
             known = isinstance(e, ApiError | wf.InvalidTransition | CalibError)
             body = e.to_dict() if known and hasattr(e, "to_dict") else {

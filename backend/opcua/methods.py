@@ -94,7 +94,7 @@ def _view_result(view: dict) -> dict:
 
 def _session_view(ctx: OpcUaServer) -> tuple[str, dict]:
     sid = ctx.require_session()
-    return sid, ctx.svc.get_session(sid)
+    return sid, ctx.svc.sessions.get_session(sid)
 
 
 def _phase(view: dict) -> str:
@@ -118,13 +118,13 @@ def start_session(ctx: OpcUaServer, robot_id: str, camera_id: str, operator: str
             "operator": operator or None, "tolerance_mm": tolerance_mm or None,
             "plan": plan or None}
     model = SessionIn.model_validate({k: v for k, v in body.items() if v is not None})
-    view = ctx.svc.create_session(model.model_dump(exclude_none=True))
+    view = ctx.svc.sessions.create_session(model.model_dump(exclude_none=True))
     ctx.select(view["id"])
     return {"SessionId": view["id"], "_result": view}
 
 
 def select_session(ctx: OpcUaServer, session_id: str) -> dict:
-    view = ctx.svc.get_session(session_id)  # the REST 404 if unknown
+    view = ctx.svc.sessions.get_session(session_id)  # the REST 404 if unknown
     ctx.select(view["id"])
     return {"_result": view}
 
@@ -132,7 +132,8 @@ def select_session(ctx: OpcUaServer, session_id: str) -> dict:
 def record_touch(ctx: OpcUaServer, corner: str, from_robot: bool, base: list[float]) -> dict:
     sid, view = _session_view(ctx)
     body = TouchIn.model_validate({"base": list(base) or None, "from_robot": from_robot})
-    return _view_result(ctx.svc.put_touch(sid, _phase(view), corner, body.model_dump(), None))
+    return _view_result(ctx.svc.sessions.put_touch(sid, _phase(view), corner, body.model_dump(),
+                                                   None))
 
 
 def capture(ctx: OpcUaServer, station: str) -> dict:
@@ -147,7 +148,7 @@ def capture(ctx: OpcUaServer, station: str) -> dict:
                                      view["next_action"]["message"],
                                      **view["next_action"]["params"])},
             state=view["state"])
-    r = ctx.svc.put_station_capture(sid, _phase(view), name, {"capture": True}, None)
+    r = ctx.svc.sessions.put_station_capture(sid, _phase(view), name, {"capture": True}, None)
     return {"Station": name, "CirclesFound": int(r["station_result"]["circles_found"] or 0),
             "_result": r}
 
@@ -168,14 +169,14 @@ def next_move(ctx: OpcUaServer) -> dict:
 
 def solve(ctx: OpcUaServer) -> dict:
     sid = ctx.require_session()
-    r = ctx.svc.solve(sid, {}, None)
+    r = ctx.svc.calibration.solve(sid, {}, None)
     return {"Cam2Tool": np.asarray(r["result"]["cam2tool"], float).reshape(-1).tolist(),
             "_result": r}
 
 
 def verify(ctx: OpcUaServer) -> dict:
     sid = ctx.require_session()
-    r = ctx.svc.verify(sid, {}, None)
+    r = ctx.svc.calibration.verify(sid, {}, None)
     v = r["verification"]["result"] or {}
     def num(x) -> float:
         return math.nan if x is None else float(x)
@@ -187,7 +188,7 @@ def verify(ctx: OpcUaServer) -> dict:
 def accept(ctx: OpcUaServer, operator: str) -> dict:
     sid = ctx.require_session()
     body = AcceptIn.model_validate({"accepted_by": operator or None})
-    r = ctx.svc.accept(sid, body.model_dump(exclude_none=True), None)
+    r = ctx.svc.calibration.accept(sid, body.model_dump(exclude_none=True), None)
     return {"CalibrationId": int(r["calibration"]["id"]), "_result": r}
 
 
@@ -208,8 +209,8 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
     body = TransformIn.model_validate({
         "points": [flat[3 * i:3 * i + 3] for i in range(n)], "tcp": list(tcp) or None,
         "robot_id": robot_id or None, "camera_id": camera_id or None})
-    cal_id, robot, camera, camera2tool = svc.transform_calibration(body.robot_id,
-                                                                   body.camera_id, None, None)
+    cal_id, robot, camera, camera2tool = svc.registry.transform_calibration(
+        body.robot_id, body.camera_id, None, None)
     if body.tcp is not None:
         p = np.asarray(body.tcp, float)
         if p.shape != (3,) or not np.isfinite(p).all():

@@ -79,11 +79,11 @@ def next_move(svc: Service, session_id: str) -> dict:
     """The next move of the session, calibration or verification (see the module doc)."""
     rec = svc.store.load_session(session_id)
     if rec is None:
-        svc.get_session(session_id)  # raises the REST 404
+        svc.sessions.get_session(session_id)  # raises the REST 404
     phase = phase_of(rec.state)
     if phase == "verification":
         return verification_move(svc, rec)
-    return svc.next_move(session_id)
+    return svc.plc.next_move(session_id)
 
 
 def next_station(svc: Service, rec: SessionRec) -> tuple[str, int]:

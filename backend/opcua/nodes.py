@@ -156,7 +156,7 @@ def _nan3() -> list[float]:
 def service_values(view: dict | None, *, busy: bool, change_count: int, last_error: dict,
                    auth_required: bool, tcp: dict | None, robot_id: str,
                    station: str, stations_planned: int) -> dict[str, Any]:
-    """Values of :data:`SERVICE_VARS` from the active session's view (``Service.view``)."""
+    """Values of :data:`SERVICE_VARS` from the active session's view (``SessionView.view``)."""
     na = (view or {}).get("next_action") or {
         "code": "start_session", "message": "Start a session (StartSession or the wizard).",
         "message_code": "start_session", "params": {}}

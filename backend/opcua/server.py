@@ -238,7 +238,7 @@ class OpcUaServer:
         if sid is None:
             return None
         try:
-            return self.svc.get_session(sid)["next_action"]
+            return self.svc.sessions.get_session(sid)["next_action"]
         except NotFound:
             return None
 
@@ -439,7 +439,7 @@ class OpcUaServer:
         view = rec = None
         if sid is not None:
             rec = svc.store.load_session(sid)
-            view = svc.view(rec) if rec is not None else None
+            view = svc.views.view(rec) if rec is not None else None
         station, planned = moves.next_station(svc, rec) if rec is not None else ("", 0)
         robot_id = (rec.setup.get("robot_id") if rec else None) or "default"
         values = nodes.service_values(

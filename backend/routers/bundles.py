@@ -6,17 +6,17 @@ from starlette.datastructures import UploadFile
 
 from calib_core.errors import InvalidInputError
 
-from ..deps import service
-from ..service import Service
+from ..bundles import Bundles
+from ..deps import bundles
 
 router = APIRouter(tags=["bundles"])
 
 
 @router.get("/sessions/{session_id}/bundle", response_class=Response,
             responses={200: {"content": {"application/zip": {}}}})
-def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
+def export_bundle(session_id: str, parts: Bundles = Depends(bundles)) -> Response:
     """The session as a bundle zip (solves offline with `gantrycal solve`)."""
-    data = svc.export_bundle(session_id)
+    data = parts.export_bundle(session_id)
     return Response(data, media_type="application/zip", headers={
         "Content-Disposition": f'attachment; filename="gantrycal-{session_id}.zip"'})
 
@@ -27,7 +27,7 @@ def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
         "bundle": {"type": "string", "format": "binary"}}}}}}})
 async def import_bundle(request: Request, method: str | None = None, lift: str | None = None,
                         robot_id: str | None = None, camera_id: str | None = None,
-                        svc: Service = Depends(service)) -> dict:
+                        parts: Bundles = Depends(bundles)) -> dict:
     """Upload a bundle zip (raw body or multipart 'bundle'); answers with the solved session."""
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
@@ -44,4 +44,4 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
                                 hint="curl --data-binary @session.zip -H 'Content-Type: "
                                 "application/zip' ...")
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id}
-    return await run_in_threadpool(svc.import_bundle, data, overrides)
+    return await run_in_threadpool(parts.import_bundle, data, overrides)

@@ -2,40 +2,40 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends
 
-from ..deps import service
-from ..service import Service
+from ..deps import registry
+from ..registry import Registry
 
 router = APIRouter(tags=["calibrations"])
 
 
 @router.get("/calibrations")
 def list_calibrations(robot_id: str | None = None, camera_id: str | None = None,
-                      svc: Service = Depends(service)) -> list[dict]:
+                      reg: Registry = Depends(registry)) -> list[dict]:
     """Accepted calibrations, newest first: who, when, method, verification figures, active."""
-    return svc.list_calibrations(robot_id, camera_id)
+    return reg.list_calibrations(robot_id, camera_id)
 
 
 @router.get("/calibrations/active")
 def active_calibration(robot_id: str | None = None, camera_id: str | None = None,
-                       svc: Service = Depends(service)) -> dict:
+                       reg: Registry = Depends(registry)) -> dict:
     """The active calibration of a robot/camera pair (cam2tool 4×4, R, T, verification)."""
-    return svc.active_calibration(robot_id, camera_id)
+    return reg.active_calibration(robot_id, camera_id)
 
 
 @router.get("/calibrations/audit")
 def audit(robot_id: str | None = None, camera_id: str | None = None, limit: int = 200,
-          svc: Service = Depends(service)) -> list[dict]:
+          reg: Registry = Depends(registry)) -> list[dict]:
     """Accepts and activations, newest first: at, cell_id, action, actor, calibration_id."""
-    return svc.store.list_audit(robot_id, camera_id, max(1, min(int(limit), 10_000)))
+    return reg.audit(robot_id, camera_id, max(1, min(int(limit), 10_000)))
 
 
 @router.get("/calibrations/{calibration_id}")
-def get_calibration(calibration_id: int, svc: Service = Depends(service)) -> dict:
+def get_calibration(calibration_id: int, reg: Registry = Depends(registry)) -> dict:
     """One calibration of the history, with its full solve result."""
-    return svc.calibration(calibration_id)
+    return reg.calibration(calibration_id)
 
 
 @router.post("/calibrations/{calibration_id}/activate")
-def activate(calibration_id: int, svc: Service = Depends(service)) -> dict:
+def activate(calibration_id: int, reg: Registry = Depends(registry)) -> dict:
     """Make an older calibration the active one of its pair again (roll back)."""
-    return svc.activate(calibration_id)
+    return reg.activate(calibration_id)

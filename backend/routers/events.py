@@ -6,15 +6,15 @@ from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
-from ..deps import service
-from ..events import sse_format
-from ..service import Service
+from ..deps import events, session_data
+from ..events import EventBroker, sse_format
+from ..session_data import SessionData
 
 router = APIRouter(tags=["events"])
 KEEPALIVE_S = 15.0
 
 
-def _stream(request: Request, svc: Service, q, session_id: str | None, snapshot,
+def _stream(request: Request, broker: EventBroker, q, session_id: str | None, snapshot,
             max_events: int | None):
 
     async def gen():
@@ -34,7 +34,7 @@ def _stream(request: Request, svc: Service, q, session_id: str | None, snapshot,
                 yield sse_format(ev)
                 sent += 1
         finally:
-            svc.events.unsubscribe(q)
+            broker.unsubscribe(q)
 
     return StreamingResponse(gen(), media_type="text/event-stream",
                              headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
@@ -43,19 +43,20 @@ def _stream(request: Request, svc: Service, q, session_id: str | None, snapshot,
 @router.get("/sessions/{session_id}/events", response_class=StreamingResponse)
 async def session_events(session_id: str, request: Request,
                          max_events: int | None = Query(None, ge=0),
-                         svc: Service = Depends(service)):
+                         broker: EventBroker = Depends(events),
+                         data: SessionData = Depends(session_data)):
     """Server-sent events: a snapshot, then one event per change of this session."""
-    q = svc.events.subscribe(session_id)  # before the snapshot: no change can fall between
+    q = broker.subscribe(session_id)  # before the snapshot: no change can fall between
     try:
-        snapshot = await run_in_threadpool(svc.get_session, session_id)  # 404 if unknown
+        snapshot = await run_in_threadpool(data.get_session, session_id)  # 404 if unknown
     except BaseException:
-        svc.events.unsubscribe(q)
+        broker.unsubscribe(q)
         raise
-    return _stream(request, svc, q, session_id, snapshot, max_events)
+    return _stream(request, broker, q, session_id, snapshot, max_events)
 
 
 @router.get("/events", response_class=StreamingResponse)
 async def all_events(request: Request, max_events: int | None = Query(None, ge=0),
-                     svc: Service = Depends(service)):
+                     broker: EventBroker = Depends(events)):
     """Server-sent events of every session, robot TCP pushes, sim moves and calibrations."""
-    return _stream(request, svc, svc.events.subscribe(None), None, None, max_events)
+    return _stream(request, broker, broker.subscribe(None), None, None, max_events)

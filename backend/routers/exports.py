@@ -1,7 +1,7 @@
 """Hand-over: exports in controller/ROS conventions, the HTML report, the printable board.
 
-Exports and reports are made from the stored solve outcome (``Service.stored_calibration``,
-``Service.accepted_calibration``), never by solving again: what is downloaded is what the
+Exports and reports are made from the stored solve outcome (``Calibration.stored_calibration``,
+``Registry.accepted_calibration``), never by solving again: what is downloaded is what the
 server applies at ``/transform``.
 """
 

@@ -2,19 +2,20 @@ from __future__ import annotations
 
 import time
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Request
 
 import calib_core
+
+from ..deps import store_description
 
 router = APIRouter(tags=["health"])
 
 
 @router.api_route("/health", methods=["GET", "HEAD"])
-def health(request: Request) -> dict:
+def health(request: Request, store: dict = Depends(store_description)) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed,
     the store (kind, cell, fallback to SQLite and why, database reachable)."""
     s = request.app.state.settings
-    store = request.app.state.store.describe()
     # still 200 (the process lives); "degraded" while the database cannot be reached
     status = "ok" if store.get("reachable", True) else "degraded"
     return {"status": status, "version": calib_core.__version__, "source": s.source,

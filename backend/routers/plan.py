@@ -11,8 +11,8 @@ from starlette.concurrency import run_in_threadpool
 from calib_core.errors import DegenerateDataError
 from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
-from ..deps import service, station_analysis
-from ..service import Service
+from ..deps import plc, station_analysis
+from ..plc_plan import PlcPlanner
 
 router = APIRouter(tags=["plan"])
 
@@ -47,6 +47,7 @@ async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = 
 
 
 @router.get("/sessions/{session_id}/next_move")
-async def next_move(session_id: str, arm: bool = True, svc: Service = Depends(service)) -> dict:
+async def next_move(session_id: str, arm: bool = True,
+                    planner: PlcPlanner = Depends(plc)) -> dict:
     """The next station of the session's plan (or done); arrival at its TCP captures it."""
-    return await run_in_threadpool(svc.next_move, session_id, arm)
+    return await run_in_threadpool(lambda: planner.next_move(session_id, arm=arm))

@@ -3,27 +3,33 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Request
 from starlette.concurrency import run_in_threadpool
 
-from ..deps import service
+from calib_core.jsonable import jsonable
+
+from ..deps import camera as camera_source
+from ..deps import events, plc, robot_tcp
 from ..errors import NotFound
+from ..events import EventBroker
 from ..models import RobotTcpIn
-from ..service import Service, jsonable
+from ..plc_plan import PlcPlanner
+from ..sources import CameraSource, RobotTcp
 
 router = APIRouter(tags=["robot"])
 
 
 @router.post("/robot/tcp")
-async def push_tcp(body: RobotTcpIn, request: Request, svc: Service = Depends(service)) -> dict:
+async def push_tcp(body: RobotTcpIn, request: Request, robot: RobotTcp = Depends(robot_tcp),
+                   broker: EventBroker = Depends(events),
+                   planner: PlcPlanner = Depends(plc)) -> dict:
     """The gateway pushes the robot's current TCP (base mm); touches from_robot use it."""
-    entry = await run_in_threadpool(svc.robot.push, body.tcp, body.robot_id)
-    svc.events.publish("robot_tcp", None, **entry)
-    svc.plc.on_tcp(body.robot_id, entry["tcp"])  # arrival at a planned station: capture it
+    entry = await run_in_threadpool(robot.push, body.tcp, body.robot_id)
+    broker.publish("robot_tcp", None, **entry)
+    planner.on_tcp(body.robot_id, entry["tcp"])  # arrival at a planned station: capture it
     return jsonable(entry)
 
 
 @router.get("/camera")
-def camera(svc: Service = Depends(service)) -> dict:
+def camera(cam: CameraSource = Depends(camera_source)) -> dict:
     """The camera source; for a folder source, the complete pairs waiting there, newest first."""
-    cam = svc.camera
     out = {"source": cam.kind}
     if cam.kind == "folder":
         from ..sources import summary
@@ -34,9 +40,9 @@ def camera(svc: Service = Depends(service)) -> dict:
 
 
 @router.get("/robot/tcp")
-def get_tcp(robot_id: str = "default", svc: Service = Depends(service)) -> dict:
+def get_tcp(robot_id: str = "default", robot: RobotTcp = Depends(robot_tcp)) -> dict:
     """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""
-    e = svc.robot.latest(robot_id)
+    e = robot.latest(robot_id)
     if e is None:
         raise NotFound(f"no TCP has been pushed for robot {robot_id!r}", code="no_robot_tcp",
                        hint="the gateway pushes it with POST /api/v1/robot/tcp")

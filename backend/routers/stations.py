@@ -9,9 +9,10 @@ from starlette.datastructures import UploadFile
 
 from calib_core.errors import InvalidInputError
 
-from ..deps import if_match, service
+from ..deps import failed_captures, if_match, session_data
+from ..failed_captures import FailedCaptures
 from ..models import CaptureIn
-from ..service import Service
+from ..session_data import SessionData
 from .sessions import etag
 
 router = APIRouter(tags=["stations"])
@@ -54,7 +55,7 @@ def _parse_tcp(value) -> list[float] | None:
 
 
 async def _put_station(phase: str, session_id: str, name: str, request: Request,
-                       rev: int | None, svc: Service) -> dict:
+                       rev: int | None, data: SessionData) -> dict:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         async with request.form(max_files=4, max_fields=16) as form:
@@ -66,7 +67,7 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
                 )
             image_bytes, cloud_bytes = await image.read(), await cloud.read()
             return await run_in_threadpool(
-                svc.put_station_upload, session_id, phase, name, image=image_bytes,
+                data.put_station_upload, session_id, phase, name, image=image_bytes,
                 image_name=image.filename or "image.png", cloud=cloud_bytes,
                 cloud_name=cloud.filename or "cloud.npy", tcp=_parse_tcp(form.get("tcp")),
                 if_match=rev, units=str(form.get("units") or "mm"),
@@ -79,7 +80,7 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
             from fastapi.exceptions import RequestValidationError
 
             raise RequestValidationError(e.errors()) from None
-        return await run_in_threadpool(svc.put_station_capture, session_id, phase, name,
+        return await run_in_threadpool(data.put_station_capture, session_id, phase, name,
                                        body.model_dump(), rev)
     raise InvalidInputError(
         f"unsupported content type {ctype!r}",
@@ -90,46 +91,47 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
 @router.put("/sessions/{session_id}/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_station(session_id: str, name: str, request: Request, response: Response,
                       rev: int | None = Depends(if_match),
-                      svc: Service = Depends(service)) -> dict:
+                      data: SessionData = Depends(session_data)) -> dict:
     """Record (or redo) a calibration station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("calibration", session_id, name, request, rev,
-                                             svc))
+                                             data))
 
 
 @router.put("/sessions/{session_id}/verification/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_verification_station(session_id: str, name: str, request: Request,
                                    response: Response, rev: int | None = Depends(if_match),
-                                   svc: Service = Depends(service)) -> dict:
+                                   data: SessionData = Depends(session_data)) -> dict:
     """Record (or redo) a verification station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("verification", session_id, name, request, rev,
-                                             svc))
+                                             data))
 
 
 @router.get("/sessions/{session_id}/stations/{name}/image.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
-def station_image(session_id: str, name: str, svc: Service = Depends(service)) -> Response:
+def station_image(session_id: str, name: str,
+                  data: SessionData = Depends(session_data)) -> Response:
     """The calibration station's image as PNG."""
-    return Response(svc.station_image_png(session_id, "calibration", name),
+    return Response(data.station_image_png(session_id, "calibration", name),
                     media_type="image/png")
 
 
 @router.get("/sessions/{session_id}/verification/stations/{name}/image.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def verification_station_image(session_id: str, name: str,
-                               svc: Service = Depends(service)) -> Response:
+                               data: SessionData = Depends(session_data)) -> Response:
     """The verification station's image as PNG."""
-    return Response(svc.station_image_png(session_id, "verification", name),
+    return Response(data.station_image_png(session_id, "verification", name),
                     media_type="image/png")
 
 
 @router.get("/sessions/{session_id}/failed_capture.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def failed_capture_image(session_id: str, phase: str = "calibration",
-                         svc: Service = Depends(service)) -> Response:
+                         failed: FailedCaptures = Depends(failed_captures)) -> Response:
     """The image of the session's last refused capture of ``phase`` (kept in memory)."""
     from ..errors import NotFound
 
-    item = svc.failed_captures.get(session_id, phase)
+    item = failed.get(session_id, phase)
     if item is None:
         raise NotFound(f"session {session_id} has no refused {phase} capture to show",
                        code="no_failed_capture", message_code="err_no_failed_capture",

@@ -6,24 +6,28 @@ from fastapi import APIRouter, Depends
 from calib_core.errors import InvalidInputError
 from calib_core.transforms import base_from_camera
 
-from ..deps import service
+from ..config import Settings
+from ..deps import registry, robot_tcp, settings
 from ..errors import PayloadTooLarge
 from ..models import TransformIn
-from ..service import Service
+from ..registry import Registry
+from ..sources import RobotTcp
 
 router = APIRouter(tags=["transform"])
 
 
 @router.post("/transform")
-async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
+async def transform(body: TransformIn, reg: Registry = Depends(registry),
+                    robot: RobotTcp = Depends(robot_tcp),
+                    config: Settings = Depends(settings)) -> dict:
     """Camera points (mm) → base frame with the active (or a named) calibration."""
     n = len(body.points)
-    limit = svc.settings.max_transform_points
+    limit = config.max_transform_points
     if n > limit:
         raise PayloadTooLarge(f"{n} points in one call; the limit is {limit}",
                               code="too_large", hint="split the points over several calls",
                               points=n, limit=limit)
-    cal_id, robot_id, camera_id, camera2tool = svc.transform_calibration(
+    cal_id, robot_id, camera_id, camera2tool = reg.transform_calibration(
         body.robot_id, body.camera_id, body.calibration_id, body.calibration_name)
     if body.tcp is not None:
         tcp = np.asarray(body.tcp, float)
@@ -32,7 +36,7 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
                                     field="tcp")
         tcp_source = "request"
     else:
-        tcp, tcp_source = svc.robot.require(robot_id)
+        tcp, tcp_source = robot.require(robot_id)
     try:
         pts = np.asarray(body.points, float) if n else np.zeros((0, 3))
     except ValueError:  # ragged: some point is not three numbers

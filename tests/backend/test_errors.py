@@ -421,7 +421,7 @@ def test_unexpected_error_is_a_logged_generic_500(tmp_path, caplog):
         def boom(*a, **k):
             raise RuntimeError("secret internals")
 
-        c.app.state.service.list_sessions = boom
+        c.app.state.service.sessions.list_sessions = boom
         r = c.get(f"{API}/sessions")
         body = assert_error(r, 500, "internal_error")
         assert "secret" not in r.text and body["hint"]

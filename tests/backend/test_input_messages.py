@@ -241,9 +241,10 @@ def test_service_input_checks_render(client):
 
 
 def test_service_helper_checks_render():
+    from backend.bundles import _check_zip
     from backend.config import Settings
     from backend.errors import ApiError
-    from backend.service import _check_choice, _check_station_name, _check_zip
+    from backend.session_data import _check_choice, _check_station_name
 
     en, zh = catalog("en"), catalog("zh-CN")
     zbuf = io.BytesIO()
@@ -590,11 +591,11 @@ def test_service_lookup_errors_render(client):
 
 
 def test_service_calibration_errors_render(tmp_path):
-    import threading
     from types import SimpleNamespace
 
     from backend.errors import ApiError
-    from backend.service import Service
+    from backend.records import SessionRecords
+    from backend.registry import Registry
     from backend.store import RevisionConflict
 
     en, zh = catalog("en"), catalog("zh-CN")
@@ -617,20 +618,22 @@ def test_service_calibration_errors_render(tmp_path):
         def changed_elsewhere(self):
             return False
 
-    svc = Service.__new__(Service)
-    svc.store, svc._cal_lock, svc._cal_cache = Store(), threading.Lock(), {}
-    svc._cal_gen = 0
+        def watch_calibrations(self, fn):
+            pass
+
+    reg = Registry(Store(), events=None)
+    records = SessionRecords(Store(), events=None, views=None)
     cases = [
-        ("err_calibration_not_found", lambda: svc.calibration(7)),
-        ("err_calibration_not_found", lambda: svc.transform_calibration(None, None, 7, None)),
+        ("err_calibration_not_found", lambda: reg.calibration(7)),
+        ("err_calibration_not_found", lambda: reg.transform_calibration(None, None, 7, None)),
         ("err_calibration_name_not_found",
-         lambda: svc.transform_calibration(None, None, None, "it's")),
-        ("err_no_active_calibration", lambda: svc.active_calibration()),
-        ("err_no_active_calibration_robot", lambda: svc.active_calibration("r1")),
-        ("err_no_active_calibration_camera", lambda: svc.active_calibration(None, "c1")),
-        ("err_no_active_calibration_robot_camera", lambda: svc.active_calibration("r1", "c1")),
-        ("err_ambiguous_calibration", lambda: svc.active_calibration("many")),
-        ("err_revision_conflict", lambda: svc._save(SimpleNamespace(), 3, "x")),
+         lambda: reg.transform_calibration(None, None, None, "it's")),
+        ("err_no_active_calibration", lambda: reg.active_calibration()),
+        ("err_no_active_calibration_robot", lambda: reg.active_calibration("r1")),
+        ("err_no_active_calibration_camera", lambda: reg.active_calibration(None, "c1")),
+        ("err_no_active_calibration_robot_camera", lambda: reg.active_calibration("r1", "c1")),
+        ("err_ambiguous_calibration", lambda: reg.active_calibration("many")),
+        ("err_revision_conflict", lambda: records.save(SimpleNamespace(), 3, "x")),
     ]
     for code, call in cases:
         with pytest.raises(ApiError) as ei:

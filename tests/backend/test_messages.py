@@ -49,7 +49,10 @@ def test_every_input_check_code_has_both_templates():
     en, zh = catalog("en"), catalog("zh-CN")
     files = [*sorted((ROOT / "calib_core" / "formats").glob("*.py")),
              ROOT / "calib_core" / "session.py", ROOT / "calib_core" / "board.py",
-             ROOT / "backend" / "sources.py", ROOT / "backend" / "service.py"]
+             ROOT / "backend" / "sources.py",
+             *(ROOT / "backend" / f"{m}.py" for m in ("service", "records", "analyzer",
+                                                       "session_data", "calibration",
+                                                       "registry", "bundles", "deps"))]
     codes = set()
     for f in files:
         for code in _CODE_ARG.findall(f.read_text(encoding="utf-8")):
