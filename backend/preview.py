@@ -6,8 +6,9 @@ upload source has no live image, and :meth:`CameraPreview.frame` says so with a 
 
 CPU is bounded: one render at a time (a lock), the last frame cached per (TCP, board pose), and
 at most one new render per :data:`MIN_INTERVAL_S` — a poll that comes sooner gets the cached
-frame, whatever the TCP. One render is ~0.1–0.2 s on one core (728×544), so the preview costs
-at most ~1/3 of a core while the gantry moves, and nothing while it stands still.
+frame, whatever the TCP. One render + detection takes ~0.19 s of CPU (728×544, measured), so the
+preview costs at most ~20 % of a core while the gantry moves, and nothing while it stands
+still (however many pages poll).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from calib_core.messages import sentence
 from .errors import Conflict
 
 #: a new render at most this often (s); sooner polls get the cached frame
-MIN_INTERVAL_S = 0.5
+MIN_INTERVAL_S = 1.0
 JPEG_QUALITY = 80
 
 

@@ -64,7 +64,8 @@ def wait_step(page, step: str) -> None:
 
 
 def save(page, shots, name, docs: bool):
-    p = shot(page, shots, name, viewer_wait_ms=600)
+    # the 3D view needs a moment to draw: only for the screenshots the docs show
+    p = shot(page, shots, name, viewer_wait_ms=600 if docs else 0)
     if docs:
         DOC_IMG.mkdir(exist_ok=True)
         (DOC_IMG / p.name).write_bytes(p.read_bytes())
