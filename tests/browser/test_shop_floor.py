@@ -2,7 +2,9 @@
 next button always in view, nothing overflowing — at 1280×800, 1024×768 and 800×600, in English
 and 简体中文. The whole plan is walked once per language (its screenshots at one size); at every
 step the page is re-laid out at the three sizes and checked there, so the six combinations are
-checked on the way without walking the plan six times."""
+checked on the way without walking the plan six times (each resize re-draws the software-
+rendered 3D view, ~1 s: the three sizes are checked once per distinct screen of the walk, the
+walk's own size at every step)."""
 
 from __future__ import annotations
 
@@ -114,7 +116,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     assert "1/14" in page.locator("#instruction-text").inner_text()
     page.wait_for_selector("#preview-text:not(:empty)", timeout=TIMEOUT_MS)
     page.wait_for_function("S.preview.found === 44", timeout=TIMEOUT_MS)  # the live view
-    sizes("capture 1/14")
+    check_step(page, "capture 1/14")
 
     # the PLC plays the plan; the operator only watches
     sid = page.evaluate("S.sessionId")
@@ -151,7 +153,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     assert len([x for x in s["stations"] if not x["stale"]]) == 14
     assert s["current_step"] == "solve" and "solve" in s["allowed_events"]
 
-    sizes("solve")
+    check_step(page, "solve")
     press_next(page, "solve")
     page.wait_for_selector("[data-testid=solve-verdict]", timeout=TIMEOUT_MS)
     verdict = page.locator("[data-testid=solve-verdict]")
@@ -178,7 +180,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
         if v == "V3":
             save(page, shots, f"24-vcapture-{tag}", docs)
     wait_step(page, "verify")  # after the fourth, the verify step opens by itself
-    sizes("verify")
+    check_step(page, "verify")
     press_next(page, "verify")
     page.wait_for_selector("[data-testid=verdict]")
     sizes("verified")
@@ -193,12 +195,6 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     sizes("accepted")
     save(page, shots, f"26-accepted-{tag}", docs)
     assert next_action(page) == "new-session"
-    if lang == "zh-CN":
-        # every step of the accepted session fits when revisited (the longer language)
-        for step in ("setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify"):
-            page.locator(f".step[data-step={step}]").click()
-            wait_step(page, step)
-            sizes(f"revisited {step}")
     # the history shows it as the active calibration of its pair, and fits too
     page.locator("#nav-history").click()
     page.wait_for_selector("[data-testid=active]", timeout=TIMEOUT_MS)
