@@ -34,7 +34,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib_core.errors import CalibError, TooLargeError
-from calib_core.messages import sentence
+from calib_core.messages import english, sentence
 from calib_core.report import PdfRendererMissingError, PdfRenderError
 
 from .store import BlobMissing, StoreUnavailable
@@ -49,9 +49,15 @@ class ApiError(Exception):
     status = 400
     code = "bad_request"
 
-    def __init__(self, message: str, *, hint: str = "", code: str | None = None,
+    def __init__(self, message: str | None = None, *, hint: str = "", code: str | None = None,
                  message_code: str | None = None, params: dict | None = None,
                  hint_items: list[dict] | None = None, **fields: Any):
+        # message and hint are rendered from the sentence catalog (calib_core/catalog/)
+        if message_code:
+            message = english(message_code, params, message)
+        if hint_items and not hint:
+            hint = "; ".join(i.get("message", "") for i in hint_items if i.get("message"))
+        message = message or ""
         super().__init__(message)
         self.message = message
         self.hint = hint

@@ -1,13 +1,16 @@
 """Typed errors of the core. Each carries fields (not just text) so callers can act on them.
 
-``message`` says what was wrong and where; ``hint`` says what to do. With ``message_code`` +
-``params`` (and ``hint_code`` + ``hint_params``) the wizard shows them in the operator's
-language (frontend/i18n templates ``msg.<code>``); the English text stays the fallback.
+``message`` says what was wrong and where; ``hint`` says what to do. Both are sentences of the
+catalog (calib_core/catalog/): ``message_code`` + ``params`` and ``hint_code`` + ``hint_params``;
+the English ``message``/``hint`` are rendered from it, the wizard and the report render the same
+codes in the operator's language.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+from .messages import english
 
 
 class CalibError(Exception):
@@ -15,9 +18,15 @@ class CalibError(Exception):
 
     code = "calib_error"
 
-    def __init__(self, message: str, *, hint: str = "", message_code: str | None = None,
-                 params: dict[str, Any] | None = None, hint_code: str | None = None,
-                 hint_params: dict[str, Any] | None = None, **fields: Any) -> None:
+    def __init__(self, message: str | None = None, *, hint: str = "",
+                 message_code: str | None = None, params: dict[str, Any] | None = None,
+                 hint_code: str | None = None, hint_params: dict[str, Any] | None = None,
+                 **fields: Any) -> None:
+        if message_code:
+            message = english(message_code, params, message)
+        if hint_code:
+            hint = english(hint_code, hint_params, hint)
+        message = message or ""
         super().__init__(message)
         self.message = message
         self.hint = hint
