@@ -120,8 +120,15 @@ def _json(status: int, body: dict, headers: dict | None = None) -> JSONResponse:
     return JSONResponse(body, status_code=status, headers=headers)
 
 
-def error_body(code: str, message: str, hint: str = "", **fields: Any) -> dict[str, Any]:
-    return {"code": code, "message": message, "hint": hint, **fields}
+def error_body(code: str, message: str | None = None, hint: str = "", **fields: Any
+               ) -> dict[str, Any]:
+    """The one error shape; with ``message_code`` (+ ``params``, ``hint_items``) the English
+    message and hint are rendered from the sentence catalog."""
+    if fields.get("message_code"):
+        message = english(fields["message_code"], fields.get("params"), message)
+    if fields.get("hint_items") and not hint:
+        hint = "; ".join(i["message"] for i in fields["hint_items"] if i.get("message"))
+    return {"code": code, "message": message or "", "hint": hint, **fields}
 
 
 def _field_path(loc) -> str:
@@ -142,37 +149,23 @@ def install(app: FastAPI) -> None:
         log.warning("store unavailable on %s %s: %s", request.method, request.url.path,
                     exc.reason)
         where = exc.where or "the database"
-        if exc.outcome_unknown:
-            code, msg = "err_store_outcome_unknown", (
-                f"the connection to {where} broke while this change was being committed "
-                f"({exc.reason}): it may or may not have been saved")
-            hint = ("reload (GET) and look before you retry: a retry with the same If-Match "
-                    "is refused as stale if the change was saved, never applied twice")
-            hint_code = "hint_store_reload_check"
-        else:
-            code, msg = "err_store_unavailable", (
-                f"the calibration database {where} is unreachable ({exc.reason}); nothing "
-                "from this request was saved")
-            hint = f"retry in {exc.retry_after_s} s; if it lasts, check the database server"
-            hint_code = "hint_store_retry"
-        body = error_body("store_unavailable", msg, hint, reason=exc.reason, store=where,
+        code, hint_code = (
+            ("err_store_outcome_unknown", "hint_store_reload_check") if exc.outcome_unknown
+            else ("err_store_unavailable", "hint_store_retry"))
+        body = error_body("store_unavailable", reason=exc.reason, store=where,
                           outcome_unknown=exc.outcome_unknown,
                           retry_after_s=exc.retry_after_s, message_code=code,
                           params={"store": where, "reason": exc.reason},
-                          hint_items=[sentence(hint_code, hint,
-                                               seconds=str(exc.retry_after_s))])
+                          hint_items=[sentence(hint_code, seconds=str(exc.retry_after_s))])
         return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(BlobMissing)
     async def _blob_missing(request: Request, exc: BlobMissing):
-        msg = (f"the capture file {exc.name} is not on this cell ({exc.cell_id or 'this server'}"
-               f", {exc.blob_dir}): a session keeps its captures on the cell that took them")
-        hint = "open the session on the cell that took it (GET /api/v1/sessions shows cell_id)"
         return _json(409, error_body(
-            "capture_not_on_this_cell", msg, hint, blob=exc.name, cell_id=exc.cell_id,
+            "capture_not_on_this_cell", blob=exc.name, cell_id=exc.cell_id,
             message_code="err_capture_not_on_this_cell",
             params={"blob": exc.name, "cell": str(exc.cell_id or "-")},
-            hint_items=[sentence("hint_open_on_its_cell", hint)]))
+            hint_items=[sentence("hint_open_on_its_cell")]))
 
     @app.exception_handler(InvalidTransition)
     async def _transition(request: Request, exc: InvalidTransition):

@@ -81,23 +81,19 @@ def station_plan(rec, kind: str) -> StationPlan:
     Raises a 422 naming what is missing when P0 cannot carry a plan."""
     p0 = rec.stations.get("P0")
     if p0 is None or p0.stale:
-        raise Conflict("the plan is computed from the first capture: capture P0 first",
-                       code="plan_needs_p0", hint="capture station P0 with the whole board in view",
-                       message_code="err_plan_needs_p0",
-                       hint_items=[sentence("hint_whole_board", "")])
+        raise Conflict(code="plan_needs_p0", message_code="err_plan_needs_p0",
+                       hint_items=[sentence("hint_whole_board")])
     det = p0.summary.get("detection") or {}
     centres_px = det.get("centres_px")
     centres_cam = p0.summary.get("centres_cam")
     if not centres_px or not centres_cam:
-        raise Unprocessable("P0: the grid was not found, so no move can be planned from it",
-                            code="plan_needs_p0", message_code="err_plan_p0_no_grid",
+        raise Unprocessable(code="plan_needs_p0", message_code="err_plan_p0_no_grid",
                             hint="capture P0 again with the whole board in view")
     cam = np.array([[np.nan if v is None else v for v in p] for p in centres_cam], float)
     step = max_step_mm(np.asarray(centres_px, float), cam, (p0.width, p0.height),
                        diameter_mm=float(rec.setup["board"]["diameter_mm"]))
     if step < MIN_STEP_MM:
         raise Unprocessable(
-            f"the board leaves too little room in the image for moves ({step:.0f} mm)",
             code="plan_no_room", message_code="err_plan_no_room", params={"mm": f"{step:.0f}"},
             hint="centre the board in the view or move the camera farther away, then capture P0",
             step_mm=step)
@@ -132,10 +128,8 @@ class PlcPlanner:
         kind = plan_kind(rec)
         if state is wf.State.TOUCHING:
             raise Conflict(
-                "the stations come after the corner touches: touch A–D first",
                 code="plan_touch_first", message_code="err_plan_touch_first",
-                hint="touch the corners A–D first, then capture the stations",
-                hint_items=[sentence("refusal_touch_first", "")], state=rec.state)
+                hint_items=[sentence("refusal_touch_first")], state=rec.state)
         if state is wf.State.ACCEPTED:
             self._disarm(session_id)
             return {"done": True, "plan": kind, "reason": "accepted"}
@@ -259,7 +253,6 @@ class PlcPlanner:
         pairs = [p for p in self.svc.camera.pairs() if p["mtime"] >= wall_time]
         if not pairs:
             raise Conflict(
-                f"no new image + cloud pair in {self.svc.camera.folder} since the gantry arrived",
                 code="capture_not_ready", message_code="err_plc_no_new_pair",
                 params={"folder": str(self.svc.camera.folder)},
                 hint="trigger the camera on arrival, then push the TCP again")

@@ -28,9 +28,10 @@ from calib_core.board import Board
 from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
+from calib_core.formats.bundle import upload_name
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
-from calib_core.messages import sentence
+from calib_core.messages import sentence, untranslated
 from calib_core.options import LIFTS, METHODS, SolveOptions, check_choice
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
 from calib_core.pipeline import (
@@ -85,11 +86,8 @@ def parse_if_match(value: str | None) -> int | None:
         return int(v)
     except ValueError:
         raise Unprocessable(
-            f"If-Match must be a session revision number, got {value!r}",
-            code="invalid_if_match", hint='send the "revision" of the session you read, e.g. 7',
-            message_code="err_if_match", params={"value": repr(value)},
-            hint_items=[sentence("hint_if_match",
-                                 'send the "revision" of the session you read, e.g. 7')],
+            code="invalid_if_match", message_code="err_if_match", params={"value": repr(value)},
+            hint_items=[sentence("hint_if_match")],
         ) from None
 
 
@@ -177,15 +175,11 @@ class Service:
                 )
             if if_match is not None and if_match != rec.revision:
                 raise StaleRevision(
-                    f"session {session_id} is at revision {rec.revision}, not {if_match}: "
-                    "someone else changed it",
-                    hint="reload the session (GET) and redo your change on the new revision",
                     session_id=session_id, revision=rec.revision, if_match=if_match,
                     message_code="err_stale_revision",
                     params={"session_id": str(session_id), "revision": str(rec.revision),
                             "if_match": str(if_match)},
-                    hint_items=[sentence("hint_reload_redo", "reload the session (GET) and redo "
-                                         "your change on the new revision")],
+                    hint_items=[sentence("hint_reload_redo")],
                 )
             yield rec
 
@@ -193,16 +187,14 @@ class Service:
         try:
             rec, cal_id = self.store.save_session(rec, expected, calibration)
         except RevisionConflict as e:  # a writer outside this process (or a bug)
-            raise StaleRevision(str(e), hint="reload the session and retry",
-                                revision=e.actual, message_code="err_revision_conflict",
+            raise StaleRevision(revision=e.actual, message_code="err_revision_conflict",
                                 params={"session_id": str(e.session_id),
                                         "actual": str(e.actual), "expected": str(e.expected)},
-                                hint_items=[sentence("hint_reload_retry",
-                                                     "reload the session and retry")]) from None
+                                hint_items=[sentence("hint_reload_retry")]) from None
         except NameTaken as e:  # another server took the name between our check and write
-            raise Conflict(str(e), code="name_taken", hint="choose another name", name=e.name,
+            raise Conflict(code="name_taken", name=e.name,
                            message_code="err_name_taken", params={"name": repr(e.name)},
-                           hint_items=[sentence("hint_choose_name", "choose another name")]
+                           hint_items=[sentence("hint_choose_name")]
                            ) from None
         view = self.view(rec)
         self.events.publish(
@@ -271,7 +263,7 @@ class Service:
         for what in became:
             rec.stale = [s for s in rec.stale if s["what"] != what]
             rec.stale.append({"what": what, "reason": reason, "at": time.time(),
-                              "reason_item": reason_item or sentence("text", reason)})
+                              "reason_item": reason_item or untranslated(reason)})
         return became
 
     # ------------------------------------------------------------------ views
@@ -343,17 +335,13 @@ class Service:
             offered = fixes.offered_fix(rec, self._consistency.report(rec, self._board(rec)))
             if offered is None or offered["code"] != code:
                 raise Conflict(
-                    f"no fix for {code!r} is offered for this session's data now",
-                    code="fix_not_offered", hint="reload the session: its consistency shows "
-                    "what is offered", message_code="err_fix_not_offered",
+                    code="fix_not_offered", message_code="err_fix_not_offered",
                     params={"code": code}, hint_items=[sentence(
-                        "hint_reload_consistency", "reload the session: its consistency shows "
-                        "what is offered")],
+                        "hint_reload_consistency")],
                     offered=None if offered is None else offered["code"])
             fixes.apply(rec, offered, self.store)
             became = self._mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
-                                      sentence("stale_fix_applied", f"fix {code} applied",
-                                               mistake=code))
+                                      sentence("stale_fix_applied", mistake=code))
             view, _ = self._save(rec, expected, "fix_applied", code=code)
             return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
 
@@ -367,7 +355,7 @@ class Service:
             "valid_fraction": s.summary.get("valid_fraction"),
             "warnings": s.summary.get("warnings", []),
             "warning_items": s.summary.get("warning_items")
-            or [sentence("text", w) for w in s.summary.get("warnings", [])],
+            or [untranslated(w) for w in s.summary.get("warnings", [])],
             "detection": s.summary.get("detection"),
             # circles found in the image without a valid 3D point (holes in the cloud)
             "holes": [i for i, p in enumerate(s.summary.get("centres_cam") or [])
@@ -388,16 +376,13 @@ class Service:
         _check_choice("lift", lift, LIFTS)
         if self.settings.require_operator and not (body.get("operator") or "").strip():
             raise InvalidInputError(
-                "the operator's name is missing: this server records who made each calibration",
                 field="operator", message_code="err_operator_required",
                 hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
         tol = float(body.get("tolerance_mm") or 0.2)
         if not (0 < tol <= 100):
-            raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                    field="tolerance_mm", message_code="err_tolerance_range",
+            raise InvalidInputError(field="tolerance_mm", message_code="err_tolerance_range",
                                     params={"tol": str(tol)})
         now = time.time()
         rec = SessionRec(
@@ -418,8 +403,7 @@ class Service:
         items = []
         if self.sim is not None and board != self.sim.board:
             items.append(sentence(
-                "board_differs_from_sim", "this board differs from the simulated rig's board: "
-                "sim captures will not find it"))
+                "board_differs_from_sim"))
         self.events.publish("session", rec.id, what="created", state=rec.state,
                             revision=rec.revision, next_action=view["next_action"])
         return {**view, "warnings": [w["message"] for w in items], "warning_items": items}
@@ -460,8 +444,7 @@ class Service:
                   if_match: int | None) -> dict:
         corner = str(corner).upper()
         if corner not in wf.CORNERS:
-            raise InvalidInputError(f"unknown corner {corner!r}", hint="corners are A, B, C, D",
-                                    corner=corner, message_code="err_unknown_corner",
+            raise InvalidInputError(corner=corner, message_code="err_unknown_corner",
                                     params={"corner": repr(corner)}, hint_code="hint_corners")
         with self._session(session_id, if_match) as rec:
             expected = rec.revision
@@ -469,8 +452,7 @@ class Service:
             # state check before touching the robot: a refused touch must not move the sim
             self._precheck(rec, phase)
             if body.get("from_robot") and body.get("base") is not None:
-                raise InvalidInputError("give either 'base' or 'from_robot', not both",
-                                        message_code="err_touch_base_and_robot")
+                raise InvalidInputError(message_code="err_touch_base_and_robot")
             if phase == "verification" and (body.get("from_robot") or body.get("base")):
                 self._start_verification(rec)
             if body.get("from_robot"):
@@ -482,7 +464,6 @@ class Service:
                 base, source = check_point3(body["base"], name=f"touch {corner}"), "typed"
             else:
                 raise InvalidInputError(
-                    f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
                     field="base", message_code="err_touch_no_base", params={"corner": corner},
                 )
             return self._record_touch(rec, expected, board, phase, corner, base, source)
@@ -512,7 +493,7 @@ class Service:
                                           len(self._fresh(rec.verification_stations)))
         new_state = self._advance(rec, event)
         became = self._mark_stale(rec, event, f"touch {corner} was redone",
-                                  sentence("stale_touch_redone", "", corner=corner))
+                                  sentence("stale_touch_redone", corner=corner))
         if phase == "verification":
             rec.verification_started = True
         # immediate check: the touches against the board geometry, from two corners on
@@ -531,15 +512,12 @@ class Service:
             if moved < self.settings.board_moved_min_mm:
                 items.append(sentence(
                     "board_not_moved",
-                    f"verification touch {corner} is only {moved:.2f} mm from calibration touch "
-                    f"{corner}: the board seems not to have moved — move it to a new pose, "
-                    "else the verification checks nothing new", corner=corner, mm=f"{moved:.2f}"))
+                    corner=corner, mm=f"{moved:.2f}"))
         if phase == "calibration" and any(
                 i.stale for i in [*rec.verification_touches.values(),
                                   *rec.verification_stations.values()]) and became:
             items.append(sentence(
-                "verification_stale", "calibration data changed after verification began: the "
-                "verification data is stale, move the board and verify again"))
+                "verification_stale"))
         rec.state = new_state.value
         view, _ = self._save(rec, expected, f"{phase}_touch", corner=corner)
         return {**view, "touch": view_touch(touches[corner]),
@@ -617,15 +595,11 @@ class Service:
             length = float(np.linalg.norm(d))
             if length < s.min_move_mm:
                 raise Unprocessable(
-                    f"station {name} is only {length:.1f} mm from {ref}: a move shorter than "
-                    f"{s.min_move_mm:g} mm cannot determine the rotation",
                     code="move_too_short",
-                    hint=f"move the gantry ~{wf.SUGGESTED_MOVE_MM:.0f} mm from {ref} "
-                    "(keeping the whole board in view) and capture again",
                     message_code="err_move_too_short",
                     params={"station": name, "reference": ref, "mm": f"{length:.1f}",
                             "min": f"{s.min_move_mm:g}"},
-                    hint_items=[sentence("hint_move_more", "", reference=ref,
+                    hint_items=[sentence("hint_move_more", reference=ref,
                                          mm=f"{wf.SUGGESTED_MOVE_MM:.0f}")],
                     station=name, reference=ref, move_mm=length,
                 )
@@ -638,9 +612,6 @@ class Service:
                 move = np.round(d, 1).tolist()
                 warnings.append(sentence(
                     "move_off_axis",
-                    f"{name} moved {angle:.0f}° away from base {'XYZ'[axis]} "
-                    f"(move {move} mm): the paper's method expects a move "
-                    f"along {'XYZ'[axis]} only (the lsq solver copes)",
                     station=name, deg=f"{angle:.0f}", axis="XYZ"[axis], move=str(move)))
         return warnings
 
@@ -656,15 +627,10 @@ class Service:
             # the detector bounds its own search (calib_core.detect), so this is a safety net:
             # something in detection or lifting took unexpectedly long on this capture
             raise Unprocessable(
-                f"station {name}: the analysis of this capture (grid detection and 3D lifting) "
-                f"did not finish within the {limit:g} s limit and was stopped",
                 code="analysis_timeout",
                 message_code="err_analysis_timeout",
                 params={"station": name, "s": f"{limit:g}"},
-                hint_items=[sentence("hint_analysis_timeout", "")],
-                hint="capture again; if it happens again with the same scene, download the "
-                "session bundle and report it (the detector should answer in well under a "
-                "second) — meanwhile check that the whole board is in view and evenly lit",
+                hint_items=[sentence("hint_analysis_timeout")],
                 station=name, timeout_s=limit,
             ) from None
 
@@ -673,46 +639,36 @@ class Service:
         analysis = self._timed_analysis(station, self._board(rec), rec.setup["lift"])
         det = analysis.detection
         if not det.found:
-            hint = det.hint or "capture again with the whole board in view"
-            hint_items = [sentence(p["code"], "", **p["params"])
+            hint_items = [sentence(p["code"], **p["params"])
                           for p in getattr(det, "hint_parts", None) or []] or (
-                [sentence("text", det.hint)] if det.hint else [sentence("hint_whole_board", "")])
+                [untranslated(det.hint)] if det.hint else [sentence("hint_whole_board")])
             if phase == "calibration" and name != "P0" and "P0" in rec.stations:
-                hint += (" — if P0 was found, the move may have taken the board out of view: "
-                         "move less far")
-                hint_items.append(sentence("hint_move_less", ""))
-            reason = (sentence(det.reason_code, det.reason, **det.reason_params)
-                      if getattr(det, "reason_code", "") else sentence("text", det.reason))
+                hint_items.append(sentence("hint_move_less"))
+            reason = (sentence(det.reason_code, **det.reason_params)
+                      if getattr(det, "reason_code", "") else untranslated(det.reason))
             raise Unprocessable(
-                f"station {name}: the circle grid was not found: {det.reason}",
-                code="grid_not_found", hint=hint, station=name,
+                code="grid_not_found", station=name,
                 message_code="err_grid_not_found", params={"station": name, "reason": reason},
                 hint_items=hint_items,
                 detection=jsonable(det.to_dict()),
             )
         if analysis.valid_fraction < self.settings.min_valid_fraction:
             raise Unprocessable(
-                f"station {name}: only {analysis.valid_fraction:.0%} of the cloud points on the "
-                "board are valid",
                 code="too_few_valid_points",
-                hint="check exposure and that the board is within the camera's working range, "
-                "then capture again",
                 message_code="err_low_valid_fraction",
                 params={"station": name, "percent": f"{analysis.valid_fraction:.0%}"},
-                hint_items=[sentence("hint_exposure_range", "")],
+                hint_items=[sentence("hint_exposure_range")],
                 station=name, valid_fraction=analysis.valid_fraction,
             )
         if analysis.circles_found < 3:
             raise Unprocessable(
-                f"station {name}: only {analysis.circles_found} circles have a valid 3D point",
-                code="too_few_valid_points", hint="fill the holes in the cloud (exposure) and "
-                "capture again", message_code="err_too_few_3d",
+                code="too_few_valid_points", message_code="err_too_few_3d",
                 params={"station": name, "n": str(analysis.circles_found)},
-                hint_items=[sentence("hint_fill_holes", "")], station=name,
+                hint_items=[sentence("hint_fill_holes")], station=name,
                 circles_found=analysis.circles_found,
             )
         warnings = list(getattr(analysis, "warning_items", None)
-                        or [sentence("text", w) for w in analysis.warnings])
+                        or [untranslated(w) for w in analysis.warnings])
         c = det.centres_px
         h, w = cloud.shape[:2]
         margin = float(np.min(np.concatenate([c[:, 0], c[:, 1], w - 1 - c[:, 0],
@@ -721,8 +677,6 @@ class Service:
         if margin < edge:
             warnings.append(sentence(
                 "board_near_edge",
-                f"station {name}: the board is {margin:.0f} px from the image edge: a longer "
-                "move in that direction would take it out of view",
                 station=name, px=f"{margin:.0f}"))
         return station, analysis, warnings
 
@@ -764,8 +718,7 @@ class Service:
         self._remember(self._analysis_key(rec, stations[name], rec.setup["lift"]), analysis)
         became = self._mark_stale(
             rec, event, f"station {name} was redone" if redone else f"station {name} added",
-            sentence("stale_station_redone" if redone else "stale_station_added", "",
-                     station=name))
+            sentence("stale_station_redone" if redone else "stale_station_added", station=name))
         if phase == "verification":
             rec.verification_started = True
         rec.state = new_state.value
@@ -782,8 +735,7 @@ class Service:
                            **_no_session(session_id, hint=False))
         s = rec.stations_of(phase).get(name)
         if s is None or s.image_blob is None:
-            raise NotFound(f"session {session_id} has no {phase} station {name!r}",
-                           code="station_not_found", message_code="err_station_not_found",
+            raise NotFound(code="station_not_found", message_code="err_station_not_found",
                            params={"session_id": str(session_id), "phase": phase,
                                    "name": repr(name)})
         return encode_png(self._load_npy(s.image_blob))
@@ -864,7 +816,7 @@ class Service:
                                "stations": [a.name for a in outcome.stations]}
             rec.result_stale = False
             became = self._mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}",
-                                      sentence("stale_resolved", "", method=method, lift=lift))
+                                      sentence("stale_resolved", method=method, lift=lift))
             rec.stale = [x for x in rec.stale if x["what"] != "result"]
             # verification data taken after an earlier solve stays valid (same board poses)
             if new_state is wf.State.SOLVED and not self._fresh(rec.verification_touches) \
@@ -884,9 +836,7 @@ class Service:
             tol = body.get("tolerance_mm")
             tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
             if not (0 < tol <= 100):
-                raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                        field="tolerance_mm", message_code="err_tolerance_range",
+                raise InvalidInputError(field="tolerance_mm", message_code="err_tolerance_range",
                                         params={"tol": str(tol)})
             session = self._core_session(rec, verification=True, captures=False)
             analyses = self._station_analyses(rec, rec.verification_stations,
@@ -900,13 +850,9 @@ class Service:
                                          session.verification_touches, analyses,
                                          tolerance_mm=tol)
             if result is None:
-                raise Unprocessable("no verification station has a usable grid",
-                                    code="degenerate_data",
-                                    hint="capture a verification station with the board in view",
+                raise Unprocessable(code="degenerate_data",
                                     message_code="err_no_usable_verification",
-                                    hint_items=[sentence("hint_capture_verification",
-                                                         "capture a verification station with "
-                                                         "the board in view")])
+                                    hint_items=[sentence("hint_capture_verification")])
             event = wf.Event.VERIFY_PASS if result.passed else wf.Event.VERIFY_FAIL
             new_state = wf.advance(state, event)
             rec.verification = jsonable(result.to_dict())
@@ -926,14 +872,12 @@ class Service:
             new_state = self._advance(rec, wf.Event.ACCEPT)
             name = body.get("name")
             if name is not None and self.store.find_calibration_by_name(name) is not None:
-                raise Conflict(f"a calibration named {name!r} already exists",
-                               code="name_taken", hint="choose another name", name=name,
+                raise Conflict(code="name_taken", name=name,
                                message_code="err_name_taken", params={"name": repr(name)},
-                               hint_items=[sentence("hint_choose_name", "choose another name")])
+                               hint_items=[sentence("hint_choose_name")])
             if self.settings.require_operator and not (
                     (body.get("accepted_by") or rec.setup.get("operator") or "").strip()):
                 raise InvalidInputError(
-                    "who accepts this calibration is missing: this server records it",
                     field="accepted_by", message_code="err_accepted_by_required",
                     hint="type the name of who accepts it")
             v = rec.verification or {}
@@ -983,11 +927,10 @@ class Service:
                 f"session {session_id}: its data changed after the solve, the solve result is "
                 "stale" if stale else f"session {session_id} has no solve result yet",
                 code="result_stale" if stale else "not_solved",
-                hint="solve the session (POST …/solve), then export", session_id=session_id,
+                session_id=session_id,
                 message_code="err_result_stale" if stale else "err_not_solved",
                 params={"session_id": str(session_id)},
-                hint_items=[sentence("hint_solve_then_export",
-                                     "solve the session (POST …/solve), then export")])
+                hint_items=[sentence("hint_solve_then_export")])
         session = self._core_session(rec, verification=True, captures=report)
         verification = rec.verification if not rec.verification_stale else None
         stations = v_stations = None
@@ -1044,8 +987,8 @@ class Service:
         return bundle_to_zip_bytes(session)
 
     def import_bundle(self, data: bytes, overrides: dict) -> dict:
-        _check_zip(data, self.settings)
-        session = read_bundle(data)
+        _check_zip(data, self.settings, overrides.get("filename"))
+        session = read_bundle(data, name=overrides.get("filename"))
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),
@@ -1059,8 +1002,6 @@ class Service:
         }
         if any(t.corner is None for t in session.touches + session.verification_touches):
             raise InvalidInputError(
-                "the service records touches by corner (A–D); this bundle touches inner circles",
-                hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         _check_import_stations(session)
@@ -1120,19 +1061,15 @@ class Service:
             raise NotFound(
                 "no active calibration" + _pair_text(robot_id, camera_id),
                 code="no_active_calibration",
-                hint="complete and accept a calibration session first",
                 robot_id=robot_id, camera_id=camera_id, **_no_active(robot_id, camera_id),
-                hint_items=[sentence("hint_accept_first",
-                                     "complete and accept a calibration session first")],
+                hint_items=[sentence("hint_accept_first")],
             )
         if len(cals) > 1:
             raise Conflict(
-                f"{len(cals)} robot/camera pairs have an active calibration",
                 code="ambiguous_calibration",
-                hint="name robot_id and camera_id",
                 pairs=[[c.robot_id, c.camera_id] for c in cals],
                 message_code="err_ambiguous_calibration", params={"n": str(len(cals))},
-                hint_items=[sentence("hint_name_pair", "name robot_id and camera_id")],
+                hint_items=[sentence("hint_name_pair")],
             )
         return jsonable(cals[0].to_dict())
 
@@ -1172,9 +1109,7 @@ class Service:
         elif calibration_name is not None:
             c = self.store.find_calibration_by_name(calibration_name)
             if c is None:
-                raise NotFound(f"no calibration named {calibration_name!r}",
-                               code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations",
+                raise NotFound(code="calibration_not_found",
                                message_code="err_calibration_name_not_found",
                                params={"name": repr(calibration_name)},
                                hint_items=[_HINT_LIST_CALIBRATIONS])
@@ -1199,16 +1134,14 @@ def view_touch(t: TouchRec) -> dict:
             "warning_items": _touch_items(t)}
 
 
-_HINT_LIST_CALIBRATIONS = sentence("hint_list_calibrations",
-                                   "list them with GET /api/v1/calibrations")
+_HINT_LIST_CALIBRATIONS = sentence("hint_list_calibrations")
 
 
 def _no_session(session_id, hint: bool = True) -> dict:
     """message_code/params (and the hint's sentence) of "no session 'x'"."""
     out = {"message_code": "err_no_session", "params": {"session_id": repr(session_id)}}
     if hint:
-        out["hint_items"] = [sentence("hint_list_sessions",
-                                      "list the sessions with GET /api/v1/sessions")]
+        out["hint_items"] = [sentence("hint_list_sessions")]
     return out
 
 
@@ -1251,8 +1184,7 @@ def _check_station_name(name: str) -> None:
     ok = 1 <= len(name) <= 32 and all(ch.isalnum() or ch in "_-" for ch in name)
     if not ok:
         raise InvalidInputError(
-            f"station name {name!r} is not allowed",
-            hint="1–32 letters, digits, '_' or '-' (P0, PX, PY, S3, V1, ...)", station=name,
+            station=name,
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
@@ -1267,47 +1199,43 @@ def _check_import_stations(session: Session) -> None:
     if missing:
         shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
         raise InvalidInputError(
-            f"the service's wizard needs calibration stations named P0, PX and PY; this "
-            f"bundle has {shown} (missing {', '.join(missing)})",
-            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
-            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
             field="calibration.stations", missing=missing,
             message_code="err_import_station_roles",
             params={"names": shown, "missing": ", ".join(missing)},
             hint_code="hint_import_station_roles")
 
 
-def _check_zip(data: bytes, settings: Settings) -> None:
+def _check_zip(data: bytes, settings: Settings, name: str | None = None) -> None:
     """Cheap guard before the core reads it: size caps (the core checks paths and ratios)."""
     if len(data) > settings.max_bundle_bytes:
-        raise PayloadTooLarge(f"bundle of {len(data)} bytes is over the "
-                              f"{settings.max_bundle_bytes} byte limit", code="too_large",
+        raise PayloadTooLarge(code="too_large",
                               message_code="err_bundle_upload_over",
-                              params={"n": str(len(data)),
+                              params={"n": str(len(data)), "name": upload_name(name),
                                       "limit": str(settings.max_bundle_bytes)})
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:
-        raise InvalidInputError("the upload is not a zip file",
-                                hint="export a bundle with GET /sessions/{id}/bundle or "
-                                "`gantrycal simulate`", message_code="err_upload_not_zip",
+        raise InvalidInputError(message_code="err_upload_not_zip",
+                                params={"name": upload_name(name)},
                                 hint_code="hint_export_bundle",
                                 hint_params={"endpoint": "GET /sessions/{id}/bundle",
                                              "command": "`gantrycal simulate`"}) from None
     total = sum(i.file_size for i in zf.infolist())
     if total > settings.max_bundle_uncompressed_bytes:
         raise PayloadTooLarge(
-            f"bundle expands to {total} bytes, over the "
-            f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large",
+            code="too_large",
             message_code="err_bundle_upload_expands",
-            params={"n": str(total), "limit": str(settings.max_bundle_uncompressed_bytes)})
+            params={"n": str(total), "name": upload_name(name),
+                    "limit": str(settings.max_bundle_uncompressed_bytes)})
 
 
 def _item(check: dict) -> dict:
     """A touch-check dict as a sentence (its code and params, if the core gave them)."""
-    return sentence(check.get("code") or "text", check["message"], **(check.get("params") or {}))
+    if check.get("code"):
+        return sentence(check["code"], **(check.get("params") or {}))
+    return untranslated(check["message"])
 
 
 def _touch_items(t: TouchRec) -> list[dict]:
     """A touch's warnings as sentences (records from before sentences existed: text only)."""
-    return t.warning_items or [sentence("text", w) for w in t.warnings]
+    return t.warning_items or [untranslated(w) for w in t.warnings]

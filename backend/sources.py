@@ -58,12 +58,8 @@ class CameraSource:
         raise Conflict(
             "this server has no camera to trigger (source 'upload')",
             code="capture_unavailable",
-            hint="post the image and cloud files as multipart, or start the server with "
-            "--source folder or --source sim",
             source=self.kind,
-            hint_items=[sentence("hint_capture_upload_source",
-                                 "post the image and cloud files as multipart, or start the "
-                                 "server with --source folder or --source sim")],
+            hint_items=[sentence("hint_capture_upload_source")],
         )
 
 
@@ -118,11 +114,9 @@ class FolderSource(CameraSource):
         """Complete pairs, newest first: ``{stem, image, cloud, meta, mtime}``."""
         if not self.folder.is_dir():
             raise Conflict(
-                f"the capture folder {self.folder} does not exist",
-                code="capture_unavailable", hint="create it or start with another --folder",
-                message_code="err_capture_folder_missing", params={"folder": str(self.folder)},
-                hint_items=[sentence("hint_capture_folder_missing",
-                                     "create it or start with another --folder")],
+                code="capture_unavailable", message_code="err_capture_folder_missing",
+                params={"folder": str(self.folder)},
+                hint_items=[sentence("hint_capture_folder_missing")],
             )
         files: dict[str, dict] = {}
         for p in self.folder.iterdir():
@@ -153,25 +147,18 @@ class FolderSource(CameraSource):
                 pairs = [p for p in pairs if p["stem"] == file]
                 if not pairs:
                     raise NotFound(
-                        f"no image + cloud pair named {file!r} in {self.folder}",
                         code="capture_not_found",
-                        hint="files are <stem>.png + <stem>.npy (see docs/api.md)",
                         message_code="err_capture_pair_missing",
                         params={"file": repr(file), "folder": str(self.folder)},
-                        hint_items=[sentence("hint_capture_files",
-                                             "files are <stem>.png + <stem>.npy (see "
-                                             "docs/api.md)")],
+                        hint_items=[sentence("hint_capture_files")],
                     )
             now = time.time()
             ready = [p for p in pairs if now - p["mtime"] >= SETTLE_S]
             if not ready:
                 raise Conflict(
-                    f"no complete image + cloud pair in {self.folder} yet",
                     code="capture_not_ready",
-                    hint="trigger the camera; files are <stem>.png + <stem>.npy, see docs/api.md",
                     message_code="err_capture_not_ready", params={"folder": str(self.folder)},
-                    hint_items=[sentence("hint_capture_trigger", "trigger the camera; files are "
-                                         "<stem>.png + <stem>.npy, see docs/api.md")],
+                    hint_items=[sentence("hint_capture_trigger")],
                 )
             pair = ready[0]
         image = load_image(pair["image"].read_bytes(), name=pair["image"].name)
@@ -185,11 +172,9 @@ class FolderSource(CameraSource):
                 meta = json.loads(pair["meta"].read_text())
             except (OSError, ValueError):
                 raise Unprocessable(
-                    f"{pair['meta'].name} is not valid JSON",
-                    code="invalid_capture_meta", hint='write {"tcp": [x, y, z]} in mm',
-                    message_code="err_capture_meta_json", params={"name": pair["meta"].name},
-                    hint_items=[sentence("hint_capture_meta", 'write {"tcp": [x, y, z]} in mm',
-                                         example='{"tcp": [x, y, z]}')],
+                    code="invalid_capture_meta", message_code="err_capture_meta_json",
+                    params={"name": pair["meta"].name},
+                    hint_items=[sentence("hint_capture_meta", example='{"tcp": [x, y, z]}')],
                 ) from None
             if isinstance(meta, dict) and "tcp" in meta:
                 tcp_out = check_point3(meta["tcp"], name=f"{pair['meta'].name} tcp")
@@ -270,12 +255,8 @@ class RobotTcp:
             raise Conflict(
                 f"no TCP has been pushed for robot {robot_id!r}",
                 code="no_robot_tcp",
-                hint='the gateway must POST /api/v1/robot/tcp {"tcp": [x, y, z], "robot_id": '
-                f'"{robot_id}"}} first, or type the TCP in this request',
                 robot_id=robot_id,
                 hint_items=[sentence(
-                    "hint_no_robot_tcp", 'the gateway must POST /api/v1/robot/tcp {"tcp": '
-                    f'[x, y, z], "robot_id": "{robot_id}"}} first, or type the TCP in this '
-                    'request', robot_id=robot_id)],
+                    "hint_no_robot_tcp", robot_id=robot_id)],
             )
         return np.array(e["tcp"], float), e.get("source", "robot")

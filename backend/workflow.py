@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from calib_core.messages import english, sentence
+
 CORNERS = ("A", "B", "C", "D")
 REQUIRED_STATIONS = ("P0", "PX", "PY")
 #: stations whose TCP move from P0 is expected along one base axis (index into xyz)
@@ -100,11 +102,12 @@ class InvalidTransition(Exception):
         self.state = State(state)
         self.event = Event(event)
         self.allowed = allowed_events(self.state)
-        self.hint = hint or _refusal_hint(self.state, self.event)
         self.hint_code = None if hint else _refusal_hint_code(self.state, self.event)
-        super().__init__(
-            f"cannot {_EVENT_VERB[self.event]} while the session is {_STATE_TEXT[self.state]}"
-        )
+        self.hint = hint or english(self.hint_code)
+        # "cannot {verb} while the session is {state}", both parts sentences of the catalog
+        self.params = {"verb": sentence(f"verb_{_VERB_CODE[self.event]}"),
+                       "state": sentence(f"state_is_{self.state.value}")}
+        super().__init__(english("err_invalid_transition", self.params))
 
     def to_dict(self) -> dict:
         return {
@@ -114,16 +117,9 @@ class InvalidTransition(Exception):
             "state": self.state.value,
             "event": self.event.value,
             "allowed_events": [e.value for e in self.allowed],
-            # the sentence for translated UIs: "cannot {verb} while the session is {state}"
             "message_code": "err_invalid_transition",
-            "params": {
-                "verb": {"code": f"verb_{_VERB_CODE[self.event]}", "params": {},
-                         "message": _EVENT_VERB[self.event]},
-                "state": {"code": f"state_is_{self.state.value}", "params": {},
-                          "message": _STATE_TEXT[self.state]},
-            },
-            **({"hint_items": [{"code": self.hint_code, "params": {}, "message": self.hint}]}
-               if self.hint_code else {}),
+            "params": self.params,
+            **({"hint_items": [sentence(self.hint_code)]} if self.hint_code else {}),
         }
 
 
@@ -154,30 +150,6 @@ def verification_event(corners_present, station_count: int) -> Event:
     return E.VERIFICATION_DATA_DONE if done else E.VERIFICATION_DATA
 
 
-_STATE_TEXT = {
-    S.TOUCHING: "waiting for the corner touches A–D",
-    S.CAPTURING: "capturing the calibration stations",
-    S.READY_TO_SOLVE: "ready to solve",
-    S.SOLVED: "solved and waiting for verification data",
-    S.READY_TO_VERIFY: "ready to verify",
-    S.VERIFIED: "verified",
-    S.VERIFICATION_FAILED: "failed verification",
-    S.ACCEPTED: "accepted (closed)",
-}
-_EVENT_VERB = {
-    E.TOUCH: "record a calibration touch",
-    E.TOUCHES_DONE: "record a calibration touch",
-    E.STATION: "record a calibration station",
-    E.STATIONS_DONE: "record a calibration station",
-    E.SOLVE: "solve",
-    E.VERIFICATION_DATA: "record verification data",
-    E.VERIFICATION_DATA_DONE: "record verification data",
-    E.VERIFY_PASS: "verify",
-    E.VERIFY_FAIL: "verify",
-    E.ACCEPT: "accept",
-}
-
-
 _VERB_CODE = {
     E.TOUCH: "touch", E.TOUCHES_DONE: "touch", E.STATION: "station", E.STATIONS_DONE: "station",
     E.SOLVE: "solve", E.VERIFICATION_DATA: "verification_data",
@@ -187,7 +159,7 @@ _VERB_CODE = {
 
 
 def _refusal_hint_code(state: State, event: Event) -> str:
-    """The sentence code of :func:`_refusal_hint` (same branches)."""
+    """The sentence code of the hint of a refused transition."""
     if state is S.ACCEPTED:
         return "refusal_closed"
     if event in (E.STATION, E.STATIONS_DONE) and state is S.TOUCHING:
@@ -203,29 +175,6 @@ def _refusal_hint_code(state: State, event: Event) -> str:
             return "refusal_failed"
         return "refusal_verify_first"
     return "refusal_follow_next"
-
-
-_REFUSAL_HINTS = {
-    "refusal_closed": "this session is closed; start a new session to calibrate again",
-    "refusal_touch_first": "touch the corners A–D first, then capture the stations",
-    "refusal_solve_needs_data": "record the touches A–D and the stations P0, PX and PY first",
-    "refusal_solve_first": "solve first; verification data is taken after a successful solve",
-    "refusal_verify_needs_data": (
-        "verification needs a fresh solve, the touches A–D again and at least one station"
-    ),
-    "refusal_failed": (
-        "the verification failed: redo the touches or stations it names, then verify"
-    ),
-    "refusal_verify_first": (
-        "verify the calibration first; only a passed verification can be accepted"
-    ),
-    "refusal_follow_next": "follow next_action",
-}
-
-
-def _refusal_hint(state: State, event: Event) -> str:
-    """The English hint of a refused transition (one table with its sentence code)."""
-    return _REFUSAL_HINTS[_refusal_hint_code(state, event)]
 
 
 # --------------------------------------------------------------------------- next action
@@ -247,13 +196,16 @@ class Facts:
 
 @dataclass(frozen=True)
 class NextAction:
-    """``code`` names the step; ``message_code`` + ``params`` name the sentence for translation
-    (``message`` is its English text; see calib_core/messages.py)."""
+    """``code`` names the step; ``message_code`` (default ``code``) + ``params`` name the sentence
+    of the catalog (calib_core/catalog/); ``message`` is its English text."""
 
     code: str
-    message: str
     params: dict = field(default_factory=dict)
     message_code: str | None = None
+
+    @property
+    def message(self) -> str:
+        return english(self.message_code or self.code, self.params)
 
     def to_dict(self) -> dict:
         return {"code": self.code, "message": self.message,
@@ -261,85 +213,46 @@ class NextAction:
 
 
 def next_action(state: State, facts: Facts) -> NextAction:
-    """A machine code and one plain sentence for the operator."""
+    """A machine code and one plain sentence for the operator (its text: the catalog)."""
     state = State(state)
     missing_corners = [c for c in CORNERS if c not in facts.corners]
     if state is S.TOUCHING:
         c = missing_corners[0]
-        return NextAction(
-            "touch_corner",
-            f"Touch the centre of circle {c} with the TCP and record it"
-            + (f" ({', '.join(missing_corners)} still missing)." if len(missing_corners) > 1
-               else "."),
-            {"corner": c, "missing": missing_corners},
-            "touch_corner" if len(missing_corners) > 1 else "touch_corner_last",
-        )
+        return NextAction("touch_corner", {"corner": c, "missing": missing_corners},
+                          "touch_corner" if len(missing_corners) > 1 else "touch_corner_last")
     if state is S.CAPTURING:
         if "P0" not in facts.stations:
-            return NextAction(
-                "capture_station",
-                "Move the gantry so the whole board is in view and capture P0.",
-                {"station": "P0"}, "capture_p0",
-            )
+            return NextAction("capture_station", {"station": "P0"}, "capture_p0")
         for name, axis in STATION_AXIS.items():
             if name not in facts.stations:
                 return NextAction(
                     "capture_station",
-                    f"Move the gantry +{SUGGESTED_MOVE_MM:.0f} mm along {'XYZ'[axis]} from P0 "
-                    f"and capture {name}.",
                     {"station": name, "axis": "XYZ"[axis], "mm": f"{SUGGESTED_MOVE_MM:.0f}"},
                     "capture_axis",
                 )
     if state is S.READY_TO_SOLVE:
-        more = " (or capture extra stations first for a better result)"
-        return NextAction("solve", "Solve the calibration" + more + ".")
+        return NextAction("solve")
     if state is S.SOLVED:
         if not facts.verification_started:
-            return NextAction(
-                "start_verification",
-                "Move the board to a new pose in view, then touch corners A–D again.",
-            )
+            return NextAction("start_verification")
         missing_v = [c for c in CORNERS if c not in facts.verification_corners]
         if missing_v:
             return NextAction(
-                "verification_touch",
-                f"Touch verification corner {missing_v[0]} with the TCP"
-                + (f" ({', '.join(missing_v)} still missing)." if len(missing_v) > 1 else "."),
-                {"corner": missing_v[0], "missing": missing_v},
+                "verification_touch", {"corner": missing_v[0], "missing": missing_v},
                 "verification_touch" if len(missing_v) > 1 else "verification_touch_last",
             )
-        return NextAction(
-            "verification_station",
-            f"Capture a verification station ({RECOMMENDED_VERIFICATION_STATIONS} recommended, "
-            "from different gantry positions, one of them at least 50 mm higher in Z: a sensor "
-            "scale error is invisible at the calibration distance).",
-            {"n": str(RECOMMENDED_VERIFICATION_STATIONS)},
-        )
+        return NextAction("verification_station", {"n": str(RECOMMENDED_VERIFICATION_STATIONS)})
     if state is S.READY_TO_VERIFY:
         n = facts.verification_stations
         if n < RECOMMENDED_VERIFICATION_STATIONS:
-            return NextAction(
-                "verify",
-                f"Verify now, or capture {RECOMMENDED_VERIFICATION_STATIONS - n} more "
-                "verification station(s) first for a stronger check.",
-                {"n": str(RECOMMENDED_VERIFICATION_STATIONS - n)}, "verify_more",
-            )
-        return NextAction("verify", "Verify the calibration against the verification touches.")
+            return NextAction("verify", {"n": str(RECOMMENDED_VERIFICATION_STATIONS - n)},
+                              "verify_more")
+        return NextAction("verify")
     worst = facts.verification_max_mm if facts.verification_max_mm is not None else float("nan")
     mean = facts.verification_mean_mm if facts.verification_mean_mm is not None else float("nan")
+    numbers = {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"}
     if state is S.VERIFIED:
-        return NextAction(
-            "accept",
-            f"Verification passed (worst point {worst:.3f} mm ≤ {facts.tolerance_mm:g} mm, "
-            f"mean {mean:.3f} mm): accept the calibration to make it active.",
-            {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"},
-        )
+        return NextAction("accept", numbers)
     if state is S.VERIFICATION_FAILED:
-        return NextAction(
-            "redo_verification",
-            f"Verification failed (worst point {worst:.3f} mm > {facts.tolerance_mm:g} mm, mean "
-            f"{mean:.3f} mm): re-touch the verification corners carefully, or redo the "
-            "calibration touches and stations.",
-            {"max": f"{worst:.3f}", "tol": f"{facts.tolerance_mm:g}", "mean": f"{mean:.3f}"},
-        )
-    return NextAction("done", "This calibration is accepted and active; nothing left to do.")
+        return NextAction("redo_verification", numbers)
+    return NextAction("done")

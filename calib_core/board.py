@@ -51,8 +51,6 @@ class Board:
         """Point index of circle (row, col); raises for circles not on the board."""
         if not (0 <= row < self.rows and 0 <= col < self.cols):
             raise InvalidInputError(
-                f"circle (row {row}, col {col}) is not on a {self.rows}×{self.cols} board",
-                hint=f"rows are 0..{self.rows - 1}, cols 0..{self.cols - 1}",
                 row=row,
                 col=col,
                 message_code="err_circle_off_board",
@@ -77,7 +75,7 @@ class Board:
         key = str(corner).upper()
         if key not in table:
             raise InvalidInputError(
-                f"unknown corner {corner!r}", hint="corners are A, B, C, D", corner=corner,
+                corner=corner,
                 message_code="err_unknown_corner", params={"corner": repr(corner)},
                 hint_code="hint_corners",
             )
@@ -117,7 +115,6 @@ class Board:
         unknown = set(d) - allowed
         if unknown:
             raise InvalidInputError(
-                f"unknown board field(s): {sorted(unknown)}", hint=f"allowed: {sorted(allowed)}",
                 message_code="err_board_unknown_fields", params={"fields": str(sorted(unknown))},
                 hint_code="hint_board_allowed", hint_params={"allowed": str(sorted(allowed))},
             )
@@ -128,8 +125,6 @@ def check_board(board: Board) -> Board:
     """Validate board parameters; raises InvalidInputError naming the bad field."""
     if board.pattern != "asymmetric_circles":
         raise InvalidInputError(
-            f"board pattern {board.pattern!r} is not supported",
-            hint="only 'asymmetric_circles' boards are supported",
             field="pattern", message_code="err_board_pattern",
             params={"pattern": repr(board.pattern)}, hint_code="hint_board_pattern",
         )
@@ -137,28 +132,24 @@ def check_board(board: Board) -> Board:
         v = getattr(board, name)
         if not isinstance(v, int) or isinstance(v, bool) or v < 2 or v > 64:
             raise InvalidInputError(
-                f"board {name} must be an integer 2..64, got {v!r}", field=name,
+                field=name,
                 message_code="err_board_count", params={"name": name, "value": repr(v)},
             )
     for name in ("spacing_mm", "diameter_mm"):
         v = getattr(board, name)
         if not isinstance(v, int | float) or not np.isfinite(v) or v <= 0 or v > 1000:
-            raise InvalidInputError(f"board {name} must be in (0, 1000] mm, got {v!r}", field=name,
+            raise InvalidInputError(field=name,
                                     message_code="err_board_length",
                                     params={"name": name, "value": repr(v)})
     # neighbours along the diagonal are spacing·√2 apart: circles must not touch
     if board.diameter_mm >= board.spacing_mm * np.sqrt(2):
         raise InvalidInputError(
-            f"circles of {board.diameter_mm} mm overlap at spacing {board.spacing_mm} mm",
-            hint="the diameter must be smaller than spacing·√2 (diagonal neighbour distance)",
             field="diameter_mm", message_code="err_board_overlap",
             params={"diameter": str(board.diameter_mm), "spacing": str(board.spacing_mm)},
             hint_code="hint_board_overlap",
         )
     if board.polarity not in ("dark_on_light", "light_on_dark"):
         raise InvalidInputError(
-            f"board polarity {board.polarity!r} is unknown",
-            hint="use 'dark_on_light' or 'light_on_dark'",
             field="polarity", message_code="err_board_polarity",
             params={"polarity": repr(board.polarity)}, hint_code="hint_board_polarity",
         )

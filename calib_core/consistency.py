@@ -133,12 +133,10 @@ class RigidFit:
     def disagreements(self, touches: list[TouchObservation], k: int = 3) -> list[dict]:
         """The largest disagreements as problems ``{path, message, mm}`` (worst first)."""
         rows = [(v, f"station {n}", sentence(
-            "disagreement_station", f"station {n}: the camera's circles are {_mm(v)} mm from "
-            "where the touches and the other stations put them", station=n, mm=_mm(v)))
+            "disagreement_station", station=n, mm=_mm(v)))
             for n, v in self.station_worst_mm.items() if v > self.tol_camera_mm]
         rows += [(v, f"touch {t.label}", sentence(
-            "disagreement_touch", f"touch {t.label} is {_mm(v)} mm from where the camera "
-            "puts that circle", touch=t.label, mm=_mm(v)))
+            "disagreement_touch", touch=t.label, mm=_mm(v)))
             for t, v in zip(touches, self.touch_mm, strict=True) if v > self.tol_touch_mm]
         rows.sort(key=lambda r: -r[0])
         out = [{"path": p, "message": s["message"], "mm": round(v, 3), "item": s}
@@ -295,13 +293,11 @@ def fit_rigid(
     for o, sh in zip(stations, shapes, strict=True):
         if not sh.faces_camera:
             sides.append({"path": f"station {o.name}", "kind": "camera_side", "item": sentence(
-                "side_camera", "in the camera's cloud the board's printed face "
-                "points away from the camera", station=o.name)})
+                "side_camera", station=o.name)})
     centre = np.mean(q @ Rb.T + tb, axis=0)
     if (stations[0].tcp - centre) @ Rb[:, 2] < 0:
         sides.append({"path": "touches", "kind": "tcp_side", "item": sentence(
-            "side_touches", f"the touched corners put the board's printed face away from the "
-            f"robot at {stations[0].name}", station=stations[0].name)})
+            "side_touches", station=stations[0].name)})
     return RigidFit(R, T, Rb, tb, worst, [float(v) for v in np.linalg.norm(rt, axis=1) * st],
                     sides, max(GROSS_MM, K_SIGMA * np.sqrt(3) * sc),
                     max(GROSS_MM, K_SIGMA * np.sqrt(3) * st))
@@ -379,11 +375,9 @@ def _label_hypotheses(board: Board, touches) -> list[Hypothesis]:
                         f"{PRINT_HINT}.")
         changes = {k: v for k, v in mapping.items() if k in labels}
         fix = {"action": "rename_corners", "changes": {"rename": changes},
-               "label": sentence("fix_rename_corners", "Use the corrected names")}
+               "label": sentence("fix_rename_corners")}
         out.append(Hypothesis(code, item, _relabel(board, touches, mapping), [], fix,
-                              sentence("hint_rename_corners", "use the corrected corner names, "
-                                       "or touch the corners again as the printed board labels "
-                                       "them")))
+                              sentence("hint_rename_corners")))
     return out
 
 
@@ -400,23 +394,17 @@ def _touch_hypotheses(board: Board, touches) -> list[Hypothesis]:
             moved = list(touches)
             moved[j] = TouchObservation(k, t.base, name)
             dist = float(np.linalg.norm(q[k] - q[t.index]))
-            item = sentence("touch_is_other_corner", f"The touch named {name} fits corner "
-                            f"{corner} of the board ({_mm(dist, 1)} mm from {name} on the "
-                            f"board): it was recorded under the wrong name. Rename it to "
-                            f"{corner}, or touch {name} again.", touch=name, corner=corner,
+            item = sentence("touch_is_other_corner", touch=name, corner=corner,
                             mm=_mm(dist, 1))
             if corner in labels:  # that corner has its own touch: the name cannot be reused
                 fix = {"action": "drop_touch", "changes": {"touch": name, "index": j},
-                       "label": sentence("fix_drop_touch", f"Drop touch {name} to touch it "
-                                         "again", touch=name)}
+                       "label": sentence("fix_drop_touch", touch=name)}
             else:
                 fix = {"action": "rename_touch",
                        "changes": {"touch": name, "index": j, "corner": corner},
-                       "label": sentence("fix_rename_touch", f"Rename touch {name} to {corner}",
-                                         touch=name, corner=corner)}
+                       "label": sentence("fix_rename_touch", touch=name, corner=corner)}
             out.append(Hypothesis("touch_is_other_corner", item, moved, [], fix, sentence(
-                "hint_rename_touch", f"rename touch {name} to {corner}, or touch {name} again",
-                touch=name, corner=corner)))
+                "hint_rename_touch", touch=name, corner=corner)))
         near = np.linalg.norm(q - q[t.index], axis=1)
         for k in np.flatnonzero((near > 0) & (near <= 2.01 * board.spacing_mm)):
             if board.corner_name(int(k)):
@@ -424,17 +412,13 @@ def _touch_hypotheses(board: Board, touches) -> list[Hypothesis]:
             r, c = board.row_col(int(k))
             moved = list(touches)
             moved[j] = TouchObservation(int(k), t.base, name)
-            item = sentence("touch_on_neighbour_circle", f"The touch named {name} fits the "
-                            f"neighbouring circle (row {r}, col {c}), {_mm(near[k], 1)} mm "
-                            f"from {name}: it was touched one circle off. Touch the centre of "
-                            f"{name} again.", touch=name, row=str(r), col=str(c),
+            item = sentence("touch_on_neighbour_circle", touch=name, row=str(r), col=str(c),
                             mm=_mm(near[k], 1))
             fix = {"action": "drop_touch", "changes": {"touch": name, "index": j,
                                                        "circle": [r, c]},
-                   "label": sentence("fix_drop_touch", f"Drop touch {name} to touch it again",
-                                     touch=name)}
+                   "label": sentence("fix_drop_touch", touch=name)}
             out.append(Hypothesis("touch_on_neighbour_circle", item, moved, [], fix, sentence(
-                "hint_touch_again", f"touch the centre of {name} again", touch=name)))
+                "hint_touch_again", touch=name)))
     return out
 
 
@@ -473,15 +457,11 @@ def _station_hypotheses(stations: list[StationObservation],
         sw = list(stations)
         sw[i] = StationObservation(a.name, b.tcp, a.centres_cam)
         sw[j] = StationObservation(b.name, a.tcp, b.centres_cam)
-        item = sentence("stations_swapped", f"The TCPs of {a.name} and {b.name} are "
-                        "swapped: exchanged, the moves match what the camera saw. Swap "
-                        "them, or enter both again.", a=a.name, b=b.name)
+        item = sentence("stations_swapped", a=a.name, b=b.name)
         fix = {"action": "swap_tcps", "changes": {"stations": [a.name, b.name]},
-               "label": sentence("fix_swap_tcps", f"Swap {a.name} and {b.name}",
-                                 a=a.name, b=b.name)}
+               "label": sentence("fix_swap_tcps", a=a.name, b=b.name)}
         out.append(Hypothesis("stations_swapped", item, [], sw, fix, sentence(
-            "hint_swap_tcps", f"swap the TCPs of {a.name} and {b.name}, or enter both "
-            "again", a=a.name, b=b.name)))
+            "hint_swap_tcps", a=a.name, b=b.name)))
     for i in range(1, n):
         if i not in sus:
             continue
@@ -498,18 +478,13 @@ def _station_hypotheses(stations: list[StationObservation],
             fl = list(stations)
             fl[i] = StationObservation(s.name, tcp, s.centres_cam)
             ax = ", ".join("XYZ"[a] for a in flip)
-            item = sentence("move_sign_flipped", f"Station {s.name}: its recorded move from "
-                            f"{p0.name} ({_vec(m)} mm) has the wrong sign along {ax}: the "
-                            f"camera saw the board move the other way. Use TCP {_vec(tcp)} mm, "
-                            "or enter it again.", station=s.name, reference=p0.name,
+            item = sentence("move_sign_flipped", station=s.name, reference=p0.name,
                             move=_vec(m), axes=ax, tcp=_vec(tcp))
             fix = {"action": "set_tcp", "changes": {"station": s.name,
                                                     "tcp": [float(v) for v in tcp]},
-                   "label": sentence("fix_set_tcp", f"Use TCP {_vec(tcp)} mm for {s.name}",
-                                     station=s.name, tcp=_vec(tcp))}
+                   "label": sentence("fix_set_tcp", station=s.name, tcp=_vec(tcp))}
             out.append(Hypothesis("move_sign_flipped", item, [], fl, fix, sentence(
-                "hint_set_tcp", f"enter the TCP of {s.name} again (check the sign of the "
-                "move)", station=s.name)))
+                "hint_set_tcp", station=s.name)))
     return out
 
 
@@ -517,22 +492,17 @@ def _cloud_hypotheses(stations: list[StationObservation]) -> list[Hypothesis]:
     out = []
     for unit, f in UNIT_FACTORS.items():
         sc = [StationObservation(o.name, o.tcp, o.centres_cam * f) for o in stations]
-        item = sentence("cloud_units", f"The clouds are in {unit}, not mm: the board measures "
-                        f"{f:g}× too small in them. Declare the clouds' units as {unit} "
-                        "(\"units\" in session.json, or the upload's units), or export them in "
-                        "mm.", unit=unit, factor=f"{f:g}")
+        item = sentence("cloud_units", unit=unit, factor=f"{f:g}")
         fix = {"action": "scale_clouds", "changes": {"factor": f, "unit": unit},
-               "label": sentence("fix_scale_clouds", f"Read the clouds as {unit}", unit=unit)}
+               "label": sentence("fix_scale_clouds", unit=unit)}
         out.append(Hypothesis("cloud_units", item, [], sc, fix, sentence(
-            "hint_cloud_units", f"declare the clouds' units as {unit}", unit=unit)))
+            "hint_cloud_units", unit=unit)))
     mx = [StationObservation(o.name, o.tcp, o.centres_cam * [-1.0, 1.0, 1.0]) for o in stations]
-    item = sentence("camera_left_handed", "The camera's point cloud is mirrored (a left-handed "
-                    "frame): in it the board's printed face points away from the camera. Set the "
-                    "camera's export to a right-handed frame (or negate x) and capture again.")
+    item = sentence("camera_left_handed")
     fix = {"action": "mirror_x", "changes": {"axis": "x"},
-           "label": sentence("fix_mirror_x", "Negate x of every cloud")}
+           "label": sentence("fix_mirror_x")}
     out.append(Hypothesis("camera_left_handed", item, [], mx, fix, sentence(
-        "hint_camera_left_handed", "make the camera write a right-handed cloud (negate x)")))
+        "hint_camera_left_handed")))
     return out
 
 
@@ -561,26 +531,14 @@ def _stale_hypotheses(board, touches, stations, noise, sigma) -> list[Hypothesis
         along = [o.name for o in stations[1:] if o is not s and _angle_deg(
             seen_move, o.tcp - p0.tcp) < 15 and _angle_deg(rec_move, o.tcp - p0.tcp) > 45]
         if i > 0 and along:
-            item = sentence("station_moved_wrong_axis", f"Station {s.name}: the camera saw it "
-                            f"move the same way as {along[0]} ({_vec(seen_move)} mm from "
-                            f"{p0.name}), not the recorded {_vec(rec_move)} mm: it was moved "
-                            f"along the wrong axis. Move along the axis the step names and "
-                            f"capture {s.name} again.", other=along[0], reference=p0.name,
+            item = sentence("station_moved_wrong_axis", other=along[0], reference=p0.name,
                             move=_vec(rec_move), seen_move=_vec(seen_move), station=s.name)
         elif copied:
-            item = sentence("station_tcp_copied", f"Station {s.name}: its recorded TCP "
-                            f"{_vec(s.tcp)} mm is the same as {copied[0]}'s, but the camera saw "
-                            f"it at {_vec(seen)} mm ({_mm(off, 1)} mm away): the TCP was copied "
-                            f"from another station. Read the TCP from the robot and capture "
-                            f"{s.name} again.", other=copied[0], **params)
+            item = sentence("station_tcp_copied", other=copied[0], **params)
         else:
-            item = sentence("station_tcp_stale", f"Station {s.name}: its recorded TCP "
-                            f"{_vec(s.tcp)} mm is {_mm(off, 1)} mm from where the camera saw it "
-                            f"({_vec(seen)} mm): the TCP is stale or from another station. Read "
-                            f"the TCP from the robot and capture {s.name} again.", **params)
+            item = sentence("station_tcp_stale", **params)
         h = Hypothesis("station_tcp_stale", item, [], rest, None, sentence(
-            "hint_recapture_station", f"read the TCP from the robot and capture {s.name} again",
-            station=s.name), specific=False, fit=fit)
+            "hint_recapture_station", station=s.name), specific=False, fit=fit)
         out.append(h)
     return out
 
@@ -613,15 +571,10 @@ class ConsistencyReport:
             item = self.finding.item
             if self.alternatives:
                 other = self.alternatives[0].item
-                return sentence("mistake_ambiguous", f"{item['message']} (or: "
-                                f"{other['message']}) — the data cannot tell these apart yet: "
-                                "capture the next station or check by hand.", first=item,
+                return sentence("mistake_ambiguous", first=item,
                                 other=other)
             return item
-        return sentence("no_single_mistake", f"Touches, moves and the board disagree by up to "
-                        f"{_mm(self.worst_mm)} mm, far beyond the noise, and no single mistake "
-                        "explains it: check the largest disagreements, then touch or capture "
-                        "those again.", mm=_mm(self.worst_mm))
+        return sentence("no_single_mistake", mm=_mm(self.worst_mm))
 
     def to_dict(self) -> dict[str, Any]:
         item = self.message_item() if not self.consistent else None
@@ -648,10 +601,9 @@ class ConsistencyReport:
         if self.finding is not None and not self.alternatives:
             hint = self.finding.hint
         elif self.finding is not None:
-            hint = sentence("hint_mistake_ambiguous", "capture the next station (PX/PY) or "
-                            "check the named alternatives by hand, then solve again")
+            hint = sentence("hint_mistake_ambiguous")
         else:
-            hint = sentence("hint_no_single_mistake", "touch or capture the worst ones again")
+            hint = sentence("hint_no_single_mistake")
         d = self.to_dict()
         return InconsistentDataError(
             item["message"], hint=hint["message"], message_code=item["code"],
@@ -733,9 +685,7 @@ def analyse(
                           refine=False)
             if f is not None and f.consistent:
                 report.consistent = True  # the solver's robust weights handle one bad touch
-                report.note = sentence("one_touch_off", f"touch {t.label} is "
-                                       f"{_mm(base.touch_mm[j])} mm off; the others agree",
-                                       touch=t.label, mm=_mm(base.touch_mm[j]))
+                report.note = sentence("one_touch_off", touch=t.label, mm=_mm(base.touch_mm[j]))
                 return report
     report.disagreements = base.disagreements(touches)
     return report

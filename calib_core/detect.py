@@ -74,7 +74,7 @@ import numpy as np
 
 from .board import Board
 from .errors import InvalidInputError
-from .messages import sentence
+from .messages import english, sentence
 from .session import check_image
 
 __all__ = ["Detection", "detect_grid", "rotated_180_order", "to_gray"]
@@ -517,7 +517,7 @@ def _symmetries(cols: int, rows: int) -> tuple[np.ndarray, ...]:
 
 def _pick_labelling(board: Board, pts: np.ndarray, cands) -> tuple[np.ndarray | None, str]:
     """The proper-handed candidate labelling that fits the board model; (perm, why-not code
-    of :data:`_WHY_NOT`, "" when found)."""
+    ``detect_fail_*`` of the catalog, "" when found)."""
     model = board.points_mm()[:, :2]
     centre = model.mean(axis=0, keepdims=True)
     _, nn = _nearest_distances(pts, 1)
@@ -538,7 +538,7 @@ def _pick_labelling(board: Board, pts: np.ndarray, cands) -> tuple[np.ndarray | 
 
 def _order_points(board: Board, pts: np.ndarray) -> tuple[np.ndarray | None, str]:
     """Order detected grid points by board index with the handedness rule; (perm, why-not
-    code of :data:`_WHY_NOT`).
+    code ``detect_fail_*`` of the catalog).
 
     Fast path: OpenCV's order composed with each board symmetry (its mirror, for odd rows).
     When none fits (OpenCV's order on even-row boards is often wrong), the points are labelled
@@ -982,10 +982,8 @@ def detect_grid(
             if n_blobs > blob_limit:
                 failures.append(sentence(
                     "detect_fail_too_many_blobs",
-                    f"{n_blobs} {pol} blobs with the {detector_kind} blob detector are too many "
-                    f"to search for the grid (limit {blob_limit})",
-                    n=str(n_blobs), polarity=sentence(f"polarity_{pol}", pol),
-                    detector=sentence(f"blob_detector_{detector_kind}", detector_kind),
+                    n=str(n_blobs), polarity=sentence(f"polarity_{pol}"),
+                    detector=sentence(f"blob_detector_{detector_kind}"),
                     limit=str(blob_limit)))
                 continue
             ok, found = cv2.findCirclesGrid(
@@ -998,7 +996,7 @@ def detect_grid(
                 continue
             perm, why = _order_points(board, pts)
             if perm is None:
-                failures.append(sentence(why, _WHY_NOT[why]))
+                failures.append(sentence(why))
                 continue
             pts = pts[perm]
             dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
@@ -1009,7 +1007,6 @@ def detect_grid(
             if not np.isfinite(rms) or rms > _MAX_RMS_FRACTION * float(np.median(nn)):
                 failures.append(sentence(
                     "detect_fail_rms",
-                    f"the found circles do not fit the board model (homography RMS {rms:.2f} px)",
                     rms=f"{rms:.2f}"))
                 continue
             return Detection(
@@ -1027,17 +1024,6 @@ def detect_grid(
 
 def _triple(d: np.ndarray) -> tuple[float, float, float]:
     return (float(d.min()), float(np.median(d)), float(d.max()))
-
-
-#: The why-nots of :func:`_order_points`: sentence code → English (the wizard translates them).
-_WHY_NOT = {
-    "detect_fail_mirrored": "the grid appears mirrored (seen from behind, or printed "
-    "mirror-inverted), so no labelling matches the board's right-handed frame",
-    "detect_fail_model": "the found blobs do not fit the board model",
-    "detect_fail_not_lattice": "the found blobs do not form a regular lattice",
-    "detect_fail_lattice_shape": "the found blobs form a lattice of a different shape than the "
-    "board",
-}
 
 
 def _not_found(board, polarities, sizes, size, failures) -> Detection:
@@ -1064,51 +1050,27 @@ def _not_found(board, polarities, sizes, size, failures) -> Detection:
     parts: list[dict[str, Any]] = []
     if n == 0:
         code = "grid_no_blobs"
-        parts.append({"code": "detect_hint_view_focus", "params": {}})
-        reason = f"saw no dark or light blobs: expected {expected} circles of a {grid} grid"
-        hint = (
-            "check that the board is in view and in focus, and the exposure: the image may be "
-            "too dark, too bright or without contrast"
-        )
+        parts.append(sentence("detect_hint_view_focus"))
     else:
-        what = f"saw {n} {best} blobs of {dims[0]:.0f}–{dims[2]:.0f} px"
         extra = len(all_sizes) - n
-        rp.update(n=str(n), polarity={"code": f"polarity_{best}", "params": {}, "message": best},
+        rp.update(n=str(n), polarity=sentence(f"polarity_{best}"),
                   min_px=f"{dims[0]:.0f}", max_px=f"{dims[2]:.0f}")
         if extra:
-            what += f" (and {extra} of other sizes)"
-            rp["extra"] = {"code": "detect_other_sizes", "params": {"n": str(extra)},
-                           "message": f" (and {extra} of other sizes)"}
+            rp["extra"] = sentence("detect_other_sizes", n=str(extra))
         code = "grid_too_few_blobs" if n < expected else "grid_not_a_grid"
-        parts.append({"code": "detect_hint_in_view" if n < expected else "detect_hint_setting",
-                      "params": {"expected": str(expected), "grid": grid}})
-        if n < expected:
-            reason = f"{what}, expected {expected}: part of the board may be out of view or "
-            reason += "occluded"
-            hint = (
-                f"make sure all {expected} circles are in view and evenly lit; check the board "
-                f"size setting ({grid} = circles per row × rows)"
-            )
-        else:
-            reason = f"{what}, expected {expected}, but they do not form a {grid} grid"
-            hint = (
-                f"check the board size setting ({grid} = circles per row × rows), reduce the "
-                "tilt, and keep clutter with similar blobs out of view"
-            )
+        parts.append(sentence("detect_hint_in_view" if n < expected else "detect_hint_setting",
+                              expected=str(expected), grid=grid))
         if dims[1] < 5.0:
-            hint += "; the circles are tiny: move the camera closer"
-            parts.append({"code": "detect_hint_tiny", "params": {}})
+            parts.append(sentence("detect_hint_tiny"))
     if board.polarity == "dark_on_light" and best == "light" or (
         board.polarity == "light_on_dark" and best == "dark"
     ):
-        hint += f"; the board may be {best}-on-{'light' if best == 'dark' else 'dark'}: check "
-        hint += "the polarity setting"
-        parts.append({"code": f"detect_hint_polarity_{best}", "params": {}})
+        parts.append(sentence(f"detect_hint_polarity_{best}"))
     if failures:
-        last = failures[-1]
-        reason += f" ({last['message']})"
-        rp["detail"] = {"code": "detect_detail", "params": {"text": last},
-                        "message": f" ({last['message']})"}
+        rp["detail"] = sentence("detect_detail", text=failures[-1])
+    # the English reason and hint, rendered from the catalog (the wizard renders the codes)
+    reason = english(code, rp)
+    hint = "; ".join(english(p["code"], p["params"]) for p in parts)
     return Detection(
         found=False,
         centres_px=None,

@@ -117,11 +117,6 @@ def check_rigid_export(result: SolveResult, fmt: str) -> None:
     if np.array_equal(result.camera_to_commanded(), np.asarray(result.cam2tool, float)):
         return
     raise AffineNotExportableError(
-        f"the {fmt} format holds only the rigid cam2tool, but this calibration was solved with "
-        "systematic-error corrections: raw camera points map through the affine "
-        "camera_to_commanded, which this format cannot carry",
-        hint="export json or yaml-opencv (both carry camera_to_commanded), or solve without "
-        "corrections",
         field="format", format=fmt,
         message_code="err_export_affine", params={"format": fmt},
         hint_code="hint_export_affine")

@@ -27,8 +27,7 @@ __all__ = ["LIFTS", "METHODS", "LiftMethod", "Method", "SolveOptions", "check_ch
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:
     """``value`` if it is one of ``choices``, else :class:`InvalidInputError` (coded)."""
     if value not in choices:
-        raise InvalidInputError(f"unknown {name} {value!r}", hint=f"use one of {list(choices)}",
-                                field=name, message_code="err_unknown_choice",
+        raise InvalidInputError(field=name, message_code="err_unknown_choice",
                                 params={"name": name, "value": repr(value)},
                                 hint_code="hint_use_one_of",
                                 hint_params={"choices": str(list(choices))})

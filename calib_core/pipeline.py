@@ -241,9 +241,6 @@ def noise_from_meta(meta: dict) -> NoiseModel:
             v = float("nan")
         if not lo <= v <= hi:
             raise InvalidInputError(
-                f"{key} must be a number of mm in [{lo:g}, {hi:g}], got {meta[key]!r}",
-                hint="give the robot's repeatability and the touch accuracy as 1σ per axis "
-                     "in mm (e.g. 0.01 and 0.02), or leave them out for the defaults",
                 field=key, message_code="err_noise_setting_range",
                 params={"key": key, "lo": f"{lo:g}", "hi": f"{hi:g}", "value": repr(meta[key])},
                 hint_code="hint_noise_setting")

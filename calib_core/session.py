@@ -47,19 +47,17 @@ def check_point3(value, *, name: str, label: dict | None = None) -> np.ndarray:
         p = np.asarray(numbers, dtype=float)
     except (TypeError, ValueError):
         raise InvalidInputError(
-            f"{name} must be three numbers [x, y, z] in mm, got {shown}", field=name,
+            field=name,
             message_code="err_point3", params={"name": nm, "value": shown},
         ) from None
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InvalidInputError(
-            f"{name} must be three finite numbers [x, y, z] in mm, got {shown}", field=name,
+            field=name,
             message_code="err_point3_finite", params={"name": nm, "value": shown},
         )
     if np.abs(p).max() > MAX_COORD_MM:
         raise InvalidInputError(
-            f"{name}: each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
-            f"{[float(v) for v in p]}", field=name, hint="coordinates are millimetres in the "
-            "robot's base frame", message_code="err_point3_range",
+            field=name, message_code="err_point3_range",
             params={"name": nm, "max": f"{MAX_COORD_MM:,.0f}",
                     "value": str([float(v) for v in p])}, hint_code="hint_point3_range")
     return p
@@ -71,15 +69,12 @@ def check_cloud(cloud, *, name: str = "cloud", label: dict | None = None) -> np.
     c, nm = np.asarray(cloud), label or name
     if c.ndim != 3 or c.shape[2] != 3:
         raise InvalidInputError(
-            f"{name} must be an organized cloud of shape (H, W, 3), got {c.shape}",
-            hint="save one XYZ per pixel, same height and width as the image",
             message_code="err_check_cloud_shape", params={"name": nm, "shape": str(c.shape)},
             hint_code="hint_one_xyz_per_pixel_short",
             actual_shape=list(c.shape),
         )
     if not np.issubdtype(c.dtype, np.floating):
-        raise InvalidInputError(f"{name} must be float (mm), got dtype {c.dtype}",
-                                message_code="err_check_cloud_dtype",
+        raise InvalidInputError(message_code="err_check_cloud_dtype",
                                 params={"name": nm, "dtype": str(c.dtype)})
     c = c.astype(np.float32, copy=False)
     with np.errstate(invalid="ignore"):
@@ -88,8 +83,7 @@ def check_cloud(cloud, *, name: str = "cloud", label: dict | None = None) -> np.
         c = c.copy()
         c[far] = np.nan
     if not np.isfinite(c).all(axis=2).any():
-        raise InvalidInputError(f"{name} has no valid point (all NaN)", hint="re-capture",
-                                message_code="err_check_cloud_all_nan", params={"name": nm},
+        raise InvalidInputError(message_code="err_check_cloud_all_nan", params={"name": nm},
                                 hint_code="hint_recapture")
     return c
 
@@ -101,13 +95,11 @@ def check_image(image, *, name: str = "image", label: dict | None = None) -> np.
         im = im[:, :, 0]
     if im.ndim not in (2, 3) or (im.ndim == 3 and im.shape[2] not in (3, 4)):
         raise InvalidInputError(
-            f"{name} must be gray (H, W) or colour (H, W, 3), got shape {im.shape}",
             message_code="err_check_image_shape", params={"name": nm, "shape": str(im.shape)},
             actual_shape=list(im.shape),
         )
     if im.dtype not in (np.uint8, np.uint16):
-        raise InvalidInputError(f"{name} must be 8- or 16-bit, got dtype {im.dtype}",
-                                message_code="err_check_image_dtype",
+        raise InvalidInputError(message_code="err_check_image_dtype",
                                 params={"name": nm, "dtype": str(im.dtype)})
     return im
 
@@ -141,18 +133,16 @@ class Station:
     def __post_init__(self) -> None:
         n = self.name
         self.tcp = check_point3(self.tcp, name=f"station {n} tcp",
-                                label=sentence("station_tcp", f"station {n} tcp", station=n))
+                                label=sentence("station_tcp", station=n))
         self.cloud = check_cloud(self.cloud, name=f"station {n} cloud",
-                                 label=sentence("station_cloud", f"station {n} cloud", station=n))
+                                 label=sentence("station_cloud", station=n))
         if self.image is not None:
             self.image = check_image(self.image, name=f"station {n} image", label=sentence(
-                "station_image", f"station {n} image", station=n))
+                "station_image", station=n))
             if self.image.shape[:2] != self.cloud.shape[:2]:
                 h, w = self.image.shape[:2]
                 ch, cw = self.cloud.shape[:2]
                 raise InvalidInputError(
-                    f"station {self.name}: image is {w}×{h} but cloud is {cw}×{ch} (W×H)",
-                    hint="image and organized cloud must come from the same capture",
                     message_code="err_station_image_size",
                     params={"station": self.name, "w": str(w), "h": str(h), "cw": str(cw),
                             "ch": str(ch)},
@@ -177,10 +167,9 @@ class Session:
         if corner is not None:
             rc = self.board.corner_row_col(corner)
             return Touch(check_point3(base, name=f"touch {corner}", label=sentence(
-                "touch_name", f"touch {corner}", corner=corner)), rc, corner.upper())
+                "touch_name", corner=corner)), rc, corner.upper())
         if circle is None or len(circle) != 2:
-            raise InvalidInputError("a touch needs 'corner' (A–D) or 'circle' [row, col]",
-                                    message_code="err_touch_needs_corner")
+            raise InvalidInputError(message_code="err_touch_needs_corner")
         r, c = int(circle[0]), int(circle[1])
         self.board.index(r, c)
         return Touch(check_point3(base, name=f"touch ({r}, {c})"), (r, c), self.board.corner_name(

@@ -82,7 +82,7 @@ class UncertainSolutionError(DegenerateDataError):
                  reason: dict[str, Any], unit: str = "") -> None:
         hint = reason["message"]
         super().__init__(
-            f"{message}; refusing to give a result", hint=hint,
+            hint=hint,
             message_code=f"err_uncertain_{what}",
             params={"value": _big(value), "limit": f"{limit:g}", "unit": unit},
             hint_code=reason["code"], hint_params=reason["params"],

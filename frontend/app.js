@@ -1145,7 +1145,7 @@ async function uploadBundle(file) {
   const prog = $("#bundle-progress");
   const out = $("#bundle-result");
   out.innerHTML = "";
-  const reply = await run(() => Api.uploadRaw("POST", "/bundles", file, "application/zip", (f) => setProgress(prog, f)));
+  const reply = await run(() => Api.uploadRaw("POST", `/bundles?filename=${encodeURIComponent(file.name || "")}`, file, "application/zip", (f) => setProgress(prog, f)));
   setProgress(prog, null);
   if (reply && reply.id) {
     out.innerHTML = `<div class="verdict pass"><span class="verdict-word">✓</span><span>${h(t("offline.done", { id: reply.id }))}</span></div>`;

@@ -140,7 +140,7 @@ def capture(ctx: OpcUaServer, station: str) -> dict:
     name = station or ctx.next_station(sid)
     if not name:
         raise Conflict(
-            "no station is due now: " + view["next_action"]["message"], code="no_station_due",
+            code="no_station_due",
             hint="follow Service.NextActionCode, or name the station",
             message_code="err_opcua_no_station_due",
             params={"next": sentence(view["next_action"]["message_code"],

@@ -51,13 +51,10 @@ def verification_move(svc: Service, rec: SessionRec) -> dict:
     if len(corners) < len(wf.CORNERS) or p0 is None:
         missing = [c for c in wf.CORNERS if c not in ver]
         raise Conflict(
-            "the verification stations are placed from the verification touches: touch "
-            f"{', '.join(missing)} first", code="verification_touch_first",
-            hint="touch the verification corners A–D after the board was moved",
+            code="verification_touch_first",
             message_code="err_opcua_verification_touch_first",
             params={"missing": ", ".join(missing)},
-            hint_items=[sentence("hint_opcua_touch_verification", "touch the verification "
-                                 "corners A–D after the board was moved")],
+            hint_items=[sentence("hint_opcua_touch_verification")],
             state=rec.state)
     cal_plan = calibration_plan(rec)
     plan = verification_plan(p0.tcp, [cal[c].base for c in corners],

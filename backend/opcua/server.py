@@ -218,9 +218,7 @@ class OpcUaServer:
     def require_session(self) -> str:
         sid = self._session_id
         if sid is None:
-            raise NotFound("there is no session: start one with StartSession (or in the wizard)",
-                           code="no_active_session", hint="call StartSession first",
-                           message_code="err_opcua_no_session",
+            raise NotFound(code="no_active_session", message_code="err_opcua_no_session",
                            hint_items=[{"code": "hint_opcua_start_session", "params": {},
                                         "message": "call StartSession first"}])
         return sid

@@ -5,6 +5,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
 from calib_core.errors import InvalidInputError
+from calib_core.formats.bundle import upload_name
 
 from ..deps import service
 from ..service import Service
@@ -27,8 +28,10 @@ def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
         "bundle": {"type": "string", "format": "binary"}}}}}}})
 async def import_bundle(request: Request, method: str | None = None, lift: str | None = None,
                         robot_id: str | None = None, camera_id: str | None = None,
+                        filename: str | None = None,
                         svc: Service = Depends(service)) -> dict:
-    """Upload a bundle zip (raw body or multipart 'bundle'); answers with the solved session."""
+    """Upload a bundle zip (raw body + ?filename= or multipart 'bundle'); answers with the
+    solved session."""
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         async with request.form(max_files=1, max_fields=8) as form:
@@ -37,11 +40,13 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
                 raise InvalidInputError("multipart upload needs a file field 'bundle'",
                                         hint="curl -F bundle=@session.zip ...")
             data = await f.read()
+            filename = f.filename or filename
     else:
         data = await request.body()
     if not data:
         raise InvalidInputError("empty upload: send the bundle zip as the request body",
                                 hint="curl --data-binary @session.zip -H 'Content-Type: "
                                 "application/zip' ...")
-    overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id}
+    overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id,
+                 "filename": upload_name(filename)}
     return await run_in_threadpool(svc.import_bundle, data, overrides)

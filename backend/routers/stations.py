@@ -131,7 +131,6 @@ def failed_capture_image(session_id: str, phase: str = "calibration",
 
     item = svc.failed_captures.get(session_id, phase)
     if item is None:
-        raise NotFound(f"session {session_id} has no refused {phase} capture to show",
-                       code="no_failed_capture", message_code="err_no_failed_capture",
+        raise NotFound(code="no_failed_capture", message_code="err_no_failed_capture",
                        params={"session_id": session_id, "phase": phase})
     return Response(item["png"], media_type="image/png", headers={"Cache-Control": "no-store"})

@@ -2,10 +2,11 @@
 
 ``en.json`` and ``zh-CN.json`` beside this module map a sentence ``code`` to a template with
 ``{name}`` placeholders. The core renders its English ``message`` fields from it
-(:func:`calib_core.messages.sentence`, :class:`calib_core.errors.CalibError`), the report renders
-it in the operator's language, and the wizard fetches the same files (``GET /api/v1/catalog/{lang}``)
-to show a sentence ``{code, params}`` in its language. A test checks that both languages have the
-same codes with the same placeholders and that every code the code base uses is here.
+(:func:`calib_core.messages.sentence`, :class:`calib_core.errors.CalibError`), the report
+renders it in the operator's language, and the wizard fetches the same files
+(``GET /api/v1/catalog/{lang}``) to show a sentence ``{code, params}`` in its language. A test
+checks that both languages have the same codes with the same placeholders and that every code
+the code base uses is here.
 
 Params are display-ready strings (numbers rounded as the sentence shows them), lists of names
 (joined per language) or sentences ``{"code", "params"}`` (rendered in the same language).

@@ -33,9 +33,7 @@ def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, st
         shown = name or path.name
         data = _read_regular_file(path, shown)
     if not data:
-        raise InvalidInputError(f"{shown}: the file is empty (0 bytes)",
-                                hint="the camera software did not finish writing it: export "
-                                "it again", message_code="err_file_empty",
+        raise InvalidInputError(message_code="err_file_empty",
                                 params={"name": shown}, hint_code="hint_file_empty", file=shown)
     return data, shown, ext_of(name if name else shown)
 
@@ -45,7 +43,7 @@ _HINT_PATH = "check the path; paths in session.json are relative to session.json
 
 def _path_error(code: str, shown: str, file_path: str, message: str,
                 **params) -> InvalidInputError:
-    return InvalidInputError(message, hint=_HINT_PATH, message_code=code,
+    return InvalidInputError(message, message_code=code,
                              params={"name": shown, **params}, hint_code="hint_check_path",
                              file=file_path)
 
@@ -67,8 +65,6 @@ def _read_regular_file(path: Path, shown: str) -> bytes:
                               f"({len(text)} characters)", n=str(len(text))) from None
         if e.errno in (errno.ENOENT, errno.ENOTDIR):
             raise InvalidInputError(
-                f"{shown}: file not found ({path})",
-                hint="check the path; paths in session.json are relative to session.json",
                 message_code="err_file_not_found", params={"name": shown, "path": text},
                 hint_code="hint_check_path", file=text,
             ) from None

@@ -24,7 +24,7 @@ import numpy as np
 from ..board import Board
 from ..errors import CalibError, InvalidInputError, TooLargeError
 from ..jsonable import jsonable
-from ..messages import sentence
+from ..messages import english, sentence
 from ..session import Session, Station, Touch
 from ._io import _read_regular_file, is_dir, is_file, plain_detail
 from .clouds import load_cloud, write_npy, write_npz
@@ -57,17 +57,14 @@ def _path_problem(rel) -> dict | None:
     """Why ``rel`` is not a safe relative path inside the bundle (a sentence), or None."""
     if not isinstance(rel, str) or not rel:
         return sentence("bundle_path_not_string",
-                        f"must be a relative file path (string), got {rel!r}", value=repr(rel))
-    if "\\" in rel:
-        return sentence("bundle_path_backslash", f"use forward slashes in paths, got {rel!r}",
                         value=repr(rel))
+    if "\\" in rel:
+        return sentence("bundle_path_backslash", value=repr(rel))
     if rel.startswith("/") or re.match(r"^[A-Za-z]:", rel):
         return sentence("bundle_path_absolute",
-                        f"must be relative to session.json, got the absolute path {rel!r}",
                         value=repr(rel))
     if ".." in PurePosixPath(rel).parts:
         return sentence("bundle_path_escapes",
-                        f"must stay inside the bundle ('..' is not allowed), got {rel!r}",
                         value=repr(rel))
     return None
 
@@ -76,9 +73,9 @@ def _member_problem(name: str) -> dict | None:
     """Why a zip member's name is refused (a sentence), or None."""
     n = name.replace("\\", "/")
     if n.startswith("/") or re.match(r"^[A-Za-z]:", n):
-        return sentence("bundle_member_absolute", "is an absolute path")
+        return sentence("bundle_member_absolute")
     if ".." in PurePosixPath(n).parts:
-        return sentence("bundle_member_escapes", "escapes the bundle ('..')")
+        return sentence("bundle_member_escapes")
     return None
 
 
@@ -91,21 +88,17 @@ class _FolderSource:
     def read(self, rel: str) -> bytes:
         p = (self.root / rel).resolve()
         if not p.is_relative_to(self.root):
-            raise InvalidInputError(f"{rel}: resolves outside the bundle folder (symlink?)",
-                                    file=rel, message_code="err_bundle_outside_folder",
+            raise InvalidInputError(file=rel, message_code="err_bundle_outside_folder",
                                     params={"name": rel})
         if not p.exists():
-            raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
-                                    hint="paths in session.json are relative to session.json",
+            raise InvalidInputError(file=rel,
                                     message_code="err_bundle_file_missing",
                                     params={"name": rel}, hint_code="hint_bundle_paths")
         data = _read_regular_file(p, rel)  # refuses folders, devices and FIFOs
         self.budget -= len(data)
         if self.budget < 0:
             raise TooLargeError(
-                f"{self.label}: the bundle's files add up to more than the limit of "
-                f"{self.max_total_bytes:,} bytes", hint="split the session or decimate the "
-                "clouds", file=self.label, message_code="err_bundle_folder_size",
+                file=self.label, message_code="err_bundle_folder_size",
                 params={"label": self.label, "max": f"{self.max_total_bytes:,}"},
                 hint_code="hint_bundle_split")
         return data
@@ -125,15 +118,12 @@ class _ZipSource:
             self.zf = zipfile.ZipFile(io.BytesIO(data))
             infos = self.zf.infolist()
         except _ZIP_ERRORS as e:
-            raise InvalidInputError(f"{label}: not a valid zip file ({plain_detail(e)})",
-                                    hint="zip the bundle folder again", file=label,
+            raise InvalidInputError(file=label,
                                     message_code="err_bundle_not_zip",
                                     params={"label": label, "detail": plain_detail(e)},
                                     hint_code="hint_bundle_rezip") from None
         if len(infos) > max_files:
             raise TooLargeError(
-                f"{label}: {len(infos)} members, more than the limit of {max_files}",
-                hint="a session bundle has session.json plus one image and cloud per station",
                 file=label, members=len(infos), max_files=max_files,
                 message_code="err_bundle_too_many_members",
                 params={"label": label, "n": str(len(infos)), "max": str(max_files)},
@@ -144,15 +134,12 @@ class _ZipSource:
             why = _member_problem(info.filename)
             if why:
                 raise InvalidInputError(
-                    f"{label}: member {info.filename!r} {why['message']}; refused (zip-slip)",
-                    hint="zip the bundle folder with relative paths only",
                     file=label, member=info.filename, message_code="err_bundle_member_path",
                     params={"label": label, "member": repr(info.filename), "why": why},
                     hint_code="hint_bundle_relative_paths",
                 )
             if info.flag_bits & 0x1:
-                raise InvalidInputError(f"{label}: member {info.filename!r} is encrypted",
-                                        file=label, member=info.filename,
+                raise InvalidInputError(file=label, member=info.filename,
                                         message_code="err_bundle_member_encrypted",
                                         params={"label": label,
                                                 "member": repr(info.filename)})
@@ -160,10 +147,6 @@ class _ZipSource:
             ratio = info.file_size / max(info.compress_size, 1)
             if info.file_size > RATIO_CHECK_MIN_BYTES and ratio > max_ratio:
                 raise TooLargeError(
-                    f"{label}: member {info.filename!r} would expand {ratio:.0f}× "
-                    f"({info.compress_size:,} → {info.file_size:,} bytes), more than the "
-                    f"limit of {max_ratio:.0f}× (zip bomb?)",
-                    hint="real images and clouds compress far less; rebuild the zip",
                     file=label, member=info.filename, ratio=ratio,
                     message_code="err_bundle_member_ratio",
                     params={"label": label, "member": repr(info.filename),
@@ -173,9 +156,6 @@ class _ZipSource:
                 )
         if total > max_total_bytes:
             raise TooLargeError(
-                f"{label}: {total:,} bytes uncompressed, more than the limit of "
-                f"{max_total_bytes:,}",
-                hint="split the session or decimate the clouds",
                 file=label, total_bytes=total, max_total_bytes=max_total_bytes,
                 message_code="err_bundle_total_size",
                 params={"label": label, "n": f"{total:,}", "max": f"{max_total_bytes:,}"},
@@ -191,21 +171,30 @@ class _ZipSource:
     def read(self, rel: str) -> bytes:
         info = self.infos.get(self.prefix + str(PurePosixPath(rel)))
         if info is None:
-            raise InvalidInputError(f"{rel}: file not found in the bundle", file=rel,
-                                    hint="paths in session.json are relative to session.json",
+            raise InvalidInputError(file=rel,
                                     message_code="err_bundle_file_missing",
                                     params={"name": rel}, hint_code="hint_bundle_paths")
         try:
             return self.zf.read(info)  # zipfile stops at the declared size and checks the CRC
         except _ZIP_ERRORS as e:
-            raise InvalidInputError(f"{rel}: corrupt zip member ({plain_detail(e)})", file=rel,
+            raise InvalidInputError(file=rel,
                                     message_code="err_bundle_member_corrupt",
                                     params={"name": rel, "detail": plain_detail(e)}) from None
 
 
-def _open_source(path, **caps) -> _ZipSource | _FolderSource:
+#: the name of an uploaded zip whose file name the client did not send
+UPLOADED_ZIP = "uploaded.zip"
+
+
+def upload_name(filename: str | None) -> str:
+    """The base name of an uploaded file as a client sent it (no folders), or ``uploaded.zip``."""
+    base = re.split(r"[\\/]", (filename or "").strip())[-1][:120]
+    return "".join(ch for ch in base if ch.isprintable()) or UPLOADED_ZIP
+
+
+def _open_source(path, name: str | None = None, **caps) -> _ZipSource | _FolderSource:
     if isinstance(path, bytes | bytearray | memoryview):
-        return _ZipSource(bytes(path), "<zip bytes>", **caps)
+        return _ZipSource(bytes(path), upload_name(name), **caps)
     p = Path(path)
     if is_dir(p):
         return _FolderSource(p, max_total_bytes=caps["max_total_bytes"])
@@ -213,12 +202,10 @@ def _open_source(path, **caps) -> _ZipSource | _FolderSource:
         return _FolderSource(p.parent, max_total_bytes=caps["max_total_bytes"])
     if is_file(p):
         if p.stat().st_size > caps["max_total_bytes"]:
-            raise TooLargeError(f"{p.name}: {p.stat().st_size:,} bytes is over the limit",
-                                file=str(p), message_code="err_bundle_file_over",
+            raise TooLargeError(file=str(p), message_code="err_bundle_file_over",
                                 params={"name": p.name, "n": f"{p.stat().st_size:,}"})
         return _ZipSource(p.read_bytes(), p.name, **caps)
-    raise InvalidInputError(f"{p}: no such bundle (folder or .zip)", file=str(p),
-                            hint="give the folder holding session.json, or a .zip of it",
+    raise InvalidInputError(file=str(p),
                             message_code="err_bundle_no_such", params={"path": str(p)},
                             hint_code="hint_bundle_give_folder")
 
@@ -227,15 +214,20 @@ def _open_source(path, **caps) -> _ZipSource | _FolderSource:
 
 
 class _Problems:
-    """Each item: ``path``, ``message`` (English), ``hint``; and for translation ``code`` +
-    ``params`` (calib_core/messages.py; ``hint_items`` when the hint has sentences)."""
+    """Each item: ``path``, ``code`` + ``params`` (a catalog sentence, calib_core/catalog/),
+    its English ``message`` rendered from the catalog, ``hint_items`` when there is a hint."""
 
     def __init__(self) -> None:
         self.items: list[dict[str, Any]] = []
 
-    def add(self, path: str, message: str, hint: str = "", *, code: str | None = None,
-            params: dict | None = None, hint_items: list | None = None) -> None:
-        item: dict[str, Any] = {"path": path, "message": message}
+    def add(self, path: str, message: str | None = None, hint: str = "", *,
+            code: str | None = None, params: dict | None = None,
+            hint_items: list | None = None) -> None:
+        if code:
+            message = english(code, params, message)
+        if hint_items and not hint:
+            hint = "; ".join(h["message"] for h in hint_items if h.get("message"))
+        item: dict[str, Any] = {"path": path, "message": message or ""}
         if hint:
             item["hint"] = hint
         if code:
@@ -263,19 +255,17 @@ def _point3(v, path: str, probs: _Problems) -> np.ndarray | None:
             isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
             for x in v):
         shown = json.dumps(v)[:120]
-        probs.add(path, f"each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
-                        f"{shown}", code="bundle_point3_range",
+        probs.add(path, code="bundle_point3_range",
                   params={"max": f"{MAX_COORD_MM:,.0f}", "value": shown})
         return None
-    probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}",
-              code="bundle_point3", params={"value": json.dumps(v)})
+    probs.add(path, code="bundle_point3", params={"value": json.dumps(v)})
     return None
 
 
 def _units(v, path: str, probs: _Problems) -> str | None:
     if v in ("mm", "m"):
         return v
-    probs.add(path, f"must be \"mm\" or \"m\", got {json.dumps(v)}", code="bundle_units",
+    probs.add(path, code="bundle_units",
               params={"value": json.dumps(v)})
     return None
 
@@ -283,21 +273,20 @@ def _units(v, path: str, probs: _Problems) -> str | None:
 def _unknown(d: dict, allowed, path: str, probs: _Problems) -> None:
     for key in sorted(set(d) - set(allowed)):
         probs.add(f"{path}.{key}" if path else key,
-                  f"unknown key; allowed: {', '.join(allowed)}", code="bundle_unknown_key",
+                  code="bundle_unknown_key",
                   params={"allowed": ", ".join(allowed)})
 
 
 def _parse_board(d, probs: _Problems) -> Board | None:
     if not isinstance(d, dict):
-        probs.add("board", f"must be an object {{pattern, cols, rows, spacing_mm, diameter_mm, "
-                           f"polarity}}, got {json.dumps(d)}", code="bundle_board_object",
+        probs.add("board", code="bundle_board_object",
                   params={"value": json.dumps(d)})
         return None
     allowed = ("pattern", "cols", "rows", "spacing_mm", "diameter_mm", "polarity")
     _unknown(d, allowed, "board", probs)
     missing = [k for k in ("cols", "rows", "spacing_mm", "diameter_mm") if k not in d]
     for k in missing:
-        probs.add(f"board.{k}", "missing", code="bundle_missing")
+        probs.add(f"board.{k}", code="bundle_missing")
     if missing:
         return None
     try:
@@ -310,61 +299,54 @@ def _parse_board(d, probs: _Problems) -> Board | None:
 
 def _parse_meta(d, probs: _Problems) -> dict:
     if not isinstance(d, dict):
-        probs.add("meta", f"must be an object, got {json.dumps(d)}", code="bundle_meta_object",
+        probs.add("meta", code="bundle_meta_object",
                   params={"value": json.dumps(d)})
         return {}
     for key in META_STRINGS:
         if key in d and not isinstance(d[key], str):
-            probs.add(f"meta.{key}", f"must be a string, got {json.dumps(d[key])}",
-                      code="bundle_meta_string", params={"value": json.dumps(d[key])})
+            probs.add(f"meta.{key}", code="bundle_meta_string",
+                      params={"value": json.dumps(d[key])})
     if isinstance(d.get("created"), str):
         try:
             datetime.fromisoformat(d["created"])
         except ValueError:
-            probs.add("meta.created", f"must be an ISO 8601 date, e.g. \"2026-12-13T10:00:00\", "
-                                      f"got {json.dumps(d['created'])}", code="bundle_meta_date",
+            probs.add("meta.created", code="bundle_meta_date",
                       params={"example": '"2026-12-13T10:00:00"',
                               "value": json.dumps(d["created"])})
     if "tolerance_mm" in d and not (_is_number(d["tolerance_mm"]) and d["tolerance_mm"] > 0):
-        probs.add("meta.tolerance_mm", f"must be a positive number (mm), got "
-                                       f"{json.dumps(d['tolerance_mm'])}",
-                  code="bundle_meta_tolerance", params={"value": json.dumps(d["tolerance_mm"])})
+        probs.add("meta.tolerance_mm", code="bundle_meta_tolerance",
+                  params={"value": json.dumps(d["tolerance_mm"])})
     return d
 
 
 def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) -> list[Touch]:
     if not isinstance(lst, list):
-        probs.add(path, f"must be a list of touches, got {json.dumps(lst)}",
-                  code="bundle_touches_list", params={"value": json.dumps(lst)})
+        probs.add(path, code="bundle_touches_list", params={"value": json.dumps(lst)})
         return []
     out = []
     for i, t in enumerate(lst):
         p = f"{path}[{i}]"
         if not isinstance(t, dict):
-            probs.add(p, f"must be an object {{\"corner\" or \"circle\", \"base\"}}, got "
-                         f"{json.dumps(t)}", code="bundle_touch_object",
+            probs.add(p, code="bundle_touch_object",
                       params={"shape": '{"corner" or "circle", "base"}', "value": json.dumps(t)})
             continue
         _unknown(t, TOUCH_KEYS, p, probs)
         base = _point3(t.get("base"), f"{p}.base", probs) if "base" in t else None
         if "base" not in t:
-            probs.add(f"{p}.base", "missing: the touched circle centre [x, y, z] in base mm",
-                      code="bundle_missing_base")
+            probs.add(f"{p}.base", code="bundle_missing_base")
         corner, circle = t.get("corner"), t.get("circle")
         if corner is not None and circle is not None:
-            probs.add(p, "give either \"corner\" or \"circle\", not both",
-                      code="bundle_touch_both")
+            probs.add(p, code="bundle_touch_both")
             continue
         if corner is None and circle is None:
-            probs.add(p, "needs \"corner\" (A–D) or \"circle\" [row, col]",
-                      code="bundle_touch_neither")
+            probs.add(p, code="bundle_touch_neither")
             continue
         if circle is not None and not (
             isinstance(circle, list) and len(circle) == 2
             and all(isinstance(v, int) and not isinstance(v, bool) for v in circle)
         ):
-            probs.add(f"{p}.circle", f"must be two integers [row, col], got {json.dumps(circle)}",
-                      code="bundle_touch_circle", params={"value": json.dumps(circle)})
+            probs.add(f"{p}.circle", code="bundle_touch_circle",
+                      params={"value": json.dumps(circle)})
             continue
         if base is None or session is None:
             continue
@@ -377,25 +359,21 @@ def _parse_touches(lst, path: str, session: Session | None, probs: _Problems) ->
 
 def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[Station]:
     if not isinstance(lst, list) or not lst:
-        probs.add(path, f"must be a non-empty list of stations, got {json.dumps(lst)[:80]}",
-                  code="bundle_stations_list", params={"value": json.dumps(lst)[:80]})
+        probs.add(path, code="bundle_stations_list", params={"value": json.dumps(lst)[:80]})
         return []
     out, seen = [], set()
     for i, s in enumerate(lst):
         p = f"{path}[{i}]"
         if not isinstance(s, dict):
-            probs.add(p, f"must be an object {{name, tcp, image, cloud}}, got {json.dumps(s)}",
-                      code="bundle_station_object", params={"value": json.dumps(s)})
+            probs.add(p, code="bundle_station_object", params={"value": json.dumps(s)})
             continue
         n_before = len(probs.items)
         _unknown(s, STATION_KEYS, p, probs)
         name = s.get("name")
         if not isinstance(name, str) or not name.strip():
-            probs.add(f"{p}.name", f"must be a non-empty string, got {json.dumps(name)}",
-                      code="bundle_station_name", params={"value": json.dumps(name)})
+            probs.add(f"{p}.name", code="bundle_station_name", params={"value": json.dumps(name)})
         elif name in seen:
-            probs.add(f"{p}.name", f"duplicate station name {name!r}",
-                      code="bundle_station_duplicate", params={"name": repr(name)})
+            probs.add(f"{p}.name", code="bundle_station_duplicate", params={"name": repr(name)})
         else:
             seen.add(name)
         tcp = _point3(s.get("tcp"), f"{p}.tcp", probs)
@@ -413,8 +391,7 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
                     probs.add(f"{p}.{key}", why["message"], code=why["code"],
                               params=why["params"])
         if "cloud" not in s:
-            probs.add(f"{p}.cloud", "missing: the organized cloud file of this station",
-                      code="bundle_missing_cloud")
+            probs.add(f"{p}.cloud", code="bundle_missing_cloud")
         if len(probs.items) > n_before or units is None:
             continue
         image = None
@@ -425,8 +402,8 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
                 raise  # a cap: stop reading, not one problem among others
             except CalibError as e:
                 probs.add_error(f"{p}.image", e)
-                continue
         try:
+            # read even when the image failed, so every missing or broken file is listed
             cloud = load_cloud(src.read(s["cloud"]), name=s["cloud"], units=units,
                                intrinsics=camera,
                                image_shape=None if image is None else image.shape[:2])
@@ -435,15 +412,14 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
         except CalibError as e:
             probs.add_error(f"{p}.cloud", e)
             continue
+        if len(probs.items) > n_before:
+            continue
         if image is None:
             try:
                 image = image_from_intensity(cloud)
             except CalibError:
-                probs.add(f"{p}.image", "no image given and the cloud has no intensity channel",
-                          "add \"image\": \"<file>.png\" to the station",
-                          code="bundle_no_image", hint_items=[sentence(
-                              "hint_bundle_add_image",
-                              "add \"image\": \"<file>.png\" to the station")])
+                probs.add(f"{p}.image", code="bundle_no_image", hint_items=[sentence(
+                              "hint_bundle_add_image")])
                 continue
         try:
             out.append(Station(name=name, tcp=tcp, cloud=cloud.xyz, image=image))
@@ -456,8 +432,6 @@ def _check_count(lst, path: str, cap: int, what: str) -> None:
     """Refuse an over-long touch or station list before any of its files is read."""
     if isinstance(lst, list) and len(lst) > cap:
         raise TooLargeError(
-            f"{path}: {len(lst):,} {what}, more than the limit of {cap}",
-            hint="a session has a few stations and four touches per section; split it",
             field=path, count=len(lst), limit=cap, message_code="err_bundle_count",
             params={"path": path, "n": f"{len(lst):,}", "what": what, "max": str(cap)},
             hint_code="hint_bundle_count")
@@ -465,15 +439,13 @@ def _check_count(lst, path: str, cap: int, what: str) -> None:
 
 def _parse_section(d, path: str, ctx: dict, session, src, probs: _Problems):
     if not isinstance(d, dict):
-        probs.add(path, f"must be an object {{touches, stations}}, got {json.dumps(d)[:80]}",
-                  code="bundle_section_object", params={"value": json.dumps(d)[:80]})
+        probs.add(path, code="bundle_section_object", params={"value": json.dumps(d)[:80]})
         return [], []
     _unknown(d, SECTION_KEYS, path, probs)
     _check_count(d.get("touches"), f"{path}.touches", MAX_BUNDLE_TOUCHES, "touches")
     _check_count(d.get("stations"), f"{path}.stations", MAX_BUNDLE_STATIONS, "stations")
     if "touches" not in d:
-        probs.add(f"{path}.touches", "missing: a list of touched circles (may be empty)",
-                  code="bundle_missing_touches")
+        probs.add(f"{path}.touches", code="bundle_missing_touches")
     touches = _parse_touches(d.get("touches", []), f"{path}.touches", session, probs)
     stations = _parse_stations(d.get("stations"), f"{path}.stations", ctx, src, probs)
     return touches, stations
@@ -489,24 +461,20 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
     """
     probs = _Problems()
     if not isinstance(doc, dict):
-        probs.add("", f"session.json must hold a JSON object, got {type(doc).__name__}",
-                  code="bundle_doc_object", params={"type": type(doc).__name__})
+        probs.add("", code="bundle_doc_object", params={"type": type(doc).__name__})
         _raise(probs, label)
     _unknown(doc, TOP_KEYS, "", probs)
     if doc.get("format") != FORMAT:
-        probs.add("format", f"must be \"{FORMAT}\", got {json.dumps(doc.get('format'))}",
-                  code="bundle_format", params={"format": f'"{FORMAT}"',
+        probs.add("format", code="bundle_format", params={"format": f'"{FORMAT}"',
                                                 "value": json.dumps(doc.get("format"))})
     version = doc.get("version")
     if not (isinstance(version, int) and not isinstance(version, bool) and version == VERSION):
-        probs.add("version", f"must be {VERSION} (this reader's version), got "
-                             f"{json.dumps(version)}", code="bundle_version",
+        probs.add("version", code="bundle_version",
                   params={"version": str(VERSION), "value": json.dumps(version)})
     units = _units(doc.get("units", "mm"), "units", probs) or "mm"
     board = _parse_board(doc.get("board"), probs) if "board" in doc else None
     if "board" not in doc:
-        probs.add("board", "missing: {pattern, cols, rows, spacing_mm, diameter_mm, polarity}",
-                  code="bundle_missing_board")
+        probs.add("board", code="bundle_missing_board")
     meta = _parse_meta(doc.get("meta", {}), probs)
     camera = None
     if "camera" in doc:
@@ -520,8 +488,7 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
         # kept (as given) so that writing the bundle back keeps the camera's intrinsics
         session.meta["camera"] = dict(doc["camera"])
     if "calibration" not in doc:
-        probs.add("calibration", "missing: {\"touches\": [...], \"stations\": [...]}",
-                  code="bundle_missing_calibration",
+        probs.add("calibration", code="bundle_missing_calibration",
                   params={"shape": '{"touches": [...], "stations": [...]}'})
     else:
         t, s = _parse_section(doc["calibration"], "calibration", ctx, session, src, probs)
@@ -538,16 +505,18 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
 
 def _raise(probs: _Problems, label: str):
     n = len(probs.items)
-    lines = "\n".join(f"- {p['path'] or '(top level)'}: {p['message']}" for p in probs.items)
-    raise InvalidInputError(
-        f"{label}: {n} problem{'s' if n > 1 else ''} in the session bundle:\n{lines}",
-        hint="fix each listed entry (see docs/session-format.md)",
-        # the wizard renders the first line from the code, then one "- path: problem" line
-        # per item from each problem's code + params (its English message as fallback)
+    top = english("bundle_top_level")
+    lines = "\n".join(f"- {p['path'] or top}: {p['message']}" for p in probs.items)
+    # the first line from the catalog, then one "- path: problem" line per item (the wizard
+    # and the report render each item from its own code + params)
+    e = InvalidInputError(
         message_code="err_bundle_problems" if n > 1 else "err_bundle_problem",
         params={"label": label, "n": str(n)}, hint_code="hint_bundle_fix",
         problems=probs.items,
     )
+    e.message = f"{e.message}\n{lines}"
+    e.args = (e.message,)
+    raise e
 
 
 def read_bundle(
@@ -556,8 +525,12 @@ def read_bundle(
     max_total_bytes: int = MAX_BUNDLE_BYTES,
     max_files: int = MAX_BUNDLE_FILES,
     max_ratio: float = MAX_COMPRESSION_RATIO,
+    name: str | None = None,
 ) -> Session:
     """Read a session bundle: a folder, a ``session.json`` path, a ``.zip`` path or zip bytes.
+
+    ``name``: the file name of zip bytes (an upload's file name), used in every message about
+    it (default ``uploaded.zip``).
 
     Returns
     -------
@@ -575,31 +548,25 @@ def read_bundle(
         Zip over ``max_total_bytes`` uncompressed or ``max_files`` members, or a member
         expanding more than ``max_ratio`` times.
     """
-    src = _open_source(path, max_total_bytes=max_total_bytes, max_files=max_files,
+    src = _open_source(path, name, max_total_bytes=max_total_bytes, max_files=max_files,
                        max_ratio=max_ratio)
-    label = "session.json" if isinstance(src, _ZipSource) else str(Path(src.label) /
-                                                                    "session.json")
+    label = (f"{src.label}/session.json" if isinstance(src, _ZipSource)
+             else str(Path(src.label) / "session.json"))
     try:
         raw = src.read("session.json")
     except InvalidInputError:
         raise InvalidInputError(
-            f"{src.label}: no session.json at the root of the bundle",
-            hint="the bundle is a folder (or zip) with session.json at its top level",
             file=src.label, message_code="err_bundle_no_session_json",
             params={"label": src.label}, hint_code="hint_bundle_layout",
         ) from None
     try:
         doc = json.loads(raw.decode("utf-8"))
     except RecursionError:
-        raise InvalidInputError(f"{label}: nested too deeply to be a session file",
-                                hint="session.json is a few levels deep; regenerate it",
-                                file=label, message_code="err_bundle_json_deep",
+        raise InvalidInputError(file=label, message_code="err_bundle_json_deep",
                                 params={"label": label},
                                 hint_code="hint_bundle_json_deep") from None
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise InvalidInputError(f"{label}: not valid JSON ({plain_detail(e)})",
-                                hint="check commas and quotes; the file must be UTF-8",
-                                file=label, message_code="err_bundle_json",
+        raise InvalidInputError(file=label, message_code="err_bundle_json",
                                 params={"label": label, "detail": plain_detail(e)},
                                 hint_code="hint_bundle_json") from None
     return parse_session(doc, src, label=label)

@@ -71,8 +71,6 @@ def check_units(units: str, *, name: str) -> str:
     """Validate a declared unit: ``"mm"`` or ``"m"``."""
     if units not in ("mm", "m"):
         raise InvalidInputError(
-            f"{name}: units {units!r} are not supported",
-            hint='declare "mm" or "m"',
             message_code="err_units_unsupported", params={"name": name, "units": repr(units)},
             hint_code="hint_units_mm_or_m",
             units=units,
@@ -120,11 +118,7 @@ def check_units_match(z: np.ndarray, units: str, *, name: str) -> str:
     med, lo, hi = depth_stats(z)
     detected = detect_units(med)
     if detected not in (units, "unknown"):
-        word = {"m": "metres", "mm": "millimetres"}[detected]
         raise InvalidInputError(
-            f"{name}: the cloud's depth range {_fmt(lo)}–{_fmt(hi)} suggests {word}, but units "
-            f"'{units}' were declared: set \"units\": \"{detected}\" for this station",
-            hint=f"or pass units='{detected}'; clouds are never rescaled silently",
             message_code=f"err_cloud_units_{detected}",
             params={"name": name, "lo": _fmt(lo), "hi": _fmt(hi), "declared": units},
             hint_code=f"hint_cloud_units_{detected}",
@@ -144,8 +138,6 @@ def check_image_shape(shape_hw: tuple[int, int], image_shape, *, name: str) -> N
     h, w = shape_hw
     if (h, w) != (ih, iw):
         raise InvalidInputError(
-            f"{name}: the cloud is {w}×{h} but the image is {iw}×{ih} (W×H)",
-            hint="image and organized cloud must come from the same capture, pixel for pixel",
             message_code="err_cloud_image_size",
             params={"name": name, "w": str(w), "h": str(h), "iw": str(iw), "ih": str(ih)},
             hint_code="hint_same_capture_pixels",
@@ -184,8 +176,6 @@ def finish_cloud(
     xyz = np.asarray(xyz)
     if xyz.ndim != 3 or xyz.shape[2] != 3:
         raise InvalidInputError(
-            f"{name}: an organized cloud must have shape (H, W, 3), got {xyz.shape}",
-            hint="save one XYZ per image pixel, same height and width as the image",
             message_code="err_cloud_shape", params={"name": name, "shape": str(xyz.shape)},
             hint_code="hint_one_xyz_per_pixel",
             file=name,
@@ -193,8 +183,6 @@ def finish_cloud(
         )
     if not np.issubdtype(xyz.dtype, np.floating):
         raise InvalidInputError(
-            f"{name}: cloud coordinates must be float (float32 or float64), got {xyz.dtype}",
-            hint="store XYZ as float32 millimetres (or metres with units 'm')",
             message_code="err_cloud_dtype", params={"name": name, "dtype": str(xyz.dtype)},
             hint_code="hint_cloud_float32",
             file=name,
@@ -207,8 +195,6 @@ def finish_cloud(
     xyz[invalid] = np.nan
     if invalid.all():
         raise InvalidInputError(
-            f"{name}: the cloud has no valid point (every point is NaN, inf or (0, 0, 0))",
-            hint="re-capture; check exposure and that the board is in the working range",
             message_code="err_cloud_no_valid", params={"name": name},
             hint_code="hint_recapture_exposure",
             file=name,
@@ -222,8 +208,6 @@ def finish_cloud(
     for extra, label in ((intensity, "intensity"), (image, "image")):
         if extra is not None and extra.shape[:2] != xyz.shape[:2]:
             raise InvalidInputError(
-                f"{name}: {label} is {extra.shape[1]}×{extra.shape[0]} but the cloud is "
-                f"{xyz.shape[1]}×{xyz.shape[0]} (W×H)",
                 message_code=f"err_cloud_extra_{label}_size",
                 params={"name": name, "w": str(xyz.shape[1]), "h": str(xyz.shape[0]),
                         "ew": str(extra.shape[1]), "eh": str(extra.shape[0])},

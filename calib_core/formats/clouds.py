@@ -51,8 +51,6 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
     except (ValueError, OSError, SyntaxError, TypeError, KeyError, EOFError, RecursionError,
             tokenize.TokenError) as e:  # numpy parses the header with ast/tokenize
         raise InvalidInputError(
-            f"{name}: not a valid .npy file ({plain_detail(e)})",
-            hint="save with numpy.save(path, xyz) — shape (H, W, 3), float32",
             message_code="err_npy_invalid", params={"name": name, "error": plain_detail(e)},
             hint_code="hint_npy_save",
             file=name,
@@ -66,16 +64,12 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
     if (not all(isinstance(d, int) and d >= 0 for d in shape) or dtype.kind not in "biuf"
             or dtype.itemsize == 0 or dtype.subdtype is not None):
         raise InvalidInputError(
-            f"{name}: not a numeric array (shape {shape}, dtype {dtype.str})",
-            hint="save with numpy.save(path, xyz) — shape (H, W, 3), float32",
             message_code="err_npy_not_numeric",
             params={"name": name, "shape": str(shape), "dtype": dtype.str},
             hint_code="hint_npy_save", file=name)
     n = math.prod(shape)  # Python ints: no overflow for hostile shapes
     if n > max_pixels * 4:
         raise TooLargeError(
-            f"{name}: array of shape {shape} is larger than the limit of {max_pixels:,} pixels",
-            hint="this is not one camera frame; crop or decimate it",
             message_code="err_npy_too_large",
             params={"name": name, "shape": str(shape), "max_pixels": f"{max_pixels:,}"},
             hint_code="hint_not_one_frame",
@@ -86,9 +80,6 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
     data = fp.read(nbytes)
     if len(data) < nbytes:
         raise InvalidInputError(
-            f"{name}: truncated — the header promises shape {shape} ({nbytes:,} bytes) but only "
-            f"{len(data):,} bytes follow",
-            hint="the file was cut short (interrupted copy or upload?); export it again",
             message_code="err_npy_truncated",
             params={"name": name, "shape": str(shape), "expected": f"{nbytes:,}",
                     "actual": f"{len(data):,}"},
@@ -120,8 +111,6 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         zf = zipfile.ZipFile(io.BytesIO(data))
     except _ZIP_ERRORS as e:
         raise InvalidInputError(
-            f"{name}: not a valid .npz (zip) file ({plain_detail(e)})",
-            hint="save with numpy.savez(path, xyz=xyz, intensity=gray)",
             message_code="err_npz_invalid", params={"name": name, "error": plain_detail(e)},
             hint_code="hint_npz_save",
             file=name,
@@ -130,8 +119,6 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         members = {m.filename.removesuffix(".npy"): m for m in zf.infolist()}
         if "xyz" not in members:
             raise InvalidInputError(
-                f"{name}: no array named 'xyz' (found {sorted(members)})",
-                hint="save with numpy.savez(path, xyz=xyz, intensity=gray)",
                 message_code="err_npz_no_xyz",
                 params={"name": name, "keys": str(sorted(members))},
                 hint_code="hint_npz_save",
@@ -146,8 +133,6 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
                         arrays[key] = read_npy_stream(fp, name=f"{name}[{key}]")
                 except _ZIP_ERRORS as e:
                     raise InvalidInputError(
-                        f"{name}: array '{key}' is corrupt ({plain_detail(e)})",
-                        hint="the file was cut short or damaged; export it again",
                         message_code="err_npz_corrupt",
                         params={"name": name, "key": key, "error": plain_detail(e)},
                         hint_code="hint_cut_short_damaged",
@@ -269,8 +254,6 @@ def load_cloud(
             data, name=shown, units=units, intrinsics=intrinsics, image_shape=image_shape
         )
     raise InvalidInputError(
-        f"{shown}: unknown point-cloud format {ext or '(no extension)'!r}",
-        hint=f"supported: {', '.join(CLOUD_EXTENSIONS)}",
         message_code="err_cloud_unknown_format",
         params={"name": shown, "ext": repr(ext or "(no extension)")},
         hint_code="hint_supported", hint_params={"list": ", ".join(CLOUD_EXTENSIONS)},

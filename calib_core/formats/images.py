@@ -76,8 +76,6 @@ def load_image(path_or_bytes: Source, *, name: str | None = None,
         ext = _sniff(data)
     if ext not in IMAGE_EXTENSIONS:
         raise InvalidInputError(
-            f"{shown}: unknown image format {ext or '(no extension)'!r}",
-            hint=f"supported: {', '.join(IMAGE_EXTENSIONS)}",
             message_code="err_image_unknown_format",
             params={"name": shown, "ext": repr(ext or "(no extension)")},
             hint_code="hint_supported", hint_params={"list": ", ".join(IMAGE_EXTENSIONS)},
@@ -96,16 +94,12 @@ def load_image(path_or_bytes: Source, *, name: str | None = None,
             img = None
         if img is None:
             raise InvalidInputError(
-                f"{shown}: could not decode the {ext[1:].upper()} image (corrupt or truncated)",
-                hint="open it in an image viewer; export it again as PNG",
                 message_code="err_image_decode", params={"name": shown, "fmt": ext[1:].upper()},
                 hint_code="hint_image_viewer",
                 file=shown,
             )
     if img.dtype not in (np.uint8, np.uint16):
         raise InvalidInputError(
-            f"{shown}: image pixels are {img.dtype}; only 8- or 16-bit images are supported",
-            hint="a float TIFF is probably a depth map: give it as the station's cloud",
             message_code="err_image_dtype", params={"name": shown, "dtype": str(img.dtype)},
             hint_code="hint_float_tiff_depth",
             file=shown,
@@ -134,8 +128,6 @@ def _read_tiff_image(data: bytes, shown: str, max_pixels: int) -> np.ndarray:
     except Exception as e:  # noqa: BLE001 - tifffile and its codecs on hostile bytes raise
         # anything (TiffFileError, ValueError, KeyError, imagecodecs.DeflateError, ...)
         raise InvalidInputError(
-            f"{shown}: could not read the TIFF image ({plain_detail(e)})",
-            hint="the file is corrupt or truncated; export it again",
             message_code="err_tiff_image_read", params={"name": shown, "error": plain_detail(e)},
             hint_code="hint_corrupt_export_again",
             file=shown,
@@ -178,9 +170,6 @@ def image_from_intensity(cloud_or_intensity, *, name: str = "cloud") -> np.ndarr
         intensity = cloud_or_intensity
     if intensity is None:
         raise InvalidInputError(
-            f"{name}: no image was given and the cloud has no intensity channel",
-            hint="add the camera image to the station (\"image\": ...), or export the cloud "
-            "with an intensity field",
             message_code="err_no_image_no_intensity", params={"name": name},
             hint_code="hint_add_image",
             file=name,

@@ -45,9 +45,6 @@ def check_pixels(width: int, height: int, *, name: str, max_pixels: int = MAX_PI
     """
     if width * height > max_pixels:
         raise TooLargeError(
-            f"{name}: {width}×{height} (W×H) = {width * height:,} points is more than the "
-            f"limit of {max_pixels:,}",
-            hint="this is not a camera frame (corrupt header?); crop or decimate the cloud",
             message_code="err_too_many_pixels",
             params={"name": name, "w": str(width), "h": str(height),
                     "n": f"{width * height:,}", "max": f"{max_pixels:,}"},

@@ -35,11 +35,12 @@ _TYPES = {
 INTENSITY_NAMES = ("intensity", "i", "gray", "grey")
 
 
-def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+def _bad(name: str, what: str | None = None, hint: str = "", *, code: str | None = None,
          params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
-    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
-    default hint has its own code."""
-    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the cloud again from the "
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/catalog/), rendered from
+    the catalog; ``what``/``hint`` only for a message without a code yet."""
+    return InvalidInputError(None if code else f"{name}: {what}",
+                             hint=hint or ("export the cloud again from the "
                              "camera software as PCD v0.7 (organized)"), file=name,
                              message_code=code, params={"name": name, **(params or {})},
                              hint_code=hint_code
@@ -55,8 +56,7 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
     while True:
         end = data.find(b"\n", pos, MAX_HEADER_BYTES)
         if end < 0:
-            raise _bad(name, f"not a PCD file (no DATA line in the first "
-                             f"{min(len(data), MAX_HEADER_BYTES):,} bytes)", code="err_pcd_not_pcd",
+            raise _bad(name, code="err_pcd_not_pcd",
                        params={"n": f"{min(len(data), MAX_HEADER_BYTES):,}"})
         line = data[pos:end].decode("ascii", "replace").strip()
         pos = end + 1
@@ -69,15 +69,14 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
             break
     for key in ("FIELDS", "SIZE", "TYPE", "WIDTH", "HEIGHT"):
         if key not in hdr and not (key == "FIELDS" and "COLUMNS" in hdr):
-            raise _bad(name, f"the PCD header has no {key} line", code="err_pcd_no_line",
+            raise _bad(name, code="err_pcd_no_line",
                        params={"key": key})
     fields = hdr.get("FIELDS", hdr.get("COLUMNS"))
     n = len(fields)
     count = hdr.get("COUNT", ["1"] * n)
     for key, vals in (("SIZE", hdr["SIZE"]), ("TYPE", hdr["TYPE"]), ("COUNT", count)):
         if len(vals) != n:
-            raise _bad(name, f"the PCD header lists {n} FIELDS but {len(vals)} {key} values",
-                       code="err_pcd_field_count",
+            raise _bad(name, code="err_pcd_field_count",
                        params={"n": str(n), "count": str(len(vals)), "key": key})
     try:
         size = [int(v) for v in hdr["SIZE"]]
@@ -86,30 +85,23 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         points = int(hdr["POINTS"][0]) if "POINTS" in hdr else width * height
         viewpoint = [float(v) for v in hdr.get("VIEWPOINT", [0, 0, 0, 1, 0, 0, 0])]
     except (ValueError, IndexError) as e:
-        raise _bad(name, f"malformed PCD header ({plain_detail(e)})",
-                   code="err_pcd_header_malformed",
+        raise _bad(name, code="err_pcd_header_malformed",
                    params={"detail": plain_detail(e)}) from None
     types = [t.upper() for t in hdr["TYPE"]]
     for f, s, t, c in zip(fields, size, types, count, strict=True):
         if (t, s) not in _TYPES or not 1 <= c <= MAX_FIELD_COUNT:
-            raise _bad(name, f"field {f!r} has unsupported TYPE {t} SIZE {s} COUNT {c}",
-                       hint="PCD types are F (4/8 bytes), U and I (1/2/4/8 bytes), COUNT ≥ 1",
-                       code="err_pcd_field_type",
+            raise _bad(name, code="err_pcd_field_type",
                        params={"field": repr(f), "type": t, "size": str(s), "count": str(c)},
                        hint_code="hint_pcd_types")
     if width < 1 or height < 1:
-        raise _bad(name, f"WIDTH {width} HEIGHT {height}: the cloud is empty",
-                   code="err_pcd_empty", params={"w": str(width), "h": str(height)})
+        raise _bad(name, code="err_pcd_empty", params={"w": str(width), "h": str(height)})
     check_pixels(width, height, name=name)
     if points != width * height:
-        raise _bad(name, f"POINTS {points} is not WIDTH×HEIGHT = {width}×{height}",
-                   code="err_pcd_points", params={"n": str(points), "w": str(width),
+        raise _bad(name, code="err_pcd_points", params={"n": str(points), "w": str(width),
                                                   "h": str(height)})
     kind = (hdr["DATA"] or [""])[0].lower()
     if kind not in ("ascii", "binary", "binary_compressed"):
-        raise _bad(name, f"DATA {kind!r} is not supported",
-                   hint="PCD DATA must be ascii, binary or binary_compressed",
-                   code="err_pcd_data_kind", params={"kind": repr(kind)},
+        raise _bad(name, code="err_pcd_data_kind", params={"kind": repr(kind)},
                    hint_code="hint_pcd_data_kinds")
     return {"fields": fields, "size": size, "type": types, "count": count, "width": width,
             "height": height, "points": points, "viewpoint": viewpoint, "data": kind}, pos
@@ -139,11 +131,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
         need = n * dt.itemsize
         have = len(data) - offset
         if have < need:
-            raise _bad(name, f"truncated — the header promises {hdr['width']}×{hdr['height']} "
-                             f"points × {dt.itemsize} bytes = {need:,} bytes, but the file has "
-                             f"{have:,} bytes of data",
-                       hint="the file was cut short (interrupted copy?); export it again",
-                       code="err_pcd_truncated",
+            raise _bad(name, code="err_pcd_truncated",
                        params={"w": str(hdr["width"]), "h": str(hdr["height"]),
                                "size": str(dt.itemsize), "expected": f"{need:,}",
                                "actual": f"{have:,}"},
@@ -152,8 +140,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
         return {f: rec[f] for f in dt.names}
     if kind == "binary_compressed":
         if len(data) - offset < 8:
-            raise _bad(name, "truncated — no compressed-size words after the header",
-                       code="err_pcd_truncated_sizes")
+            raise _bad(name, code="err_pcd_truncated_sizes")
         csize, usize = struct.unpack_from("<II", data, offset)
         need = n * dt.itemsize
         if usize != need:
@@ -162,10 +149,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
                              f"bytes = {need:,}", expected_bytes=need, actual_bytes=usize)
         have = len(data) - offset - 8
         if csize > have:
-            raise _bad(name, f"truncated — the compressed block is {csize:,} bytes but only "
-                             f"{have:,} bytes follow the header",
-                       hint="the file was cut short (interrupted copy?); export it again",
-                       code="err_pcd_truncated_block",
+            raise _bad(name, code="err_pcd_truncated_block",
                        params={"expected": f"{csize:,}", "actual": f"{have:,}"},
                        hint_code="hint_cut_short", expected_bytes=csize, actual_bytes=have)
         if usize > 100 * csize + 64:  # LZF expands at most ~88×: refuse before allocating
@@ -198,11 +182,7 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
     if table.size == 0:
         table = table.reshape(0, ncols)
     if table.shape[1] != ncols or table.shape[0] != n:
-        raise _bad(name, f"the header promises {hdr['width']}×{hdr['height']} = {n:,} points of "
-                         f"{ncols} values, but the ascii data has {table.shape[0]:,} lines of "
-                         f"{table.shape[1]} values",
-                   hint="the file was cut short or its header is wrong; export it again",
-                   code="err_pcd_ascii_count",
+        raise _bad(name, code="err_pcd_ascii_count",
                    params={"w": str(hdr["width"]), "h": str(hdr["height"]), "n": f"{n:,}",
                            "cols": str(ncols), "lines": f"{table.shape[0]:,}",
                            "values": str(table.shape[1])},
@@ -239,24 +219,16 @@ def read_pcd(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     fields = tuple(hdr["fields"])
     for axis in ("x", "y", "z"):
         if axis not in fields:
-            raise _bad(name, f"the cloud has no {axis!r} field (FIELDS {' '.join(fields)})",
-                       hint="export XYZ coordinates (FIELDS x y z ...)",
-                       code="err_pcd_no_axis", params={"axis": repr(axis),
+            raise _bad(name, code="err_pcd_no_axis", params={"axis": repr(axis),
                                                        "fields": " ".join(fields)},
                        hint_code="hint_pcd_xyz")
         i = fields.index(axis)
         if hdr["count"][i] != 1 or hdr["type"][i] != "F":
-            raise _bad(name, f"field {axis!r} must be a float with COUNT 1",
-                       code="err_pcd_axis_type", params={"axis": repr(axis)})
+            raise _bad(name, code="err_pcd_axis_type", params={"axis": repr(axis)})
     w, h = hdr["width"], hdr["height"]
     if h == 1:
         raise _bad(
             name,
-            f"the cloud is unorganized (WIDTH {w} HEIGHT 1): an organized cloud (one point per "
-            "image pixel, WIDTH × HEIGHT = image size) is needed, because each circle centre "
-            "found in the image at pixel (u, v) is lifted to 3-D by looking up cloud[v, u]",
-            hint="export the cloud organized (keep invalid pixels as NaN, do not filter or "
-                 "downsample), or export the depth map as TIFF with the camera intrinsics",
             code="err_pcd_unorganized", params={"w": str(w)}, hint_code="hint_pcd_organized",
             width=w, height=h,
         )

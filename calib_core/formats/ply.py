@@ -36,11 +36,12 @@ _SIZE_RE = re.compile(r"^(width|height)\s*[:=]?\s*(\d+)\s*$", re.IGNORECASE)
 INTENSITY_NAMES = ("intensity", "scalar_intensity", "scalar_Intensity", "gray", "grey")
 
 
-def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+def _bad(name: str, what: str | None = None, hint: str = "", *, code: str | None = None,
          params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
-    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
-    default hint has its own code."""
-    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the cloud again as PLY "
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/catalog/), rendered from
+    the catalog; ``what``/``hint`` only for a message without a code yet."""
+    return InvalidInputError(None if code else f"{name}: {what}",
+                             hint=hint or ("export the cloud again as PLY "
                              "with one vertex per image pixel"), file=name,
                              message_code=code, params={"name": name, **(params or {})},
                              hint_code=hint_code
@@ -51,11 +52,10 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
     """``({"format", "elements": [(name, count, [(prop, type | None for lists)])],
     "width", "height"}, data offset)``."""
     if not data.startswith(b"ply"):
-        raise _bad(name, "not a PLY file (it does not start with 'ply')", code="err_ply_not_ply")
+        raise _bad(name, code="err_ply_not_ply")
     end = data.find(b"end_header", 0, MAX_HEADER_BYTES)
     if end < 0:
-        raise _bad(name, "no end_header in the first 64 kB: not a PLY file, or truncated",
-                   code="err_ply_no_end_header")
+        raise _bad(name, code="err_ply_no_end_header")
     nl = data.find(b"\n", end)
     offset = nl + 1 if nl >= 0 else len(data)
     lines = data[:end].decode("ascii", "replace").splitlines()[1:]
@@ -67,9 +67,7 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
         key = parts[0]
         if key == "format":
             if len(parts) < 2 or parts[1] not in _FORMATS:
-                raise _bad(name, f"unsupported PLY format line {raw.strip()!r}",
-                           hint="use ascii, binary_little_endian or binary_big_endian",
-                           code="err_ply_format_line", params={"line": repr(raw.strip())},
+                raise _bad(name, code="err_ply_format_line", params={"line": repr(raw.strip())},
                            hint_code="hint_ply_formats")
             fmt = parts[1]
         elif key in ("comment", "obj_info"):
@@ -80,22 +78,19 @@ def parse_header(data: bytes, *, name: str) -> tuple[dict, int]:
             try:
                 elements.append((parts[1], int(parts[2]), []))
             except (IndexError, ValueError):
-                raise _bad(name, f"malformed element line {raw.strip()!r}",
-                           code="err_ply_element_line",
+                raise _bad(name, code="err_ply_element_line",
                            params={"line": repr(raw.strip())}) from None
         elif key == "property":
             if not elements:
-                raise _bad(name, "a property comes before any element",
-                           code="err_ply_property_first")
+                raise _bad(name, code="err_ply_property_first")
             if len(parts) >= 5 and parts[1] == "list":
                 elements[-1][2].append((parts[4], None))
             elif len(parts) >= 3 and parts[1] in _TYPES:
                 elements[-1][2].append((parts[2], _TYPES[parts[1]]))
             else:
-                raise _bad(name, f"unsupported property line {raw.strip()!r}",
-                           code="err_ply_property_line", params={"line": repr(raw.strip())})
+                raise _bad(name, code="err_ply_property_line", params={"line": repr(raw.strip())})
     if fmt is None:
-        raise _bad(name, "the PLY header has no format line", code="err_ply_no_format")
+        raise _bad(name, code="err_ply_no_format")
     return {"format": fmt, "elements": elements, "width": size.get("width"),
             "height": size.get("height")}, offset
 
@@ -114,39 +109,30 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     hdr, offset = parse_header(data, name=name)
     names = [e[0] for e in hdr["elements"]]
     if "vertex" not in names:
-        raise _bad(name, "the PLY file has no vertex element", code="err_ply_no_vertex")
+        raise _bad(name, code="err_ply_no_vertex")
     vi = names.index("vertex")
     _, n, props = hdr["elements"][vi]
     check_pixels(n, 1, name=name)
     pnames = [p for p, _ in props]
     for axis in "xyz":
         if axis not in pnames:
-            raise _bad(name, f"the vertex element has no {axis!r} property",
-                       code="err_ply_no_axis", params={"axis": repr(axis)})
+            raise _bad(name, code="err_ply_no_axis", params={"axis": repr(axis)})
     if any(t is None for _, t in props):
-        raise _bad(name, "the vertex element has a list property; only scalar properties "
-                         "are supported", code="err_ply_list_property")
+        raise _bad(name, code="err_ply_list_property")
     w, h = hdr["width"], hdr["height"]
     if w is not None and h is not None:
         if w * h != n:
-            raise _bad(name, f"the header says {w}×{h} (W×H) = {w * h:,} points but the file "
-                             f"has {n:,} vertices", code="err_ply_size_count",
+            raise _bad(name, code="err_ply_size_count",
                        params={"w": str(w), "h": str(h), "wh": f"{w * h:,}", "n": f"{n:,}"})
     elif image_shape is not None:
         h, w = int(image_shape[0]), int(image_shape[1])
         if w * h != n:
-            raise _bad(name, f"the file has {n:,} vertices, which cannot be organized as the "
-                             f"image's {w}×{h} (W×H) = {w * h:,} pixels",
-                       hint="the PLY must hold one vertex per image pixel (NaN for invalid)",
-                       code="err_ply_image_count",
+            raise _bad(name, code="err_ply_image_count",
                        params={"w": str(w), "h": str(h), "wh": f"{w * h:,}", "n": f"{n:,}"},
                        hint_code="hint_ply_one_vertex")
     else:
         raise _bad(
             name,
-            f"cannot organize {n:,} vertices: the PLY header gives no image size",
-            hint="add header lines 'obj_info width W' and 'obj_info height H' (or 'comment "
-                 "width W' / 'comment height H'), or pair the cloud with its image",
             code="err_ply_no_size", params={"n": f"{n:,}"}, hint_code="hint_ply_size_lines",
             vertices=n,
         )
@@ -161,11 +147,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         except ValueError as e:
             raise _bad(name, f"malformed ascii vertex data ({plain_detail(e)})") from None
         if table.shape != (n, len(props)):
-            raise _bad(name, f"the header promises {n:,} vertices of {len(props)} values, but "
-                             f"the file has {table.shape[0]:,} lines of "
-                             f"{table.shape[1] if table.ndim == 2 else 0} values",
-                       hint="the file was cut short; export it again",
-                       code="err_ply_ascii_count",
+            raise _bad(name, code="err_ply_ascii_count",
                        params={"n": f"{n:,}", "cols": str(len(props)),
                                "lines": f"{table.shape[0]:,}",
                                "values": str(table.shape[1] if table.ndim == 2 else 0)},
@@ -180,10 +162,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         dt = np.dtype([(p, bo + t) for p, t in props])
         need, have = n * dt.itemsize, len(data) - offset
         if have < need:
-            raise _bad(name, f"truncated — the header promises {n:,} vertices × {dt.itemsize} "
-                             f"bytes = {need:,} bytes, but the file has {have:,}",
-                       hint="the file was cut short (interrupted copy?); export it again",
-                       code="err_ply_truncated",
+            raise _bad(name, code="err_ply_truncated",
                        params={"n": f"{n:,}", "size": str(dt.itemsize), "expected": f"{need:,}",
                                "actual": f"{have:,}"},
                        hint_code="hint_cut_short", expected_bytes=need, actual_bytes=have)
@@ -191,8 +170,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
         cols = {p: rec[p] for p in pnames}
     for axis in "xyz":
         if not np.issubdtype(cols[axis].dtype, np.floating):
-            raise _bad(name, f"property {axis!r} must be float or double",
-                       code="err_ply_axis_type", params={"axis": repr(axis)})
+            raise _bad(name, code="err_ply_axis_type", params={"axis": repr(axis)})
     xyz = np.stack([cols["x"], cols["y"], cols["z"]], axis=-1).reshape(h, w, 3)
     intensity = next((cols[p].reshape(h, w) for p in INTENSITY_NAMES if p in cols), None)
     image = None

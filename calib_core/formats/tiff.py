@@ -30,11 +30,12 @@ from .intrinsics import Intrinsics, intrinsics_from
 from .limits import check_pixels
 
 
-def _bad(name: str, what: str, hint: str = "", *, code: str | None = None,
+def _bad(name: str, what: str | None = None, hint: str = "", *, code: str | None = None,
          params: dict | None = None, hint_code: str | None = None, **fields) -> InvalidInputError:
-    """``code``/``params``/``hint_code``: the sentence codes (calib_core/messages.py); the
-    default hint has its own code."""
-    return InvalidInputError(f"{name}: {what}", hint=hint or ("export the depth map again as a "
+    """``code``/``params``/``hint_code``: the sentence codes (calib_core/catalog/), rendered from
+    the catalog; ``what``/``hint`` only for a message without a code yet."""
+    return InvalidInputError(None if code else f"{name}: {what}",
+                             hint=hint or ("export the depth map again as a "
                              "float32 TIFF"), file=name,
                              message_code=code, params={"name": name, **(params or {})},
                              hint_code=hint_code
@@ -46,9 +47,7 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
     h, w = page.imagelength, page.imagewidth
     spp, bps = page.samplesperpixel, page.bitspersample // 8
     if page.is_tiled or page.compression not in (1, 8, 32946) or page.planarconfig != 1:
-        raise _bad(name, "this TIFF's compression needs the 'imagecodecs' package",
-                   hint="pip install imagecodecs, or save the depth map uncompressed",
-                   code="err_tiff_needs_imagecodecs", hint_code="hint_tiff_imagecodecs",
+        raise _bad(name, code="err_tiff_needs_imagecodecs", hint_code="hint_tiff_imagecodecs",
                    hint_params={"command": "pip install imagecodecs"})
     fh = tf.filehandle
     rows_per_strip = min(page.rowsperstrip or h, h)
@@ -60,13 +59,12 @@ def _undo_float_predictor(tf: tifffile.TiffFile, page, name: str) -> np.ndarray:
         try:
             raw = zlib.decompress(raw) if page.compression != 1 else raw
         except zlib.error as e:
-            raise _bad(name, f"corrupt compressed strip ({plain_detail(e)})",
-                       code="err_tiff_corrupt_strip",
+            raise _bad(name, code="err_tiff_corrupt_strip",
                        params={"detail": plain_detail(e)}) from None
         r = min(rows_per_strip, h - row)
         need = r * w * spp * bps
         if len(raw) < need:
-            raise _bad(name, "truncated strip in the TIFF file", code="err_tiff_truncated_strip")
+            raise _bad(name, code="err_tiff_truncated_strip")
         out[row : row + r] = np.frombuffer(raw, np.uint8, count=need).reshape(r, -1)
         row += r
     # bytes were differenced with stride spp, after shuffling to [MSB of all samples] …
@@ -108,10 +106,9 @@ def check_ifd_chain(data: bytes, *, name: str) -> None:
     seen: set[int] = set()
     while offset:
         if offset in seen:
-            raise _ifd_error(name, "err_tiff_ifd_loop", "its IFD chain loops back on itself")
+            raise _ifd_error(name, "err_tiff_ifd_loop")
         if len(seen) >= MAX_IFDS:
-            raise _ifd_error(name, "err_tiff_ifd_many", f"it has more than {MAX_IFDS} IFDs",
-                             max=str(MAX_IFDS))
+            raise _ifd_error(name, "err_tiff_ifd_many", max=str(MAX_IFDS))
         if offset + cnt_size > len(data):
             return  # truncated: the reader says it cannot read the file
         seen.add(offset)
@@ -122,9 +119,8 @@ def check_ifd_chain(data: bytes, *, name: str) -> None:
         offset = struct.unpack(e + next_fmt, data[at:at + next_size])[0]
 
 
-def _ifd_error(name: str, code: str, why: str, **params) -> InvalidInputError:
-    return _bad(name, f"corrupt TIFF: {why}", hint="the file is corrupt or truncated; export "
-                "it again", code=code, params=params, hint_code="hint_corrupt_export_again")
+def _ifd_error(name: str, code: str, **params) -> InvalidInputError:
+    return _bad(name, code=code, params=params, hint_code="hint_corrupt_export_again")
 
 
 def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
@@ -146,9 +142,7 @@ def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
         raise
     except Exception as e:  # noqa: BLE001 - tifffile and its codecs on hostile bytes raise
         # anything (TiffFileError, ValueError, KeyError, imagecodecs.DeflateError, ...)
-        raise _bad(name, f"could not read the TIFF file ({plain_detail(e)})",
-                   hint="the file is corrupt or truncated; export it again",
-                   code="err_tiff_unreadable", params={"detail": plain_detail(e)},
+        raise _bad(name, code="err_tiff_unreadable", params={"detail": plain_detail(e)},
                    hint_code="hint_corrupt_export_again") from None
 
 
@@ -198,41 +192,28 @@ def read_tiff_cloud(data: bytes, *, name: str, units: str = "mm", intrinsics=Non
         arr = arr[:, :, 0]
     if arr.ndim == 3 and arr.shape[2] == 3:
         if not np.issubdtype(arr.dtype, np.floating):
-            raise _bad(name, f"a 3-channel TIFF is read as XYZ and must be float, got "
-                             f"{arr.dtype} (an RGB photo?)",
-                       hint="give photos as the station's image, XYZ as float32 channels",
-                       code="err_tiff_xyz_dtype", params={"dtype": str(arr.dtype)},
+            raise _bad(name, code="err_tiff_xyz_dtype", params={"dtype": str(arr.dtype)},
                        hint_code="hint_tiff_photo")
         return finish_cloud(arr, name=name, fmt="tiff-xyz", units=units, fields=("x", "y", "z"),
                             image_shape=image_shape)
     if arr.ndim != 2:
-        raise _bad(name, f"a cloud TIFF must be a depth map (H, W) or XYZ (H, W, 3), got shape "
-                         f"{arr.shape}", code="err_tiff_cloud_shape",
+        raise _bad(name, code="err_tiff_cloud_shape",
                    params={"shape": str(arr.shape)})
     if not (np.issubdtype(arr.dtype, np.floating) or arr.dtype == np.uint16):
-        raise _bad(name, f"depth maps must be float32 (m or mm) or uint16 (mm), got {arr.dtype}",
-                   hint="an 8-bit TIFF is an image, not a depth map", code="err_tiff_depth_dtype",
+        raise _bad(name, code="err_tiff_depth_dtype",
                    params={"dtype": str(arr.dtype)}, hint_code="hint_tiff_8bit")
     if intrinsics is None:
-        raise _bad(name, "this is a depth map: turning it into XYZ needs the camera intrinsics",
-                   hint='add "camera": {"fx", "fy", "cx", "cy", "distortion"} to session.json '
-                        "(or pass intrinsics=...)",
-                   code="err_tiff_needs_intrinsics", hint_code="hint_tiff_add_camera")
+        raise _bad(name, code="err_tiff_needs_intrinsics", hint_code="hint_tiff_add_camera")
     k = intrinsics_from(intrinsics, name="camera")
     h, w = arr.shape
     if not (0 <= k.cx <= w and 0 <= k.cy <= h):
-        raise _bad(name, f"the principal point (cx {k.cx:g}, cy {k.cy:g}) lies outside the "
-                         f"{w}×{h} depth map: intrinsics of another camera or resolution?",
-                   hint="use the intrinsics the camera reports for this depth map's resolution",
-                   code="err_tiff_principal_point",
+        raise _bad(name, code="err_tiff_principal_point",
                    params={"cx": f"{k.cx:g}", "cy": f"{k.cy:g}", "w": str(w), "h": str(h)},
                    hint_code="hint_tiff_intrinsics_resolution")
     depth = arr.astype(np.float32)
     depth[~(np.isfinite(depth) & (depth > 0))] = np.nan
     if not np.isfinite(depth).any():
-        raise _bad(name, "the depth map has no valid pixel (all 0, negative or NaN)",
-                   hint="re-capture; check exposure and the working range",
-                   code="err_tiff_no_valid", hint_code="hint_recapture_range")
+        raise _bad(name, code="err_tiff_no_valid", hint_code="hint_recapture_range")
     detected = check_units_match(depth, units, name=name)
     if units == "m":
         depth *= np.float32(1000.0)  # Z = depth·1000 before back-projection (README §2c)

@@ -1,0 +1,135 @@
+"""The one sentence catalog (calib_core/catalog/): complete, consistent, and the only English.
+
+Read statically from the source (AST) of calib_core and backend: every sentence code used —
+``sentence(code, ...)``, ``message_code=``, ``hint_code=``, a bundle problem's ``code=``, a
+next action's code — has an English and a 简体中文 template with the same placeholders; a call
+with literal params passes every placeholder of its template; and no call site writes English
+text beside a catalog code (the catalog renders it).
+"""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+from calib_core import catalog
+from calib_core.errors import InvalidInputError
+from calib_core.messages import sentence
+
+ROOT = Path(__file__).resolve().parents[2]
+SOURCES = sorted(p for d in ("calib_core", "backend") for p in (ROOT / d).rglob("*.py"))
+
+
+def _code_patterns(node: ast.AST) -> list[str] | None:
+    """A literal code as itself, an f-string code as a regex; None for a computed code."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [re.escape(node.value)]
+    if isinstance(node, ast.JoinedStr):
+        return ["".join(re.escape(v.value) if isinstance(v, ast.Constant) else r"\w+"
+                        for v in node.values)]
+    return None
+
+
+def _dict_keys(node: ast.AST | None) -> set[str] | None:
+    if node is None:
+        return set()
+    if isinstance(node, ast.Dict) and all(isinstance(k, ast.Constant) for k in node.keys):
+        return {k.value for k in node.keys}
+    return None  # computed params: not checked statically
+
+
+def _uses():
+    """(file:line, code pattern, literal param names or None, English passed beside it?)."""
+    for path in SOURCES:
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        rel = path.relative_to(ROOT)
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) \
+                else ""
+            kw = {k.arg: k.value for k in node.keywords if k.arg}
+            splat = any(k.arg is None for k in node.keywords)
+            where = f"{rel}:{node.lineno}"
+            if name == "sentence" and node.args:
+                params = None if splat else set(kw)
+                yield where, _code_patterns(node.args[0]), params, len(node.args) > 1
+            if name == "NextAction" and node.args:
+                code = kw.get("message_code") or (node.args[2] if len(node.args) > 2 else
+                                                  node.args[0])
+                params = _dict_keys(node.args[1] if len(node.args) > 1 else kw.get("params"))
+                yield where, _code_patterns(code), params, False
+            if "message_code" in kw:  # error_body's first argument is the error code
+                yield (where, _code_patterns(kw["message_code"]), _dict_keys(kw.get("params")),
+                       len(node.args) > (name == "error_body"))
+            if "hint_code" in kw:
+                yield (where, _code_patterns(kw["hint_code"]), _dict_keys(kw.get("hint_params")),
+                       "hint" in kw)
+            if name in ("add", "_bad") and "code" in kw:
+                yield where, _code_patterns(kw["code"]), None, len(node.args) > 1
+
+
+USES = list(_uses())
+
+
+def test_both_languages_have_the_same_codes_and_placeholders():
+    en, zh = catalog.templates("en"), catalog.templates("zh-CN")
+    assert set(en) == set(zh), set(en) ^ set(zh)
+    for code, tpl in en.items():
+        assert catalog.placeholders(tpl) == catalog.placeholders(zh[code]), code
+        # the Chinese template is Chinese (no English sentence left untranslated)
+        assert not re.search(r"[A-Za-z]{3,}\s+[A-Za-z]{3,}\s+[A-Za-z]{3,}",
+                             re.sub(r"\{\w+\}|--source|POST /api/v1/robot/tcp", "", zh[code])), \
+            (code, zh[code])
+
+
+def test_every_code_used_has_a_template_and_literal_params_match():
+    codes = set(catalog.templates("en"))
+    assert len(USES) > 300, len(USES)
+    missing, wrong_params = [], []
+    for where, patterns, params, _ in USES:
+        if patterns is None:
+            continue
+        matches = [c for c in codes if re.fullmatch(patterns[0], c)]
+        if not matches:
+            missing.append((where, patterns[0]))
+            continue
+        if params is not None and patterns[0] == re.escape(matches[0]):
+            need = catalog.placeholders(catalog.templates("en")[matches[0]])
+            if not need <= params:  # extra params are allowed (machine-readable facts)
+                wrong_params.append((where, matches[0], sorted(need), sorted(params)))
+    assert not missing, missing
+    assert not wrong_params, wrong_params
+
+
+def test_no_call_site_writes_english_beside_a_catalog_code():
+    english_beside = [where for where, patterns, _, english in USES
+                      if english and patterns is not None and patterns[0] != "text"]
+    assert not english_beside, english_beside
+
+
+def test_sentences_and_errors_render_from_the_catalog_in_both_languages():
+    s = sentence("err_bundle_file_missing", name="P0.png")
+    assert s["message"] == "P0.png: file not found in the bundle"
+    assert catalog.render_item(s, "zh-CN") == "P0.png：会话包中找不到该文件"
+    e = InvalidInputError(message_code="err_bundle_file_missing", params={"name": "P0.png"},
+                          hint_code="hint_bundle_paths")
+    assert e.message == s["message"]
+    assert e.hint == catalog.render("hint_bundle_paths")
+    # lists joined per language, nested sentences rendered in the same language
+    nested = sentence("err_invalid_transition", verb=sentence("verb_solve"),
+                      state=sentence("state_is_touching"))
+    assert nested["message"] == ("cannot solve while the session is waiting for the corner "
+                                 "touches A–D")
+    zh = catalog.render_item(nested, "zh-CN")
+    assert "A–D" in zh and "solve" not in zh
+
+
+@pytest.mark.parametrize("lang", ["zh", "zh_CN", "zh-cn", "ZH-CN"])
+def test_lang_names_normalise(lang):
+    assert catalog.normalize_lang(lang) == "zh-CN"
+    assert catalog.normalize_lang("fr") == catalog.normalize_lang(None) == "en"
