@@ -33,6 +33,7 @@ from .models import ERROR_RESPONSES
 from .routers import (
     bundles,
     calibrations,
+    catalog,
     events,
     exports,
     fixes,
@@ -198,7 +199,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan, fixes):
+              transform, sim, events, exports, plan, fixes, catalog):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too

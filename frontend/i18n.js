@@ -1,5 +1,7 @@
-/* Strings: frontend/i18n/<lang>.json, flat keys, "{name}" placeholders. English is the
- * fallback for a missing key (a test checks both files have the same keys). */
+/* Strings: the UI's own in frontend/i18n/<lang>.json, flat keys, "{name}" placeholders; the
+ * server's sentences from the one catalog the server renders too (GET /api/v1/catalog/<lang>,
+ * calib_core/catalog/), read as keys "msg.<code>" and "na.<code>". English is the fallback for
+ * a missing key (a test checks both files have the same keys). */
 "use strict";
 
 const I18n = (() => {
@@ -11,8 +13,13 @@ const I18n = (() => {
 
   async function load(l) {
     if (!dicts[l]) {
-      const r = await fetch(`i18n/${l}.json`);
-      dicts[l] = await r.json();
+      const [ui, cat] = await Promise.all([
+        fetch(`i18n/${l}.json`).then((r) => r.json()),
+        fetch(`/api/v1/catalog/${l}`).then((r) => (r.ok ? r.json() : {})).catch(() => ({})),
+      ]);
+      const d = { ...ui };
+      for (const [code, tpl] of Object.entries(cat)) { d[`msg.${code}`] = tpl; d[`na.${code}`] = tpl; }
+      dicts[l] = d;
     }
   }
 

@@ -100,3 +100,10 @@ def render_all(items: list | None, lang: str = DEFAULT_LANG) -> str:
     """Sentences joined as one text (``; `` in English, ``；`` in Chinese)."""
     texts = [render_item(x, lang) for x in (items or [])]
     return _JOIN[lang if lang in LANGS else DEFAULT_LANG].join(t for t in texts if t)
+
+
+def wizard_keys(lang: str = DEFAULT_LANG) -> dict[str, str]:
+    """The catalog as the wizard reads it (frontend/i18n.js): ``msg.<code>`` and ``na.<code>``
+    (next actions) for every code."""
+    t = templates(lang)
+    return {**{f"msg.{c}": v for c, v in t.items()}, **{f"na.{c}": v for c, v in t.items()}}

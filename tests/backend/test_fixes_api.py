@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from calib_core.catalog import wizard_keys
+
 from .conftest import API, new_session, rotation_error_deg, touch_all, upload_station
 
 MIRROR = {"A": "C", "B": "D", "C": "A", "D": "B"}
@@ -111,8 +113,9 @@ def test_every_consistency_sentence_has_both_templates_and_the_english_one_is_ex
     from tests.core.test_consistency import EXPECTED, PLANS, inject, observe, rig
 
     i18n = Path(__file__).resolve().parents[2] / "frontend" / "i18n"
-    en = json.loads((i18n / "en.json").read_text(encoding="utf-8"))
-    zh = json.loads((i18n / "zh-CN.json").read_text(encoding="utf-8"))
+    en = {**json.loads((i18n / "en.json").read_text(encoding="utf-8")), **wizard_keys("en")}
+    zh = {**json.loads((i18n / "zh-CN.json").read_text(encoding="utf-8")),
+          **wizard_keys("zh-CN")}
 
     def code(o):
         return o.get("message_code") or o["code"]

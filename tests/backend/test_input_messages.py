@@ -195,14 +195,10 @@ def test_capture_folder_missing_renders(tmp_path):
 
 def test_detection_failure_details_have_templates():
     """The bracketed detail after 'the circle grid was not found': each why-not of the grid
-    ordering is a sentence whose English template is that exact text."""
-    from calib_core import detect
-
+    ordering is a catalog sentence."""
     en, zh = catalog("en"), catalog("zh-CN")
-    for code, why in detect._WHY_NOT.items():
-        assert en[f"msg.{code}"] == why
-        assert f"msg.{code}" in zh
-    for code in ("detect_fail_rms", "detect_fail_too_many_blobs", "blob_detector_default",
+    for code in ("detect_fail_mirrored", "detect_fail_model", "detect_fail_not_lattice",
+                 "detect_fail_lattice_shape", "detect_fail_rms", "detect_fail_too_many_blobs", "blob_detector_default",
                  "blob_detector_sized"):
         assert f"msg.{code}" in en and f"msg.{code}" in zh
     s = {"code": "detect_fail_too_many_blobs", "params": {

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from calib_core.catalog import wizard_keys
+
 from .conftest import API, new_session
 
 I18N = Path(__file__).resolve().parents[2] / "frontend" / "i18n"
@@ -22,7 +24,8 @@ PLACEHOLDER = re.compile(r"\{(\w+)\}")
 
 
 def catalog(lang: str) -> dict[str, str]:
-    return json.loads((I18N / f"{lang}.json").read_text(encoding="utf-8"))
+    return {**json.loads((I18N / f"{lang}.json").read_text(encoding="utf-8")),
+            **wizard_keys(lang)}
 
 
 def test_en_and_zh_have_the_same_sentence_templates_and_placeholders():

@@ -28,6 +28,7 @@ from backend.config import Settings
 from backend.opcua import nodes
 from backend.opcua.methods import METHODS
 from backend.opcua.server import ensure_certificate
+from calib_core.catalog import wizard_keys
 from scripts import play_plc_opcua as play_plc
 from scripts.play_plc_opcua import Plc, connect, drive_moves
 
@@ -387,6 +388,6 @@ def test_opcua_sentences_have_both_templates():
         codes |= set(re.findall(r'"code": "(hint_opcua\w+)"', f.read_text("utf-8")))
     assert {"err_opcua_no_session", "err_opcua_no_station_due"} <= codes
     for lang in ("en", "zh-CN"):
-        cat = json.loads((root / "frontend" / "i18n" / f"{lang}.json").read_text("utf-8"))
+        cat = wizard_keys(lang)
         assert not [c for c in codes if f"msg.{c}" not in cat], lang
         assert "na.start_session" in cat

@@ -6,11 +6,22 @@ import json
 import re
 from pathlib import Path
 
+from calib_core.catalog import wizard_keys
+
 FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
 
 
 def load(lang: str) -> dict:
-    return json.loads((FRONTEND / "i18n" / f"{lang}.json").read_text(encoding="utf-8"))
+    """The wizard's strings: its own file plus the server's sentence catalog (msg./na. keys)."""
+    ui = json.loads((FRONTEND / "i18n" / f"{lang}.json").read_text(encoding="utf-8"))
+    return {**ui, **wizard_keys(lang)}
+
+
+def test_the_wizard_files_hold_no_server_sentences():
+    """Server sentences live once, in calib_core/catalog/; the wizard's files keep UI strings."""
+    for lang in ("en", "zh-CN"):
+        ui = json.loads((FRONTEND / "i18n" / f"{lang}.json").read_text(encoding="utf-8"))
+        assert not [k for k in ui if k.startswith(("msg.", "na."))], lang
 
 
 def test_both_languages_have_the_same_keys():

@@ -6,14 +6,12 @@ Gaussian noise of stated σ); tolerances are stated at each assertion.
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from calib_core.catalog import wizard_keys
 from calib_core.errors import InvalidInputError
 from calib_core.joint import JointProblem
 from calib_core.pipeline import noise_from_meta
@@ -31,8 +29,7 @@ from .synthetic import P0, PAPER_TCPS, observe, random_rig
 
 TRUE = dict(cam_sigma=0.01, rob_sigma=0.005, touch_sigma=0.03)  # unlike the default prior
 REC_TCPS = recommended_plan(P0).tcps
-EN = json.loads((Path(__file__).resolve().parents[2] / "frontend" / "i18n" / "en.json")
-                .read_text(encoding="utf-8"))
+EN = wizard_keys("en")
 
 
 def _session(seed, tcps=PAPER_TCPS, **kw):
