@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 from .board import Board
+from .catalog import LANGS
 from .errors import CalibError, InvalidInputError
 
 EXIT_OK = 0
@@ -139,11 +140,13 @@ def report_parser() -> argparse.ArgumentParser:
     )
     _add_solve_options(p)
     p.add_argument("--out", required=True, help="report.html or report.pdf")
+    p.add_argument("--lang", default="en", choices=LANGS,
+                   help="language of the report's text (default en)")
     return p
 
 
 def report_main(argv: list[str] | None = None) -> int:
-    """``gantrycal report PATH --out report.html|report.pdf [--method M --lift L]``."""
+    """``gantrycal report PATH --out report.html|report.pdf [--method M --lift L --lang L]``."""
     args, code = _parse(report_parser(), argv)
     if args is None:
         return code
@@ -154,7 +157,7 @@ def report_main(argv: list[str] | None = None) -> int:
             raise InvalidInputError(f"--out {args.out!r} must end in .html or .pdf",
                                     hint="e.g. --out report.pdf", field="out")
         session, outcome = _solve(args, analyses=True)
-        p = write_report(outcome, session, args.out, source=str(args.path))
+        p = write_report(outcome, session, args.out, source=str(args.path), lang=args.lang)
     except CalibError as e:
         return _report_error(e)
     print(f"wrote {p}", file=sys.stderr)

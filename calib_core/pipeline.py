@@ -311,9 +311,10 @@ def solve_analyses(
         touches = corr.touches(touches)
     result = solve(observations, touches, method=options.method, noise=noise)
     result.options["corrections"] = corr.to_dict() if options.corrections else None
-    for severity, sentence, code, params in systematics.sentences:
+    for severity, said, code, params in systematics.sentences:
         value = params.get("ppm", params.get("deg"))
-        result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))
+        result.diagnostics.append(Diagnostic(code, severity, said["message"], value, {
+            **params, "message_code": said["code"], "params": said["params"]}))
     result.diagnostics.extend(solve_diagnostics(
         result, [a.observation() for a in analyses], board,
         rigidity=[a.rigidity for a in analyses]))

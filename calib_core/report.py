@@ -6,6 +6,11 @@ figure, XML prologue, RDF metadata and namespace URLs removed), the CSS is inlin
 laid out for A4 portrait with explicit page breaks: 1 summary and result, 2 touches, diagnostics
 and stations, 3 verification.
 
+Language: ``lang`` (``en``, ``zh-CN``) picks the catalog (calib_core/catalog/) every title, label
+and sentence of the page is rendered from (findings from their codes); numbers and technical
+names (cam2tool, convention names) stay as they are. The CSS lists a CJK font after the Latin
+ones so Chinese text renders in the HTML view and in the PDF.
+
 PDF: the HTML is printed by headless Chromium (``--print-to-pdf``, the browser the browser tests
 already use). Chromium renders exactly what the HTML view shows (same CSS, fonts and SVG), so
 there is one layout to maintain; a Python HTML-to-PDF library would re-implement CSS and SVG
@@ -16,6 +21,7 @@ with its own gaps. Found as ``$GANTRYCAL_CHROMIUM``, ``chromium``, ``chromium-br
 from __future__ import annotations
 
 import base64
+import contextvars
 import html
 import io
 import math
@@ -24,6 +30,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import warnings
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -31,7 +38,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from . import __version__
+from . import __version__, catalog
 from .errors import CalibError, InvalidInputError
 from .exports import CONVENTIONS, robot_conventions
 from .session import Session
@@ -58,6 +65,19 @@ class PdfRenderError(CalibError):
 
 # --------------------------------------------------------------------------------------------
 # small formatting helpers
+
+#: the language of the report being built (set by :func:`build_report_html`)
+_LANG: contextvars.ContextVar[str] = contextvars.ContextVar("report_lang", default="en")
+
+
+def _t(code: str, **params: Any) -> str:
+    """A catalog text in the report's language, HTML-escaped."""
+    return html.escape(catalog.render(code, params, _LANG.get()))
+
+
+def _say(item: dict | str | None) -> str:
+    """A sentence ``{code, params, message}`` in the report's language, HTML-escaped."""
+    return html.escape(catalog.render_item(item, _LANG.get()))
 
 
 def _e(x: Any) -> str:
@@ -142,6 +162,10 @@ def _data_uri(data: bytes, mime: str) -> str:
 _SVG_ID = re.compile(r'\bid="([^"]+)"')
 
 
+#: CJK fonts tried after the Latin ones (Debian fonts-wqy-microhei, Noto CJK)
+_CJK_FONTS = ["WenQuanYi Micro Hei", "Noto Sans CJK SC", "Noto Sans SC"]
+
+
 def inline_svg(fig, prefix: str) -> str:
     """A matplotlib figure as an inline ``<svg>`` element without any URL in it.
 
@@ -152,8 +176,12 @@ def inline_svg(fig, prefix: str) -> str:
     import matplotlib
 
     buf = io.StringIO()
-    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": prefix,
-                                "font.family": ["DejaVu Sans", "sans-serif"]}):
+    # text stays text: a CJK glyph missing from matplotlib's font only affects its layout
+    # estimate; the browser draws it with the page's CJK font
+    with warnings.catch_warnings(), matplotlib.rc_context({
+            "svg.fonttype": "none", "svg.hashsalt": prefix,
+            "font.family": ["DejaVu Sans", *_CJK_FONTS, "sans-serif"]}):
+        warnings.filterwarnings("ignore", "Glyph .* missing from font", UserWarning)
         fig.savefig(buf, format="svg", metadata={"Date": None, "Creator": None})
     svg = buf.getvalue()
     svg = svg[svg.index("<svg"):]
@@ -167,6 +195,11 @@ def inline_svg(fig, prefix: str) -> str:
     svg = re.sub(r'^<svg([^>]*?)\swidth="[^"]*"\s+height="[^"]*"',
                  r'<svg\1 class="plot" preserveAspectRatio="xMidYMid meet"', svg, count=1)
     return svg
+
+
+def _plot_text(code: str, **params: Any) -> str:
+    """A plot label in the report's language (matplotlib text: not HTML)."""
+    return catalog.render(code, params, _LANG.get())
 
 
 def _figure(w_in: float, h_in: float):
@@ -186,9 +219,9 @@ def error_bar_chart(verification) -> str:
     colours = ["#2e7d32" if v <= tol else "#c62828" for v in n]
     ax.bar(x, n, color=colours, width=0.7, zorder=2)
     ax.axhline(tol, color="#c62828", ls="--", lw=1.2, zorder=3,
-               label=f"tolerance {tol:.3f} mm")
+               label=_plot_text("report_plot_tolerance", tol=f"{tol:.3f}"))
     ax.axhline(verification.rms_mm, color="#555555", ls=":", lw=1.0, zorder=3,
-               label=f"RMS {verification.rms_mm:.3f} mm")
+               label=_plot_text("report_plot_rms", rms=f"{verification.rms_mm:.3f}"))
     ax.set_xticks(x, [f"{p.station} {p.label}" for p in pts], rotation=60, ha="right",
                   fontsize=7)
     ax.set_ylabel("|e| (mm)")
@@ -196,7 +229,7 @@ def error_bar_chart(verification) -> str:
     ax.set_xlim(-0.6, len(pts) - 0.4)
     ax.grid(axis="y", color="#dddddd", zorder=0)
     ax.legend(loc="upper left", fontsize=7, frameon=False, ncols=2)
-    ax.set_title("Verification error per point", fontsize=9)
+    ax.set_title(_plot_text("report_plot_bars_title"), fontsize=9)
     return inline_svg(fig, "bars")
 
 
@@ -209,11 +242,11 @@ def error_vector_plot(verification) -> str:
     stations = list(dict.fromkeys(p.station for p in pts))
     fig = _figure(7.2, 2.9)
     axes = fig.subplots(1, 2)
-    for ax, (i, j), title in zip(axes, [(0, 1), (0, 2)], ["top view: X–Y", "side view: X–Z"],
-                                 strict=True):
+    titles = [_plot_text("report_plot_top"), _plot_text("report_plot_side")]
+    for ax, (i, j), title in zip(axes, [(0, 1), (0, 2)], titles, strict=True):
         t = np.linspace(0, 2 * np.pi, 181)
         ax.plot(tol * np.cos(t), tol * np.sin(t), color="#c62828", ls="--", lw=1.0,
-                label=f"tolerance {tol:.3f} mm")
+                label=_plot_text("report_plot_tolerance", tol=f"{tol:.3f}"))
         ax.axhline(0, color="#bbbbbb", lw=0.6)
         ax.axvline(0, color="#bbbbbb", lw=0.6)
         for s_i, st in enumerate(stations):
@@ -245,7 +278,8 @@ def error_vector_plot(verification) -> str:
 _CSS = """
 @page { size: A4 portrait; margin: 12mm 12mm 14mm 12mm; }
 * { box-sizing: border-box; }
-body { font-family: "DejaVu Sans", "Liberation Sans", Arial, sans-serif; font-size: 9.5pt;
+body { font-family: "DejaVu Sans", "Liberation Sans", Arial, "WenQuanYi Micro Hei",
+  "Noto Sans CJK SC", sans-serif; font-size: 9.5pt;
   color: #1a1a1a; margin: 0 auto; max-width: 190mm; line-height: 1.35; }
 @media screen { body { padding: 10mm 0; } }
 h1 { font-size: 17pt; margin: 0 0 1mm 0; }
@@ -292,25 +326,23 @@ footer { margin-top: 4mm; font-size: 7.5pt; color: #777; }
 
 def _kv(rows: list[tuple[str, str]]) -> str:
     return "<table class='kv'>" + "".join(
-        f"<tr><th>{_e(k)}</th><td>{v}</td></tr>" for k, v in rows) + "</table>"
+        f"<tr><th>{k}</th><td>{v}</td></tr>" for k, v in rows) + "</table>"
 
 
 def _verdict(verification) -> str:
     if verification is None:
-        return ("<div class='verdict none'><span class='badge'>NOT VERIFIED</span>"
-                "<div>This session has no verification stations and touches: the calibration "
-                "was not checked on an independent board pose (paper eq. 21).</div></div>")
+        return (f"<div class='verdict none'><span class='badge'>{_t('report_not_verified')}"
+                f"</span><div>{_t('report_not_verified_text')}</div></div>")
     ok = verification.passed
-    cls, word = ("pass", "PASS") if ok else ("fail", "FAIL")
-    rel = "≤" if ok else "&gt;"
-    return (
-        f"<div class='verdict {cls}'><span class='badge'>{word}</span><div>"
-        f"<b>max |e| {verification.max_mm:.3f} mm {rel} tolerance "
-        f"{verification.tolerance_mm:.3f} mm</b><br>"
-        f"mean {verification.mean_mm:.3f} mm · RMS {verification.rms_mm:.3f} mm · "
-        f"max {verification.max_mm:.3f} mm over {len(verification.points)} verification points "
-        f"(paper eq. 21)</div></div>"
-    )
+    cls, word = ("pass", _t("report_pass")) if ok else ("fail", _t("report_fail"))
+    rel = "≤" if ok else ">"
+    line = _t("report_verdict_max", max=f"{verification.max_mm:.3f}", rel=rel,
+              tol=f"{verification.tolerance_mm:.3f}")
+    stats = _t("report_verdict_stats", mean=f"{verification.mean_mm:.3f}",
+               rms=f"{verification.rms_mm:.3f}", max=f"{verification.max_mm:.3f}",
+               n=str(len(verification.points)))
+    return (f"<div class='verdict {cls}'><span class='badge'>{word}</span><div>"
+            f"<b>{line}</b><br>{stats}</div></div>")
 
 
 def _matrix_table(M: np.ndarray) -> str:
@@ -335,8 +367,8 @@ def _result_section(result) -> str:
         f"<tr><td>{ax}</td><td class='n'>{t[i]:.4f}</td><td class='n'>{pm(sig_t[i])}</td>"
         f"<td class='n'>{pm(sig_r[i])}</td></tr>" for i, ax in enumerate("XYZ"))
     if not (np.all(np.isfinite(sig_t)) and np.all(np.isfinite(sig_r))):
-        trans += ("<tr><td colspan='4' class='small'>— not estimated by the "
-                  f"{_e(result.method)} method</td></tr>")
+        trans += ("<tr><td colspan='4' class='small'>"
+                  f"{_t('report_not_estimated', method=result.method)}</td></tr>")
     rot_rows = []
     for c in CONVENTIONS:
         if c.key == "quaternion_xyzw":
@@ -349,23 +381,21 @@ def _result_section(result) -> str:
                         f"<td class='small'>{_e(c.formula)}<br>{_e(c.used_by)}</td></tr>")
     note = ""
     if ortho > 1e-9:
-        note = (f"<p class='small'>R as solved is not exactly orthonormal (max deviation "
-                f"{ortho:.1e}, method {_e(result.method)}); quaternion and angles are of the "
-                f"nearest rotation.</p>")
+        text = _t("report_not_orthonormal", dev=f"{ortho:.1e}", method=result.method)
+        note = f"<p class='small'>{text}</p>"
     return (
-        "<h2>Result: cam2tool</h2>"
-        "<p class='small'>Maps camera-frame points to the tool frame: "
-        "p<sub>tool</sub> = R·p<sub>cam</sub> + T (mm). The tool frame has the gantry's base "
-        "axes with its origin at the TCP; read as a pose it is the camera's pose in the tool "
-        "frame.</p>"
-        "<div class='cols'><div><h3>Homogeneous matrix (mm)</h3>" + _matrix_table(M) +
-        "</div><div><h3>Translation and 1σ uncertainty</h3>"
-        "<table class='grid'><tr><th>axis</th><th class='n'>T (mm)</th>"
-        "<th class='n'>σ T (mm)</th><th class='n'>σ rotation (deg)</th></tr>" + trans +
-        "</table><p class='small'>σ rotation: small rotations about tool x, y, z.</p>"
+        f"<h2>{_t('report_result_title')}</h2>"
+        f"<p class='small'>{_t('report_result_intro')}</p>"
+        f"<div class='cols'><div><h3>{_t('report_matrix_title')}</h3>" + _matrix_table(M) +
+        f"</div><div><h3>{_t('report_translation_title')}</h3>"
+        f"<table class='grid'><tr><th>{_t('report_col_axis')}</th>"
+        f"<th class='n'>{_t('report_col_t')}</th><th class='n'>{_t('report_col_sigma_t')}</th>"
+        f"<th class='n'>{_t('report_col_sigma_rotation')}</th></tr>" + trans +
+        f"</table><p class='small'>{_t('report_sigma_rotation_note')}</p>"
         "</div></div>"
-        "<h3>Rotation</h3><table class='grid'><tr><th>convention</th><th>values</th>"
-        "<th>meaning</th></tr>" + "".join(rot_rows) + "</table>" + note
+        f"<h3>{_t('report_rotation_title')}</h3><table class='grid'><tr>"
+        f"<th>{_t('report_col_convention')}</th><th>{_t('report_col_values')}</th>"
+        f"<th>{_t('report_col_meaning')}</th></tr>" + "".join(rot_rows) + "</table>" + note
     )
 
 
@@ -373,22 +403,25 @@ def _setup_section(session: Session, result, outcome) -> str:
     b = session.board
     w, h = b.extent_mm()
     board = _kv([
-        ("pattern", f"asymmetric circles, {b.cols} × {b.rows} (points per row × rows)"),
-        ("spacing", f"{b.spacing_mm:g} mm row pitch ({2 * b.spacing_mm:g} mm in a row)"),
-        ("circle diameter", f"{b.diameter_mm:g} mm"),
-        ("polarity", _e(b.polarity.replace("_", " "))),
-        ("circles extent", f"{w:g} × {h:g} mm"),
+        (_t("report_pattern"), _t("report_pattern_value", cols=b.cols, rows=b.rows)),
+        (_t("report_spacing"), _t("report_spacing_value", pitch=f"{b.spacing_mm:g}",
+                                  row=f"{2 * b.spacing_mm:g}")),
+        (_t("report_diameter"), f"{b.diameter_mm:g} mm"),
+        (_t("report_polarity"), _t(f"report_polarity_{b.polarity}")
+         if catalog.has(f"report_polarity_{b.polarity}") else _e(b.polarity)),
+        (_t("report_extent"), f"{w:g} × {h:g} mm"),
     ])
     noise = result.options.get("noise") or {}
     method = _kv([
-        ("method", _e(result.method)),
-        ("lift", _e(outcome.lift)),
-        ("stations used", _e(", ".join(result.stations_used))),
-        ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
-        ("noise model (1σ)", _e(_noise_text(noise))),
+        (_t("report_method"), _e(result.method)),
+        (_t("report_lift"), _e(outcome.lift)),
+        (_t("report_stations_used"), _e(", ".join(result.stations_used))),
+        (_t("report_camera_rms"), _t("report_camera_rms_value",
+                                     rms=_num(result.camera_rms_mm, 4))),
+        (_t("report_noise"), _e(_noise_text(noise))),
     ])
-    return ("<div class='cols'><div><h2>Board</h2>" + board + "</div><div><h2>Method</h2>" +
-            method + "</div></div>")
+    return (f"<div class='cols'><div><h2>{_t('report_board_title')}</h2>" + board +
+            f"</div><div><h2>{_t('report_method_title')}</h2>" + method + "</div></div>")
 
 
 def _noise_text(noise: dict) -> str | None:
@@ -416,15 +449,13 @@ def _touch_section(session: Session, result, outcome) -> str:
             f"<td class='n mono'>{_vec(tr.residual_mm, 4)}</td>"
             f"<td class='n'>{tr.norm_mm:.4f}</td><td class='n'>{tr.weight:.2f}</td>"
             f"<td class='n{'' if ok else ' warn'}'>{_num(dev, 4)}</td></tr>")
+    num = " class='n'"
+    heads = "".join(f"<th{num if i else ''}>{_t(c)}</th>" for i, c in enumerate((
+        "report_col_circle", "report_col_index", "report_col_touched_at", "report_col_residual",
+        "report_col_residual_norm", "report_col_weight", "report_col_vs_board")))
     return (
-        "<h2>Touches</h2><table class='grid'><tr><th>circle</th><th class='n'>index</th>"
-        "<th class='n'>touched at, base (mm)</th><th class='n'>residual x, y, z (mm)</th>"
-        "<th class='n'>|r| (mm)</th><th class='n'>weight</th>"
-        "<th class='n'>vs board geometry (mm)</th></tr>" + "".join(rows) + "</table>"
-        "<p class='small'>Residual = touch − the solver's estimate of that circle's base "
-        "position; weight &lt; 1 means the robust solver down-weighted the touch. "
-        "“vs board geometry”: how far the touch is from the board shape fitted to all "
-        "touches.</p>"
+        f"<h2>{_t('report_touches_title')}</h2><table class='grid'><tr>{heads}</tr>"
+        + "".join(rows) + f"</table><p class='small'>{_t('report_touches_note')}</p>"
     )
 
 
@@ -432,49 +463,57 @@ def _diagnostics_section(result, outcome) -> str:
     items = []
     for d in result.diagnostics:
         mark = {"info": "i", "warning": "!", "error": "×"}.get(d.severity, "?")
+        item = {"code": d.extra.get("message_code") or d.code,
+                "params": d.extra.get("params") or {}, "message": d.message}
         items.append(f"<li><span class='sev sev-{_e(d.severity)}'>{mark}</span>"
-                     f"{_e(d.message)}</li>")
+                     f"{_say(item)}</li>")
     for w in result.warnings:
         items.append(f"<li><span class='sev sev-warning'>!</span>{_e(w)}</li>")
     for s in list(outcome.stations) + list(outcome.verification_stations):
-        for w in s.warnings:
-            items.append(f"<li><span class='sev sev-warning'>!</span>{_e(s.name)}: {_e(w)}</li>")
+        for w in s.warning_items or s.warnings:
+            items.append(f"<li><span class='sev sev-warning'>!</span>{_e(s.name)}: "
+                         f"{_say(w)}</li>")
     for c in outcome.touch_checks:
         if not c.get("ok", True):
-            items.append(f"<li><span class='sev sev-warning'>!</span>{_e(c.get('message'))}</li>")
+            items.append(f"<li><span class='sev sev-warning'>!</span>{_say(c)}</li>")
     if not items:
-        items.append("<li>no findings</li>")
-    return "<h2>Diagnostics</h2><ul class='diag'>" + "".join(items) + "</ul>"
+        items.append(f"<li>{_t('report_no_findings')}</li>")
+    return (f"<h2>{_t('report_diagnostics_title')}</h2><ul class='diag'>" + "".join(items) +
+            "</ul>")
 
 
 def _stations_section(session: Session, outcome) -> str:
     images = {s.name: s.image for s in list(session.stations) +
               list(session.verification_stations)}
-    groups = [("Calibration stations", outcome.stations)]
+    groups = [(_t("report_calibration_stations"), outcome.stations)]
     if outcome.verification_stations:
-        groups.append(("Verification stations", outcome.verification_stations))
-    out = ["<h2>Stations</h2><p class='small'>Detected circle centres in green, corners A–D "
-           "labelled.</p>"]
+        groups.append((_t("report_verification_stations"), outcome.verification_stations))
+    out = [f"<h2>{_t('report_stations_title')}</h2>"
+           f"<p class='small'>{_t('report_stations_note')}</p>"]
     for title, analyses in groups:
         figs = []
         for a in analyses:
             img = images.get(a.name)
             det = a.detection
             cap = (f"<b>{_e(a.name)}</b> · TCP {_vec(a.tcp, 2)} mm<br>"
-                   f"{a.circles_found}/{len(a.centres_cam)} circles")
+                   + _t("report_station_circles", found=a.circles_found,
+                        total=len(a.centres_cam)))
             if det.rms_px is not None:
-                cap += f" · grid fit {det.rms_px:.3f} px"
-            cap += f" · cloud valid {a.valid_fraction:.0%}"
+                cap += " · " + _t("report_grid_fit", rms=f"{det.rms_px:.3f}")
+            cap += " · " + _t("report_cloud_valid", percent=f"{a.valid_fraction:.0%}")
             if not det.found:
-                cap += f"<br><span class='warn'>grid not found: {_e(det.reason)}</span>"
+                reason = catalog.render_item({"code": det.reason_code,
+                                              "params": det.reason_params,
+                                              "message": det.reason}, _LANG.get())
+                cap += f"<br><span class='warn'>{_t('report_grid_not_found', reason=reason)}</span>"
             if img is None:
                 figs.append(f"<figure><figcaption>{cap}</figcaption></figure>")
                 continue
             jpg = station_thumbnail(img, det.centres_px if det.found else None, session.board)
-            figs.append(f"<figure><img alt='station {_e(a.name)}' "
+            figs.append(f"<figure><img alt='{_t('report_station_alt', name=a.name)}' "
                         f"src='{_data_uri(jpg, 'image/jpeg')}'><figcaption>{cap}</figcaption>"
                         "</figure>")
-        out.append(f"<h3>{_e(title)}</h3><div class='thumbs'>" + "".join(figs) + "</div>")
+        out.append(f"<h3>{title}</h3><div class='thumbs'>" + "".join(figs) + "</div>")
     return "".join(out)
 
 
@@ -484,30 +523,28 @@ def _points_table(points, tol: float) -> str:
         f"<td class='n mono'>{_vec(p.error_mm, 4)}</td>"
         f"<td class='n{'' if p.norm_mm <= tol else ' warn'}'>{p.norm_mm:.4f}</td></tr>"
         for p in points)
-    return ("<table class='grid pts'><tr><th>station · circle</th>"
-            "<th class='n'>e x, y, z (mm)</th><th class='n'>|e| (mm)</th></tr>" + rows +
-            "</table>")
+    return (f"<table class='grid pts'><tr><th>{_t('report_col_station_circle')}</th>"
+            f"<th class='n'>{_t('report_col_error')}</th>"
+            f"<th class='n'>{_t('report_col_error_norm')}</th></tr>" + rows + "</table>")
 
 
 def _verification_section(verification) -> str:
     if verification is None:
-        return "<h2>Verification</h2>" + _verdict(None)
+        return f"<h2>{_t('report_verification_title')}</h2>" + _verdict(None)
     pts = verification.points
     half = (len(pts) + 1) // 2
     tol = verification.tolerance_mm
     tables = ("<div class='cols'><div>" + _points_table(pts[:half], tol) + "</div><div>" +
               (_points_table(pts[half:], tol) if pts[half:] else "") + "</div></div>")
     return (
-        "<h2>Verification</h2>" + _verdict(verification) +
-        "<p class='small'>Board moved to an independent pose and its corners touched again; "
-        "e = (x<sub>base</sub> − tcp) − (R·x<sub>cam</sub> + T) for every touched circle seen "
-        "from every verification station, base axes.</p>" +
+        f"<h2>{_t('report_verification_title')}</h2>" + _verdict(verification) +
+        f"<p class='small'>{_t('report_verification_note')}</p>" +
         error_bar_chart(verification) + error_vector_plot(verification) + tables
     )
 
 
 def build_report_html(outcome, session: Session, *, created: datetime | None = None,
-                      source: str | None = None) -> str:
+                      source: str | None = None, lang: str = "en") -> str:
     """The report of one solved session as a self-contained HTML document (str).
 
     Parameters
@@ -520,24 +557,37 @@ def build_report_html(outcome, session: Session, *, created: datetime | None = N
         Report date (default now, UTC).
     source : str, optional
         Where the session came from (bundle path), printed in the header.
+    lang : str
+        The operator's language (``en``, ``zh-CN``; others fall back to English).
     """
+    lang = catalog.normalize_lang(lang)
+    token = _LANG.set(lang)
+    try:
+        return _build(outcome, session, created, source, lang)
+    finally:
+        _LANG.reset(token)
+
+
+def _build(outcome, session: Session, created: datetime | None, source: str | None,
+           lang: str) -> str:
     result = outcome.result
     created = created or datetime.now(UTC)
     meta = session.meta or {}
     date = created.astimezone(UTC).strftime("%Y-%m-%d %H:%M UTC")
     header = _kv([
-        ("date", _e(date)),
-        ("software", f"gantrycal {_e(__version__)}"),
-        ("robot", _e(meta.get("robot_id"))),
-        ("camera", _e(meta.get("camera_id"))),
-        ("operator", _e(meta.get("operator"))),
-        *([("session created", _e(meta.get("created")))] if meta.get("created") else []),
-        *([("session", _e(source))] if source else []),
+        (_t("report_date"), _e(date)),
+        (_t("report_software"), f"gantrycal {_e(__version__)}"),
+        (_t("report_robot"), _e(meta.get("robot_id"))),
+        (_t("report_camera"), _e(meta.get("camera_id"))),
+        (_t("report_operator"), _e(meta.get("operator"))),
+        *([(_t("report_session_created"), _e(meta.get("created")))]
+          if meta.get("created") else []),
+        *([(_t("report_session"), _e(source))] if source else []),
     ])
-    title = f"Hand-eye calibration report — {meta.get('robot_id') or 'robot'}"
+    title = _t("report_title", robot=meta.get("robot_id") or catalog.render(
+        "report_robot_default", lang=lang))
     body = [
-        f"<h1>{_e(title)}</h1><p class='sub'>camera → tool (cam2tool) of a gantry robot with a "
-        "3D camera</p>",
+        f"<h1>{title}</h1><p class='sub'>{_t('report_subtitle')}</p>",
         "<div class='cols head'><div>" + header + "</div><div>" + _verdict(outcome.verification) +
         "</div></div>",
         _result_section(result),
@@ -548,11 +598,10 @@ def build_report_html(outcome, session: Session, *, created: datetime | None = N
         # thumbnails split across a page break read as missing stations
         "<section class='page'>" + _stations_section(session, outcome) + "</section>",
         "<section class='page'>" + _verification_section(outcome.verification) + "</section>",
-        f"<footer>gantrycal {_e(__version__)} · report generated {_e(date)} · "
-        "units mm and degrees unless stated</footer>",
+        f"<footer>{_t('report_footer', version=__version__, date=date)}</footer>",
     ]
-    return ("<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
-            f"<title>{_e(title)}</title><style>{_CSS}</style></head><body>"
+    return (f"<!DOCTYPE html>\n<html lang='{lang}'><head><meta charset='utf-8'>"
+            f"<title>{title}</title><style>{_CSS}</style></head><body>"
             + "\n".join(body) + "</body></html>\n")
 
 
@@ -616,7 +665,8 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
 
 
 def write_report(outcome, session: Session, path: str | Path, *,
-                 created: datetime | None = None, source: str | None = None) -> Path:
+                 created: datetime | None = None, source: str | None = None,
+                 lang: str = "en") -> Path:
     """Write the report as ``.html`` or ``.pdf`` (by suffix); returns the path.
 
     Raises
@@ -631,7 +681,7 @@ def write_report(outcome, session: Session, path: str | Path, *,
     if suffix not in (".html", ".htm", ".pdf"):
         raise InvalidInputError(f"report file {p.name!r} must end in .html or .pdf",
                                 hint="e.g. --out report.html or --out report.pdf", field="out")
-    text = build_report_html(outcome, session, created=created, source=source)
+    text = build_report_html(outcome, session, created=created, source=source, lang=lang)
     p.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pdf":
         p.write_bytes(html_to_pdf(text))

@@ -44,6 +44,7 @@ import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
 from .joint import GROUPS, JointProblem
+from .messages import english
 from .robust import danish_mean, danish_weights, huber_weights, robust_scale
 from .transforms import (
     euler_from_rotation,
@@ -143,13 +144,19 @@ class NoiseModel:
 
 @dataclass
 class Diagnostic:
-    """One finding, with a plain sentence for the operator."""
+    """One finding, with a plain sentence for the operator: ``extra["message_code"]`` (default
+    ``code``) + ``extra["params"]`` name it in the catalog, which renders ``message``."""
 
     code: str
     severity: Literal["info", "warning", "error"]
     message: str
     value: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if "params" in self.extra:
+            self.message = english(self.extra.get("message_code") or self.code,
+                                   self.extra["params"], self.message)
 
     def to_dict(self) -> dict[str, Any]:
         return {

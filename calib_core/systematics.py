@@ -23,6 +23,7 @@ import numpy as np
 from .board import Board
 from .diagnostics import board_rigidity
 from .errors import DegenerateDataError
+from .messages import sentence
 from .solve import StationObservation
 
 AXES = "XYZ"
@@ -40,8 +41,8 @@ class Systematics:
     gantry_squareness_deg_sigma: dict[str, float]
     axis_scale_ppm: dict[str, float]
     axis_scale_ppm_sigma: dict[str, float]
-    # (severity, sentence, code, params): code + params let a UI render its own language
-    sentences: list[tuple[str, str, str, dict]] = field(default_factory=list)
+    # (severity, sentence {code, params, message} of the catalog, code, raw numbers)
+    sentences: list[tuple[str, dict, str, dict]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -52,7 +53,8 @@ class Systematics:
             "axis_scale_ppm": self.axis_scale_ppm,
             "axis_scale_ppm_sigma": self.axis_scale_ppm_sigma,
             "sentences": [
-                {"severity": s, "message": m, "code": c, "params": p}
+                {"severity": s, "message": m["message"], "code": c, "params": p,
+                 "message_code": m["code"], "message_params": m["params"]}
                 for s, m, c, p in self.sentences
             ],
         }
@@ -121,46 +123,49 @@ def estimate_systematics(
     return out
 
 
-def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, str, str, dict]]:
+def _signed(x: float, digits: int) -> str:
+    return ("+" if x >= 0 else "-") + f"{abs(x):.{digits}f}"
+
+
+def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, dict, str, dict]]:
+    """``(severity, sentence, code, raw numbers)`` per finding; the sentence's display params
+    are rounded as its text shows them (calib_core/catalog/)."""
     out = []
     if np.isfinite(s.sensor_scale_ppm):
         sig = s.sensor_scale_ppm_sigma
-        sig_txt = f" ± {sig:.0f}" if np.isfinite(sig) else ""
         big = abs(s.sensor_scale_ppm) > max(SCALE_WARN_PPM, 3 * (sig if np.isfinite(sig) else 0))
-        word = "too large" if s.sensor_scale_ppm > 0 else "too small"
         sp = {"ppm": s.sensor_scale_ppm, "sigma_ppm": sig}
-        if big:
-            out.append(("warning", f"The camera's point cloud is {abs(s.sensor_scale_ppm):.0f}"
-                        f"{sig_txt} ppm {word} against the printed board: re-calibrate the "
-                        "sensor, check the print scale with its 100 mm ruler, or enable scale "
-                        "correction.", "sensor_scale", sp))
-        else:
-            out.append(("info", f"Sensor scale {s.sensor_scale_ppm:+.0f}{sig_txt} ppm against the "
-                        "printed board: within limits.", "sensor_scale", sp))
+        shown = {"ppm": f"{abs(s.sensor_scale_ppm):.0f}", "signed": _signed(s.sensor_scale_ppm, 0),
+                 "pm": f" ± {sig:.0f}" if np.isfinite(sig) else ""}
+        variant = (("sensor_scale_large" if s.sensor_scale_ppm > 0 else "sensor_scale_small")
+                   if big else "sensor_scale_ok")
+        out.append(("warning" if big else "info", sentence(variant, **shown), "sensor_scale", sp))
     for key, ang in s.gantry_squareness_deg.items():
         sig = s.gantry_squareness_deg_sigma[key]
         a, b = key
         qp = {"axes": key, "deg": ang, "sigma_deg": sig, "stations": n_stations}
+        shown = {"a": a, "b": b, "deg": f"{abs(ang):.3f}", "signed": _signed(ang, 3),
+                 "sigma": f"{sig:.3f}", "n": str(n_stations)}
         if sig > SQUARENESS_WARN_DEG:
-            out.append(("info", f"Squareness of gantry {b} to {a}: {ang:+.3f} ± {sig:.3f}° — "
-                        f"{n_stations} stations cannot tell it; use the recommended plan "
-                        "(longer, opposite moves).", "gantry_squareness_unknown", qp))
+            out.append(("info", sentence("gantry_squareness_unknown", **shown),
+                        "gantry_squareness_unknown", qp))
         elif abs(ang) > max(SQUARENESS_WARN_DEG, 3 * sig):
-            out.append(("warning", f"Gantry {b} is {abs(ang):.3f} ± {sig:.3f}° out of square to "
-                        f"{a}.", "gantry_squareness", qp))
+            out.append(("warning", sentence("gantry_squareness_out", **shown),
+                        "gantry_squareness", qp))
         else:
-            out.append(("info", f"Gantry {b} is square to {a} within {abs(ang):.3f} ± "
-                        f"{sig:.3f}°.", "gantry_squareness", qp))
+            out.append(("info", sentence("gantry_squareness_ok", **shown),
+                        "gantry_squareness", qp))
     for axis, ppm in s.axis_scale_ppm.items():
         sig = s.axis_scale_ppm_sigma[axis]
         ap = {"axis": axis, "ppm": ppm, "sigma_ppm": sig}
+        shown = {"axis": axis, "ppm": f"{abs(ppm):.0f}", "signed": _signed(ppm, 0),
+                 "sigma": f"{sig:.0f}"}
         if abs(ppm) > max(SCALE_WARN_PPM, 3 * sig):
-            out.append(("warning", f"Gantry axis {axis} moves {abs(ppm):.0f} ± {sig:.0f} ppm "
-                        f"{'farther' if ppm > 0 else 'shorter'} than commanded (sensor scale "
-                        "taken out).", "axis_scale", ap))
-        else:
-            out.append(("info", f"Gantry axis {axis} scale {ppm:+.0f} ± {sig:.0f} ppm.",
+            out.append(("warning", sentence("axis_scale_farther" if ppm > 0
+                                            else "axis_scale_shorter", **shown),
                         "axis_scale", ap))
+        else:
+            out.append(("info", sentence("axis_scale_ok", **shown), "axis_scale", ap))
     return out
 
 

@@ -793,28 +793,9 @@ function solveResult(s, r) {
     <p class="muted">${h(t("solve.tolerance_note", { tol }))}</p>`;
 }
 
-// systematics diagnostics carry raw numbers (calib_core/systematics.py): format them as the
-// English sentence does and pick the sentence variant, then render like any server sentence
-const SIGNED = (x, d) => (x >= 0 ? "+" : "-") + Math.abs(x).toFixed(d);
+// a diagnostic is a catalog sentence (message_code + params, calib_core/catalog/); results
+// stored before systematics carried display params show their English message
 function diagnosticText(d) {
-  const fin = (x) => typeof x === "number" && Number.isFinite(x);
-  const c = d.code, sev = d.severity;
-  if (c === "sensor_scale" && fin(d.ppm)) {
-    const pm = fin(d.sigma_ppm) ? ` ± ${d.sigma_ppm.toFixed(0)}` : "";
-    const variant = sev === "warning" ? (d.ppm > 0 ? "sensor_scale_large" : "sensor_scale_small") : "sensor_scale_ok";
-    return say({ message_code: variant, params: { ppm: Math.abs(d.ppm).toFixed(0), signed: SIGNED(d.ppm, 0), pm }, message: d.message });
-  }
-  if ((c === "gantry_squareness" || c === "gantry_squareness_unknown") && fin(d.deg) && d.axes) {
-    const [a, b] = String(d.axes);
-    const variant = c === "gantry_squareness_unknown" ? c : sev === "warning" ? "gantry_squareness_out" : "gantry_squareness_ok";
-    return say({ message_code: variant, params: { a, b, deg: Math.abs(d.deg).toFixed(3), signed: SIGNED(d.deg, 3),
-      sigma: fin(d.sigma_deg) ? d.sigma_deg.toFixed(3) : "?", n: String(d.stations ?? "") }, message: d.message });
-  }
-  if (c === "axis_scale" && fin(d.ppm) && d.axis) {
-    const variant = sev === "warning" ? (d.ppm > 0 ? "axis_scale_farther" : "axis_scale_shorter") : "axis_scale_ok";
-    return say({ message_code: variant, params: { axis: d.axis, ppm: Math.abs(d.ppm).toFixed(0), signed: SIGNED(d.ppm, 0),
-      sigma: fin(d.sigma_ppm) ? d.sigma_ppm.toFixed(0) : "?" }, message: d.message });
-  }
   return say(d);
 }
 
@@ -879,7 +860,7 @@ function renderAccept() {
       <a class="btn" href="${Api.base}/sessions/${s.id}/bundle" download data-testid="bundle-link">⇩ ${h(t("accept.bundle"))}</a>
       ${s.calibration_id != null ? `<a class="btn" href="${Api.base}/calibrations/${s.calibration_id}" download="calibration-${s.calibration_id}.json">⇩ ${h(t("accept.json"))}</a>` : ""}
       ${s.result ? ["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"].map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
-        + `<a class="btn" href="${Api.base}/sessions/${s.id}/report" target="_blank" data-testid="report-link">${h(t("accept.report"))}</a>` : ""}
+        + `<a class="btn" href="${Api.base}/sessions/${s.id}/report?lang=${encodeURIComponent(I18n.lang)}" target="_blank" data-testid="report-link">${h(t("accept.report"))}</a>` : ""}
     </div></div>`;
   if (accepted) {
     return `<h2>${h(t("step.accept"))}</h2><div class="verdict pass" data-testid="accepted"><span class="verdict-word">${h(t("accept.done"))}</span>

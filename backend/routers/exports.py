@@ -10,11 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Literal
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.board import Board
 from calib_core.board_print import board_pdf, board_svg
+from calib_core.catalog import normalize_lang
 from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, ExportFormat, export_outcome
 from calib_core.outcome import StoredCalibration
 from calib_core.report import build_report_html, html_to_pdf
@@ -48,11 +49,15 @@ async def export_calibration(calibration_id: int, format: ExportFormat = "json",
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)
-async def report(session_id: str, format: Literal["html", "pdf"] = "html",
+async def report(session_id: str, request: Request, format: Literal["html", "pdf"] = "html",
+                 lang: str | None = None,
                  read: Callable = Depends(stored_calibration)) -> Response:
-    """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
+    """The calibration report of the session: self-contained HTML, or PDF (needs Chromium), in
+    ``lang`` (en, zh-CN; default: the Accept-Language header)."""
+    lang = normalize_lang(lang or request.headers.get("accept-language"))
     stored = await run_in_threadpool(lambda: read(session_id, report=True))
-    html = await run_in_threadpool(build_report_html, stored.outcome, stored.session)
+    html = await run_in_threadpool(lambda: build_report_html(stored.outcome, stored.session,
+                                                             lang=lang))
     if format == "pdf":
         pdf = await run_in_threadpool(html_to_pdf, html)
         name = f"gantrycal-report-{session_id}.pdf"

@@ -198,8 +198,8 @@ def test_detection_failure_details_have_templates():
     ordering is a catalog sentence."""
     en, zh = catalog("en"), catalog("zh-CN")
     for code in ("detect_fail_mirrored", "detect_fail_model", "detect_fail_not_lattice",
-                 "detect_fail_lattice_shape", "detect_fail_rms", "detect_fail_too_many_blobs", "blob_detector_default",
-                 "blob_detector_sized"):
+                 "detect_fail_lattice_shape", "detect_fail_rms", "detect_fail_too_many_blobs",
+                 "blob_detector_default", "blob_detector_sized"):
         assert f"msg.{code}" in en and f"msg.{code}" in zh
     s = {"code": "detect_fail_too_many_blobs", "params": {
         "n": "900", "polarity": {"code": "polarity_dark", "params": {}, "message": "dark"},

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import re
 import shutil
 import subprocess
@@ -198,3 +199,67 @@ def test_report_cli_pdf_and_bad_suffix(solved, tmp_path, capsys, monkeypatch):
     out_html = tmp_path / "r.html"
     assert report_main([str(bundle), "--out", str(out_html)]) == 0
     assert_self_contained(out_html.read_text("utf-8"))
+
+
+@pytest.fixture(scope="module")
+def report_html_zh(solved):
+    session, outcome = solved
+    return build_report_html(outcome, session, created=CREATED, source="sim-5.zip",
+                             lang="zh-CN")
+
+
+def test_report_in_chinese(solved, report_html_zh):
+    """Titles, labels, verdict and findings from the catalog in 简体中文; numbers unchanged."""
+    from calib_core import catalog
+
+    session, outcome = solved
+    html_zh = report_html_zh
+    assert "<html lang='zh-CN'>" in html_zh
+    assert_self_contained(html_zh)
+    body = re.sub(r"<svg.*?</svg>", "", html_zh, flags=re.S)
+    for code in ("report_touches_title", "report_diagnostics_title", "report_stations_title",
+                 "report_verification_title", "report_result_title", "report_board_title"):
+        assert f">{catalog.render(code, lang='zh-CN')}<" in body, code
+    assert catalog.render("report_title", {"robot": "gantry-7"}, "zh-CN") in body
+    # no English section title or label left in the page (outside the plots)
+    for english in (">Touches<", ">Diagnostics<", ">Stations<", ">Verification<",
+                    "Hand-eye calibration report", ">operator<", "per axis"):
+        assert english not in body, english
+    # each diagnostic is its catalog sentence in Chinese
+    for d in outcome.result.diagnostics:
+        code = d.extra.get("message_code") or d.code
+        if catalog.has(code):
+            text = catalog.render(code, d.extra.get("params") or {}, "zh-CN")
+            assert html.escape(text) in body, code
+    v = outcome.verification
+    assert f"{v.max_mm:.3f}" in body
+    # the plots' labels too
+    assert catalog.render("report_plot_bars_title", lang="zh-CN") in html_zh
+
+
+@needs_chromium
+def test_pdf_in_chinese_renders_cjk_text(report_html_zh, artifacts):
+    pdf = html_to_pdf(report_html_zh)
+    assert _pdf_pages(pdf) == 4
+    out = artifacts / "report-zh-CN.pdf"
+    out.write_bytes(pdf)
+    text = _pdf_text(out)
+    if text is None:
+        pytest.skip("pdftotext absent (scripts/ensure-pdf-tools.sh): page count checked only")
+    flat = re.sub(r"\s+", " ", text)
+    for needle in ("手眼标定报告", "gantry-7", "J. Doe", "通过", "触碰", "诊断", "工位", "验证",
+                   "cam2tool"):
+        assert needle in flat, needle
+    if shutil.which("pdftoppm"):
+        subprocess.run(["pdftoppm", "-r", "60", "-png", "-f", "1", "-l", "2", str(out),
+                        str(artifacts / "report-zh-CN-page")], check=True, timeout=60)
+
+
+def test_report_cli_lang(solved, tmp_path, monkeypatch):
+    from calib_core import commands_export
+    from calib_core.commands_export import report_main
+
+    monkeypatch.setattr(commands_export, "_solve", lambda args, **kw: solved)
+    out = tmp_path / "r.html"
+    assert report_main([str(tmp_path), "--out", str(out), "--lang", "zh-CN"]) == 0
+    assert "手眼标定报告" in out.read_text("utf-8")

@@ -36,7 +36,7 @@ def test_sensor_scale_recovered_within_sigma():
     board, st = observe_systematic(1, recommended_plan(P0).tcps, sensor_ppm=300.0)
     s = estimate_systematics(st, board)
     assert abs(s.sensor_scale_ppm - 300) < max(3 * s.sensor_scale_ppm_sigma, 20)
-    assert any(sev == "warning" and "ppm too large" in m for sev, m, *_ in s.sentences)
+    assert any(sev == "warning" and "ppm too large" in m["message"] for sev, m, *_ in s.sentences)
 
 
 def test_squareness_and_axis_scale_recovered_with_recommended_plan():
@@ -56,7 +56,7 @@ def test_squareness_and_axis_scale_recovered_with_recommended_plan():
 def test_three_stations_say_when_they_cannot_tell():
     board, st = observe_systematic(2, PAPER_TCPS, rob=0.05)
     s = estimate_systematics(st, board, robot_sigma_mm=0.05)
-    assert any("cannot tell" in m for _, m, *_ in s.sentences)
+    assert any("cannot tell" in m["message"] for _, m, *_ in s.sentences)
 
 
 def test_py_moved_along_x_is_an_error():
