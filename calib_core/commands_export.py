@@ -113,6 +113,8 @@ def export_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output file (default: stdout)")
     p.add_argument("--parent-frame", default=DEFAULT_PARENT_FRAME, help="ros2: tool frame name")
     p.add_argument("--child-frame", default=DEFAULT_CHILD_FRAME, help="ros2: camera frame name")
+    p.add_argument("--lang", default="en", choices=LANGS,
+                   help="language of the comment lines (matrix, ros2, conventions)")
     return p
 
 
@@ -126,7 +128,8 @@ def export_main(argv: list[str] | None = None) -> int:
     try:
         session, outcome = _solve(args)
         text = export_outcome(outcome, args.format, session=session,
-                              parent_frame=args.parent_frame, child_frame=args.child_frame)
+                              parent_frame=args.parent_frame, child_frame=args.child_frame,
+                              lang=args.lang)
         _write_text(text, args.out)
     except CalibError as e:
         return _report_error(e)

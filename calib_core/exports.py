@@ -38,7 +38,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
-from . import __version__
+from . import __version__, catalog
 from .errors import InvalidInputError
 from .jsonable import jsonable
 from .session import Session
@@ -383,12 +383,18 @@ def to_csv(verification: VerificationResult | None) -> str:
     return buf.getvalue()
 
 
-def to_matrix(result: SolveResult) -> str:
-    """cam2tool as 4 lines of 4 numbers (mm), with ``#`` comment lines naming the convention."""
+def _say(code: str, lang: str, **params: Any) -> str:
+    """A comment line's text in ``lang`` from the sentence catalog."""
+    return catalog.render(code, params, lang)
+
+
+def to_matrix(result: SolveResult, *, lang: str = "en") -> str:
+    """cam2tool as 4 lines of 4 numbers (mm), with ``#`` comment lines naming the convention
+    (in ``lang``)."""
     M = _check_matrix(result.cam2tool)
     lines = [
-        "# cam2tool: p_tool = M · p_cam (camera frame -> tool frame), translation in mm",
-        f"# gantrycal {__version__}, method {result.method}",
+        "# " + _say("export_matrix_head", lang),
+        "# " + _say("export_software_method", lang, version=__version__, method=result.method),
     ]
     # 15 decimals for the rotation, 12 for the translation (mm): both near double precision
     lines += [" ".join([*(f"{x: .15f}" for x in row[:3]), f"{row[3]: .12f}"]) for row in M]
@@ -411,6 +417,7 @@ def to_ros2(
     *,
     parent_frame: str = DEFAULT_PARENT_FRAME,
     child_frame: str = DEFAULT_CHILD_FRAME,
+    lang: str = "en",
 ) -> str:
     """ROS 2: ``static_transform_publisher`` command (quaternion) and a URDF fixed joint (rpy).
 
@@ -434,18 +441,17 @@ def to_ros2(
     g = "{:.12f}".format
     joint = f"{parent}_to_{child}".replace("/", "_")
     return (
-        f"# gantrycal {__version__}: cam2tool as {parent} -> {child} "
-        "(child's pose in parent; metres, radians)\n"
-        "# static transform, quaternion (x, y, z, w):\n"
+        f"# {_say('export_ros2_head', lang, version=__version__, parent=parent, child=child)}\n"
+        f"# {_say('export_ros2_quaternion', lang)}\n"
         f"ros2 run tf2_ros static_transform_publisher --x {f(x)} --y {f(y)} --z {f(z)} "
         f"--qx {g(qx)} --qy {g(qy)} --qz {g(qz)} --qw {g(qw)} "
         f"--frame-id {parent} --child-frame-id {child}\n"
-        "# the same with roll, pitch, yaw (fixed axes X, Y, Z: R = Rz(yaw)·Ry(pitch)·Rx(roll)):\n"
+        f"# {_say('export_ros2_rpy', lang)}\n"
         f"# ros2 run tf2_ros static_transform_publisher --x {f(x)} --y {f(y)} --z {f(z)} "
         f"--roll {g(roll)} --pitch {g(pitch)} --yaw {g(yaw)} "
         f"--frame-id {parent} --child-frame-id {child}\n"
         "\n"
-        "<!-- URDF: camera mount joint (origin rpy = roll pitch yaw, fixed axes) -->\n"
+        f"<!-- {_say('export_urdf_comment', lang)} -->\n"
         f'<joint name="{joint}" type="fixed">\n'
         f'  <parent link="{parent}"/>\n'
         f'  <child link="{child}"/>\n'
@@ -454,15 +460,15 @@ def to_ros2(
     )
 
 
-def to_conventions(result: SolveResult) -> str:
-    """cam2tool's rotation in every robot convention, as ``key = v1 v2 v3  # note`` lines."""
+def to_conventions(result: SolveResult, *, lang: str = "en") -> str:
+    """cam2tool's rotation in every robot convention, as ``key = v1 v2 v3  # note`` lines (the
+    head comments in ``lang``)."""
     M = _check_matrix(result.cam2tool)
     conv = robot_conventions(M)
     t = M[:3, 3]
     lines = [
-        f"# gantrycal {__version__}: cam2tool (camera frame -> tool frame) in robot conventions",
-        "# the same rotation written six ways; check one against your controller with a test "
-        "move",
+        "# " + _say("export_conventions_head", lang, version=__version__),
+        "# " + _say("export_conventions_note", lang),
         f"translation_mm = {t[0]:.6f} {t[1]:.6f} {t[2]:.6f}  # X, Y, Z",
         f"translation_m = {t[0] / 1e3:.9f} {t[1] / 1e3:.9f} {t[2] / 1e3:.9f}  # X, Y, Z (UR, ROS)",
     ]
@@ -474,7 +480,8 @@ def to_conventions(result: SolveResult) -> str:
                      f"{c.used_by}")
     aa = conv["axis_angle"]
     ax = " ".join(f"{x:.12f}" for x in aa["axis"])
-    lines.append(f"axis_angle_deg = {aa['angle_deg']:.9f} {ax}  # angle [deg], unit axis")
+    lines.append(f"axis_angle_deg = {aa['angle_deg']:.9f} {ax}  "
+                 f"# {_say('export_axis_angle_note', lang)}")
     return "\n".join(lines) + "\n"
 
 
@@ -487,8 +494,12 @@ def export_text(
     parent_frame: str = DEFAULT_PARENT_FRAME,
     child_frame: str = DEFAULT_CHILD_FRAME,
     created: datetime | None = None,
+    lang: str = "en",
 ) -> str:
     """One export as text. ``fmt`` is one of :data:`EXPORT_FORMATS`.
+
+    ``lang`` (``en``, ``zh-CN``): the language of the human-readable comment lines (matrix, ros2,
+    conventions); keys and values that programs read (json, yaml-opencv, csv) stay English.
 
     Raises
     ------
@@ -504,12 +515,13 @@ def export_text(
         return to_yaml_opencv(result, session=session, created=created)
     if fmt == "csv":
         return to_csv(verification)
+    lang = catalog.normalize_lang(lang)
     if fmt == "matrix":
-        return to_matrix(result)
+        return to_matrix(result, lang=lang)
     if fmt == "ros2":
-        return to_ros2(result, parent_frame=parent_frame, child_frame=child_frame)
+        return to_ros2(result, parent_frame=parent_frame, child_frame=child_frame, lang=lang)
     if fmt == "conventions":
-        return to_conventions(result)
+        return to_conventions(result, lang=lang)
     raise InvalidInputError(
         f"unknown export format {fmt!r}", hint=f"use one of {', '.join(EXPORT_FORMATS)}",
         field="format",

@@ -303,7 +303,7 @@ table.matrix { border-left: 1.5px solid #333; border-right: 1.5px solid #333; }
 .verdict { display: flex; align-items: center; gap: 6mm; border: 2px solid; border-radius: 2mm;
   padding: 3mm 5mm; margin: 3mm 0; }
 .verdict .badge { font-size: 26pt; font-weight: 700; letter-spacing: 1px; color: #fff;
-  padding: 1mm 5mm; border-radius: 1.5mm; }
+  padding: 1mm 5mm; border-radius: 1.5mm; white-space: nowrap; }
 .pass { border-color: #2e7d32; } .pass .badge { background: #2e7d32; }
 .fail { border-color: #c62828; } .fail .badge { background: #c62828; }
 .none { border-color: #777; } .none .badge { background: #777; font-size: 18pt; }

@@ -859,7 +859,7 @@ function renderAccept() {
   const downloads = `<div class="card"><h3>${h(t("accept.downloads"))}</h3><div class="actions">
       <a class="btn" href="${Api.base}/sessions/${s.id}/bundle" download data-testid="bundle-link">⇩ ${h(t("accept.bundle"))}</a>
       ${s.calibration_id != null ? `<a class="btn" href="${Api.base}/calibrations/${s.calibration_id}" download="calibration-${s.calibration_id}.json">⇩ ${h(t("accept.json"))}</a>` : ""}
-      ${s.result ? ["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"].map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
+      ${s.result ? ["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"].map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}&lang=${encodeURIComponent(I18n.lang)}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
         + `<a class="btn" href="${Api.base}/sessions/${s.id}/report?lang=${encodeURIComponent(I18n.lang)}" target="_blank" data-testid="report-link">${h(t("accept.report"))}</a>` : ""}
     </div></div>`;
   if (accepted) {

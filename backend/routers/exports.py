@@ -25,27 +25,31 @@ from ..deps import accepted_calibration, stored_calibration
 router = APIRouter(tags=["exports"])
 
 
-def _export(stored: StoredCalibration, fmt: str, name: str) -> Response:
-    text = export_outcome(stored.outcome, fmt, session=stored.session, created=stored.solved_at)
+def _export(stored: StoredCalibration, fmt: str, name: str, lang: str = "en") -> Response:
+    text = export_outcome(stored.outcome, fmt, session=stored.session, created=stored.solved_at,
+                          lang=normalize_lang(lang))
     name = f"{name}{FILE_SUFFIXES.get(fmt, '.txt')}"
     return Response(text, media_type=MEDIA_TYPES.get(fmt, "text/plain"),
                     headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 @router.get("/sessions/{session_id}/export", response_class=Response)
-async def export_session(session_id: str, format: ExportFormat = "json",
+async def export_session(session_id: str, format: ExportFormat = "json", lang: str = "en",
                          read: Callable = Depends(stored_calibration)) -> Response:
-    """The session's stored calibration in one export format (json, yaml-opencv, csv, ...)."""
+    """The session's stored calibration in one export format (json, yaml-opencv, csv, ...);
+    ``lang`` (en, zh-CN): the language of the comment lines."""
     stored = await run_in_threadpool(read, session_id)
-    return _export(stored, format, f"gantrycal-{session_id}")
+    return _export(stored, format, f"gantrycal-{session_id}", lang)
 
 
 @router.get("/calibrations/{calibration_id}/export", response_class=Response)
 async def export_calibration(calibration_id: int, format: ExportFormat = "json",
+                             lang: str = "en",
                              read: Callable = Depends(accepted_calibration)) -> Response:
-    """An accepted calibration in one export format, as it was accepted (never changes)."""
+    """An accepted calibration in one export format, as it was accepted (never changes; per
+    ``lang`` of the comment lines)."""
     stored = await run_in_threadpool(read, calibration_id)
-    return _export(stored, format, f"gantrycal-calibration-{calibration_id}")
+    return _export(stored, format, f"gantrycal-calibration-{calibration_id}", lang)
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)

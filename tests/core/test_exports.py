@@ -9,6 +9,7 @@ import math
 import re
 import shlex
 import xml.etree.ElementTree as ET
+from datetime import UTC, datetime
 
 import cv2
 import numpy as np
@@ -200,6 +201,9 @@ def test_docs_worked_example_matches():
 # the real pipeline's outcome
 
 
+_FIXED = datetime(2026, 12, 13, 9, 30, tzinfo=UTC)
+
+
 @pytest.fixture(scope="module")
 def solved():
     from calib_core.pipeline import calibrate
@@ -300,6 +304,27 @@ def test_matrix_text(solved):
     _, outcome, _ = solved
     M = np.loadtxt(io.StringIO(export_outcome(outcome, "matrix")), comments="#")
     assert M.shape == (4, 4)
+    np.testing.assert_allclose(M, outcome.result.cam2tool, rtol=0, atol=1e-12)
+
+
+def test_comment_lines_in_the_operators_language(solved):
+    """zh-CN changes only the human-readable comment lines: the numbers and commands are the
+    same bytes, the json/yaml/csv exports are identical."""
+
+    session, outcome, _ = solved
+    for fmt in EXPORT_FORMATS:
+        if fmt == "csv" and outcome.verification is None:
+            continue
+        en = export_outcome(outcome, fmt, session=session, created=_FIXED)
+        zh = export_outcome(outcome, fmt, session=session, created=_FIXED, lang="zh-CN")
+        if fmt in ("json", "yaml-opencv", "csv"):
+            assert zh == en, fmt
+            continue
+        assert zh != en, fmt
+        comment = re.compile(r"(#.*$|<!--.*-->)", re.M)
+        assert comment.sub("", zh) == comment.sub("", en), fmt
+        assert re.search(r"[\u4e00-\u9fff]", "".join(comment.findall(zh))), fmt
+    M = np.loadtxt(io.StringIO(export_outcome(outcome, "matrix", lang="zh-CN")), comments="#")
     np.testing.assert_allclose(M, outcome.result.cam2tool, rtol=0, atol=1e-12)
 
 
