@@ -178,24 +178,18 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(PdfRendererMissingError)
     async def _pdf_missing(request: Request, exc: PdfRendererMissingError):
         log.warning("PDF report asked for on %s but %s", request.url.path, exc.message)
-        return _json(503, error_body(
-            exc.code,
-            "this server cannot render PDF reports: no Chromium is installed on it",
-            "download the HTML report (format=html) and print it from a browser; the "
-            "administrator can install Chromium (Debian: apt-get install chromium) or point "
-            "GANTRYCAL_CHROMIUM at one",
-        ))
+        return _json(503, error_body(exc.code, message_code="err_pdf_renderer_missing",
+                                     params={},
+                                     hint_items=[sentence("hint_pdf_renderer_missing",
+                                                          command="apt-get install chromium")]))
 
     @app.exception_handler(PdfRenderError)
     async def _pdf_failed(request: Request, exc: PdfRenderError):
         # Chromium's stderr (in the hint) names server paths: the log gets it, the client not
         log.error("PDF report on %s failed: %s (%s)", request.url.path, exc.message, exc.hint)
-        return _json(500, error_body(
-            exc.code,
-            f"the PDF report could not be rendered on the server: {exc.message}",
-            "retry once; otherwise download the HTML report (format=html) and print it from a "
-            "browser, and send the server log (it has Chromium's output) to support",
-        ))
+        return _json(500, error_body(exc.code, message_code="err_pdf_render_failed",
+                                     params={"detail": exc.message},
+                                     hint_items=[sentence("hint_pdf_render_failed")]))
 
     @app.exception_handler(CalibError)
     async def _calib(request: Request, exc: CalibError):
@@ -241,25 +235,29 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(sqlite3.OperationalError)
     async def _sqlite(request: Request, exc: sqlite3.OperationalError):
-        text = str(exc).lower()
-        code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
-                or "read-only" in text else None)
+        # SQLite's result code when the driver gives it; its text only for errors raised
+        # without one
+        sq = getattr(exc, "sqlite_errorcode", None)
+        if sq is not None:
+            code = {sqlite3.SQLITE_FULL: errno.ENOSPC,
+                    sqlite3.SQLITE_READONLY: errno.EROFS}.get(sq & 0xFF)
+        else:
+            text = str(exc).lower()
+            code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
+                    or "read-only" in text else None)
         return await _storage_error(request, code, exc)
 
     async def _storage_error(request: Request, code, exc: Exception):
         if code in (errno.ENOSPC, errno.EDQUOT):
             log.error("data folder full on %s %s: %s", request.method, request.url.path, exc)
-            return _json(507, error_body(
-                "storage_full", "the server's data folder is full: nothing from this request "
-                "was saved", "free disk space on the server (or move its --data-dir), then "
-                "send the request again"))
+            return _json(507, error_body("storage_full", message_code="err_storage_full",
+                                         params={}, hint_items=[sentence("hint_storage_full")]))
         if code == errno.EROFS:
             log.error("data folder read-only on %s %s: %s", request.method, request.url.path,
                       exc)
-            return _json(503, error_body(
-                "storage_read_only", "the server's data folder is read-only: nothing from this "
-                "request was saved", "make the data folder writable (remount it read-write), "
-                "then send the request again"))
+            return _json(503, error_body("storage_read_only", message_code="err_storage_read_only",
+                                         params={},
+                                         hint_items=[sentence("hint_storage_read_only")]))
         return await _unexpected(request, exc)
 
     @app.exception_handler(Exception)
@@ -267,11 +265,8 @@ def install(app: FastAPI) -> None:
         log.exception("unexpected error on %s %s", request.method, request.url.path)
         return _json(
             500,
-            error_body(
-                "internal_error",
-                "the server hit an unexpected error; nothing from this request was saved",
-                "retry; if it happens again, send the server log to support",
-            ),
+            error_body("internal_error", message_code="err_internal", params={},
+                       hint_items=[sentence("hint_internal")]),
         )
 
 

@@ -37,16 +37,14 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
         async with request.form(max_files=1, max_fields=8) as form:
             f = form.get("bundle")
             if not isinstance(f, UploadFile):
-                raise InvalidInputError("multipart upload needs a file field 'bundle'",
-                                        hint="curl -F bundle=@session.zip ...")
+                raise InvalidInputError(message_code="err_upload_no_bundle_field",
+                                        hint_code="hint_upload_bundle_field")
             data = await f.read()
             filename = f.filename or filename
     else:
         data = await request.body()
     if not data:
-        raise InvalidInputError("empty upload: send the bundle zip as the request body",
-                                hint="curl --data-binary @session.zip -H 'Content-Type: "
-                                "application/zip' ...")
+        raise InvalidInputError(message_code="err_upload_empty", hint_code="hint_upload_empty")
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id,
                  "filename": upload_name(filename)}
     return await run_in_threadpool(svc.import_bundle, data, overrides)
