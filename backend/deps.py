@@ -12,6 +12,8 @@ from collections.abc import Callable
 from fastapi import Header, Request
 from starlette.requests import HTTPConnection
 
+from calib_core.messages import sentence
+
 from .errors import Forbidden, Unauthorized
 from .service import Service, parse_if_match
 
@@ -50,13 +52,11 @@ def require_token(conn: HTTPConnection) -> None:
         return
     auth = conn.headers.get("authorization")
     if not auth:
-        raise Unauthorized(
-            "this server requires a token for writes and /transform",
-            hint="send the header 'Authorization: Bearer <token>' (the --token of the server)",
-        )
+        raise Unauthorized(message_code="err_token_required",
+                           hint_items=[sentence("hint_token_header")])
     scheme, _, value = auth.partition(" ")
     if scheme.lower() != "bearer" or not hmac.compare_digest(
         value.strip().encode(), token.encode()
     ):
-        raise Forbidden("the token is wrong", code="bad_token",
-                        hint="use the --token the server was started with")
+        raise Forbidden(code="bad_token", message_code="err_bad_token",
+                        hint_items=[sentence("hint_bad_token")])

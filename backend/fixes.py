@@ -17,6 +17,7 @@ import numpy as np
 
 from calib_core.board import Board
 from calib_core.consistency import ConsistencyReport, analyse
+from calib_core.messages import sentence
 from calib_core.solve import NoiseModel, StationObservation, TouchObservation
 
 from .errors import Conflict
@@ -132,8 +133,9 @@ def apply(rec: SessionRec, fix: dict[str, Any], store) -> list[str]:
                                              for v, f in zip(p, m, strict=True)] for p in c]
         done.append(f"clouds × {m.tolist()}")
     else:
-        raise Conflict(f"the fix {action!r} cannot be applied by the server",
-                       code="fix_not_applicable", hint="follow the sentence: measure again")
+        raise Conflict(code="fix_not_applicable", message_code="err_fix_not_applicable",
+                       params={"action": repr(action)},
+                       hint_items=[sentence("hint_fix_measure_again")])
     rec.setup.setdefault("_fixes", []).append({
         "code": fix.get("code"), "action": action, "changes": ch, "applied_at": time.time(),
         "revision": rec.revision, "label": fix.get("label"), "done": done})

@@ -88,15 +88,14 @@ def station_plan(rec, kind: str) -> StationPlan:
     centres_cam = p0.summary.get("centres_cam")
     if not centres_px or not centres_cam:
         raise Unprocessable(code="plan_needs_p0", message_code="err_plan_p0_no_grid",
-                            hint="capture P0 again with the whole board in view")
+                            hint_items=[sentence("hint_plan_capture_p0")])
     cam = np.array([[np.nan if v is None else v for v in p] for p in centres_cam], float)
     step = max_step_mm(np.asarray(centres_px, float), cam, (p0.width, p0.height),
                        diameter_mm=float(rec.setup["board"]["diameter_mm"]))
     if step < MIN_STEP_MM:
         raise Unprocessable(
             code="plan_no_room", message_code="err_plan_no_room", params={"mm": f"{step:.0f}"},
-            hint="centre the board in the view or move the camera farther away, then capture P0",
-            step_mm=step)
+            hint_items=[sentence("hint_plan_no_room")], step_mm=step)
     make = recommended_plan if kind == "recommended" else paper_plan
     return make(np.asarray(p0.tcp, float), step_mm=step)
 
@@ -121,8 +120,7 @@ class PlcPlanner:
         if rec is None:
             from .service import _no_session
 
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            session_id=session_id, **_no_session(session_id))
         state = wf.State(rec.state)
         kind = plan_kind(rec)

@@ -168,9 +168,7 @@ class Service:
         with lock or threading.Lock():
             rec = self.store.load_session(session_id)
             if rec is None:
-                raise NotFound(
-                    f"no session {session_id!r}", code="session_not_found",
-                    hint="list the sessions with GET /api/v1/sessions", session_id=session_id,
+                raise NotFound(code="session_not_found", session_id=session_id,
                     **_no_session(session_id),
                 )
             if if_match is not None and if_match != rec.revision:
@@ -411,8 +409,7 @@ class Service:
     def get_session(self, session_id: str) -> dict:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            session_id=session_id, **_no_session(session_id))
         return self.view(rec)
 
@@ -731,7 +728,7 @@ class Service:
     def station_image_png(self, session_id: str, phase: str, name: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+            raise NotFound(code="session_not_found",
                            **_no_session(session_id, hint=False))
         s = rec.stations_of(phase).get(name)
         if s is None or s.image_blob is None:
@@ -918,8 +915,7 @@ class Service:
         """
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            **_no_session(session_id))
         if rec.result is None or rec.result_stale:
             stale = rec.result is not None
@@ -946,8 +942,7 @@ class Service:
         """An accepted calibration as stored at acceptance (immutable), for its exports."""
         c = self.store.get_calibration(cal_id)
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
-                           hint="list them with GET /api/v1/calibrations",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id))
         hand = (c.result or {}).get("hand_over") or {}
         board_d = hand.get("board")
@@ -967,8 +962,7 @@ class Service:
         """
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            **_no_session(session_id))
         board = self._board(rec)
         s = self._fresh(rec.stations).get(name)
@@ -981,7 +975,7 @@ class Service:
     def export_bundle(self, session_id: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+            raise NotFound(code="session_not_found",
                            **_no_session(session_id, hint=False))
         session = self._core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
@@ -1042,8 +1036,7 @@ class Service:
     def calibration(self, cal_id: int) -> dict:
         c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
-                           hint="list them with GET /api/v1/calibrations",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id))
         return jsonable(c.to_dict())
 
@@ -1059,7 +1052,6 @@ class Service:
         cals = self.store.active_calibrations(robot_id, camera_id)
         if not cals:
             raise NotFound(
-                "no active calibration" + _pair_text(robot_id, camera_id),
                 code="no_active_calibration",
                 robot_id=robot_id, camera_id=camera_id, **_no_active(robot_id, camera_id),
                 hint_items=[sentence("hint_accept_first")],
@@ -1076,7 +1068,7 @@ class Service:
     def activate(self, cal_id: int) -> dict:
         c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
         self._invalidate_calibrations()
         self.events.publish("calibration", c.session_id, what="activated", calibration_id=c.id)
@@ -1103,8 +1095,7 @@ class Service:
         if calibration_id is not None:
             c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
-                raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations",
+                raise NotFound(code="calibration_not_found",
                                **_no_calibration(calibration_id))
         elif calibration_name is not None:
             c = self.store.find_calibration_by_name(calibration_name)
@@ -1162,13 +1153,6 @@ def _no_active(robot_id, camera_id) -> dict:
     code = "err_no_active_calibration" + ("_robot" if robot_id else "") + \
         ("_camera" if camera_id else "")
     return {"message_code": code, "params": params}
-
-
-def _pair_text(robot_id, camera_id) -> str:
-    parts = [f"robot {robot_id!r}" if robot_id else "", f"camera {camera_id!r}" if camera_id
-             else ""]
-    parts = [p for p in parts if p]
-    return (" for " + " and ".join(parts)) if parts else ""
 
 
 def _db_id(value) -> bool:

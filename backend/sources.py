@@ -56,8 +56,7 @@ class CameraSource:
 
     def capture(self, tcp=None, file: str | None = None) -> Captured:
         raise Conflict(
-            "this server has no camera to trigger (source 'upload')",
-            code="capture_unavailable",
+            code="capture_unavailable", message_code="err_capture_upload_source",
             source=self.kind,
             hint_items=[sentence("hint_capture_upload_source")],
         )
@@ -253,8 +252,8 @@ class RobotTcp:
         e = self.latest(robot_id)
         if e is None:
             raise Conflict(
-                f"no TCP has been pushed for robot {robot_id!r}",
-                code="no_robot_tcp",
+                code="no_robot_tcp", message_code="err_no_robot_tcp",
+                params={"robot_id": robot_id},
                 robot_id=robot_id,
                 hint_items=[sentence(
                     "hint_no_robot_tcp", robot_id=robot_id)],

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Depends
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.errors import DegenerateDataError
+from calib_core.messages import sentence, untranslated
 from calib_core.plan import max_step_mm, paper_plan, recommended_plan
 
 from ..deps import service, station_analysis
@@ -20,21 +21,21 @@ router = APIRouter(tags=["plan"])
 def _plan(analysed: Callable, session_id: str, kind: str) -> dict:
     a, board, (w, h) = analysed(session_id, "P0", lift="plane")
     if a is None:
-        raise DegenerateDataError(
-            "the plan is computed from the first capture: capture P0 first",
-            hint="capture station P0 with the whole board in view",
-        )
+        raise DegenerateDataError(message_code="err_plan_needs_p0",
+                                  hint_code="hint_plan_capture_p0")
     if not a.usable:
-        raise DegenerateDataError(f"P0: the grid was not found ({a.detection.reason})",
-                                  hint=a.detection.hint, station="P0")
+        det = a.detection
+        reason = (sentence(det.reason_code, **det.reason_params) if det.reason_code
+                  else untranslated(det.reason))
+        raise DegenerateDataError(message_code="err_plan_p0_not_found",
+                                  params={"reason": reason}, hint=det.hint, station="P0",
+                                  hint_items=[sentence(p["code"], **p["params"])
+                                              for p in det.hint_parts])
     step = max_step_mm(a.detection.centres_px, a.centres_cam, (w, h),
                        diameter_mm=board.diameter_mm)
     if step < 10.0:
-        raise DegenerateDataError(
-            f"the board leaves too little room in the image for moves ({step:.0f} mm)",
-            hint="centre the board in the view or move the camera farther away, then capture P0",
-            step_mm=step,
-        )
+        raise DegenerateDataError(message_code="err_plan_no_room", params={"mm": f"{step:.0f}"},
+                                  hint_code="hint_plan_no_room", step_mm=step)
     plan = (recommended_plan if kind == "recommended" else paper_plan)(a.tcp, step_mm=step)
     return {**plan.to_dict(), "max_step_mm": step, "from_station": "P0"}
 

@@ -3,6 +3,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends, Request
 from starlette.concurrency import run_in_threadpool
 
+from calib_core.messages import sentence
+
 from ..deps import service
 from ..errors import NotFound
 from ..models import RobotTcpIn
@@ -38,6 +40,7 @@ def get_tcp(robot_id: str = "default", svc: Service = Depends(service)) -> dict:
     """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""
     e = svc.robot.latest(robot_id)
     if e is None:
-        raise NotFound(f"no TCP has been pushed for robot {robot_id!r}", code="no_robot_tcp",
-                       hint="the gateway pushes it with POST /api/v1/robot/tcp")
+        raise NotFound(code="no_robot_tcp", message_code="err_no_robot_tcp",
+                       params={"robot_id": robot_id},
+                       hint_items=[sentence("hint_robot_tcp_gateway")])
     return jsonable(e)

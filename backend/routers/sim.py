@@ -5,6 +5,7 @@ from fastapi import APIRouter, Body, Depends
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.errors import InvalidInputError
+from calib_core.messages import sentence
 
 from ..deps import service
 from ..errors import Conflict
@@ -16,8 +17,8 @@ router = APIRouter(tags=["sim"])
 
 def _rig(svc: Service):
     if svc.sim is None:
-        raise Conflict("this server runs without the simulated rig",
-                       code="sim_disabled", hint="start it with --source sim")
+        raise Conflict(code="sim_disabled", message_code="err_sim_disabled",
+                       hint_items=[sentence("hint_sim_start")])
     return svc.sim
 
 
@@ -38,7 +39,7 @@ def jog(body: JogIn, svc: Service = Depends(service)) -> dict:
     """Move the simulated gantry: {"tcp": [x, y, z]} absolute or {"delta": [dx, dy, dz]}."""
     rig = _rig(svc)
     if (body.tcp is None) == (body.delta is None):
-        raise InvalidInputError("give exactly one of 'tcp' or 'delta'", field="tcp")
+        raise InvalidInputError(message_code="err_sim_tcp_or_delta", field="tcp")
     target = body.tcp if body.tcp is not None else (
         rig.tcp + np.asarray(body.delta, float) if len(body.delta) == 3 else body.delta)
     rig.jog(target)

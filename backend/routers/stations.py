@@ -48,7 +48,7 @@ def _parse_tcp(value) -> list[float] | None:
     try:
         v = json.loads(text if text.startswith("[") else f"[{text}]")
     except (ValueError, RecursionError):
-        raise InvalidInputError(f"tcp must be [x, y, z] in mm, got {text!r}",
+        raise InvalidInputError(message_code="err_station_tcp_text", params={"value": repr(text)},
                                 field="tcp") from None
     return v
 
@@ -60,10 +60,8 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
         async with request.form(max_files=4, max_fields=16) as form:
             image, cloud = form.get("image"), form.get("cloud")
             if not isinstance(image, UploadFile) or not isinstance(cloud, UploadFile):
-                raise InvalidInputError(
-                    "a station upload needs two files: 'image' and 'cloud'",
-                    hint="curl -F image=@P0.png -F cloud=@P0.npy -F tcp='[x, y, z]' ...",
-                )
+                raise InvalidInputError(message_code="err_station_two_files",
+                                        hint_code="hint_station_two_files")
             image_bytes, cloud_bytes = await image.read(), await cloud.read()
             return await run_in_threadpool(
                 svc.put_station_upload, session_id, phase, name, image=image_bytes,
@@ -81,10 +79,8 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
             raise RequestValidationError(e.errors()) from None
         return await run_in_threadpool(svc.put_station_capture, session_id, phase, name,
                                        body.model_dump(), rev)
-    raise InvalidInputError(
-        f"unsupported content type {ctype!r}",
-        hint='send multipart/form-data (image, cloud, tcp) or JSON {"capture": true}',
-    )
+    raise InvalidInputError(message_code="err_station_content_type", params={"ctype": repr(ctype)},
+                            hint_code="hint_station_content_type")
 
 
 @router.put("/sessions/{session_id}/stations/{name}", openapi_extra=_BODY_DOC)

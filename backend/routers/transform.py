@@ -4,6 +4,7 @@ import numpy as np
 from fastapi import APIRouter, Depends
 
 from calib_core.errors import InvalidInputError
+from calib_core.messages import sentence
 from calib_core.transforms import base_from_camera
 
 from ..deps import service
@@ -20,16 +21,16 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
     n = len(body.points)
     limit = svc.settings.max_transform_points
     if n > limit:
-        raise PayloadTooLarge(f"{n} points in one call; the limit is {limit}",
-                              code="too_large", hint="split the points over several calls",
+        raise PayloadTooLarge(code="too_large", message_code="err_transform_too_many",
+                              params={"n": str(n), "limit": str(limit)},
+                              hint_items=[sentence("hint_transform_split")],
                               points=n, limit=limit)
     cal_id, robot_id, camera_id, camera2tool = svc.transform_calibration(
         body.robot_id, body.camera_id, body.calibration_id, body.calibration_name)
     if body.tcp is not None:
         tcp = np.asarray(body.tcp, float)
         if tcp.shape != (3,) or not np.isfinite(tcp).all():
-            raise InvalidInputError("tcp must be three finite numbers [x, y, z] in mm",
-                                    field="tcp")
+            raise InvalidInputError(message_code="err_transform_tcp", field="tcp")
         tcp_source = "request"
     else:
         tcp, tcp_source = svc.robot.require(robot_id)
@@ -40,10 +41,8 @@ async def transform(body: TransformIn, svc: Service = Depends(service)) -> dict:
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.isfinite(pts).all():
         bad = next((i for i, p in enumerate(body.points)
                     if len(p) != 3 or not np.isfinite(p).all()), None)
-        raise InvalidInputError(
-            f"points[{bad}] must be three finite numbers [x, y, z] in mm",
-            hint="drop invalid (NaN) camera points before sending", field=f"points[{bad}]",
-        )
+        raise InvalidInputError(message_code="err_transform_point", params={"index": str(bad)},
+                                hint_code="hint_transform_drop_nan", field=f"points[{bad}]")
     base = base_from_camera(camera2tool, pts, tcp)
     return {"points_base": base.tolist(), "calibration_id": cal_id, "robot_id": robot_id,
             "camera_id": camera_id, "tcp": tcp.tolist(), "tcp_source": tcp_source}
