@@ -747,8 +747,9 @@ def apply_fix_observations(fix: dict[str, Any], board: Board,
         for s in list(stations):
             restation(s.name, centres=s.centres_cam * [-1.0, 1.0, 1.0])
     else:
-        raise DegenerateDataError(f"fix {action!r} cannot be applied automatically",
-                                  hint="follow the hint: measure again")
+        raise DegenerateDataError(message_code="err_fix_not_automatic",
+                                  params={"action": repr(action)},
+                                  hint_code="hint_fix_measure_again")
     return touches, stations
 
 
@@ -809,8 +810,9 @@ def apply_fix(session, fix: dict[str, Any]) -> list[str]:
             s.cloud = (s.cloud * np.array([-1, 1, 1], np.float32)).astype(np.float32)
         done.append("x of every cloud negated")
     else:
-        raise DegenerateDataError(f"fix {action!r} cannot be applied automatically",
-                                  hint="follow the hint: measure again")
+        raise DegenerateDataError(message_code="err_fix_not_automatic",
+                                  params={"action": repr(action)},
+                                  hint_code="hint_fix_measure_again")
     return done
 
 

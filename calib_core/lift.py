@@ -241,11 +241,8 @@ def lift_centres(
     elif method == "plane":
         pts, rms = lift_plane(cloud, centres_px, radius_px=radius_px)
     else:
-        raise InvalidInputError(
-            f"unknown lift method {method!r}",
-            hint="use 'plane' (default), 'bilinear' or 'nearest'",
-            field="lift",
-        )
+        raise InvalidInputError(message_code="err_lift_method", params={"lift": repr(method)},
+                                hint_code="hint_lift_method", field="lift")
     if rms is None:
         rms = np.full(len(pts), np.nan)
     return LiftResult(pts, method, rms)

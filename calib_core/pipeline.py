@@ -25,6 +25,7 @@ from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, fit_board_model, lift_centres
 from .messages import sentence as _sentence
+from .messages import untranslated
 from .options import SolveOptions
 from .session import Session, Station, Touch
 from .solve import (
@@ -133,15 +134,12 @@ def analyse_station(
         No image, or an unknown lift method.
     """
     if lift not in LIFT_METHODS:
-        raise InvalidInputError(
-            f"unknown lift method {lift!r}", hint="use plane, bilinear or nearest", field="lift"
-        )
+        raise InvalidInputError(message_code="err_lift_method", params={"lift": repr(lift)},
+                                hint_code="hint_lift_method", field="lift")
     if station.image is None:
-        raise InvalidInputError(
-            f"station {station.name} has no image",
-            hint="give an image or a cloud with an intensity channel",
-            station=station.name,
-        )
+        raise InvalidInputError(message_code="err_station_no_image",
+                                params={"station": station.name},
+                                hint_code="hint_station_no_image", station=station.name)
     t0 = time.perf_counter()
     det = detect_grid(station.image, board)
     t1 = time.perf_counter()
@@ -282,8 +280,12 @@ def solve_analyses(
     if bad:
         a = bad[0]
         raise DegenerateDataError(
-            f"station {a.name}: the grid was not found ({a.detection.reason})",
-            hint=a.detection.hint or f"capture {a.name} again with the whole board in view",
+            message_code="err_station_grid_not_found",
+            params={"station": a.name, "reason": _sentence(a.detection.reason_code,
+                                                          **a.detection.reason_params)
+                    if a.detection.reason_code else untranslated(a.detection.reason)},
+            hint=a.detection.hint,
+            hint_items=[_sentence(p["code"], **p["params"]) for p in a.detection.hint_parts],
             station=a.name,
         )
     touches = touch_observations(board, session.touches)

@@ -89,7 +89,7 @@ def max_step_mm(
     cam = np.asarray(centres_cam, dtype=float)
     ok = np.all(np.isfinite(cam), axis=1) & np.all(np.isfinite(px), axis=1)
     if ok.sum() < 3:
-        raise DegenerateDataError("too few lifted centres to plan the station moves")
+        raise DegenerateDataError(message_code="err_plan_few_centres")
     i, j = np.triu_indices(int(ok.sum()), 1)
     d_px = np.linalg.norm(px[ok][i] - px[ok][j], axis=1)
     d_mm = np.linalg.norm(cam[ok][i] - cam[ok][j], axis=1)
@@ -132,9 +132,9 @@ def verification_plan(
     after = np.asarray(verification_touches_base, dtype=float).reshape(-1, 3)
     if len(before) == 0 or before.shape != after.shape:
         raise DegenerateDataError(
-            "the verification stations are placed from the same corners touched before and "
-            f"after the board moved: got {len(before)} and {len(after)}",
-            hint="touch the verification corners A–D first")
+            message_code="err_plan_verification_corners",
+            params={"before": str(len(before)), "after": str(len(after))},
+            hint_code="hint_plan_verification_corners")
     s = float(step_mm or DEFAULT_STEP_MM)
     centred = np.asarray(p0_tcp, dtype=float) + after.mean(axis=0) - before.mean(axis=0)
     names = [f"V{i + 1}" for i in range(len(VERIFICATION_OFFSETS))]

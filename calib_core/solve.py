@@ -79,11 +79,9 @@ class UncertainSolutionError(DegenerateDataError):
 
     code = "uncertain_solution"
 
-    def __init__(self, message: str, *, what: str, value: float, limit: float,
+    def __init__(self, *, what: str, value: float, limit: float,
                  reason: dict[str, Any], unit: str = "") -> None:
-        hint = reason["message"]
         super().__init__(
-            hint=hint,
             message_code=f"err_uncertain_{what}",
             params={"value": _big(value), "limit": f"{limit:g}", "unit": unit},
             hint_code=reason["code"], hint_params=reason["params"],
@@ -274,25 +272,22 @@ def _check_inputs(
 ) -> tuple[list[StationObservation], list[TouchObservation]]:
     if len(stations) < 3:
         raise DegenerateDataError(
-            f"{len(stations)} station(s) given; at least 3 are needed (P0, a move along X, "
-            "a move along Y)",
-            hint="capture P0, PX (moved along base X) and PY (moved along base Y)",
-            stations=[s.name for s in stations],
+            message_code="err_solve_few_stations", params={"n": str(len(stations))},
+            hint_code="hint_solve_capture_three", stations=[s.name for s in stations],
         )
     n = {s.centres_cam.shape[0] for s in stations}
     if len(n) != 1:
         raise InvalidInputError(f"stations have different circle counts {sorted(n)}")
     if not touches:
-        raise DegenerateDataError(
-            "no touched circle: the translation cannot be determined",
-            hint="touch at least one corner circle (A–D) with the TCP; four are recommended",
-        )
+        raise DegenerateDataError(message_code="err_solve_no_touch",
+                                  hint_code="hint_solve_touch_corner")
     count = n.pop()
     for s in stations:
         if s.visible.sum() < 3:
             raise DegenerateDataError(
-                f"station {s.name} sees only {int(s.visible.sum())} circle(s) with a 3D point",
-                hint=f"capture {s.name} again with the whole board in view and lit",
+                message_code="err_solve_station_few_points",
+                params={"station": s.name, "n": str(int(s.visible.sum()))},
+                hint_code="hint_solve_recapture_lit", hint_params={"station": s.name},
                 station=s.name,
             )
     for t in touches:
@@ -302,8 +297,8 @@ def _check_inputs(
             raise InvalidInputError(f"touch {t.label}: base coordinates are not finite")
         if not any(s.visible[t.index] for s in stations):
             raise DegenerateDataError(
-                f"touched circle {t.label} is not seen at any station",
-                hint=f"make sure circle {t.label} is in view and on valid cloud points",
+                message_code="err_solve_touch_unseen", params={"touch": t.label},
+                hint_code="hint_solve_touch_in_view", hint_params={"touch": t.label},
                 touch=t.label,
             )
     return stations, touches
@@ -318,10 +313,9 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
     short = [stations[i + 1].name for i, length in enumerate(lengths) if length < MIN_MOVE_MM]
     if short:
         raise DegenerateDataError(
-            f"station(s) {', '.join(short)} moved less than {MIN_MOVE_MM:g} mm from "
-            f"{stations[0].name}: the rotation cannot be determined from such short moves",
-            hint="move the gantry at least 10 mm (40 mm or more is better) and capture again",
-            stations=short,
+            message_code="err_solve_short_moves",
+            params={"stations": short, "mm": f"{MIN_MOVE_MM:g}", "reference": stations[0].name},
+            hint_code="hint_solve_move_more", stations=short,
         )
     centred = tcps - tcps.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
@@ -330,10 +324,8 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
     best = float(np.degrees(np.arccos(np.clip(cos.min(), -1, 1)))) if len(u) > 1 else 0.0
     if sv[1] < 1e-3 * sv[0] or best < MIN_MOVE_ANGLE_DEG:
         raise DegenerateDataError(
-            f"the station moves are (nearly) parallel (largest angle between moves {best:.1f}°): "
-            "the rotation about the move direction cannot be determined",
-            hint="move once along base X and once along base Y from P0",
-            angle_deg=best,
+            message_code="err_solve_parallel_moves", params={"deg": f"{best:.1f}"},
+            hint_code="hint_solve_move_x_and_y", angle_deg=best,
         )
     diags.append(
         Diagnostic(
@@ -351,9 +343,9 @@ def _common_circles(a: StationObservation, b: StationObservation) -> np.ndarray:
     idx = np.flatnonzero(a.visible & b.visible)
     if len(idx) < 3:
         raise DegenerateDataError(
-            f"stations {a.name} and {b.name} share only {len(idx)} seen circle(s)",
-            hint="keep the whole board in view at every station",
-            stations=[a.name, b.name],
+            message_code="err_solve_shared_circles",
+            params={"a": a.name, "b": b.name, "n": str(len(idx))},
+            hint_code="hint_solve_whole_board", stations=[a.name, b.name],
         )
     return idx
 
@@ -389,9 +381,9 @@ def solve_paper(
     # eq. 12–13 at P0 for every touched circle seen there, Danish mean over them (§3.3)
     seen = [t for t in touches if p0.visible[t.index]]
     if not seen:
-        raise DegenerateDataError(
-            f"no touched circle is seen at {p0.name}", hint="keep the touched corners in view"
-        )
+        raise DegenerateDataError(message_code="err_solve_touch_not_at_p0",
+                                  params={"station": p0.name},
+                                  hint_code="hint_solve_touched_in_view")
     t_i = np.array([(t.base - p0.tcp) - R @ p0.centres_cam[t.index] for t in seen])
     T, w = danish_mean(t_i)
     cam2tool = transform_from(R, T)
@@ -424,8 +416,6 @@ def solve_paper(
         spread = np.sqrt((w[:, None] * (t_i - T) ** 2).sum(axis=0) / (w.sum() - 1) / w.sum())
         if spread.max() > MAX_SIGMA_MM:
             raise UncertainSolutionError(
-                f"the translation is not determined by this data: its 1σ is "
-                f"{_big(spread.max())} mm (a result needs 1σ ≤ {MAX_SIGMA_MM:g} mm)",
                 what="translation", value=float(spread.max()), limit=MAX_SIGMA_MM,
                 reason=_uncertainty_reason(result), unit="mm")
     return result
@@ -458,10 +448,8 @@ def procrustes_rotation(
     M = np.einsum("sn,sni,snj->ij", Wm, b, a)  # Σ w b aᵀ
     U, S, Vt = np.linalg.svd(M)
     if S[1] < 1e-9 * max(S[0], 1e-300):
-        raise DegenerateDataError(
-            "the camera-side displacements span only one direction: rotation undetermined",
-            hint="move along base X and along base Y",
-        )
+        raise DegenerateDataError(message_code="err_solve_one_direction",
+                                  hint_code="hint_solve_move_along_x_y")
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
 
@@ -488,10 +476,8 @@ def solve_lsq(
     vis = np.all(np.isfinite(Cn), axis=2)
     n_multi = int((vis.sum(axis=0) >= 2).sum())
     if n_multi < 3:
-        raise DegenerateDataError(
-            f"only {n_multi} circle(s) are seen at two or more stations",
-            hint="keep the whole board in view at every station",
-        )
+        raise DegenerateDataError(message_code="err_solve_multi_seen", params={"n": str(n_multi)},
+                                  hint_code="hint_solve_whole_board")
     C = np.where(vis[..., None], Cn, 0.0)
     tcps = np.array([s.tcp for s in stations])
 
@@ -693,7 +679,6 @@ def check_determined(result: SolveResult) -> None:
     if not np.all(np.isfinite(result.cam2tool)) or (
             finite_sig and not (np.all(np.isfinite(sig_R)) and np.all(np.isfinite(sig_T)))):
         raise UncertainSolutionError(
-            "the solve gave no finite answer: the data do not determine it",
             what="not_finite", value=float("nan"), limit=float("nan"), reason=reason)
     if finite_sig and (sig_T.max() > MAX_SIGMA_MM or sig_R.max() > MAX_SIGMA_DEG):
         if sig_T.max() / MAX_SIGMA_MM >= sig_R.max() / MAX_SIGMA_DEG:
@@ -701,14 +686,11 @@ def check_determined(result: SolveResult) -> None:
         else:
             what, value, limit, unit = "rotation", float(sig_R.max()), MAX_SIGMA_DEG, "°"
         raise UncertainSolutionError(
-            f"the {what} is not determined by this data: its 1σ is {_big(value)} {unit} "
-            f"(a result needs 1σ ≤ {limit:g} {unit})", what=what, value=value, limit=limit,
+            what=what, value=value, limit=limit,
             reason=reason, unit=unit)
     norm = float(np.linalg.norm(T))
     if norm > MAX_TRANSLATION_MM:
         raise UncertainSolutionError(
-            f"the camera-to-tool translation comes out {_big(norm)} mm long (more than "
-            f"{MAX_TRANSLATION_MM:g} mm): no real camera mount is that far from the tool",
             what="translation_length", value=norm, limit=MAX_TRANSLATION_MM, reason=reason,
             unit="mm")
 
@@ -799,12 +781,10 @@ def solve(
             return solve_lsq(stations, touches, noise=noise)
         except np.linalg.LinAlgError:  # a singular system: the data do not determine it
             raise UncertainSolutionError(
-                "the solve gave no finite answer: the data do not determine it",
                 what="not_finite", value=float("nan"), limit=float("nan"),
                 reason=_uncertainty_reason(None)) from None
-    raise InvalidInputError(
-        f"unknown solve method {method!r}", hint="use 'lsq' (default) or 'paper'", field="method"
-    )
+    raise InvalidInputError(message_code="err_solve_method", params={"method": repr(method)},
+                            hint_code="hint_solve_method", field="method")
 
 
 __all__ = [

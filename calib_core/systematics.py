@@ -188,12 +188,11 @@ def check_protocol(stations: list[StationObservation]) -> None:
         m = s.tcp - p0.tcp
         ratio = np.linalg.norm(d) / max(np.linalg.norm(m), 1e-12)
         if ratio < 0.05 or ratio > 20:
-            guess = "metres declared as mm" if ratio < 0.05 else "mm declared as metres"
             raise DegenerateDataError(
-                f"station {s.name}: the camera saw the board move {np.linalg.norm(d):.4g} "
-                f"(cloud units) for a {np.linalg.norm(m):.1f} mm robot move (ratio "
-                f"{ratio:.4g}): the clouds look like {guess}",
-                hint="set \"units\" of the clouds in session.json to what the camera writes",
+                message_code="err_units_move_ratio_" + ("metres" if ratio < 0.05 else "mm"),
+                params={"station": s.name, "seen": f"{np.linalg.norm(d):.4g}",
+                        "mm": f"{np.linalg.norm(m):.1f}", "ratio": f"{ratio:.4g}"},
+                hint_code="hint_units_session_json",
                 station=s.name,
                 ratio=float(ratio),
             )
@@ -208,10 +207,9 @@ def check_protocol(stations: list[StationObservation]) -> None:
                                                / np.linalg.norm(mj), -1, 1)))
             if cam < 15 and rob > 45:
                 raise DegenerateDataError(
-                    f"the camera saw {names[i]} and {names[j]} move the same way, but the robot "
-                    f"says their moves are {rob:.0f}° apart: one of them was moved along the "
-                    "wrong axis",
-                    hint=f"move along the axis the step names and capture {names[j]} again",
+                    message_code="err_moves_same_way",
+                    params={"a": names[i], "b": names[j], "deg": f"{rob:.0f}"},
+                    hint_code="hint_moves_recapture", hint_params={"station": names[j]},
                     stations=[names[i], names[j]],
                 )
 
@@ -247,9 +245,9 @@ def check_move_signs(stations: list[StationObservation]) -> None:
             best, best_name = r, s.name
     if best_name is not None and best < 0.1 * base:
         raise DegenerateDataError(
-            f"station {best_name}: its move looks recorded with the wrong sign (the camera-side "
-            f"displacements fit {base / best:.0f}× better with the move reversed)",
-            hint=f"check the TCP recorded for {best_name} (sign of the move) and enter it again",
+            message_code="err_move_sign_recorded",
+            params={"station": best_name, "factor": f"{base / best:.0f}"},
+            hint_code="hint_move_sign_recorded", hint_params={"station": best_name},
             station=best_name,
         )
 
@@ -317,10 +315,8 @@ def estimate_axis_matrix(
     if not include_z:
         used = [a for a in used if a < 2]
     if used[:2] != [0, 1] or np.linalg.matrix_rank(M[:, used]) < len(used):
-        raise DegenerateDataError(
-            "the gantry axis matrix needs moves along both X and Y",
-            hint="capture stations moved along X and along Y (the recommended plan)",
-        )
+        raise DegenerateDataError(message_code="err_axis_matrix_needs_xy",
+                                  hint_code="hint_axis_matrix_needs_xy")
     # fit on all moved axes (a Z component must not leak into X/Y), keep the used block
     moved = [a for a in range(3) if np.abs(M[:, a]).max() >= 10.0]
     G_all, *_ = np.linalg.lstsq(M[:, moved], D, rcond=None)

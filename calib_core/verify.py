@@ -95,8 +95,6 @@ def verify(
             e = (t.base - s.tcp) - (R @ c + T)
             pts.append(VerificationPoint(s.name, t.label, t.index, e))
     if not pts:
-        raise DegenerateDataError(
-            "no verification point: no touched circle is seen at any verification station",
-            hint="touch A–D on the moved board and capture at least one station seeing them",
-        )
+        raise DegenerateDataError(message_code="err_no_verification_point",
+                                  hint_code="hint_no_verification_point")
     return VerificationResult(pts, float(tolerance_mm))

@@ -55,7 +55,7 @@ def _uses():
             kw = {k.arg: k.value for k in node.keywords if k.arg}
             splat = any(k.arg is None for k in node.keywords)
             where = f"{rel}:{node.lineno}"
-            if name == "sentence" and node.args:
+            if name in ("sentence", "_sentence") and node.args:
                 params = None if splat else set(kw)
                 yield where, _code_patterns(node.args[0]), params, len(node.args) > 1
             if name == "NextAction" and node.args:
