@@ -158,13 +158,10 @@ def analyse_station(
     if missing:
         items.append(_sentence(
             "circles_without_3d",
-            f"{missing} of {board.count} circles have no valid 3D point under them "
-            "(holes in the cloud): they are left out", n=str(missing), total=str(board.count)))
+            n=str(missing), total=str(board.count)))
     if frac < MIN_VALID_FRACTION:
         items.append(_sentence(
             "low_valid_fraction",
-            f"only {frac:.0%} of the cloud points on the board are valid: check exposure and "
-            "that the board is within the camera's working range, then capture again",
             percent=f"{frac:.0%}"))
     warnings = [w["message"] for w in items]
     rig = board_rigidity(lifted.points, board)  # of the measured centres, before any fit
@@ -294,9 +291,7 @@ def solve_analyses(
     # gross mistakes (names, swapped/flipped TCPs, units, mirrored camera) before any number
     consistency = check_consistency(board, touches, observations, noise=noise)
     consistency_item = _sentence(
-        "data_consistent", f"Touches, moves and the board agree: the largest disagreement is "
-        f"{consistency.worst_mm:.2f} mm (a gross mistake would exceed "
-        f"{consistency.tolerance_mm:.2f} mm).", mm=f"{consistency.worst_mm:.2f}",
+        "data_consistent", mm=f"{consistency.worst_mm:.2f}",
         limit=f"{consistency.tolerance_mm:.2f}")
     check_protocol(observations)
     check_move_signs(observations)
