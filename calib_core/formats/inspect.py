@@ -24,7 +24,8 @@ def _cloud_summary(path: Path, units: str | None, intrinsics) -> dict:
         detected = e.fields.get("detected")
         if units is None and detected in ("m", "mm"):  # not declared: read as detected
             c = load_cloud(path, units=detected, intrinsics=intrinsics)
-        elif units is None and intrinsics is None and "needs the camera intrinsics" in e.message:
+        elif units is None and intrinsics is None and (
+                e.fields.get("message_code") == "err_tiff_needs_intrinsics"):
             return _depth_only_summary(path)
         else:
             raise

@@ -133,3 +133,14 @@ def test_sentences_and_errors_render_from_the_catalog_in_both_languages():
 def test_lang_names_normalise(lang):
     assert catalog.normalize_lang(lang) == "zh-CN"
     assert catalog.normalize_lang("fr") == catalog.normalize_lang(None) == "en"
+
+
+def test_no_control_flow_on_our_own_english():
+    """Branches test codes, never the text of a sentence (third-party texts aside)."""
+    pattern = re.compile(r"""["'][^"']+["']\s+(?:not\s+)?in\s+\w+\.message\b|"""
+                         r"""\.message\.startswith\(|\bwhy\.startswith\(|"""
+                         r"""\[["']message["']\]\.startswith\(""")
+    hits = [f"{p.relative_to(ROOT)}:{i}" for p in SOURCES
+            for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+            if pattern.search(line)]
+    assert not hits, hits
