@@ -183,7 +183,9 @@ def convention_values(R, key: str) -> np.ndarray:
         return np.roll(quat_from_rotation(R), -1)
     if key == "axis_angle":
         return rotvec_from_rotation(R)
-    raise InvalidInputError(f"unknown convention {key!r}", hint=f"use one of {CONVENTION_KEYS}")
+    raise InvalidInputError(message_code="err_export_convention", params={"key": repr(key)},
+                                hint_code="hint_export_convention",
+                                hint_params={"keys": list(CONVENTION_KEYS)})
 
 
 def rotation_from_convention(values, key: str) -> np.ndarray:
@@ -210,7 +212,9 @@ def rotation_from_convention(values, key: str) -> np.ndarray:
         return rotation_from_quat(np.roll(v, 1))
     if key == "axis_angle":
         return rotation_from_rotvec(v)
-    raise InvalidInputError(f"unknown convention {key!r}", hint=f"use one of {CONVENTION_KEYS}")
+    raise InvalidInputError(message_code="err_export_convention", params={"key": repr(key)},
+                                hint_code="hint_export_convention",
+                                hint_params={"keys": list(CONVENTION_KEYS)})
 
 
 def robot_conventions(cam2tool) -> dict[str, Any]:
@@ -368,11 +372,8 @@ def to_csv(verification: VerificationResult | None) -> str:
         When there is no verification (the session has no verification stations/touches).
     """
     if verification is None:
-        raise InvalidInputError(
-            "this calibration has no verification points to export as csv",
-            hint="add verification touches and stations to the session, or choose another format",
-            field="format",
-        )
+        raise InvalidInputError(message_code="err_export_csv_no_verification",
+                                hint_code="hint_export_csv_no_verification", field="format")
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
@@ -405,9 +406,8 @@ def _check_frame(name: str, what: str) -> str:
     ok = name and all(ch.isalnum() or ch in "_/-." for ch in name) and not name[0].isdigit()
     if not ok:
         raise InvalidInputError(
-            f"{what} {name!r} is not a usable ROS frame name",
-            hint="letters, digits, '_', '/', '-', '.'; not starting with a digit",
-            field=what.replace(" ", "_"),
+            message_code="err_export_ros_frame", params={"what": what, "name": repr(name)},
+            hint_code="hint_export_ros_frame", field=what.replace(" ", "_"),
         )
     return name
 
@@ -523,7 +523,8 @@ def export_text(
     if fmt == "conventions":
         return to_conventions(result, lang=lang)
     raise InvalidInputError(
-        f"unknown export format {fmt!r}", hint=f"use one of {', '.join(EXPORT_FORMATS)}",
+        message_code="err_export_format", params={"format": repr(fmt)},
+        hint_code="hint_export_format", hint_params={"formats": list(EXPORT_FORMATS)},
         field="format",
     )
 

@@ -634,11 +634,9 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
     """
     exe = chromium or find_chromium()
     if exe is None:
-        raise PdfRendererMissingError(
-            "no Chromium found to print the report as PDF",
-            hint="install it (Debian: apt-get install chromium, or scripts/ensure-chromium.sh), "
-            "set GANTRYCAL_CHROMIUM, or write the report as .html",
-        )
+        raise PdfRendererMissingError(message_code="err_pdf_no_chromium",
+                                      hint_code="hint_pdf_no_chromium",
+                                      hint_params={"command": "apt-get install chromium"})
     with tempfile.TemporaryDirectory(prefix="gantrycal-pdf-") as tmp:
         src = Path(tmp) / "report.html"
         out = Path(tmp) / "report.pdf"
@@ -653,8 +651,9 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
         try:
             proc = subprocess.run(cmd, capture_output=True, timeout=timeout_s, check=False)
         except subprocess.TimeoutExpired:
-            raise PdfRenderError(f"Chromium did not finish the PDF within {timeout_s:.0f} s",
-                                 hint="write the report as .html instead") from None
+            raise PdfRenderError(message_code="err_pdf_timeout",
+                                 params={"seconds": f"{timeout_s:.0f}"},
+                                 hint_code="hint_pdf_write_html") from None
         if not out.is_file() or out.stat().st_size == 0:
             tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-3:]
             raise PdfRenderError(
@@ -679,8 +678,8 @@ def write_report(outcome, session: Session, path: str | Path, *,
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in (".html", ".htm", ".pdf"):
-        raise InvalidInputError(f"report file {p.name!r} must end in .html or .pdf",
-                                hint="e.g. --out report.html or --out report.pdf", field="out")
+        raise InvalidInputError(message_code="err_report_suffix", params={"name": repr(p.name)},
+                                hint_code="hint_report_suffix", field="out")
     text = build_report_html(outcome, session, created=created, source=source, lang=lang)
     p.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pdf":
