@@ -214,16 +214,14 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
     if body.tcp is not None:
         p = np.asarray(body.tcp, float)
         if p.shape != (3,) or not np.isfinite(p).all():
-            raise InvalidInputError("tcp must be three finite numbers [x, y, z] in mm",
-                                    field="tcp")
+            raise InvalidInputError(message_code="err_transform_tcp", field="tcp")
     else:
         p, _ = svc.robot.require(robot)
     pts = np.asarray(body.points, float).reshape(-1, 3)
     if not np.isfinite(pts).all():
         bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-        raise InvalidInputError(
-            f"points[{bad}] must be three finite numbers [x, y, z] in mm",
-            hint="drop invalid (NaN) camera points before sending", field=f"points[{bad}]")
+        raise InvalidInputError(message_code="err_transform_point", params={"index": str(bad)},
+                                hint_code="hint_transform_drop_nan", field=f"points[{bad}]")
     base = base_from_camera(camera2tool, pts, p)  # the one place this map is written
     return {"Points": base.reshape(-1).tolist(), "CalibrationId": int(cal_id),
             "_extra": {"calibration_id": cal_id, "robot_id": robot, "camera_id": camera,

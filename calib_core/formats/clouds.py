@@ -57,9 +57,8 @@ def read_npy_stream(fp, *, name: str, max_pixels: int = MAX_PIXELS) -> np.ndarra
         ) from None
     if dtype.hasobject:
         raise InvalidInputError(
-            f"{name}: holds Python objects (dtype {dtype}); pickled data is never loaded",
-            hint="save a plain float32 array: numpy.save(path, xyz.astype('float32'))",
-            file=name,
+            message_code="err_npy_objects", params={"name": name, "dtype": str(dtype)},
+            hint_code="hint_npy_objects", file=name,
         )
     if (not all(isinstance(d, int) and d >= 0 for d in shape) or dtype.kind not in "biuf"
             or dtype.itemsize == 0 or dtype.subdtype is not None):

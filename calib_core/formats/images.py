@@ -184,7 +184,8 @@ def image_from_intensity(cloud_or_intensity, *, name: str = "cloud") -> np.ndarr
     f = a.astype(np.float64)
     finite = np.isfinite(f)
     if not finite.any():
-        raise InvalidInputError(f"{name}: the intensity channel has no finite value", file=name)
+        raise InvalidInputError(message_code="err_intensity_not_finite", params={"name": name},
+                                file=name)
     f = np.where(finite, f, 0.0)
     lo, hi = float(f[finite].min()), float(f[finite].max())
     if lo >= 0 and hi <= 1.0 and np.issubdtype(a.dtype, np.floating):

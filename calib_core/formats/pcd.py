@@ -144,25 +144,25 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
         csize, usize = struct.unpack_from("<II", data, offset)
         need = n * dt.itemsize
         if usize != need:
-            raise _bad(name, f"the compressed block holds {usize:,} bytes but the header "
-                             f"promises {hdr['width']}×{hdr['height']} points × {dt.itemsize} "
-                             f"bytes = {need:,}", expected_bytes=need, actual_bytes=usize)
+            raise _bad(name, code="err_pcd_lzf_size",
+                       params={"n": f"{usize:,}", "w": str(hdr["width"]), "h": str(hdr["height"]),
+                               "item": str(dt.itemsize), "need": f"{need:,}"},
+                       expected_bytes=need, actual_bytes=usize)
         have = len(data) - offset - 8
         if csize > have:
             raise _bad(name, code="err_pcd_truncated_block",
                        params={"expected": f"{csize:,}", "actual": f"{have:,}"},
                        hint_code="hint_cut_short", expected_bytes=csize, actual_bytes=have)
         if usize > 100 * csize + 64:  # LZF expands at most ~88×: refuse before allocating
-            raise _bad(name, f"the compressed block ({csize:,} bytes) cannot hold the "
-                             f"{usize:,} bytes the header promises (truncated or corrupt)",
+            raise _bad(name, code="err_pcd_lzf_truncated",
+                       params={"csize": f"{csize:,}", "n": f"{usize:,}"},
                        expected_bytes=need, actual_bytes=csize)
         try:
             raw = lzf.decompress(data[offset + 8 : offset + 8 + csize], usize) if csize else b""
         except ValueError:
             raw = None
         if raw is None or len(raw) != usize:
-            raise _bad(name, "the LZF-compressed data is corrupt (it does not decompress to "
-                             f"{usize:,} bytes)")
+            raise _bad(name, code="err_pcd_lzf_corrupt", params={"n": f"{usize:,}"})
         out, pos = {}, 0
         for f in dt.names:
             base, shape = dt.fields[f][0].base, dt.fields[f][0].shape
@@ -177,8 +177,8 @@ def _decode(data: bytes, offset: int, hdr: dict, dt: np.dtype, name: str) -> dic
     try:
         table = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2, comments=None)
     except ValueError as e:
-        raise _bad(name, f"malformed ascii data ({plain_detail(e)})",
-                   hint=f"each line must hold {ncols} numbers (nan for invalid points)") from None
+        raise _bad(name, code="err_pcd_ascii", params={"detail": plain_detail(e)},
+                   hint_code="hint_pcd_ascii", hint_params={"n": str(ncols)}) from None
     if table.size == 0:
         table = table.reshape(0, ncols)
     if table.shape[1] != ncols or table.shape[0] != n:

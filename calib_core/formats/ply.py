@@ -145,7 +145,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
             table = np.loadtxt(io.StringIO(text), dtype=np.float64, ndmin=2, skiprows=skip,
                                max_rows=n, comments=None)
         except ValueError as e:
-            raise _bad(name, f"malformed ascii vertex data ({plain_detail(e)})") from None
+            raise _bad(name, code="err_ply_ascii", params={"detail": plain_detail(e)}) from None
         if table.shape != (n, len(props)):
             raise _bad(name, code="err_ply_ascii_count",
                        params={"n": f"{n:,}", "cols": str(len(props)),
@@ -156,8 +156,7 @@ def read_ply(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     else:
         for ename, count, eprops in hdr["elements"][:vi]:
             if any(t is None for _, t in eprops):
-                raise _bad(name, f"element {ename!r} with list properties precedes the "
-                                 "vertices; write the vertex element first")
+                raise _bad(name, code="err_ply_list_first", params={"element": repr(ename)})
             offset += count * sum(np.dtype(t).itemsize for _, t in eprops)
         dt = np.dtype([(p, bo + t) for p, t in props])
         need, have = n * dt.itemsize, len(data) - offset
