@@ -1,26 +1,49 @@
-"""CPU time of ``solve_lsq`` against the number of stations (3…200), on exact synthetic data.
+"""CPU time of the solve against the number of stations (3…200), on rendered sessions.
 
-Prints a markdown table (quoted in docs/benchmarks.md): median CPU time (time.process_time,
-not inflated by other processes on shared cores) over repeats, per station count, and the
-ratio to the 5-station solve. Stations: the paper's three, then random moves of 15–60 mm in
-X, Y and Z around P0; 44 circles (4 × 11 board), four touched corners, the default noise
-(camera 0.01, robot 0.01, touch 0.02 mm).
+Prints a markdown table (quoted in docs/benchmarks.md): per station count the median CPU time
+(time.process_time: not inflated by other processes on shared cores, but a busy machine still
+slows caches, so the load is printed) of
 
-Usage: python benchmarks/solve_time.py [--stations 3 5 ...] [--repeats 7] [--baseline-rev REV]
-``--baseline-rev`` also times the solver of that git revision (its calib_core exported to a
-temp dir and run in a subprocess on the same sessions) in an extra column.
+- ``solve``: :func:`calib_core.solve.solve` as :func:`calib_core.pipeline.solve_analyses` calls
+  it (``lsq``, the session's noise prior, variance components estimated, refusal checks);
+- ``step 2``: the whole :func:`calib_core.pipeline.solve_analyses`, what ``gantrycal solve`` and
+  the service run after detection and lifting (consistency check, protocol checks, systematic
+  errors, the solve, its diagnostics), defaults (``lsq`` + ``plane``, no corrections);
+
+and the ratio of each to its 5-station time. Per session the median over ``--repeats`` runs,
+per row the median over the sessions.
+
+Data (``--data rendered``, default): each seed is its own harsh rig (``rig_config("real",
+seed)``, the simulator of accuracy.py, nothing of its truth handed over); stations P0, PX, PY
+(the paper's 40 mm moves), then random moves within the recommended plan's envelope (±40 mm in
+X and Y, 0–40 mm in Z, ≥ 15 mm from P0); every capture detected and lifted (``plane``) as the
+CLI does; a station whose grid is not found is replaced by another draw. The first ``n``
+stations of a session make its ``n``-station row. ``--seeds`` sessions of 14 stations serve the
+rows up to 14 stations, the first ``--big-seeds`` of them are rendered up to the largest count.
+Rendered sessions are cached (reduced to their analyses) in the temp dir, keyed by the source
+of simulate/detect/lift/board/pipeline. ``--data synthetic``: the exact-model sessions of
+tests/core/synthetic.py (44 circles, 4 touches; timed ``solve`` only).
+
+Usage: python benchmarks/solve_time.py [--stations 3 5 ...] [--seeds 16] [--big-seeds 2]
+       [--repeats 15] [--data rendered|synthetic] [--baseline-rev REV] [--jobs 2]
+``--baseline-rev`` also times the calib_core of that git revision (exported to a temp dir and
+run in a subprocess on the same sessions) in extra columns.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
+import pickle
+import statistics
 import subprocess
 import sys
 import tarfile
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -30,13 +53,72 @@ sys.path.insert(0, str(ROOT))
 if os.environ.get("GANTRYCAL_CORE"):  # --baseline-rev: that revision's calib_core first
     sys.path.insert(0, os.environ["GANTRYCAL_CORE"])
 
-from calib_core.solve import solve_lsq  # noqa: E402
-from tests.core.synthetic import P0, PAPER_TCPS, observe, random_rig  # noqa: E402
+from calib_core.board import CORNER_NAMES  # noqa: E402
+from calib_core.options import SolveOptions  # noqa: E402
+from calib_core.pipeline import (  # noqa: E402
+    analyse_station,
+    noise_from_meta,
+    solve_analyses,
+    touch_observations,
+)
+from calib_core.session import Session, Station  # noqa: E402
+from calib_core.simulate import SimRig, rig_config  # noqa: E402
+from calib_core.solve import solve  # noqa: E402
 
 COUNTS = (3, 5, 10, 14, 25, 50, 100, 200)
+SMALL = 14  # stations rendered for the seeds beyond --big-seeds
+PLAN_STEP_MM = 40.0
 
 
-def session(n: int, seed: int):
+# ------------------------------------------------------------------------------ sessions
+def _cache_key() -> str:
+    h = hashlib.sha256()
+    for f in ("simulate.py", "detect.py", "lift.py", "board.py", "pipeline.py", "session.py"):
+        h.update((ROOT / "calib_core" / f).read_bytes())
+    return h.hexdigest()[:12]
+
+
+def render(task):
+    """(seed, n_stations, cache dir) → (session without captures, [StationAnalysis] × n)."""
+    seed, n, cache = task
+    path = Path(cache) / f"real-{seed}-{n}.pkl" if cache else None
+    if path is not None and path.exists():
+        return pickle.loads(path.read_bytes())
+    cfg = rig_config("real", seed=seed)
+    rig = SimRig(cfg, seed)
+    session = Session(board=rig.board, meta={"source": "simulated", "seed": int(seed)})
+    for k in CORNER_NAMES:  # as simulate_session: touches A–D first, then the captures
+        session.touches.append(session.make_touch(rig.touch(corner=k), corner=k))
+    p0 = np.asarray(cfg.p0_tcp, dtype=float)
+    s = PLAN_STEP_MM
+    planned = [p0, p0 + [s, 0.0, 0.0], p0 + [0.0, s, 0.0]]
+    rng = np.random.default_rng(1000 + seed)
+    analyses = []
+    while len(analyses) < n:
+        if len(analyses) < 3:
+            tcp = planned[len(analyses)]
+        else:
+            m = rng.uniform([-s, -s, 0.0], [s, s, s])
+            if np.linalg.norm(m) < 15.0:
+                continue
+            tcp = p0 + m
+        cap = rig.capture(tcp)
+        name = ("P0", "PX", "PY")[len(analyses)] if len(analyses) < 3 else f"S{len(analyses)}"
+        a = analyse_station(Station(name, cap.tcp_reported, cap.cloud, cap.image), rig.board)
+        if a.usable or len(analyses) < 3:  # the paper's three are kept as captured
+            analyses.append(a)
+    out = (session, analyses)
+    if path is not None:
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(pickle.dumps(out))
+        tmp.replace(path)
+    return out
+
+
+def synthetic(n: int, seed: int):
+    """Exact-model stations and touches of tests/core/synthetic.py (the earlier benchmark)."""
+    from tests.core.synthetic import P0, PAPER_TCPS, observe, random_rig
+
     rng = np.random.default_rng(seed)
     board, R, T, b = random_rig(rng)
     extra = []
@@ -48,61 +130,125 @@ def session(n: int, seed: int):
                    touch_sigma=0.02)
 
 
-def times(counts, repeats):
+# ------------------------------------------------------------------------------ timing
+def _cpu_ms(fn, repeats):
+    t = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        fn()
+        t.append(time.process_time() - c0)
+    return statistics.median(t) * 1e3
+
+
+def times(args, sessions):
+    """{n: {"solve": ms, "step2": ms, "sessions": k}} (medians over sessions)."""
     rows = {}
-    for n in counts:
-        t = []
-        for rep in range(repeats):
-            stations, touches = session(n, rep)
-            c0 = time.process_time()
-            solve_lsq(stations, touches)
-            t.append(time.process_time() - c0)
-        rows[n] = float(np.median(t)) * 1e3
+    options = SolveOptions()
+    for n in args.stations:
+        solve_ms, step_ms = [], []
+        if args.data == "synthetic":
+            for seed in range(args.seeds):
+                st, tc = synthetic(n, seed)
+                solve_ms.append(_cpu_ms(lambda st=st, tc=tc: solve(st, tc), args.repeats))
+        else:
+            for session, analyses in sessions:
+                if len(analyses) < n:
+                    continue
+                part = analyses[:n]
+                obs = [a.observation() for a in part]
+                touches = touch_observations(session.board, session.touches)
+                noise = noise_from_meta(session.meta)
+                solve_ms.append(_cpu_ms(
+                    lambda obs=obs, tc=touches, nz=noise: solve(obs, tc, method="lsq", noise=nz),
+                    args.repeats))
+                step_ms.append(_cpu_ms(
+                    lambda s=session, p=part: solve_analyses(s, p, options), args.repeats))
+        if solve_ms:
+            rows[n] = {"solve": statistics.median(solve_ms),
+                       "step2": statistics.median(step_ms) if step_ms else None,
+                       "sessions": len(solve_ms)}
     return rows
 
 
-def baseline(rev, counts, repeats):
-    """Median CPU ms of the solver at git revision ``rev`` (subprocess, same sessions)."""
+def baseline(args):
+    """The same timing with the calib_core of git revision ``args.baseline_rev``."""
     with tempfile.TemporaryDirectory() as d:
-        tar = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "calib_core"],
-                             capture_output=True, check=True).stdout
+        tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline_rev,
+                              "calib_core"], capture_output=True, check=True).stdout
         tf = Path(d) / "core.tar"
         tf.write_bytes(tar)
         with tarfile.open(tf) as t:
             t.extractall(d, filter="data")
-        out = subprocess.run(
-            [sys.executable, __file__, "--json", "--repeats", str(repeats), "--stations",
-             *map(str, counts)], env={**os.environ, "GANTRYCAL_CORE": d},
-            capture_output=True, text=True, check=True).stdout
+        argv = [sys.executable, __file__, "--json", "--repeats", str(args.repeats),
+                "--seeds", str(args.seeds), "--big-seeds", str(args.big_seeds), "--data",
+                args.data, "--cache", str(args.cache), "--stations", *map(str, args.stations)]
+        out = subprocess.run(argv, env={**os.environ, "GANTRYCAL_CORE": d},
+                             capture_output=True, text=True, check=True).stdout
     return {int(k): v for k, v in json.loads(out).items()}
+
+
+def _ratio(rows, n, key):
+    v, v5 = rows[n][key], rows.get(5, {}).get(key)
+    return f"{v / v5:.1f}×" if v is not None and v5 else "–"
+
+
+def _ms(v):
+    return "–" if v is None else f"{v:.1f}"
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--stations", type=int, nargs="+", default=list(COUNTS))
-    ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--big-seeds", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--data", choices=["rendered", "synthetic"], default="rendered")
+    ap.add_argument("--jobs", type=int, default=1, help="render processes")
+    ap.add_argument("--cache", default=None, help="cache folder (default: in the temp dir)")
     ap.add_argument("--baseline-rev", default=None)
     ap.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    rows = times(args.stations, args.repeats)
+    sessions = []
+    if args.data == "rendered":
+        if args.cache is None:
+            args.cache = Path(tempfile.gettempdir()) / "gantrycal-solve-time" / _cache_key()
+        Path(args.cache).mkdir(parents=True, exist_ok=True)
+        big = max(max(args.stations), SMALL)
+        tasks = [(s, big if s < args.big_seeds else SMALL, str(args.cache))
+                 for s in range(args.seeds)]
+        t0 = time.time()
+        if args.jobs > 1:
+            with ProcessPoolExecutor(args.jobs) as ex:
+                sessions = list(ex.map(render, tasks))
+        else:
+            sessions = [render(t) for t in tasks]
+        print(f"# rendered/loaded {len(tasks)} sessions in {time.time() - t0:.0f} s",
+              file=sys.stderr)
+    load0 = os.getloadavg()[0]
+    rows = times(args, sessions)
+    load1 = os.getloadavg()[0]
     if args.json:
         print(json.dumps(rows))
         return
-    base = baseline(args.baseline_rev, args.stations, args.repeats) if args.baseline_rev \
-        else None
-    cmd = "python benchmarks/solve_time.py" + (
-        f" --baseline-rev {args.baseline_rev}" if base else "")
+    base = baseline(args) if args.baseline_rev else None
+    cmd = "python benchmarks/solve_time.py" + "".join(
+        f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
     print(f"## Solve time vs stations: `{cmd}`\n")
-    print(f"median CPU ms over {args.repeats} sessions (44 circles, 4 touches)\n")
-    hdr = "| stations | CPU ms | ÷ 5-station time |"
+    what = ("rendered `real` sessions" if args.data == "rendered"
+            else "synthetic exact-model sessions (44 circles, 4 touches)")
+    print(f"median CPU ms ({args.repeats} runs per session, median over sessions) on {what}; "
+          f"load average {load0:.1f} → {load1:.1f} on {os.cpu_count()} cores\n")
+    hdr = "| stations | sessions | solve CPU ms | ÷ 5 stations | step 2 CPU ms | ÷ 5 stations |"
     if base:
-        hdr += f" {args.baseline_rev} (dense) CPU ms | ÷ 5-station time |"
+        hdr += f" {args.baseline_rev} solve | {args.baseline_rev} step 2 |"
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
-    for n, ms in rows.items():
-        line = f"| {n} | {ms:.1f} | " + (f"{ms / rows[5]:.1f}× |" if 5 in rows else "– |")
+    for n, r in rows.items():
+        line = (f"| {n} | {r['sessions']} | {_ms(r['solve'])} | {_ratio(rows, n, 'solve')} | "
+                f"{_ms(r['step2'])} | {_ratio(rows, n, 'step2')} |")
         if base:
-            line += f" {base[n]:.1f} | " + (f"{base[n] / base[5]:.1f}× |" if 5 in base else "– |")
+            b = base.get(n, {})
+            line += f" {_ms(b.get('solve'))} | {_ms(b.get('step2'))} |"
         print(line)
 
 
