@@ -50,17 +50,35 @@ class JointProblem:
         self.circles = np.flatnonzero(vis.any(axis=0))
         col_of = -np.ones(N, dtype=int)
         col_of[self.circles] = np.arange(len(self.circles))
-        K = self.K = len(self.circles)
-        self.cam_s, cam_k = np.nonzero(vis)
-        self.cam_col = col_of[cam_k]
-        self.c_obs = C[self.cam_s, cam_k]  # (n_cam, 3)
+        self.K = len(self.circles)
+        self.cam_s, self._cam_k = np.nonzero(vis)
+        self.cam_col = col_of[self._cam_k]
+        self.c_obs = C[self.cam_s, self._cam_k]  # (n_cam, 3)
         self.n_cam = len(self.cam_s)
-        self.w_cam_obs = w_cam[self.cam_s, cam_k]
-        self.cam_scale = np.sqrt(self.w_cam_obs) / sigma_c  # (n_cam,)
         self.tcps = tcps
-        self.sigma = {"camera": sigma_c, "robot": sigma_r, "touch": sigma_t}
         self.touch_col = col_of[touch_k]
         self.touch_base = touch_base
+        # bincount bins of the twelve right-hand-side columns of linear_solution (_At_cam)
+        cols = np.arange(12)
+        self._bins12 = ((self.cam_s[:, None] * 12 + cols).ravel(),
+                        (self.cam_col[:, None] * 12 + cols).ravel())
+        self._set_weights(w_cam, w_touch, sigma_c, sigma_r, sigma_t)
+
+    def reweighted(self, w_cam, w_touch, sigma_c, sigma_r, sigma_t) -> JointProblem:
+        """The same observations with other robust weights and σ's (the layout is reused)."""
+        new = object.__new__(JointProblem)
+        for k in ("S", "circles", "K", "cam_s", "_cam_k", "cam_col", "c_obs", "n_cam", "tcps",
+                  "touch_col", "touch_base", "_bins12"):
+            setattr(new, k, getattr(self, k))
+        new._set_weights(w_cam, w_touch, sigma_c, sigma_r, sigma_t)
+        return new
+
+    def _set_weights(self, w_cam, w_touch, sigma_c, sigma_r, sigma_t) -> None:
+        """Weight-dependent parts: whitening scales, normal-matrix blocks, reduced inverses."""
+        S, K, touch_base = self.S, self.K, self.touch_base
+        self.w_cam_obs = w_cam[self.cam_s, self._cam_k]
+        self.cam_scale = np.sqrt(self.w_cam_obs) / sigma_c  # (n_cam,)
+        self.sigma = {"camera": sigma_c, "robot": sigma_r, "touch": sigma_t}
         self.w_touch = w_touch
         self.touch_scale = np.sqrt(w_touch) / sigma_t  # (J, 3)
         q = self.cam_scale**2
@@ -90,7 +108,7 @@ class JointProblem:
             self.Z.append(np.linalg.inv(M))
         # fixed (R-independent) part of Aᵀy: robot and touch rows
         self.g_fixed = np.zeros((3, 1 + S + K))
-        self.g_fixed[:, 1:1 + S] = (tcps / sigma_r**2).T
+        self.g_fixed[:, 1:1 + S] = (self.tcps / sigma_r**2).T
         for a in range(3):
             self.g_fixed[a, 1 + S:] = np.bincount(
                 self.touch_col, self.touch_scale[:, a] ** 2 * touch_base[:, a], K)
@@ -102,12 +120,16 @@ class JointProblem:
         m = v.shape[1]
         out = np.empty((1 + self.S + self.K, m))
         out[0] = sv.sum(axis=0)
-        cols = np.arange(m)
-        out[1:1 + self.S] = np.bincount(
-            (self.cam_s[:, None] * m + cols).ravel(), sv.ravel(), self.S * m).reshape(self.S, m)
-        out[1 + self.S:] = -np.bincount(
-            (self.cam_col[:, None] * m + cols).ravel(), sv.ravel(), self.K * m
-        ).reshape(self.K, m)
+        if m == 12:
+            bin_s, bin_k = self._bins12
+        else:
+            cols = np.arange(m)
+            bin_s = (self.cam_s[:, None] * m + cols).ravel()
+            bin_k = (self.cam_col[:, None] * m + cols).ravel()
+        flat = sv.ravel()
+        out[1:1 + self.S] = np.bincount(bin_s, flat, self.S * m).reshape(self.S, m)
+        out[1 + self.S:] = np.bincount(bin_k, flat, self.K * m).reshape(self.K, m)
+        np.negative(out[1 + self.S:], out=out[1 + self.S:])
         return out
 
     def _A_cam(self, x):
@@ -123,18 +145,20 @@ class JointProblem:
         x_t = (g_t - self.N_tz @ x_z) / self.d_t[:, None]
         return np.concatenate([x_z[:1], x_t, x_z[1:]])
 
-    def rhs_cam(self, R):
-        """Whitened camera right-hand side −(R·c)·√w/σ_c (n_cam, 3) and R·c (n_cam, 3)."""
-        rc = self.c_obs @ R.T
-        return -rc * self.cam_scale[:, None], rc
+    def _rhs_columns(self, R):
+        """Camera rows of [y_a, D_0a, D_1a, D_2a] for a = x, y, z: (n_cam, 3 axes, 4).
 
-    def _d_rhs(self, rc):
-        """∂y/∂ω_j (camera rows) for R ← exp([ω])·R: (3 j, n_cam, 3 axes)."""
-        v = -rc * self.cam_scale[:, None]
-        x, y, z = v.T
-        zero = np.zeros_like(x)
-        return np.stack([np.column_stack(c) for c in
-                         ((zero, -z, y), (z, zero, -x), (-y, x, zero))])  # e_j × v
+        y = −(R·c)·√w/σ_c; D_j = ∂y/∂ω_j = e_j × y for R ← exp([ω])·R.
+        """
+        v = -(self.c_obs @ R.T) * self.cam_scale[:, None]
+        Y = np.zeros((self.n_cam, 3, 4))
+        Y[:, :, 0] = v
+        x, y, z = v[:, 0], v[:, 1], v[:, 2]
+        # column 1 + j, axis a: (e_j × v)_a
+        Y[:, 1, 1], Y[:, 2, 1] = -z, y
+        Y[:, 0, 2], Y[:, 2, 2] = z, -x
+        Y[:, 0, 3], Y[:, 1, 3] = -y, x
+        return Y
 
     def linear_solution(self, R):
         """θ (1 + S + K, 3) for this R, plus what the rotation step needs.
@@ -142,11 +166,11 @@ class JointProblem:
         Returns θ, θ_d (3 j, p, 3 axes) = N⁻¹AᵀD_j, D (3, n_cam, 3), and the camera rows of the
         projected right-hand side P·y (n_cam, 3) and derivatives P·D (3, n_cam, 3).
         """
-        y, rc = self.rhs_cam(R)
-        D = self._d_rhs(rc)
         # columns [y_a, D_0a, D_1a, D_2a] for a = x, y, z: the camera rows of A are the same for
         # every axis, so Aᵀ is applied to all twelve at once
-        Y = np.concatenate([y[None], D]).transpose(1, 2, 0).reshape(self.n_cam, 12)
+        Y3 = self._rhs_columns(R)
+        D = Y3[:, :, 1:].transpose(2, 0, 1)
+        Y = Y3.reshape(self.n_cam, 12)
         G = self._At_cam(Y)
         G[:, 0::4] += self.g_fixed.T
         if self.Z[0] is self.Z[1] is self.Z[2]:
@@ -173,8 +197,7 @@ class JointProblem:
             step = -np.linalg.solve(H, np.einsum("ina,na->i", D, Py))
             R = rotation_from_rotvec(step) @ R
             if np.linalg.norm(step) < 1e-7:
-                theta = theta + np.einsum("jpa,j->pa", theta_d, step)
-                Py = Py + np.einsum("jna,j->na", PD, step)
+                theta = theta + (step @ theta_d.reshape(3, -1)).reshape(theta.shape)
                 return R, theta, H, theta_d, PD
             sol = self.linear_solution(R)
         theta, theta_d, D, Py, PD = sol

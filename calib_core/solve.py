@@ -438,7 +438,11 @@ def procrustes_rotation(
     """
     C = np.array([s.centres_cam for s in stations])  # (S, N, 3)
     tcp = np.array([s.tcp for s in stations])  # (S, 3)
-    vis = np.all(np.isfinite(C), axis=2)
+    return _procrustes(C, tcp, np.all(np.isfinite(C), axis=2), weights)
+
+
+def _procrustes(C, tcp, vis, weights=None) -> np.ndarray:
+    """:func:`procrustes_rotation` of centres C (S, N, 3, NaN = not seen), TCPs (S, 3)."""
     W = vis.astype(float) if weights is None else np.where(vis, weights, 0.0)
     wsum = W.sum(axis=0)  # (N,)
     use = wsum > 0
@@ -489,14 +493,13 @@ def solve_lsq(
     tcps = np.array([s.tcp for s in stations])
 
     # 1) rotation: Procrustes over all displacements, Huber re-weighting against bad lifts
-    R = procrustes_rotation(stations)
+    R = _procrustes(Cn, tcps, vis)
     w_cam = vis.astype(float)
     for _ in range(2):
         resid = _displacement_residuals(Cn, tcps, R, vis)
         scale = robust_scale(resid[vis], floor=1e-6)
         w_cam = np.where(vis, huber_weights(resid / scale, 2.5), 0.0)
-        obs = [StationObservation(s.name, s.tcp, Cn[i]) for i, s in enumerate(stations)]
-        R = procrustes_rotation(obs, w_cam)
+        R = _procrustes(Cn, tcps, vis, w_cam)
 
     # 2) translation: every touched circle at every station that sees it, robust per axis
     touch_k = np.array([t.index for t in touches])
@@ -530,10 +533,12 @@ def solve_lsq(
         fixed = {"camera"} if noise.camera_mm is not None else set()
         if not noise.estimate:
             fixed |= {"robot", "touch"}
+        layout = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                              sigma["camera"], sigma["robot"], sigma["touch"])
         for _attempt in range(2):
             for it in range(MAX_REWEIGHT):
-                prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    sigma["camera"], sigma["robot"], sigma["touch"])
+                prob = layout if it == 0 and _attempt == 0 else layout.reweighted(
+                    w_cam, w_touch, sigma["camera"], sigma["robot"], sigma["touch"])
                 R, theta, H, theta_d, PD = prob.optimize_rotation(R)
                 T = theta[0]
                 cam_res, rob_res, touch_res = prob.residuals(R, theta)
@@ -567,7 +572,8 @@ def solve_lsq(
                 w_cam_new = np.zeros_like(w_cam)
                 w_cam_new[prob.cam_s, prob.circles[prob.cam_col]] = huber_weights(
                     cam_norm / (new_sigma["camera"] * np.sqrt(3)), 2.5)
-                done = np.allclose(w_touch_new, w_touch, atol=1e-4) and all(
+                done = bool((np.abs(w_touch_new - w_touch) <= 1e-4 + 1e-5 * np.abs(w_touch)
+                             ).all()) and all(
                     abs(new_sigma[g] - sigma[g]) < SIGMA_RTOL * sigma[g] for g in sigma)
                 w_touch, w_cam, sigma = w_touch_new, w_cam_new, new_sigma
                 if done:  # the weights of this fit are (to 1e-4 / 2 %) the re-estimated ones
@@ -591,8 +597,8 @@ def solve_lsq(
                 for g in sigma}
         cov_prob = prob
         if any(f > 1.0 + 1e-3 for f in infl.values()):
-            cov_prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
+            cov_prob = layout.reweighted(w_cam, w_touch,
+                                         *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
         _, theta_c, H_c, theta_d_c, _ = cov_prob.optimize_rotation(R, iters=0)
         cov_w, cov_T = cov_prob.covariance(R, theta_c, H_c, theta_d_c, s2)
         sig_R = np.degrees(np.sqrt(np.diag(cov_w)))
