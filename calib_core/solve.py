@@ -44,7 +44,7 @@ import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
 from .joint import GROUPS, JointProblem
-from .robust import danish_mean, danish_weights, huber_weights, robust_scale
+from .robust import MAD_TO_SIGMA, danish_mean, danish_weights, huber_weights, robust_scale
 from .transforms import (
     euler_from_rotation,
     nearest_rotation,
@@ -751,22 +751,32 @@ def _displacement_residuals(Cn, tcps, R, vis):
 
 
 def _robust_mean_per_axis(x, prior_sigma):
-    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples)."""
-    x = np.asarray(x, dtype=float)
-    mean = np.empty(x.shape[1])
-    w = np.empty_like(x)
-    for a in range(x.shape[1]):
-        col = x[:, a]
-        m = float(np.median(col))
-        for _ in range(50):
-            scale = robust_scale(col - m, floor=3 * prior_sigma)
-            wa = danish_weights((col - m) / scale, 1.5)
-            m_new = float((wa * col).sum() / wa.sum())
-            if abs(m_new - m) < 1e-12:
-                break
-            m = m_new
-        mean[a], w[:, a] = m, wa
-    return mean, w
+    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples).
+
+    The axes are iterated together (each stops when its mean moves less than 1e-12 mm), with
+    the same arithmetic per axis as one axis at a time.
+    """
+    X = np.ascontiguousarray(np.asarray(x, dtype=float).T)  # (axes, samples)
+    n_ax = X.shape[0]
+    m = np.median(X, axis=1)
+    mean = np.empty(n_ax)
+    w = np.empty_like(X)
+    active = np.ones(n_ax, dtype=bool)
+    floor = 3 * prior_sigma
+    for _ in range(50):
+        d = X - m[:, None]
+        scale = np.maximum(MAD_TO_SIGMA * np.median(np.abs(d), axis=1), floor)
+        wa = danish_weights(d / scale[:, None], 1.5)
+        m_new = (wa * X).sum(axis=1) / wa.sum(axis=1)
+        settled = active & (np.abs(m_new - m) < 1e-12)
+        w[active] = wa[active]
+        mean[settled] = m[settled]
+        active &= ~settled
+        if not active.any():
+            break
+        m = np.where(active, m_new, m)
+    mean[active] = m[active]
+    return mean, w.T
 
 
 def solve(
