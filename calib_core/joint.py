@@ -88,9 +88,9 @@ class JointProblem:
         n_Tt = np.bincount(self.cam_s, q, S)
         n_Tb = -np.bincount(self.cam_col, q, K)
         self.d_t = n_Tt + 1.0 / sigma_r**2  # diagonal TCP block
-        n_tb = np.zeros((S, K))
-        n_tb[self.cam_s, self.cam_col] = -q  # each (station, circle) pair occurs once
-        self.N_tz = np.column_stack([n_Tt, n_tb])  # (S, 1 + K): TCPs × [T, circles]
+        N_tz = self.N_tz = np.zeros((S, 1 + K))  # TCPs × [T, circles]
+        N_tz[:, 0] = n_Tt
+        N_tz[:, 1:][self.cam_s, self.cam_col] = -q  # each (station, circle) pair occurs once
         self.B = self.N_tz / self.d_t[:, None]  # D_t⁻¹·N_tz
         schur_t = self.N_tz.T @ self.B  # N_zt·D_t⁻¹·N_tz
         d_b_cam = np.bincount(self.cam_col, q, K)
@@ -107,11 +107,9 @@ class JointProblem:
             M -= schur_t
             self.Z.append(np.linalg.inv(M))
         # fixed (R-independent) part of Aᵀy: robot and touch rows
-        self.g_fixed = np.zeros((3, 1 + S + K))
-        self.g_fixed[:, 1:1 + S] = (self.tcps / sigma_r**2).T
-        for a in range(3):
-            self.g_fixed[a, 1 + S:] = np.bincount(
-                self.touch_col, self.touch_scale[:, a] ** 2 * touch_base[:, a], K)
+        self.g_fixed = np.zeros((1 + S + K, 3))
+        self.g_fixed[1:1 + S] = self.tcps / sigma_r**2
+        np.add.at(self.g_fixed[1 + S:], self.touch_col, self.touch_scale**2 * touch_base)
 
     # ------------------------------------------------------------------ linear algebra
     def _At_cam(self, v):
@@ -172,7 +170,7 @@ class JointProblem:
         D = Y3[:, :, 1:].transpose(2, 0, 1)
         Y = Y3.reshape(self.n_cam, 12)
         G = self._At_cam(Y)
-        G[:, 0::4] += self.g_fixed.T
+        G[:, 0::4] += self.g_fixed
         if self.Z[0] is self.Z[1] is self.Z[2]:
             X = self._solve_normal(0, G)
         else:
@@ -193,15 +191,16 @@ class JointProblem:
         sol = self.linear_solution(R)
         for _ in range(iters):
             theta, theta_d, D, Py, PD = sol
-            H = np.einsum("ina,jna->ij", D, PD)
-            step = -np.linalg.solve(H, np.einsum("ina,na->i", D, Py))
+            Df = D.reshape(3, -1)
+            H = Df @ PD.reshape(3, -1).T
+            step = -np.linalg.solve(H, Df @ Py.ravel())
             R = rotation_from_rotvec(step) @ R
             if np.linalg.norm(step) < 1e-7:
                 theta = theta + (step @ theta_d.reshape(3, -1)).reshape(theta.shape)
                 return R, theta, H, theta_d, PD
             sol = self.linear_solution(R)
         theta, theta_d, D, Py, PD = sol
-        H = np.einsum("ina,jna->ij", D, PD)
+        H = D.reshape(3, -1) @ PD.reshape(3, -1).T
         return R, theta, H, theta_d, PD
 
     # ------------------------------------------------------------------ residuals, statistics
@@ -229,19 +228,19 @@ class JointProblem:
             if id(Z) not in cache:
                 X = -self.B @ Z  # N⁻¹ block TCPs × [T, circles]
                 inv_tt = 1.0 / self.d_t - (X * self.B).sum(axis=1)
-                cache[id(Z)] = X, inv_tt, (
+                cache[id(Z)] = inv_tt, self.q * (
                     Z[0, 0] + inv_tt[self.cam_s] + Z[kk, kk] + 2 * X[self.cam_s, 0]
                     - 2 * Z[0, kk] - 2 * X[self.cam_s, kk])
-            X, inv_tt, h = cache[id(Z)]
-            h_cam[:, a] = self.q * h + ((Hinv @ PD[:, :, a]) * PD[:, :, a]).sum(axis=0)
-            h_rob[:, a] = inv_tt / self.sigma["robot"] ** 2
-            h_touch[:, a] = self.touch_scale[:, a] ** 2 * Z[1 + self.touch_col, 1 + self.touch_col]
-            # rotation contribution on robot and touch rows
-            xd = theta_d[:, :, a]  # (3, p)
-            pd_rob = -(xd[:, 1:1 + S] / self.sigma["robot"]).T  # (S, 3)
-            pd_touch = -(xd[:, 1 + S + self.touch_col] * self.touch_scale[:, a]).T  # (J, 3)
-            h_rob[:, a] += ((pd_rob @ Hinv) * pd_rob).sum(axis=1)
-            h_touch[:, a] += ((pd_touch @ Hinv) * pd_touch).sum(axis=1)
+            inv_tt, h_cam[:, a] = cache[id(Z)]
+            h_rob[:, a] = inv_tt
+            h_touch[:, a] = Z[1 + self.touch_col, 1 + self.touch_col]
+        h_rob /= self.sigma["robot"] ** 2
+        h_touch *= self.touch_scale**2
+        # rotation part: row·H⁻¹·rowᵀ of P·D, on robot/touch rows −(whitened rows of N⁻¹AᵀD)
+        pd_rob = theta_d[:, 1:1 + S, :] / self.sigma["robot"]  # (3 j, S, 3 axes), sign: squared
+        pd_touch = theta_d[:, 1 + S + self.touch_col, :] * self.touch_scale  # (3 j, J, 3 axes)
+        for pd, h in ((PD, h_cam), (pd_rob, h_rob), (pd_touch, h_touch)):
+            h += (np.tensordot(Hinv, pd, axes=1) * pd).sum(axis=0)
         return h_cam, h_rob, h_touch
 
     def covariance(self, R, theta, H, theta_d, s2: float = 1.0):
