@@ -281,10 +281,11 @@ def _check_inputs(
             hint="touch at least one corner circle (A–D) with the TCP; four are recommended",
         )
     count = n.pop()
-    for s in stations:
-        if s.visible.sum() < 3:
+    vis = [s.visible for s in stations]
+    for s, v in zip(stations, vis, strict=True):
+        if v.sum() < 3:
             raise DegenerateDataError(
-                f"station {s.name} sees only {int(s.visible.sum())} circle(s) with a 3D point",
+                f"station {s.name} sees only {int(v.sum())} circle(s) with a 3D point",
                 hint=f"capture {s.name} again with the whole board in view and lit",
                 station=s.name,
             )
@@ -293,7 +294,7 @@ def _check_inputs(
             raise InvalidInputError(f"touch {t.label}: circle index {t.index} not on the board")
         if not np.all(np.isfinite(t.base)):
             raise InvalidInputError(f"touch {t.label}: base coordinates are not finite")
-        if not any(s.visible[t.index] for s in stations):
+        if not any(v[t.index] for v in vis):
             raise DegenerateDataError(
                 f"touched circle {t.label} is not seen at any station",
                 hint=f"make sure circle {t.label} is in view and on valid cloud points",
@@ -452,7 +453,7 @@ def _procrustes(C, tcp, vis, weights=None) -> np.ndarray:
     a = Cz - cbar[None]  # camera displacement from circle mean
     b = -(tcp[:, None, :] - tbar[None])  # minus the robot displacement
     Wm = W * use[None]
-    M = np.einsum("sn,sni,snj->ij", Wm, b, a)  # Σ w b aᵀ
+    M = (Wm[..., None] * b).reshape(-1, 3).T @ a.reshape(-1, 3)  # Σ w b aᵀ
     U, S, Vt = np.linalg.svd(M)
     if S[1] < 1e-9 * max(S[0], 1e-300):
         raise DegenerateDataError(
@@ -688,12 +689,12 @@ def check_determined(result: SolveResult) -> None:
     T = result.T
     sig_R, sig_T = result.rotation_sigma_deg, result.translation_sigma_mm
     finite_sig = not (np.all(np.isnan(sig_R)) and np.all(np.isnan(sig_T)))  # paper: no σ
-    reason = _uncertainty_reason(result)
     if not np.all(np.isfinite(result.cam2tool)) or (
             finite_sig and not (np.all(np.isfinite(sig_R)) and np.all(np.isfinite(sig_T)))):
         raise UncertainSolutionError(
             "the solve gave no finite answer: the data do not determine it",
-            what="not_finite", value=float("nan"), limit=float("nan"), reason=reason)
+            what="not_finite", value=float("nan"), limit=float("nan"),
+            reason=_uncertainty_reason(result))
     if finite_sig and (sig_T.max() > MAX_SIGMA_MM or sig_R.max() > MAX_SIGMA_DEG):
         if sig_T.max() / MAX_SIGMA_MM >= sig_R.max() / MAX_SIGMA_DEG:
             what, value, limit, unit = "translation", float(sig_T.max()), MAX_SIGMA_MM, "mm"
@@ -702,13 +703,14 @@ def check_determined(result: SolveResult) -> None:
         raise UncertainSolutionError(
             f"the {what} is not determined by this data: its 1σ is {_big(value)} {unit} "
             f"(a result needs 1σ ≤ {limit:g} {unit})", what=what, value=value, limit=limit,
-            reason=reason, unit=unit)
+            reason=_uncertainty_reason(result), unit=unit)
     norm = float(np.linalg.norm(T))
     if norm > MAX_TRANSLATION_MM:
         raise UncertainSolutionError(
             f"the camera-to-tool translation comes out {_big(norm)} mm long (more than "
             f"{MAX_TRANSLATION_MM:g} mm): no real camera mount is that far from the tool",
-            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM, reason=reason,
+            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM,
+            reason=_uncertainty_reason(result),
             unit="mm")
 
 
