@@ -239,8 +239,12 @@ class JointProblem:
         # rotation part: row·H⁻¹·rowᵀ of P·D, on robot/touch rows −(whitened rows of N⁻¹AᵀD)
         pd_rob = theta_d[:, 1:1 + S, :] / self.sigma["robot"]  # (3 j, S, 3 axes), sign: squared
         pd_touch = theta_d[:, 1 + S + self.touch_col, :] * self.touch_scale  # (3 j, J, 3 axes)
-        for pd, h in ((PD, h_cam), (pd_rob, h_rob), (pd_touch, h_touch)):
-            h += (np.tensordot(Hinv, pd, axes=1) * pd).sum(axis=0)
+        pd = np.concatenate([PD, pd_rob, pd_touch], axis=1)  # (3 j, n_cam + S + J, 3 axes)
+        rot = ((Hinv @ pd.reshape(3, -1)).reshape(pd.shape) * pd).sum(axis=0)
+        n, J = self.n_cam, len(self.touch_col)
+        h_cam += rot[:n]
+        h_rob += rot[n:n + S]
+        h_touch += rot[n + S:n + S + J]
         return h_cam, h_rob, h_touch
 
     def covariance(self, R, theta, H, theta_d, s2: float = 1.0):

@@ -44,7 +44,7 @@ import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
 from .joint import GROUPS, JointProblem
-from .robust import MAD_TO_SIGMA, danish_mean, danish_weights, huber_weights, robust_scale
+from .robust import MAD_TO_SIGMA, danish_mean, danish_weights, huber_weights
 from .transforms import (
     euler_from_rotation,
     nearest_rotation,
@@ -496,9 +496,10 @@ def solve_lsq(
     # 1) rotation: Procrustes over all displacements, Huber re-weighting against bad lifts
     R = _procrustes(Cn, tcps, vis)
     w_cam = vis.astype(float)
+    displacement_residuals = _displacements(Cn, tcps, vis)
     for _ in range(2):
-        resid = _displacement_residuals(Cn, tcps, R, vis)
-        scale = robust_scale(resid[vis], floor=1e-6)
+        resid = displacement_residuals(R)
+        scale = _mad_scale(resid[vis], floor=1e-6)
         w_cam = np.where(vis, huber_weights(resid / scale, 2.5), 0.0)
         R = _procrustes(Cn, tcps, vis, w_cam)
 
@@ -514,9 +515,9 @@ def solve_lsq(
     T, w_touch = _robust_mean_per_axis(per_touch, noise.touch_mm)
     w_touch = _keep_two_per_axis(w_touch, per_touch - T)
     touch_res = per_touch - T
-    resid = _displacement_residuals(Cn, tcps, R, vis)
+    resid = displacement_residuals(R)
     sigma = {
-        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4),
+        "camera": noise.camera_mm or max(_mad_scale(resid[vis]) / np.sqrt(3), 1e-4),
         "robot": noise.robot_mm,
         "touch": noise.touch_mm,
     }
@@ -565,8 +566,8 @@ def solve_lsq(
                             source[g] = "estimated"
                 elif noise.camera_mm is None:
                     cam_norm = np.linalg.norm(cam_res, axis=1)
-                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
-                scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * new_sigma["touch"])
+                    new_sigma["camera"] = max(_mad_scale(cam_norm) / np.sqrt(3), 1e-4)
+                scale_t = _mad_scale(touch_res, floor=3 * new_sigma["touch"])
                 w_touch_new = _keep_two_per_axis(danish_weights(touch_res / scale_t, 1.5),
                                                  touch_res)
                 cam_norm = np.linalg.norm(cam_res, axis=1)
@@ -743,13 +744,35 @@ _GEOMETRY_REASON = ("the stations and touches do not pin it down: move farther, 
 
 def _displacement_residuals(Cn, tcps, R, vis):
     """|R·(c_sk − c̄_k) + (t_s − t̄_k)| per observation (S, N), mm; 0 where not seen."""
+    return _displacements(Cn, tcps, vis)(R)
+
+
+def _displacements(Cn, tcps, vis):
+    """:func:`_displacement_residuals` as a function of R (the centring done once)."""
     W = vis.astype(float)
     wsum = np.maximum(W.sum(axis=0), 1)
     Cz = np.where(vis[..., None], Cn, 0.0)
     cbar = Cz.sum(axis=0) / wsum[:, None]
     tbar = (W.T @ tcps) / wsum[:, None]
-    r = (Cz - cbar) @ R.T + (tcps[:, None, :] - tbar[None])
-    return np.where(vis, np.linalg.norm(r, axis=2), 0.0)
+    c_centred = Cz - cbar
+    t_centred = tcps[:, None, :] - tbar[None]
+    return lambda R: np.where(vis, np.linalg.norm(c_centred @ R.T + t_centred, axis=2), 0.0)
+
+
+def _mad_scale(v, floor: float = 0.0) -> float:
+    """:func:`calib_core.robust.robust_scale` of finite values (the same number, from one
+    ``np.partition`` instead of ``np.median``'s wrappers: the solve calls it in its loop)."""
+    v = np.abs(np.asarray(v, dtype=float)).ravel()
+    n = v.size
+    if n == 0:
+        return floor
+    h = n // 2
+    if n % 2:
+        med = np.partition(v, h)[h]
+    else:
+        part = np.partition(v, (h - 1, h))
+        med = (part[h - 1] + part[h]) / 2
+    return max(MAD_TO_SIGMA * float(med), floor)
 
 
 def _robust_mean_per_axis(x, prior_sigma):
