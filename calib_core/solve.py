@@ -506,12 +506,9 @@ def solve_lsq(
     # 2) translation: every touched circle at every station that sees it, robust per axis
     touch_k = np.array([t.index for t in touches])
     touch_base = np.array([t.base for t in touches])
-    per_touch = np.array(
-        [
-            np.mean(t.base - tcps[vis[:, t.index]] - C[vis[:, t.index], t.index] @ R.T, axis=0)
-            for t in touches
-        ]
-    )
+    seen_t = vis[:, touch_k]  # (S, J): station s sees touched circle j
+    per_touch = np.where(seen_t[..., None], touch_base[None] - tcps[:, None]
+                         - C[:, touch_k] @ R.T, 0.0).sum(axis=0) / seen_t.sum(axis=0)[:, None]
     T, w_touch = _robust_mean_per_axis(per_touch, noise.touch_mm)
     w_touch = _keep_two_per_axis(w_touch, per_touch - T)
     touch_res = per_touch - T
