@@ -27,7 +27,8 @@ tests/core/synthetic.py (44 circles, 4 touches; timed ``solve`` only).
 Usage: python benchmarks/solve_time.py [--stations 3 5 ...] [--seeds 16] [--big-seeds 2]
        [--repeats 15] [--data rendered|synthetic] [--baseline-rev REV] [--jobs 2]
 ``--baseline-rev`` also times the calib_core of that git revision (exported to a temp dir and
-run in a subprocess on the same sessions) in extra columns.
+run in a subprocess on the same sessions, row by row alternating with this code) in extra
+columns.
 """
 
 from __future__ import annotations
@@ -140,11 +141,11 @@ def _cpu_ms(fn, repeats):
     return statistics.median(t) * 1e3
 
 
-def times(args, sessions):
+def times(args, sessions, counts):
     """{n: {"solve": ms, "step2": ms, "sessions": k}} (medians over sessions)."""
     rows = {}
     options = SolveOptions()
-    for n in args.stations:
+    for n in counts:
         solve_ms, step_ms = [], []
         if args.data == "synthetic":
             for seed in range(args.seeds):
@@ -170,7 +171,7 @@ def times(args, sessions):
     return rows
 
 
-def baseline(args):
+def baseline(args, counts):
     """The same timing with the calib_core of git revision ``args.baseline_rev``."""
     with tempfile.TemporaryDirectory() as d:
         tar = subprocess.run(["git", "-C", str(ROOT), "archive", args.baseline_rev,
@@ -181,7 +182,7 @@ def baseline(args):
             t.extractall(d, filter="data")
         argv = [sys.executable, __file__, "--json", "--repeats", str(args.repeats),
                 "--seeds", str(args.seeds), "--big-seeds", str(args.big_seeds), "--data",
-                args.data, "--cache", str(args.cache), "--stations", *map(str, args.stations)]
+                args.data, "--cache", str(args.cache), "--stations", *map(str, counts)]
         out = subprocess.run(argv, env={**os.environ, "GANTRYCAL_CORE": d},
                              capture_output=True, text=True, check=True).stdout
     return {int(k): v for k, v in json.loads(out).items()}
@@ -225,12 +226,17 @@ def main(argv=None):
         print(f"# rendered/loaded {len(tasks)} sessions in {time.time() - t0:.0f} s",
               file=sys.stderr)
     load0 = os.getloadavg()[0]
-    rows = times(args, sessions)
+    if args.json or not args.baseline_rev:
+        rows, base = times(args, sessions, args.stations), None
+    else:  # row by row, alternating with the baseline, so both see about the same load
+        rows, base = {}, {}
+        for n in args.stations:
+            rows.update(times(args, sessions, [n]))
+            base.update(baseline(args, [n]))
     load1 = os.getloadavg()[0]
     if args.json:
         print(json.dumps(rows))
         return
-    base = baseline(args) if args.baseline_rev else None
     cmd = "python benchmarks/solve_time.py" + "".join(
         f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
     print(f"## Solve time vs stations: `{cmd}`\n")
