@@ -386,6 +386,7 @@ def _setup_section(session: Session, result, outcome) -> str:
         ("stations used", _e(", ".join(result.stations_used))),
         ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
         ("noise model (1σ)", _e(_noise_text(noise))),
+        ("noise in this data (1σ per axis)", _noise_used_html(result)),
     ])
     return ("<div class='cols'><div><h2>Board</h2>" + board + "</div><div><h2>Method</h2>" +
             method + "</div></div>")
@@ -396,6 +397,20 @@ def _noise_text(noise: dict) -> str | None:
     parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
              for k, v in noise.items()]
     return ", ".join(parts) or None
+
+
+def _noise_used_html(result) -> str | None:
+    """The σ the solve used (``result.noise``): estimated from the residuals or the setting,
+    plus the solver's sentence for each setting more than 2× off the data."""
+    used = getattr(result, "noise", None)
+    if not used:
+        return _e(None)
+    source = used.get("source") or {}
+    parts = [f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({_e(source.get(g, 'prior'))})"
+             for g in ("camera", "robot", "touch")]
+    notes = [f"<br><span class='small'>{_e(d.message)}</span>" for d in result.diagnostics
+             if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
+    return ", ".join(parts) + "".join(notes)
 
 
 def _touch_section(session: Session, result, outcome) -> str:
