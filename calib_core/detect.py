@@ -41,8 +41,12 @@ Pipeline
    centre. Measured (benchmarks/detector_bias.py, docs/benchmarks.md): on clean renders with
    25 % vignetting + 5 % gradient, blur 0.7 px, tilt 35°: 0.0025 px mean error (uint8
    quantisation), +0.4 ppm radial, apparent sensor scale +1 ppm; OpenCV's blob centres: 0.07 px
-   at 35° tilt. Not modelled: light *added* to print and paper alike (a specular spot), which
-   moves the circles under it by up to ~0.15 px.
+   at 35° tilt. Light *added* to print and paper alike (a specular highlight) is not a
+   multiplication: it pulls a circle's print/background ratio towards 1, so circles whose ratio
+   is off the grid's are refitted with an additive model (background a quadric, contrast a
+   plane, in grey levels), and clipped (saturated) pixels are left out of the fit. On the
+   ``real`` rig's captures this brings the circles under the spot from 0.10–0.16 px to
+   < 0.03 px (tests/core/test_detect_bias.py).
 
 Orientation ambiguity (read this before using point 0 as corner A)
 ------------------------------------------------------------------
@@ -96,6 +100,10 @@ _RAMP_SIGMAS = 3.0
 # data a ramp of 3σ alone (≈ 0.04) gives 0.028 px median PnP RMS, 0.1 gives 0.023 px; neutral
 # on renders (a ramp symmetric about ½ keeps a symmetric edge profile's centroid)
 _RAMP_FLOOR = 0.1
+# A circle's print/background ratio this far (in log) from the grid's median, and beyond 5
+# robust σ of the grid's spread, means light was *added* there (a specular highlight): on the
+# renders 5–60 grey levels added to 200 (paper) / 40 (print) move the ratio by 0.05–0.5 in log.
+_ADDED_LIGHT_LOG_RATIO = 0.04
 # An image whose 2nd..98th percentile span is below this many noise σ holds no circles, only
 # noise (pure Gaussian noise spans ~4.1 σ): thresholds inside that span find thousands of specks.
 _MIN_CONTRAST_SIGMAS = 8.0
@@ -646,7 +654,8 @@ def _illumination_fit(vals, x, y, ring, inner):
     return bg.astype(np.float64), np.exp(coef[:, 6]), sigma, ok
 
 
-def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
+def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool,
+                saturation: float = np.inf):
     """Darkness (N, M) of each pixel, 0 on the local background and 1 on the circle's print.
 
     Illumination (a projector's falloff, a gradient, vignetting) multiplies both the paper and
@@ -659,11 +668,18 @@ def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
     A single background level per window instead gives the darker side of the ring weight and
     clips the brighter side, moving centres towards the dark (outwards under vignetting).
 
-    Returns darkness (N, M) float32, the ramp's noise level in darkness units (N,) and a
-    validity flag per circle (N,).
+    Circles lit by *added* light (:func:`_added_light`: a specular highlight, which adds to
+    paper and print alike) take their darkness from :func:`_additive_fit` instead. Pixels at or
+    above ``saturation`` are left out of both fits and count as print inside the circle's inner
+    part, background elsewhere.
+
+    Returns darkness (N, M) float32, the ramp's noise level in darkness units (N,), a
+    validity flag per circle (N,) and the added-light flag (N,).
     """
     x = (uu - centres[:, 0:1]) / half
     y = (vv - centres[:, 1:2]) / half
+    unsat = vals < saturation  # a clipped pixel says nothing of light or coverage
+    ring, inner = ring & unsat, inner & unsat
     bg, f, sigma, bg_ok = _illumination_fit(vals, x, y, ring, inner)
     with np.errstate(divide="ignore", invalid="ignore"):
         n = vals / np.where(bg > 0, bg, np.nan)
@@ -671,8 +687,74 @@ def _flat_field(vals, uu, vv, centres, ring, inner, half, light: bool):
         noise = sigma / np.abs(_masked_quantile(bg, ring, 0.5) * (1.0 - f))
     contrast_ok = (f > 1.0) if light else (f < 1.0)
     good = bg_ok & np.isfinite(f) & contrast_ok & (np.abs(1.0 - f) > 1e-3)
+    lit = _added_light(f, good)
+    if lit.any():  # a specular spot adds light to print and paper alike: a model of its own
+        b, k, sig_a, ok_a = _additive_fit(vals[lit], x[lit], y[lit], ring[lit], inner[lit])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dark_a = (b - vals[lit]) / k
+            noise_a = sig_a / np.abs(_masked_quantile(k, ring[lit], 0.5))
+        ok_a &= ((k > 0) if not light else (k < 0)).all(axis=1)
+        dark[lit] = np.where(ok_a[:, None], dark_a, 0.0)
+        noise[lit] = noise_a
+        good[lit] = ok_a
+    # saturated pixels: full weight inside the circle (the print saturates last), none outside
+    dark = np.where(unsat, dark, np.where(inner, 1.0, 0.0))
     dark = np.where(good[:, None] & np.isfinite(dark), dark, 0.0).astype(np.float32)
-    return dark, np.where(np.isfinite(noise), noise, 0.0), good
+    return dark, np.where(np.isfinite(noise), noise, 0.0), good, lit
+
+
+def _added_light(f: np.ndarray, good: np.ndarray) -> np.ndarray:
+    """Circles whose print/background ratio ``f`` is off the grid's: light *added* there.
+
+    Illumination multiplies paper and print alike, so ``f`` is the same for every circle of a
+    grid (the print's reflectance over the paper's); light added to both (a specular
+    highlight) pulls ``f`` towards 1. Flagged: ``|log f − median|`` above
+    ``_ADDED_LIGHT_LOG_RATIO`` and 5 robust σ of the grid's spread (N,) bool.
+    """
+    out = np.zeros(len(f), dtype=bool)
+    if good.sum() < 8:
+        return out
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lf = np.log(np.abs(f))
+    d = np.abs(lf - np.median(lf[good]))
+    spread = 1.4826 * np.median(d[good])
+    return good & (d > max(_ADDED_LIGHT_LOG_RATIO, 5.0 * spread))
+
+
+def _additive_fit(vals, x, y, ring, inner):
+    """Background ``B`` and print contrast ``K`` of patches lit by added light, (N, M) each.
+
+    Model (grey levels): ``I = B(x, y)`` on the ring, ``I = B(x, y) − K(x, y)`` on the inner
+    part, ``B`` a quadric (illumination plus the added light, which may be peaked), ``K`` a
+    plane (the contrast only carries the multiplicative illumination, which varies slowly).
+    Linear least squares, one robust pass beyond 3 MAD-σ. Returns B, K, the residual σ (N,)
+    and a success flag (N,).
+    """
+    one = np.ones_like(x)
+    quad = [one, x, y, x * x, x * y, y * y]
+    ind = inner.astype(np.float32)
+    A = np.stack(quad + [-ind, -ind * x, -ind * y], axis=-1).astype(np.float64)
+    v = vals.astype(np.float64)
+    m = (ring | inner).astype(np.float64)
+    coef = np.zeros((len(v), A.shape[-1]))
+    ok = np.zeros(len(v), dtype=bool)
+    sigma = np.zeros(len(v))
+    for _ in range(2):
+        Am = (A * m[..., None]).transpose(0, 2, 1)
+        ata = np.matmul(Am, A)
+        atb = np.matmul(Am, v[..., None])[..., 0]
+        ok = (((m > 0) & ring).sum(axis=1) >= 18) & (((m > 0) & inner).sum(axis=1) >= 6)
+        ok &= np.linalg.cond(ata) < 1e10
+        coef[:] = 0.0
+        if ok.any():
+            coef[ok] = np.linalg.solve(ata[ok], atb[ok][..., None])[..., 0]
+        res = np.abs(v - np.matmul(A, coef[..., None])[..., 0])
+        sigma = 1.4826 * _masked_quantile(res, m > 0, 0.5)
+        sigma = np.where(np.isfinite(sigma), sigma, 0.0)
+        m = m * (res <= 3.0 * sigma[:, None] + 1e-6)
+    b = np.matmul(np.stack(quad, axis=-1), coef[:, :6, None])[..., 0]
+    k = coef[:, 6:7] + coef[:, 7:8] * x + coef[:, 8:9] * y
+    return b, k, sigma, ok
 
 
 def _diameters(gray_dark: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -707,6 +789,7 @@ def _refine_on_board(
     *,
     light: bool = False,
     iterations: int = 2,
+    saturation: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Intensity-weighted centroids in windows shaped like each circle's image.
 
@@ -733,6 +816,9 @@ def _refine_on_board(
         Circle radius in board mm.
     light : bool
         The circles are brighter than the board around them.
+    saturation : float
+        Grey level from which a pixel is clipped (the dtype's maximum): such pixels carry no
+        coverage and are left out of the illumination fit.
 
     Returns
     -------
@@ -765,7 +851,8 @@ def _refine_on_board(
             inner = inside & (edge_px <= -0.4 * rho * scale[:, None])
             ring = inside & (edge_px > _EDGE_MARGIN_PX)
             ring &= edge_px <= _EDGE_MARGIN_PX + ring_px[:, None]
-            cover, noise, valid = _flat_field(vals, uu, vv, centres, ring, inner, half, light)
+            cover, noise, valid, lit = _flat_field(vals, uu, vv, centres, ring, inner, half,
+                                                   light, saturation)
             # noise-adaptive ramp: a few σ of the background (σ from the fit's MAD)
             ramp = np.clip(_RAMP_SIGMAS * noise, _RAMP_FLOOR, 0.2)
         new, sums = _weighted_centroid(cover, uu, vv, win, ramp)
@@ -851,7 +938,7 @@ def _centroid_bias(f, model: np.ndarray, radius_mm: float) -> np.ndarray:
 
 def _refine_and_correct(
     gray_dark: np.ndarray, pts: np.ndarray, board: Board, gray: np.ndarray | None = None,
-    *, light: bool = False,
+    *, light: bool = False, saturation: float = np.inf,
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """Refined, bias-corrected centres (N, 2) px, diameters (N,) px and homography RMS px.
 
@@ -869,7 +956,8 @@ def _refine_and_correct(
     diam = _diameters_of(gray_dark, pts, sample)
     det_j = np.abs(np.linalg.det(_jacobian(hm, model[sample])))
     rho = float(np.median(0.5 * diam / np.sqrt(np.maximum(det_j, 1e-12))))
-    centres, diam = _refine_on_board(gray, pts, model, hm, rho, light=light)
+    centres, diam = _refine_on_board(gray, pts, model, hm, rho, light=light,
+                                     saturation=saturation)
     hm = _homography(model, centres)
     if hm is None:
         return centres, diam, float("nan")
@@ -930,6 +1018,7 @@ def detect_grid(
     """
     _check_args(board, expected_diameter_px)
     gray_u8, gray_f = to_gray(image)
+    saturation = float(np.iinfo(np.asarray(image).dtype).max) - 0.5  # clipped from here on
     h, w = gray_u8.shape
     size = (int(w), int(h))
     first = "dark" if board.polarity == "dark_on_light" else "light"
@@ -1003,7 +1092,7 @@ def detect_grid(
             pts = pts[perm]
             dark_img = gray_f if pol == "dark" else np.float32(gray_f.max()) - gray_f
             centres, diams, rms = _refine_and_correct(
-                dark_img, pts, board, gray_f, light=pol == "light"
+                dark_img, pts, board, gray_f, light=pol == "light", saturation=saturation
             )
             _, nn = _nearest_distances(centres, 1)
             if not np.isfinite(rms) or rms > _MAX_RMS_FRACTION * float(np.median(nn)):

@@ -136,3 +136,28 @@ def test_centroid_bias_quadrature_matches_the_conic_centre():
     # the residual polynomial of an exact homography is zero: the map is the homography
     f = _board_to_image_map(hm, model, _apply_h(hm, model))
     np.testing.assert_allclose(_centroid_bias(f, model, 4.5), exact, atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_specular_spot_moves_no_centre(seed, monkeypatch):
+    """Light *added* to print and paper (the `real` rig's specular spot) is modelled per circle.
+
+    Clean `real` captures (no image or depth noise) whose spot lies on the grid: with the
+    additive-light model every centre is within 0.04 px of the truth (mean < 0.012 px); the
+    multiplicative flat-field alone left 0.10–0.16 px on the circles under the spot.
+    """
+    from calib_core import detect
+    from calib_core.simulate import rig_config
+
+    cfg = rig_config("real", seed=seed, image_noise=0.0, depth_noise_mm=0.0)
+    cap = SimRig(cfg, seed).capture(cfg.p0_tcp)
+
+    def err():
+        det = detect_grid(cap.image, cfg.board)
+        assert det.found, det.reason
+        return np.linalg.norm(det.centres_px - cap.true_centres_px, axis=1)
+
+    e = err()
+    assert e.max() < 0.04 and e.mean() < 0.012, (e.max(), e.mean())
+    monkeypatch.setattr(detect, "_ADDED_LIGHT_LOG_RATIO", np.inf)  # the spot not modelled
+    assert err().max() > 0.08
