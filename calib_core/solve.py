@@ -60,7 +60,11 @@ DEFAULT_ROBOT_MM = 0.01  # 1σ per axis: a good gantry's repeatability
 DEFAULT_TOUCH_MM = 0.02  # 1σ per axis: a careful contact touch with a pointed tool
 #: least redundancy (≈ degrees of freedom) of a group for its σ to be estimated, not the prior
 MIN_REDUNDANCY = {"camera": 10.0, "robot": 2.0, "touch": 2.0}
-SIGMA_FLOOR_MM = 1e-4
+# 1 µm: below any gantry, touch or structured-light camera. Smaller σ only ill-condition the
+# joint normal equations (weights 1/σ²): with exact centres the camera σ sat at 0.1 µm and the
+# Gauss–Newton rotation steps lost their accuracy (benchmark oracle: z rotation 2.3× its own
+# 1σ, worse than the paper's two moves; at 1 µm it matches its 1σ).
+SIGMA_FLOOR_MM = 1e-3
 NOISE_MISMATCH = 2.0  # a finding when estimate and setting differ by more than this factor
 MAX_REWEIGHT = 12
 SIGMA_RTOL = 0.02  # variance components settled: changes below 2 % of σ (no effect on R, T)
@@ -512,7 +516,7 @@ def solve_lsq(
     touch_res = per_touch - T
     resid = _displacement_residuals(Cn, tcps, R, vis)
     sigma = {
-        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4),
+        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), SIGMA_FLOOR_MM),
         "robot": noise.robot_mm,
         "touch": noise.touch_mm,
     }
@@ -559,7 +563,7 @@ def solve_lsq(
                             source[g] = "estimated"
                 elif noise.camera_mm is None:
                     cam_norm = np.linalg.norm(cam_res, axis=1)
-                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
+                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), SIGMA_FLOOR_MM)
                 scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * new_sigma["touch"])
                 w_touch_new = _keep_two_per_axis(danish_weights(touch_res / scale_t, 1.5),
                                                  touch_res)
