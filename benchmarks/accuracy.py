@@ -11,6 +11,9 @@ grid and lifts the centres as a user's ``gantrycal solve`` would. Rows:
 - ``fixed prior``: ``lsq`` + ``plane`` with the default prior used as given (no estimation —
   the solver before issue 10);
 - ``lsq+bilinear``, ``paper+bilinear`` (the paper's method, paper plan only);
+- ``paper, OpenCV centres``: the paper's method and lift on the centres ``cv2.findCirclesGrid``
+  returns (blob centroids of the thresholded image, what the paper's §3 had), not on ours
+  (flat-fielded, specular-aware, perspective-corrected) — the paper as published;
 - ``oracle``: the same least squares fed the true camera-frame centres and the true robot and
   touch σ — the only row told the truth (a floor, not reachable).
 
@@ -39,6 +42,7 @@ from collections import defaultdict
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +93,7 @@ def render(task):
     session, truth = simulate_session(seed, config=cfg, station_tcps=tcps, verification=False)
     board = session.board
     out = {f"centres_{m}": [] for m in LIFTS}
+    out["centres_cv_bilinear"] = []
     found = True
     for st in session.stations:
         det = detect_grid(st.image, board)
@@ -97,6 +102,8 @@ def render(task):
             break
         for m in LIFTS:
             out[f"centres_{m}"].append(lift_centres(st.cloud, det.centres_px, method=m).points)
+        cv_px = opencv_centres(st.image, board, det.centres_px)
+        out["centres_cv_bilinear"].append(lift_centres(st.cloud, cv_px, method="bilinear").points)
     touches = touch_observations(board, session.touches)
     res = {
         "found": np.array(found),
@@ -109,13 +116,33 @@ def render(task):
         "true_sigma": np.array([cfg.robot_repeatability_mm, cfg.touch_noise_mm]),
         "render_cpu_s": np.array(time.process_time() - c0),
     }
-    for m in LIFTS:
+    for m in (*LIFTS, "cv_bilinear"):
         res[f"centres_{m}"] = np.array(out[f"centres_{m}"]) if found else np.zeros(0)
     if path is not None:
         tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
         np.savez(tmp, **res)
         tmp.replace(path)
     return res
+
+
+def opencv_centres(image, board, ours):
+    """``cv2.findCirclesGrid``'s blob centres (N, 2) px in our board order; NaN if not found.
+
+    OpenCV's own order is not trusted (calib_core.detect, step 3): each of its points is
+    matched to the nearest of our centres (within 2 px).
+    """
+    gray = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    ok, found = cv2.findCirclesGrid(gray, board.pattern_size,
+                                    flags=cv2.CALIB_CB_ASYMMETRIC_GRID)
+    out = np.full((board.count, 2), np.nan)
+    if not ok or found is None:
+        return out
+    pts = np.asarray(found, dtype=float).reshape(-1, 2)
+    d = np.linalg.norm(ours[:, None, :] - pts[None, :, :], axis=2)
+    j = d.argmin(axis=1)
+    near = d[np.arange(len(ours)), j] < 2.0
+    out[near] = pts[j[near]]
+    return out
 
 
 def stations_of(obs, centres):
@@ -143,6 +170,7 @@ def configs(obs, plan):
     rows.append(("lsq+bilinear", "bilinear", "lsq", NoiseModel()))
     if plan == "paper":
         rows.append(("paper+bilinear", "bilinear", "paper", None))
+        rows.append(("paper, OpenCV centres", "cv_bilinear", "paper", None))
     rob, tou = (float(x) for x in obs["true_sigma"])
     rows.append(("oracle", "oracle", "lsq", NoiseModel(rob, tou, estimate=False)))
     return rows
@@ -298,6 +326,11 @@ def main(argv=None):
         if pb:
             p = np.median([x[:2] for x in pb], axis=0)
             line += (f"; paper+bilinear ÷ default = {p[0] / d[0]:.2f} (rotation), "
+                     f"{p[1] / d[1]:.2f} (translation)")
+        pc = _ok(rows.get("paper, OpenCV centres", []))
+        if pc:
+            p = np.median([x[:2] for x in pc], axis=0)
+            line += (f"; paper with OpenCV centres ÷ default = {p[0] / d[0]:.2f} (rotation), "
                      f"{p[1] / d[1]:.2f} (translation)")
         summary.append(line)
     print("\n### Targets (defaults within 1.15× of the oracle with every prior; paper+bilinear "

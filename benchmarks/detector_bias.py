@@ -1,6 +1,6 @@
 """Detector bias (issue 10, part 2): detected circle centres vs the true image of the centres.
 
-Usage: python benchmarks/detector_bias.py [--seeds 6] [--stations 3]
+Usage: python benchmarks/detector_bias.py [--seeds 6] [--stations 3] [--only 'realism real']
 
 Each condition renders noise-free captures (no image noise, no depth noise, no robot noise: a
 clean sensor, so what is left is bias), detects the grid and compares the centres with the true
@@ -62,6 +62,10 @@ CONDITIONS: dict[str, tuple[dict, float]] = {
     # the whole --realism real rig (image and depth noise, distortion, holes, specular spot,
     # its own 2–10° tilts): not a clean sensor, so |e| holds noise, not only bias
     "realism real (noisy), sensor 0 ppm": ({"realism": "real"}, 0.0),
+    # the same rigs without image and depth noise: distortion, light, holes and the specular
+    # spot (light added to print and paper: the circles under it were 0.10–0.16 px off)
+    "realism real, no image/depth noise (specular spot)": (
+        {"realism": "real", "image_noise": 0.0, "depth_noise_mm": 0.0}, 0.0),
     "realism real (noisy), sensor +300 ppm": ({"realism": "real", "sensor_scale_ppm": 300.0}, 0.0),
 }
 
@@ -123,6 +127,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=6)
     ap.add_argument("--stations", type=int, default=3)
+    ap.add_argument("--only", default="", help="run the conditions whose name contains this")
     args = ap.parse_args(argv)
     seeds = range(args.seeds)
     t0 = time.perf_counter()
@@ -132,6 +137,8 @@ def main(argv=None) -> int:
           "| true ppm | sensor ppm (sd over seeds) |")
     print("|---|---|---|---|---|---|---|")
     for name, (fields, tilt) in CONDITIONS.items():
+        if args.only not in name:
+            continue
         m = measure(fields, tilt, seeds, args.stations)
         print(f"| {name} | {m['mean_px']:.4f} | {m['max_px']:.4f} | "
               f"{m['bias_px']:.4f} / {m['bias_max_px']:.4f} | "
