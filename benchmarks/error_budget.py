@@ -17,11 +17,12 @@ Robot and touch noise are then added to the observations (reported TCP = actual 
 reported touch = true + N(0, σ_t), same draws for every method of a seed), which is the
 simulator's own model (``SimRig.capture`` / ``SimRig.touch``). Rows: one source alone, then all
 together; columns: the median rotation (deg) and translation (mm) error of the default
-(``lsq`` + ``plane``, solver defaults), ``paper`` + ``bilinear`` and their ratio. A second table
-scans the touch σ (the other figures at ×``--camera-noise``) for the noise mix at which
-``paper``+``bilinear`` is 1.5× worse than the default.
+(``lsq`` + ``plane``, solver defaults), ``paper`` + ``bilinear``, their ratio, and the oracle
+(``lsq`` on the true centres told the true robot and touch σ: the floor of that noise mix).
+A second table scans the touch σ (the other figures at ×``--camera-noise``) for the noise mix
+at which ``paper``+``bilinear`` is 1.5× worse than the default.
 
-Usage: python benchmarks/error_budget.py [--seeds 40] [--camera-noise 3] [--jobs 2]
+Usage: python benchmarks/error_budget.py [--seeds 40] [--camera-noise 3] [--draws 5] [--jobs 2]
 Nothing of the truth reaches the default or the paper rows (same solver calls as a session).
 """
 
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import itertools
 import pickle
 import sys
 import tempfile
@@ -46,7 +48,12 @@ from calib_core.errors import CalibError  # noqa: E402
 from calib_core.lift import lift_centres  # noqa: E402
 from calib_core.pipeline import touch_observations  # noqa: E402
 from calib_core.simulate import REAL_FIXED, rig_config, simulate_session  # noqa: E402
-from calib_core.solve import StationObservation, TouchObservation, solve  # noqa: E402
+from calib_core.solve import (  # noqa: E402
+    NoiseModel,
+    StationObservation,
+    TouchObservation,
+    solve,
+)
 from calib_core.transforms import nearest_rotation, rotation_angle_deg  # noqa: E402
 
 VARIANTS = {
@@ -95,9 +102,9 @@ def _render(seed, k, variant):
     }
 
 
-def errors(obs, centres, robot_mm, touch_mm, seed, method, noise=None):
+def errors(obs, centres, robot_mm, touch_mm, seed, method, noise=None, draw=0):
     """(rotation deg, translation mm) of one solve with robot/touch noise added (seeded)."""
-    rng = np.random.default_rng([seed, 0xB0D6E7])
+    rng = np.random.default_rng([seed, draw, 0xB0D6E7])
     d_tcp = rng.standard_normal(obs["tcps"].shape) * robot_mm
     d_touch = rng.standard_normal(obs["touch_base"].shape) * touch_mm
     st = [StationObservation(f"S{i}", t, c)
@@ -113,26 +120,30 @@ def errors(obs, centres, robot_mm, touch_mm, seed, method, noise=None):
             float(np.linalg.norm(r.T - X[:3, 3])))
 
 
-def row(sessions, variant, robot_mm, touch_mm):
-    """Medians over seeds: default rot, T; paper+bilinear rot, T; oracle-σ lsq rot, T."""
+def row(sessions, variant, robot_mm, touch_mm, draws=1):
+    """Medians over seeds × draws: default rot, T; paper+bilinear rot, T; oracle rot, T."""
     out = []
-    for seed, by_var in sessions.items():
+    for (seed, by_var), draw in itertools.product(sessions.items(), range(draws)):
         obs = by_var.get(variant if variant != "true" else "camera")
         if obs is None:
             continue
         plane = obs["true"] if variant == "true" else obs["plane"]
         bil = obs["true"] if variant == "true" else obs["bilinear"]
-        d = errors(obs, plane, robot_mm, touch_mm, seed, "lsq")
-        p = errors(obs, bil, robot_mm, touch_mm, seed, "paper")
-        out.append(d + p)
+        d = errors(obs, plane, robot_mm, touch_mm, seed, "lsq", draw=draw)
+        p = errors(obs, bil, robot_mm, touch_mm, seed, "paper", draw=draw)
+        # the floor: true centres, told the true σ (1 µm where a source is off: σ ≥ the floor)
+        o = errors(obs, obs["true"], robot_mm, touch_mm, seed, "lsq",
+                   NoiseModel(max(robot_mm, 1e-3), max(touch_mm, 1e-3), estimate=False),
+                   draw=draw)
+        out.append(d + p + o)
     a = np.array(out)
     return np.nanmedian(a, axis=0), len(a)
 
 
 def fmt(med):
-    d_r, d_t, p_r, p_t = med
+    d_r, d_t, p_r, p_t, o_r, o_t = med
     return (f"{d_r:.4f} | {d_t:.4f} | {p_r:.4f} | {p_t:.4f} | "
-            f"{p_r / d_r:.2f} / {p_t / d_t:.2f}")
+            f"{p_r / d_r:.2f} / {p_t / d_t:.2f} | {o_r:.4f} / {o_t:.4f}")
 
 
 def main(argv=None):
@@ -140,17 +151,26 @@ def main(argv=None):
     ap.add_argument("--seeds", type=int, default=40)
     ap.add_argument("--camera-noise", type=float, default=3.0)
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--draws", type=int, default=5,
+                    help="robot/touch noise draws per rendered session")
     ap.add_argument("--cache", default=None, help="cache folder (default: in the temp dir)")
+    ap.add_argument("--cache-key", default=None, help="re-table the cached sessions of an "
+                    "earlier code version (default: this code's key)")
+    ap.add_argument("--cached-only", action="store_true",
+                    help="use only the sessions already in the cache (the table says how many)")
     args = ap.parse_args(argv)
     k = args.camera_noise
     t0 = time.time()
     h = hashlib.sha256()
     for f in ("simulate.py", "detect.py", "lift.py", "board.py"):
         h.update((ROOT / "calib_core" / f).read_bytes())
-    cache = Path(args.cache or Path(tempfile.gettempdir()) / "gantrycal-budget") / \
-        h.hexdigest()[:12]
+    cache = Path(args.cache or Path(tempfile.gettempdir()) / "gantrycal-budget") / (
+        args.cache_key or h.hexdigest()[:12])
     cache.mkdir(parents=True, exist_ok=True)
     tasks = [(s, k, v, str(cache)) for s in range(args.seeds) for v in VARIANTS]
+    if args.cached_only:  # whole seeds only: every row over the same sessions
+        tasks = [t for t in tasks if all(
+            (cache / f"budget-{v}-n{k:g}-{t[0]}.pkl").exists() for v in VARIANTS)]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
             obs = list(ex.map(render, tasks, chunksize=2))
@@ -163,12 +183,13 @@ def main(argv=None):
     print(f"# rendered {len(tasks)} sessions in {time.time() - t0:.0f} s", file=sys.stderr)
     rob, tou = ROBOT_MM * k, TOUCH_MM * k
     print(f"## Error budget: `python benchmarks/error_budget.py --seeds {args.seeds} "
-          f"--camera-noise {k:g}`\n")
+          f"--camera-noise {k:g} --draws {args.draws}`\n")
     print(f"paper plan, `real` rig, noise ×{k:g} (robot σ {rob:g} mm, touch σ {tou:g} mm, "
-          f"camera-side figures ×{k:g}); medians over {len(sessions)} seeds\n")
+          f"camera-side figures ×{k:g}); medians over {len(sessions)} seeds × "
+          f"{args.draws} robot/touch noise draws\n")
     print("| source(s) | default rot (deg) | default T (mm) | paper+bilinear rot (deg) | "
-          "paper+bilinear T (mm) | paper ÷ default (rot / T) |")
-    print("|---|---|---|---|---|---|")
+          "paper+bilinear T (mm) | paper ÷ default (rot / T) | oracle rot / T |")
+    print("|---|---|---|---|---|---|---|")
     lines = [
         ("touch only", "true", 0.0, tou),
         ("robot only", "true", rob, 0.0),
@@ -180,13 +201,14 @@ def main(argv=None):
         ("all (as accuracy.py)", "camera", rob, tou),
     ]
     for name, var, r, t in lines:
-        med, n = row(sessions, var, r, t)
+        med, n = row(sessions, var, r, t, args.draws)
         print(f"| {name} | {fmt(med)} |")
     print(f"\n### The same, touch σ scanned (robot σ {rob:g} mm, camera ×{k:g})\n")
-    print("| touch σ (mm) | default rot | default T | paper rot | paper T | paper ÷ default |")
-    print("|---|---|---|---|---|---|")
+    print("| touch σ (mm) | default rot | default T | paper rot | paper T | paper ÷ default "
+          "| oracle rot / T |")
+    print("|---|---|---|---|---|---|---|")
     for t in (0.0, 0.005, 0.01, 0.02, 0.03, tou):
-        med, _ = row(sessions, "camera", rob, t)
+        med, _ = row(sessions, "camera", rob, t, args.draws)
         print(f"| {t:g} | {fmt(med)} |")
     print(f"\n(total wall time {time.time() - t0:.0f} s)", file=sys.stderr)
 
