@@ -207,7 +207,7 @@ def main(argv=None):
     print("| touch σ (mm) | default rot | default T | paper rot | paper T | paper ÷ default "
           "| oracle rot / T |")
     print("|---|---|---|---|---|---|---|")
-    for t in (0.0, 0.005, 0.01, 0.02, 0.03, tou):
+    for t in (0.0, 0.01, 0.02, 0.03, 0.045, 0.06, tou):
         med, _ = row(sessions, "camera", rob, t, args.draws)
         print(f"| {t:g} | {fmt(med)} |")
     print(f"\n(total wall time {time.time() - t0:.0f} s)", file=sys.stderr)
