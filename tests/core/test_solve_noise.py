@@ -244,3 +244,25 @@ def test_keep_two_per_axis_property(n, seed):
     assert np.all((kept >= 0.5).sum(axis=0) >= min(2, n))
     changed = kept != w
     assert np.all(kept[changed] == 1.0)
+
+
+def test_exact_centres_keep_the_joint_solve_well_conditioned():
+    """Exact centres drive the camera σ to the floor; the rotation must not suffer for it.
+
+    With the floor at 0.1 µm the camera rows outweighed the touches 10⁶-fold and the
+    Gauss–Newton rotation lost accuracy (benchmark oracle: z rotation 2.3× its own 1σ; here the
+    rotation moved by up to 1.8σ against the same solve told a camera σ of 10 µm; 0.005σ at the
+    1 µm floor). Exact data leave no camera error, so both must give the same R (to 2 % of σ).
+    """
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(4):
+        board, R, T, b = random_rig(rng)
+        stations, touches = observe(rng, board, R, T, b, PAPER_TCPS, rob_sigma=0.015,
+                                    touch_sigma=0.09)
+        floor = solve(stations, touches, noise=NoiseModel(0.015, 0.09, estimate=False))
+        told = solve(stations, touches,
+                     noise=NoiseModel(0.015, 0.09, camera_mm=0.01, estimate=False))
+        d = rotation_angle_deg(floor.R, told.R) / float(np.linalg.norm(told.rotation_sigma_deg))
+        worst = max(worst, d)
+    assert worst < 0.02, worst
