@@ -15,7 +15,10 @@ grid and lifts the centres as a user's ``gantrycal solve`` would. Rows:
   returns (blob centroids of the thresholded image, what the paper's §3 had), not on ours
   (flat-fielded, specular-aware, perspective-corrected) — the paper as published;
 - ``oracle``: the same least squares fed the true camera-frame centres and the true robot and
-  touch σ — the only row told the truth (a floor, not reachable).
+  touch σ — the only row told the whole truth (a floor, not reachable);
+- ``true centres, σ estimated`` and ``true σ, detected centres``: the default told one half of
+  the oracle's truth each, to split the default's gap to the oracle into what the centres
+  (detection, lift, depth errors) and what the estimated σ cost. Diagnostics, not results.
 
 Tables (markdown, quoted in docs/benchmarks.md): per plan and noise level the medians / p90 of
 the rotation (deg) and translation (mm) error, the ratio to the oracle, the 2σ coverage of the
@@ -172,6 +175,9 @@ def configs(obs, plan):
         rows.append(("paper+bilinear", "bilinear", "paper", None))
         rows.append(("paper, OpenCV centres", "cv_bilinear", "paper", None))
     rob, tou = (float(x) for x in obs["true_sigma"])
+    # the oracle's gap split in two (each told one half of the truth; diagnostics, not results)
+    rows.append(("true centres, σ estimated", "oracle", "lsq", NoiseModel()))
+    rows.append(("true σ, detected centres", "plane", "lsq", NoiseModel(rob, tou, estimate=False)))
     rows.append(("oracle", "oracle", "lsq", NoiseModel(rob, tou, estimate=False)))
     return rows
 
