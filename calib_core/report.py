@@ -384,9 +384,10 @@ def _setup_section(session: Session, result, outcome) -> str:
         ("method", _e(result.method)),
         ("lift", _e(outcome.lift)),
         ("stations used", _e(", ".join(result.stations_used))),
+        # the solve's noise replaces the camera RMS row (its camera σ is that number)
+        ("noise used (1σ)", _noise_used_html(result)) if getattr(result, "noise", None) else
         ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
         ("noise model (1σ)", _e(_noise_text(noise))),
-        ("noise in this data (1σ per axis)", _noise_used_html(result)),
     ])
     return ("<div class='cols'><div><h2>Board</h2>" + board + "</div><div><h2>Method</h2>" +
             method + "</div></div>")
@@ -406,11 +407,17 @@ def _noise_used_html(result) -> str | None:
     if not used:
         return _e(None)
     source = used.get("source") or {}
-    parts = [f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({_e(source.get(g, 'prior'))})"
-             for g in ("camera", "robot", "touch")]
-    notes = [f"<br><span class='small'>{_e(d.message)}</span>" for d in result.diagnostics
+    groups = ("camera", "robot", "touch")
+    srcs = {source.get(g, "prior") for g in groups}
+    if len(srcs) == 1:  # the usual case: one word for all three
+        text = (", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)}" for g in groups)
+                + f" mm ({srcs.pop()})")
+    else:
+        text = ", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({source.get(g, 'prior')})"
+                         for g in groups)
+    notes = [f"<br>{_e(d.message)}" for d in result.diagnostics
              if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
-    return ", ".join(parts) + "".join(notes)
+    return f"<span class='small'>{_e(text)}{''.join(notes)}</span>"
 
 
 def _touch_section(session: Session, result, outcome) -> str:

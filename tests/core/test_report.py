@@ -108,20 +108,21 @@ def test_report_shows_the_noise_the_solve_used(solved):
     r = outcome.result
     h = build_report_html(outcome, session, created=CREATED)
     n = r.noise
-    for g in ("camera", "robot", "touch"):
-        assert f"{g} {n[f'{g}_mm']:.4f} mm ({n['source'][g]})" in h, g
+    assert set(n["source"].values()) == {"estimated"}
+    assert (f"camera {n['camera_mm']:.4f}, robot {n['robot_mm']:.4f}, touch "
+            f"{n['touch_mm']:.4f} mm (estimated)") in h
     sentence = ("The touches scatter 0.090 mm (1σ per axis), the setting says 0.020 mm: the "
                 "solve uses the measured value; correct the setting (--touch-sigma) if it is "
                 "wrong.")
     assert sentence not in h
     noisy = replace(r, noise={**n, "touch_mm": 0.09, "source": {**n["source"],
-                                                                "touch": "estimated"}},
+                                                                "robot": "prior"}},
                     diagnostics=[*r.diagnostics, Diagnostic(
                         "noise_touch_mismatch", "warning", sentence, 0.09)])
     h2 = build_report_html(replace(outcome, result=noisy), session, created=CREATED)
-    row = h2[h2.index("noise in this data"):]
+    row = h2[h2.index("noise used (1σ)"):]
     row = row[:row.index("</tr>")]
-    assert "touch 0.0900 mm (estimated)" in row and sentence in row
+    assert "touch 0.0900 mm (estimated)" in row and sentence.replace("'", "&#x27;") in row
 
 
 def test_fail_and_not_verified(solved):
