@@ -384,6 +384,8 @@ def _setup_section(session: Session, result, outcome) -> str:
         ("method", _e(result.method)),
         ("lift", _e(outcome.lift)),
         ("stations used", _e(", ".join(result.stations_used))),
+        # the solve's noise replaces the camera RMS row (its camera σ is that number)
+        ("noise used (1σ)", _noise_used_html(result)) if getattr(result, "noise", None) else
         ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
         ("noise model (1σ)", _e(_noise_text(noise))),
     ])
@@ -396,6 +398,26 @@ def _noise_text(noise: dict) -> str | None:
     parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
              for k, v in noise.items()]
     return ", ".join(parts) or None
+
+
+def _noise_used_html(result) -> str | None:
+    """The σ the solve used (``result.noise``): estimated from the residuals or the setting,
+    plus the solver's sentence for each setting more than 2× off the data."""
+    used = getattr(result, "noise", None)
+    if not used:
+        return _e(None)
+    source = used.get("source") or {}
+    groups = ("camera", "robot", "touch")
+    srcs = {source.get(g, "prior") for g in groups}
+    if len(srcs) == 1:  # the usual case: one word for all three
+        text = (", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)}" for g in groups)
+                + f" mm ({srcs.pop()})")
+    else:
+        text = ", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({source.get(g, 'prior')})"
+                         for g in groups)
+    notes = [f"<br>{_e(d.message)}" for d in result.diagnostics
+             if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
+    return f"<span class='small'>{_e(text)}{''.join(notes)}</span>"
 
 
 def _touch_section(session: Session, result, outcome) -> str:
