@@ -75,6 +75,12 @@ def _t(code: str, **params: Any) -> str:
     return html.escape(catalog.render(code, params, _LANG.get()))
 
 
+def _diagnostic_text(d) -> str:
+    """A solve diagnostic in the report's language (its catalog code), HTML-escaped."""
+    return _say({"code": d.extra.get("message_code") or d.code,
+                 "params": d.extra.get("params") or {}, "message": d.message})
+
+
 def _say(item: dict | str | None) -> str:
     """A sentence ``{code, params, message}`` in the report's language, HTML-escaped."""
     return html.escape(catalog.render_item(item, _LANG.get()))
@@ -416,8 +422,10 @@ def _setup_section(session: Session, result, outcome) -> str:
         (_t("report_method"), _e(result.method)),
         (_t("report_lift"), _e(outcome.lift)),
         (_t("report_stations_used"), _e(", ".join(result.stations_used))),
-        (_t("report_camera_rms"), _t("report_camera_rms_value",
-                                     rms=_num(result.camera_rms_mm, 4))),
+        # the solve's noise replaces the camera RMS row (its camera σ is that number)
+        (_t("report_noise_used"), _noise_used_html(result)) if getattr(result, "noise", None)
+        else (_t("report_camera_rms"), _t("report_camera_rms_value",
+                                          rms=_num(result.camera_rms_mm, 4))),
         (_t("report_noise"), _e(_noise_text(noise))),
     ])
     return (f"<div class='cols'><div><h2>{_t('report_board_title')}</h2>" + board +
@@ -429,6 +437,26 @@ def _noise_text(noise: dict) -> str | None:
     parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
              for k, v in noise.items()]
     return ", ".join(parts) or None
+
+
+def _noise_used_html(result) -> str | None:
+    """The σ the solve used (``result.noise``): estimated from the residuals or the setting,
+    plus the solver's sentence for each setting more than 2× off the data."""
+    used = getattr(result, "noise", None)
+    if not used:
+        return _e(None)
+    source = used.get("source") or {}
+    groups = ("camera", "robot", "touch")
+    srcs = {source.get(g, "prior") for g in groups}
+    if len(srcs) == 1:  # the usual case: one word for all three
+        text = (", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)}" for g in groups)
+                + f" mm ({srcs.pop()})")
+    else:
+        text = ", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({source.get(g, 'prior')})"
+                         for g in groups)
+    notes = [f"<br>{_diagnostic_text(d)}" for d in result.diagnostics
+             if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
+    return f"<span class='small'>{_e(text)}{''.join(notes)}</span>"
 
 
 def _touch_section(session: Session, result, outcome) -> str:
@@ -463,10 +491,8 @@ def _diagnostics_section(result, outcome) -> str:
     items = []
     for d in result.diagnostics:
         mark = {"info": "i", "warning": "!", "error": "×"}.get(d.severity, "?")
-        item = {"code": d.extra.get("message_code") or d.code,
-                "params": d.extra.get("params") or {}, "message": d.message}
         items.append(f"<li><span class='sev sev-{_e(d.severity)}'>{mark}</span>"
-                     f"{_say(item)}</li>")
+                     f"{_diagnostic_text(d)}</li>")
     for w in result.warnings:
         items.append(f"<li><span class='sev sev-warning'>!</span>{_e(w)}</li>")
     for s in list(outcome.stations) + list(outcome.verification_stations):
