@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainSerializer,
+    SerializationInfo,
+    ValidationInfo,
+)
 
+from calib_core import values
 from calib_core.options import LiftMethod, Method
-from calib_core.session import MAX_COORD_MM
+from calib_core.values import MAX_COORD_MM
 
 #: a coordinate, mm: a real JSON number (not true/false, not "1"), finite, within ±10⁶ mm
 Coord = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORD_MM,
@@ -15,7 +24,22 @@ Coord = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_COORD_M
 #: any other real number of a body (a JSON number, finite)
 Number = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 Count = Annotated[int, Field(strict=True)]
-Point3 = list[Coord]
+#: three coordinates, mm, as sent (camera points of /transform, a jog's delta)
+Coords3 = list[Coord]
+
+
+def _checked_point3(value: list[float], info: ValidationInfo) -> values.Point3:
+    return values.check_point3(value, name=info.field_name or "point")
+
+
+def _point3_out(p: values.Point3, info: SerializationInfo) -> Any:
+    return p.to_list() if info.mode_is_json() else p  # model_dump() keeps the checked value
+
+
+#: a touch's base or a TCP, mm: made here into the checked ``calib_core.values.Point3`` (its
+#: one validation; the service takes it as it is). The element type gives the OpenAPI schema;
+#: a wrong length is the core's coded ``err_point3_finite`` (invalid_input).
+Point3 = Annotated[Coords3, AfterValidator(_checked_point3), PlainSerializer(_point3_out)]
 
 
 class _Body(BaseModel):
@@ -92,7 +116,7 @@ class RobotTcpIn(_Body):
 
 
 class TransformIn(_Body):
-    points: list[Point3] = Field(description="camera-frame points, mm")
+    points: list[Coords3] = Field(description="camera-frame points, mm")
     tcp: Point3 | None = Field(None, description="TCP at capture time (base mm); default: the "
                                "last pushed TCP of the robot")
     robot_id: str | None = None
@@ -103,7 +127,7 @@ class TransformIn(_Body):
 
 class JogIn(_Body):
     tcp: Point3 | None = Field(None, description="absolute commanded TCP, base mm")
-    delta: Point3 | None = Field(None, description="relative move, base mm")
+    delta: Coords3 | None = Field(None, description="relative move, base mm")
 
 
 class BoardPoseIn(_Body):

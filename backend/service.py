@@ -40,7 +40,8 @@ from calib_core.pipeline import (
     check_touches,
     verify_analyses,
 )
-from calib_core.session import Session, Station, check_point3
+from calib_core.session import Session, Station
+from calib_core.values import Cloud, Point3, check_point3
 
 from . import analysis as analysis_worker
 from . import fixes, verdicts
@@ -151,7 +152,8 @@ class Service:
                 a = self._analyses.get(key)
             if a is None:
                 board = board or self._board(rec)
-                station = Station(s.name, s.tcp, self._load_npy(s.cloud_blob),
+                station = Station(s.name, Point3.restore(s.tcp),
+                                  Cloud.restore(self._load_npy(s.cloud_blob)),
                                   self._load_npy(s.image_blob) if s.image_blob else None)
                 a = self._timed_analysis(station, board, options.lift, options.fit_board)
                 self._remember(key, a)
@@ -471,7 +473,7 @@ class Service:
             if body.get("from_robot") and body.get("base") is not None:
                 raise InvalidInputError("give either 'base' or 'from_robot', not both",
                                         message_code="err_touch_base_and_robot")
-            if phase == "verification" and (body.get("from_robot") or body.get("base")):
+            if phase == "verification" and (body.get("from_robot") or body.get("base") is not None):
                 self._start_verification(rec)
             if body.get("from_robot"):
                 if self.sim is not None:
@@ -479,12 +481,15 @@ class Service:
                 else:
                     base, source = self.robot.require(rec.setup["robot_id"])
             elif body.get("base") is not None:
-                base, source = check_point3(body["base"], name=f"touch {corner}"), "typed"
+                base, source = body["base"], "typed"  # a Point3 of the HTTP model
             else:
                 raise InvalidInputError(
                     f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
                     field="base", message_code="err_touch_no_base", params={"corner": corner},
                 )
+            # the touch's one validation (a Point3 of the HTTP model passes as it is)
+            base = check_point3(base, name=f"touch {corner}", label=sentence(
+                "touch_name", f"touch {corner}", corner=corner))
             return self._record_touch(rec, expected, board, phase, corner, base, source)
 
     def _precheck(self, rec: SessionRec, phase: str) -> None:
@@ -516,7 +521,7 @@ class Service:
         if phase == "verification":
             rec.verification_started = True
         # immediate check: the touches against the board geometry, from two corners on
-        core_touches = [Session(board=board).make_touch(t.base, corner=t.corner)
+        core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in self._fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
         rec.setup.setdefault("_touch_checks", {})[phase] = checks
@@ -809,17 +814,19 @@ class Service:
             s.meta["operator"] = rec.setup["operator"]
 
         def stations(d):
-            return [Station(x.name, x.tcp, self._load_npy(x.cloud_blob),
+            # stored after their one validation: restored, not checked again
+            return [Station(x.name, Point3.restore(x.tcp),
+                            Cloud.restore(self._load_npy(x.cloud_blob)),
                             self._load_npy(x.image_blob) if x.image_blob else None)
                     for x in self._fresh(d).values()]
 
-        s.touches = [s.make_touch(t.base, corner=t.corner)
+        s.touches = [s.make_touch(Point3.restore(t.base), corner=t.corner)
                      for t in sorted(self._fresh(rec.touches).values(), key=lambda t: t.corner)]
         if captures:
             s.stations = stations(rec.stations)
         if verification:
             s.verification_touches = [
-                s.make_touch(t.base, corner=t.corner)
+                s.make_touch(Point3.restore(t.base), corner=t.corner)
                 for t in sorted(self._fresh(rec.verification_touches).values(),
                                 key=lambda t: t.corner)]
             if captures:

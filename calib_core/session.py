@@ -16,82 +16,10 @@ import numpy as np
 from .board import Board
 from .errors import InvalidInputError
 from .messages import sentence
+from .values import MAX_COORD_MM, Cloud, Point3, check_cloud, check_point3
 
-#: Largest coordinate accepted anywhere (touches, TCPs, cloud points), mm: a gantry spans
-#: metres, not kilometres. Beyond it a value is a mistake (metres typed as µm, a hostile
-#: 1e308), and its squares overflow to inf inside the SVDs, where LAPACK can spin for ever.
-MAX_COORD_MM = 1e6
-
-
-def _real_number(v) -> bool:
-    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(
-        v, bool | np.bool_)
-
-
-def check_point3(value, *, name: str, label: dict | None = None) -> np.ndarray:
-    """Coerce a 3-vector of finite floats within ±``MAX_COORD_MM`` (mm); raises
-    InvalidInputError naming ``name``. Booleans and strings are not numbers here.
-
-    ``label`` (here and in check_cloud/check_image): ``name`` as a sentence, for translation.
-    """
-    nm = label or name
-    shown = repr(value) if len(repr(value)) <= 80 else repr(value)[:79] + "…"
-    numbers = value
-    if isinstance(value, list | tuple) and not all(_real_number(v) for v in value):
-        numbers = None  # true/false and "1" are not coordinates
-    if isinstance(value, np.ndarray) and value.dtype.kind not in "iuf":
-        numbers = None
-    try:
-        if numbers is None:
-            raise TypeError
-        p = np.asarray(numbers, dtype=float)
-    except (TypeError, ValueError):
-        raise InvalidInputError(
-            f"{name} must be three numbers [x, y, z] in mm, got {shown}", field=name,
-            message_code="err_point3", params={"name": nm, "value": shown},
-        ) from None
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InvalidInputError(
-            f"{name} must be three finite numbers [x, y, z] in mm, got {shown}", field=name,
-            message_code="err_point3_finite", params={"name": nm, "value": shown},
-        )
-    if np.abs(p).max() > MAX_COORD_MM:
-        raise InvalidInputError(
-            f"{name}: each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
-            f"{[float(v) for v in p]}", field=name, hint="coordinates are millimetres in the "
-            "robot's base frame", message_code="err_point3_range",
-            params={"name": nm, "max": f"{MAX_COORD_MM:,.0f}",
-                    "value": str([float(v) for v in p])}, hint_code="hint_point3_range")
-    return p
-
-
-def check_cloud(cloud, *, name: str = "cloud", label: dict | None = None) -> np.ndarray:
-    """Validate an organized cloud: (H, W, 3) float, camera frame mm. Returns float32, with
-    points beyond ±``MAX_COORD_MM`` (or ±inf) set to NaN (invalid)."""
-    c, nm = np.asarray(cloud), label or name
-    if c.ndim != 3 or c.shape[2] != 3:
-        raise InvalidInputError(
-            f"{name} must be an organized cloud of shape (H, W, 3), got {c.shape}",
-            hint="save one XYZ per pixel, same height and width as the image",
-            message_code="err_check_cloud_shape", params={"name": nm, "shape": str(c.shape)},
-            hint_code="hint_one_xyz_per_pixel_short",
-            actual_shape=list(c.shape),
-        )
-    if not np.issubdtype(c.dtype, np.floating):
-        raise InvalidInputError(f"{name} must be float (mm), got dtype {c.dtype}",
-                                message_code="err_check_cloud_dtype",
-                                params={"name": nm, "dtype": str(c.dtype)})
-    c = c.astype(np.float32, copy=False)
-    with np.errstate(invalid="ignore"):
-        far = (np.abs(c) > MAX_COORD_MM).any(axis=2)
-    if far.any():  # sensor sentinels or garbage: invalid, like NaN (and no overflow later)
-        c = c.copy()
-        c[far] = np.nan
-    if not np.isfinite(c).all(axis=2).any():
-        raise InvalidInputError(f"{name} has no valid point (all NaN)", hint="re-capture",
-                                message_code="err_check_cloud_all_nan", params={"name": nm},
-                                hint_code="hint_recapture")
-    return c
+__all__ = ["MAX_COORD_MM", "Cloud", "Point3", "Session", "Station", "Touch", "check_cloud",
+           "check_image", "check_point3"]
 
 
 def check_image(image, *, name: str = "image", label: dict | None = None) -> np.ndarray:
@@ -116,7 +44,7 @@ def check_image(image, *, name: str = "image", label: dict | None = None) -> np.
 class Touch:
     """A circle centre touched with the TCP: base-frame mm. ``circle`` is (row, col)."""
 
-    base: np.ndarray
+    base: Point3
     circle: tuple[int, int]
     corner: str | None = None
 
@@ -131,11 +59,15 @@ class Touch:
 
 @dataclass
 class Station:
-    """One capture: TCP (base mm), camera image and organized cloud (camera mm)."""
+    """One capture: TCP (base mm), camera image and organized cloud (camera mm).
+
+    ``tcp`` and ``cloud`` may come checked (:class:`Point3`, :class:`Cloud` made where they
+    entered): then they are taken as they are; anything else is checked here.
+    """
 
     name: str
-    tcp: np.ndarray
-    cloud: np.ndarray
+    tcp: Point3
+    cloud: Cloud
     image: np.ndarray | None = None
 
     def __post_init__(self) -> None:
@@ -173,7 +105,9 @@ class Session:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def make_touch(self, base, *, corner: str | None = None, circle=None) -> Touch:
-        """Build a Touch from a corner letter or a (row, col), validated against the board."""
+        """Build a Touch from a corner letter or a (row, col), validated against the board.
+
+        ``base``: a :class:`Point3` (taken as it is) or anything :func:`check_point3` takes."""
         if corner is not None:
             rc = self.board.corner_row_col(corner)
             return Touch(check_point3(base, name=f"touch {corner}", label=sentence(

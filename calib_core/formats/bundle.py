@@ -26,6 +26,7 @@ from ..errors import CalibError, InvalidInputError, TooLargeError
 from ..jsonable import jsonable
 from ..messages import sentence
 from ..session import Session, Station, Touch
+from ..values import Point3, check_point3
 from ._io import _read_regular_file, is_dir, is_file, plain_detail
 from .clouds import load_cloud, write_npy, write_npz
 from .images import encode_png, image_from_intensity, load_image
@@ -256,19 +257,20 @@ def _is_number(v) -> bool:
             and abs(v) <= MAX_COORD_MM)
 
 
-def _point3(v, path: str, probs: _Problems) -> np.ndarray | None:
-    if isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v):
-        return np.array(v, dtype=float)
-    if isinstance(v, list) and len(v) == 3 and all(
-            isinstance(x, int | float) and not isinstance(x, bool) and np.isfinite(x)
-            for x in v):
-        shown = json.dumps(v)[:120]
-        probs.add(path, f"each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
-                        f"{shown}", code="bundle_point3_range",
-                  params={"max": f"{MAX_COORD_MM:,.0f}", "value": shown})
-        return None
-    probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}",
-              code="bundle_point3", params={"value": json.dumps(v)})
+def _point3(v, path: str, probs: _Problems) -> Point3 | None:
+    """The checked point of a bundle's ``[x, y, z]`` (its one validation), else a problem at
+    ``path`` (None)."""
+    try:
+        return check_point3(v, name=path)
+    except InvalidInputError as e:
+        if e.fields.get("message_code") == "err_point3_range":
+            shown = json.dumps(v)[:120]
+            probs.add(path, f"each coordinate must be within ±{MAX_COORD_MM:,.0f} mm, got "
+                            f"{shown}", code="bundle_point3_range",
+                      params={"max": f"{MAX_COORD_MM:,.0f}", "value": shown})
+        else:
+            probs.add(path, f"must be three numbers [x, y, z] in mm, got {json.dumps(v)}",
+                      code="bundle_point3", params={"value": json.dumps(v)})
     return None
 
 

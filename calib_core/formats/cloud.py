@@ -14,6 +14,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..values import Cloud, cloud_of_reader
 from .limits import check_pixels
 
 Units = Literal["mm", "m"]
@@ -31,8 +32,9 @@ class CloudData:
 
     Attributes
     ----------
-    xyz : (H, W, 3) float32
-        Camera frame, mm, NaN = no measurement.
+    xyz : Cloud, (H, W, 3) float32
+        Camera frame, mm, NaN = no measurement (checked here once: ``Station`` takes it as
+        it is).
     intensity : (H, W) array or None
         The file's intensity channel (any dtype, as stored).
     format : str
@@ -48,7 +50,7 @@ class CloudData:
         npz ``image``).
     """
 
-    xyz: np.ndarray
+    xyz: Cloud
     intensity: np.ndarray | None
     format: str
     source: str
@@ -168,7 +170,8 @@ def finish_cloud(
     meta: dict | None = None,
     units_detected: str | None = None,
 ) -> CloudData:
-    """Common tail of every reader: validate, map invalid points to NaN, convert to mm.
+    """Common tail of every reader: validate, map invalid points to NaN, convert to mm; the
+    result's ``xyz`` is the checked :class:`~calib_core.values.Cloud`.
 
     Parameters
     ----------
@@ -230,7 +233,7 @@ def finish_cloud(
                 file=name,
             )
     return CloudData(
-        xyz=xyz,
+        xyz=cloud_of_reader(xyz, name=name),
         intensity=intensity,
         format=fmt,
         source=name,

@@ -119,7 +119,7 @@ def test_api_coordinates_are_strict_json_numbers(client, base):
 
 
 def test_pydantic_models_take_plain_numbers():
-    assert TouchIn(base=[1, 2.5, 3]).base == [1.0, 2.5, 3.0]
+    assert TouchIn(base=[1, 2.5, 3]).base.tolist() == [1.0, 2.5, 3.0]
 
 
 def test_transform_answer_is_never_infinity(upload_client, sim_files):
