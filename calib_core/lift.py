@@ -31,6 +31,7 @@ import numpy as np
 
 from .errors import InvalidInputError
 from .robust import huber_weights, robust_scale
+from .values import Cloud
 
 LiftMethod = Literal["nearest", "bilinear", "plane"]
 LIFT_METHODS = ("nearest", "bilinear", "plane")
@@ -51,8 +52,9 @@ class LiftResult:
 
 
 def _check(cloud, centres_px):
+    checked = Cloud.trusted(cloud)  # checked where it entered: (H, W, 3) float32 mm
     cloud = np.asarray(cloud)
-    if cloud.ndim != 3 or cloud.shape[2] != 3:
+    if not checked and (cloud.ndim != 3 or cloud.shape[2] != 3):
         raise InvalidInputError(f"cloud must be (H, W, 3), got {cloud.shape}")
     c = np.asarray(centres_px, dtype=float)
     if c.ndim != 2 or c.shape[1] != 2:
