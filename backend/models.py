@@ -15,7 +15,7 @@ from pydantic import (
 )
 
 from calib_core import values
-from calib_core.options import LiftMethod, Method
+from calib_core.options import DEFAULT_TOLERANCE_MM, LiftMethod, Method
 from calib_core.values import MAX_COORD_MM
 
 #: a coordinate, mm: a real JSON number (not true/false, not "1"), finite, within ±10⁶ mm
@@ -58,7 +58,8 @@ class BoardIn(_Body):
 class SessionIn(_Body):
     board: BoardIn | None = Field(None, description="default: the simulated rig's board (sim) "
                                   "or the 4×11 default board")
-    tolerance_mm: Number | None = Field(None, description="verification tolerance, default 0.2")
+    tolerance_mm: Number | None = Field(
+        None, description=f"verification tolerance, mm, default {DEFAULT_TOLERANCE_MM:g}")
     method: Method | None = None
     lift: LiftMethod | None = None
     robot_id: str | None = Field(None, max_length=64)

@@ -31,7 +31,7 @@ from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
 from calib_core.messages import sentence
-from calib_core.options import LIFTS, METHODS, SolveOptions, check_choice
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, SolveOptions, check_choice
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
 from calib_core.pipeline import (
     NOISE_SETTINGS,
@@ -241,7 +241,7 @@ class Service:
             verification_stations=len(self._fresh(rec.verification_stations)),
             verification_mean_mm=(v or {}).get("mean_mm"),
             verification_max_mm=(v or {}).get("max_mm"),
-            tolerance_mm=float(rec.setup.get("tolerance_mm", 0.2)),
+            tolerance_mm=float(rec.setup.get("tolerance_mm", DEFAULT_TOLERANCE_MM)),
             verification_started=rec.verification_started,
         )
 
@@ -384,8 +384,8 @@ class Service:
             board = self.sim.board if self.sim is not None else Board()
         else:
             board = Board.from_dict(board_d)
-        method = body.get("method") or "lsq"
-        lift = body.get("lift") or "plane"
+        method = body.get("method") or METHODS[0]
+        lift = body.get("lift") or LIFTS[0]
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
         if self.settings.require_operator and not (body.get("operator") or "").strip():
@@ -395,7 +395,7 @@ class Service:
                 hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
-        tol = float(body.get("tolerance_mm") or 0.2)
+        tol = float(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         if not (0 < tol <= 100):
             raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
                                     f"got {tol}",
@@ -1056,9 +1056,10 @@ class Service:
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),
-            "method": overrides.get("method") or meta.get("method") or "lsq",
-            "lift": overrides.get("lift") or meta.get("lift") or "plane",
-            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm") or 0.2,
+            "method": overrides.get("method") or meta.get("method") or METHODS[0],
+            "lift": overrides.get("lift") or meta.get("lift") or LIFTS[0],
+            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm")
+            or DEFAULT_TOLERANCE_MM,
             "robot_id": overrides.get("robot_id") or meta.get("robot_id"),
             "camera_id": overrides.get("camera_id") or meta.get("camera_id"),
             "operator": overrides.get("operator") or meta.get("operator"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from calib_core.diagnostics import TOUCH_TOLERANCE_MM
 from calib_core.expected_error import expected_error_mm, working_distance_mm
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 #: PASS when this many expected (1σ) errors fit in the tolerance
 SOLVE_SIGMAS = 2.0
@@ -39,6 +40,6 @@ def solve_verdict(rec) -> dict | None:
                               d)
     except (TypeError, ValueError):  # a sigma not reported (None inside): no verdict
         return None
-    tol = float(rec.setup.get("tolerance_mm", 0.2))
+    tol = float(rec.setup.get("tolerance_mm", DEFAULT_TOLERANCE_MM))
     return {"expected_error_mm": e, "working_distance_mm": d, "tolerance_mm": tol,
             "sigmas": SOLVE_SIGMAS, "verdict": "pass" if SOLVE_SIGMAS * e <= tol else "warn"}

@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from calib_core.verify import DEFAULT_TOLERANCE_MM
+
 log = logging.getLogger("gantrycal.backend.viewer")
 
 MM = 1e-3  # scene unit per mm
@@ -399,7 +401,7 @@ class Viewer:
                            note_mm: np.ndarray | None = None) -> None:
         sc = self.server.scene
         points = verification.get("points") or []
-        tol = float(verification.get("tolerance_mm") or 0.2)
+        tol = float(verification.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         if not points:
             return
         norms = np.array([float(p.get("norm_mm", 0.0)) for p in points])

@@ -20,6 +20,7 @@ from . import __version__
 from .errors import CalibError
 from .jsonable import jsonable
 from .options import add_solve_arguments
+from .verify import DEFAULT_TOLERANCE_MM
 
 EXIT_BAD_INPUT = 2
 EXIT_VERIFICATION_FAILED = 3
@@ -168,7 +169,7 @@ def cmd_simulate(args) -> int:
     session, truth = simulate_session(args.seed, config=cfg, station_tcps=tcps,
                                       mistake=args.mistake)
     session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
-                         "operator": "simulator", "tolerance_mm": 0.2})
+                         "operator": "simulator", "tolerance_mm": DEFAULT_TOLERANCE_MM})
     out = write_bundle(session, args.out, ground_truth=truth)
     print(f"wrote {out} ({len(session.stations)} stations, "
           f"{len(session.verification_stations)} verification stations, seed {args.seed})")

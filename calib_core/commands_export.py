@@ -16,6 +16,7 @@ from pathlib import Path
 
 from .board import Board
 from .errors import CalibError, InvalidInputError
+from .verify import DEFAULT_TOLERANCE_MM
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -43,7 +44,8 @@ def _add_solve_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("path", help="session bundle: a folder with session.json, or a .zip")
     add_solve_arguments(p)
     p.add_argument("--tolerance", type=float, default=None,
-                   help="verification tolerance, mm (default: the session's, else 0.2)")
+                   help="verification tolerance, mm (default: the session's, else "
+                        f"{DEFAULT_TOLERANCE_MM:g})")
     p.add_argument("--result", default=None, metavar="FILE",
                    help="the JSON `gantrycal solve --json` wrote for this bundle: export it "
                    "as solved (the solve options above are then ignored)")

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -33,8 +33,8 @@ from .errors import InvalidInputError
 from .robust import huber_weights, robust_scale
 from .values import Cloud
 
-LiftMethod = Literal["nearest", "bilinear", "plane"]
-LIFT_METHODS = ("nearest", "bilinear", "plane")
+LiftMethod = Literal["plane", "bilinear", "nearest"]  # the default first
+LIFT_METHODS: tuple[str, ...] = get_args(LiftMethod)
 MIN_PLANE_POINTS = 12
 
 

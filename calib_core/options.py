@@ -10,18 +10,26 @@ reports read them back with :meth:`SolveOptions.from_dict` instead of guessing.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, get_args
 
 from .errors import InvalidInputError
 from .lift import LiftMethod
 from .solve import Method
+from .verify import DEFAULT_TOLERANCE_MM
 
-#: the solver methods, the default first
-METHODS: tuple[str, ...] = ("lsq", "paper")
+#: the solver methods, the default first (the ``Literal``'s own list)
+METHODS: tuple[str, ...] = get_args(Method)
 #: the lift methods, the default first
-LIFTS: tuple[str, ...] = ("plane", "bilinear", "nearest")
+LIFTS: tuple[str, ...] = get_args(LiftMethod)
 
-__all__ = ["LIFTS", "METHODS", "LiftMethod", "Method", "SolveOptions", "check_choice"]
+__all__ = ["DEFAULT_TOLERANCE_MM", "LIFTS", "METHODS", "LiftMethod", "Method", "SolveOptions",
+           "check_choice", "defaults"]
+
+
+def defaults() -> dict[str, Any]:
+    """The defaults and choices a client shows (``GET /health``: the wizard reads them)."""
+    return {"tolerance_mm": DEFAULT_TOLERANCE_MM, "method": METHODS[0], "lift": LIFTS[0],
+            "methods": list(METHODS), "lifts": list(LIFTS)}
 
 
 def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> str:

@@ -53,7 +53,7 @@ from .transforms import (
     transform_from,
 )
 
-Method = Literal["paper", "lsq"]
+Method = Literal["lsq", "paper"]  # the default first (calib_core.options.METHODS)
 MIN_MOVE_MM = 10.0
 MIN_MOVE_ANGLE_DEG = 20.0
 DEFAULT_ROBOT_MM = 0.01  # 1σ per axis: a good gantry's repeatability

@@ -14,6 +14,7 @@ import numpy as np
 from .errors import DegenerateDataError
 from .solve import StationObservation, TouchObservation
 
+#: the verification tolerance when none is set, mm: the one default (API, CLI, bundle, wizard)
 DEFAULT_TOLERANCE_MM = 0.2
 
 

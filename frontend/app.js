@@ -487,7 +487,7 @@ function renderSetup() {
     ${field("robot_id", "setup.robot_id", "gantry-1")}
     ${field("camera_id", "setup.camera_id", "cam-1")}
     ${field("operator", "setup.operator", "", { required: true })}
-    ${field("tolerance_mm", "setup.tolerance", 0.2, { type: "text", inputmode: "decimal" })}
+    ${field("tolerance_mm", "setup.tolerance", S.health && S.health.defaults ? S.health.defaults.tolerance_mm : "", { type: "text", inputmode: "decimal" })}
     </div>
     <div class="form-row"><span class="form-label">${h(t("setup.plan"))}</span>${radios("plan", ["recommended", "paper"], "recommended")}</div>
     <details class="card" data-open-key="noise" ${S.open.noise ? "open" : ""}><summary>${h(t("setup.noise"))}</summary><div class="form-grid">

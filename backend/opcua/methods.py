@@ -27,6 +27,7 @@ from asyncua import ua
 from calib_core.errors import InvalidInputError
 from calib_core.messages import sentence
 from calib_core.transforms import base_from_camera
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from ..errors import Conflict, PayloadTooLarge, describe, error_body
 from ..models import AcceptIn, RobotTcpIn, SessionIn, TouchIn, TransformIn
@@ -239,7 +240,8 @@ METHODS: tuple[MethodSpec, ...] = (
     MethodSpec("StartSession", (Arg("RobotId", "String", "'' = default"),
                                 Arg("CameraId", "String", "'' = default"),
                                 Arg("Operator", "String", "who calibrates"),
-                                Arg("ToleranceMm", _D3, "verification tolerance, 0 = 0.2"),
+                                Arg("ToleranceMm", _D3,
+                                    f"verification tolerance, 0 = {DEFAULT_TOLERANCE_MM:g}"),
                                 Arg("Plan", "String", "recommended, paper, '' = recommended")),
                (Arg("SessionId", "String", "the new session, now the active one"),),
                "start a calibration session", "POST /sessions", start_session),

@@ -5,6 +5,7 @@ import time
 from fastapi import APIRouter, Request
 
 import calib_core
+from calib_core.options import defaults
 
 router = APIRouter(tags=["health"])
 
@@ -19,4 +20,4 @@ def health(request: Request) -> dict:
     status = "ok" if store.get("reachable", True) else "degraded"
     return {"status": status, "version": calib_core.__version__, "source": s.source,
             "auth_required": bool(s.token), "operator_required": bool(s.require_operator),
-            "time": time.time(), "store": store}
+            "time": time.time(), "store": store, "defaults": defaults()}
