@@ -1004,7 +1004,12 @@ class Service:
             v_stations = self._station_analyses(rec, rec.verification_stations, options)
         outcome = stored_outcome(rec.result, verification, stations=stations,
                                  verification_stations=v_stations)
-        return StoredCalibration(outcome, session, _utc(rec.result_info.get("solved_at")))
+        accepted_at = None
+        if rec.state == wf.State.ACCEPTED.value and rec.calibration_id is not None:
+            cal = self.store.get_calibration(rec.calibration_id)
+            accepted_at = _utc(cal.accepted_at) if cal is not None else None
+        return StoredCalibration(outcome, session, _utc(rec.result_info.get("solved_at")),
+                                 accepted_at)
 
     def accepted_calibration(self, cal_id: int) -> StoredCalibration:
         """An accepted calibration as stored at acceptance (immutable), for its exports."""
@@ -1022,7 +1027,8 @@ class Service:
                 "operator": c.accepted_by, **(hand.get("meta") or {}), "calibration_id": c.id}
         session = Session(board=Board.from_dict(board_d), meta=meta) if board_d else None
         outcome = stored_outcome(c.result, hand.get("verification"))
-        return StoredCalibration(outcome, session, _utc(hand.get("solved_at") or c.accepted_at))
+        return StoredCalibration(outcome, session, _utc(hand.get("solved_at") or c.accepted_at),
+                                 _utc(c.accepted_at))
 
     def station_analysis(self, session_id: str, name: str, *,
                          lift: str = "plane") -> tuple[StationAnalysis, Board, tuple[int, int]]:

@@ -118,9 +118,16 @@ class StoredCalibration:
 
     ``session`` gives board and meta (robot_id, camera_id, operator; captures only when a
     report needs the images); ``solved_at`` (UTC) dates the exports, so the same calibration
-    exports byte-identically every time.
+    exports byte-identically every time; ``accepted_at`` (UTC, None while not accepted) dates
+    the report (HTML and PDF) of an accepted calibration, else the solve does.
     """
 
     outcome: CalibrationOutcome
     session: Session | None  # None: an old record that no longer names its board
     solved_at: datetime | None
+    accepted_at: datetime | None = None
+
+    @property
+    def report_date(self) -> datetime | None:
+        """The report's date: acceptance, else the solve (never the time of the download)."""
+        return self.accepted_at or self.solved_at

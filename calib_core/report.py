@@ -573,8 +573,11 @@ def find_chromium() -> str | None:
 
 
 def html_to_pdf(html_text: str, *, chromium: str | None = None,
-                timeout_s: float = PDF_TIMEOUT_S) -> bytes:
+                timeout_s: float = PDF_TIMEOUT_S, created: datetime | None = None) -> bytes:
     """Print an HTML document to PDF bytes with headless Chromium (page size from CSS @page).
+
+    ``created`` (UTC) replaces the print time Chromium writes as the PDF's ``CreationDate`` and
+    ``ModDate`` (see :func:`pdf_dated`): the same report prints to the same bytes every time.
 
     Raises
     ------
@@ -612,7 +615,29 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
                 f"Chromium exited with {proc.returncode} and wrote no PDF",
                 hint="; ".join(tail) or "run the command by hand to see why",
             )
-        return out.read_bytes()
+        return pdf_dated(out.read_bytes(), created)
+
+
+_PDF_DATE = re.compile(rb"/(CreationDate|ModDate) \(D:[0-9]{14}[^)]{0,8}\)")
+
+
+def pdf_dated(pdf: bytes, created: datetime | None) -> bytes:
+    """``pdf`` with its info dates (``/CreationDate``, ``/ModDate``) set to ``created``.
+
+    Chromium's PDF (Skia) carries no other time and no random document id. The new entry is
+    padded with spaces to the old one's length, so the cross-reference offsets stay right.
+    ``created`` None: unchanged.
+    """
+    if created is None:
+        return pdf
+    stamp = created.astimezone(UTC).strftime("D:%Y%m%d%H%M%S+00'00'").encode()
+
+    def sub(m: re.Match) -> bytes:
+        new = b"/" + m.group(1) + b" (" + stamp + b")"
+        old = m.group(0)
+        return new.ljust(len(old)) if len(new) <= len(old) else old
+
+    return _PDF_DATE.sub(sub, pdf)
 
 
 def write_report(outcome, session: Session, path: str | Path, *,
@@ -634,7 +659,7 @@ def write_report(outcome, session: Session, path: str | Path, *,
     text = build_report_html(outcome, session, created=created, source=source)
     p.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pdf":
-        p.write_bytes(html_to_pdf(text))
+        p.write_bytes(html_to_pdf(text, created=created))
     else:
         p.write_text(text, encoding="utf-8")
     return p

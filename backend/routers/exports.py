@@ -52,9 +52,12 @@ async def report(session_id: str, format: Literal["html", "pdf"] = "html",
                  read: Callable = Depends(stored_calibration)) -> Response:
     """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
     stored = await run_in_threadpool(lambda: read(session_id, report=True))
-    html = await run_in_threadpool(build_report_html, stored.outcome, stored.session)
+    # dated by the acceptance (else the solve): the same report every time it is downloaded
+    created = stored.report_date
+    html = await run_in_threadpool(
+        lambda: build_report_html(stored.outcome, stored.session, created=created))
     if format == "pdf":
-        pdf = await run_in_threadpool(html_to_pdf, html)
+        pdf = await run_in_threadpool(lambda: html_to_pdf(html, created=created))
         name = f"gantrycal-report-{session_id}.pdf"
         return Response(pdf, media_type="application/pdf",
                         headers={"Content-Disposition": f'attachment; filename="{name}"'})

@@ -23,7 +23,7 @@ import io
 import itertools
 import json
 import re
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 
 import cv2
 import numpy as np
@@ -32,12 +32,14 @@ from fastapi.testclient import TestClient
 
 from backend.app import create_app
 from backend.config import Settings
+from calib_core import exports as exports_module
 from calib_core import pipeline
+from calib_core import report as report_module
 from calib_core.exports import EXPORT_FORMATS, RIGID_ONLY_FORMATS
 from calib_core.formats import bundle_to_zip_bytes, write_bundle
 from calib_core.options import LIFTS, METHODS
 from calib_core.outcome import verification_from_dict
-from calib_core.report import _matrix_table, _verdict
+from calib_core.report import _matrix_table, _verdict, find_chromium
 from calib_core.simulate import RigConfig, simulate_session
 from calib_core.transforms import nearest_rotation, quat_from_rotation
 
@@ -232,9 +234,27 @@ def test_every_option_combination_over_the_api(api):
         assert r.status_code == 409 and r.json()["code"] == "not_solved", r.text
 
 
-def test_accepted_calibrations_transform_and_survive_a_restart(api):
+class _Tomorrow(datetime):
+    """``datetime`` whose ``now`` is a day ahead: what is dated by "now" changes."""
+
+    @classmethod
+    def now(cls, tz=None):
+        return datetime.now(tz) + timedelta(days=1)
+
+
+def _report(client, sid: str) -> dict[str, bytes]:
+    out = {"html": client.get(f"/api/v1/sessions/{sid}/report").content}
+    if find_chromium() is not None:  # PDF: dated by the acceptance too (CreationDate, ModDate)
+        r = client.get(f"/api/v1/sessions/{sid}/report", params={"format": "pdf"})
+        assert r.status_code == 200, r.text
+        out["pdf"] = r.content
+    return out
+
+
+def test_accepted_calibrations_transform_and_survive_a_restart(api, monkeypatch):
     """Accepted sessions (rigid and affine map): /transform applies the stored map, and after
-    a restart every export of every accepted calibration is byte-identical."""
+    a restart, a day later, every export of every accepted calibration and the report (HTML,
+    and PDF where Chromium is installed) are byte-identical: dated by the acceptance."""
     settings, bundle = api
     picks = [COMBOS[0], COMBOS[-3]]  # lsq/plane uncorrected; paper/nearest/fit, both on
     assert [(o["correct_sensor_scale"], o["correct_axes"]) for o in picks] == [
@@ -263,11 +283,21 @@ def test_accepted_calibrations_transform_and_survive_a_restart(api):
             assert _close(r.json()["points_base"], want)
             accepted[cal_id] = cal_texts
             sessions[sid] = texts
+            if i == 0:
+                report_sid, report = sid, _report(client, sid)
+                accepted_at = client.get(f"/api/v1/calibrations/{cal_id}").json()["accepted_at"]
+    stamp = datetime.fromtimestamp(accepted_at, UTC)
+    assert f"report generated {stamp:%Y-%m-%d %H:%M} UTC".encode() in report["html"]
+    if "pdf" in report:
+        assert f"/CreationDate (D:{stamp:%Y%m%d%H%M%S}+00'00')".encode() in report["pdf"]
+    for mod in (report_module, exports_module):  # a day later
+        monkeypatch.setattr(mod, "datetime", _Tomorrow)
     with TestClient(create_app(settings)) as client:  # a restart on the same data dir
         for cal_id, texts in accepted.items():
             assert _api_exports(client, f"/api/v1/calibrations/{cal_id}/export") == texts
         for sid, texts in sessions.items():
             assert _api_exports(client, f"/api/v1/sessions/{sid}/export") == texts
+        assert _report(client, report_sid) == report
         r = client.post("/api/v1/transform", json={"points": raw.tolist(), "tcp": tcp,
                                                     "calibration_id": cal_id})
         assert _close(r.json()["points_base"], want)
