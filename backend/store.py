@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from . import migrations
+from . import migrations, store_sql
 
 PHASES = ("calibration", "verification")
 
@@ -272,6 +272,9 @@ def open_store(url_or_dir: str | Path, *, data_dir: str | Path | None = None,
         st.fallback_reason = f"{e.where or 'the database'} unreachable at start-up: {e.reason}"
         return st
 
+#: the shared statements (backend/store_sql.py) as sqlite3 runs them
+SQL = store_sql.Statements(store_sql.SQLITE)
+
 # a blob name as put_blob makes it: sha256 hex + suffix
 _BLOB_NAME = re.compile(r"[0-9a-f]{64}\.[A-Za-z0-9]{1,8}")
 # a blob written this long ago whose row never got committed (failed request) is collectable
@@ -441,12 +444,8 @@ class SqliteStore(BlobFiles, Store):
     # sessions ---------------------------------------------------------------------------
     def create_session(self, rec: SessionRec) -> SessionRec:
         with self._lock, _tx(self._db) as db:
-            db.execute(
-                "INSERT INTO sessions(id, created_at, updated_at, revision, state, body, "
-                "cell_id) VALUES (?,?,?,?,?,?,?)",
-                (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec),
-                 self.cell_id),
-            )
+            db.execute(SQL.insert_session, (rec.id, rec.created_at, rec.updated_at,
+                                            rec.revision, rec.state, _body(rec), self.cell_id))
             self._write_children(db, rec)
         self._committed()
         return rec
@@ -454,9 +453,7 @@ class SqliteStore(BlobFiles, Store):
     def load_session(self, session_id: str) -> SessionRec | None:
         with self._lock:
             row = self._db.execute(
-                "SELECT id, created_at, updated_at, revision, state, body FROM sessions "
-                "WHERE id=?",
-                (session_id,),
+                f"SELECT {store_sql.SESSION_COLS} FROM sessions WHERE id=?", (session_id,)
             ).fetchone()
             if row is None:
                 return None
@@ -466,35 +463,12 @@ class SqliteStore(BlobFiles, Store):
             stations = self._db.execute(
                 "SELECT phase, body FROM stations WHERE session_id=?", (session_id,)
             ).fetchall()
-        body = json.loads(row[5])
-        rec = SessionRec(
-            id=row[0], created_at=row[1], updated_at=row[2], revision=row[3], state=row[4],
-            **{k: body[k] for k in _SESSION_BODY_FIELDS if k in body},
-        )
-        for phase, tb in touches:
-            t = TouchRec(**json.loads(tb))
-            rec.touches_of(phase)[t.corner] = t
-        for phase, sb in sorted(stations, key=lambda r: json.loads(r[1]).get("seq", 0)):
-            s = StationRec(**json.loads(sb))
-            rec.stations_of(phase)[s.name] = s
-        return rec
+        return store_sql.session_from_rows(row, touches, stations)
 
     def list_sessions(self) -> list[dict[str, Any]]:
         with self._lock:
-            rows = self._db.execute(
-                "SELECT id, created_at, updated_at, revision, state, body, cell_id FROM sessions "
-                "ORDER BY created_at DESC"
-            ).fetchall()
-        out = []
-        for r in rows:
-            setup = json.loads(r[5]).get("setup", {})
-            out.append({
-                "id": r[0], "created_at": r[1], "updated_at": r[2], "revision": r[3],
-                "state": r[4], "robot_id": setup.get("robot_id"),
-                "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
-                "cell_id": r[6],
-            })
-        return out
+            rows = self._db.execute(SQL.list_sessions).fetchall()
+        return [store_sql.session_summary(r) for r in rows]
 
     def save_session(self, rec, expected_revision, calibration=None):
         new_rev = expected_revision + 1
@@ -504,13 +478,10 @@ class SqliteStore(BlobFiles, Store):
             if calibration is not None:
                 cal_id = self._insert_calibration(db, calibration, now)
                 rec.calibration_id = cal_id
-            cur = db.execute(
-                "UPDATE sessions SET updated_at=?, revision=?, state=?, body=? "
-                "WHERE id=? AND revision=?",
-                (now, new_rev, rec.state, _body(rec), rec.id, expected_revision),
-            )
+            cur = db.execute(SQL.update_session, (now, new_rev, rec.state, _body(rec), rec.id,
+                                                  expected_revision))
             if cur.rowcount != 1:
-                row = db.execute("SELECT revision FROM sessions WHERE id=?", (rec.id,)).fetchone()
+                row = db.execute(SQL.session_revision, (rec.id,)).fetchone()
                 raise RevisionConflict(rec.id, expected_revision, row[0] if row else None)
             self._write_children(db, rec)
         self._committed()
@@ -518,127 +489,68 @@ class SqliteStore(BlobFiles, Store):
         return rec, cal_id
 
     def _write_children(self, db, rec: SessionRec) -> None:
-        db.execute("DELETE FROM touches WHERE session_id=?", (rec.id,))
-        db.execute("DELETE FROM stations WHERE session_id=?", (rec.id,))
+        db.execute(SQL.delete_touches, (rec.id,))
+        db.execute(SQL.delete_stations, (rec.id,))
         for phase in PHASES:
-            db.executemany(
-                "INSERT INTO touches(session_id, phase, corner, body) VALUES (?,?,?,?)",
-                [(rec.id, phase, t.corner, json.dumps(asdict(t)))
-                 for t in rec.touches_of(phase).values()],
-            )
-            db.executemany(
-                "INSERT INTO stations(session_id, phase, name, body) VALUES (?,?,?,?)",
-                [(rec.id, phase, s.name, json.dumps(asdict(s)))
-                 for s in rec.stations_of(phase).values()],
-            )
+            db.executemany(SQL.insert_touch, [(rec.id, phase, t.corner, json.dumps(asdict(t)))
+                                              for t in rec.touches_of(phase).values()])
+            db.executemany(SQL.insert_station, [(rec.id, phase, s.name, json.dumps(asdict(s)))
+                                                for s in rec.stations_of(phase).values()])
 
     def delete_session(self, session_id: str) -> bool:
         with self._lock, _tx(self._db) as db:
-            cur = db.execute("DELETE FROM sessions WHERE id=?", (session_id,))
+            cur = db.execute(SQL.delete_session, (session_id,))
             return cur.rowcount == 1
 
     # calibrations -----------------------------------------------------------------------
     def _insert_calibration(self, db, c: dict, now: float) -> int:
-        db.execute(
-            "UPDATE calibrations SET active=0 WHERE robot_id=? AND camera_id=?",
-            (c["robot_id"], c["camera_id"]),
-        )
-        if c.get("name") is not None and db.execute(
-                "SELECT 1 FROM calibrations WHERE name=?", (c["name"],)).fetchone():
+        db.execute(SQL.deactivate_pair, (c["robot_id"], c["camera_id"]))
+        if c.get("name") is not None and db.execute(SQL.name_taken, (c["name"],)).fetchone():
             raise NameTaken(c["name"])
-        cur = db.execute(
-            "INSERT INTO calibrations(session_id, robot_id, camera_id, name, accepted_at, "
-            "accepted_by, method, lift, cam2tool, result, verification, active, cell_id) "
-            "VALUES (?,?,?,?,?,?,?,?,?,?,?,1,?)",
-            (
-                c.get("session_id"), c["robot_id"], c["camera_id"], c.get("name"), now,
-                c.get("accepted_by"), c["method"], c["lift"], json.dumps(c["cam2tool"]),
-                json.dumps(c["result"]), json.dumps(c.get("verification")), self.cell_id,
-            ),
-        )
+        cur = db.execute(SQL.insert_calibration,
+                         store_sql.calibration_args(c, now, self.cell_id))
         cal_id = int(cur.lastrowid)
         self._audit(db, now, "accepted", c.get("accepted_by"), cal_id, c.get("session_id"),
                     c["robot_id"], c["camera_id"], {"name": c.get("name")})
         return cal_id
 
     def _audit(self, db, at, action, actor, cal_id, session_id, robot_id, camera_id, detail):
-        db.execute(
-            "INSERT INTO audit(at, cell_id, action, actor, calibration_id, session_id, "
-            "robot_id, camera_id, detail) VALUES (?,?,?,?,?,?,?,?,?)",
-            (at, self.cell_id, action, actor, cal_id, session_id, robot_id, camera_id,
-             json.dumps(detail)),
-        )
+        db.execute(SQL.insert_audit, store_sql.audit_args(
+            at, self.cell_id, action, actor, cal_id, session_id, robot_id, camera_id, detail))
 
     def list_audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
-        where, args = self._pair_where(robot_id, camera_id)
+        where, args = SQL.pair_where(robot_id, camera_id)
         with self._lock:
-            rows = self._db.execute(
-                f"SELECT {_AUDIT_COLS} FROM audit {where} ORDER BY id DESC LIMIT ?",
-                (*args, int(limit)),
-            ).fetchall()
+            rows = self._db.execute(SQL.select_audit(where), (*args, int(limit))).fetchall()
         return [audit_row(r) for r in rows]
-
-    _CAL_COLS = (
-        "id, session_id, robot_id, camera_id, name, accepted_at, accepted_by, method, lift, "
-        "cam2tool, result, verification, active, cell_id"
-    )
-
-    @staticmethod
-    def _cal(row) -> CalibrationRec:
-        return CalibrationRec(
-            id=row[0], session_id=row[1], robot_id=row[2], camera_id=row[3], name=row[4],
-            accepted_at=row[5], accepted_by=row[6], method=row[7], lift=row[8],
-            cam2tool=json.loads(row[9]), result=json.loads(row[10]),
-            verification=json.loads(row[11]) if row[11] else None, active=bool(row[12]),
-            cell_id=row[13],
-        )
 
     def _select_cals(self, where: str, args: tuple) -> list[CalibrationRec]:
         with self._lock:
-            rows = self._db.execute(
-                f"SELECT {self._CAL_COLS} FROM calibrations {where} ORDER BY id DESC", args
-            ).fetchall()
-        return [self._cal(r) for r in rows]
-
-    @staticmethod
-    def _pair_where(robot_id, camera_id, extra: str = "") -> tuple[str, tuple]:
-        conds, args = [], []
-        if robot_id is not None:
-            conds.append("robot_id=?")
-            args.append(robot_id)
-        if camera_id is not None:
-            conds.append("camera_id=?")
-            args.append(camera_id)
-        if extra:
-            conds.append(extra)
-        return ("WHERE " + " AND ".join(conds)) if conds else "", tuple(args)
+            rows = self._db.execute(SQL.select_cals(where), args).fetchall()
+        return [store_sql.calibration_from_row(r) for r in rows]
 
     def list_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*self._pair_where(robot_id, camera_id))
+        return self._select_cals(*SQL.pair_where(robot_id, camera_id))
 
     def get_calibration(self, calibration_id: int):
-        cals = self._select_cals("WHERE id=?", (int(calibration_id),))
+        cals = self._select_cals(SQL.by("id"), (int(calibration_id),))
         return cals[0] if cals else None
 
     def find_calibration_by_name(self, name: str):
-        cals = self._select_cals("WHERE name=?", (name,))
+        cals = self._select_cals(SQL.by("name"), (name,))
         return cals[0] if cals else None
 
     def active_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*self._pair_where(robot_id, camera_id, "active=1"))
+        return self._select_cals(*SQL.pair_where(robot_id, camera_id, active=True))
 
     def activate_calibration(self, calibration_id: int, actor: str | None = None):
         with self._lock, _tx(self._db) as db:
-            row = db.execute(
-                "SELECT robot_id, camera_id, session_id FROM calibrations WHERE id=?",
-                (calibration_id,),
-            ).fetchone()
+            row = db.execute(SQL.calibration_pair, (calibration_id,)).fetchone()
             if row is None:
                 return None
             # two statements: the one-active index is checked row by row
-            db.execute("UPDATE calibrations SET active=0 WHERE robot_id=? AND camera_id=? "
-                       "AND active=1", (row[0], row[1]))
-            db.execute("UPDATE calibrations SET active=1 WHERE id=?", (calibration_id,))
+            db.execute(SQL.deactivate_pair, (row[0], row[1]))
+            db.execute(SQL.activate, (calibration_id,))
             self._audit(db, time.time(), "activated", actor, int(calibration_id), row[2],
                         row[0], row[1], {})
         return self.get_calibration(calibration_id)
@@ -681,13 +593,11 @@ class _tx:
             self.db.execute("ROLLBACK")
 
 
-_AUDIT_COLS = ("id, at, cell_id, action, actor, calibration_id, session_id, robot_id, "
-               "camera_id, detail")
-
-
 def audit_row(row) -> dict[str, Any]:
-    """One audit row (columns as ``_AUDIT_COLS``) as a dict."""
-    keys = [k.strip() for k in _AUDIT_COLS.split(",")]
+    """One audit row (columns as ``store_sql.AUDIT_COLS``) as a dict."""
+    from .store_sql import AUDIT_COLS
+
+    keys = [k.strip() for k in AUDIT_COLS.split(",")]
     d = dict(zip(keys, row, strict=True))
     d["detail"] = json.loads(d["detail"]) if d["detail"] else {}
     return d

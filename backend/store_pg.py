@@ -34,21 +34,17 @@ import psycopg
 from psycopg.conninfo import conninfo_to_dict
 from psycopg_pool import ConnectionPool, PoolTimeout
 
-from . import migrations
+from . import migrations, store_sql
 from .store import (
-    _AUDIT_COLS,
     _BLOB_REFERENCES,
-    _SESSION_BODY_FIELDS,
     PHASES,
     BlobFiles,
     CalibrationRec,
     NameTaken,
     RevisionConflict,
     SessionRec,
-    StationRec,
     Store,
     StoreUnavailable,
-    TouchRec,
     _body,
     audit_row,
 )
@@ -65,6 +61,8 @@ _LOST = (psycopg.OperationalError, psycopg.InterfaceError, PoolTimeout)
 # up until the next request asks again (a fresh first attempt): the delay after an outage stays
 # a few seconds however long the outage was
 RECONNECT_S = 8.0
+#: the shared statements (backend/store_sql.py) as psycopg runs them
+SQL = store_sql.Statements(store_sql.POSTGRESQL)
 
 
 def safe_url(url: str) -> str:
@@ -213,11 +211,9 @@ class PostgresStore(BlobFiles, Store):
     # sessions ---------------------------------------------------------------------------
     def create_session(self, rec: SessionRec) -> SessionRec:
         with self._tx() as conn:
-            conn.execute(
-                "INSERT INTO sessions(id, created_at, updated_at, revision, state, body, "
-                "cell_id) VALUES (%s,%s,%s,%s,%s,%s,%s)",
-                (rec.id, rec.created_at, rec.updated_at, rec.revision, rec.state, _body(rec),
-                 self.cell_id))
+            conn.execute(SQL.insert_session, (rec.id, rec.created_at, rec.updated_at,
+                                              rec.revision, rec.state, _body(rec),
+                                              self.cell_id))
             self._write_children(conn, rec)
         self._committed()
         return rec
@@ -234,35 +230,12 @@ class PostgresStore(BlobFiles, Store):
                 "FROM sessions s WHERE s.id = %s", (session_id,)).fetchone()
         if row is None:
             return None
-        body = json.loads(row[5])
-        rec = SessionRec(
-            id=row[0], created_at=row[1], updated_at=row[2], revision=row[3], state=row[4],
-            **{k: body[k] for k in _SESSION_BODY_FIELDS if k in body},
-        )
-        for phase, tb in row[6]:
-            t = TouchRec(**json.loads(tb))
-            rec.touches_of(phase)[t.corner] = t
-        stations = [(phase, json.loads(sb)) for phase, sb in row[7]]
-        for phase, sb in sorted(stations, key=lambda r: r[1].get("seq", 0)):
-            s = StationRec(**sb)
-            rec.stations_of(phase)[s.name] = s
-        return rec
+        return store_sql.session_from_rows(row[:6], row[6], row[7])
 
     def list_sessions(self) -> list[dict[str, Any]]:
         with self._tx() as conn:
-            rows = conn.execute(
-                "SELECT id, created_at, updated_at, revision, state, body, cell_id "
-                "FROM sessions ORDER BY created_at DESC").fetchall()
-        out = []
-        for r in rows:
-            setup = json.loads(r[5]).get("setup", {})
-            out.append({
-                "id": r[0], "created_at": r[1], "updated_at": r[2], "revision": r[3],
-                "state": r[4], "robot_id": setup.get("robot_id"),
-                "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
-                "cell_id": r[6],
-            })
-        return out
+            rows = conn.execute(SQL.list_sessions).fetchall()
+        return [store_sql.session_summary(r) for r in rows]
 
     def save_session(self, rec, expected_revision, calibration=None):
         new_rev = expected_revision + 1
@@ -270,18 +243,15 @@ class PostgresStore(BlobFiles, Store):
         with self._tx() as conn:
             # the row lock makes a second server's write of this session wait for ours, then
             # see the new revision and refuse
-            row = conn.execute("SELECT revision FROM sessions WHERE id=%s FOR UPDATE",
-                               (rec.id,)).fetchone()
+            row = conn.execute(SQL.session_revision + " FOR UPDATE", (rec.id,)).fetchone()
             if row is None or row[0] != expected_revision:
                 raise RevisionConflict(rec.id, expected_revision, row[0] if row else None)
             now = time.time()
             if calibration is not None:
                 cal_id = self._insert_calibration(conn, calibration, now)
                 rec.calibration_id = cal_id
-            cur = conn.execute(
-                "UPDATE sessions SET updated_at=%s, revision=%s, state=%s, body=%s "
-                "WHERE id=%s AND revision=%s",
-                (now, new_rev, rec.state, _body(rec), rec.id, expected_revision))
+            cur = conn.execute(SQL.update_session, (now, new_rev, rec.state, _body(rec),
+                                                    rec.id, expected_revision))
             if cur.rowcount != 1:  # cannot happen under the row lock; never write blindly
                 raise RevisionConflict(rec.id, expected_revision, None)
             self._write_children(conn, rec)
@@ -290,23 +260,21 @@ class PostgresStore(BlobFiles, Store):
         return rec, cal_id
 
     def _write_children(self, conn, rec: SessionRec) -> None:
-        conn.execute("DELETE FROM touches WHERE session_id=%s", (rec.id,))
-        conn.execute("DELETE FROM stations WHERE session_id=%s", (rec.id,))
+        conn.execute(SQL.delete_touches, (rec.id,))
+        conn.execute(SQL.delete_stations, (rec.id,))
         touches = [(rec.id, phase, t.corner, json.dumps(asdict(t)))
                    for phase in PHASES for t in rec.touches_of(phase).values()]
         stations = [(rec.id, phase, s.name, json.dumps(asdict(s)))
                     for phase in PHASES for s in rec.stations_of(phase).values()]
         with conn.cursor() as cur:
             if touches:
-                cur.executemany("INSERT INTO touches(session_id, phase, corner, body) "
-                                "VALUES (%s,%s,%s,%s)", touches)
+                cur.executemany(SQL.insert_touch, touches)
             if stations:
-                cur.executemany("INSERT INTO stations(session_id, phase, name, body) "
-                                "VALUES (%s,%s,%s,%s)", stations)
+                cur.executemany(SQL.insert_station, stations)
 
     def delete_session(self, session_id: str) -> bool:
         with self._tx() as conn:
-            cur = conn.execute("DELETE FROM sessions WHERE id=%s", (session_id,))
+            cur = conn.execute(SQL.delete_session, (session_id,))
             return cur.rowcount == 1
 
     # calibrations -----------------------------------------------------------------------
@@ -323,22 +291,14 @@ class PostgresStore(BlobFiles, Store):
 
     def _insert_calibration(self, conn, c: dict, now: float) -> int:
         self._lock_pair(conn, c["robot_id"], c["camera_id"])
-        if c.get("name") is not None and conn.execute(
-                "SELECT 1 FROM calibrations WHERE name=%s", (c["name"],)).fetchone():
+        if c.get("name") is not None and conn.execute(SQL.name_taken, (c["name"],)).fetchone():
             raise NameTaken(c["name"])
-        conn.execute("UPDATE calibrations SET active=FALSE WHERE robot_id=%s AND camera_id=%s "
-                     "AND active", (c["robot_id"], c["camera_id"]))
+        conn.execute(SQL.deactivate_pair, (c["robot_id"], c["camera_id"]))
         try:
             with conn.transaction():  # a savepoint: a name taken meanwhile is NameTaken
-                cal_id = conn.execute(
-                    "INSERT INTO calibrations(session_id, robot_id, camera_id, name, "
-                    "accepted_at, accepted_by, method, lift, cam2tool, result, verification, "
-                    "active, cell_id) VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,%s,TRUE,%s) "
-                    "RETURNING id",
-                    (c.get("session_id"), c["robot_id"], c["camera_id"], c.get("name"), now,
-                     c.get("accepted_by"), c["method"], c["lift"], json.dumps(c["cam2tool"]),
-                     json.dumps(c["result"]), json.dumps(c.get("verification")),
-                     self.cell_id)).fetchone()[0]
+                cal_id = conn.execute(SQL.insert_calibration + " RETURNING id",
+                                      store_sql.calibration_args(c, now, self.cell_id)
+                                      ).fetchone()[0]
         except psycopg.errors.UniqueViolation:
             raise NameTaken(c["name"]) from None
         self._audit(conn, now, "accepted", c.get("accepted_by"), cal_id, c.get("session_id"),
@@ -347,83 +307,45 @@ class PostgresStore(BlobFiles, Store):
         return int(cal_id)
 
     def _audit(self, conn, at, action, actor, cal_id, session_id, robot_id, camera_id, detail):
-        conn.execute(
-            "INSERT INTO audit(at, cell_id, action, actor, calibration_id, session_id, "
-            "robot_id, camera_id, detail) VALUES (%s,%s,%s,%s,%s,%s,%s,%s,%s)",
-            (at, self.cell_id, action, actor, cal_id, session_id, robot_id, camera_id,
-             json.dumps(detail)))
-
-    _CAL_COLS = (
-        "id, session_id, robot_id, camera_id, name, accepted_at, accepted_by, method, lift, "
-        "cam2tool, result, verification, active, cell_id"
-    )
-
-    @staticmethod
-    def _cal(row) -> CalibrationRec:
-        return CalibrationRec(
-            id=int(row[0]), session_id=row[1], robot_id=row[2], camera_id=row[3], name=row[4],
-            accepted_at=row[5], accepted_by=row[6], method=row[7], lift=row[8],
-            cam2tool=json.loads(row[9]), result=json.loads(row[10]),
-            verification=json.loads(row[11]) if row[11] else None, active=bool(row[12]),
-            cell_id=row[13],
-        )
-
-    @staticmethod
-    def _pair_where(robot_id, camera_id, extra: str = "") -> tuple[str, tuple]:
-        conds, args = [], []
-        if robot_id is not None:
-            conds.append("robot_id=%s")
-            args.append(robot_id)
-        if camera_id is not None:
-            conds.append("camera_id=%s")
-            args.append(camera_id)
-        if extra:
-            conds.append(extra)
-        return ("WHERE " + " AND ".join(conds)) if conds else "", tuple(args)
+        conn.execute(SQL.insert_audit, store_sql.audit_args(
+            at, self.cell_id, action, actor, cal_id, session_id, robot_id, camera_id, detail))
 
     def _select_cals(self, where: str, args: tuple) -> list[CalibrationRec]:
         with self._tx() as conn:
-            rows = conn.execute(
-                f"SELECT {self._CAL_COLS} FROM calibrations {where} ORDER BY id DESC",
-                args).fetchall()
-        return [self._cal(r) for r in rows]
+            rows = conn.execute(SQL.select_cals(where), args).fetchall()
+        return [store_sql.calibration_from_row(r) for r in rows]
 
     def list_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*self._pair_where(robot_id, camera_id))
+        return self._select_cals(*SQL.pair_where(robot_id, camera_id))
 
     def get_calibration(self, calibration_id: int):
-        cals = self._select_cals("WHERE id=%s", (int(calibration_id),))
+        cals = self._select_cals(SQL.by("id"), (int(calibration_id),))
         return cals[0] if cals else None
 
     def find_calibration_by_name(self, name: str):
-        cals = self._select_cals("WHERE name=%s", (name,))
+        cals = self._select_cals(SQL.by("name"), (name,))
         return cals[0] if cals else None
 
     def active_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*self._pair_where(robot_id, camera_id, "active"))
+        return self._select_cals(*SQL.pair_where(robot_id, camera_id, active=True))
 
     def activate_calibration(self, calibration_id: int, actor: str | None = None):
         with self._tx() as conn:
-            row = conn.execute("SELECT robot_id, camera_id, session_id FROM calibrations "
-                               "WHERE id=%s", (int(calibration_id),)).fetchone()
+            row = conn.execute(SQL.calibration_pair, (int(calibration_id),)).fetchone()
             if row is None:
                 return None
             self._lock_pair(conn, row[0], row[1])
-            conn.execute("UPDATE calibrations SET active=FALSE WHERE robot_id=%s "
-                         "AND camera_id=%s AND active", (row[0], row[1]))
-            conn.execute("UPDATE calibrations SET active=TRUE WHERE id=%s",
-                         (int(calibration_id),))
+            conn.execute(SQL.deactivate_pair, (row[0], row[1]))
+            conn.execute(SQL.activate, (int(calibration_id),))
             self._audit(conn, time.time(), "activated", actor, int(calibration_id), row[2],
                         row[0], row[1], {})
             self._notify(conn, "activated", int(calibration_id), row[0], row[1])
         return self.get_calibration(calibration_id)
 
     def list_audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
-        where, args = self._pair_where(robot_id, camera_id)
+        where, args = SQL.pair_where(robot_id, camera_id)
         with self._tx() as conn:
-            rows = conn.execute(
-                f"SELECT {_AUDIT_COLS} FROM audit {where} ORDER BY id DESC LIMIT %s",
-                (*args, int(limit))).fetchall()
+            rows = conn.execute(SQL.select_audit(where), (*args, int(limit))).fetchall()
         return [audit_row(r) for r in rows]
 
     # key/values (per cell) --------------------------------------------------------------
