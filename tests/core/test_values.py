@@ -100,7 +100,7 @@ def test_a_bundle_read_by_the_core_validates_each_touch_and_cloud_once(small_bun
 
 
 def test_the_cli_solve_validates_each_touch_and_cloud_once(small_bundle, counted, capsys):
-    from calib_core.cli import main
+    from cli import main
 
     session, path = small_bundle
     assert main(["solve", path, "--json", "--correct-sensor-scale"]) == 0
