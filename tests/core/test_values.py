@@ -100,7 +100,7 @@ def test_a_bundle_read_by_the_core_validates_each_touch_and_cloud_once(small_bun
 
 
 def test_the_cli_solve_validates_each_touch_and_cloud_once(small_bundle, counted, capsys):
-    from cli import main
+    from cli.main import main
 
     session, path = small_bundle
     assert main(["solve", path, "--json", "--correct-sensor-scale"]) == 0
