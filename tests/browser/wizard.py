@@ -54,6 +54,11 @@ def shown_step(page) -> str:
 def create_session(page, operator: str = "Li Wei", plan: str = "paper") -> None:
     """Set up and start; the paper's three stations by default (tapped station by station),
     the recommended plan is walked by the PLC path in test_shop_floor.py."""
+    from calib_core.verify import DEFAULT_TOLERANCE_MM
+
+    # the tolerance field shows the server's default (GET /health), not a copy of it
+    page.wait_for_function("(t) => document.querySelector('#tolerance_mm').value === t",
+                           arg=f"{DEFAULT_TOLERANCE_MM:g}", timeout=10_000)
     page.fill("#operator", operator)
     page.check(f"input[name=plan][value={plan}]")
     tap(page, "[data-action=create]")
