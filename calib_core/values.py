@@ -57,8 +57,8 @@ class _Checked(np.ndarray):
         return self.view(np.ndarray)[key]
 
     def __reduce__(self):  # pickled to the analysis worker: stays checked, not re-checked
-        return (type(self)._make, (self.view(np.ndarray).copy(),)) if self.checked else \
-            (np.asarray, (self.view(np.ndarray).copy(),))
+        plain = self.view(np.ndarray)  # pickled as its own bytes, unpickled as a new array
+        return (type(self)._make, (plain,)) if self.checked else (np.asarray, (plain,))
 
     @classmethod
     def trusted(cls, value: Any) -> bool:
