@@ -42,6 +42,7 @@ from calib_core.pipeline import (
 )
 from calib_core.session import Session, Station
 from calib_core.values import Cloud, Point3, check_point3
+from calib_core.verify import check_tolerance_mm
 
 from . import analysis as analysis_worker
 from . import fixes, verdicts
@@ -395,12 +396,7 @@ class Service:
                 hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
-        tol = float(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
-        if not (0 < tol <= 100):
-            raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                    field="tolerance_mm", message_code="err_tolerance_range",
-                                    params={"tol": str(tol)})
+        tol = check_tolerance_mm(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         now = time.time()
         rec = SessionRec(
             id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,
@@ -889,12 +885,7 @@ class Service:
             # validate the state with either outcome before the (slower) computation
             self._advance(rec, wf.Event.VERIFY_PASS)
             tol = body.get("tolerance_mm")
-            tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
-            if not (0 < tol <= 100):
-                raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                        field="tolerance_mm", message_code="err_tolerance_range",
-                                        params={"tol": str(tol)})
+            tol = check_tolerance_mm(rec.setup["tolerance_mm"] if tol is None else tol)
             session = self._core_session(rec, verification=True, captures=False)
             analyses = self._station_analyses(rec, rec.verification_stations,
                                               self._solve_options(rec))

@@ -11,11 +11,33 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DegenerateDataError
+from .errors import DegenerateDataError, InvalidInputError
 from .solve import StationObservation, TouchObservation
 
 #: the verification tolerance when none is set, mm: the one default (API, CLI, bundle, wizard)
 DEFAULT_TOLERANCE_MM = 0.2
+#: the largest tolerance accepted, mm: beyond it a verification checks nothing
+MAX_TOLERANCE_MM = 100.0
+
+
+def check_tolerance_mm(value) -> float:
+    """The verification tolerance ``value`` (mm) as a float in (0, ``MAX_TOLERANCE_MM``].
+
+    Raises
+    ------
+    InvalidInputError
+        Not a number in that range (``err_tolerance_range``, field ``tolerance_mm``).
+    """
+    try:
+        tol = float(value)
+    except (TypeError, ValueError):
+        tol = float("nan")
+    if not (0 < tol <= MAX_TOLERANCE_MM):
+        shown = str(tol) if tol == tol else repr(value)
+        raise InvalidInputError(
+            f"the tolerance must be more than 0 and at most {MAX_TOLERANCE_MM:g} mm, got {shown}",
+            field="tolerance_mm", message_code="err_tolerance_range", params={"tol": shown})
+    return tol
 
 
 @dataclass

@@ -11,11 +11,14 @@ import re
 from pathlib import Path
 from typing import get_args
 
+import pytest
+
 from backend.models import SessionIn, SolveIn
+from calib_core.errors import InvalidInputError
 from calib_core.lift import LiftMethod
 from calib_core.options import LIFTS, METHODS
 from calib_core.solve import Method
-from calib_core.verify import DEFAULT_TOLERANCE_MM
+from calib_core.verify import DEFAULT_TOLERANCE_MM, MAX_TOLERANCE_MM, check_tolerance_mm
 
 from .conftest import API, new_session
 
@@ -45,3 +48,12 @@ def test_the_docs_state_the_default_the_code_has():
     assert stated and float(stated.group(1)) == DEFAULT_TOLERANCE_MM
     assert "0.2" not in (ROOT / "frontend" / "app.js").read_text("utf-8").split(
         '"setup.tolerance"')[1].split("\n")[0]  # the wizard's field: the server's default
+
+
+@pytest.mark.parametrize("bad", [0, -1, 100.5, "x", float("nan"), None])
+def test_the_one_tolerance_check(bad):
+    assert check_tolerance_mm(DEFAULT_TOLERANCE_MM) == DEFAULT_TOLERANCE_MM
+    assert check_tolerance_mm(MAX_TOLERANCE_MM) == MAX_TOLERANCE_MM
+    with pytest.raises(InvalidInputError, match="more than 0 and at most 100 mm") as e:
+        check_tolerance_mm(bad)
+    assert e.value.fields["message_code"] == "err_tolerance_range"
