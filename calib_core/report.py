@@ -577,7 +577,8 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
     """Print an HTML document to PDF bytes with headless Chromium (page size from CSS @page).
 
     ``created`` (UTC) replaces the print time Chromium writes as the PDF's ``CreationDate`` and
-    ``ModDate`` (see :func:`pdf_dated`): the same report prints to the same bytes every time.
+    ``ModDate`` (see :func:`pdf_dated`), and the tagged tables' node ids are renumbered
+    (:func:`stable_node_ids`): the same report prints to the same bytes every time.
 
     Raises
     ------
@@ -615,7 +616,23 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
                 f"Chromium exited with {proc.returncode} and wrote no PDF",
                 hint="; ".join(tail) or "run the command by hand to see why",
             )
-        return pdf_dated(out.read_bytes(), created)
+        return pdf_dated(stable_node_ids(out.read_bytes()), created)
+
+
+_PDF_NODE_ID = re.compile(rb"\(node([0-9]{8})\)")
+
+
+def stable_node_ids(pdf: bytes) -> bytes:
+    """``pdf`` with the structure ids of its tagged tables (``/ID (node00000016)``, named
+    again in ``/Headers``) numbered in order of appearance: Chromium takes them from the
+    page's DOM node ids, which differ by a few between two prints of the same HTML. Same
+    length, so the cross-reference offsets stay right."""
+    ids: dict[bytes, int] = {}
+
+    def sub(m: re.Match) -> bytes:
+        return b"(node%08d)" % ids.setdefault(m.group(1), len(ids) + 1)
+
+    return _PDF_NODE_ID.sub(sub, pdf)
 
 
 _PDF_DATE = re.compile(rb"/(CreationDate|ModDate) \(D:[0-9]{14}[^)]{0,8}\)")
