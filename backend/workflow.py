@@ -18,6 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from calib_core.verify import DEFAULT_TOLERANCE_MM
+
 CORNERS = ("A", "B", "C", "D")
 REQUIRED_STATIONS = ("P0", "PX", "PY")
 #: stations whose TCP move from P0 is expected along one base axis (index into xyz)
@@ -241,7 +243,7 @@ class Facts:
     verification_stations: int = 0
     verification_mean_mm: float | None = None
     verification_max_mm: float | None = None
-    tolerance_mm: float = 0.2
+    tolerance_mm: float = DEFAULT_TOLERANCE_MM
     verification_started: bool = False
 
 
