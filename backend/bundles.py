@@ -12,6 +12,7 @@ import zipfile
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.bundle import upload_name
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS
 from calib_core.session import Session
 
 from . import workflow as wf
@@ -49,9 +50,10 @@ class Bundles:
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),
-            "method": overrides.get("method") or meta.get("method") or "lsq",
-            "lift": overrides.get("lift") or meta.get("lift") or "plane",
-            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm") or 0.2,
+            "method": overrides.get("method") or meta.get("method") or METHODS[0],
+            "lift": overrides.get("lift") or meta.get("lift") or LIFTS[0],
+            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm")
+            or DEFAULT_TOLERANCE_MM,
             "robot_id": overrides.get("robot_id") or meta.get("robot_id"),
             "camera_id": overrides.get("camera_id") or meta.get("camera_id"),
             "operator": overrides.get("operator") or meta.get("operator"),

@@ -134,7 +134,8 @@ class Registry:
                 "operator": c.accepted_by, **(hand.get("meta") or {}), "calibration_id": c.id}
         session = Session(board=Board.from_dict(board_d), meta=meta) if board_d else None
         outcome = stored_outcome(c.result, hand.get("verification"))
-        return StoredCalibration(outcome, session, utc(hand.get("solved_at") or c.accepted_at))
+        return StoredCalibration(outcome, session, utc(hand.get("solved_at") or c.accepted_at),
+                                 utc(c.accepted_at))
 
     def audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
         """Accepts and activations, newest first (at most ``limit``)."""

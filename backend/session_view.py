@@ -11,6 +11,7 @@ from typing import Any
 from calib_core.board import Board
 from calib_core.jsonable import jsonable
 from calib_core.messages import sentence, untranslated
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from . import fixes, verdicts
 from . import workflow as wf
@@ -34,7 +35,7 @@ def facts(rec: SessionRec) -> wf.Facts:
         verification_stations=len(fresh(rec.verification_stations)),
         verification_mean_mm=(v or {}).get("mean_mm"),
         verification_max_mm=(v or {}).get("max_mm"),
-        tolerance_mm=float(rec.setup.get("tolerance_mm", 0.2)),
+        tolerance_mm=float(rec.setup.get("tolerance_mm", DEFAULT_TOLERANCE_MM)),
         verification_started=rec.verification_started,
     )
 

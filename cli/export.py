@@ -14,6 +14,7 @@ from pathlib import Path
 
 from calib_core.catalog import LANGS
 from calib_core.errors import InvalidInputError
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from .solve import add_solve_arguments, solve_options_from_args
 
@@ -22,7 +23,8 @@ def _add_bundle_arguments(p) -> None:
     p.add_argument("path", help="session bundle: a folder with session.json, or a .zip")
     add_solve_arguments(p)
     p.add_argument("--tolerance", type=float, default=None,
-                   help="verification tolerance, mm (default: the session's, else 0.2)")
+                   help="verification tolerance, mm (default: the session's, else "
+                        f"{DEFAULT_TOLERANCE_MM:g})")
     p.add_argument("--result", default=None, metavar="FILE",
                    help="the JSON `gantrycal solve --json` wrote for this bundle: export it "
                    "as solved (the solve options above are then ignored)")

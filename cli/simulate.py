@@ -48,6 +48,7 @@ def run(args) -> int:
     from calib_core.formats import write_bundle
     from calib_core.plan import paper_plan, recommended_plan
     from calib_core.simulate import rig_config, simulate_session
+    from calib_core.verify import DEFAULT_TOLERANCE_MM
 
     extra = {"hole_fraction": args.holes} if args.holes is not None else {}
     cfg = rig_config(
@@ -68,7 +69,7 @@ def run(args) -> int:
     session, truth = simulate_session(args.seed, config=cfg, station_tcps=tcps,
                                       mistake=args.mistake)
     session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
-                         "operator": "simulator", "tolerance_mm": 0.2})
+                         "operator": "simulator", "tolerance_mm": DEFAULT_TOLERANCE_MM})
     out = write_bundle(session, args.out, ground_truth=truth)
     print(f"wrote {out} ({len(session.stations)} stations, "
           f"{len(session.verification_stations)} verification stations, seed {args.seed})")

@@ -60,10 +60,12 @@ async def report(session_id: str, request: Request, format: Literal["html", "pdf
     ``lang`` (en, zh-CN; default: the Accept-Language header)."""
     lang = normalize_lang(lang or request.headers.get("accept-language"))
     stored = await run_in_threadpool(lambda: read(session_id, report=True))
-    html = await run_in_threadpool(lambda: build_report_html(stored.outcome, stored.session,
-                                                             lang=lang))
+    # dated by the acceptance (else the solve): the same report every time it is downloaded
+    created = stored.report_date
+    html = await run_in_threadpool(
+        lambda: build_report_html(stored.outcome, stored.session, created=created, lang=lang))
     if format == "pdf":
-        pdf = await run_in_threadpool(html_to_pdf, html)
+        pdf = await run_in_threadpool(lambda: html_to_pdf(html, created=created))
         name = f"gantrycal-report-{session_id}.pdf"
         return Response(pdf, media_type="application/pdf",
                         headers={"Content-Disposition": f'attachment; filename="{name}"'})
