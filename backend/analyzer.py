@@ -17,6 +17,7 @@ from calib_core.messages import sentence
 from calib_core.options import SolveOptions
 from calib_core.pipeline import StationAnalysis
 from calib_core.session import Station
+from calib_core.values import Cloud, Point3
 
 from . import analysis as analysis_worker
 from .config import Settings
@@ -63,7 +64,9 @@ class Analyzer:
                 a = self._analyses.get(key)
             if a is None:
                 board = board or board_of(rec)
-                station = Station(s.name, s.tcp, self.records.load_npy(s.cloud_blob),
+                # stored after their one validation: restored, not checked again
+                station = Station(s.name, Point3.restore(s.tcp),
+                                  Cloud.restore(self.records.load_npy(s.cloud_blob)),
                                   self.records.load_npy(s.image_blob) if s.image_blob else None)
                 a = self.timed(station, board, options.lift, options.fit_board)
                 self.remember(key, a)
@@ -82,15 +85,10 @@ class Analyzer:
             # the detector bounds its own search (calib_core.detect), so this is a safety net:
             # something in detection or lifting took unexpectedly long on this capture
             raise Unprocessable(
-                f"station {name}: the analysis of this capture (grid detection and 3D lifting) "
-                f"did not finish within the {limit:g} s limit and was stopped",
                 code="analysis_timeout",
                 message_code="err_analysis_timeout",
                 params={"station": name, "s": f"{limit:g}"},
-                hint_items=[sentence("hint_analysis_timeout", "")],
-                hint="capture again; if it happens again with the same scene, download the "
-                "session bundle and report it (the detector should answer in well under a "
-                "second) — meanwhile check that the whole board is in view and evenly lit",
+                hint_items=[sentence("hint_analysis_timeout")],
                 station=name, timeout_s=limit,
             ) from None
 
@@ -101,8 +99,7 @@ class Analyzer:
         """
         rec = self.records.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            **no_session(session_id))
         board = board_of(rec)
         s = fresh(rec.stations).get(name)

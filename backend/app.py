@@ -34,6 +34,7 @@ from .preview import CameraPreview
 from .routers import (
     bundles,
     calibrations,
+    catalog,
     events,
     exports,
     fixes,
@@ -201,7 +202,7 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan, fixes, preview):
+              transform, sim, events, exports, plan, fixes, catalog, preview):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too

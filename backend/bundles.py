@@ -11,6 +11,8 @@ import zipfile
 
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
+from calib_core.formats.bundle import upload_name
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS
 from calib_core.session import Session
 
 from . import workflow as wf
@@ -37,20 +39,21 @@ class Bundles:
     def export_bundle(self, session_id: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+            raise NotFound(code="session_not_found",
                            **no_session(session_id, hint=False))
         session = self.records.core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
 
     def import_bundle(self, data: bytes, overrides: dict) -> dict:
-        _check_zip(data, self.settings)
-        session = read_bundle(data)
+        _check_zip(data, self.settings, overrides.get("filename"))
+        session = read_bundle(data, name=overrides.get("filename"))
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),
-            "method": overrides.get("method") or meta.get("method") or "lsq",
-            "lift": overrides.get("lift") or meta.get("lift") or "plane",
-            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm") or 0.2,
+            "method": overrides.get("method") or meta.get("method") or METHODS[0],
+            "lift": overrides.get("lift") or meta.get("lift") or LIFTS[0],
+            "tolerance_mm": overrides.get("tolerance_mm") or meta.get("tolerance_mm")
+            or DEFAULT_TOLERANCE_MM,
             "robot_id": overrides.get("robot_id") or meta.get("robot_id"),
             "camera_id": overrides.get("camera_id") or meta.get("camera_id"),
             "operator": overrides.get("operator") or meta.get("operator"),
@@ -58,8 +61,6 @@ class Bundles:
         }
         if any(t.corner is None for t in session.touches + session.verification_touches):
             raise InvalidInputError(
-                "the service records touches by corner (A–D); this bundle touches inner circles",
-                hint="solve it offline with `gantrycal solve`",
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         _check_import_stations(session)
@@ -106,37 +107,31 @@ def _check_import_stations(session: Session) -> None:
     if missing:
         shown = ", ".join(names[:8]) + (", …" if len(names) > 8 else "")
         raise InvalidInputError(
-            f"the service's wizard needs calibration stations named P0, PX and PY; this "
-            f"bundle has {shown} (missing {', '.join(missing)})",
-            hint="rename them in session.json (P0 = start, PX = moved along base X, PY = "
-            "moved along base Y), or solve the bundle offline with `gantrycal solve`",
             field="calibration.stations", missing=missing,
             message_code="err_import_station_roles",
             params={"names": shown, "missing": ", ".join(missing)},
             hint_code="hint_import_station_roles")
 
 
-def _check_zip(data: bytes, settings: Settings) -> None:
+def _check_zip(data: bytes, settings: Settings, name: str | None = None) -> None:
     """Cheap guard before the core reads it: size caps (the core checks paths and ratios)."""
     if len(data) > settings.max_bundle_bytes:
-        raise PayloadTooLarge(f"bundle of {len(data)} bytes is over the "
-                              f"{settings.max_bundle_bytes} byte limit", code="too_large",
+        raise PayloadTooLarge(code="too_large",
                               message_code="err_bundle_upload_over",
-                              params={"n": str(len(data)),
+                              params={"n": str(len(data)), "name": upload_name(name),
                                       "limit": str(settings.max_bundle_bytes)})
     try:
         zf = zipfile.ZipFile(io.BytesIO(data))
     except zipfile.BadZipFile:
-        raise InvalidInputError("the upload is not a zip file",
-                                hint="export a bundle with GET /sessions/{id}/bundle or "
-                                "`gantrycal simulate`", message_code="err_upload_not_zip",
+        raise InvalidInputError(message_code="err_upload_not_zip",
+                                params={"name": upload_name(name)},
                                 hint_code="hint_export_bundle",
                                 hint_params={"endpoint": "GET /sessions/{id}/bundle",
                                              "command": "`gantrycal simulate`"}) from None
     total = sum(i.file_size for i in zf.infolist())
     if total > settings.max_bundle_uncompressed_bytes:
         raise PayloadTooLarge(
-            f"bundle expands to {total} bytes, over the "
-            f"{settings.max_bundle_uncompressed_bytes} byte limit", code="too_large",
+            code="too_large",
             message_code="err_bundle_upload_expands",
-            params={"n": str(total), "limit": str(settings.max_bundle_uncompressed_bytes)})
+            params={"n": str(total), "name": upload_name(name),
+                    "limit": str(settings.max_bundle_uncompressed_bytes)})

@@ -16,6 +16,7 @@ from calib_core.messages import sentence
 from calib_core.options import SolveOptions
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
 from calib_core.pipeline import calibrate, verify_analyses
+from calib_core.verify import check_tolerance_mm
 
 from . import fixes
 from . import workflow as wf
@@ -91,7 +92,7 @@ class Calibration:
                                "stations": [a.name for a in outcome.stations]}
             rec.result_stale = False
             became = mark_stale(rec, wf.Event.SOLVE, f"re-solved with {method}/{lift}",
-                                      sentence("stale_resolved", "", method=method, lift=lift))
+                                      sentence("stale_resolved", method=method, lift=lift))
             rec.stale = [x for x in rec.stale if x["what"] != "result"]
             # verification data taken after an earlier solve stays valid (same board poses)
             if new_state is wf.State.SOLVED and not fresh(rec.verification_touches) \
@@ -109,12 +110,7 @@ class Calibration:
             # validate the state with either outcome before the (slower) computation
             self.records.advance(rec, wf.Event.VERIFY_PASS)
             tol = body.get("tolerance_mm")
-            tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
-            if not (0 < tol <= 100):
-                raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                        field="tolerance_mm", message_code="err_tolerance_range",
-                                        params={"tol": str(tol)})
+            tol = check_tolerance_mm(rec.setup["tolerance_mm"] if tol is None else tol)
             session = self.records.core_session(rec, verification=True, captures=False)
             analyses = self.analyzer.station_analyses(rec, rec.verification_stations,
                                               solve_options_of(rec))
@@ -127,13 +123,9 @@ class Calibration:
                                          session.verification_touches, analyses,
                                          tolerance_mm=tol)
             if result is None:
-                raise Unprocessable("no verification station has a usable grid",
-                                    code="degenerate_data",
-                                    hint="capture a verification station with the board in view",
+                raise Unprocessable(code="degenerate_data",
                                     message_code="err_no_usable_verification",
-                                    hint_items=[sentence("hint_capture_verification",
-                                                         "capture a verification station with "
-                                                         "the board in view")])
+                                    hint_items=[sentence("hint_capture_verification")])
             event = wf.Event.VERIFY_PASS if result.passed else wf.Event.VERIFY_FAIL
             new_state = wf.advance(state, event)
             rec.verification = jsonable(result.to_dict())
@@ -153,14 +145,12 @@ class Calibration:
             new_state = self.records.advance(rec, wf.Event.ACCEPT)
             name = body.get("name")
             if name is not None and self.store.find_calibration_by_name(name) is not None:
-                raise Conflict(f"a calibration named {name!r} already exists",
-                               code="name_taken", hint="choose another name", name=name,
+                raise Conflict(code="name_taken", name=name,
                                message_code="err_name_taken", params={"name": repr(name)},
-                               hint_items=[sentence("hint_choose_name", "choose another name")])
+                               hint_items=[sentence("hint_choose_name")])
             if self.settings.require_operator and not (
                     (body.get("accepted_by") or rec.setup.get("operator") or "").strip()):
                 raise InvalidInputError(
-                    "who accepts this calibration is missing: this server records it",
                     field="accepted_by", message_code="err_accepted_by_required",
                     hint="type the name of who accepts it")
             v = rec.verification or {}
@@ -190,8 +180,7 @@ class Calibration:
         """
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            **no_session(session_id))
         if rec.result is None or rec.result_stale:
             stale = rec.result is not None
@@ -199,11 +188,10 @@ class Calibration:
                 f"session {session_id}: its data changed after the solve, the solve result is "
                 "stale" if stale else f"session {session_id} has no solve result yet",
                 code="result_stale" if stale else "not_solved",
-                hint="solve the session (POST …/solve), then export", session_id=session_id,
+                session_id=session_id,
                 message_code="err_result_stale" if stale else "err_not_solved",
                 params={"session_id": str(session_id)},
-                hint_items=[sentence("hint_solve_then_export",
-                                     "solve the session (POST …/solve), then export")])
+                hint_items=[sentence("hint_solve_then_export")])
         session = self.records.core_session(rec, verification=True, captures=report)
         verification = rec.verification if not rec.verification_stale else None
         stations = v_stations = None
@@ -213,4 +201,9 @@ class Calibration:
             v_stations = self.analyzer.station_analyses(rec, rec.verification_stations, options)
         outcome = stored_outcome(rec.result, verification, stations=stations,
                                  verification_stations=v_stations)
-        return StoredCalibration(outcome, session, utc(rec.result_info.get("solved_at")))
+        accepted_at = None  # an accepted session's report is dated by its acceptance
+        if rec.state == wf.State.ACCEPTED.value and rec.calibration_id is not None:
+            cal = self.store.get_calibration(rec.calibration_id)
+            accepted_at = utc(cal.accepted_at) if cal is not None else None
+        return StoredCalibration(outcome, session, utc(rec.result_info.get("solved_at")),
+                                 accepted_at)

@@ -124,11 +124,8 @@ def parse_if_match(value: str | None) -> int | None:
         return int(v)
     except ValueError:
         raise Unprocessable(
-            f"If-Match must be a session revision number, got {value!r}",
-            code="invalid_if_match", hint='send the "revision" of the session you read, e.g. 7',
-            message_code="err_if_match", params={"value": repr(value)},
-            hint_items=[sentence("hint_if_match",
-                                 'send the "revision" of the session you read, e.g. 7')],
+            code="invalid_if_match", message_code="err_if_match", params={"value": repr(value)},
+            hint_items=[sentence("hint_if_match")],
         ) from None
 
 
@@ -145,13 +142,11 @@ def require_token(conn: HTTPConnection) -> None:
         return
     auth = conn.headers.get("authorization")
     if not auth:
-        raise Unauthorized(
-            "this server requires a token for writes and /transform",
-            hint="send the header 'Authorization: Bearer <token>' (the --token of the server)",
-        )
+        raise Unauthorized(message_code="err_token_required",
+                           hint_items=[sentence("hint_token_header")])
     scheme, _, value = auth.partition(" ")
     if scheme.lower() != "bearer" or not hmac.compare_digest(
         value.strip().encode(), token.encode()
     ):
-        raise Forbidden("the token is wrong", code="bad_token",
-                        hint="use the --token the server was started with")
+        raise Forbidden(code="bad_token", message_code="err_bad_token",
+                        hint_items=[sentence("hint_bad_token")])

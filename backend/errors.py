@@ -34,7 +34,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from calib_core.errors import CalibError, TooLargeError
-from calib_core.messages import sentence
+from calib_core.messages import english, sentence
 from calib_core.report import PdfRendererMissingError, PdfRenderError
 
 from .store import BlobMissing, StoreUnavailable
@@ -49,9 +49,15 @@ class ApiError(Exception):
     status = 400
     code = "bad_request"
 
-    def __init__(self, message: str, *, hint: str = "", code: str | None = None,
+    def __init__(self, message: str | None = None, *, hint: str = "", code: str | None = None,
                  message_code: str | None = None, params: dict | None = None,
                  hint_items: list[dict] | None = None, **fields: Any):
+        # message and hint are rendered from the sentence catalog (calib_core/catalog/)
+        if message_code:
+            message = english(message_code, params, message)
+        if hint_items and not hint:
+            hint = "; ".join(i.get("message", "") for i in hint_items if i.get("message"))
+        message = message or ""
         super().__init__(message)
         self.message = message
         self.hint = hint
@@ -114,8 +120,15 @@ def _json(status: int, body: dict, headers: dict | None = None) -> JSONResponse:
     return JSONResponse(body, status_code=status, headers=headers)
 
 
-def error_body(code: str, message: str, hint: str = "", **fields: Any) -> dict[str, Any]:
-    return {"code": code, "message": message, "hint": hint, **fields}
+def error_body(code: str, message: str | None = None, hint: str = "", **fields: Any
+               ) -> dict[str, Any]:
+    """The one error shape; with ``message_code`` (+ ``params``, ``hint_items``) the English
+    message and hint are rendered from the sentence catalog."""
+    if fields.get("message_code"):
+        message = english(fields["message_code"], fields.get("params"), message)
+    if fields.get("hint_items") and not hint:
+        hint = "; ".join(i["message"] for i in fields["hint_items"] if i.get("message"))
+    return {"code": code, "message": message or "", "hint": hint, **fields}
 
 
 def _field_path(loc) -> str:
@@ -136,37 +149,23 @@ def install(app: FastAPI) -> None:
         log.warning("store unavailable on %s %s: %s", request.method, request.url.path,
                     exc.reason)
         where = exc.where or "the database"
-        if exc.outcome_unknown:
-            code, msg = "err_store_outcome_unknown", (
-                f"the connection to {where} broke while this change was being committed "
-                f"({exc.reason}): it may or may not have been saved")
-            hint = ("reload (GET) and look before you retry: a retry with the same If-Match "
-                    "is refused as stale if the change was saved, never applied twice")
-            hint_code = "hint_store_reload_check"
-        else:
-            code, msg = "err_store_unavailable", (
-                f"the calibration database {where} is unreachable ({exc.reason}); nothing "
-                "from this request was saved")
-            hint = f"retry in {exc.retry_after_s} s; if it lasts, check the database server"
-            hint_code = "hint_store_retry"
-        body = error_body("store_unavailable", msg, hint, reason=exc.reason, store=where,
+        code, hint_code = (
+            ("err_store_outcome_unknown", "hint_store_reload_check") if exc.outcome_unknown
+            else ("err_store_unavailable", "hint_store_retry"))
+        body = error_body("store_unavailable", reason=exc.reason, store=where,
                           outcome_unknown=exc.outcome_unknown,
                           retry_after_s=exc.retry_after_s, message_code=code,
                           params={"store": where, "reason": exc.reason},
-                          hint_items=[sentence(hint_code, hint,
-                                               seconds=str(exc.retry_after_s))])
+                          hint_items=[sentence(hint_code, seconds=str(exc.retry_after_s))])
         return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(BlobMissing)
     async def _blob_missing(request: Request, exc: BlobMissing):
-        msg = (f"the capture file {exc.name} is not on this cell ({exc.cell_id or 'this server'}"
-               f", {exc.blob_dir}): a session keeps its captures on the cell that took them")
-        hint = "open the session on the cell that took it (GET /api/v1/sessions shows cell_id)"
         return _json(409, error_body(
-            "capture_not_on_this_cell", msg, hint, blob=exc.name, cell_id=exc.cell_id,
+            "capture_not_on_this_cell", blob=exc.name, cell_id=exc.cell_id,
             message_code="err_capture_not_on_this_cell",
             params={"blob": exc.name, "cell": str(exc.cell_id or "-")},
-            hint_items=[sentence("hint_open_on_its_cell", hint)]))
+            hint_items=[sentence("hint_open_on_its_cell")]))
 
     @app.exception_handler(InvalidTransition)
     async def _transition(request: Request, exc: InvalidTransition):
@@ -179,24 +178,18 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(PdfRendererMissingError)
     async def _pdf_missing(request: Request, exc: PdfRendererMissingError):
         log.warning("PDF report asked for on %s but %s", request.url.path, exc.message)
-        return _json(503, error_body(
-            exc.code,
-            "this server cannot render PDF reports: no Chromium is installed on it",
-            "download the HTML report (format=html) and print it from a browser; the "
-            "administrator can install Chromium (Debian: apt-get install chromium) or point "
-            "GANTRYCAL_CHROMIUM at one",
-        ))
+        return _json(503, error_body(exc.code, message_code="err_pdf_renderer_missing",
+                                     params={},
+                                     hint_items=[sentence("hint_pdf_renderer_missing",
+                                                          command="apt-get install chromium")]))
 
     @app.exception_handler(PdfRenderError)
     async def _pdf_failed(request: Request, exc: PdfRenderError):
         # Chromium's stderr (in the hint) names server paths: the log gets it, the client not
         log.error("PDF report on %s failed: %s (%s)", request.url.path, exc.message, exc.hint)
-        return _json(500, error_body(
-            exc.code,
-            f"the PDF report could not be rendered on the server: {exc.message}",
-            "retry once; otherwise download the HTML report (format=html) and print it from a "
-            "browser, and send the server log (it has Chromium's output) to support",
-        ))
+        return _json(500, error_body(exc.code, message_code="err_pdf_render_failed",
+                                     params={"detail": exc.message},
+                                     hint_items=[sentence("hint_pdf_render_failed")]))
 
     @app.exception_handler(CalibError)
     async def _calib(request: Request, exc: CalibError):
@@ -242,25 +235,29 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(sqlite3.OperationalError)
     async def _sqlite(request: Request, exc: sqlite3.OperationalError):
-        text = str(exc).lower()
-        code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
-                or "read-only" in text else None)
+        # SQLite's result code when the driver gives it; its text only for errors raised
+        # without one
+        sq = getattr(exc, "sqlite_errorcode", None)
+        if sq is not None:
+            code = {sqlite3.SQLITE_FULL: errno.ENOSPC,
+                    sqlite3.SQLITE_READONLY: errno.EROFS}.get(sq & 0xFF)
+        else:
+            text = str(exc).lower()
+            code = (errno.ENOSPC if "full" in text else errno.EROFS if "readonly" in text
+                    or "read-only" in text else None)
         return await _storage_error(request, code, exc)
 
     async def _storage_error(request: Request, code, exc: Exception):
         if code in (errno.ENOSPC, errno.EDQUOT):
             log.error("data folder full on %s %s: %s", request.method, request.url.path, exc)
-            return _json(507, error_body(
-                "storage_full", "the server's data folder is full: nothing from this request "
-                "was saved", "free disk space on the server (or move its --data-dir), then "
-                "send the request again"))
+            return _json(507, error_body("storage_full", message_code="err_storage_full",
+                                         params={}, hint_items=[sentence("hint_storage_full")]))
         if code == errno.EROFS:
             log.error("data folder read-only on %s %s: %s", request.method, request.url.path,
                       exc)
-            return _json(503, error_body(
-                "storage_read_only", "the server's data folder is read-only: nothing from this "
-                "request was saved", "make the data folder writable (remount it read-write), "
-                "then send the request again"))
+            return _json(503, error_body("storage_read_only", message_code="err_storage_read_only",
+                                         params={},
+                                         hint_items=[sentence("hint_storage_read_only")]))
         return await _unexpected(request, exc)
 
     @app.exception_handler(Exception)
@@ -268,11 +265,8 @@ def install(app: FastAPI) -> None:
         log.exception("unexpected error on %s %s", request.method, request.url.path)
         return _json(
             500,
-            error_body(
-                "internal_error",
-                "the server hit an unexpected error; nothing from this request was saved",
-                "retry; if it happens again, send the server log to support",
-            ),
+            error_body("internal_error", message_code="err_internal", params={},
+                       hint_items=[sentence("hint_internal")]),
         )
 
 

@@ -69,13 +69,9 @@ class CameraPreview:
         """The frame for the gantry's current TCP (rendered now, or cached; see the module)."""
         if not self.available:
             raise Conflict(
-                f"this camera source ({self.source}) gives no live preview; the image of each "
-                "capture is shown after it is taken",
                 code="preview_unavailable", source=self.source,
                 message_code="err_preview_unavailable", params={"source": self.source},
-                hint="capture the station to see what the camera sees",
-                hint_items=[sentence("hint_preview_capture",
-                                     "capture the station to see what the camera sees")])
+                hint_items=[sentence("hint_preview_capture")])
         with self._lock:  # one render at a time; the others wait and take its frame
             etag, tcp = self._key()
             f = self._frame

@@ -18,6 +18,7 @@ import numpy as np
 from calib_core.messages import sentence
 from calib_core.pipeline import NOISE_SETTINGS
 from calib_core.session import Session, Station
+from calib_core.values import Cloud, Point3
 
 from . import workflow as wf
 from .errors import Conflict, NotFound, StaleRevision
@@ -38,8 +39,7 @@ def no_session(session_id, hint: bool = True) -> dict:
     """message_code/params (and the hint's sentence) of "no session 'x'"."""
     out = {"message_code": "err_no_session", "params": {"session_id": repr(session_id)}}
     if hint:
-        out["hint_items"] = [sentence("hint_list_sessions",
-                                      "list the sessions with GET /api/v1/sessions")]
+        out["hint_items"] = [sentence("hint_list_sessions")]
     return out
 
 
@@ -65,22 +65,16 @@ class SessionRecords:
         with lock or threading.Lock():
             rec = self.store.load_session(session_id)
             if rec is None:
-                raise NotFound(
-                    f"no session {session_id!r}", code="session_not_found",
-                    hint="list the sessions with GET /api/v1/sessions", session_id=session_id,
+                raise NotFound(code="session_not_found", session_id=session_id,
                     **no_session(session_id),
                 )
             if if_match is not None and if_match != rec.revision:
                 raise StaleRevision(
-                    f"session {session_id} is at revision {rec.revision}, not {if_match}: "
-                    "someone else changed it",
-                    hint="reload the session (GET) and redo your change on the new revision",
                     session_id=session_id, revision=rec.revision, if_match=if_match,
                     message_code="err_stale_revision",
                     params={"session_id": str(session_id), "revision": str(rec.revision),
                             "if_match": str(if_match)},
-                    hint_items=[sentence("hint_reload_redo", "reload the session (GET) and redo "
-                                         "your change on the new revision")],
+                    hint_items=[sentence("hint_reload_redo")],
                 )
             yield rec
 
@@ -88,16 +82,14 @@ class SessionRecords:
         try:
             rec, cal_id = self.store.save_session(rec, expected, calibration)
         except RevisionConflict as e:  # a writer outside this process (or a bug)
-            raise StaleRevision(str(e), hint="reload the session and retry",
-                                revision=e.actual, message_code="err_revision_conflict",
+            raise StaleRevision(revision=e.actual, message_code="err_revision_conflict",
                                 params={"session_id": str(e.session_id),
                                         "actual": str(e.actual), "expected": str(e.expected)},
-                                hint_items=[sentence("hint_reload_retry",
-                                                     "reload the session and retry")]) from None
+                                hint_items=[sentence("hint_reload_retry")]) from None
         except NameTaken as e:  # another server took the name between our check and write
-            raise Conflict(str(e), code="name_taken", hint="choose another name", name=e.name,
+            raise Conflict(code="name_taken", name=e.name,
                            message_code="err_name_taken", params={"name": repr(e.name)},
-                           hint_items=[sentence("hint_choose_name", "choose another name")]
+                           hint_items=[sentence("hint_choose_name")]
                            ) from None
         view = self.views.view(rec)
         self.events.publish(
@@ -153,17 +145,19 @@ class SessionRecords:
             s.meta["operator"] = rec.setup["operator"]
 
         def stations(d):
-            return [Station(x.name, x.tcp, self.load_npy(x.cloud_blob),
+            # stored after their one validation: restored, not checked again
+            return [Station(x.name, Point3.restore(x.tcp),
+                            Cloud.restore(self.load_npy(x.cloud_blob)),
                             self.load_npy(x.image_blob) if x.image_blob else None)
                     for x in fresh(d).values()]
 
-        s.touches = [s.make_touch(t.base, corner=t.corner)
+        s.touches = [s.make_touch(Point3.restore(t.base), corner=t.corner)
                      for t in sorted(fresh(rec.touches).values(), key=lambda t: t.corner)]
         if captures:
             s.stations = stations(rec.stations)
         if verification:
             s.verification_touches = [
-                s.make_touch(t.base, corner=t.corner)
+                s.make_touch(Point3.restore(t.base), corner=t.corner)
                 for t in sorted(fresh(rec.verification_touches).values(),
                                 key=lambda t: t.corner)]
             if captures:

@@ -41,8 +41,7 @@ class Registry:
     def calibration(self, cal_id: int) -> dict:
         c = self.store.get_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
-                           hint="list them with GET /api/v1/calibrations",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id))
         return jsonable(c.to_dict())
 
@@ -58,28 +57,23 @@ class Registry:
         cals = self.store.active_calibrations(robot_id, camera_id)
         if not cals:
             raise NotFound(
-                "no active calibration" + _pair_text(robot_id, camera_id),
                 code="no_active_calibration",
-                hint="complete and accept a calibration session first",
                 robot_id=robot_id, camera_id=camera_id, **_no_active(robot_id, camera_id),
-                hint_items=[sentence("hint_accept_first",
-                                     "complete and accept a calibration session first")],
+                hint_items=[sentence("hint_accept_first")],
             )
         if len(cals) > 1:
             raise Conflict(
-                f"{len(cals)} robot/camera pairs have an active calibration",
                 code="ambiguous_calibration",
-                hint="name robot_id and camera_id",
                 pairs=[[c.robot_id, c.camera_id] for c in cals],
                 message_code="err_ambiguous_calibration", params={"n": str(len(cals))},
-                hint_items=[sentence("hint_name_pair", "name robot_id and camera_id")],
+                hint_items=[sentence("hint_name_pair")],
             )
         return jsonable(cals[0].to_dict())
 
     def activate(self, cal_id: int) -> dict:
         c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
         self.invalidate()
         self.events.publish("calibration", c.session_id, what="activated", calibration_id=c.id)
@@ -106,15 +100,12 @@ class Registry:
         if calibration_id is not None:
             c = self.store.get_calibration(calibration_id) if _db_id(calibration_id) else None
             if c is None:
-                raise NotFound(f"no calibration {calibration_id}", code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations",
+                raise NotFound(code="calibration_not_found",
                                **_no_calibration(calibration_id))
         elif calibration_name is not None:
             c = self.store.find_calibration_by_name(calibration_name)
             if c is None:
-                raise NotFound(f"no calibration named {calibration_name!r}",
-                               code="calibration_not_found",
-                               hint="list them with GET /api/v1/calibrations",
+                raise NotFound(code="calibration_not_found",
                                message_code="err_calibration_name_not_found",
                                params={"name": repr(calibration_name)},
                                hint_items=[_HINT_LIST_CALIBRATIONS])
@@ -132,8 +123,7 @@ class Registry:
         """An accepted calibration as stored at acceptance (immutable), for its exports."""
         c = self.store.get_calibration(cal_id)
         if c is None:
-            raise NotFound(f"no calibration {cal_id}", code="calibration_not_found",
-                           hint="list them with GET /api/v1/calibrations",
+            raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id))
         hand = (c.result or {}).get("hand_over") or {}
         board_d = hand.get("board")
@@ -144,7 +134,8 @@ class Registry:
                 "operator": c.accepted_by, **(hand.get("meta") or {}), "calibration_id": c.id}
         session = Session(board=Board.from_dict(board_d), meta=meta) if board_d else None
         outcome = stored_outcome(c.result, hand.get("verification"))
-        return StoredCalibration(outcome, session, utc(hand.get("solved_at") or c.accepted_at))
+        return StoredCalibration(outcome, session, utc(hand.get("solved_at") or c.accepted_at),
+                                 utc(c.accepted_at))
 
     def audit(self, robot_id=None, camera_id=None, limit: int = 200) -> list[dict]:
         """Accepts and activations, newest first (at most ``limit``)."""
@@ -155,8 +146,7 @@ def utc(t: float | None) -> datetime | None:
     return None if t is None else datetime.fromtimestamp(float(t), UTC)
 
 
-_HINT_LIST_CALIBRATIONS = sentence("hint_list_calibrations",
-                                   "list them with GET /api/v1/calibrations")
+_HINT_LIST_CALIBRATIONS = sentence("hint_list_calibrations")
 
 
 def _no_calibration(cal_id, hint: bool = True) -> dict:
@@ -176,13 +166,6 @@ def _no_active(robot_id, camera_id) -> dict:
     code = "err_no_active_calibration" + ("_robot" if robot_id else "") + \
         ("_camera" if camera_id else "")
     return {"message_code": code, "params": params}
-
-
-def _pair_text(robot_id, camera_id) -> str:
-    parts = [f"robot {robot_id!r}" if robot_id else "", f"camera {camera_id!r}" if camera_id
-             else ""]
-    parts = [p for p in parts if p]
-    return (" for " + " and ".join(parts)) if parts else ""
 
 
 def _db_id(value) -> bool:

@@ -17,10 +17,12 @@ from calib_core.board import Board
 from calib_core.errors import InvalidInputError
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
-from calib_core.messages import sentence
-from calib_core.options import LIFTS, METHODS, check_choice
+from calib_core.messages import sentence, untranslated
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, check_choice
 from calib_core.pipeline import NOISE_SETTINGS, check_touches
-from calib_core.session import Session, Station, check_point3
+from calib_core.session import Session, Station
+from calib_core.values import Point3, check_point3
+from calib_core.verify import check_tolerance_mm
 
 from . import fixes
 from . import workflow as wf
@@ -60,7 +62,7 @@ def mark_stale(rec: SessionRec, event: wf.Event, reason: str,
     for what in became:
         rec.stale = [s for s in rec.stale if s["what"] != what]
         rec.stale.append({"what": what, "reason": reason, "at": time.time(),
-                          "reason_item": reason_item or sentence("text", reason)})
+                          "reason_item": reason_item or untranslated(reason)})
     return became
 
 
@@ -91,22 +93,16 @@ class SessionData:
             board = self.sim.board if self.sim is not None else Board()
         else:
             board = Board.from_dict(board_d)
-        method = body.get("method") or "lsq"
-        lift = body.get("lift") or "plane"
+        method = body.get("method") or METHODS[0]
+        lift = body.get("lift") or LIFTS[0]
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
-        tol = float(body.get("tolerance_mm") or 0.2)
-        if not (0 < tol <= 100):
-            raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                    field="tolerance_mm", message_code="err_tolerance_range",
-                                    params={"tol": str(tol)})
+        tol = check_tolerance_mm(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         if (self.settings.require_operator and not from_bundle
                 and not (body.get("operator") or "").strip()):
             raise InvalidInputError(
-                "the operator's name is missing: this server records who made each calibration",
                 field="operator", message_code="err_operator_required",
                 hint="type the operator's name in the set-up")
         now = time.time()
@@ -128,8 +124,7 @@ class SessionData:
         items = []
         if self.sim is not None and board != self.sim.board:
             items.append(sentence(
-                "board_differs_from_sim", "this board differs from the simulated rig's board: "
-                "sim captures will not find it"))
+                "board_differs_from_sim"))
         self.events.publish("session", rec.id, what="created", state=rec.state,
                             revision=rec.revision, next_action=view["next_action"])
         return {**view, "warnings": [w["message"] for w in items], "warning_items": items}
@@ -137,8 +132,7 @@ class SessionData:
     def get_session(self, session_id: str) -> dict:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
-                           hint="list the sessions with GET /api/v1/sessions",
+            raise NotFound(code="session_not_found",
                            session_id=session_id, **no_session(session_id))
         return self.views.view(rec)
 
@@ -162,17 +156,13 @@ class SessionData:
             offered = fixes.offered_fix(rec, self.consistency.report(rec, board_of(rec)))
             if offered is None or offered["code"] != code:
                 raise Conflict(
-                    f"no fix for {code!r} is offered for this session's data now",
-                    code="fix_not_offered", hint="reload the session: its consistency shows "
-                    "what is offered", message_code="err_fix_not_offered",
+                    code="fix_not_offered", message_code="err_fix_not_offered",
                     params={"code": code}, hint_items=[sentence(
-                        "hint_reload_consistency", "reload the session: its consistency shows "
-                        "what is offered")],
+                        "hint_reload_consistency")],
                     offered=None if offered is None else offered["code"])
             fixes.apply(rec, offered, self.store)
             became = mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
-                                      sentence("stale_fix_applied", f"fix {code} applied",
-                                               mistake=code))
+                                      sentence("stale_fix_applied", mistake=code))
             view, _ = self.records.save(rec, expected, "fix_applied", code=code)
             return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
 
@@ -181,8 +171,7 @@ class SessionData:
                   if_match: int | None) -> dict:
         corner = str(corner).upper()
         if corner not in wf.CORNERS:
-            raise InvalidInputError(f"unknown corner {corner!r}", hint="corners are A, B, C, D",
-                                    corner=corner, message_code="err_unknown_corner",
+            raise InvalidInputError(corner=corner, message_code="err_unknown_corner",
                                     params={"corner": repr(corner)}, hint_code="hint_corners")
         with self.records.session(session_id, if_match) as rec:
             expected = rec.revision
@@ -190,9 +179,9 @@ class SessionData:
             # state check before touching the robot: a refused touch must not move the sim
             self._precheck(rec, phase)
             if body.get("from_robot") and body.get("base") is not None:
-                raise InvalidInputError("give either 'base' or 'from_robot', not both",
-                                        message_code="err_touch_base_and_robot")
-            if phase == "verification" and (body.get("from_robot") or body.get("base")):
+                raise InvalidInputError(message_code="err_touch_base_and_robot")
+            if phase == "verification" and (body.get("from_robot")
+                                            or body.get("base") is not None):
                 self._start_verification(rec)
             if body.get("from_robot"):
                 if self.sim is not None:
@@ -200,12 +189,14 @@ class SessionData:
                 else:
                     base, source = self.robot.require(rec.setup["robot_id"])
             elif body.get("base") is not None:
-                base, source = check_point3(body["base"], name=f"touch {corner}"), "typed"
+                base, source = body["base"], "typed"  # a Point3 of the HTTP model
             else:
                 raise InvalidInputError(
-                    f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
                     field="base", message_code="err_touch_no_base", params={"corner": corner},
                 )
+            # the touch's one validation (a Point3 of the HTTP model passes as it is)
+            base = check_point3(base, name=f"touch {corner}", label=sentence(
+                "touch_name", corner=corner))
             return self.record_touch(rec, expected, board, phase, corner, base, source)
 
     def _precheck(self, rec: SessionRec, phase: str) -> None:
@@ -233,11 +224,11 @@ class SessionData:
                                           len(fresh(rec.verification_stations)))
         new_state = self.records.advance(rec, event)
         became = mark_stale(rec, event, f"touch {corner} was redone",
-                                  sentence("stale_touch_redone", "", corner=corner))
+                                  sentence("stale_touch_redone", corner=corner))
         if phase == "verification":
             rec.verification_started = True
         # immediate check: the touches against the board geometry, from two corners on
-        core_touches = [Session(board=board).make_touch(t.base, corner=t.corner)
+        core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
         rec.setup.setdefault("_touch_checks", {})[phase] = checks
@@ -252,15 +243,12 @@ class SessionData:
             if moved < self.settings.board_moved_min_mm:
                 items.append(sentence(
                     "board_not_moved",
-                    f"verification touch {corner} is only {moved:.2f} mm from calibration touch "
-                    f"{corner}: the board seems not to have moved — move it to a new pose, "
-                    "else the verification checks nothing new", corner=corner, mm=f"{moved:.2f}"))
+                    corner=corner, mm=f"{moved:.2f}"))
         if phase == "calibration" and any(
                 i.stale for i in [*rec.verification_touches.values(),
                                   *rec.verification_stations.values()]) and became:
             items.append(sentence(
-                "verification_stale", "calibration data changed after verification began: the "
-                "verification data is stale, move the board and verify again"))
+                "verification_stale"))
         rec.state = new_state.value
         view, _ = self.records.save(rec, expected, f"{phase}_touch", corner=corner)
         return {**view, "touch": touch_view(touches[corner]),
@@ -338,15 +326,11 @@ class SessionData:
             length = float(np.linalg.norm(d))
             if length < s.min_move_mm:
                 raise Unprocessable(
-                    f"station {name} is only {length:.1f} mm from {ref}: a move shorter than "
-                    f"{s.min_move_mm:g} mm cannot determine the rotation",
                     code="move_too_short",
-                    hint=f"move the gantry ~{wf.SUGGESTED_MOVE_MM:.0f} mm from {ref} "
-                    "(keeping the whole board in view) and capture again",
                     message_code="err_move_too_short",
                     params={"station": name, "reference": ref, "mm": f"{length:.1f}",
                             "min": f"{s.min_move_mm:g}"},
-                    hint_items=[sentence("hint_move_more", "", reference=ref,
+                    hint_items=[sentence("hint_move_more", reference=ref,
                                          mm=f"{wf.SUGGESTED_MOVE_MM:.0f}")],
                     station=name, reference=ref, move_mm=length,
                 )
@@ -359,9 +343,6 @@ class SessionData:
                 move = np.round(d, 1).tolist()
                 warnings.append(sentence(
                     "move_off_axis",
-                    f"{name} moved {angle:.0f}° away from base {'XYZ'[axis]} "
-                    f"(move {move} mm): the paper's method expects a move "
-                    f"along {'XYZ'[axis]} only (the lsq solver copes)",
                     station=name, deg=f"{angle:.0f}", axis="XYZ"[axis], move=str(move)))
         return warnings
 
@@ -370,46 +351,36 @@ class SessionData:
         analysis = self.analyzer.timed(station, board_of(rec), rec.setup["lift"])
         det = analysis.detection
         if not det.found:
-            hint = det.hint or "capture again with the whole board in view"
-            hint_items = [sentence(p["code"], "", **p["params"])
+            hint_items = [sentence(p["code"], **p["params"])
                           for p in getattr(det, "hint_parts", None) or []] or (
-                [sentence("text", det.hint)] if det.hint else [sentence("hint_whole_board", "")])
+                [untranslated(det.hint)] if det.hint else [sentence("hint_whole_board")])
             if phase == "calibration" and name != "P0" and "P0" in rec.stations:
-                hint += (" — if P0 was found, the move may have taken the board out of view: "
-                         "move less far")
-                hint_items.append(sentence("hint_move_less", ""))
-            reason = (sentence(det.reason_code, det.reason, **det.reason_params)
-                      if getattr(det, "reason_code", "") else sentence("text", det.reason))
+                hint_items.append(sentence("hint_move_less"))
+            reason = (sentence(det.reason_code, **det.reason_params)
+                      if getattr(det, "reason_code", "") else untranslated(det.reason))
             raise Unprocessable(
-                f"station {name}: the circle grid was not found: {det.reason}",
-                code="grid_not_found", hint=hint, station=name,
+                code="grid_not_found", station=name,
                 message_code="err_grid_not_found", params={"station": name, "reason": reason},
                 hint_items=hint_items,
                 detection=jsonable(det.to_dict()),
             )
         if analysis.valid_fraction < self.settings.min_valid_fraction:
             raise Unprocessable(
-                f"station {name}: only {analysis.valid_fraction:.0%} of the cloud points on the "
-                "board are valid",
                 code="too_few_valid_points",
-                hint="check exposure and that the board is within the camera's working range, "
-                "then capture again",
                 message_code="err_low_valid_fraction",
                 params={"station": name, "percent": f"{analysis.valid_fraction:.0%}"},
-                hint_items=[sentence("hint_exposure_range", "")],
+                hint_items=[sentence("hint_exposure_range")],
                 station=name, valid_fraction=analysis.valid_fraction,
             )
         if analysis.circles_found < 3:
             raise Unprocessable(
-                f"station {name}: only {analysis.circles_found} circles have a valid 3D point",
-                code="too_few_valid_points", hint="fill the holes in the cloud (exposure) and "
-                "capture again", message_code="err_too_few_3d",
+                code="too_few_valid_points", message_code="err_too_few_3d",
                 params={"station": name, "n": str(analysis.circles_found)},
-                hint_items=[sentence("hint_fill_holes", "")], station=name,
+                hint_items=[sentence("hint_fill_holes")], station=name,
                 circles_found=analysis.circles_found,
             )
         warnings = list(getattr(analysis, "warning_items", None)
-                        or [sentence("text", w) for w in analysis.warnings])
+                        or [untranslated(w) for w in analysis.warnings])
         c = det.centres_px
         h, w = cloud.shape[:2]
         margin = float(np.min(np.concatenate([c[:, 0], c[:, 1], w - 1 - c[:, 0],
@@ -418,8 +389,6 @@ class SessionData:
         if margin < edge:
             warnings.append(sentence(
                 "board_near_edge",
-                f"station {name}: the board is {margin:.0f} px from the image edge: a longer "
-                "move in that direction would take it out of view",
                 station=name, px=f"{margin:.0f}"))
         return station, analysis, warnings
 
@@ -461,8 +430,7 @@ class SessionData:
         self.analyzer.remember(self.analyzer.key(rec, stations[name], rec.setup["lift"]), analysis)
         became = mark_stale(
             rec, event, f"station {name} was redone" if redone else f"station {name} added",
-            sentence("stale_station_redone" if redone else "stale_station_added", "",
-                     station=name))
+            sentence("stale_station_redone" if redone else "stale_station_added", station=name))
         if phase == "verification":
             rec.verification_started = True
         rec.state = new_state.value
@@ -475,12 +443,11 @@ class SessionData:
     def station_image_png(self, session_id: str, phase: str, name: str) -> bytes:
         rec = self.store.load_session(session_id)
         if rec is None:
-            raise NotFound(f"no session {session_id!r}", code="session_not_found",
+            raise NotFound(code="session_not_found",
                            **no_session(session_id, hint=False))
         s = rec.stations_of(phase).get(name)
         if s is None or s.image_blob is None:
-            raise NotFound(f"session {session_id} has no {phase} station {name!r}",
-                           code="station_not_found", message_code="err_station_not_found",
+            raise NotFound(code="station_not_found", message_code="err_station_not_found",
                            params={"session_id": str(session_id), "phase": phase,
                                    "name": repr(name)})
         return encode_png(self.records.load_npy(s.image_blob))
@@ -494,8 +461,7 @@ def _check_station_name(name: str) -> None:
     ok = 1 <= len(name) <= 32 and all(ch.isalnum() or ch in "_-" for ch in name)
     if not ok:
         raise InvalidInputError(
-            f"station name {name!r} is not allowed",
-            hint="1–32 letters, digits, '_' or '-' (P0, PX, PY, S3, V1, ...)", station=name,
+            station=name,
             message_code="err_station_name", params={"name": repr(name)},
             hint_code="hint_station_name",
         )
@@ -503,4 +469,6 @@ def _check_station_name(name: str) -> None:
 
 def _item(check: dict) -> dict:
     """A touch-check dict as a sentence (its code and params, if the core gave them)."""
-    return sentence(check.get("code") or "text", check["message"], **(check.get("params") or {}))
+    if check.get("code"):
+        return sentence(check["code"], **(check.get("params") or {}))
+    return untranslated(check["message"])

@@ -10,7 +10,8 @@ from typing import Any
 
 from calib_core.board import Board
 from calib_core.jsonable import jsonable
-from calib_core.messages import sentence
+from calib_core.messages import sentence, untranslated
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from . import fixes, verdicts
 from . import workflow as wf
@@ -35,7 +36,7 @@ def facts(rec: SessionRec) -> wf.Facts:
         verification_stations=len(fresh(rec.verification_stations)),
         verification_mean_mm=(v or {}).get("mean_mm"),
         verification_max_mm=(v or {}).get("max_mm"),
-        tolerance_mm=float(rec.setup.get("tolerance_mm", 0.2)),
+        tolerance_mm=float(rec.setup.get("tolerance_mm", DEFAULT_TOLERANCE_MM)),
         verification_started=rec.verification_started,
     )
 
@@ -54,7 +55,7 @@ def station_view(rec: SessionRec, s: StationRec, phase: str) -> dict:
         "valid_fraction": s.summary.get("valid_fraction"),
         "warnings": s.summary.get("warnings", []),
         "warning_items": s.summary.get("warning_items")
-        or [sentence("text", w) for w in s.summary.get("warnings", [])],
+        or [untranslated(w) for w in s.summary.get("warnings", [])],
         "detection": s.summary.get("detection"),
         # circles found in the image without a valid 3D point (holes in the cloud)
         "holes": [i for i, p in enumerate(s.summary.get("centres_cam") or [])
@@ -71,7 +72,7 @@ def touch_view(t: TouchRec) -> dict:
 
 def touch_items(t: TouchRec) -> list[dict]:
     """A touch's warnings as sentences (records from before sentences existed: text only)."""
-    return t.warning_items or [sentence("text", w) for w in t.warnings]
+    return t.warning_items or [untranslated(w) for w in t.warnings]
 
 
 class SessionView:

@@ -25,6 +25,7 @@ from .diagnostics import board_rigidity, check_touches, solve_diagnostics
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, fit_board_model, lift_centres
 from .messages import sentence as _sentence
+from .messages import untranslated
 from .options import SolveOptions
 from .session import Session, Station, Touch
 from .solve import (
@@ -133,15 +134,12 @@ def analyse_station(
         No image, or an unknown lift method.
     """
     if lift not in LIFT_METHODS:
-        raise InvalidInputError(
-            f"unknown lift method {lift!r}", hint="use plane, bilinear or nearest", field="lift"
-        )
+        raise InvalidInputError(message_code="err_lift_method", params={"lift": repr(lift)},
+                                hint_code="hint_lift_method", field="lift")
     if station.image is None:
-        raise InvalidInputError(
-            f"station {station.name} has no image",
-            hint="give an image or a cloud with an intensity channel",
-            station=station.name,
-        )
+        raise InvalidInputError(message_code="err_station_no_image",
+                                params={"station": station.name},
+                                hint_code="hint_station_no_image", station=station.name)
     t0 = time.perf_counter()
     det = detect_grid(station.image, board)
     t1 = time.perf_counter()
@@ -160,13 +158,10 @@ def analyse_station(
     if missing:
         items.append(_sentence(
             "circles_without_3d",
-            f"{missing} of {board.count} circles have no valid 3D point under them "
-            "(holes in the cloud): they are left out", n=str(missing), total=str(board.count)))
+            n=str(missing), total=str(board.count)))
     if frac < MIN_VALID_FRACTION:
         items.append(_sentence(
             "low_valid_fraction",
-            f"only {frac:.0%} of the cloud points on the board are valid: check exposure and "
-            "that the board is within the camera's working range, then capture again",
             percent=f"{frac:.0%}"))
     warnings = [w["message"] for w in items]
     rig = board_rigidity(lifted.points, board)  # of the measured centres, before any fit
@@ -241,9 +236,6 @@ def noise_from_meta(meta: dict) -> NoiseModel:
             v = float("nan")
         if not lo <= v <= hi:
             raise InvalidInputError(
-                f"{key} must be a number of mm in [{lo:g}, {hi:g}], got {meta[key]!r}",
-                hint="give the robot's repeatability and the touch accuracy as 1σ per axis "
-                     "in mm (e.g. 0.01 and 0.02), or leave them out for the defaults",
                 field=key, message_code="err_noise_setting_range",
                 params={"key": key, "lo": f"{lo:g}", "hi": f"{hi:g}", "value": repr(meta[key])},
                 hint_code="hint_noise_setting")
@@ -285,8 +277,12 @@ def solve_analyses(
     if bad:
         a = bad[0]
         raise DegenerateDataError(
-            f"station {a.name}: the grid was not found ({a.detection.reason})",
-            hint=a.detection.hint or f"capture {a.name} again with the whole board in view",
+            message_code="err_station_grid_not_found",
+            params={"station": a.name, "reason": _sentence(a.detection.reason_code,
+                                                          **a.detection.reason_params)
+                    if a.detection.reason_code else untranslated(a.detection.reason)},
+            hint=a.detection.hint,
+            hint_items=[_sentence(p["code"], **p["params"]) for p in a.detection.hint_parts],
             station=a.name,
         )
     touches = touch_observations(board, session.touches)
@@ -295,9 +291,7 @@ def solve_analyses(
     # gross mistakes (names, swapped/flipped TCPs, units, mirrored camera) before any number
     consistency = check_consistency(board, touches, observations, noise=noise)
     consistency_item = _sentence(
-        "data_consistent", f"Touches, moves and the board agree: the largest disagreement is "
-        f"{consistency.worst_mm:.2f} mm (a gross mistake would exceed "
-        f"{consistency.tolerance_mm:.2f} mm).", mm=f"{consistency.worst_mm:.2f}",
+        "data_consistent", mm=f"{consistency.worst_mm:.2f}",
         limit=f"{consistency.tolerance_mm:.2f}")
     check_protocol(observations)
     check_move_signs(observations)
@@ -314,9 +308,10 @@ def solve_analyses(
         touches = corr.touches(touches)
     result = solve(observations, touches, method=options.method, noise=noise)
     result.options["corrections"] = corr.to_dict() if options.corrections else None
-    for severity, sentence, code, params in systematics.sentences:
+    for severity, said, code, params in systematics.sentences:
         value = params.get("ppm", params.get("deg"))
-        result.diagnostics.append(Diagnostic(code, severity, sentence, value, dict(params)))
+        result.diagnostics.append(Diagnostic(code, severity, said["message"], value, {
+            **params, "message_code": said["code"], "params": said["params"]}))
     result.diagnostics.extend(solve_diagnostics(
         result, [a.observation() for a in analyses], board,
         rigidity=[a.rigidity for a in analyses]))

@@ -44,7 +44,8 @@ import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
 from .joint import GROUPS, JointProblem
-from .robust import danish_mean, danish_weights, huber_weights, robust_scale
+from .messages import english
+from .robust import MAD_TO_SIGMA, danish_mean, danish_weights, huber_weights
 from .transforms import (
     euler_from_rotation,
     nearest_rotation,
@@ -53,14 +54,18 @@ from .transforms import (
     transform_from,
 )
 
-Method = Literal["paper", "lsq"]
+Method = Literal["lsq", "paper"]  # the default first (calib_core.options.METHODS)
 MIN_MOVE_MM = 10.0
 MIN_MOVE_ANGLE_DEG = 20.0
 DEFAULT_ROBOT_MM = 0.01  # 1σ per axis: a good gantry's repeatability
 DEFAULT_TOUCH_MM = 0.02  # 1σ per axis: a careful contact touch with a pointed tool
 #: least redundancy (≈ degrees of freedom) of a group for its σ to be estimated, not the prior
 MIN_REDUNDANCY = {"camera": 10.0, "robot": 2.0, "touch": 2.0}
-SIGMA_FLOOR_MM = 1e-4
+# 1 µm: below any gantry, touch or structured-light camera. Smaller σ only ill-condition the
+# joint normal equations (weights 1/σ²): with exact centres the camera σ sat at 0.1 µm and the
+# Gauss–Newton rotation steps lost their accuracy (benchmark oracle: z rotation 2.3× its own
+# 1σ, worse than the paper's two moves; at 1 µm it matches its 1σ).
+SIGMA_FLOOR_MM = 1e-3
 NOISE_MISMATCH = 2.0  # a finding when estimate and setting differ by more than this factor
 MAX_REWEIGHT = 12
 SIGMA_RTOL = 0.02  # variance components settled: changes below 2 % of σ (no effect on R, T)
@@ -78,11 +83,9 @@ class UncertainSolutionError(DegenerateDataError):
 
     code = "uncertain_solution"
 
-    def __init__(self, message: str, *, what: str, value: float, limit: float,
+    def __init__(self, *, what: str, value: float, limit: float,
                  reason: dict[str, Any], unit: str = "") -> None:
-        hint = reason["message"]
         super().__init__(
-            f"{message}; refusing to give a result", hint=hint,
             message_code=f"err_uncertain_{what}",
             params={"value": _big(value), "limit": f"{limit:g}", "unit": unit},
             hint_code=reason["code"], hint_params=reason["params"],
@@ -143,13 +146,19 @@ class NoiseModel:
 
 @dataclass
 class Diagnostic:
-    """One finding, with a plain sentence for the operator."""
+    """One finding, with a plain sentence for the operator: ``extra["message_code"]`` (default
+    ``code``) + ``extra["params"]`` name it in the catalog, which renders ``message``."""
 
     code: str
     severity: Literal["info", "warning", "error"]
     message: str
     value: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if "params" in self.extra:
+            self.message = english(self.extra.get("message_code") or self.code,
+                                   self.extra["params"], self.message)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -267,25 +276,23 @@ def _check_inputs(
 ) -> tuple[list[StationObservation], list[TouchObservation]]:
     if len(stations) < 3:
         raise DegenerateDataError(
-            f"{len(stations)} station(s) given; at least 3 are needed (P0, a move along X, "
-            "a move along Y)",
-            hint="capture P0, PX (moved along base X) and PY (moved along base Y)",
-            stations=[s.name for s in stations],
+            message_code="err_solve_few_stations", params={"n": str(len(stations))},
+            hint_code="hint_solve_capture_three", stations=[s.name for s in stations],
         )
     n = {s.centres_cam.shape[0] for s in stations}
     if len(n) != 1:
         raise InvalidInputError(f"stations have different circle counts {sorted(n)}")
     if not touches:
-        raise DegenerateDataError(
-            "no touched circle: the translation cannot be determined",
-            hint="touch at least one corner circle (A–D) with the TCP; four are recommended",
-        )
+        raise DegenerateDataError(message_code="err_solve_no_touch",
+                                  hint_code="hint_solve_touch_corner")
     count = n.pop()
-    for s in stations:
-        if s.visible.sum() < 3:
+    vis = [s.visible for s in stations]
+    for s, v in zip(stations, vis, strict=True):
+        if v.sum() < 3:
             raise DegenerateDataError(
-                f"station {s.name} sees only {int(s.visible.sum())} circle(s) with a 3D point",
-                hint=f"capture {s.name} again with the whole board in view and lit",
+                message_code="err_solve_station_few_points",
+                params={"station": s.name, "n": str(int(v.sum()))},
+                hint_code="hint_solve_recapture_lit", hint_params={"station": s.name},
                 station=s.name,
             )
     for t in touches:
@@ -293,10 +300,10 @@ def _check_inputs(
             raise InvalidInputError(f"touch {t.label}: circle index {t.index} not on the board")
         if not np.all(np.isfinite(t.base)):
             raise InvalidInputError(f"touch {t.label}: base coordinates are not finite")
-        if not any(s.visible[t.index] for s in stations):
+        if not any(v[t.index] for v in vis):
             raise DegenerateDataError(
-                f"touched circle {t.label} is not seen at any station",
-                hint=f"make sure circle {t.label} is in view and on valid cloud points",
+                message_code="err_solve_touch_unseen", params={"touch": t.label},
+                hint_code="hint_solve_touch_in_view", hint_params={"touch": t.label},
                 touch=t.label,
             )
     return stations, touches
@@ -311,10 +318,9 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
     short = [stations[i + 1].name for i, length in enumerate(lengths) if length < MIN_MOVE_MM]
     if short:
         raise DegenerateDataError(
-            f"station(s) {', '.join(short)} moved less than {MIN_MOVE_MM:g} mm from "
-            f"{stations[0].name}: the rotation cannot be determined from such short moves",
-            hint="move the gantry at least 10 mm (40 mm or more is better) and capture again",
-            stations=short,
+            message_code="err_solve_short_moves",
+            params={"stations": short, "mm": f"{MIN_MOVE_MM:g}", "reference": stations[0].name},
+            hint_code="hint_solve_move_more", stations=short,
         )
     centred = tcps - tcps.mean(axis=0)
     sv = np.linalg.svd(centred, compute_uv=False)
@@ -323,10 +329,8 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
     best = float(np.degrees(np.arccos(np.clip(cos.min(), -1, 1)))) if len(u) > 1 else 0.0
     if sv[1] < 1e-3 * sv[0] or best < MIN_MOVE_ANGLE_DEG:
         raise DegenerateDataError(
-            f"the station moves are (nearly) parallel (largest angle between moves {best:.1f}°): "
-            "the rotation about the move direction cannot be determined",
-            hint="move once along base X and once along base Y from P0",
-            angle_deg=best,
+            message_code="err_solve_parallel_moves", params={"deg": f"{best:.1f}"},
+            hint_code="hint_solve_move_x_and_y", angle_deg=best,
         )
     diags.append(
         Diagnostic(
@@ -344,9 +348,9 @@ def _common_circles(a: StationObservation, b: StationObservation) -> np.ndarray:
     idx = np.flatnonzero(a.visible & b.visible)
     if len(idx) < 3:
         raise DegenerateDataError(
-            f"stations {a.name} and {b.name} share only {len(idx)} seen circle(s)",
-            hint="keep the whole board in view at every station",
-            stations=[a.name, b.name],
+            message_code="err_solve_shared_circles",
+            params={"a": a.name, "b": b.name, "n": str(len(idx))},
+            hint_code="hint_solve_whole_board", stations=[a.name, b.name],
         )
     return idx
 
@@ -382,9 +386,9 @@ def solve_paper(
     # eq. 12–13 at P0 for every touched circle seen there, Danish mean over them (§3.3)
     seen = [t for t in touches if p0.visible[t.index]]
     if not seen:
-        raise DegenerateDataError(
-            f"no touched circle is seen at {p0.name}", hint="keep the touched corners in view"
-        )
+        raise DegenerateDataError(message_code="err_solve_touch_not_at_p0",
+                                  params={"station": p0.name},
+                                  hint_code="hint_solve_touched_in_view")
     t_i = np.array([(t.base - p0.tcp) - R @ p0.centres_cam[t.index] for t in seen])
     T, w = danish_mean(t_i)
     cam2tool = transform_from(R, T)
@@ -417,8 +421,6 @@ def solve_paper(
         spread = np.sqrt((w[:, None] * (t_i - T) ** 2).sum(axis=0) / (w.sum() - 1) / w.sum())
         if spread.max() > MAX_SIGMA_MM:
             raise UncertainSolutionError(
-                f"the translation is not determined by this data: its 1σ is "
-                f"{_big(spread.max())} mm (a result needs 1σ ≤ {MAX_SIGMA_MM:g} mm)",
                 what="translation", value=float(spread.max()), limit=MAX_SIGMA_MM,
                 reason=_uncertainty_reason(result), unit="mm")
     return result
@@ -438,7 +440,11 @@ def procrustes_rotation(
     """
     C = np.array([s.centres_cam for s in stations])  # (S, N, 3)
     tcp = np.array([s.tcp for s in stations])  # (S, 3)
-    vis = np.all(np.isfinite(C), axis=2)
+    return _procrustes(C, tcp, np.all(np.isfinite(C), axis=2), weights)
+
+
+def _procrustes(C, tcp, vis, weights=None) -> np.ndarray:
+    """:func:`procrustes_rotation` of centres C (S, N, 3, NaN = not seen), TCPs (S, 3)."""
     W = vis.astype(float) if weights is None else np.where(vis, weights, 0.0)
     wsum = W.sum(axis=0)  # (N,)
     use = wsum > 0
@@ -448,13 +454,11 @@ def procrustes_rotation(
     a = Cz - cbar[None]  # camera displacement from circle mean
     b = -(tcp[:, None, :] - tbar[None])  # minus the robot displacement
     Wm = W * use[None]
-    M = np.einsum("sn,sni,snj->ij", Wm, b, a)  # Σ w b aᵀ
+    M = (Wm[..., None] * b).reshape(-1, 3).T @ a.reshape(-1, 3)  # Σ w b aᵀ
     U, S, Vt = np.linalg.svd(M)
     if S[1] < 1e-9 * max(S[0], 1e-300):
-        raise DegenerateDataError(
-            "the camera-side displacements span only one direction: rotation undetermined",
-            hint="move along base X and along base Y",
-        )
+        raise DegenerateDataError(message_code="err_solve_one_direction",
+                                  hint_code="hint_solve_move_along_x_y")
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     return U @ D @ Vt
 
@@ -481,38 +485,33 @@ def solve_lsq(
     vis = np.all(np.isfinite(Cn), axis=2)
     n_multi = int((vis.sum(axis=0) >= 2).sum())
     if n_multi < 3:
-        raise DegenerateDataError(
-            f"only {n_multi} circle(s) are seen at two or more stations",
-            hint="keep the whole board in view at every station",
-        )
+        raise DegenerateDataError(message_code="err_solve_multi_seen", params={"n": str(n_multi)},
+                                  hint_code="hint_solve_whole_board")
     C = np.where(vis[..., None], Cn, 0.0)
     tcps = np.array([s.tcp for s in stations])
 
     # 1) rotation: Procrustes over all displacements, Huber re-weighting against bad lifts
-    R = procrustes_rotation(stations)
+    R = _procrustes(Cn, tcps, vis)
     w_cam = vis.astype(float)
+    displacement_residuals = _displacements(Cn, tcps, vis)
     for _ in range(2):
-        resid = _displacement_residuals(Cn, tcps, R, vis)
-        scale = robust_scale(resid[vis], floor=1e-6)
+        resid = displacement_residuals(R)
+        scale = _mad_scale(resid[vis], floor=1e-6)
         w_cam = np.where(vis, huber_weights(resid / scale, 2.5), 0.0)
-        obs = [StationObservation(s.name, s.tcp, Cn[i]) for i, s in enumerate(stations)]
-        R = procrustes_rotation(obs, w_cam)
+        R = _procrustes(Cn, tcps, vis, w_cam)
 
     # 2) translation: every touched circle at every station that sees it, robust per axis
     touch_k = np.array([t.index for t in touches])
     touch_base = np.array([t.base for t in touches])
-    per_touch = np.array(
-        [
-            np.mean(t.base - tcps[vis[:, t.index]] - C[vis[:, t.index], t.index] @ R.T, axis=0)
-            for t in touches
-        ]
-    )
+    seen_t = vis[:, touch_k]  # (S, J): station s sees touched circle j
+    per_touch = np.where(seen_t[..., None], touch_base[None] - tcps[:, None]
+                         - C[:, touch_k] @ R.T, 0.0).sum(axis=0) / seen_t.sum(axis=0)[:, None]
     T, w_touch = _robust_mean_per_axis(per_touch, noise.touch_mm)
     w_touch = _keep_two_per_axis(w_touch, per_touch - T)
     touch_res = per_touch - T
-    resid = _displacement_residuals(Cn, tcps, R, vis)
+    resid = displacement_residuals(R)
     sigma = {
-        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4),
+        "camera": noise.camera_mm or max(_mad_scale(resid[vis]) / np.sqrt(3), SIGMA_FLOOR_MM),
         "robot": noise.robot_mm,
         "touch": noise.touch_mm,
     }
@@ -530,10 +529,12 @@ def solve_lsq(
         fixed = {"camera"} if noise.camera_mm is not None else set()
         if not noise.estimate:
             fixed |= {"robot", "touch"}
+        layout = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                              sigma["camera"], sigma["robot"], sigma["touch"])
         for _attempt in range(2):
             for it in range(MAX_REWEIGHT):
-                prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    sigma["camera"], sigma["robot"], sigma["touch"])
+                prob = layout if it == 0 and _attempt == 0 else layout.reweighted(
+                    w_cam, w_touch, sigma["camera"], sigma["robot"], sigma["touch"])
                 R, theta, H, theta_d, PD = prob.optimize_rotation(R)
                 T = theta[0]
                 cam_res, rob_res, touch_res = prob.residuals(R, theta)
@@ -559,15 +560,16 @@ def solve_lsq(
                             source[g] = "estimated"
                 elif noise.camera_mm is None:
                     cam_norm = np.linalg.norm(cam_res, axis=1)
-                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
-                scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * new_sigma["touch"])
+                    new_sigma["camera"] = max(_mad_scale(cam_norm) / np.sqrt(3), SIGMA_FLOOR_MM)
+                scale_t = _mad_scale(touch_res, floor=3 * new_sigma["touch"])
                 w_touch_new = _keep_two_per_axis(danish_weights(touch_res / scale_t, 1.5),
                                                  touch_res)
                 cam_norm = np.linalg.norm(cam_res, axis=1)
                 w_cam_new = np.zeros_like(w_cam)
                 w_cam_new[prob.cam_s, prob.circles[prob.cam_col]] = huber_weights(
                     cam_norm / (new_sigma["camera"] * np.sqrt(3)), 2.5)
-                done = np.allclose(w_touch_new, w_touch, atol=1e-4) and all(
+                done = bool((np.abs(w_touch_new - w_touch) <= 1e-4 + 1e-5 * np.abs(w_touch)
+                             ).all()) and all(
                     abs(new_sigma[g] - sigma[g]) < SIGMA_RTOL * sigma[g] for g in sigma)
                 w_touch, w_cam, sigma = w_touch_new, w_cam_new, new_sigma
                 if done:  # the weights of this fit are (to 1e-4 / 2 %) the re-estimated ones
@@ -591,8 +593,8 @@ def solve_lsq(
                 for g in sigma}
         cov_prob = prob
         if any(f > 1.0 + 1e-3 for f in infl.values()):
-            cov_prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
+            cov_prob = layout.reweighted(w_cam, w_touch,
+                                         *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
         _, theta_c, H_c, theta_d_c, _ = cov_prob.optimize_rotation(R, iters=0)
         cov_w, cov_T = cov_prob.covariance(R, theta_c, H_c, theta_d_c, s2)
         sig_R = np.degrees(np.sqrt(np.diag(cov_w)))
@@ -682,27 +684,24 @@ def check_determined(result: SolveResult) -> None:
     T = result.T
     sig_R, sig_T = result.rotation_sigma_deg, result.translation_sigma_mm
     finite_sig = not (np.all(np.isnan(sig_R)) and np.all(np.isnan(sig_T)))  # paper: no σ
-    reason = _uncertainty_reason(result)
     if not np.all(np.isfinite(result.cam2tool)) or (
             finite_sig and not (np.all(np.isfinite(sig_R)) and np.all(np.isfinite(sig_T)))):
         raise UncertainSolutionError(
-            "the solve gave no finite answer: the data do not determine it",
-            what="not_finite", value=float("nan"), limit=float("nan"), reason=reason)
+            what="not_finite", value=float("nan"), limit=float("nan"),
+            reason=_uncertainty_reason(result))
     if finite_sig and (sig_T.max() > MAX_SIGMA_MM or sig_R.max() > MAX_SIGMA_DEG):
         if sig_T.max() / MAX_SIGMA_MM >= sig_R.max() / MAX_SIGMA_DEG:
             what, value, limit, unit = "translation", float(sig_T.max()), MAX_SIGMA_MM, "mm"
         else:
             what, value, limit, unit = "rotation", float(sig_R.max()), MAX_SIGMA_DEG, "°"
         raise UncertainSolutionError(
-            f"the {what} is not determined by this data: its 1σ is {_big(value)} {unit} "
-            f"(a result needs 1σ ≤ {limit:g} {unit})", what=what, value=value, limit=limit,
-            reason=reason, unit=unit)
+            what=what, value=value, limit=limit,
+            reason=_uncertainty_reason(result), unit=unit)
     norm = float(np.linalg.norm(T))
     if norm > MAX_TRANSLATION_MM:
         raise UncertainSolutionError(
-            f"the camera-to-tool translation comes out {_big(norm)} mm long (more than "
-            f"{MAX_TRANSLATION_MM:g} mm): no real camera mount is that far from the tool",
-            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM, reason=reason,
+            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM,
+            reason=_uncertainty_reason(result),
             unit="mm")
 
 
@@ -735,32 +734,64 @@ _GEOMETRY_REASON = ("the stations and touches do not pin it down: move farther, 
 
 def _displacement_residuals(Cn, tcps, R, vis):
     """|R·(c_sk − c̄_k) + (t_s − t̄_k)| per observation (S, N), mm; 0 where not seen."""
+    return _displacements(Cn, tcps, vis)(R)
+
+
+def _displacements(Cn, tcps, vis):
+    """:func:`_displacement_residuals` as a function of R (the centring done once)."""
     W = vis.astype(float)
     wsum = np.maximum(W.sum(axis=0), 1)
     Cz = np.where(vis[..., None], Cn, 0.0)
     cbar = Cz.sum(axis=0) / wsum[:, None]
     tbar = (W.T @ tcps) / wsum[:, None]
-    r = (Cz - cbar) @ R.T + (tcps[:, None, :] - tbar[None])
-    return np.where(vis, np.linalg.norm(r, axis=2), 0.0)
+    c_centred = Cz - cbar
+    t_centred = tcps[:, None, :] - tbar[None]
+    return lambda R: np.where(vis, np.linalg.norm(c_centred @ R.T + t_centred, axis=2), 0.0)
+
+
+def _mad_scale(v, floor: float = 0.0) -> float:
+    """:func:`calib_core.robust.robust_scale` of finite values (the same number, from one
+    ``np.partition`` instead of ``np.median``'s wrappers: the solve calls it in its loop)."""
+    v = np.abs(np.asarray(v, dtype=float)).ravel()
+    n = v.size
+    if n == 0:
+        return floor
+    h = n // 2
+    if n % 2:
+        med = np.partition(v, h)[h]
+    else:
+        part = np.partition(v, (h - 1, h))
+        med = (part[h - 1] + part[h]) / 2
+    return max(MAD_TO_SIGMA * float(med), floor)
 
 
 def _robust_mean_per_axis(x, prior_sigma):
-    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples)."""
-    x = np.asarray(x, dtype=float)
-    mean = np.empty(x.shape[1])
-    w = np.empty_like(x)
-    for a in range(x.shape[1]):
-        col = x[:, a]
-        m = float(np.median(col))
-        for _ in range(50):
-            scale = robust_scale(col - m, floor=3 * prior_sigma)
-            wa = danish_weights((col - m) / scale, 1.5)
-            m_new = float((wa * col).sum() / wa.sum())
-            if abs(m_new - m) < 1e-12:
-                break
-            m = m_new
-        mean[a], w[:, a] = m, wa
-    return mean, w
+    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples).
+
+    The axes are iterated together (each stops when its mean moves less than 1e-12 mm), with
+    the same arithmetic per axis as one axis at a time.
+    """
+    X = np.ascontiguousarray(np.asarray(x, dtype=float).T)  # (axes, samples)
+    n_ax = X.shape[0]
+    m = np.median(X, axis=1)
+    mean = np.empty(n_ax)
+    w = np.empty_like(X)
+    active = np.ones(n_ax, dtype=bool)
+    floor = 3 * prior_sigma
+    for _ in range(50):
+        d = X - m[:, None]
+        scale = np.maximum(MAD_TO_SIGMA * np.median(np.abs(d), axis=1), floor)
+        wa = danish_weights(d / scale[:, None], 1.5)
+        m_new = (wa * X).sum(axis=1) / wa.sum(axis=1)
+        settled = active & (np.abs(m_new - m) < 1e-12)
+        w[active] = wa[active]
+        mean[settled] = m[settled]
+        active &= ~settled
+        if not active.any():
+            break
+        m = np.where(active, m_new, m)
+    mean[active] = m[active]
+    return mean, w.T
 
 
 def solve(
@@ -792,12 +823,10 @@ def solve(
             return solve_lsq(stations, touches, noise=noise)
         except np.linalg.LinAlgError:  # a singular system: the data do not determine it
             raise UncertainSolutionError(
-                "the solve gave no finite answer: the data do not determine it",
                 what="not_finite", value=float("nan"), limit=float("nan"),
                 reason=_uncertainty_reason(None)) from None
-    raise InvalidInputError(
-        f"unknown solve method {method!r}", hint="use 'lsq' (default) or 'paper'", field="method"
-    )
+    raise InvalidInputError(message_code="err_solve_method", params={"method": repr(method)},
+                            hint_code="hint_solve_method", field="method")
 
 
 __all__ = [

@@ -23,6 +23,7 @@ import numpy as np
 from .board import Board
 from .diagnostics import board_rigidity
 from .errors import DegenerateDataError
+from .messages import sentence
 from .solve import StationObservation
 
 AXES = "XYZ"
@@ -40,8 +41,8 @@ class Systematics:
     gantry_squareness_deg_sigma: dict[str, float]
     axis_scale_ppm: dict[str, float]
     axis_scale_ppm_sigma: dict[str, float]
-    # (severity, sentence, code, params): code + params let a UI render its own language
-    sentences: list[tuple[str, str, str, dict]] = field(default_factory=list)
+    # (severity, sentence {code, params, message} of the catalog, code, raw numbers)
+    sentences: list[tuple[str, dict, str, dict]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -52,7 +53,8 @@ class Systematics:
             "axis_scale_ppm": self.axis_scale_ppm,
             "axis_scale_ppm_sigma": self.axis_scale_ppm_sigma,
             "sentences": [
-                {"severity": s, "message": m, "code": c, "params": p}
+                {"severity": s, "message": m["message"], "code": c, "params": p,
+                 "message_code": m["code"], "message_params": m["params"]}
                 for s, m, c, p in self.sentences
             ],
         }
@@ -121,46 +123,49 @@ def estimate_systematics(
     return out
 
 
-def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, str, str, dict]]:
+def _signed(x: float, digits: int) -> str:
+    return ("+" if x >= 0 else "-") + f"{abs(x):.{digits}f}"
+
+
+def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, dict, str, dict]]:
+    """``(severity, sentence, code, raw numbers)`` per finding; the sentence's display params
+    are rounded as its text shows them (calib_core/catalog/)."""
     out = []
     if np.isfinite(s.sensor_scale_ppm):
         sig = s.sensor_scale_ppm_sigma
-        sig_txt = f" ± {sig:.0f}" if np.isfinite(sig) else ""
         big = abs(s.sensor_scale_ppm) > max(SCALE_WARN_PPM, 3 * (sig if np.isfinite(sig) else 0))
-        word = "too large" if s.sensor_scale_ppm > 0 else "too small"
         sp = {"ppm": s.sensor_scale_ppm, "sigma_ppm": sig}
-        if big:
-            out.append(("warning", f"The camera's point cloud is {abs(s.sensor_scale_ppm):.0f}"
-                        f"{sig_txt} ppm {word} against the printed board: re-calibrate the "
-                        "sensor, check the print scale with its 100 mm ruler, or enable scale "
-                        "correction.", "sensor_scale", sp))
-        else:
-            out.append(("info", f"Sensor scale {s.sensor_scale_ppm:+.0f}{sig_txt} ppm against the "
-                        "printed board: within limits.", "sensor_scale", sp))
+        shown = {"ppm": f"{abs(s.sensor_scale_ppm):.0f}", "signed": _signed(s.sensor_scale_ppm, 0),
+                 "pm": f" ± {sig:.0f}" if np.isfinite(sig) else ""}
+        variant = (("sensor_scale_large" if s.sensor_scale_ppm > 0 else "sensor_scale_small")
+                   if big else "sensor_scale_ok")
+        out.append(("warning" if big else "info", sentence(variant, **shown), "sensor_scale", sp))
     for key, ang in s.gantry_squareness_deg.items():
         sig = s.gantry_squareness_deg_sigma[key]
         a, b = key
         qp = {"axes": key, "deg": ang, "sigma_deg": sig, "stations": n_stations}
+        shown = {"a": a, "b": b, "deg": f"{abs(ang):.3f}", "signed": _signed(ang, 3),
+                 "sigma": f"{sig:.3f}", "n": str(n_stations)}
         if sig > SQUARENESS_WARN_DEG:
-            out.append(("info", f"Squareness of gantry {b} to {a}: {ang:+.3f} ± {sig:.3f}° — "
-                        f"{n_stations} stations cannot tell it; use the recommended plan "
-                        "(longer, opposite moves).", "gantry_squareness_unknown", qp))
+            out.append(("info", sentence("gantry_squareness_unknown", **shown),
+                        "gantry_squareness_unknown", qp))
         elif abs(ang) > max(SQUARENESS_WARN_DEG, 3 * sig):
-            out.append(("warning", f"Gantry {b} is {abs(ang):.3f} ± {sig:.3f}° out of square to "
-                        f"{a}.", "gantry_squareness", qp))
+            out.append(("warning", sentence("gantry_squareness_out", **shown),
+                        "gantry_squareness", qp))
         else:
-            out.append(("info", f"Gantry {b} is square to {a} within {abs(ang):.3f} ± "
-                        f"{sig:.3f}°.", "gantry_squareness", qp))
+            out.append(("info", sentence("gantry_squareness_ok", **shown),
+                        "gantry_squareness", qp))
     for axis, ppm in s.axis_scale_ppm.items():
         sig = s.axis_scale_ppm_sigma[axis]
         ap = {"axis": axis, "ppm": ppm, "sigma_ppm": sig}
+        shown = {"axis": axis, "ppm": f"{abs(ppm):.0f}", "signed": _signed(ppm, 0),
+                 "sigma": f"{sig:.0f}"}
         if abs(ppm) > max(SCALE_WARN_PPM, 3 * sig):
-            out.append(("warning", f"Gantry axis {axis} moves {abs(ppm):.0f} ± {sig:.0f} ppm "
-                        f"{'farther' if ppm > 0 else 'shorter'} than commanded (sensor scale "
-                        "taken out).", "axis_scale", ap))
-        else:
-            out.append(("info", f"Gantry axis {axis} scale {ppm:+.0f} ± {sig:.0f} ppm.",
+            out.append(("warning", sentence("axis_scale_farther" if ppm > 0
+                                            else "axis_scale_shorter", **shown),
                         "axis_scale", ap))
+        else:
+            out.append(("info", sentence("axis_scale_ok", **shown), "axis_scale", ap))
     return out
 
 
@@ -183,12 +188,11 @@ def check_protocol(stations: list[StationObservation]) -> None:
         m = s.tcp - p0.tcp
         ratio = np.linalg.norm(d) / max(np.linalg.norm(m), 1e-12)
         if ratio < 0.05 or ratio > 20:
-            guess = "metres declared as mm" if ratio < 0.05 else "mm declared as metres"
             raise DegenerateDataError(
-                f"station {s.name}: the camera saw the board move {np.linalg.norm(d):.4g} "
-                f"(cloud units) for a {np.linalg.norm(m):.1f} mm robot move (ratio "
-                f"{ratio:.4g}): the clouds look like {guess}",
-                hint="set \"units\" of the clouds in session.json to what the camera writes",
+                message_code="err_units_move_ratio_" + ("metres" if ratio < 0.05 else "mm"),
+                params={"station": s.name, "seen": f"{np.linalg.norm(d):.4g}",
+                        "mm": f"{np.linalg.norm(m):.1f}", "ratio": f"{ratio:.4g}"},
+                hint_code="hint_units_session_json",
                 station=s.name,
                 ratio=float(ratio),
             )
@@ -203,10 +207,9 @@ def check_protocol(stations: list[StationObservation]) -> None:
                                                / np.linalg.norm(mj), -1, 1)))
             if cam < 15 and rob > 45:
                 raise DegenerateDataError(
-                    f"the camera saw {names[i]} and {names[j]} move the same way, but the robot "
-                    f"says their moves are {rob:.0f}° apart: one of them was moved along the "
-                    "wrong axis",
-                    hint=f"move along the axis the step names and capture {names[j]} again",
+                    message_code="err_moves_same_way",
+                    params={"a": names[i], "b": names[j], "deg": f"{rob:.0f}"},
+                    hint_code="hint_moves_recapture", hint_params={"station": names[j]},
                     stations=[names[i], names[j]],
                 )
 
@@ -242,9 +245,9 @@ def check_move_signs(stations: list[StationObservation]) -> None:
             best, best_name = r, s.name
     if best_name is not None and best < 0.1 * base:
         raise DegenerateDataError(
-            f"station {best_name}: its move looks recorded with the wrong sign (the camera-side "
-            f"displacements fit {base / best:.0f}× better with the move reversed)",
-            hint=f"check the TCP recorded for {best_name} (sign of the move) and enter it again",
+            message_code="err_move_sign_recorded",
+            params={"station": best_name, "factor": f"{base / best:.0f}"},
+            hint_code="hint_move_sign_recorded", hint_params={"station": best_name},
             station=best_name,
         )
 
@@ -312,10 +315,8 @@ def estimate_axis_matrix(
     if not include_z:
         used = [a for a in used if a < 2]
     if used[:2] != [0, 1] or np.linalg.matrix_rank(M[:, used]) < len(used):
-        raise DegenerateDataError(
-            "the gantry axis matrix needs moves along both X and Y",
-            hint="capture stations moved along X and along Y (the recommended plan)",
-        )
+        raise DegenerateDataError(message_code="err_axis_matrix_needs_xy",
+                                  hint_code="hint_axis_matrix_needs_xy")
     # fit on all moved axes (a Z component must not leak into X/Y), keep the used block
     moved = [a for a in range(3) if np.abs(M[:, a]).max() >= 10.0]
     G_all, *_ = np.linalg.lstsq(M[:, moved], D, rcond=None)

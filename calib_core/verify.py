@@ -11,10 +11,32 @@ from typing import Any
 
 import numpy as np
 
-from .errors import DegenerateDataError
+from .errors import DegenerateDataError, InvalidInputError
 from .solve import StationObservation, TouchObservation
 
+#: the verification tolerance when none is set, mm: the one default (API, CLI, bundle, wizard)
 DEFAULT_TOLERANCE_MM = 0.2
+#: the largest tolerance accepted, mm: beyond it a verification checks nothing
+MAX_TOLERANCE_MM = 100.0
+
+
+def check_tolerance_mm(value) -> float:
+    """The verification tolerance ``value`` (mm) as a float in (0, ``MAX_TOLERANCE_MM``].
+
+    Raises
+    ------
+    InvalidInputError
+        Not a number in that range (``err_tolerance_range``, field ``tolerance_mm``).
+    """
+    try:
+        tol = float(value)
+    except (TypeError, ValueError):
+        tol = float("nan")
+    if not (0 < tol <= MAX_TOLERANCE_MM):
+        shown = str(tol) if tol == tol else repr(value)
+        raise InvalidInputError(
+            field="tolerance_mm", message_code="err_tolerance_range", params={"tol": shown})
+    return tol
 
 
 @dataclass
@@ -95,8 +117,6 @@ def verify(
             e = (t.base - s.tcp) - (R @ c + T)
             pts.append(VerificationPoint(s.name, t.label, t.index, e))
     if not pts:
-        raise DegenerateDataError(
-            "no verification point: no touched circle is seen at any verification station",
-            hint="touch A–D on the moved board and capture at least one station seeing them",
-        )
+        raise DegenerateDataError(message_code="err_no_verification_point",
+                                  hint_code="hint_no_verification_point")
     return VerificationResult(pts, float(tolerance_mm))

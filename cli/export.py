@@ -12,7 +12,9 @@ import json
 import sys
 from pathlib import Path
 
+from calib_core.catalog import LANGS
 from calib_core.errors import InvalidInputError
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from .solve import add_solve_arguments, solve_options_from_args
 
@@ -21,7 +23,8 @@ def _add_bundle_arguments(p) -> None:
     p.add_argument("path", help="session bundle: a folder with session.json, or a .zip")
     add_solve_arguments(p)
     p.add_argument("--tolerance", type=float, default=None,
-                   help="verification tolerance, mm (default: the session's, else 0.2)")
+                   help="verification tolerance, mm (default: the session's, else "
+                        f"{DEFAULT_TOLERANCE_MM:g})")
     p.add_argument("--result", default=None, metavar="FILE",
                    help="the JSON `gantrycal solve --json` wrote for this bundle: export it "
                    "as solved (the solve options above are then ignored)")
@@ -38,6 +41,8 @@ def add_parsers(sub) -> None:
     p.add_argument("--out", default=None, help="output file (default: stdout)")
     p.add_argument("--parent-frame", default=DEFAULT_PARENT_FRAME, help="ros2: tool frame name")
     p.add_argument("--child-frame", default=DEFAULT_CHILD_FRAME, help="ros2: camera frame name")
+    p.add_argument("--lang", default="en", choices=LANGS,
+                   help="language of the comment lines (matrix, ros2, conventions)")
     p.set_defaults(run=run_export)
 
     p = sub.add_parser(
@@ -45,6 +50,8 @@ def add_parsers(sub) -> None:
         description="Solve a session bundle and write the calibration report (HTML or PDF).")
     _add_bundle_arguments(p)
     p.add_argument("--out", required=True, help="report.html or report.pdf")
+    p.add_argument("--lang", default="en", choices=LANGS,
+                   help="language of the report's text (default en)")
     p.set_defaults(run=run_report)
 
 
@@ -104,7 +111,8 @@ def run_export(args) -> int:
 
     session, outcome = _solve(args)
     text = export_outcome(outcome, args.format, session=session,
-                          parent_frame=args.parent_frame, child_frame=args.child_frame)
+                          parent_frame=args.parent_frame, child_frame=args.child_frame,
+                          lang=args.lang)
     write_text(text, args.out)
     return 0
 
@@ -117,6 +125,6 @@ def run_report(args) -> int:
         raise InvalidInputError(f"--out {args.out!r} must end in .html or .pdf",
                                 hint="e.g. --out report.pdf", field="out")
     session, outcome = _solve(args, analyses=True)
-    p = write_report(outcome, session, args.out, source=str(args.path))
+    p = write_report(outcome, session, args.out, source=str(args.path), lang=args.lang)
     print(f"wrote {p}", file=sys.stderr)
     return 0

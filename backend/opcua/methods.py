@@ -27,6 +27,7 @@ from asyncua import ua
 from calib_core.errors import InvalidInputError
 from calib_core.messages import sentence
 from calib_core.transforms import base_from_camera
+from calib_core.verify import DEFAULT_TOLERANCE_MM
 
 from ..errors import Conflict, PayloadTooLarge, describe, error_body
 from ..models import AcceptIn, RobotTcpIn, SessionIn, TouchIn, TransformIn
@@ -141,7 +142,7 @@ def capture(ctx: OpcUaServer, station: str) -> dict:
     name = station or ctx.next_station(sid)
     if not name:
         raise Conflict(
-            "no station is due now: " + view["next_action"]["message"], code="no_station_due",
+            code="no_station_due",
             hint="follow Service.NextActionCode, or name the station",
             message_code="err_opcua_no_station_due",
             params={"next": sentence(view["next_action"]["message_code"],
@@ -214,16 +215,14 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
     if body.tcp is not None:
         p = np.asarray(body.tcp, float)
         if p.shape != (3,) or not np.isfinite(p).all():
-            raise InvalidInputError("tcp must be three finite numbers [x, y, z] in mm",
-                                    field="tcp")
+            raise InvalidInputError(message_code="err_transform_tcp", field="tcp")
     else:
         p, _ = svc.robot.require(robot)
     pts = np.asarray(body.points, float).reshape(-1, 3)
     if not np.isfinite(pts).all():
         bad = int(np.flatnonzero(~np.isfinite(pts).all(axis=1))[0])
-        raise InvalidInputError(
-            f"points[{bad}] must be three finite numbers [x, y, z] in mm",
-            hint="drop invalid (NaN) camera points before sending", field=f"points[{bad}]")
+        raise InvalidInputError(message_code="err_transform_point", params={"index": str(bad)},
+                                hint_code="hint_transform_drop_nan", field=f"points[{bad}]")
     base = base_from_camera(camera2tool, pts, p)  # the one place this map is written
     return {"Points": base.reshape(-1).tolist(), "CalibrationId": int(cal_id),
             "_extra": {"calibration_id": cal_id, "robot_id": robot, "camera_id": camera,
@@ -241,7 +240,8 @@ METHODS: tuple[MethodSpec, ...] = (
                                 Arg("CameraId", "String", "'' = default"),
                                 Arg("Operator", "String", "who calibrates (required "
                                     "unless the server runs with --no-require-operator)"),
-                                Arg("ToleranceMm", _D3, "verification tolerance, 0 = 0.2"),
+                                Arg("ToleranceMm", _D3,
+                                    f"verification tolerance, 0 = {DEFAULT_TOLERANCE_MM:g}"),
                                 Arg("Plan", "String", "recommended, paper, '' = recommended")),
                (Arg("SessionId", "String", "the new session, now the active one"),),
                "start a calibration session", "POST /sessions", start_session),

@@ -10,11 +10,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Literal
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.board import Board
 from calib_core.board_print import board_pdf, board_svg
+from calib_core.catalog import normalize_lang
 from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, ExportFormat, export_outcome
 from calib_core.outcome import StoredCalibration
 from calib_core.report import build_report_html, html_to_pdf
@@ -24,37 +25,47 @@ from ..deps import accepted_calibration, stored_calibration
 router = APIRouter(tags=["exports"])
 
 
-def _export(stored: StoredCalibration, fmt: str, name: str) -> Response:
-    text = export_outcome(stored.outcome, fmt, session=stored.session, created=stored.solved_at)
+def _export(stored: StoredCalibration, fmt: str, name: str, lang: str = "en") -> Response:
+    text = export_outcome(stored.outcome, fmt, session=stored.session, created=stored.solved_at,
+                          lang=normalize_lang(lang))
     name = f"{name}{FILE_SUFFIXES.get(fmt, '.txt')}"
     return Response(text, media_type=MEDIA_TYPES.get(fmt, "text/plain"),
                     headers={"Content-Disposition": f'attachment; filename="{name}"'})
 
 
 @router.get("/sessions/{session_id}/export", response_class=Response)
-async def export_session(session_id: str, format: ExportFormat = "json",
+async def export_session(session_id: str, format: ExportFormat = "json", lang: str = "en",
                          read: Callable = Depends(stored_calibration)) -> Response:
-    """The session's stored calibration in one export format (json, yaml-opencv, csv, ...)."""
+    """The session's stored calibration in one export format (json, yaml-opencv, csv, ...);
+    ``lang`` (en, zh-CN): the language of the comment lines."""
     stored = await run_in_threadpool(read, session_id)
-    return _export(stored, format, f"gantrycal-{session_id}")
+    return _export(stored, format, f"gantrycal-{session_id}", lang)
 
 
 @router.get("/calibrations/{calibration_id}/export", response_class=Response)
 async def export_calibration(calibration_id: int, format: ExportFormat = "json",
+                             lang: str = "en",
                              read: Callable = Depends(accepted_calibration)) -> Response:
-    """An accepted calibration in one export format, as it was accepted (never changes)."""
+    """An accepted calibration in one export format, as it was accepted (never changes; per
+    ``lang`` of the comment lines)."""
     stored = await run_in_threadpool(read, calibration_id)
-    return _export(stored, format, f"gantrycal-calibration-{calibration_id}")
+    return _export(stored, format, f"gantrycal-calibration-{calibration_id}", lang)
 
 
 @router.get("/sessions/{session_id}/report", response_class=Response)
-async def report(session_id: str, format: Literal["html", "pdf"] = "html",
+async def report(session_id: str, request: Request, format: Literal["html", "pdf"] = "html",
+                 lang: str | None = None,
                  read: Callable = Depends(stored_calibration)) -> Response:
-    """The calibration report of the session: self-contained HTML, or PDF (needs Chromium)."""
+    """The calibration report of the session: self-contained HTML, or PDF (needs Chromium), in
+    ``lang`` (en, zh-CN; default: the Accept-Language header)."""
+    lang = normalize_lang(lang or request.headers.get("accept-language"))
     stored = await run_in_threadpool(lambda: read(session_id, report=True))
-    html = await run_in_threadpool(build_report_html, stored.outcome, stored.session)
+    # dated by the acceptance (else the solve): the same report every time it is downloaded
+    created = stored.report_date
+    html = await run_in_threadpool(
+        lambda: build_report_html(stored.outcome, stored.session, created=created, lang=lang))
     if format == "pdf":
-        pdf = await run_in_threadpool(html_to_pdf, html)
+        pdf = await run_in_threadpool(lambda: html_to_pdf(html, created=created))
         name = f"gantrycal-report-{session_id}.pdf"
         return Response(pdf, media_type="application/pdf",
                         headers={"Content-Disposition": f'attachment; filename="{name}"'})

@@ -4,6 +4,7 @@ from fastapi import APIRouter, Depends, Request
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.jsonable import jsonable
+from calib_core.messages import sentence
 
 from ..deps import camera as camera_source
 from ..deps import events, plc, robot_tcp
@@ -44,6 +45,7 @@ def get_tcp(robot_id: str = "default", robot: RobotTcp = Depends(robot_tcp)) -> 
     """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""
     e = robot.latest(robot_id)
     if e is None:
-        raise NotFound(f"no TCP has been pushed for robot {robot_id!r}", code="no_robot_tcp",
-                       hint="the gateway pushes it with POST /api/v1/robot/tcp")
+        raise NotFound(code="no_robot_tcp", message_code="err_no_robot_tcp",
+                       params={"robot_id": robot_id},
+                       hint_items=[sentence("hint_robot_tcp_gateway")])
     return jsonable(e)
