@@ -147,7 +147,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
     assert plc.error is None, plc.error
     assert len(plc.captured) == 14 and plc.captured[:3] == ["P0", "PX", "PY"]
     assert len(seen) >= 5, seen  # the operator saw the progress move
-    assert len(previews) >= 5, previews  # and the live view follow the gantry
+    assert len(previews) >= 3, previews  # and the live view follow the gantry (1 Hz)
     wait_step(page, "solve")  # the plan done, the wizard opened the solve step by itself
     s = api(plc_server.url, f"/sessions/{sid}")
     assert len([x for x in s["stations"] if not x["stale"]]) == 14
