@@ -137,7 +137,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
                 check_step(page, f"capture {pill}")
                 nows = page.locator(".step[data-status=current]").all()
                 assert len(nows) == 1, [n.get_attribute("data-step") for n in nows]
-            if pill == "8/14" and not shot_taken:
+            if int(pill.split("/")[0]) >= 8 and not shot_taken:  # a fast walk may skip 8
                 shot_taken = True
                 page.wait_for_selector("[data-testid=station-result]", timeout=TIMEOUT_MS)
                 sizes("capture 8/14")
