@@ -39,7 +39,13 @@ from calib_core.formats.images import encode_png
 
 #: cases per fuzzer: CI's slice (2 000 in all; the bundle ones read whole bundles, slower), or
 #: GANTRYCAL_FUZZ_EXAMPLES for every fuzzer (``make soak``: 10 000)
-_CI = {"clouds": 800, "images": 600, "session_json": 300, "bundle_zip": 300}
+#: the cloud formats, each its own fuzzer (seeds by name; splices may take any cloud seed)
+CLOUD_FORMATS = {"npy": ("c.npy",), "npz": ("c.npz",), "pcd_ascii": ("ascii.pcd",),
+                 "pcd_binary": ("binary.pcd",), "pcd_compressed": ("compressed.pcd",),
+                 "ply": ("ascii.ply", "binary.ply"),
+                 "tiff": ("depth.tif", "depthz.tif", "xyz.tif")}
+_CI = {**{f: 110 for f in CLOUD_FORMATS}, "images": 600, "session_json": 300,
+       "bundle_zip": 300}
 EXAMPLES = int(os.environ.get("GANTRYCAL_FUZZ_EXAMPLES", "0"))
 
 
@@ -118,8 +124,9 @@ _NUMBER = re.compile(rb"\d+")
 
 
 @st.composite
-def mutated(draw, seeds: dict[str, bytes]) -> tuple[str, bytes]:
-    name = draw(st.sampled_from(sorted(seeds)))
+def mutated(draw, seeds: dict[str, bytes], names=None) -> tuple[str, bytes]:
+    """A seed (one of ``names``, default any) mutated 1–4 times; splices take any seed."""
+    name = draw(st.sampled_from(sorted(names or seeds)))
     data = bytearray(seeds[name])
     for _ in range(draw(st.integers(1, 4))):
         op = draw(st.sampled_from(["flip", "insert", "delete", "truncate", "number", "splice",
@@ -153,6 +160,10 @@ def mutated(draw, seeds: dict[str, bytes]) -> tuple[str, bytes]:
     return name, bytes(data)
 
 
+#: cases run so far per fuzzer name (benchmarks/fuzz_soak.py reports them)
+CASES: dict[str, int] = {}
+
+
 def _bounded(fn, data: bytes) -> None:
     tracemalloc.start()
     try:
@@ -178,17 +189,22 @@ def _settings(name: str):
 CLOUDS, IMAGES = cloud_seeds(), image_seeds()
 
 
-@_settings("clouds")
-@given(case=mutated(CLOUDS))
-def fuzz_clouds(case):
-    name, data = case
-    _bounded(lambda: load_cloud(data, name=name, intrinsics=INTR), data)
-    _bounded(lambda: load_cloud(data), data)  # by sniffing, no name
+def _cloud_fuzzer(fmt: str):
+    @_settings(fmt)
+    @given(case=mutated(CLOUDS, CLOUD_FORMATS[fmt]))
+    def fuzz(case):
+        CASES[fmt] = CASES.get(fmt, 0) + 1
+        name, data = case
+        _bounded(lambda: load_cloud(data, name=name, intrinsics=INTR), data)
+        _bounded(lambda: load_cloud(data), data)  # by sniffing, no name
+    fuzz.__name__ = f"fuzz_{fmt}"
+    return fuzz
 
 
 @_settings("images")
 @given(case=mutated(IMAGES))
 def fuzz_images(case):
+    CASES["images"] = CASES.get("images", 0) + 1
     name, data = case
     _bounded(lambda: load_image(data, name=name), data)
 
@@ -236,6 +252,7 @@ def _rezip(session_json: bytes) -> bytes:
 @given(path=st.lists(st.integers(0, 50), min_size=1, max_size=5), value=_JSON,
        deep=st.sampled_from([0] * 8 + [1, 2, 3]))
 def fuzz_session_json(path, value, deep):
+    CASES["session_json"] = CASES.get("session_json", 0) + 1
     doc = _edit(json.loads(json.dumps(_SESSION_DOC)), path, value)
     text = json.dumps(doc).encode()
     if deep:  # nesting far past anything real
@@ -247,9 +264,11 @@ def fuzz_session_json(path, value, deep):
 @_settings("bundle_zip")
 @given(case=mutated({"b.zip": BUNDLE}))
 def fuzz_bundle_zip(case):
+    CASES["bundle_zip"] = CASES.get("bundle_zip", 0) + 1
     _, data = case
     _bounded(lambda: read_bundle(data), data)
 
 
-FUZZERS = {"clouds": fuzz_clouds, "images": fuzz_images, "session_json": fuzz_session_json,
+FUZZERS = {**{f: _cloud_fuzzer(f) for f in CLOUD_FORMATS}, "images": fuzz_images,
+           "session_json": fuzz_session_json,
            "bundle_zip": fuzz_bundle_zip}
