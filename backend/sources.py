@@ -220,6 +220,9 @@ class RobotTcp:
         self.rig = rig
         self._lock = threading.Lock()
         self._latest: dict[str, dict] = dict(store.get_kv(self._KV, {}) or {})
+        #: robots whose TCP was read back from the store (pushed before a restart): stale
+        #: until the gateway pushes again, as the robot may have moved in between
+        self._restored: set[str] = set(self._latest)
 
     #: pushes are persisted at most this often (the latest wins): a gateway pushing at 50 Hz
     #: must not wait for one fsync per push; a kill loses at most this much of the stream,
@@ -231,6 +234,7 @@ class RobotTcp:
         entry = {"tcp": p.tolist(), "robot_id": robot_id, "at": time.time()}
         with self._lock:
             self._latest[robot_id] = entry
+            self._restored.discard(robot_id)
             if getattr(self, "_flush_timer", None) is None:
                 self._flush_timer = threading.Timer(self.PERSIST_EVERY_S, self._flush)
                 self._flush_timer.daemon = True
@@ -262,7 +266,12 @@ class RobotTcp:
                     "source": "sim"}
         with self._lock:
             e = self._latest.get(robot_id)
-        return None if e is None else {**e, "source": "robot"}
+            stale = robot_id in self._restored
+        if e is None:
+            return None
+        # age_s: seconds since the gateway pushed it; stale: restored after a restart
+        age = max(0.0, time.time() - float(e.get("at") or 0.0))
+        return {**e, "source": "robot", "stale": stale, "age_s": round(age, 1)}
 
     def require(self, robot_id: str) -> tuple[np.ndarray, str]:
         e = self.latest(robot_id)
@@ -278,4 +287,19 @@ class RobotTcp:
                     f'[x, y, z], "robot_id": "{robot_id}"}} first, or type the TCP in this '
                     'request', robot_id=robot_id)],
             )
+        if e.get("stale"):
+            raise self._stale_error(robot_id, e["age_s"])
         return np.array(e["tcp"], float), e.get("source", "robot")
+
+    @staticmethod
+    def _stale_error(robot_id: str, age_s: float) -> Conflict:
+        age = f"{age_s:.0f}"
+        hint = ("push the TCP again from the gateway (POST /api/v1/robot/tcp), e.g. by jogging "
+                "the robot, or type the TCP in this request")
+        return Conflict(
+            f"the TCP of robot {robot_id!r} was pushed {age} s ago, before the server "
+            "restarted: the robot may have moved since, so it is not used",
+            code="robot_tcp_stale", hint=hint, robot_id=robot_id, age_s=age_s,
+            message_code="err_robot_tcp_stale", params={"robot_id": robot_id, "s": age},
+            hint_items=[sentence("hint_robot_tcp_stale", hint)],
+        )

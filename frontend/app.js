@@ -330,7 +330,12 @@ async function refreshLive() {
 }
 
 function updateLiveTcp() {
-  $$(".live-tcp-value").forEach((el) => { el.textContent = S.robotTcp ? vec(S.robotTcp.tcp, 2) : t("touch.no_tcp"); });
+  $$(".live-tcp-value").forEach((el) => {
+    el.textContent = S.robotTcp ? vec(S.robotTcp.tcp, 2) : t("touch.no_tcp");
+    // a TCP restored after a server restart: refused by from_robot until the gateway pushes
+    if (S.robotTcp && S.robotTcp.stale) el.textContent += ` — ${t("touch.tcp_stale", { s: num(S.robotTcp.age_s, 0) })}`;
+    el.classList.toggle("stale", !!(S.robotTcp && S.robotTcp.stale));
+  });
   $$(".live-dist").forEach((el) => {
     const target = JSON.parse(el.dataset.target);
     el.textContent = S.robotTcp ? `${num(Math.hypot(...target.map((x, i) => x - S.robotTcp.tcp[i])), 1)} mm` : "—";
