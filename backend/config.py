@@ -65,6 +65,9 @@ class Settings:
     plc_settle_s: float = 0.5
     #: station analysis runs in a worker process killed after this long (None: in-thread)
     analysis_timeout_s: float | None = 5.0
+    #: reading one upload (a station's multipart + files, a bundle zip) in a worker process
+    #: (backend/upload_parsing.py): stopped past this; None: in the request's thread
+    upload_parse_timeout_s: float | None = 60.0
     #: start the 3D viewer (backend/viewer.py) if that module exists
     viewer: bool = True
     viewer_port: int = 8080

@@ -128,7 +128,8 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(ApiError)
     async def _api_error(request: Request, exc: ApiError):
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        headers = ({"WWW-Authenticate": "Bearer"} if exc.status == 401
+                   else {"Retry-After": "2"} if exc.status == 503 else None)
         return _json(exc.status, exc.to_dict(), headers)
 
     @app.exception_handler(StoreUnavailable)

@@ -585,9 +585,12 @@ class Service:
             else:
                 tcp_used, tcp_source = check_point3(tcp, name="tcp"), "typed"
             self._check_move(rec, phase, name, tcp_used)
-            img = load_image(image, name=image_name or "image.png")
-            cld = load_cloud(cloud, name=cloud_name or "cloud.npy", units=units,
-                             image_shape=img.shape[:2]).xyz
+            # arrays: decoded by the route's worker (backend/upload_parsing.py); bytes: here
+            img = image if isinstance(image, np.ndarray) else load_image(
+                image, name=image_name or "image.png")
+            cld = cloud if isinstance(cloud, np.ndarray) else load_cloud(
+                cloud, name=cloud_name or "cloud.npy", units=units,
+                image_shape=img.shape[:2]).xyz
             if phase == "verification":
                 self._start_verification(rec)
             return self._record_station(rec, expected, phase, name, img, cld, tcp_used,
@@ -1043,9 +1046,13 @@ class Service:
         session = self._core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
 
-    def import_bundle(self, data: bytes, overrides: dict) -> dict:
-        _check_zip(data, self.settings)
-        session = read_bundle(data)
+    def import_bundle(self, data: bytes | Session, overrides: dict) -> dict:
+        """A bundle's zip bytes, or the Session a worker read from them (upload_parsing)."""
+        if isinstance(data, Session):
+            session = data
+        else:
+            _check_zip(data, self.settings)
+            session = read_bundle(data)
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),

@@ -2,10 +2,8 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request, Response
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
 
-from calib_core.errors import InvalidInputError
-
+from .. import upload_parsing
 from ..deps import service
 from ..service import Service
 
@@ -30,18 +28,11 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
                         svc: Service = Depends(service)) -> dict:
     """Upload a bundle zip (raw body or multipart 'bundle'); answers with the solved session."""
     ctype = request.headers.get("content-type", "")
-    if ctype.startswith("multipart/form-data"):
-        async with request.form(max_files=1, max_fields=8) as form:
-            f = form.get("bundle")
-            if not isinstance(f, UploadFile):
-                raise InvalidInputError("multipart upload needs a file field 'bundle'",
-                                        hint="curl -F bundle=@session.zip ...")
-            data = await f.read()
-    else:
-        data = await request.body()
-    if not data:
-        raise InvalidInputError("empty upload: send the bundle zip as the request body",
-                                hint="curl --data-binary @session.zip -H 'Content-Type: "
-                                "application/zip' ...")
+    # the raw body here; multipart and the zip are read in a worker process
+    body = await request.body()
+    session = await run_in_threadpool(upload_parsing.run, upload_parsing.bundle_job,
+                                      (body, ctype, svc.settings),
+                                      svc.settings.upload_parse_timeout_s, "bundle")
+    del body
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id}
-    return await run_in_threadpool(svc.import_bundle, data, overrides)
+    return await run_in_threadpool(svc.import_bundle, session, overrides)

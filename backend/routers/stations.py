@@ -1,14 +1,12 @@
 from __future__ import annotations
 
-import json
-
 from fastapi import APIRouter, Depends, Request, Response
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
 
 from calib_core.errors import InvalidInputError
 
+from .. import upload_parsing
 from ..deps import if_match, service
 from ..models import CaptureIn
 from ..service import Service
@@ -41,36 +39,22 @@ _BODY_DOC = {
 }
 
 
-def _parse_tcp(value) -> list[float] | None:
-    if value is None or value == "":
-        return None
-    text = str(value).strip()
-    try:
-        v = json.loads(text if text.startswith("[") else f"[{text}]")
-    except (ValueError, RecursionError):
-        raise InvalidInputError(f"tcp must be [x, y, z] in mm, got {text!r}",
-                                field="tcp") from None
-    return v
-
-
 async def _put_station(phase: str, session_id: str, name: str, request: Request,
                        rev: int | None, svc: Service) -> dict:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
-        async with request.form(max_files=4, max_fields=16) as form:
-            image, cloud = form.get("image"), form.get("cloud")
-            if not isinstance(image, UploadFile) or not isinstance(cloud, UploadFile):
-                raise InvalidInputError(
-                    "a station upload needs two files: 'image' and 'cloud'",
-                    hint="curl -F image=@P0.png -F cloud=@P0.npy -F tcp='[x, y, z]' ...",
-                )
-            image_bytes, cloud_bytes = await image.read(), await cloud.read()
-            return await run_in_threadpool(
-                svc.put_station_upload, session_id, phase, name, image=image_bytes,
-                image_name=image.filename or "image.png", cloud=cloud_bytes,
-                cloud_name=cloud.filename or "cloud.npy", tcp=_parse_tcp(form.get("tcp")),
-                if_match=rev, units=str(form.get("units") or "mm"),
-            )
+        # the raw body here; multipart, image and cloud are parsed in a worker process
+        body = await request.body()
+        up = await run_in_threadpool(upload_parsing.run, upload_parsing.station_upload_job,
+                                     (body, ctype), svc.settings.upload_parse_timeout_s,
+                                     "station upload")
+        del body
+        return await run_in_threadpool(
+            svc.put_station_upload, session_id, phase, name, image=up["image"],
+            image_name=up["image_name"] or "image.png", cloud=up["cloud"],
+            cloud_name=up["cloud_name"] or "cloud.npy", tcp=up["tcp"], if_match=rev,
+            units="mm",  # the worker converted the cloud to mm
+        )
     if ctype.startswith("application/json") or not ctype:
         raw = await request.body()
         try:

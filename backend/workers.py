@@ -1,0 +1,225 @@
+"""A small pool of killable worker processes for the heavy work on user data.
+
+Station analysis (backend/analysis.py) and upload parsing (backend/upload_parsing.py: multipart
+bodies, images, clouds, bundle zips) run here, never on the server's event loop or in its
+threads, so a hostile or huge upload costs a worker's CPU, not the PLC's ``/transform``
+latency, and whatever runs away is stopped:
+
+- **time**: each job has a limit; past it the worker is killed (SIGKILL) and restarted, and
+  the caller gets :class:`JobTimeout`;
+- **memory**: each worker's address space is capped (``RLIMIT_AS``, :data:`MEMORY_LIMIT_BYTES`);
+  a job that hits it gets :class:`JobOutOfMemory` and the worker is replaced;
+- **concurrency**: at most :data:`POOL_SIZE` jobs run at once (one per worker, started on
+  demand); up to :data:`MAX_WAITING` more wait, each at most its own time limit, for a free
+  worker; beyond that :class:`PoolBusy` at once (queued, never unbounded).
+
+Workers are started with ``spawn`` (no fork of a threaded server) and shared by every app in
+the process. Jobs are our own module-level functions; their arguments and results (bytes,
+arrays, sessions) travel over a local pipe between our own processes (never untrusted
+pickles). A job's first call on a new worker also waits for the worker's imports (~1–2 s).
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import resource
+import threading
+import time
+from typing import Any
+
+from calib_core import errors as core_errors
+
+log = logging.getLogger("gantrycal.backend.workers")
+
+#: worker processes at most (the machine's 2 cores: more would only queue in the kernel)
+POOL_SIZE = 2
+#: jobs that may wait for a free worker; one more is refused at once (PoolBusy)
+MAX_WAITING = 4
+#: address-space cap of a worker (a 2 GiB bundle decoded, with room for numpy and OpenCV)
+MEMORY_LIMIT_BYTES = 6 * 1024**3
+#: extra time for a job on a cold worker (its imports: numpy, OpenCV, tifffile, ...)
+COLD_START_S = 10.0
+
+
+class JobTimeout(Exception):
+    def __init__(self, timeout_s: float) -> None:
+        super().__init__(f"the job took longer than {timeout_s:g} s")
+        self.timeout_s = timeout_s
+
+
+class JobOutOfMemory(Exception):
+    def __init__(self) -> None:
+        super().__init__(f"the job needed more than {MEMORY_LIMIT_BYTES >> 20} MB")
+        self.limit_mb = MEMORY_LIMIT_BYTES >> 20
+
+
+class PoolBusy(Exception):
+    def __init__(self, running: int, waiting: int) -> None:
+        super().__init__(f"{running} jobs running and {waiting} waiting")
+        self.running, self.waiting = running, waiting
+
+
+class WorkerDied(Exception):
+    """The worker process ended during the job (a crash in a decoder, or killed)."""
+
+
+class MultipartError(Exception):
+    """Starlette's MultiPartException, carried back (the route answers it as a 400 would)."""
+
+
+def _serve(conn, memory_limit: int) -> None:  # runs in the worker process
+    try:
+        resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
+    except (ValueError, OSError):  # a lower hard limit already: keep it
+        pass
+    while True:
+        try:
+            fn, args = conn.recv()
+        except (EOFError, OSError, KeyboardInterrupt):
+            return
+        try:
+            conn.send(("ok", fn(*args)))
+        except core_errors.CalibError as e:
+            conn.send(("calib", type(e).__name__, e.message, e.hint, e.fields))
+        except MemoryError:
+            conn.send(("memory",))
+            return  # a fresh worker for the next job
+        except Exception as e:  # noqa: BLE001 - starlette's multipart error, or a bug (500)
+            if type(e).__name__ == "MultiPartException":
+                conn.send(("multipart", getattr(e, "message", str(e))))
+            else:
+                conn.send(("exc", repr(e)))
+
+
+class _Worker:
+    def __init__(self) -> None:
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child, MEMORY_LIMIT_BYTES), daemon=True,
+                                name="gantrycal-worker")
+        self.proc.start()
+        child.close()
+        self.cold = True
+
+    def alive(self) -> bool:
+        return self.proc.is_alive()
+
+    def kill(self) -> None:
+        self.proc.kill()
+        self.proc.join(5)
+        self.conn.close()
+
+
+class WorkerPool:
+    def __init__(self, size: int = POOL_SIZE, max_waiting: int = MAX_WAITING) -> None:
+        self.size, self.max_waiting = size, max_waiting
+        self._cond = threading.Condition()
+        self._idle: list[_Worker] = []
+        self._running = 0  # workers in use (or being started)
+        self._waiting = 0
+
+    def _acquire(self, timeout_s: float) -> _Worker:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            if not self._idle and self._running >= self.size:
+                if self._waiting >= self.max_waiting:
+                    raise PoolBusy(self._running, self._waiting)
+                self._waiting += 1
+                try:
+                    while not self._idle and self._running >= self.size:
+                        left = deadline - time.monotonic()
+                        if left <= 0:
+                            raise PoolBusy(self._running, self._waiting - 1)
+                        self._cond.wait(left)
+                finally:
+                    self._waiting -= 1
+            self._running += 1
+            w = self._idle.pop() if self._idle else None
+        if w is not None and w.alive():
+            return w
+        if w is not None:
+            w.kill()
+        try:
+            return _Worker()
+        except BaseException:
+            self._release(None)
+            raise
+
+    def _release(self, w: _Worker | None) -> None:
+        with self._cond:
+            self._running -= 1
+            if w is not None:
+                self._idle.append(w)
+            self._cond.notify()
+
+    def run(self, fn, args: tuple, *, timeout_s: float) -> Any:
+        """``fn(*args)`` in a worker, within ``timeout_s`` (plus the worker's start, if cold).
+
+        Raises what ``fn`` raised for the core's errors (CalibError subclasses), or
+        JobTimeout, JobOutOfMemory, PoolBusy, MultipartError, WorkerDied; RuntimeError for
+        anything else (a bug).
+        """
+        w = self._acquire(timeout_s)
+        keep = None
+        try:
+            try:
+                w.conn.send((fn, args))
+                ready = w.conn.poll(timeout_s + (COLD_START_S if w.cold else 0.0))
+                msg = w.conn.recv() if ready else None
+            except (BrokenPipeError, EOFError, OSError):
+                msg = ("died",)  # killed (the OOM killer) or crashed in a C library
+            if msg is None:
+                log.warning("%s: over %.1f s, worker killed", getattr(fn, "__name__", fn),
+                            timeout_s)
+                raise JobTimeout(timeout_s)
+            w.cold = False
+            if msg[0] not in ("memory", "died"):
+                keep = w
+        finally:
+            if keep is None:
+                w.kill()
+            self._release(keep)
+        if msg[0] == "ok":
+            return msg[1]
+        if msg[0] == "calib":
+            cls = getattr(core_errors, msg[1], core_errors.CalibError)
+            raise cls(msg[2], hint=msg[3], **msg[4])
+        if msg[0] == "memory":
+            raise JobOutOfMemory()
+        if msg[0] == "multipart":
+            raise MultipartError(msg[1])
+        if msg[0] == "died":
+            raise WorkerDied(getattr(fn, "__name__", str(fn)))
+        raise RuntimeError(f"{getattr(fn, '__name__', fn)} failed in the worker: {msg[1]}")
+
+    def warm(self) -> None:
+        """Start one worker ahead of the first job (its imports take a second or two)."""
+        try:
+            w = self._acquire(0.0)
+        except PoolBusy:
+            return
+        try:
+            w.conn.send((_ping, ()))
+            if w.conn.poll(60):
+                w.conn.recv()
+                w.cold = False
+        except (BrokenPipeError, EOFError, OSError):
+            w.kill()
+            w = None
+        self._release(w)
+
+    def stats(self) -> dict:
+        with self._cond:
+            return {"running": self._running, "waiting": self._waiting,
+                    "idle": len(self._idle), "size": self.size}
+
+
+def _ping() -> bool:
+    import calib_core.formats  # noqa: F401 - the imports a first job would wait for
+    import calib_core.pipeline  # noqa: F401
+
+    return True
+
+
+POOL = WorkerPool()
