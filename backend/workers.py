@@ -30,6 +30,8 @@ from typing import Any
 
 from calib_core import errors as core_errors
 
+from .errors import ApiError
+
 log = logging.getLogger("gantrycal.backend.workers")
 
 #: worker processes at most (the machine's 2 cores: more would only queue in the kernel)
@@ -49,9 +51,9 @@ class JobTimeout(Exception):
 
 
 class JobOutOfMemory(Exception):
-    def __init__(self) -> None:
-        super().__init__(f"the job needed more than {MEMORY_LIMIT_BYTES >> 20} MB")
-        self.limit_mb = MEMORY_LIMIT_BYTES >> 20
+    def __init__(self, limit: int) -> None:
+        super().__init__(f"the job needed more than {limit >> 20} MB")
+        self.limit_mb = limit >> 20
 
 
 class PoolBusy(Exception):
@@ -78,10 +80,15 @@ def _serve(conn, memory_limit: int) -> None:  # runs in the worker process
             fn, args = conn.recv()
         except (EOFError, OSError, KeyboardInterrupt):
             return
+        except Exception as e:  # noqa: BLE001 - a job this worker cannot import (a bug)
+            conn.send(("exc", repr(e)))
+            continue
         try:
             conn.send(("ok", fn(*args)))
         except core_errors.CalibError as e:
             conn.send(("calib", type(e).__name__, e.message, e.hint, e.fields))
+        except ApiError as e:  # a backend check run in the job (pickles with its fields)
+            conn.send(("raise", e))
         except MemoryError:
             conn.send(("memory",))
             return  # a fresh worker for the next job
@@ -93,10 +100,10 @@ def _serve(conn, memory_limit: int) -> None:  # runs in the worker process
 
 
 class _Worker:
-    def __init__(self) -> None:
+    def __init__(self, memory_limit: int) -> None:
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, MEMORY_LIMIT_BYTES), daemon=True,
+        self.proc = ctx.Process(target=_serve, args=(child, memory_limit), daemon=True,
                                 name="gantrycal-worker")
         self.proc.start()
         child.close()
@@ -112,8 +119,9 @@ class _Worker:
 
 
 class WorkerPool:
-    def __init__(self, size: int = POOL_SIZE, max_waiting: int = MAX_WAITING) -> None:
-        self.size, self.max_waiting = size, max_waiting
+    def __init__(self, size: int = POOL_SIZE, max_waiting: int = MAX_WAITING,
+                 memory_limit: int = MEMORY_LIMIT_BYTES) -> None:
+        self.size, self.max_waiting, self.memory_limit = size, max_waiting, memory_limit
         self._cond = threading.Condition()
         self._idle: list[_Worker] = []
         self._running = 0  # workers in use (or being started)
@@ -141,7 +149,7 @@ class WorkerPool:
         if w is not None:
             w.kill()
         try:
-            return _Worker()
+            return _Worker(self.memory_limit)
         except BaseException:
             self._release(None)
             raise
@@ -156,7 +164,8 @@ class WorkerPool:
     def run(self, fn, args: tuple, *, timeout_s: float) -> Any:
         """``fn(*args)`` in a worker, within ``timeout_s`` (plus the worker's start, if cold).
 
-        Raises what ``fn`` raised for the core's errors (CalibError subclasses), or
+        Raises what ``fn`` raised for the core's errors (CalibError subclasses) and the
+        backend's (ApiError), or
         JobTimeout, JobOutOfMemory, PoolBusy, MultipartError, WorkerDied; RuntimeError for
         anything else (a bug).
         """
@@ -185,8 +194,10 @@ class WorkerPool:
         if msg[0] == "calib":
             cls = getattr(core_errors, msg[1], core_errors.CalibError)
             raise cls(msg[2], hint=msg[3], **msg[4])
+        if msg[0] == "raise":
+            raise msg[1]
         if msg[0] == "memory":
-            raise JobOutOfMemory()
+            raise JobOutOfMemory(self.memory_limit)
         if msg[0] == "multipart":
             raise MultipartError(msg[1])
         if msg[0] == "died":
@@ -208,6 +219,13 @@ class WorkerPool:
             w.kill()
             w = None
         self._release(w)
+
+    def close(self) -> None:
+        """Stop the idle workers (a busy one is stopped by its job's end)."""
+        with self._cond:
+            idle, self._idle = self._idle, []
+        for w in idle:
+            w.kill()
 
     def stats(self) -> dict:
         with self._cond:
