@@ -4,7 +4,8 @@ Traffic for ``--seconds`` per phase, on keep-alive connections from one asyncio 
 - ``POST /robot/tcp`` at 50 Hz (the gateway), ``POST /transform`` (100 points) at 50 Hz from
   each of 2 PLC clients, ``GET /sessions/{id}`` at 5 Hz and ``GET /health`` at 1 Hz (status),
 - 2 browsers following ``GET /events`` (server-sent events): events received.
-Phase "calm" is that alone; phase "flood" adds a hostile client: 4 connections uploading
+Phase "calm" is that alone; phase "flood" adds a hostile client (its own process, as it
+would be another machine): 4 connections uploading
 5 MB station files and 20 MB bundles back to back (503 ``busy_uploads`` is the expected
 refusal there, counted apart) and 300 slow-loris connections re-opened as they are closed.
 Server memory (RSS, with its analysis worker) is sampled every second.
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import multiprocessing
 import os
 import socket
 import sys
@@ -208,15 +210,38 @@ def run_phase(server, sid, seconds, flood, files):
             sse_follower(p, sse, "browser 1", stop), sse_follower(p, sse, "browser 2", stop),
             sampler(stop),
         ]
-        if flood:
-            station_body, station_ctype, bundle = files
-            tasks += [hostile_uploads(p, stats, stop, station_body, station_ctype, bundle)
-                      for _ in range(4)]
-            tasks.append(slow_loris(p, stop, 300, held))
         await asyncio.gather(*tasks)
 
+    hostile = None
+    if flood:  # its own process (another machine, in a real cell): its CPU is not the PLC's
+        ctx = multiprocessing.get_context("fork")
+        out = ctx.Queue()
+        hostile = ctx.Process(target=_hostile_process, args=(server.port, seconds, files, out))
+        hostile.start()
     asyncio.run(main())
+    if hostile is not None:
+        h_stats, held[0] = out.get(timeout=120)
+        hostile.join(30)
+        for name, lat in h_stats.lat.items():
+            stats.lat[name] = lat
+            stats.errors[name] = h_stats.errors[name]
+            stats.refused[name] = h_stats.refused.get(name, 0)
     return stats, sse, rss, held[0]
+
+
+def _hostile_process(port, seconds, files, out) -> None:
+    """The hostile client: 4 connections flooding uploads and bundles, 300 slow-loris."""
+    stats, held = Stats(), [0]
+    station_body, station_ctype, bundle = files
+
+    async def main():
+        stop = time.perf_counter() + seconds
+        await asyncio.gather(*[hostile_uploads(port, stats, stop, station_body, station_ctype,
+                                               bundle) for _ in range(4)],
+                             slow_loris(port, stop, 300, held))
+
+    asyncio.run(main())
+    out.put((stats, held[0]))
 
 
 def main(argv=None) -> int:
