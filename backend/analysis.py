@@ -1,5 +1,5 @@
 """Station analysis with a time limit: ``analyse_station`` runs in a worker process
-(backend/workers.py, the pool that also parses uploads).
+(backend/workers.py).
 
 A safety net: the detector used to spin for minutes when the board was out of view (OpenCV's
 ``findCirclesGrid`` searching thousands of noise specks); it now counts blobs first and skips
@@ -42,9 +42,9 @@ def analyse(station: Station, board: Board, *, lift: str, fit_board: bool = Fals
     if timeout_s is None:
         return analyse_station(station, board, lift=lift, fit_board=fit_board)
     try:
-        return workers.POOL.run(_analyse_job, (station.name, station.tcp, station.cloud,
-                                               station.image, board.to_dict(), lift,
-                                               fit_board), timeout_s=timeout_s)
+        args = (station.name, station.tcp, station.cloud, station.image, board.to_dict(), lift,
+                fit_board)
+        return workers.ANALYSIS_POOL.run(_analyse_job, args, timeout_s=timeout_s)
     except workers.PoolBusy as e:
         from .upload_parsing import busy
 
@@ -56,4 +56,5 @@ def analyse(station: Station, board: Board, *, lift: str, fit_board: bool = Fals
 
 def warm() -> None:
     """Start a worker ahead of the first capture (called at app startup)."""
-    threading.Thread(target=workers.POOL.warm, daemon=True, name="analysis-warm").start()
+    threading.Thread(target=workers.ANALYSIS_POOL.warm, daemon=True,
+                     name="analysis-warm").start()

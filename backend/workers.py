@@ -1,17 +1,19 @@
 """A small pool of killable worker processes for the heavy work on user data.
 
-Station analysis (backend/analysis.py) and upload parsing (backend/upload_parsing.py: multipart
-bodies, images, clouds, bundle zips) run here, never on the server's event loop or in its
-threads, so a hostile or huge upload costs a worker's CPU, not the PLC's ``/transform``
-latency, and whatever runs away is stopped:
+Station analysis (backend/analysis.py, :data:`ANALYSIS_POOL`) and upload parsing
+(backend/upload_parsing.py, :data:`POOL`: multipart bodies, images, clouds, bundle zips) run
+here, never on the server's event loop or in its threads, so a hostile or huge upload costs a
+worker's CPU, not the PLC's ``/transform`` latency, and whatever runs away is stopped:
 
 - **time**: each job has a limit; past it the worker is killed (SIGKILL) and restarted, and
   the caller gets :class:`JobTimeout`;
 - **memory**: each worker's address space is capped (``RLIMIT_AS``, :data:`MEMORY_LIMIT_BYTES`);
   a job that hits it gets :class:`JobOutOfMemory` and the worker is replaced;
-- **concurrency**: at most :data:`POOL_SIZE` jobs run at once (one per worker, started on
-  demand); up to :data:`MAX_WAITING` more wait, each at most its own time limit, for a free
-  worker; beyond that :class:`PoolBusy` at once (queued, never unbounded).
+- **concurrency**: at most ``size`` jobs run at once (one per worker, started on demand); up
+  to ``max_waiting`` more wait, each at most its own time limit, for a free worker; beyond
+  that :class:`PoolBusy` at once (queued, never unbounded);
+- **priority**: the upload workers run niced (:data:`UPLOAD_NICE`): under a flood of
+  uploads the server process, which answers the PLC, gets the CPU first.
 
 Workers are started with ``spawn`` (no fork of a threaded server) and shared by every app in
 the process. Jobs are our own module-level functions; their arguments and results (bytes,
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing as mp
+import os
 import resource
 import threading
 import time
@@ -40,6 +43,8 @@ POOL_SIZE = 2
 MAX_WAITING = 4
 #: address-space cap of a worker (a 2 GiB bundle decoded, with room for numpy and OpenCV)
 MEMORY_LIMIT_BYTES = 6 * 1024**3
+#: niceness of the upload-parsing workers (relative to the server)
+UPLOAD_NICE = 10
 #: extra time for a job on a cold worker (its imports: numpy, OpenCV, tifffile, ...)
 COLD_START_S = 10.0
 
@@ -70,11 +75,13 @@ class MultipartError(Exception):
     """Starlette's MultiPartException, carried back (the route answers it as a 400 would)."""
 
 
-def _serve(conn, memory_limit: int) -> None:  # runs in the worker process
+def _serve(conn, memory_limit: int, nice: int) -> None:  # runs in the worker process
     try:
         resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
     except (ValueError, OSError):  # a lower hard limit already: keep it
         pass
+    if nice:
+        os.nice(nice)
     while True:
         try:
             fn, args = conn.recv()
@@ -100,10 +107,10 @@ def _serve(conn, memory_limit: int) -> None:  # runs in the worker process
 
 
 class _Worker:
-    def __init__(self, memory_limit: int) -> None:
+    def __init__(self, memory_limit: int, nice: int) -> None:
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, memory_limit), daemon=True,
+        self.proc = ctx.Process(target=_serve, args=(child, memory_limit, nice), daemon=True,
                                 name="gantrycal-worker")
         self.proc.start()
         child.close()
@@ -120,8 +127,9 @@ class _Worker:
 
 class WorkerPool:
     def __init__(self, size: int = POOL_SIZE, max_waiting: int = MAX_WAITING,
-                 memory_limit: int = MEMORY_LIMIT_BYTES) -> None:
+                 memory_limit: int = MEMORY_LIMIT_BYTES, nice: int = 0) -> None:
         self.size, self.max_waiting, self.memory_limit = size, max_waiting, memory_limit
+        self.nice = nice
         self._cond = threading.Condition()
         self._idle: list[_Worker] = []
         self._running = 0  # workers in use (or being started)
@@ -149,7 +157,7 @@ class WorkerPool:
         if w is not None:
             w.kill()
         try:
-            return _Worker(self.memory_limit)
+            return _Worker(self.memory_limit, self.nice)
         except BaseException:
             self._release(None)
             raise
@@ -240,4 +248,8 @@ def _ping() -> bool:
     return True
 
 
-POOL = WorkerPool()
+#: upload parsing: niced, so that a flood of uploads yields the CPU to the PLC's requests
+#: (its jobs have a 60 s limit: a slower parse under load is fine)
+POOL = WorkerPool(nice=UPLOAD_NICE)
+#: station analysis: one worker at normal priority (its 5 s limit must hold on a busy cell)
+ANALYSIS_POOL = WorkerPool(size=1, max_waiting=8)

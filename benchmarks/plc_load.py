@@ -231,6 +231,7 @@ def run_phase(server, sid, seconds, flood, files):
 
 def _hostile_process(port, seconds, files, out) -> None:
     """The hostile client: 4 connections flooding uploads and bundles, 300 slow-loris."""
+    os.nice(10)  # on a real cell another machine: its own CPU should not be the server's
     stats, held = Stats(), [0]
     station_body, station_ctype, bundle = files
 
