@@ -413,24 +413,24 @@ class SqliteStore(BlobFiles, Store):
             self._db.close()
             raise
         self._init_blobs()
-        # data_version of a second connection moves whenever another connection commits (this
-        # store's own, or `gantrycal registry activate` in another process); its own lock, so
-        # /transform never waits behind a write or a blob collection
-        self._version_db = sqlite3.connect(self.db_path, check_same_thread=False)
-        self._version_lock = threading.Lock()
-        self._data_version = self._version_db.execute("PRAGMA data_version").fetchone()[0]
+        # the main connection's data_version moves only when *another* connection commits
+        # (`gantrycal registry activate` in another process), not for this store's own writes
+        # (robot TCP flushes, captures): those must not empty the /transform cache
+        self._data_version = self._db.execute("PRAGMA data_version").fetchone()[0]
         self._version_polled = time.monotonic()
 
     def changed_elsewhere(self) -> bool:
-        # at most every 0.1 s: /transform stays free of database calls (a change from another
-        # process is seen within 0.1 s)
+        # at most every 0.1 s and never waiting (called by /transform on the event loop): with
+        # a write in progress the lock is taken, and the question is asked again next time
         now = time.monotonic()
-        if now - self._version_polled < 0.1:
+        if now - self._version_polled < 0.1 or not self._lock.acquire(blocking=False):
             return False
-        with self._version_lock:
+        try:
             self._version_polled = now
-            v = self._version_db.execute("PRAGMA data_version").fetchone()[0]
-            changed, self._data_version = v != self._data_version, v
+            v = self._db.execute("PRAGMA data_version").fetchone()[0]
+        finally:
+            self._lock.release()
+        changed, self._data_version = v != self._data_version, v
         return changed
 
     def _reference_texts(self):
@@ -660,8 +660,6 @@ class SqliteStore(BlobFiles, Store):
     def close(self) -> None:
         with self._lock:
             self._db.close()
-        with self._version_lock:
-            self._version_db.close()
 
 
 class _tx:
