@@ -31,11 +31,12 @@ test-mistakes: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/accuracy.py
 
-# the long reliability runs (docs/reliability.md): 50 SIGKILLs, 10 000 cases per parser fuzzer,
+# the long reliability runs (docs/reliability.md): 50 SIGKILLs, 10 000 cases per parser fuzzer
+# (one niced process each, one after another),
 # a long schemathesis run, 60 s of PLC load per phase (~25 min on 2 cores)
 soak: $(STAMP)
 	$(PY) benchmarks/crash_soak.py --kills 50 --seed 1
-	GANTRYCAL_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -p no:logging tests/hardening/test_fuzz_parsers.py
+	$(PY) benchmarks/fuzz_soak.py --examples 10000
 	GANTRYCAL_SCHEMATHESIS_EXAMPLES=50 GANTRYCAL_SCHEMATHESIS_MAX_TIME=600 \
 		$(PY) -m pytest -q tests/hardening/test_schemathesis.py
 	$(PY) benchmarks/plc_load.py --seconds 60

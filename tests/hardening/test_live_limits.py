@@ -87,7 +87,15 @@ def test_second_large_upload_is_503_while_one_is_in_flight(server):
     # small requests are not counted
     assert request(server.conn(5), "POST", f"{API}/sessions", {})[0] == 201
     first.close()
-    time.sleep(0.3)
-    status, _ = request(server.conn(10), "PUT", f"{API}/sessions/x/stations/P0",
-                        b"x" * 2_000_000, {"Content-Type": "multipart/form-data; boundary=b"})
+    deadline = time.time() + 10  # the slot is freed once the server sees the disconnect
+    while True:
+        time.sleep(0.3)
+        try:
+            status, _ = request(server.conn(10), "PUT", f"{API}/sessions/x/stations/P0",
+                                b"x" * 2_000_000,
+                                {"Content-Type": "multipart/form-data; boundary=b"})
+        except OSError:  # a 503 answered before the body was sent: the pipe broke
+            status = 503
+        if status != 503 or time.time() > deadline:
+            break
     assert status != 503
