@@ -117,7 +117,7 @@ def load_image(path_or_bytes: Source, *, name: str | None = None,
 def _read_tiff_image(data: bytes, shown: str, max_pixels: int) -> np.ndarray:
     import tifffile
 
-    from .tiff import check_ifd_chain
+    from .tiff import check_ifd_chain, check_segments
 
     check_ifd_chain(data, name=shown)
     try:
@@ -127,6 +127,7 @@ def _read_tiff_image(data: bytes, shown: str, max_pixels: int) -> np.ndarray:
             if len(shape) >= 2:
                 hw = shape[:2] if len(shape) == 2 or shape[-1] <= 4 else shape[-2:]
                 check_pixels(hw[1], hw[0], name=shown, max_pixels=max_pixels)
+            check_segments(page, name=shown)
             img = page.asarray()
             photometric = page.photometric
     except CalibError:

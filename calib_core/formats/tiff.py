@@ -16,6 +16,7 @@ need the ``imagecodecs`` package; without it this module undoes the predictor it
 from __future__ import annotations
 
 import io
+import math
 import struct
 import zlib
 
@@ -122,6 +123,18 @@ def check_ifd_chain(data: bytes, *, name: str) -> None:
         offset = struct.unpack(e + next_fmt, data[at:at + next_size])[0]
 
 
+def check_segments(page, *, name: str) -> None:
+    """Refuse a page whose strips/tiles do not cover its declared size (a 300-byte file that
+    says 1 310 726 rows in 218 455 strips and holds one): tifffile would fill the rest with
+    zeros, allocating the whole image for data that is not there."""
+    need = math.prod(page.chunked) if page.chunked else 0
+    have = min(len(page.dataoffsets), len(page.databytecounts))
+    if have < need:
+        raise _ifd_error(name, "err_tiff_missing_strips",
+                         f"it declares {need} strips or tiles but holds {have}",
+                         need=str(need), have=str(have))
+
+
 def _ifd_error(name: str, code: str, why: str, **params) -> InvalidInputError:
     return _bad(name, f"corrupt TIFF: {why}", hint="the file is corrupt or truncated; export "
                 "it again", code=code, params=params, hint_code="hint_corrupt_export_again")
@@ -134,6 +147,7 @@ def read_tiff_array(data: bytes, *, name: str) -> np.ndarray:
         with tifffile.TiffFile(io.BytesIO(data)) as tf:
             page = tf.pages[0]
             check_pixels(page.imagewidth, page.imagelength, name=name)
+            check_segments(page, name=name)
             if page.predictor == 3:
                 try:
                     return page.asarray()

@@ -72,3 +72,20 @@ def test_reader_errors_carry_no_library_reprs(data, name):
     with pytest.raises(InvalidInputError) as e:
         load_cloud(data, name=name, intrinsics=INTR)
     assert not REPR.search(e.value.message), e.value.message
+
+
+def test_tiff_image_declaring_more_strips_than_it_holds_is_refused():
+    """Found by the images fuzzer: 313 bytes saying 1 310 726 rows (218 455 strips, one
+    present) decoded to a 10 MB zero-filled image through a 47 MB peak."""
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, np.zeros((6, 8), np.uint8), compression="lzw")
+    data = bytearray(buf.getvalue())
+    ifd = struct.unpack_from("<I", data, 4)[0]
+    for k in range(struct.unpack_from("<H", data, ifd)[0]):
+        at = ifd + 2 + 12 * k
+        tag, typ = struct.unpack_from("<HH", data, at)
+        if tag == 257:  # ImageLength
+            struct.pack_into("<I" if typ == 4 else "<H", data, at + 8, 1_310_726)
+    with pytest.raises(InvalidInputError) as e:
+        load_image(bytes(data), name="x.tif")
+    assert e.value.fields["message_code"] == "err_tiff_missing_strips", e.value.message
