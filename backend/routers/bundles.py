@@ -4,17 +4,18 @@ from fastapi import APIRouter, Depends, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from .. import upload_parsing
-from ..deps import service
-from ..service import Service
+from ..bundles import Bundles
+from ..config import Settings
+from ..deps import bundles, settings
 
 router = APIRouter(tags=["bundles"])
 
 
 @router.get("/sessions/{session_id}/bundle", response_class=Response,
             responses={200: {"content": {"application/zip": {}}}})
-def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
+def export_bundle(session_id: str, parts: Bundles = Depends(bundles)) -> Response:
     """The session as a bundle zip (solves offline with `gantrycal solve`)."""
-    data = svc.export_bundle(session_id)
+    data = parts.export_bundle(session_id)
     return Response(data, media_type="application/zip", headers={
         "Content-Disposition": f'attachment; filename="gantrycal-{session_id}.zip"'})
 
@@ -25,14 +26,15 @@ def export_bundle(session_id: str, svc: Service = Depends(service)) -> Response:
         "bundle": {"type": "string", "format": "binary"}}}}}}})
 async def import_bundle(request: Request, method: str | None = None, lift: str | None = None,
                         robot_id: str | None = None, camera_id: str | None = None,
-                        svc: Service = Depends(service)) -> dict:
+                        parts: Bundles = Depends(bundles),
+                        cfg: Settings = Depends(settings)) -> dict:
     """Upload a bundle zip (raw body or multipart 'bundle'); answers with the solved session."""
     ctype = request.headers.get("content-type", "")
     # the raw body here; multipart and the zip are read in a worker process
     body = await request.body()
     session = await run_in_threadpool(upload_parsing.run, upload_parsing.bundle_job,
-                                      (body, ctype, svc.settings),
-                                      svc.settings.upload_parse_timeout_s, "bundle")
+                                      (body, ctype, cfg), cfg.upload_parse_timeout_s,
+                                      "bundle")
     del body
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id}
-    return await run_in_threadpool(svc.import_bundle, session, overrides)
+    return await run_in_threadpool(parts.import_bundle, session, overrides)

@@ -7,9 +7,11 @@ from starlette.concurrency import run_in_threadpool
 from calib_core.errors import InvalidInputError
 
 from .. import upload_parsing
-from ..deps import if_match, service
+from ..config import Settings
+from ..deps import failed_captures, if_match, session_data, settings
+from ..failed_captures import FailedCaptures
 from ..models import CaptureIn
-from ..service import Service
+from ..session_data import SessionData
 from .sessions import etag
 
 router = APIRouter(tags=["stations"])
@@ -40,17 +42,17 @@ _BODY_DOC = {
 
 
 async def _put_station(phase: str, session_id: str, name: str, request: Request,
-                       rev: int | None, svc: Service) -> dict:
+                       rev: int | None, data: SessionData, cfg: Settings) -> dict:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
         # the raw body here; multipart, image and cloud are parsed in a worker process
         body = await request.body()
         up = await run_in_threadpool(upload_parsing.run, upload_parsing.station_upload_job,
-                                     (body, ctype), svc.settings.upload_parse_timeout_s,
+                                     (body, ctype), cfg.upload_parse_timeout_s,
                                      "station upload")
         del body
         return await run_in_threadpool(
-            svc.put_station_upload, session_id, phase, name, image=up["image"],
+            data.put_station_upload, session_id, phase, name, image=up["image"],
             image_name=up["image_name"] or "image.png", cloud=up["cloud"],
             cloud_name=up["cloud_name"] or "cloud.npy", tcp=up["tcp"], if_match=rev,
             units="mm",  # the worker converted the cloud to mm
@@ -63,7 +65,7 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
             from fastapi.exceptions import RequestValidationError
 
             raise RequestValidationError(e.errors()) from None
-        return await run_in_threadpool(svc.put_station_capture, session_id, phase, name,
+        return await run_in_threadpool(data.put_station_capture, session_id, phase, name,
                                        body.model_dump(), rev)
     raise InvalidInputError(
         f"unsupported content type {ctype!r}",
@@ -74,46 +76,49 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
 @router.put("/sessions/{session_id}/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_station(session_id: str, name: str, request: Request, response: Response,
                       rev: int | None = Depends(if_match),
-                      svc: Service = Depends(service)) -> dict:
+                      data: SessionData = Depends(session_data),
+                      cfg: Settings = Depends(settings)) -> dict:
     """Record (or redo) a calibration station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("calibration", session_id, name, request, rev,
-                                             svc))
+                                             data, cfg))
 
 
 @router.put("/sessions/{session_id}/verification/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_verification_station(session_id: str, name: str, request: Request,
                                    response: Response, rev: int | None = Depends(if_match),
-                                   svc: Service = Depends(service)) -> dict:
+                                   data: SessionData = Depends(session_data),
+                                   cfg: Settings = Depends(settings)) -> dict:
     """Record (or redo) a verification station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("verification", session_id, name, request, rev,
-                                             svc))
+                                             data, cfg))
 
 
 @router.get("/sessions/{session_id}/stations/{name}/image.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
-def station_image(session_id: str, name: str, svc: Service = Depends(service)) -> Response:
+def station_image(session_id: str, name: str,
+                  data: SessionData = Depends(session_data)) -> Response:
     """The calibration station's image as PNG."""
-    return Response(svc.station_image_png(session_id, "calibration", name),
+    return Response(data.station_image_png(session_id, "calibration", name),
                     media_type="image/png")
 
 
 @router.get("/sessions/{session_id}/verification/stations/{name}/image.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def verification_station_image(session_id: str, name: str,
-                               svc: Service = Depends(service)) -> Response:
+                               data: SessionData = Depends(session_data)) -> Response:
     """The verification station's image as PNG."""
-    return Response(svc.station_image_png(session_id, "verification", name),
+    return Response(data.station_image_png(session_id, "verification", name),
                     media_type="image/png")
 
 
 @router.get("/sessions/{session_id}/failed_capture.png",
             response_class=Response, responses={200: {"content": {"image/png": {}}}})
 def failed_capture_image(session_id: str, phase: str = "calibration",
-                         svc: Service = Depends(service)) -> Response:
+                         failed: FailedCaptures = Depends(failed_captures)) -> Response:
     """The image of the session's last refused capture of ``phase`` (kept in memory)."""
     from ..errors import NotFound
 
-    item = svc.failed_captures.get(session_id, phase)
+    item = failed.get(session_id, phase)
     if item is None:
         raise NotFound(f"session {session_id} has no refused {phase} capture to show",
                        code="no_failed_capture", message_code="err_no_failed_capture",
