@@ -42,9 +42,13 @@ class Bundles:
         session = self.records.core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
 
-    def import_bundle(self, data: bytes, overrides: dict) -> dict:
-        _check_zip(data, self.settings)
-        session = read_bundle(data)
+    def import_bundle(self, data: bytes | Session, overrides: dict) -> dict:
+        """A bundle's zip bytes, or the Session a worker read from them (upload_parsing)."""
+        if isinstance(data, Session):
+            session = data
+        else:
+            _check_zip(data, self.settings)
+            session = read_bundle(data)
         meta = session.meta or {}
         body = {
             "board": session.board.to_dict(),

@@ -303,9 +303,12 @@ class SessionData:
             else:
                 tcp_used, tcp_source = check_point3(tcp, name="tcp"), "typed"
             self.check_move(rec, phase, name, tcp_used)
-            img = load_image(image, name=image_name or "image.png")
-            cld = load_cloud(cloud, name=cloud_name or "cloud.npy", units=units,
-                             image_shape=img.shape[:2]).xyz
+            # arrays: decoded by the route's worker (backend/upload_parsing.py); bytes: here
+            img = image if isinstance(image, np.ndarray) else load_image(
+                image, name=image_name or "image.png")
+            cld = cloud if isinstance(cloud, np.ndarray) else load_cloud(
+                cloud, name=cloud_name or "cloud.npy", units=units,
+                image_shape=img.shape[:2]).xyz
             if phase == "verification":
                 self._start_verification(rec)
             return self.record_station(rec, expected, phase, name, img, cld, tcp_used,

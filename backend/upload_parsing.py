@@ -100,7 +100,7 @@ def bundle_job(body: bytes, content_type: str, settings) -> Any:
     """A bundle upload (raw zip, or multipart field ``bundle``) → the core Session."""
     from calib_core.formats import read_bundle
 
-    from .service import _check_zip
+    from .bundles import _check_zip
 
     data = body
     if content_type.startswith("multipart/form-data"):

@@ -93,8 +93,15 @@ def _read_regular_file(path: Path, shown: str) -> bytes:
 _ENUM_REPR = re.compile(r"<(\w+)\.(\w+): [^>]*>")  # <COMPRESSION.LZW: 5> → LZW
 _OBJECT_REPR = re.compile(r"<[\w.]+ object at 0x[0-9a-fA-F]+>")  # <ast.Call object at 0x…>
 _OTHER_REPR = re.compile(r"<[^<>]{1,80}>")  # <class 'x'>, <built-in …>
-_BYTES_REPR = re.compile(r"""\bb(['"])(?:\\.|(?!\1).){0,400}?\1""")  # b'\x93NUMPY…'
-_LIB_PATH = re.compile(r"(?:/[\w.+-]+)+/(?:site-packages|dist-packages|lib/python[\d.]+)/\S*")
+# a backslash is matched only as an escape (``\\.``), never also as a plain character: the
+# ambiguous ``\\.|(?!\1).`` backtracked exponentially on a long bytes repr full of ``\x..``
+# (a zip member name of 64 KB in zipfile's BadZipFile text: minutes per error); any length,
+# up to its closing quote or the end of the text, in one linear pass
+_BYTES_REPR = re.compile(r"""\bb(['"])(?:\\.|(?!\1)[^\\])*(?:\1|\Z)""")  # b'\x93NUMPY…'
+# only at the first "/" of a path (the lookbehind): starting again at every "/" of a long
+# path-like run ("/a/a/a…", a hostile member name) was quadratic, 30 s for 32 KB
+_LIB_PATH = re.compile(
+    r"(?<![\w.+/-])(?:/[\w.+-]+)+/(?:site-packages|dist-packages|lib/python[\d.]+)/\S*")
 
 
 def scrub_reprs(text: str) -> str:

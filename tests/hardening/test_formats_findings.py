@@ -89,3 +89,18 @@ def test_tiff_image_declaring_more_strips_than_it_holds_is_refused():
     with pytest.raises(InvalidInputError) as e:
         load_image(bytes(data), name="x.tif")
     assert e.value.fields["message_code"] == "err_tiff_missing_strips", e.value.message
+
+
+@pytest.mark.parametrize("detail", [
+    "header " + repr(bytes(range(256)) * 256),  # a 64 KB zip member name, as zipfile says it
+    "/a" * 32000,  # a path-like run with no library path in it
+])
+def test_error_detail_scrubbing_is_linear(detail):
+    """Found by the npz fuzzer: the bytes-repr pattern backtracked exponentially on a long
+    repr full of backslashes, the library-path pattern was quadratic on "/a/a/a…"; one
+    BadZipFile text took minutes."""
+    import time
+
+    t0 = time.perf_counter()
+    out = plain_detail(detail)
+    assert time.perf_counter() - t0 < 1.0 and "\\x" not in out
