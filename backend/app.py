@@ -23,7 +23,7 @@ from fastapi.staticfiles import StaticFiles
 
 import calib_core
 
-from . import analysis, errors
+from . import analysis, errors, upload_parsing
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
@@ -149,6 +149,8 @@ def create_app(settings: Settings) -> FastAPI:
     async def lifespan(app: FastAPI):
         if settings.analysis_timeout_s is not None:
             analysis.warm()
+        if settings.upload_parse_timeout_s is not None:
+            upload_parsing.warm()  # the first upload does not wait for a worker's imports
         if hasattr(camera, "watch"):
             camera.watch(lambda pair: broker.publish("camera", None, what="pair_ready", **pair))
         factory = _load_viewer_factory() if settings.viewer else None

@@ -173,3 +173,10 @@ def busy(e: workers.PoolBusy) -> WorkersBusy:
         hint="retry in a few seconds", hint_items=[sentence("hint_retry_seconds",
                                                             "retry in a few seconds")],
         running=e.running, waiting=e.waiting)
+
+
+def warm() -> None:
+    """Start an upload worker ahead of the first upload (called at app startup)."""
+    import threading
+
+    threading.Thread(target=workers.POOL.warm, daemon=True, name="upload-warm").start()
