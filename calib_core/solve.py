@@ -44,7 +44,7 @@ import numpy as np
 
 from .errors import DegenerateDataError, InvalidInputError
 from .joint import GROUPS, JointProblem
-from .robust import danish_mean, danish_weights, huber_weights, robust_scale
+from .robust import MAD_TO_SIGMA, danish_mean, danish_weights, huber_weights
 from .transforms import (
     euler_from_rotation,
     nearest_rotation,
@@ -281,10 +281,11 @@ def _check_inputs(
             hint="touch at least one corner circle (A–D) with the TCP; four are recommended",
         )
     count = n.pop()
-    for s in stations:
-        if s.visible.sum() < 3:
+    vis = [s.visible for s in stations]
+    for s, v in zip(stations, vis, strict=True):
+        if v.sum() < 3:
             raise DegenerateDataError(
-                f"station {s.name} sees only {int(s.visible.sum())} circle(s) with a 3D point",
+                f"station {s.name} sees only {int(v.sum())} circle(s) with a 3D point",
                 hint=f"capture {s.name} again with the whole board in view and lit",
                 station=s.name,
             )
@@ -293,7 +294,7 @@ def _check_inputs(
             raise InvalidInputError(f"touch {t.label}: circle index {t.index} not on the board")
         if not np.all(np.isfinite(t.base)):
             raise InvalidInputError(f"touch {t.label}: base coordinates are not finite")
-        if not any(s.visible[t.index] for s in stations):
+        if not any(v[t.index] for v in vis):
             raise DegenerateDataError(
                 f"touched circle {t.label} is not seen at any station",
                 hint=f"make sure circle {t.label} is in view and on valid cloud points",
@@ -438,7 +439,11 @@ def procrustes_rotation(
     """
     C = np.array([s.centres_cam for s in stations])  # (S, N, 3)
     tcp = np.array([s.tcp for s in stations])  # (S, 3)
-    vis = np.all(np.isfinite(C), axis=2)
+    return _procrustes(C, tcp, np.all(np.isfinite(C), axis=2), weights)
+
+
+def _procrustes(C, tcp, vis, weights=None) -> np.ndarray:
+    """:func:`procrustes_rotation` of centres C (S, N, 3, NaN = not seen), TCPs (S, 3)."""
     W = vis.astype(float) if weights is None else np.where(vis, weights, 0.0)
     wsum = W.sum(axis=0)  # (N,)
     use = wsum > 0
@@ -448,7 +453,7 @@ def procrustes_rotation(
     a = Cz - cbar[None]  # camera displacement from circle mean
     b = -(tcp[:, None, :] - tbar[None])  # minus the robot displacement
     Wm = W * use[None]
-    M = np.einsum("sn,sni,snj->ij", Wm, b, a)  # Σ w b aᵀ
+    M = (Wm[..., None] * b).reshape(-1, 3).T @ a.reshape(-1, 3)  # Σ w b aᵀ
     U, S, Vt = np.linalg.svd(M)
     if S[1] < 1e-9 * max(S[0], 1e-300):
         raise DegenerateDataError(
@@ -489,30 +494,27 @@ def solve_lsq(
     tcps = np.array([s.tcp for s in stations])
 
     # 1) rotation: Procrustes over all displacements, Huber re-weighting against bad lifts
-    R = procrustes_rotation(stations)
+    R = _procrustes(Cn, tcps, vis)
     w_cam = vis.astype(float)
+    displacement_residuals = _displacements(Cn, tcps, vis)
     for _ in range(2):
-        resid = _displacement_residuals(Cn, tcps, R, vis)
-        scale = robust_scale(resid[vis], floor=1e-6)
+        resid = displacement_residuals(R)
+        scale = _mad_scale(resid[vis], floor=1e-6)
         w_cam = np.where(vis, huber_weights(resid / scale, 2.5), 0.0)
-        obs = [StationObservation(s.name, s.tcp, Cn[i]) for i, s in enumerate(stations)]
-        R = procrustes_rotation(obs, w_cam)
+        R = _procrustes(Cn, tcps, vis, w_cam)
 
     # 2) translation: every touched circle at every station that sees it, robust per axis
     touch_k = np.array([t.index for t in touches])
     touch_base = np.array([t.base for t in touches])
-    per_touch = np.array(
-        [
-            np.mean(t.base - tcps[vis[:, t.index]] - C[vis[:, t.index], t.index] @ R.T, axis=0)
-            for t in touches
-        ]
-    )
+    seen_t = vis[:, touch_k]  # (S, J): station s sees touched circle j
+    per_touch = np.where(seen_t[..., None], touch_base[None] - tcps[:, None]
+                         - C[:, touch_k] @ R.T, 0.0).sum(axis=0) / seen_t.sum(axis=0)[:, None]
     T, w_touch = _robust_mean_per_axis(per_touch, noise.touch_mm)
     w_touch = _keep_two_per_axis(w_touch, per_touch - T)
     touch_res = per_touch - T
-    resid = _displacement_residuals(Cn, tcps, R, vis)
+    resid = displacement_residuals(R)
     sigma = {
-        "camera": noise.camera_mm or max(robust_scale(resid[vis]) / np.sqrt(3), 1e-4),
+        "camera": noise.camera_mm or max(_mad_scale(resid[vis]) / np.sqrt(3), 1e-4),
         "robot": noise.robot_mm,
         "touch": noise.touch_mm,
     }
@@ -530,10 +532,12 @@ def solve_lsq(
         fixed = {"camera"} if noise.camera_mm is not None else set()
         if not noise.estimate:
             fixed |= {"robot", "touch"}
+        layout = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
+                              sigma["camera"], sigma["robot"], sigma["touch"])
         for _attempt in range(2):
             for it in range(MAX_REWEIGHT):
-                prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    sigma["camera"], sigma["robot"], sigma["touch"])
+                prob = layout if it == 0 and _attempt == 0 else layout.reweighted(
+                    w_cam, w_touch, sigma["camera"], sigma["robot"], sigma["touch"])
                 R, theta, H, theta_d, PD = prob.optimize_rotation(R)
                 T = theta[0]
                 cam_res, rob_res, touch_res = prob.residuals(R, theta)
@@ -559,15 +563,16 @@ def solve_lsq(
                             source[g] = "estimated"
                 elif noise.camera_mm is None:
                     cam_norm = np.linalg.norm(cam_res, axis=1)
-                    new_sigma["camera"] = max(robust_scale(cam_norm) / np.sqrt(3), 1e-4)
-                scale_t = robust_scale(np.abs(touch_res).ravel(), floor=3 * new_sigma["touch"])
+                    new_sigma["camera"] = max(_mad_scale(cam_norm) / np.sqrt(3), 1e-4)
+                scale_t = _mad_scale(touch_res, floor=3 * new_sigma["touch"])
                 w_touch_new = _keep_two_per_axis(danish_weights(touch_res / scale_t, 1.5),
                                                  touch_res)
                 cam_norm = np.linalg.norm(cam_res, axis=1)
                 w_cam_new = np.zeros_like(w_cam)
                 w_cam_new[prob.cam_s, prob.circles[prob.cam_col]] = huber_weights(
                     cam_norm / (new_sigma["camera"] * np.sqrt(3)), 2.5)
-                done = np.allclose(w_touch_new, w_touch, atol=1e-4) and all(
+                done = bool((np.abs(w_touch_new - w_touch) <= 1e-4 + 1e-5 * np.abs(w_touch)
+                             ).all()) and all(
                     abs(new_sigma[g] - sigma[g]) < SIGMA_RTOL * sigma[g] for g in sigma)
                 w_touch, w_cam, sigma = w_touch_new, w_cam_new, new_sigma
                 if done:  # the weights of this fit are (to 1e-4 / 2 %) the re-estimated ones
@@ -591,8 +596,8 @@ def solve_lsq(
                 for g in sigma}
         cov_prob = prob
         if any(f > 1.0 + 1e-3 for f in infl.values()):
-            cov_prob = JointProblem(C, vis, tcps, touch_k, touch_base, w_cam, w_touch,
-                                    *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
+            cov_prob = layout.reweighted(w_cam, w_touch,
+                                         *(sigma[g] * np.sqrt(infl[g]) for g in GROUPS))
         _, theta_c, H_c, theta_d_c, _ = cov_prob.optimize_rotation(R, iters=0)
         cov_w, cov_T = cov_prob.covariance(R, theta_c, H_c, theta_d_c, s2)
         sig_R = np.degrees(np.sqrt(np.diag(cov_w)))
@@ -682,12 +687,12 @@ def check_determined(result: SolveResult) -> None:
     T = result.T
     sig_R, sig_T = result.rotation_sigma_deg, result.translation_sigma_mm
     finite_sig = not (np.all(np.isnan(sig_R)) and np.all(np.isnan(sig_T)))  # paper: no σ
-    reason = _uncertainty_reason(result)
     if not np.all(np.isfinite(result.cam2tool)) or (
             finite_sig and not (np.all(np.isfinite(sig_R)) and np.all(np.isfinite(sig_T)))):
         raise UncertainSolutionError(
             "the solve gave no finite answer: the data do not determine it",
-            what="not_finite", value=float("nan"), limit=float("nan"), reason=reason)
+            what="not_finite", value=float("nan"), limit=float("nan"),
+            reason=_uncertainty_reason(result))
     if finite_sig and (sig_T.max() > MAX_SIGMA_MM or sig_R.max() > MAX_SIGMA_DEG):
         if sig_T.max() / MAX_SIGMA_MM >= sig_R.max() / MAX_SIGMA_DEG:
             what, value, limit, unit = "translation", float(sig_T.max()), MAX_SIGMA_MM, "mm"
@@ -696,13 +701,14 @@ def check_determined(result: SolveResult) -> None:
         raise UncertainSolutionError(
             f"the {what} is not determined by this data: its 1σ is {_big(value)} {unit} "
             f"(a result needs 1σ ≤ {limit:g} {unit})", what=what, value=value, limit=limit,
-            reason=reason, unit=unit)
+            reason=_uncertainty_reason(result), unit=unit)
     norm = float(np.linalg.norm(T))
     if norm > MAX_TRANSLATION_MM:
         raise UncertainSolutionError(
             f"the camera-to-tool translation comes out {_big(norm)} mm long (more than "
             f"{MAX_TRANSLATION_MM:g} mm): no real camera mount is that far from the tool",
-            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM, reason=reason,
+            what="translation_length", value=norm, limit=MAX_TRANSLATION_MM,
+            reason=_uncertainty_reason(result),
             unit="mm")
 
 
@@ -735,32 +741,64 @@ _GEOMETRY_REASON = ("the stations and touches do not pin it down: move farther, 
 
 def _displacement_residuals(Cn, tcps, R, vis):
     """|R·(c_sk − c̄_k) + (t_s − t̄_k)| per observation (S, N), mm; 0 where not seen."""
+    return _displacements(Cn, tcps, vis)(R)
+
+
+def _displacements(Cn, tcps, vis):
+    """:func:`_displacement_residuals` as a function of R (the centring done once)."""
     W = vis.astype(float)
     wsum = np.maximum(W.sum(axis=0), 1)
     Cz = np.where(vis[..., None], Cn, 0.0)
     cbar = Cz.sum(axis=0) / wsum[:, None]
     tbar = (W.T @ tcps) / wsum[:, None]
-    r = (Cz - cbar) @ R.T + (tcps[:, None, :] - tbar[None])
-    return np.where(vis, np.linalg.norm(r, axis=2), 0.0)
+    c_centred = Cz - cbar
+    t_centred = tcps[:, None, :] - tbar[None]
+    return lambda R: np.where(vis, np.linalg.norm(c_centred @ R.T + t_centred, axis=2), 0.0)
+
+
+def _mad_scale(v, floor: float = 0.0) -> float:
+    """:func:`calib_core.robust.robust_scale` of finite values (the same number, from one
+    ``np.partition`` instead of ``np.median``'s wrappers: the solve calls it in its loop)."""
+    v = np.abs(np.asarray(v, dtype=float)).ravel()
+    n = v.size
+    if n == 0:
+        return floor
+    h = n // 2
+    if n % 2:
+        med = np.partition(v, h)[h]
+    else:
+        part = np.partition(v, (h - 1, h))
+        med = (part[h - 1] + part[h]) / 2
+    return max(MAD_TO_SIGMA * float(med), floor)
 
 
 def _robust_mean_per_axis(x, prior_sigma):
-    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples)."""
-    x = np.asarray(x, dtype=float)
-    mean = np.empty(x.shape[1])
-    w = np.empty_like(x)
-    for a in range(x.shape[1]):
-        col = x[:, a]
-        m = float(np.median(col))
-        for _ in range(50):
-            scale = robust_scale(col - m, floor=3 * prior_sigma)
-            wa = danish_weights((col - m) / scale, 1.5)
-            m_new = float((wa * col).sum() / wa.sum())
-            if abs(m_new - m) < 1e-12:
-                break
-            m = m_new
-        mean[a], w[:, a] = m, wa
-    return mean, w
+    """Danish IRLS mean per axis; the scale never drops below 3× the prior σ (few samples).
+
+    The axes are iterated together (each stops when its mean moves less than 1e-12 mm), with
+    the same arithmetic per axis as one axis at a time.
+    """
+    X = np.ascontiguousarray(np.asarray(x, dtype=float).T)  # (axes, samples)
+    n_ax = X.shape[0]
+    m = np.median(X, axis=1)
+    mean = np.empty(n_ax)
+    w = np.empty_like(X)
+    active = np.ones(n_ax, dtype=bool)
+    floor = 3 * prior_sigma
+    for _ in range(50):
+        d = X - m[:, None]
+        scale = np.maximum(MAD_TO_SIGMA * np.median(np.abs(d), axis=1), floor)
+        wa = danish_weights(d / scale[:, None], 1.5)
+        m_new = (wa * X).sum(axis=1) / wa.sum(axis=1)
+        settled = active & (np.abs(m_new - m) < 1e-12)
+        w[active] = wa[active]
+        mean[settled] = m[settled]
+        active &= ~settled
+        if not active.any():
+            break
+        m = np.where(active, m_new, m)
+    mean[active] = m[active]
+    return mean, w.T
 
 
 def solve(
