@@ -181,7 +181,10 @@ class _ZipSource:
                 params={"label": label, "n": f"{total:,}", "max": f"{max_total_bytes:,}"},
                 hint_code="hint_bundle_split",
             )
-        self.infos = {i.filename.replace("\\", "/"): i for i in infos if not i.is_dir()}
+        # a member with an empty name (a damaged directory) names nothing: skipped
+        # (ZipInfo.is_dir() raises IndexError on it; found by the bundle fuzzer)
+        self.infos = {i.filename.replace("\\", "/"): i for i in infos
+                      if i.filename and not i.filename.endswith("/")}
         self.prefix = ""
         if "session.json" not in self.infos:
             tops = [n for n in self.infos if n.endswith("/session.json") and n.count("/") == 1]

@@ -104,3 +104,19 @@ def test_error_detail_scrubbing_is_linear(detail):
     t0 = time.perf_counter()
     out = plain_detail(detail)
     assert time.perf_counter() - t0 < 1.0 and "\\x" not in out
+
+
+def test_bundle_zip_member_with_an_empty_name_is_not_a_crash():
+    """Found by the bundle fuzzer (case 7 580): a member named "" made ZipInfo.is_dir()
+    raise IndexError out of read_bundle; now it is skipped and the bundle judged as usual."""
+    import zipfile
+
+    from calib_core.errors import CalibError
+    from calib_core.formats import read_bundle
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("session.json", b"{}")
+        z.writestr(zipfile.ZipInfo(""), b"data")
+    with pytest.raises(CalibError, match="session.json"):
+        read_bundle(buf.getvalue())
