@@ -17,6 +17,7 @@ from calib_core.messages import sentence
 from calib_core.options import SolveOptions
 from calib_core.pipeline import StationAnalysis
 from calib_core.session import Station
+from calib_core.values import Cloud, Point3
 
 from . import analysis as analysis_worker
 from .config import Settings
@@ -63,7 +64,9 @@ class Analyzer:
                 a = self._analyses.get(key)
             if a is None:
                 board = board or board_of(rec)
-                station = Station(s.name, s.tcp, self.records.load_npy(s.cloud_blob),
+                # stored after their one validation: restored, not checked again
+                station = Station(s.name, Point3.restore(s.tcp),
+                                  Cloud.restore(self.records.load_npy(s.cloud_blob)),
                                   self.records.load_npy(s.image_blob) if s.image_blob else None)
                 a = self.timed(station, board, options.lift, options.fit_board)
                 self.remember(key, a)

@@ -16,6 +16,7 @@ from calib_core.messages import sentence
 from calib_core.options import SolveOptions
 from calib_core.outcome import StoredCalibration, result_from_dict, stored_outcome
 from calib_core.pipeline import calibrate, verify_analyses
+from calib_core.verify import check_tolerance_mm
 
 from . import fixes
 from . import workflow as wf
@@ -109,12 +110,7 @@ class Calibration:
             # validate the state with either outcome before the (slower) computation
             self.records.advance(rec, wf.Event.VERIFY_PASS)
             tol = body.get("tolerance_mm")
-            tol = float(rec.setup["tolerance_mm"] if tol is None else tol)
-            if not (0 < tol <= 100):
-                raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                        field="tolerance_mm", message_code="err_tolerance_range",
-                                        params={"tol": str(tol)})
+            tol = check_tolerance_mm(rec.setup["tolerance_mm"] if tol is None else tol)
             session = self.records.core_session(rec, verification=True, captures=False)
             analyses = self.analyzer.station_analyses(rec, rec.verification_stations,
                                               solve_options_of(rec))
@@ -213,4 +209,9 @@ class Calibration:
             v_stations = self.analyzer.station_analyses(rec, rec.verification_stations, options)
         outcome = stored_outcome(rec.result, verification, stations=stations,
                                  verification_stations=v_stations)
-        return StoredCalibration(outcome, session, utc(rec.result_info.get("solved_at")))
+        accepted_at = None  # an accepted session's report is dated by its acceptance
+        if rec.state == wf.State.ACCEPTED.value and rec.calibration_id is not None:
+            cal = self.store.get_calibration(rec.calibration_id)
+            accepted_at = utc(cal.accepted_at) if cal is not None else None
+        return StoredCalibration(outcome, session, utc(rec.result_info.get("solved_at")),
+                                 accepted_at)

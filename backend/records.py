@@ -18,6 +18,7 @@ import numpy as np
 from calib_core.messages import sentence
 from calib_core.pipeline import NOISE_SETTINGS
 from calib_core.session import Session, Station
+from calib_core.values import Cloud, Point3
 
 from . import workflow as wf
 from .errors import Conflict, NotFound, StaleRevision
@@ -153,17 +154,19 @@ class SessionRecords:
             s.meta["operator"] = rec.setup["operator"]
 
         def stations(d):
-            return [Station(x.name, x.tcp, self.load_npy(x.cloud_blob),
+            # stored after their one validation: restored, not checked again
+            return [Station(x.name, Point3.restore(x.tcp),
+                            Cloud.restore(self.load_npy(x.cloud_blob)),
                             self.load_npy(x.image_blob) if x.image_blob else None)
                     for x in fresh(d).values()]
 
-        s.touches = [s.make_touch(t.base, corner=t.corner)
+        s.touches = [s.make_touch(Point3.restore(t.base), corner=t.corner)
                      for t in sorted(fresh(rec.touches).values(), key=lambda t: t.corner)]
         if captures:
             s.stations = stations(rec.stations)
         if verification:
             s.verification_touches = [
-                s.make_touch(t.base, corner=t.corner)
+                s.make_touch(Point3.restore(t.base), corner=t.corner)
                 for t in sorted(fresh(rec.verification_touches).values(),
                                 key=lambda t: t.corner)]
             if captures:

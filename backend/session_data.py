@@ -18,9 +18,11 @@ from calib_core.errors import InvalidInputError
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
 from calib_core.messages import sentence
-from calib_core.options import LIFTS, METHODS, check_choice
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, check_choice
 from calib_core.pipeline import NOISE_SETTINGS, check_touches
-from calib_core.session import Session, Station, check_point3
+from calib_core.session import Session, Station
+from calib_core.values import Point3, check_point3
+from calib_core.verify import check_tolerance_mm
 
 from . import fixes
 from . import workflow as wf
@@ -89,8 +91,8 @@ class SessionData:
             board = self.sim.board if self.sim is not None else Board()
         else:
             board = Board.from_dict(board_d)
-        method = body.get("method") or "lsq"
-        lift = body.get("lift") or "plane"
+        method = body.get("method") or METHODS[0]
+        lift = body.get("lift") or LIFTS[0]
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
         if self.settings.require_operator and not (body.get("operator") or "").strip():
@@ -100,12 +102,7 @@ class SessionData:
                 hint="type the operator's name in the set-up")
         plan = body.get("plan") or "recommended"
         _check_choice("plan", plan, ("recommended", "paper"))
-        tol = float(body.get("tolerance_mm") or 0.2)
-        if not (0 < tol <= 100):
-            raise InvalidInputError("the tolerance must be more than 0 and at most 100 mm, "
-                                    f"got {tol}",
-                                    field="tolerance_mm", message_code="err_tolerance_range",
-                                    params={"tol": str(tol)})
+        tol = check_tolerance_mm(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         now = time.time()
         rec = SessionRec(
             id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,
@@ -189,7 +186,8 @@ class SessionData:
             if body.get("from_robot") and body.get("base") is not None:
                 raise InvalidInputError("give either 'base' or 'from_robot', not both",
                                         message_code="err_touch_base_and_robot")
-            if phase == "verification" and (body.get("from_robot") or body.get("base")):
+            if phase == "verification" and (body.get("from_robot")
+                                            or body.get("base") is not None):
                 self._start_verification(rec)
             if body.get("from_robot"):
                 if self.sim is not None:
@@ -197,12 +195,15 @@ class SessionData:
                 else:
                     base, source = self.robot.require(rec.setup["robot_id"])
             elif body.get("base") is not None:
-                base, source = check_point3(body["base"], name=f"touch {corner}"), "typed"
+                base, source = body["base"], "typed"  # a Point3 of the HTTP model
             else:
                 raise InvalidInputError(
                     f"touch {corner}: give 'base' [x, y, z] in mm or 'from_robot': true",
                     field="base", message_code="err_touch_no_base", params={"corner": corner},
                 )
+            # the touch's one validation (a Point3 of the HTTP model passes as it is)
+            base = check_point3(base, name=f"touch {corner}", label=sentence(
+                "touch_name", f"touch {corner}", corner=corner))
             return self.record_touch(rec, expected, board, phase, corner, base, source)
 
     def _precheck(self, rec: SessionRec, phase: str) -> None:
@@ -234,7 +235,7 @@ class SessionData:
         if phase == "verification":
             rec.verification_started = True
         # immediate check: the touches against the board geometry, from two corners on
-        core_touches = [Session(board=board).make_touch(t.base, corner=t.corner)
+        core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
         rec.setup.setdefault("_touch_checks", {})[phase] = checks

@@ -384,6 +384,8 @@ def _setup_section(session: Session, result, outcome) -> str:
         ("method", _e(result.method)),
         ("lift", _e(outcome.lift)),
         ("stations used", _e(", ".join(result.stations_used))),
+        # the solve's noise replaces the camera RMS row (its camera σ is that number)
+        ("noise used (1σ)", _noise_used_html(result)) if getattr(result, "noise", None) else
         ("camera residual RMS", f"{_num(result.camera_rms_mm, 4)} mm per axis"),
         ("noise model (1σ)", _e(_noise_text(noise))),
     ])
@@ -396,6 +398,26 @@ def _noise_text(noise: dict) -> str | None:
     parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
              for k, v in noise.items()]
     return ", ".join(parts) or None
+
+
+def _noise_used_html(result) -> str | None:
+    """The σ the solve used (``result.noise``): estimated from the residuals or the setting,
+    plus the solver's sentence for each setting more than 2× off the data."""
+    used = getattr(result, "noise", None)
+    if not used:
+        return _e(None)
+    source = used.get("source") or {}
+    groups = ("camera", "robot", "touch")
+    srcs = {source.get(g, "prior") for g in groups}
+    if len(srcs) == 1:  # the usual case: one word for all three
+        text = (", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)}" for g in groups)
+                + f" mm ({srcs.pop()})")
+    else:
+        text = ", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({source.get(g, 'prior')})"
+                         for g in groups)
+    notes = [f"<br>{_e(d.message)}" for d in result.diagnostics
+             if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
+    return f"<span class='small'>{_e(text)}{''.join(notes)}</span>"
 
 
 def _touch_section(session: Session, result, outcome) -> str:
@@ -573,8 +595,12 @@ def find_chromium() -> str | None:
 
 
 def html_to_pdf(html_text: str, *, chromium: str | None = None,
-                timeout_s: float = PDF_TIMEOUT_S) -> bytes:
+                timeout_s: float = PDF_TIMEOUT_S, created: datetime | None = None) -> bytes:
     """Print an HTML document to PDF bytes with headless Chromium (page size from CSS @page).
+
+    ``created`` (UTC) replaces the print time Chromium writes as the PDF's ``CreationDate`` and
+    ``ModDate`` (see :func:`pdf_dated`), and the tagged tables' node ids are renumbered
+    (:func:`stable_node_ids`): the same report prints to the same bytes every time.
 
     Raises
     ------
@@ -612,7 +638,45 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
                 f"Chromium exited with {proc.returncode} and wrote no PDF",
                 hint="; ".join(tail) or "run the command by hand to see why",
             )
-        return out.read_bytes()
+        return pdf_dated(stable_node_ids(out.read_bytes()), created)
+
+
+_PDF_NODE_ID = re.compile(rb"\(node([0-9]{8})\)")
+
+
+def stable_node_ids(pdf: bytes) -> bytes:
+    """``pdf`` with the structure ids of its tagged tables (``/ID (node00000016)``, named
+    again in ``/Headers``) numbered in order of appearance: Chromium takes them from the
+    page's DOM node ids, which differ by a few between two prints of the same HTML. Same
+    length, so the cross-reference offsets stay right."""
+    ids: dict[bytes, int] = {}
+
+    def sub(m: re.Match) -> bytes:
+        return b"(node%08d)" % ids.setdefault(m.group(1), len(ids) + 1)
+
+    return _PDF_NODE_ID.sub(sub, pdf)
+
+
+_PDF_DATE = re.compile(rb"/(CreationDate|ModDate) \(D:[0-9]{14}[^)]{0,8}\)")
+
+
+def pdf_dated(pdf: bytes, created: datetime | None) -> bytes:
+    """``pdf`` with its info dates (``/CreationDate``, ``/ModDate``) set to ``created``.
+
+    Chromium's PDF (Skia) carries no other time and no random document id. The new entry is
+    padded with spaces to the old one's length, so the cross-reference offsets stay right.
+    ``created`` None: unchanged.
+    """
+    if created is None:
+        return pdf
+    stamp = created.astimezone(UTC).strftime("D:%Y%m%d%H%M%S+00'00'").encode()
+
+    def sub(m: re.Match) -> bytes:
+        new = b"/" + m.group(1) + b" (" + stamp + b")"
+        old = m.group(0)
+        return new.ljust(len(old)) if len(new) <= len(old) else old
+
+    return _PDF_DATE.sub(sub, pdf)
 
 
 def write_report(outcome, session: Session, path: str | Path, *,
@@ -634,7 +698,7 @@ def write_report(outcome, session: Session, path: str | Path, *,
     text = build_report_html(outcome, session, created=created, source=source)
     p.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".pdf":
-        p.write_bytes(html_to_pdf(text))
+        p.write_bytes(html_to_pdf(text, created=created))
     else:
         p.write_text(text, encoding="utf-8")
     return p
