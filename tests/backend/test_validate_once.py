@@ -54,7 +54,8 @@ def _finish(c, sid: str) -> None:
 
 
 def test_http_touches_and_uploads_are_validated_once(tmp_path, small, counted):
-    with make_client(tmp_path, source="upload", analysis_timeout_s=None) as c:
+    with make_client(tmp_path, source="upload", analysis_timeout_s=None,
+                     upload_parse_timeout_s=None) as c:
         sid = new_session(c, board=small.board.to_dict(), tolerance_mm=5.0)["id"]
         for phase, touches, stations in (
                 ("calibration", small.touches, small.stations),
@@ -80,7 +81,8 @@ def test_http_touches_and_uploads_are_validated_once(tmp_path, small, counted):
 def test_an_imported_bundle_is_validated_once(tmp_path, small, counted):
     bundle = bundle_to_zip_bytes(small)
     counted.clear()
-    with make_client(tmp_path, source="upload", analysis_timeout_s=None) as c:
+    with make_client(tmp_path, source="upload", analysis_timeout_s=None,
+                     upload_parse_timeout_s=None) as c:
         r = c.post(f"{API}/bundles", content=bundle,
                    headers={"content-type": "application/zip"})
         assert r.status_code == 201, r.text
