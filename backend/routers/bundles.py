@@ -2,13 +2,13 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Depends, Request, Response
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
 
-from calib_core.errors import InvalidInputError
 from calib_core.formats.bundle import upload_name
 
+from .. import upload_parsing
 from ..bundles import Bundles
-from ..deps import bundles
+from ..config import Settings
+from ..deps import bundles, settings
 
 router = APIRouter(tags=["bundles"])
 
@@ -29,22 +29,17 @@ def export_bundle(session_id: str, parts: Bundles = Depends(bundles)) -> Respons
 async def import_bundle(request: Request, method: str | None = None, lift: str | None = None,
                         robot_id: str | None = None, camera_id: str | None = None,
                         filename: str | None = None,
-                        parts: Bundles = Depends(bundles)) -> dict:
+                        parts: Bundles = Depends(bundles),
+                        cfg: Settings = Depends(settings)) -> dict:
     """Upload a bundle zip (raw body + ?filename= or multipart 'bundle'); answers with the
     solved session."""
     ctype = request.headers.get("content-type", "")
-    if ctype.startswith("multipart/form-data"):
-        async with request.form(max_files=1, max_fields=8) as form:
-            f = form.get("bundle")
-            if not isinstance(f, UploadFile):
-                raise InvalidInputError(message_code="err_upload_no_bundle_field",
-                                        hint_code="hint_upload_bundle_field")
-            data = await f.read()
-            filename = f.filename or filename
-    else:
-        data = await request.body()
-    if not data:
-        raise InvalidInputError(message_code="err_upload_empty", hint_code="hint_upload_empty")
+    # the raw body here; multipart and the zip are read in a worker process
+    body = await request.body()
+    session = await run_in_threadpool(upload_parsing.run, upload_parsing.bundle_job,
+                                      (body, ctype, cfg, filename), cfg.upload_parse_timeout_s,
+                                      "bundle")
+    del body
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id,
                  "filename": upload_name(filename)}
-    return await run_in_threadpool(parts.import_bundle, data, overrides)
+    return await run_in_threadpool(parts.import_bundle, session, overrides)

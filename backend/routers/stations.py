@@ -1,15 +1,14 @@
 from __future__ import annotations
 
-import json
-
 from fastapi import APIRouter, Depends, Request, Response
 from pydantic import ValidationError
 from starlette.concurrency import run_in_threadpool
-from starlette.datastructures import UploadFile
 
 from calib_core.errors import InvalidInputError
 
-from ..deps import failed_captures, if_match, session_data
+from .. import upload_parsing
+from ..config import Settings
+from ..deps import failed_captures, if_match, session_data, settings
 from ..failed_captures import FailedCaptures
 from ..models import CaptureIn
 from ..session_data import SessionData
@@ -42,34 +41,22 @@ _BODY_DOC = {
 }
 
 
-def _parse_tcp(value) -> list[float] | None:
-    if value is None or value == "":
-        return None
-    text = str(value).strip()
-    try:
-        v = json.loads(text if text.startswith("[") else f"[{text}]")
-    except (ValueError, RecursionError):
-        raise InvalidInputError(message_code="err_station_tcp_text", params={"value": repr(text)},
-                                field="tcp") from None
-    return v
-
-
 async def _put_station(phase: str, session_id: str, name: str, request: Request,
-                       rev: int | None, data: SessionData) -> dict:
+                       rev: int | None, data: SessionData, cfg: Settings) -> dict:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
-        async with request.form(max_files=4, max_fields=16) as form:
-            image, cloud = form.get("image"), form.get("cloud")
-            if not isinstance(image, UploadFile) or not isinstance(cloud, UploadFile):
-                raise InvalidInputError(message_code="err_station_two_files",
-                                        hint_code="hint_station_two_files")
-            image_bytes, cloud_bytes = await image.read(), await cloud.read()
-            return await run_in_threadpool(
-                data.put_station_upload, session_id, phase, name, image=image_bytes,
-                image_name=image.filename or "image.png", cloud=cloud_bytes,
-                cloud_name=cloud.filename or "cloud.npy", tcp=_parse_tcp(form.get("tcp")),
-                if_match=rev, units=str(form.get("units") or "mm"),
-            )
+        # the raw body here; multipart, image and cloud are parsed in a worker process
+        body = await request.body()
+        up = await run_in_threadpool(upload_parsing.run, upload_parsing.station_upload_job,
+                                     (body, ctype), cfg.upload_parse_timeout_s,
+                                     "station upload")
+        del body
+        return await run_in_threadpool(
+            data.put_station_upload, session_id, phase, name, image=up["image"],
+            image_name=up["image_name"] or "image.png", cloud=up["cloud"],
+            cloud_name=up["cloud_name"] or "cloud.npy", tcp=up["tcp"], if_match=rev,
+            units="mm",  # the worker converted the cloud to mm
+        )
     if ctype.startswith("application/json") or not ctype:
         raw = await request.body()
         try:
@@ -87,19 +74,21 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
 @router.put("/sessions/{session_id}/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_station(session_id: str, name: str, request: Request, response: Response,
                       rev: int | None = Depends(if_match),
-                      data: SessionData = Depends(session_data)) -> dict:
+                      data: SessionData = Depends(session_data),
+                      cfg: Settings = Depends(settings)) -> dict:
     """Record (or redo) a calibration station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("calibration", session_id, name, request, rev,
-                                             data))
+                                             data, cfg))
 
 
 @router.put("/sessions/{session_id}/verification/stations/{name}", openapi_extra=_BODY_DOC)
 async def put_verification_station(session_id: str, name: str, request: Request,
                                    response: Response, rev: int | None = Depends(if_match),
-                                   data: SessionData = Depends(session_data)) -> dict:
+                                   data: SessionData = Depends(session_data),
+                                   cfg: Settings = Depends(settings)) -> dict:
     """Record (or redo) a verification station: multipart upload or {"capture": true}."""
     return etag(response, await _put_station("verification", session_id, name, request, rev,
-                                             data))
+                                             data, cfg))
 
 
 @router.get("/sessions/{session_id}/stations/{name}/image.png",

@@ -72,3 +72,51 @@ def test_reader_errors_carry_no_library_reprs(data, name):
     with pytest.raises(InvalidInputError) as e:
         load_cloud(data, name=name, intrinsics=INTR)
     assert not REPR.search(e.value.message), e.value.message
+
+
+def test_tiff_image_declaring_more_strips_than_it_holds_is_refused():
+    """Found by the images fuzzer: 313 bytes saying 1 310 726 rows (218 455 strips, one
+    present) decoded to a 10 MB zero-filled image through a 47 MB peak."""
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, np.zeros((6, 8), np.uint8), compression="lzw")
+    data = bytearray(buf.getvalue())
+    ifd = struct.unpack_from("<I", data, 4)[0]
+    for k in range(struct.unpack_from("<H", data, ifd)[0]):
+        at = ifd + 2 + 12 * k
+        tag, typ = struct.unpack_from("<HH", data, at)
+        if tag == 257:  # ImageLength
+            struct.pack_into("<I" if typ == 4 else "<H", data, at + 8, 1_310_726)
+    with pytest.raises(InvalidInputError) as e:
+        load_image(bytes(data), name="x.tif")
+    assert e.value.fields["message_code"] == "err_tiff_missing_strips", e.value.message
+
+
+@pytest.mark.parametrize("detail", [
+    "header " + repr(bytes(range(256)) * 256),  # a 64 KB zip member name, as zipfile says it
+    "/a" * 32000,  # a path-like run with no library path in it
+])
+def test_error_detail_scrubbing_is_linear(detail):
+    """Found by the npz fuzzer: the bytes-repr pattern backtracked exponentially on a long
+    repr full of backslashes, the library-path pattern was quadratic on "/a/a/a…"; one
+    BadZipFile text took minutes."""
+    import time
+
+    t0 = time.perf_counter()
+    out = plain_detail(detail)
+    assert time.perf_counter() - t0 < 1.0 and "\\x" not in out
+
+
+def test_bundle_zip_member_with_an_empty_name_is_not_a_crash():
+    """Found by the bundle fuzzer (case 7 580): a member named "" made ZipInfo.is_dir()
+    raise IndexError out of read_bundle; now it is skipped and the bundle judged as usual."""
+    import zipfile
+
+    from calib_core.errors import CalibError
+    from calib_core.formats import read_bundle
+
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as z:
+        z.writestr("session.json", b"{}")
+        z.writestr(zipfile.ZipInfo(""), b"data")
+    with pytest.raises(CalibError, match="session.json"):
+        read_bundle(buf.getvalue())
