@@ -23,7 +23,7 @@ test: $(STAMP)
 	bash scripts/ensure-pdf-tools.sh
 	bash scripts/ensure-postgres.sh
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 test-mistakes: $(STAMP)
 	GANTRYCAL_MISTAKE_SWEEP=1 $(PY) -m pytest -q tests/core/test_consistency.py
