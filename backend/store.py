@@ -292,6 +292,30 @@ _SESSION_BODY_FIELDS = (
 )
 
 
+class CalibrationLookups:
+    """The calibration reads every SQL store answers alike: one ``_select_cals(where, args)``
+    per store (its connection and locking), the statements of its dialect in ``sql``."""
+
+    sql: store_sql.Statements
+
+    def _select_cals(self, where: str, args: tuple) -> list[CalibrationRec]:
+        raise NotImplementedError
+
+    def list_calibrations(self, robot_id=None, camera_id=None):
+        return self._select_cals(*self.sql.pair_where(robot_id, camera_id))
+
+    def get_calibration(self, calibration_id: int):
+        cals = self._select_cals(self.sql.by("id"), (int(calibration_id),))
+        return cals[0] if cals else None
+
+    def find_calibration_by_name(self, name: str):
+        cals = self._select_cals(self.sql.by("name"), (name,))
+        return cals[0] if cals else None
+
+    def active_calibrations(self, robot_id=None, camera_id=None):
+        return self._select_cals(*self.sql.pair_where(robot_id, camera_id, active=True))
+
+
 class BlobFiles:
     """Content-hashed blob files under ``blob_dir`` (shared by both stores). The subclass sets
     ``_lock`` and ``blob_dir``, calls :meth:`_init_blobs`, yields every text column that may
@@ -392,10 +416,11 @@ class BlobFiles:
         return removed, freed
 
 
-class SqliteStore(BlobFiles, Store):
+class SqliteStore(CalibrationLookups, BlobFiles, Store):
     """SQLite (WAL, synchronous=FULL) + content-hashed blob files under ``data_dir``."""
 
     kind = "sqlite"
+    sql = SQL
 
     def __init__(self, data_dir: Path, cell_id: str | None = None) -> None:
         self.data_dir = Path(data_dir)
@@ -528,20 +553,6 @@ class SqliteStore(BlobFiles, Store):
         with self._lock:
             rows = self._db.execute(SQL.select_cals(where), args).fetchall()
         return [store_sql.calibration_from_row(r) for r in rows]
-
-    def list_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*SQL.pair_where(robot_id, camera_id))
-
-    def get_calibration(self, calibration_id: int):
-        cals = self._select_cals(SQL.by("id"), (int(calibration_id),))
-        return cals[0] if cals else None
-
-    def find_calibration_by_name(self, name: str):
-        cals = self._select_cals(SQL.by("name"), (name,))
-        return cals[0] if cals else None
-
-    def active_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*SQL.pair_where(robot_id, camera_id, active=True))
 
     def activate_calibration(self, calibration_id: int, actor: str | None = None):
         with self._lock, _tx(self._db) as db:

@@ -39,6 +39,7 @@ from .store import (
     _BLOB_REFERENCES,
     PHASES,
     BlobFiles,
+    CalibrationLookups,
     CalibrationRec,
     NameTaken,
     RevisionConflict,
@@ -82,10 +83,11 @@ def _reason(e: BaseException) -> str:
     return (text[0] if text else type(e).__name__)[:300]
 
 
-class PostgresStore(BlobFiles, Store):
+class PostgresStore(CalibrationLookups, BlobFiles, Store):
     """PostgreSQL rows + content-hashed blob files under ``data_dir`` (this cell's)."""
 
     kind = "postgresql"
+    sql = SQL
 
     def __init__(self, url: str, data_dir: Path, *, cell_id: str | None = None,
                  upgrade: bool = False, pool_size: int = 8, wait_s: float = 3.0) -> None:
@@ -314,20 +316,6 @@ class PostgresStore(BlobFiles, Store):
         with self._tx() as conn:
             rows = conn.execute(SQL.select_cals(where), args).fetchall()
         return [store_sql.calibration_from_row(r) for r in rows]
-
-    def list_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*SQL.pair_where(robot_id, camera_id))
-
-    def get_calibration(self, calibration_id: int):
-        cals = self._select_cals(SQL.by("id"), (int(calibration_id),))
-        return cals[0] if cals else None
-
-    def find_calibration_by_name(self, name: str):
-        cals = self._select_cals(SQL.by("name"), (name,))
-        return cals[0] if cals else None
-
-    def active_calibrations(self, robot_id=None, camera_id=None):
-        return self._select_cals(*SQL.pair_where(robot_id, camera_id, active=True))
 
     def activate_calibration(self, calibration_id: int, actor: str | None = None):
         with self._tx() as conn:

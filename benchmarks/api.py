@@ -27,13 +27,12 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._live import API, free_port, request  # noqa: E402
+from benchmarks._live import API, free_port, multipart, request  # noqa: E402
 from calib_core.formats import bundle_to_zip_bytes, write_npy  # noqa: E402
 from calib_core.formats.images import encode_png  # noqa: E402
 from calib_core.simulate import simulate_session  # noqa: E402
@@ -121,20 +120,6 @@ def bench_transform(port, clients, seconds, n_points):
     }
 
 
-def multipart(fields: dict, files: dict) -> tuple[bytes, str]:
-    boundary = uuid.uuid4().hex
-    parts = []
-    for k, v in fields.items():
-        parts.append(f'--{boundary}\r\nContent-Disposition: form-data; name="{k}"\r\n\r\n'
-                     f"{v}\r\n".encode())
-    for k, (fname, data) in files.items():
-        parts.append(f'--{boundary}\r\nContent-Disposition: form-data; name="{k}"; '
-                     f'filename="{fname}"\r\nContent-Type: application/octet-stream\r\n\r\n'
-                     .encode() + data + b"\r\n")
-    parts.append(f"--{boundary}--\r\n".encode())
-    return b"".join(parts), f"multipart/form-data; boundary={boundary}"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0)
@@ -176,7 +161,8 @@ def run(args, store: str | None) -> int:
                                    {"Content-Type": "application/zip"})
             assert status == 201, data[:300]
             sid = json.loads(data)["id"]
-            status, data = request(conn, "POST", f"{API}/sessions/{sid}/accept", {})
+            status, data = request(conn, "POST", f"{API}/sessions/{sid}/accept",
+                                   {"accepted_by": "bench"})
             assert status == 200, data[:300]
 
             rows = []
@@ -191,7 +177,8 @@ def run(args, store: str | None) -> int:
                                        bundle_to_zip_bytes(session),
                                        {"Content-Type": "application/zip"})
                 sid_b = json.loads(data)["id"]
-                status, data = request(conn, "POST", f"{API}/sessions/{sid_b}/accept", {})
+                status, data = request(conn, "POST", f"{API}/sessions/{sid_b}/accept",
+                                       {"accepted_by": "bench"})
                 ids = [json.loads(data)["calibration"]["id"]]
                 status, data = request(conn, "GET", f"{API}/calibrations")
                 ids.append(next(c["id"] for c in json.loads(data) if c["id"] != ids[0]))

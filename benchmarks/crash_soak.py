@@ -30,22 +30,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._live import API, Server, request  # noqa: E402
+from benchmarks._live import API, Server, multipart, request  # noqa: E402
 from calib_core.formats import write_npy  # noqa: E402
 from calib_core.formats.images import encode_png  # noqa: E402
 from calib_core.simulate import simulate_session  # noqa: E402
-
-
-def multipart(fields: dict, files: dict) -> tuple[bytes, str]:
-    boundary = "gantrycal-crash-soak"
-    parts = [f'--{boundary}\r\nContent-Disposition: form-data; name="{k}"\r\n\r\n{v}\r\n'
-             .encode() for k, v in fields.items()]
-    for k, (fname, data) in files.items():
-        parts.append(f'--{boundary}\r\nContent-Disposition: form-data; name="{k}"; '
-                     f'filename="{fname}"\r\nContent-Type: application/octet-stream\r\n\r\n'
-                     .encode() + data + b"\r\n")
-    parts.append(f"--{boundary}--\r\n".encode())
-    return b"".join(parts), f"multipart/form-data; boundary={boundary}"
 
 
 def flow_steps(session) -> list[tuple]:

@@ -31,8 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks._live import API, Server, request  # noqa: E402
-from benchmarks.crash_soak import multipart  # noqa: E402
+from benchmarks._live import API, Server, multipart, request  # noqa: E402
 from calib_core.formats import bundle_to_zip_bytes, write_npy  # noqa: E402
 from calib_core.formats.images import encode_png  # noqa: E402
 from calib_core.simulate import simulate_session  # noqa: E402
