@@ -60,6 +60,8 @@ def test_mirrored_names_are_named_and_fixed_in_one_click(live_server, make_page,
     shot(page, shots, "mistake-3-fixed")
     # zh-CN: the same block in the operator's language (touch C taken on corner D)
     page.locator("#lang-toggle").click()
+    # the language is stored once its sentences are loaded: wait for it before the reload
+    page.wait_for_function("document.documentElement.lang === 'zh-CN'")
     idle(page)
     call(f"{api}/touches/C", "PUT", {"base": touches["D"]["base"]})
     page.reload(wait_until="domcontentloaded")
