@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 
 from .board import Board
-from .diagnostics import board_rigidity
 from .errors import DegenerateDataError
 from .messages import sentence
+from .moves import moves_from_first
 from .solve import StationObservation
 
 AXES = "XYZ"
@@ -61,27 +61,46 @@ class Systematics:
 
 
 def _mean_displacements(stations: list[StationObservation]):
-    p0 = stations[0]
-    D, M = [], []
-    for s in stations[1:]:
-        common = p0.visible & s.visible
-        if common.sum() < 3:
-            continue
-        D.append(np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0))
-        M.append(s.tcp - p0.tcp)
-    return np.array(D), np.array(M)
+    """(D, M): camera-side displacement and commanded move of each station from the first."""
+    mv = moves_from_first(stations)
+    return mv.seen_mm, mv.commanded_mm
+
+
+def board_scales_ppm(stations: list[StationObservation], board: Board) -> np.ndarray:
+    """Similarity scale (ppm) of the lifted board against the printed one, per station with
+    ≥ 4 circles, in station order: ``board_rigidity(...)["scale_ppm"]`` of each, for all
+    stations at once.
+
+    The Umeyama scale of the best rotation R of the centred board points b onto the centred
+    camera points p is ``Σ p·(R b) / Σ |b|²``; with ``H = Σ b pᵀ = U S Vᵀ`` the numerator is
+    ``trace(R H) = S₁ + S₂ + det·S₃`` (det the sign that keeps R proper), so one batched SVD of
+    3×3 matrices gives every station's scale (equal to the per-station fit to ~1e-9 ppm).
+    """
+    if not stations:
+        return np.zeros(0)
+    C = np.stack([s.centres_cam for s in stations])  # (n, N, 3)
+    ok = np.all(np.isfinite(C), axis=2)
+    keep = np.flatnonzero(ok.sum(axis=1) >= 4)
+    if not len(keep):
+        return np.zeros(0)
+    w = ok[keep].astype(float)[..., None]  # (k, N, 1)
+    n = w.sum(axis=1)  # (k, 1)
+    B = board.points_mm()[None]  # (1, N, 3)
+    P = np.where(w > 0, C[keep], 0.0)
+    Bc = (B - (w * B).sum(axis=1, keepdims=True) / n[:, None]) * w
+    Pc = (P - P.sum(axis=1, keepdims=True) / n[:, None]) * w
+    H = np.einsum("kni,knj->kij", Bc, Pc)
+    U, S, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    scale = (S[:, 0] + S[:, 1] + d * S[:, 2]) / (Bc**2).sum(axis=(1, 2))
+    return (scale - 1.0) * 1e6
 
 
 def estimate_systematics(
     stations: list[StationObservation], board: Board, *, robot_sigma_mm: float = 0.01
 ) -> Systematics:
     """Estimate sensor scale, squareness and axis scales with honest 1σ (module docstring)."""
-    scales = []
-    for s in stations:
-        rig = board_rigidity(s.centres_cam, board)
-        if rig is not None:
-            scales.append(rig["scale_ppm"])
-    scales = np.array(scales)
+    scales = board_scales_ppm(stations, board)
     s_ppm = float(scales.mean()) if len(scales) else float("nan")
     s_sig = float(scales.std(ddof=1) / np.sqrt(len(scales))) if len(scales) > 1 else float("nan")
 
@@ -169,8 +188,33 @@ def _sentences(s: Systematics, n_stations: int) -> list[tuple[str, dict, str, di
     return out
 
 
+#: check_protocol: the camera saw two moves this close in direction (deg) ...
+SAME_WAY_CAMERA_DEG = 15.0
+#: ... although the robot says they are at least this far apart (deg)
+SAME_WAY_ROBOT_DEG = 45.0
+
+
+def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle between the lines of two vectors, 0–90° (the sign of a move is not compared)."""
+    return float(np.degrees(np.arccos(np.clip(abs(u @ v) / np.linalg.norm(u)
+                                              / np.linalg.norm(v), -1, 1))))
+
+
+def _line_cosines(V: np.ndarray) -> np.ndarray:
+    """|cos| of the angle between the lines of every pair of rows of V (k, 3): (k, k)."""
+    U = V / np.linalg.norm(V, axis=1)[:, None]
+    return np.abs(U @ U.T)
+
+
 def check_protocol(stations: list[StationObservation]) -> None:
     """Gross protocol mistakes as clear errors, before any solving.
+
+    Each station's move from P0 is checked for its unit (seen / commanded length), then every
+    pair of moves for "the camera saw them the same way although the robot says otherwise".
+    The pairs are screened with one k×k product of unit vectors (microseconds at 200 stations,
+    where a loop over the 20 000 pairs took 0.3 s); the few pairs near or past the thresholds
+    are then decided one by one, in the order of the loop this replaces, with its arithmetic,
+    so the same pair is named.
 
     Raises
     ------
@@ -178,40 +222,41 @@ def check_protocol(stations: list[StationObservation]) -> None:
         Clouds in the wrong unit (moves ~1000× off), two moves the camera saw in the same
         direction although the robot says otherwise (e.g. PY moved along X).
     """
-    p0 = stations[0]
-    disp = {}
-    for s in stations[1:]:
-        common = p0.visible & s.visible
-        if common.sum() < 3:
-            continue
-        d = np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0)
-        m = s.tcp - p0.tcp
-        ratio = np.linalg.norm(d) / max(np.linalg.norm(m), 1e-12)
-        if ratio < 0.05 or ratio > 20:
+    mv = moves_from_first(stations)
+    seen = np.linalg.norm(mv.seen_mm, axis=1)
+    commanded = np.linalg.norm(mv.commanded_mm, axis=1)
+    ratios = seen / np.maximum(commanded, 1e-12)
+    bad = np.flatnonzero((ratios < 0.05) | (ratios > 20))
+    if len(bad):  # the first station in order, as the station-by-station check named it
+        k = bad[0]
+        name, ratio = stations[mv.index[k]].name, float(ratios[k])
+        raise DegenerateDataError(
+            message_code="err_units_move_ratio_" + ("metres" if ratio < 0.05 else "mm"),
+            params={"station": name, "seen": f"{seen[k]:.4g}",
+                    "mm": f"{commanded[k]:.1f}", "ratio": f"{ratio:.4g}"},
+            hint_code="hint_units_session_json",
+            station=name,
+            ratio=ratio,
+        )
+    if len(mv.index) < 2:
+        return
+    names = [stations[i].name for i in mv.index]
+    D, M = mv.seen_mm, mv.commanded_mm
+    # screen with a margin of 1e-9 in cos (≈ 1e-7° here) for the rounding of the product;
+    # NaN (a zero vector) screens out, as it failed both comparisons in the loop
+    margin = 1e-9
+    with np.errstate(invalid="ignore", divide="ignore"):
+        near = ((_line_cosines(D) > np.cos(np.radians(SAME_WAY_CAMERA_DEG)) - margin)
+                & (_line_cosines(M) < np.cos(np.radians(SAME_WAY_ROBOT_DEG)) + margin))
+    for i, j in np.argwhere(np.triu(near, 1)):  # row-major: the loop's order of pairs
+        cam, rob = _angle_deg(D[i], D[j]), _angle_deg(M[i], M[j])
+        if cam < SAME_WAY_CAMERA_DEG and rob > SAME_WAY_ROBOT_DEG:
             raise DegenerateDataError(
-                message_code="err_units_move_ratio_" + ("metres" if ratio < 0.05 else "mm"),
-                params={"station": s.name, "seen": f"{np.linalg.norm(d):.4g}",
-                        "mm": f"{np.linalg.norm(m):.1f}", "ratio": f"{ratio:.4g}"},
-                hint_code="hint_units_session_json",
-                station=s.name,
-                ratio=float(ratio),
+                message_code="err_moves_same_way",
+                params={"a": names[i], "b": names[j], "deg": f"{rob:.0f}"},
+                hint_code="hint_moves_recapture", hint_params={"station": names[j]},
+                stations=[names[i], names[j]],
             )
-        disp[s.name] = (d, m)
-    names = list(disp)
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            (di, mi), (dj, mj) = disp[names[i]], disp[names[j]]
-            cam = np.degrees(np.arccos(np.clip(abs(di @ dj) / np.linalg.norm(di)
-                                               / np.linalg.norm(dj), -1, 1)))
-            rob = np.degrees(np.arccos(np.clip(abs(mi @ mj) / np.linalg.norm(mi)
-                                               / np.linalg.norm(mj), -1, 1)))
-            if cam < 15 and rob > 45:
-                raise DegenerateDataError(
-                    message_code="err_moves_same_way",
-                    params={"a": names[i], "b": names[j], "deg": f"{rob:.0f}"},
-                    hint_code="hint_moves_recapture", hint_params={"station": names[j]},
-                    stations=[names[i], names[j]],
-                )
 
 
 def check_move_signs(stations: list[StationObservation]) -> None:
