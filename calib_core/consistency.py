@@ -23,6 +23,7 @@ off (no named mistake, the rest consistent without it) is left to the solver's r
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -81,17 +82,67 @@ class StationShape:
     faces_camera: bool  # the printed face (board +z) points toward the camera origin
 
 
-_SHAPES: dict[tuple, StationShape | None] = {}
+_SHAPES: dict[Board, dict[bytes, StationShape | None]] = {}
+_SHAPES_KEPT = 2048  # memo entries per board (a few per station and hypothesis; ~1.5 kB each)
+_SHAPES_BOARDS = 8  # boards memoised at once
+_MISSING = object()
 
 
 def _shape(board: Board, centres_cam: np.ndarray) -> StationShape | None:
     """:func:`station_shape`, memoised on the exact centres (hypotheses reuse stations)."""
-    key = (board, centres_cam.tobytes())
-    if key not in _SHAPES:
-        if len(_SHAPES) > 256:
-            _SHAPES.clear()
-        _SHAPES[key] = station_shape(board, centres_cam)
-    return _SHAPES[key]
+    return _shapes(board, [centres_cam])[0]
+
+
+def _shapes(board: Board, centres: list[np.ndarray]) -> list[StationShape | None]:
+    """:func:`_shape` of many stations' centres; those not memoised yet are fitted together
+    (:func:`station_shapes`), so the cost per station stays flat as stations are added."""
+    if board not in _SHAPES and len(_SHAPES) >= _SHAPES_BOARDS:
+        _SHAPES.clear()
+    memo = _SHAPES.setdefault(board, {})
+    keys = [c.tobytes() for c in centres]
+    found = {k: v for k in keys if (v := memo.get(k, _MISSING)) is not _MISSING}
+    todo = {k: c for k, c in zip(keys, centres, strict=True) if k not in found}
+    if todo:
+        new = dict(zip(todo, station_shapes(board, list(todo.values())), strict=True))
+        if len(memo) + len(new) > _SHAPES_KEPT:
+            memo.clear()
+        memo.update(new)
+        found.update(new)
+    return [found[k] for k in keys]
+
+
+def station_shapes(board: Board, centres: list[np.ndarray]) -> list[StationShape | None]:
+    """:func:`station_shape` of each station's centres (N, 3), all in one batch of 3×3 SVDs.
+
+    The same arithmetic as the per-station fit, on zero-padded (k, N, 3) arrays; equal to it to
+    rounding (1e-13 mm here)."""
+    if not centres:
+        return []
+    C = np.stack(centres).astype(float)  # (n, N, 3)
+    ok = np.all(np.isfinite(C), axis=2)
+    out: list[StationShape | None] = [None] * len(C)
+    keep = np.flatnonzero(ok.sum(axis=1) >= 4)
+    if not len(keep):
+        return out
+    w = ok[keep].astype(float)[..., None]  # (k, N, 1)
+    n = w.sum(axis=1)[:, None]  # (k, 1, 1)
+    Q = board.points_mm()[None] * w
+    P = np.where(w > 0, C[keep], 0.0)
+    qm, cm = Q.sum(axis=1, keepdims=True) / n, P.sum(axis=1, keepdims=True) / n
+    Qc, Pc = (Q - qm) * w, (P - cm) * w
+    U, _, Vt = np.linalg.svd(np.einsum("kni,knj->kij", Pc, Qc))  # Σ (c − c̄)(q − q̄)ᵀ
+    d = np.sign(np.linalg.det(U @ Vt))
+    d[d == 0] = 1.0
+    R = (U * np.stack([np.ones_like(d), np.ones_like(d), d], axis=1)[:, None, :]) @ Vt
+    t = cm[:, 0] - np.einsum("kij,kj->ki", R, qm[:, 0])
+    res = (P - np.einsum("kij,knj->kni", R, Q) - t[:, None]) * w
+    rms = np.sqrt((res**2).sum(axis=(1, 2)) / n[:, 0, 0])
+    scale = np.sqrt((Pc**2).sum(axis=(1, 2))) / np.maximum(np.sqrt((Qc**2).sum(axis=(1, 2))),
+                                                          1e-12)
+    faces = np.einsum("ki,ki->k", R[:, :, 2], cm[:, 0]) < 0
+    for j, i in enumerate(keep):
+        out[i] = StationShape(R[j], t[j], float(rms[j]), float(scale[j]), bool(faces[j]))
+    return out
 
 
 def station_shape(board: Board, centres_cam: np.ndarray) -> StationShape | None:
@@ -149,7 +200,7 @@ class RigidFit:
 
 def camera_sigma_mm(board: Board, stations: list[StationObservation]) -> float:
     """Camera-point noise per axis, mm, from the board's rigidity in each station (clipped)."""
-    rms = [s.rms_mm for s in (_shape(board, o.centres_cam) for o in stations) if s]
+    rms = [s.rms_mm for s in _shapes(board, [o.centres_cam for o in stations]) if s]
     if not rms:
         return CAMERA_SIGMA_MM[1]
     return float(np.clip(np.median(rms) / np.sqrt(3), *CAMERA_SIGMA_MM))
@@ -194,7 +245,7 @@ def fit_rigid(
     ``refine=False``: a start whose worst disagreement is above ``PRUNE``× the tolerance is
     returned unrefined (it cannot become consistent; this keeps the alternatives cheap)."""
     noise = noise or NoiseModel()
-    shapes = [_shape(board, o.centres_cam) for o in stations]
+    shapes = _shapes(board, [o.centres_cam for o in stations])
     stations = [o for o, sh in zip(stations, shapes, strict=True) if sh is not None]
     shapes = [sh for sh in shapes if sh is not None]
     if not stations or not touches:
@@ -206,19 +257,17 @@ def fit_rigid(
     sc = float(np.hypot(sc, noise.robot_mm))
     st = float(max(noise.touch_mm, 0.02))
     q = board.points_mm()
-    C, TCP, QC, owner, sub = [], [], [], [], []
     per_station = max(4, FIT_POINTS // len(stations))
-    for i, o in enumerate(stations):
-        vis = np.flatnonzero(o.visible)
-        C.append(o.centres_cam[vis])
-        TCP.append(np.repeat(o.tcp[None], len(vis), axis=0))
-        QC.append(q[vis])
-        owner.append(np.full(len(vis), i))
-        keep = np.zeros(len(vis), bool)  # spread circles of each station, corners included
-        keep[np.unique(np.linspace(0, len(vis) - 1, min(per_station, len(vis))).round()
-                       .astype(int))] = True
-        sub.append(keep)
-    C, TCP, QC, owner, sub = map(np.concatenate, (C, TCP, QC, owner, sub))
+    # every station's visible circles, station by station in order (one pass, no loop)
+    CC = np.stack([o.centres_cam for o in stations])  # (n, N, 3)
+    vis = np.all(np.isfinite(CC), axis=2)
+    count = vis.sum(axis=1)
+    C = CC[vis]
+    TCP = np.repeat(np.array([o.tcp for o in stations], dtype=float), count, axis=0)
+    QC = np.broadcast_to(q, CC.shape)[vis]
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])  # each station's first row
+    # spread circles of each station, corners included
+    sub = np.concatenate([_spread(int(k), per_station) for k in count])
     P = np.array([t.base for t in touches])
     QT = q[[t.index for t in touches]]
     Cs, TCPs, QCs = C[sub], TCP[sub], QC[sub]
@@ -288,7 +337,8 @@ def fit_rigid(
         R, T, Rb, tb = starts[0][1]
     rc, rt = residuals(R, T, Rb, tb)
     norms_c = np.linalg.norm(rc, axis=1) * sc
-    worst = {o.name: float(norms_c[owner == i].max()) for i, o in enumerate(stations)}
+    worst = dict(zip([o.name for o in stations],
+                     map(float, np.maximum.reduceat(norms_c, first)), strict=True))
     sides = []
     for o, sh in zip(stations, shapes, strict=True):
         if not sh.faces_camera:
@@ -301,6 +351,17 @@ def fit_rigid(
     return RigidFit(R, T, Rb, tb, worst, [float(v) for v in np.linalg.norm(rt, axis=1) * st],
                     sides, max(GROSS_MM, K_SIGMA * np.sqrt(3) * sc),
                     max(GROSS_MM, K_SIGMA * np.sqrt(3) * st))
+
+
+@functools.lru_cache(maxsize=256)
+def _spread(count: int, per_station: int) -> np.ndarray:
+    """Which of a station's ``count`` visible circles enter the fit: ``per_station`` spread
+    evenly, first and last included (bool (count,), read-only; shared between calls)."""
+    keep = np.zeros(count, bool)
+    keep[np.unique(np.linspace(0, count - 1, min(per_station, count)).round()
+                   .astype(int))] = True
+    keep.flags.writeable = False
+    return keep
 
 
 def skew_rows(V: np.ndarray) -> np.ndarray:
@@ -425,7 +486,7 @@ def _touch_hypotheses(board: Board, touches) -> list[Hypothesis]:
 def _suspect_stations(board: Board, touches, stations) -> list[int]:
     """Stations whose move disagrees with the camera under the rotation the touches give
     (indices; all of them when the touches cannot give it). Prunes the station hypotheses."""
-    shapes = [_shape(board, o.centres_cam) for o in stations]
+    shapes = _shapes(board, [o.centres_cam for o in stations])
     idx = [t.index for t in touches]
     if len(set(idx)) < 3:
         return list(range(len(stations)))
@@ -627,7 +688,8 @@ def analyse(
     enough with three touches. Returns ``checked=False`` when there is too little to tell.
     """
     noise = noise or NoiseModel()
-    stations = [o for o in stations if _shape(board, o.centres_cam) is not None]
+    stations = [o for o, sh in zip(stations, _shapes(board, [o.centres_cam for o in stations]),
+                                   strict=True) if sh is not None]
     if not stations or len({t.index for t in touches}) < 3:
         return ConsistencyReport(checked=False)
     sigma = camera_sigma_mm(board, stations)
