@@ -10,6 +10,7 @@ import numpy as np
 from .board import Board
 from .lift import _weighted_kabsch
 from .messages import mm
+from .moves import moves_from_first
 from .session import Touch
 from .solve import Diagnostic, SolveResult, StationObservation
 
@@ -212,16 +213,10 @@ def solve_diagnostics(
                        "message_code": f"board_rigidity_{sev}", "params": params})
         )
     # camera-vs-robot move length ratio over all pairs with the first station
-    p0 = stations[0]
-    ratios = []
-    for s in stations[1:]:
-        common = p0.visible & s.visible
-        if common.sum() < 3:
-            continue
-        d_cam = np.linalg.norm(np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0))
-        d_rob = np.linalg.norm(s.tcp - p0.tcp)
-        ratios.append(d_cam / d_rob)
-    if ratios:
+    mv = moves_from_first(stations)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = np.linalg.norm(mv.seen_mm, axis=1) / np.linalg.norm(mv.commanded_mm, axis=1)
+    if len(ratios):
         ppm = (float(np.mean(ratios)) - 1.0) * 1e6
         sev = "warning" if abs(ppm) > 2000 else "info"
         msg = (

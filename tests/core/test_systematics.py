@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from calib_core.errors import DegenerateDataError
 from calib_core.plan import recommended_plan
@@ -167,3 +169,66 @@ def test_estimates_on_a_simulated_session_within_their_sigma():
     assert abs(s.axis_scale_ppm["Y"] - 400) < 3 * s.axis_scale_ppm_sigma["Y"]
     assert abs(s.axis_scale_ppm["X"]) < 3 * s.axis_scale_ppm_sigma["X"]
     assert s.gantry_squareness_deg_sigma["XY"] < 0.015
+
+
+def _check_protocol_pairwise(stations):
+    """check_protocol as it was before issue 10 point 5: a Python loop over every pair."""
+    p0 = stations[0]
+    disp = {}
+    for s in stations[1:]:
+        common = p0.visible & s.visible
+        if common.sum() < 3:
+            continue
+        d = np.mean(s.centres_cam[common] - p0.centres_cam[common], axis=0)
+        m = s.tcp - p0.tcp
+        ratio = np.linalg.norm(d) / max(np.linalg.norm(m), 1e-12)
+        if ratio < 0.05 or ratio > 20:
+            return ("units", s.name)
+        disp[s.name] = (d, m)
+    names = list(disp)
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            (di, mi), (dj, mj) = disp[names[i]], disp[names[j]]
+            cam = np.degrees(np.arccos(np.clip(abs(di @ dj) / np.linalg.norm(di)
+                                               / np.linalg.norm(dj), -1, 1)))
+            rob = np.degrees(np.arccos(np.clip(abs(mi @ mj) / np.linalg.norm(mi)
+                                               / np.linalg.norm(mj), -1, 1)))
+            if cam < 15 and rob > 45:
+                return ("same_way", names[i], names[j], f"{rob:.0f}")
+    return None
+
+
+def _direction(deg):
+    a = np.radians(deg)
+    return np.array([np.cos(a), np.sin(a), 0.0])
+
+
+# angles on both sides of the 15° (camera) and 45° (robot) thresholds, by far and by 1e-7°
+ANGLES = [0.0, 5.0, 14.9999999, 15.0, 15.0000001, 30.0, 44.9999999, 45.0, 45.0000001, 60.0,
+          90.0, 180.0]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(ANGLES), st.sampled_from(ANGLES),
+                          st.floats(20, 60), st.booleans()), min_size=1, max_size=12),
+       st.integers(0, 2**16))
+def test_check_protocol_names_what_the_pairwise_loop_named(moves, seed):
+    """Same refusal (or none), same pair, as the loop over all pairs, also at the thresholds."""
+    rng = np.random.default_rng(seed)
+    c0 = rng.uniform(-50, 50, (6, 3)) + [0, 0, 450]
+    tcp0 = np.array([300.0, 200.0, 0.0])
+    stations = [StationObservation("P0", tcp0, c0)]
+    for k, (cam_deg, rob_deg, length, hide) in enumerate(moves):
+        c = c0 - _direction(cam_deg) * length
+        if hide:  # fewer common circles: not every station's move is compared
+            c[: 4 if k % 2 else 2] = np.nan
+        stations.append(StationObservation(f"S{k + 1}", tcp0 + _direction(rob_deg) * length, c))
+    want = _check_protocol_pairwise(stations)
+    try:
+        check_protocol(stations)
+        got = None
+    except DegenerateDataError as e:
+        p = e.fields["params"]
+        got = (("units", p["station"]) if e.fields["message_code"].startswith("err_units")
+               else ("same_way", p["a"], p["b"], p["deg"]))
+    assert got == want
