@@ -9,9 +9,12 @@ slows caches, so the load is printed) of
 - ``step 2``: the whole :func:`calib_core.pipeline.solve_analyses`, what ``gantrycal solve`` and
   the service run after detection and lifting (consistency check, protocol checks, systematic
   errors, the solve, its diagnostics), defaults (``lsq`` + ``plane``, no corrections);
+- the parts of step 2, each timed alone with the arguments ``solve_analyses`` gives it
+  (:data:`PARTS`), in a second table with their sum and the ratio 50 ÷ 5 stations;
 
 and the ratio of each to its 5-station time. Per session the median over ``--repeats`` runs,
-per row the median over the sessions.
+per row the median over the sessions. Before every timed run the consistency check's memo of
+station poses is emptied, so each run costs what a first solve of that session costs.
 
 Data (``--data rendered``, default): each seed is its own harsh rig (``rig_config("real",
 seed)``, the simulator of accuracy.py, nothing of its truth handed over); stations P0, PX, PY
@@ -54,7 +57,10 @@ sys.path.insert(0, str(ROOT))
 if os.environ.get("GANTRYCAL_CORE"):  # --baseline-rev: that revision's calib_core first
     sys.path.insert(0, os.environ["GANTRYCAL_CORE"])
 
+from calib_core import consistency as _consistency  # noqa: E402
 from calib_core.board import CORNER_NAMES  # noqa: E402
+from calib_core.consistency import check_consistency  # noqa: E402
+from calib_core.diagnostics import solve_diagnostics  # noqa: E402
 from calib_core.options import SolveOptions  # noqa: E402
 from calib_core.pipeline import (  # noqa: E402
     analyse_station,
@@ -65,6 +71,11 @@ from calib_core.pipeline import (  # noqa: E402
 from calib_core.session import Session, Station  # noqa: E402
 from calib_core.simulate import SimRig, rig_config  # noqa: E402
 from calib_core.solve import solve  # noqa: E402
+from calib_core.systematics import (  # noqa: E402
+    check_move_signs,
+    check_protocol,
+    estimate_systematics,
+)
 
 COUNTS = (3, 5, 10, 14, 25, 50, 100, 200)
 SMALL = 14  # stations rendered for the seeds beyond --big-seeds
@@ -135,18 +146,43 @@ def synthetic(n: int, seed: int):
 def _cpu_ms(fn, repeats):
     t = []
     for _ in range(repeats):
+        _consistency._SHAPES.clear()  # no pose memoised by an earlier run of the same session
         c0 = time.process_time()
         fn()
         t.append(time.process_time() - c0)
     return statistics.median(t) * 1e3
 
 
+#: the parts of step 2 as solve_analyses calls them (defaults: no corrections), in its order
+PARTS = ("consistency", "check_protocol", "check_move_signs", "systematics", "solve",
+         "diagnostics")
+
+
+def _parts(session, analyses):
+    """{part: () → None} of one session's step 2 (the arguments solve_analyses gives them)."""
+    board = session.board
+    obs = [a.observation() for a in analyses]
+    touches = touch_observations(board, session.touches)
+    noise = noise_from_meta(session.meta)
+    result = solve(obs, touches, method="lsq", noise=noise)
+    rig = [a.rigidity for a in analyses]
+    return {
+        "consistency": lambda: check_consistency(board, touches, obs, noise=noise),
+        "check_protocol": lambda: check_protocol(obs),
+        "check_move_signs": lambda: check_move_signs(obs),
+        "systematics": lambda: estimate_systematics(obs, board, robot_sigma_mm=noise.robot_mm),
+        "solve": lambda: solve(obs, touches, method="lsq", noise=noise),
+        "diagnostics": lambda: solve_diagnostics(result, obs, board, rigidity=rig),
+    }
+
+
 def times(args, sessions, counts):
-    """{n: {"solve": ms, "step2": ms, "sessions": k}} (medians over sessions)."""
+    """{n: {"solve": ms, "step2": ms, "parts": {part: ms}, "sessions": k}} (medians over
+    sessions)."""
     rows = {}
     options = SolveOptions()
     for n in counts:
-        solve_ms, step_ms = [], []
+        solve_ms, step_ms, part_ms = [], [], {p: [] for p in PARTS}
         if args.data == "synthetic":
             for seed in range(args.seeds):
                 st, tc = synthetic(n, seed)
@@ -156,17 +192,17 @@ def times(args, sessions, counts):
                 if len(analyses) < n:
                     continue
                 part = analyses[:n]
-                obs = [a.observation() for a in part]
-                touches = touch_observations(session.board, session.touches)
-                noise = noise_from_meta(session.meta)
-                solve_ms.append(_cpu_ms(
-                    lambda obs=obs, tc=touches, nz=noise: solve(obs, tc, method="lsq", noise=nz),
-                    args.repeats))
+                fns = _parts(session, part)
+                solve_ms.append(_cpu_ms(fns["solve"], args.repeats))
                 step_ms.append(_cpu_ms(
                     lambda s=session, p=part: solve_analyses(s, p, options), args.repeats))
+                for p in PARTS:
+                    part_ms[p].append(solve_ms[-1] if p == "solve"
+                                      else _cpu_ms(fns[p], args.repeats))
         if solve_ms:
             rows[n] = {"solve": statistics.median(solve_ms),
                        "step2": statistics.median(step_ms) if step_ms else None,
+                       "parts": {p: statistics.median(v) for p, v in part_ms.items() if v},
                        "sessions": len(solve_ms)}
     return rows
 
@@ -256,7 +292,31 @@ def main(argv=None):
             b = base.get(n, {})
             line += f" {_ms(b.get('solve'))} | {_ms(b.get('step2'))} |"
         print(line)
+    if any(r.get("parts") for r in rows.values()):
+        _parts_table(rows, "this code")
+        if base:
+            _parts_table(base, args.baseline_rev)
 
+
+def _parts_table(rows, who):
+    """Step 2 and its parts (median CPU ms) per station count, and 50 ÷ 5 stations."""
+    print(f"\n### Step 2 by part, {who} (median CPU ms)\n")
+    hdr = "| stations | " + " | ".join(PARTS) + " | sum of parts | step 2 |"
+    print(hdr)
+    print("|" + "---|" * (hdr.count("|") - 1))
+
+    def cells(r):
+        p = r.get("parts") or {}
+        total = sum(p.values()) if len(p) == len(PARTS) else None
+        return [_ms(p.get(k)) for k in PARTS] + [_ms(total), _ms(r.get("step2"))]
+
+    for n, r in rows.items():
+        print(f"| {n} | " + " | ".join(cells(r)) + " |")
+    if 5 in rows and 50 in rows:
+        a, b = cells(rows[50]), cells(rows[5])
+        ratio = [f"{float(x) / float(y):.1f}×" if "–" not in (x, y) and float(y) else "–"
+                 for x, y in zip(a, b, strict=True)]
+        print("| 50 ÷ 5 | " + " | ".join(ratio) + " |")
 
 if __name__ == "__main__":
     main()
