@@ -265,3 +265,38 @@ def test_rendered_session_is_refused_with_the_code_and_the_fix_gives_the_truth(m
     true = np.asarray(truth["cam2tool"])
     assert rotation_angle_deg(out.result.R, true[:3, :3]) < 0.05
     assert np.linalg.norm(out.result.T - true[:3, 3]) < 0.3
+
+
+def _station_centres(rng, board, n):
+    """Camera-frame centres of n board poses: noisy, some mirrored, holes, some too sparse."""
+    out = []
+    for i in range(n):
+        R = rotation_from_rotvec(rng.normal(size=3))
+        c = board.points_mm() @ R.T + rng.uniform(-100, 100, 3) + [0, 0, 450]
+        c = c + rng.normal(size=c.shape) * 0.02
+        if i % 4 == 1:
+            c = c * [-1.0, 1.0, 1.0]  # a mirrored cloud: the face turns away
+        c[rng.random(len(c)) < (0.95 if i % 5 == 3 else 0.2)] = np.nan
+        out.append(c)
+    return out
+
+
+def test_batched_station_shapes_equal_the_per_station_fit():
+    """station_shapes (one batch) gives what station_shape gives station by station."""
+    from calib_core.consistency import station_shape, station_shapes
+
+    rng = np.random.default_rng(5)
+    board = Board()
+    centres = _station_centres(rng, board, 23)
+    got = station_shapes(board, centres)
+    want = [station_shape(board, c) for c in centres]
+    assert [g is None for g in got] == [w is None for w in want]
+    assert any(w is None for w in want) and any(w and not w.faces_camera for w in want)
+    for g, w in zip(got, want, strict=True):
+        if w is None:
+            continue
+        np.testing.assert_allclose(g.R, w.R, atol=1e-12)
+        np.testing.assert_allclose(g.t, w.t, atol=1e-9)  # mm
+        assert math.isclose(g.rms_mm, w.rms_mm, abs_tol=1e-12)
+        assert math.isclose(g.scale, w.scale, rel_tol=1e-12)
+        assert g.faces_camera == w.faces_camera

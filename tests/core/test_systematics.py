@@ -232,3 +232,18 @@ def test_check_protocol_names_what_the_pairwise_loop_named(moves, seed):
         got = (("units", p["station"]) if e.fields["message_code"].startswith("err_units")
                else ("same_way", p["a"], p["b"], p["deg"]))
     assert got == want
+
+
+def test_batched_board_scales_equal_board_rigidity():
+    """board_scales_ppm (one batch) gives board_rigidity's scale_ppm station by station."""
+    from calib_core.diagnostics import board_rigidity
+    from calib_core.systematics import board_scales_ppm
+
+    board, st = observe_systematic(4, recommended_plan(P0).tcps, sensor_ppm=250.0, cam=0.01)
+    rng = np.random.default_rng(4)
+    st = [StationObservation(s.name, s.tcp, np.where(
+        rng.random((len(s.centres_cam), 1)) < (0.95 if i == 3 else 0.2), np.nan, s.centres_cam))
+        for i, s in enumerate(st)]
+    want = [r["scale_ppm"] for s in st if (r := board_rigidity(s.centres_cam, board))]
+    assert len(want) == len(st) - 1  # station 3 has fewer than 4 circles left
+    np.testing.assert_allclose(board_scales_ppm(st, board), want, rtol=0, atol=1e-6)  # ppm
