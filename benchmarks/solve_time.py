@@ -230,7 +230,7 @@ def _ratio(rows, n, key):
 
 
 def _ms(v):
-    return "–" if v is None else f"{v:.1f}"
+    return "–" if v is None else f"{v:.1f}" if v >= 1 else f"{v:.2f}"
 
 
 def main(argv=None):
@@ -305,17 +305,16 @@ def _parts_table(rows, who):
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
 
-    def cells(r):
+    def values(r):
         p = r.get("parts") or {}
         total = sum(p.values()) if len(p) == len(PARTS) else None
-        return [_ms(p.get(k)) for k in PARTS] + [_ms(total), _ms(r.get("step2"))]
+        return [p.get(k) for k in PARTS] + [total, r.get("step2")]
 
     for n, r in rows.items():
-        print(f"| {n} | " + " | ".join(cells(r)) + " |")
-    if 5 in rows and 50 in rows:
-        a, b = cells(rows[50]), cells(rows[5])
-        ratio = [f"{float(x) / float(y):.1f}×" if "–" not in (x, y) and float(y) else "–"
-                 for x, y in zip(a, b, strict=True)]
+        print(f"| {n} | " + " | ".join(_ms(v) for v in values(r)) + " |")
+    if 5 in rows and 50 in rows:  # from the unrounded medians
+        ratio = [f"{x / y:.1f}×" if x is not None and y else "–"
+                 for x, y in zip(values(rows[50]), values(rows[5]), strict=True)]
         print("| 50 ÷ 5 | " + " | ".join(ratio) + " |")
 
 if __name__ == "__main__":
