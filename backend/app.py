@@ -39,6 +39,7 @@ from .routers import (
     exports,
     fixes,
     health,
+    options,
     plan,
     preview,
     robot,
@@ -204,7 +205,8 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan, fixes, catalog, preview):
+              transform, sim, events, exports, plan, fixes, catalog, preview,
+              options):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too

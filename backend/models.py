@@ -15,7 +15,7 @@ from pydantic import (
 )
 
 from calib_core import values
-from calib_core.options import DEFAULT_TOLERANCE_MM, LiftMethod, Method
+from calib_core.options import DEFAULT_TOLERANCE_MM, LiftMethod, Method, PlanKind
 from calib_core.values import MAX_COORD_MM
 
 #: a coordinate, mm: a real JSON number (not true/false, not "1"), finite, within ±10⁶ mm
@@ -72,7 +72,7 @@ class SessionIn(_Body):
     touch_sigma_mm: float | None = Field(
         None, ge=1e-4, le=5.0, description="touch accuracy, 1σ per axis mm (solver prior, "
         "default 0.02; estimated from the data where the touches allow)")
-    plan: Literal["recommended", "paper"] | None = Field(
+    plan: PlanKind | None = Field(
         None, description="the stations the wizard and next_move walk; default recommended")
 
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from calib_core.errors import CalibError
 from calib_core.messages import sentence
-from calib_core.plan import StationPlan, max_step_mm, paper_plan, recommended_plan
+from calib_core.plan import PLANS, StationPlan, max_step_mm, paper_plan, recommended_plan
 
 from . import workflow as wf
 from .errors import ApiError, Conflict, NotFound, Unprocessable
@@ -36,7 +36,6 @@ log = logging.getLogger("gantrycal.backend.plc")
 ARRIVAL_TOLERANCE_MM = 0.5
 #: ... and still (no push outside the tolerance) this long after the first push within it
 SETTLE_S = 0.5
-PLANS = ("recommended", "paper")
 #: the smallest step that still determines the rotation (calib_core.plan / routers/plan.py)
 MIN_STEP_MM = 10.0
 
@@ -72,7 +71,7 @@ class _Target:
 
 
 def plan_kind(rec) -> str:
-    return rec.setup.get("plan") or "recommended"
+    return rec.setup.get("plan") or PLANS[0]
 
 
 def station_plan(rec, kind: str) -> StationPlan:

@@ -18,7 +18,7 @@ from calib_core.errors import InvalidInputError
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
 from calib_core.messages import sentence, untranslated
-from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, check_choice
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, PLANS, check_choice
 from calib_core.pipeline import NOISE_SETTINGS, check_touches
 from calib_core.session import Session, Station
 from calib_core.values import Point3, check_point3
@@ -97,8 +97,8 @@ class SessionData:
         lift = body.get("lift") or LIFTS[0]
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
-        plan = body.get("plan") or "recommended"
-        _check_choice("plan", plan, ("recommended", "paper"))
+        plan = body.get("plan") or PLANS[0]
+        _check_choice("plan", plan, PLANS)
         tol = check_tolerance_mm(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         if (self.settings.require_operator and not from_bundle
                 and not (body.get("operator") or "").strip()):

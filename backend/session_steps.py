@@ -12,7 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from calib_core.plan import paper_plan, recommended_plan
+from calib_core.plan import PLANS, paper_plan, recommended_plan
 
 from . import workflow as wf
 
@@ -45,7 +45,7 @@ def step_fields(rec, facts: wf.Facts, *, camera_kind: str, mistake: bool) -> dic
         verification_result="none" if v is None else "stale" if rec.verification_stale
         else "pass" if v.get("passed") else "fail",
         verification_data_stale=any(i.stale for i in items),
-        plan_stations=plan_names(rec.setup.get("plan") or "recommended"),
+        plan_stations=plan_names(rec.setup.get("plan") or PLANS[0]),
         camera_captures=camera_kind != "upload",
         mistake=mistake,
     )

@@ -128,30 +128,39 @@ def check_rigid_export(result: SolveResult, fmt: str) -> None:
 
 @dataclass(frozen=True)
 class Convention:
-    """One way of writing a rotation: ``key``, value ``labels``, ``unit``, formula, who uses it."""
+    """One way of writing a rotation: ``key``, value ``labels``, ``unit``; its title, formula
+    and who uses it are catalog texts (``convention_<key>_title|formula|used_by``: English in
+    the export files, the operator's language in the report)."""
 
     key: str
-    title: str
     labels: tuple[str, ...]
     unit: str
-    formula: str
-    used_by: str
+
+    def text(self, part: str, lang: str = catalog.DEFAULT_LANG) -> str:
+        """``part`` (``title``, ``formula``, ``used_by``) in ``lang``."""
+        return catalog.render(f"convention_{self.key}_{part}", lang=lang)
+
+    @property
+    def title(self) -> str:
+        return self.text("title")
+
+    @property
+    def formula(self) -> str:
+        return self.text("formula")
+
+    @property
+    def used_by(self) -> str:
+        return self.text("used_by")
 
 
+#: the robot-controller conventions, in the order the files list them
 CONVENTIONS: tuple[Convention, ...] = (
-    Convention("euler_zyx_intrinsic", "Euler ZYX intrinsic (\"ABC\")", ("A", "B", "C"), "deg",
-               "R = Rz(A)·Ry(B)·Rx(C)", "KUKA-style A, B, C"),
-    Convention("euler_xyz_fixed", "Euler XYZ fixed axes (\"WPR\")", ("W", "P", "R"), "deg",
-               "R = Rz(R)·Ry(P)·Rx(W)",
-               "FANUC-style W, P, R; ROS/URDF roll, pitch, yaw (in rad there)"),
-    Convention("euler_xyz_intrinsic", "Euler XYZ intrinsic", ("Rx", "Ry", "Rz"), "deg",
-               "R = Rx(Rx)·Ry(Ry)·Rz(Rz)", "Stäubli-style Rx, Ry, Rz"),
-    Convention("quaternion_wxyz", "Quaternion, scalar first", ("w", "x", "y", "z"), "1",
-               "q = w + x·i + y·j + z·k, w ≥ 0", "ABB-style q1..q4, Eigen's constructor order"),
-    Convention("quaternion_xyzw", "Quaternion, scalar last", ("x", "y", "z", "w"), "1",
-               "same q, w last, w ≥ 0", "ROS geometry_msgs, tf2, SciPy as_quat()"),
-    Convention("axis_angle", "Axis-angle (rotation vector)", ("rx", "ry", "rz"), "rad",
-               "R = exp([r]×), |r| = angle ≤ π", "UR-style pose rotation (rx, ry, rz)"),
+    Convention("euler_zyx_intrinsic", ("A", "B", "C"), "deg"),
+    Convention("euler_xyz_fixed", ("W", "P", "R"), "deg"),
+    Convention("euler_xyz_intrinsic", ("Rx", "Ry", "Rz"), "deg"),
+    Convention("quaternion_wxyz", ("w", "x", "y", "z"), "1"),
+    Convention("quaternion_xyzw", ("x", "y", "z", "w"), "1"),
+    Convention("axis_angle", ("rx", "ry", "rz"), "rad"),
 )
 CONVENTION_KEYS = tuple(c.key for c in CONVENTIONS)
 

@@ -14,6 +14,7 @@ from typing import Any, get_args
 
 from .errors import InvalidInputError
 from .lift import LiftMethod
+from .plan import PLANS, PlanKind
 from .solve import Method
 from .verify import DEFAULT_TOLERANCE_MM
 
@@ -21,9 +22,23 @@ from .verify import DEFAULT_TOLERANCE_MM
 METHODS: tuple[str, ...] = get_args(Method)
 #: the lift methods, the default first
 LIFTS: tuple[str, ...] = get_args(LiftMethod)
+#: every choice a client offers (``GET /options``, the wizard's buttons): name → the core
+#: ``Literal``'s values, the default first; display names are catalog codes (choice_label_code)
+CHOICES: dict[str, tuple[str, ...]] = {"method": METHODS, "lift": LIFTS, "plan": PLANS}
 
-__all__ = ["DEFAULT_TOLERANCE_MM", "LIFTS", "METHODS", "LiftMethod", "Method", "SolveOptions",
-           "check_choice", "defaults"]
+__all__ = ["CHOICES", "DEFAULT_TOLERANCE_MM", "FLAGS", "LIFTS", "METHODS", "PLANS",
+           "LiftMethod", "Method", "PlanKind", "SolveOptions", "check_choice",
+           "choice_label_code", "defaults", "flag_label_code"]
+
+
+def choice_label_code(name: str, value: str) -> str:
+    """The catalog code of a choice's display name: ``choice_method_lsq``."""
+    return f"choice_{name}_{value}"
+
+
+def flag_label_code(name: str) -> str:
+    """The catalog code of an on/off solve option's display name: ``choice_flag_fit_board``."""
+    return f"choice_flag_{name}"
 
 
 def defaults() -> dict[str, Any]:
@@ -51,8 +66,8 @@ class SolveOptions:
     model fitted to them.
     """
 
-    method: Method = "lsq"
-    lift: LiftMethod = "plane"
+    method: Method = METHODS[0]  # type: ignore[assignment]  # the Literal's first value
+    lift: LiftMethod = LIFTS[0]  # type: ignore[assignment]
     correct_sensor_scale: bool = False
     correct_axes: bool = False
     fit_board: bool = False
@@ -88,3 +103,7 @@ class SolveOptions:
         merged.update({k: v for k, v in (d or {}).items() if k in names and v is not None})
         return cls(**merged)
 
+
+
+#: the solve's on/off options (the bool fields of :class:`SolveOptions`, all off by default)
+FLAGS: tuple[str, ...] = tuple(f.name for f in fields(SolveOptions) if f.type in (bool, "bool"))

@@ -14,12 +14,17 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 
 from .errors import DegenerateDataError
 
 DEFAULT_STEP_MM = 40.0
+
+#: the station plans a session walks, the default first (API, wizard, PLC planner)
+PlanKind = Literal["recommended", "paper"]
+PLANS: tuple[str, ...] = get_args(PlanKind)
 
 
 @dataclass

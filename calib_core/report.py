@@ -41,6 +41,7 @@ import numpy as np
 from . import __version__, catalog
 from .errors import CalibError, InvalidInputError
 from .exports import CONVENTIONS, robot_conventions
+from .options import choice_label_code
 from .session import Session
 from .transforms import nearest_rotation
 
@@ -383,8 +384,10 @@ def _result_section(result) -> str:
         digits = 4 if c.unit == "deg" else 6
         vals = ", ".join(f"{lab} {x:+.{digits}f}" for lab, x in zip(c.labels, v, strict=True))
         unit = "" if c.unit == "1" else f" {c.unit}"
-        rot_rows.append(f"<tr><td>{_e(c.title)}</td><td class='mono'>{_e(vals)}{unit}</td>"
-                        f"<td class='small'>{_e(c.formula)}<br>{_e(c.used_by)}</td></tr>")
+        lang = _LANG.get()
+        rot_rows.append(f"<tr><td>{_e(c.text('title', lang))}</td>"
+                        f"<td class='mono'>{_e(vals)}{unit}</td><td class='small'>"
+                        f"{_e(c.text('formula', lang))}<br>{_e(c.text('used_by', lang))}</td></tr>")
     note = ""
     if ortho > 1e-9:
         text = _t("report_not_orthonormal", dev=f"{ortho:.1e}", method=result.method)
@@ -419,8 +422,8 @@ def _setup_section(session: Session, result, outcome) -> str:
     ])
     noise = result.options.get("noise") or {}
     method = _kv([
-        (_t("report_method"), _e(result.method)),
-        (_t("report_lift"), _e(outcome.lift)),
+        (_t("report_method"), _choice("method", result.method)),
+        (_t("report_lift"), _choice("lift", outcome.lift)),
         (_t("report_stations_used"), _e(", ".join(result.stations_used))),
         # the solve's noise replaces the camera RMS row (its camera σ is that number)
         (_t("report_noise_used"), _noise_used_html(result)) if getattr(result, "noise", None)
@@ -432,11 +435,30 @@ def _setup_section(session: Session, result, outcome) -> str:
             f"</div><div><h2>{_t('report_method_title')}</h2>" + method + "</div></div>")
 
 
+def _choice(name: str, value: str | None) -> str:
+    """A solve choice as its display name in the report's language, the value beside it (the
+    name the CLI flag and the API take)."""
+    code = choice_label_code(name, value or "")
+    if not catalog.has(code):
+        return _e(value)
+    return f"{_t(code)} <span class='small mono'>{_e(value)}</span>"
+
+
+def _noise_word(kind: str, key: str) -> str:
+    """A noise group (camera, robot, touch) or source (estimated, prior) in the report's
+    language; an unknown key as it is."""
+    code = f"report_noise_{kind}_{key}"
+    return catalog.render(code, lang=_LANG.get()) if catalog.has(code) else key
+
+
 def _noise_text(noise: dict) -> str | None:
-    names = {"robot_mm": "robot", "touch_mm": "touch", "camera_mm": "camera"}
-    parts = [f"{names.get(k, k)} {'estimated' if v is None else f'{v:g} mm'}"
-             for k, v in noise.items()]
-    return ", ".join(parts) or None
+    """The noise settings (``{robot_mm: 0.01 | None, …}``; None: estimated from the data)."""
+    lang = _LANG.get()
+    parts = [catalog.render("report_noise_pair", {
+        "group": _noise_word("group", k.removesuffix("_mm")),
+        "value": _noise_word("source", "estimated") if v is None else f"{v:g} mm"}, lang)
+        for k, v in noise.items()]
+    return catalog.list_text(parts, lang) or None
 
 
 def _noise_used_html(result) -> str | None:
@@ -448,12 +470,18 @@ def _noise_used_html(result) -> str | None:
     source = used.get("source") or {}
     groups = ("camera", "robot", "touch")
     srcs = {source.get(g, "prior") for g in groups}
+    lang = _LANG.get()
     if len(srcs) == 1:  # the usual case: one word for all three
-        text = (", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)}" for g in groups)
-                + f" mm ({srcs.pop()})")
+        text = catalog.render("report_noise_values_source", {
+            "values": [catalog.render("report_noise_pair", {
+                "group": _noise_word("group", g), "value": _num(used.get(f"{g}_mm"), 4)}, lang)
+                for g in groups],
+            "source": _noise_word("source", srcs.pop())}, lang)
     else:
-        text = ", ".join(f"{g} {_num(used.get(f'{g}_mm'), 4)} mm ({source.get(g, 'prior')})"
-                         for g in groups)
+        text = catalog.list_text([catalog.render("report_noise_value_source", {
+            "group": _noise_word("group", g), "value": _num(used.get(f"{g}_mm"), 4),
+            "source": _noise_word("source", source.get(g, "prior"))}, lang)
+            for g in groups], lang)
     notes = [f"<br>{_diagnostic_text(d)}" for d in result.diagnostics
              if d.code in ("noise_robot_mismatch", "noise_touch_mismatch")]
     return f"<span class='small'>{_e(text)}{''.join(notes)}</span>"

@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Literal
 
 from fastapi import APIRouter, Depends
 from starlette.concurrency import run_in_threadpool
 
 from calib_core.errors import DegenerateDataError
 from calib_core.messages import sentence, untranslated
-from calib_core.plan import max_step_mm, paper_plan, recommended_plan
+from calib_core.plan import PLANS, PlanKind, max_step_mm, paper_plan, recommended_plan
 
 from ..deps import plc, station_analysis
 from ..plc_plan import PlcPlanner
@@ -41,7 +40,7 @@ def _plan(analysed: Callable, session_id: str, kind: str) -> dict:
 
 
 @router.get("/sessions/{session_id}/plan")
-async def station_plan(session_id: str, kind: Literal["recommended", "paper"] = "recommended",
+async def station_plan(session_id: str, kind: PlanKind = PLANS[0],  # type: ignore[assignment]
                        analysed: Callable = Depends(station_analysis)) -> dict:
     """Named station TCPs (base mm) at the longest step that keeps the board in view."""
     return await run_in_threadpool(_plan, analysed, session_id, kind)

@@ -63,6 +63,11 @@ def _param_text(value: Any, lang: str) -> str:
     return str(value)
 
 
+def list_text(items: list[str], lang: str = DEFAULT_LANG) -> str:
+    """Names joined as one list (``, `` in English, ``、`` in Chinese)."""
+    return _LIST_SEP[lang if lang in LANGS else DEFAULT_LANG].join(items)
+
+
 def render(code: str, params: dict[str, Any] | None = None, lang: str = DEFAULT_LANG) -> str:
     """The sentence ``code`` in ``lang`` filled with ``params``.
 

@@ -290,3 +290,38 @@ def test_report_cli_lang(solved, tmp_path, monkeypatch):
     out = tmp_path / "r.html"
     assert main(["report", str(tmp_path), "--out", str(out), "--lang", "zh-CN"]) == 0
     assert "手眼标定报告" in out.read_text("utf-8")
+
+
+def _report_text(page: str) -> str:
+    """The report's visible text outside the plots (tags, CSS and SVG dropped)."""
+    body = re.sub(r"<svg.*?</svg>|<style>.*?</style>", "", page, flags=re.S)
+    return html.unescape(re.sub(r"<[^>]+>", " ", body))
+
+
+def test_report_in_chinese_has_no_english_words_left(solved):
+    """Noise groups and sources, the conventions' titles and notes, the method and lift names:
+    all from the catalog; only technical names (TCP, RMS, KUKA, lsq, …) stay Latin."""
+    from dataclasses import replace
+
+    from calib_core import catalog
+
+    session, outcome = solved
+    r = outcome.result
+    n = r.noise
+    # one source prior, one estimated: the per-group form; a noise setting left to the data
+    mixed = replace(r, noise={**n, "source": {**n["source"], "robot": "prior"}},
+                    options={**r.options, "noise": {"robot_mm": 0.01, "touch_mm": None}})
+    for res in (r, mixed):
+        en = _report_text(build_report_html(replace(outcome, result=res), session,
+                                            created=CREATED))
+        zh = _report_text(build_report_html(replace(outcome, result=res), session,
+                                            created=CREATED, lang="zh-CN"))
+        for word in ("estimated", "Euler", "Quaternion", "KUKA-style", "rotation vector",
+                     "Least squares", "Plane fit"):
+            assert word in en and word not in zh, word
+        assert not re.findall(r"[A-Za-z]{3,}[\s,]+[A-Za-z]{3,}", zh)
+        assert catalog.render("choice_method_lsq", lang="zh-CN") in zh
+        assert catalog.render("report_noise_source_estimated", lang="zh-CN") in zh
+    assert "prior" in en and "prior" not in zh
+    assert "robot 0.01 mm, touch estimated" in en
+    assert catalog.render("report_noise_source_prior", lang="zh-CN") in zh
