@@ -13,7 +13,7 @@ const SIM_EXTRA_OFFSET = [20, 20, 30];
 const STEPS = ["setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"];
 
 const S = {
-  health: null, sim: null, session: null, sessionId: null, view: "wizard",
+  health: null, options: null, sim: null, session: null, sessionId: null, view: "wizard",
   step: null, // step chosen by the operator (null: follow the session)
   corner: null, station: null, vstation: null,
   robotTcp: null, lastReply: null, busy: false, inputs: {}, upload: { image: null, cloud: null },
@@ -420,9 +420,26 @@ function field(id, labelKey, value, { type = "text", step = null, keep = id, inp
   return `<label class="field"><span>${h(t(labelKey))}${required ? ` <b class="req">*</b>` : ""}</span><input class="input" id="${id}" data-keep="${keep}" type="${type}" ${step ? `step="${step}"` : ""} ${inputmode ? `inputmode="${inputmode}"` : ""} ${required ? "required" : ""} value="${h(value ?? "")}"></label>`;
 }
 
-function radios(name, options, selected) {
-  return `<div class="radios" role="radiogroup">${options.map((o) => `<label class="radio"><input type="radio" name="${name}" value="${o}" data-keep="${name}" ${o === selected ? "checked" : ""}><span>${h(t(`${name}.${o}`))}</span></label>`).join("")}</div>`;
+/** The server's choice set ``name`` (method, lift, plan: GET /options, the core Literals with
+ * the default first and catalog display names), or null before it is loaded. */
+const choiceSet = (name) => (S.options && S.options.choices[name]) || null;
+
+/** A choice's display name in the current language (its catalog code), else the value. */
+function choiceLabel(name, value) {
+  const c = ((choiceSet(name) || {}).choices || []).find((x) => x.value === value);
+  return c ? t(`msg.${c.label_code}`) : (value || "—");
 }
+
+/** One radio button per choice the server offers for ``name``; ``selected`` or the default checked. */
+function radios(name, selected) {
+  const set = choiceSet(name);
+  if (!set) return "";
+  const sel = selected || set.default;
+  return `<div class="radios" role="radiogroup" data-choices="${name}">${set.choices.map((c) => `<label class="radio"><input type="radio" name="${name}" value="${h(c.value)}" data-keep="${name}" ${c.value === sel ? "checked" : ""}><span>${h(t(`msg.${c.label_code}`))}</span></label>`).join("")}</div>`;
+}
+
+/** An on/off solve option's display name and default (GET /options flags). */
+const solveFlag = (name) => ((S.options && S.options.flags) || []).find((f) => f.name === name) || { default: false, label_code: null };
 
 // --- set up
 function renderSetup() {
@@ -432,8 +449,8 @@ function renderSetup() {
       <dt>${h(t("setup.robot_id"))}</dt><dd>${h(s.setup.robot_id)}</dd><dt>${h(t("setup.camera_id"))}</dt><dd>${h(s.setup.camera_id)}</dd>
       <dt>${h(t("setup.operator"))}</dt><dd>${h(s.setup.operator || "—")}</dd><dt>${h(t("setup.tolerance"))}</dt><dd>${num(s.setup.tolerance_mm, 3)} mm</dd>
       <dt>${h(t("setup.board"))}</dt><dd>${s.setup.board.cols}×${s.setup.board.rows}, ${num(s.setup.board.spacing_mm, 1)} / ⌀${num(s.setup.board.diameter_mm, 1)} mm</dd>
-      <dt>${h(t("solve.method"))}</dt><dd>${h(t(`method.${s.setup.method}`))}</dd><dt>${h(t("solve.lift"))}</dt><dd>${h(t(`lift.${s.setup.lift}`))}</dd>
-      <dt>${h(t("setup.plan"))}</dt><dd>${h(t(`plan.${s.setup.plan || "recommended"}`))}</dd></dl></div>
+      <dt>${h(t("solve.method"))}</dt><dd>${h(choiceLabel("method", s.setup.method))}</dd><dt>${h(t("solve.lift"))}</dt><dd>${h(choiceLabel("lift", s.setup.lift))}</dd>
+      <dt>${h(t("setup.plan"))}</dt><dd>${h(choiceLabel("plan", s.setup.plan || (choiceSet("plan") || {}).default))}</dd></dl></div>
       <h3>${h(t("setup.new_title"))}</h3>` : "";
   return `<h2>${h(t("step.setup"))}</h2>${summary}<div class="form-grid">
     ${field("robot_id", "setup.robot_id", "gantry-1")}
@@ -441,12 +458,12 @@ function renderSetup() {
     ${field("operator", "setup.operator", "", { required: true })}
     ${field("tolerance_mm", "setup.tolerance", S.health && S.health.defaults ? S.health.defaults.tolerance_mm : "", { type: "text", inputmode: "decimal" })}
     </div>
-    <div class="form-row"><span class="form-label">${h(t("setup.plan"))}</span>${radios("plan", ["recommended", "paper"], "recommended")}</div>
+    <div class="form-row"><span class="form-label">${h(t("setup.plan"))}</span>${radios("plan")}</div>
     <details class="card" data-open-key="noise" ${S.open.noise ? "open" : ""}><summary>${h(t("setup.noise"))}</summary><div class="form-grid">
       ${field("robot_repeatability_mm", "setup.robot_repeatability", "", { inputmode: "decimal" })}${field("touch_sigma_mm", "setup.touch_sigma", "", { inputmode: "decimal" })}
     </div><p class="muted small">${h(t("setup.noise_note"))}</p></details>
-    <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], "lsq")}</div>
-    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], "plane")}</div>
+    <div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method")}</div>
+    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift")}</div>
     <details class="card"><summary>${h(t("setup.board"))}: ${board.cols}×${board.rows}, ${num(board.spacing_mm, 1)} mm</summary><div class="form-grid">
       ${field("board_cols", "setup.cols", board.cols, { type: "number" })}${field("board_rows", "setup.rows", board.rows, { type: "number" })}
       ${field("board_spacing", "setup.spacing", board.spacing_mm, { type: "number", step: "0.1" })}${field("board_diameter", "setup.diameter", board.diameter_mm, { type: "number", step: "0.1" })}
@@ -576,7 +593,7 @@ function renderCapture(phase) {
   const planEntry = plan.find((x) => x.name === name);
   const target = planEntry && planEntry.tcp ? planEntry.tcp : (name === "P0" && S.plan && S.plan.tcp) || (isSim() ? simTarget(phase, name) : null);
   const title = phase === "calibration"
-    ? `${t("step.capture_plan")} · ${t(`plan.kind_${(S.plan && S.plan.plan) || s.setup.plan || "recommended"}`)}`
+    ? `${t("step.capture_plan")} · ${t(`plan.kind_${(S.plan && S.plan.plan) || s.setup.plan || (choiceSet("plan") || {}).default}`)}`
     : t("step.vcapture");
   // one count: the shown station's place in the plan ("7/14" = the 7th of 14), as the
   // instruction says it; the station buttons below show which are captured
@@ -739,16 +756,16 @@ function renderSolve() {
   const lift = s.result_info && s.result_info.lift || s.setup.lift;
   const canSolve = allows(s, "solve");
   const opts = (r && r.options) || {};
-  const corr = (k) => (S.inputs[k] !== undefined ? S.inputs[k] === "1" : !!opts[k]);
-  const sw = (k) => `<label class="radio switch"><input type="checkbox" id="${k}" data-switch="${k}" ${corr(k) ? "checked" : ""}><span>${h(t(`solve.${k}`))}</span></label>`;
-  const options = `<div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", ["lsq", "paper"], method)}</div>
-    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", ["plane", "bilinear", "nearest"], lift)}</div>
+  const corr = (k) => (S.inputs[k] !== undefined ? S.inputs[k] === "1" : k in opts ? !!opts[k] : solveFlag(k).default);
+  const sw = (k) => `<label class="radio switch"><input type="checkbox" id="${k}" data-switch="${k}" ${corr(k) ? "checked" : ""}><span>${h(solveFlag(k).label_code ? t(`msg.${solveFlag(k).label_code}`) : k)}</span></label>`;
+  const options = `<div class="form-row"><span class="form-label">${h(t("solve.method"))}</span>${radios("method", method)}</div>
+    <div class="form-row"><span class="form-label">${h(t("solve.lift"))}</span>${radios("lift", lift)}</div>
     <div class="form-row"><span class="form-label">${h(t("solve.corrections"))}</span><div class="radios">${sw("correct_sensor_scale")}${sw("correct_axes")}</div></div>
     <p class="muted small">${h(t("solve.corrections_note"))}</p>
     <div class="actions"><button class="btn ${r ? "" : "primary big"}" data-action="solve" ${canSolve ? "" : "disabled"}>${h(r ? t("solve.again") : t("solve.solve"))}</button></div>`;
   const planNote = planPending(s) ? `<p class="note">${h(t("solve.plan_pending", { n: freshStations(s.stations).length, total: S.plan.total }))}</p>` : "";
   if (!r) return `<h2>${h(t("step.solve"))}</h2>${planNote}${options}`;
-  const summary = t("solve.summary_used", { method: t(`method.${r.method}`), lift: t(`lift.${(s.result_info && s.result_info.lift) || ""}`), n: (r.stations_used || []).length });
+  const summary = t("solve.summary_used", { method: choiceLabel("method", r.method), lift: choiceLabel("lift", s.result_info && s.result_info.lift), n: (r.stations_used || []).length });
   return `<h2>${h(t("step.solve"))}</h2>${solveVerdict(s)}${actionDiagnostics(r)}<p>${h(summary)}</p>
     ${solveResult(s, r)}<details class="card" data-open-key="solve-options" ${S.open["solve-options"] ? "open" : ""}><summary>${h(t("solve.options"))}</summary>${options}</details>`;
 }
@@ -795,7 +812,7 @@ function solveResult(s, r) {
       <dt>${h(t("solve.sigma_rot"))}</dt><dd>${vec(r.rotation_sigma_deg, 4)} °</dd>
       <dt>${h(t("solve.sigma_t"))}</dt><dd>${vec(r.translation_sigma_mm, 4)} mm</dd>
       <dt>${h(t("solve.camera_fit"))}</dt><dd>${num(r.camera_rms_mm, 4)} mm</dd>
-      <dt>${h(t("solve.used"))}</dt><dd>${h((r.stations_used || []).join(", "))} · ${h(t(`method.${r.method}`))} · ${h(t(`lift.${r.lift || (r.options && r.options.lift) || ""}`))}</dd></dl></div></div>
+      <dt>${h(t("solve.used"))}</dt><dd>${h((r.stations_used || []).join(", "))} · ${h(choiceLabel("method", r.method))} · ${h(choiceLabel("lift", r.lift || (r.options && r.options.lift)))}</dd></dl></div></div>
     <div class="card"><h3>${h(t("solve.diagnostics"))}</h3><ul class="diags">${diag || `<li>${h(t("solve.no_diag"))}</li>`}</ul></div>
     <div class="card"><h3>${h(t("solve.residuals"))} ${outliers.length ? `<span class="badge warn">${h(t("solve.outliers", { n: outliers.length }))}</span>` : `<span class="badge ok">${h(t("solve.no_outliers"))}</span>`}</h3>
       <table class="table"><thead><tr><th>${h(t("touch.corner"))}</th><th>${h(t("solve.residual"))} (mm)</th><th>|r| mm</th><th>${h(t("solve.weight"))}</th><th></th></tr></thead><tbody>${resid}</tbody></table></div>
@@ -1225,7 +1242,7 @@ async function main() {
   wire();
   render();
   try {
-    S.health = await Api.get("/health");
+    [S.health, S.options] = await Promise.all([Api.get("/health"), Api.get("/options")]);
   } catch (e) {
     showError(e);
   }

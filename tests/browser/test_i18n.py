@@ -8,6 +8,8 @@ from pathlib import Path
 
 from backend.workflow import STEP_REASONS
 from calib_core.catalog import wizard_keys
+from calib_core.options import CHOICES, FLAGS, choice_label_code, flag_label_code
+from calib_core.plan import PLANS
 
 FRONTEND = Path(__file__).resolve().parents[2] / "frontend"
 
@@ -56,14 +58,26 @@ def test_dynamic_key_families_are_complete():
         "mark": ["ok", "warn", "stale", "todo"],
         "source": ["typed", "robot", "sim", "bundle", "folder"],
         "live": ["on", "off", "down"],
-        "method": ["lsq", "paper"],
-        "lift": ["plane", "bilinear", "nearest"],
+        # the plan kinds the step bar names (the core Literal: calib_core.plan.PlanKind)
+        "plan": [f"kind_{p}" for p in PLANS],
         "stale": ["result", "verification_result", "verification_data"],
         # the step reasons the server gives (backend/workflow.py steps_view)
         "reason": list(STEP_REASONS),
     }
     missing = [f"{f}.{k}" for f, ks in families.items() for k in ks if f"{f}.{k}" not in en]
     assert not missing, missing
+
+
+def test_every_choice_the_server_offers_has_a_catalog_label():
+    """GET /options names each method/lift/plan choice and solve flag by a catalog code; the
+    wizard renders it as ``msg.<code>`` (its own files hold no copy of the choices)."""
+    for lang in ("en", "zh-CN"):
+        d = load(lang)
+        codes = [choice_label_code(n, v) for n, vs in CHOICES.items() for v in vs]
+        codes += [flag_label_code(f) for f in FLAGS]
+        assert all(d.get(f"msg.{c}") for c in codes), lang
+    ui = json.loads((FRONTEND / "i18n" / "en.json").read_text(encoding="utf-8"))
+    assert not [k for k in ui if k.split(".")[0] in ("method", "lift")], "copies of the choices"
 
 
 def test_no_outside_url_in_the_static_files():
