@@ -9,8 +9,6 @@ through ``app.state.service`` and follows changes with ``app.state.events.add_li
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import json
 import logging
 from contextlib import asynccontextmanager
@@ -23,7 +21,7 @@ from fastapi.staticfiles import StaticFiles
 
 import calib_core
 
-from . import analysis, errors, upload_parsing
+from . import analysis, errors, upload_parsing, viser_relay
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
@@ -218,13 +216,10 @@ def create_app(settings: Settings) -> FastAPI:
                            allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["ETag"])
 
-    if importlib.util.find_spec("backend.viser_relay") is not None:
-        # the 3D view's page and websocket, ahead of the static mount (503 while it is off)
-        from . import viser_relay
-
-        app.include_router(viser_relay.make_router(
-            lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
-            lambda sid: app.state.viewer and app.state.viewer.focus(sid)))
+    # the 3D view's page and websocket, ahead of the static mount (503 while it is off)
+    app.include_router(viser_relay.make_router(
+        lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
+        lambda sid: app.state.viewer and app.state.viewer.focus(sid)))
 
     if (FRONTEND_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")

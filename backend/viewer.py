@@ -205,7 +205,7 @@ class Viewer:
         if sid is None:
             return
         if (event.get("type") == "session" and event.get("what") == "deleted"
-                and sid == self._focus):  # the broker's shape: backend.service publishes it
+                and sid == self._focus):  # the broker's shape: session_data/bundles publish it
             self.focus(None)
             return
         with self._lock:

@@ -485,8 +485,8 @@ def to_conventions(result: SolveResult, *, lang: str = "en") -> str:
         v = conv[c.key]["values"]
         fmt = "{:.9f}" if c.unit == "deg" else "{:.12f}"
         vals = " ".join(fmt.format(x) for x in v)
-        lines.append(f"{c.key} = {vals}  # {', '.join(c.labels)} [{c.unit}]: {c.formula}; "
-                     f"{c.used_by}")
+        lines.append(f"{c.key} = {vals}  # {', '.join(c.labels)} [{c.unit}]: "
+                     f"{c.text('formula', lang)}; {c.text('used_by', lang)}")
     aa = conv["axis_angle"]
     ax = " ".join(f"{x:.12f}" for x in aa["axis"])
     lines.append(f"axis_angle_deg = {aa['angle_deg']:.9f} {ax}  "

@@ -25,6 +25,7 @@ import numpy as np
 from asyncua import ua
 
 from calib_core.errors import InvalidInputError
+from calib_core.jsonable import jsonable
 from calib_core.messages import sentence
 from calib_core.transforms import base_from_camera
 from calib_core.verify import DEFAULT_TOLERANCE_MM
@@ -383,17 +384,7 @@ def _success_detail(out: dict) -> dict:
     if r:
         d.update({"next_action": r.get("next_action"), "warnings": r.get("warnings", []),
                   "warning_items": r.get("warning_items", [])})
-    return _json_safe(d)
-
-
-def _json_safe(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {str(k): _json_safe(x) for k, x in v.items()}
-    if isinstance(v, list | tuple):
-        return [_json_safe(x) for x in v]
-    return v
+    return jsonable(d)
 
 
 def make_callback(ctx: OpcUaServer, spec: MethodSpec):
@@ -418,7 +409,7 @@ def make_callback(ctx: OpcUaServer, spec: MethodSpec):
             http, body = described
             ctx.set_last_error(body)
             status = STATUS_OF_HTTP.get(http, ua.StatusCodes.BadInternalError)
-            return _answer(spec, status, http, body, {}, _json_safe(body))
+            return _answer(spec, status, http, body, {}, jsonable(body))
         finally:
             ctx.busy_end()
             with contextlib.suppress(Exception):  # the refresher retries

@@ -43,7 +43,8 @@ def test_options_are_the_core_literals_with_catalog_labels(upload_client):
             assert f["default"] is getattr(SolveOptions(), name) is False
             assert f["label"] == catalog.render(f["label_code"], lang=lang)
     zh = upload_client.get(f"{API}/options", params={"lang": "zh"}).json()
-    assert zh["lang"] == "zh-CN" and zh["choices"]["method"]["choices"][0]["label"] == "最小二乘（推荐）"
+    assert zh["lang"] == "zh-CN"
+    assert zh["choices"]["method"]["choices"][0]["label"] == "最小二乘（推荐）"
 
 
 def test_the_request_models_take_the_same_values_and_openapi_documents_the_answer(

@@ -326,6 +326,9 @@ def test_comment_lines_in_the_operators_language(solved):
         assert re.search(r"[\u4e00-\u9fff]", "".join(comment.findall(zh))), fmt
     M = np.loadtxt(io.StringIO(export_outcome(outcome, "matrix", lang="zh-CN")), comments="#")
     np.testing.assert_allclose(M, outcome.result.cam2tool, rtol=0, atol=1e-12)
+    # the conventions' notes too (catalog convention_<key>_formula / _used_by)
+    conv = export_outcome(outcome, "conventions", lang="zh-CN")
+    assert "KUKA-style" not in conv and "angle ≤" not in conv and "KUKA 风格" in conv
 
 
 def _ros2_args(text):
