@@ -31,6 +31,9 @@ def shown_choices(page, name: str) -> tuple[list[str], list[str], list[str]]:
 
 def test_setup_buttons_are_the_servers_choices(live_server, make_page, shots):
     page = make_page()
+    # the 3D view is not what this test looks at: an empty frame keeps it fast
+    page.route("**/viser/**", lambda route: route.fulfill(status=200, body="",
+                                                          content_type="text/html"))
     open_wizard(page, live_server.url)
     for lang in ("en", "zh-CN"):
         if lang == "zh-CN":
@@ -45,11 +48,7 @@ def test_setup_buttons_are_the_servers_choices(live_server, make_page, shots):
     page.locator("[data-choices=method]").scroll_into_view_if_needed()
     shot(page, shots, "choices-zh-setup")
 
-
-def test_the_buttons_follow_what_the_server_answers(live_server, make_page, shots):
-    """A server offering other choices and defaults gets other buttons: nothing is mirrored."""
-    page = make_page()
-
+    # a server offering other choices and defaults gets other buttons: nothing is mirrored
     def other_options(route):
         body = route.fetch().json()
         body["choices"]["method"]["default"] = "paper"
@@ -58,7 +57,8 @@ def test_the_buttons_follow_what_the_server_answers(live_server, make_page, shot
         route.fulfill(status=200, content_type="application/json", body=json.dumps(body))
 
     page.route("**/api/v1/options*", other_options)
-    open_wizard(page, live_server.url)
+    page.reload()
+    page.wait_for_selector("body[data-ready='1']")
     lifts = list(get_args(LiftMethod))
     assert shown_choices(page, "method")[:2] == (list(get_args(Method)), ["paper"])
     assert shown_choices(page, "lift")[:2] == (lifts[:2], [lifts[1]])

@@ -298,7 +298,7 @@ def _report_text(page: str) -> str:
     return html.unescape(re.sub(r"<[^>]+>", " ", body))
 
 
-def test_report_in_chinese_has_no_english_words_left(solved):
+def test_report_in_chinese_has_no_english_words_left(solved, report_html, report_html_zh):
     """Noise groups and sources, the conventions' titles and notes, the method and lift names:
     all from the catalog; only technical names (TCP, RMS, KUKA, lsq, …) stay Latin."""
     from dataclasses import replace
@@ -308,20 +308,19 @@ def test_report_in_chinese_has_no_english_words_left(solved):
     session, outcome = solved
     r = outcome.result
     n = r.noise
-    # one source prior, one estimated: the per-group form; a noise setting left to the data
+    en, zh = _report_text(report_html), _report_text(report_html_zh)
+    for word in ("estimated", "Euler", "Quaternion", "KUKA-style", "rotation vector",
+                 "Least squares", "Plane fit", "camera", "robot", "touch"):
+        assert word in en and word not in zh, word
+    # one source prior, one estimated (the per-group form); a noise setting left to the data
     mixed = replace(r, noise={**n, "source": {**n["source"], "robot": "prior"}},
                     options={**r.options, "noise": {"robot_mm": 0.01, "touch_mm": None}})
-    for res in (r, mixed):
-        en = _report_text(build_report_html(replace(outcome, result=res), session,
-                                            created=CREATED))
-        zh = _report_text(build_report_html(replace(outcome, result=res), session,
-                                            created=CREATED, lang="zh-CN"))
-        for word in ("estimated", "Euler", "Quaternion", "KUKA-style", "rotation vector",
-                     "Least squares", "Plane fit"):
-            assert word in en and word not in zh, word
-        assert not re.findall(r"[A-Za-z]{3,}[\s,]+[A-Za-z]{3,}", zh)
-        assert catalog.render("choice_method_lsq", lang="zh-CN") in zh
-        assert catalog.render("report_noise_source_estimated", lang="zh-CN") in zh
-    assert "prior" in en and "prior" not in zh
-    assert "robot 0.01 mm, touch estimated" in en
-    assert catalog.render("report_noise_source_prior", lang="zh-CN") in zh
+    zh_mixed = _report_text(build_report_html(replace(outcome, result=mixed), session,
+                                              created=CREATED, lang="zh-CN"))
+    for text in (zh, zh_mixed):
+        assert not re.findall(r"[A-Za-z]{3,}[\s,]+[A-Za-z]{3,}", text)
+        assert catalog.render("choice_method_lsq", lang="zh-CN") in text
+        assert catalog.render("report_noise_source_estimated", lang="zh-CN") in text
+        assert "estimated" not in text and "prior" not in text
+    assert catalog.render("report_noise_source_prior", lang="zh-CN") in zh_mixed
+    assert "机器人 0.01 mm" in zh_mixed
