@@ -33,7 +33,7 @@ import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -55,7 +55,7 @@ from .transforms import (
 from .verify import VerificationResult
 
 ExportFormat = Literal["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"]
-EXPORT_FORMATS: tuple[str, ...] = ("json", "yaml-opencv", "csv", "matrix", "ros2", "conventions")
+EXPORT_FORMATS: tuple[str, ...] = get_args(ExportFormat)
 JSON_SCHEMA = "gantrycal.calibration"
 JSON_SCHEMA_VERSION = 1
 

@@ -885,14 +885,14 @@ function renderAccept() {
   const downloads = `<div class="card"><h3>${h(t("accept.downloads"))}</h3><div class="actions">
       <a class="btn" href="${Api.base}/sessions/${s.id}/bundle" download data-testid="bundle-link">⇩ ${h(t("accept.bundle"))}</a>
       ${s.calibration_id != null ? `<a class="btn" href="${Api.base}/calibrations/${s.calibration_id}" download="calibration-${s.calibration_id}.json">⇩ ${h(t("accept.json"))}</a>` : ""}
-      ${s.result ? ["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"].map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}&lang=${encodeURIComponent(I18n.lang)}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
+      ${s.result ? ((S.options && S.options.export_formats) || []).map((f) => `<a class="btn" href="${Api.base}/sessions/${s.id}/export?format=${f}&lang=${encodeURIComponent(I18n.lang)}" download data-testid="export-${f}">⇩ ${h(t(`export.${f}`))}</a>`).join("")
         + `<a class="btn" href="${Api.base}/sessions/${s.id}/report?lang=${encodeURIComponent(I18n.lang)}" target="_blank" data-testid="report-link">${h(t("accept.report"))}</a>` : ""}
     </div></div>`;
   if (accepted) {
     return `<h2>${h(t("step.accept"))}</h2><div class="verdict pass" data-testid="accepted"><span class="verdict-word">${h(t("accept.done"))}</span>
       <span>${h(t("accept.done_text", { id: s.calibration_id, robot: s.setup.robot_id, camera: s.setup.camera_id }))}</span></div>
       ${cal ? `<dl class="kv card"><dt>${h(t("accept.name"))}</dt><dd>${h(cal.name || "—")}</dd><dt>${h(t("accept.by"))}</dt><dd>${h(cal.accepted_by || "—")}</dd>
-        <dt>${h(t("accept.when"))}</dt><dd>${h(new Date(cal.accepted_at * 1000).toLocaleString(I18n.lang))}</dd><dt>${h(t("solve.method"))}</dt><dd>${h(cal.method)} / ${h(cal.lift)}</dd>
+        <dt>${h(t("accept.when"))}</dt><dd>${h(new Date(cal.accepted_at * 1000).toLocaleString(I18n.lang))}</dd><dt>${h(t("solve.method"))}</dt><dd>${h(choiceLabel("method", cal.method))} / ${h(choiceLabel("lift", cal.lift))}</dd>
         <dt>${h(t("accept.figures"))}</dt><dd>${h(t("verify.summary_short", { mean: num(cal.verification && cal.verification.mean_mm), max: num(cal.verification && cal.verification.max_mm) }))}</dd></dl>` : ""}
       ${downloads}<div class="actions"><button class="btn big" data-action="new-session">${h(t("sessions.new"))}</button></div>`;
   }

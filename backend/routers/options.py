@@ -7,6 +7,7 @@ from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
 from calib_core import catalog
+from calib_core.exports import EXPORT_FORMATS, RIGID_ONLY_FORMATS
 from calib_core.options import (
     CHOICES,
     DEFAULT_TOLERANCE_MM,
@@ -45,6 +46,9 @@ class OptionsOut(BaseModel):
         description="method, lift (POST /sessions, POST /solve), plan (POST /sessions)")
     flags: list[FlagOut] = Field(description="the solve's on/off options (POST /solve)")
     tolerance_mm: float = Field(description="the default verification tolerance, mm")
+    export_formats: list[str] = Field(description="GET /sessions/{id}/export?format=")
+    rigid_only_formats: list[str] = Field(
+        description="the formats that refuse a solve with corrections (affine map)")
 
 
 def _label(code: str, lang: str) -> str:
@@ -65,4 +69,5 @@ def options(lang: str = Query("en", description="en or zh-CN (others: en)")) -> 
         flags=[FlagOut(name=f, default=getattr(flag_defaults, f), label_code=flag_label_code(f),
                        label=_label(flag_label_code(f), lang)) for f in FLAGS],
         tolerance_mm=DEFAULT_TOLERANCE_MM,
+        export_formats=list(EXPORT_FORMATS), rigid_only_formats=list(RIGID_ONLY_FORMATS),
     )

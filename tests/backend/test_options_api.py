@@ -12,6 +12,7 @@ from typing import get_args
 
 from backend.models import SessionIn, SolveIn
 from calib_core import catalog
+from calib_core.exports import EXPORT_FORMATS, RIGID_ONLY_FORMATS, ExportFormat
 from calib_core.lift import LiftMethod
 from calib_core.options import SolveOptions
 from calib_core.plan import PlanKind
@@ -42,6 +43,8 @@ def test_options_are_the_core_literals_with_catalog_labels(upload_client):
         for name, f in flags.items():
             assert f["default"] is getattr(SolveOptions(), name) is False
             assert f["label"] == catalog.render(f["label_code"], lang=lang)
+    assert body["export_formats"] == list(get_args(ExportFormat)) == list(EXPORT_FORMATS)
+    assert body["rigid_only_formats"] == list(RIGID_ONLY_FORMATS)
     zh = upload_client.get(f"{API}/options", params={"lang": "zh"}).json()
     assert zh["lang"] == "zh-CN"
     assert zh["choices"]["method"]["choices"][0]["label"] == "最小二乘（推荐）"

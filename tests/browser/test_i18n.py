@@ -8,6 +8,7 @@ from pathlib import Path
 
 from backend.workflow import STEP_REASONS
 from calib_core.catalog import wizard_keys
+from calib_core.exports import EXPORT_FORMATS
 from calib_core.options import CHOICES, FLAGS, choice_label_code, flag_label_code
 from calib_core.plan import PLANS
 
@@ -76,6 +77,7 @@ def test_every_choice_the_server_offers_has_a_catalog_label():
         codes = [choice_label_code(n, v) for n, vs in CHOICES.items() for v in vs]
         codes += [flag_label_code(f) for f in FLAGS]
         assert all(d.get(f"msg.{c}") for c in codes), lang
+        assert all(d.get(f"export.{f}") for f in EXPORT_FORMATS), lang  # the export buttons
     ui = json.loads((FRONTEND / "i18n" / "en.json").read_text(encoding="utf-8"))
     assert not [k for k in ui if k.split(".")[0] in ("method", "lift")], "copies of the choices"
 
