@@ -15,6 +15,7 @@ from pydantic import (
 )
 
 from calib_core import values
+from calib_core.board import Polarity
 from calib_core.options import DEFAULT_TOLERANCE_MM, LiftMethod, Method, PlanKind
 from calib_core.values import MAX_COORD_MM
 
@@ -51,7 +52,7 @@ class BoardIn(_Body):
     rows: Count = 11
     spacing_mm: Number = 12.0
     diameter_mm: Number = 9.0
-    polarity: Literal["dark_on_light", "light_on_dark"] = "dark_on_light"
+    polarity: Polarity = "dark_on_light"
     pattern: Literal["asymmetric_circles"] = "asymmetric_circles"
 
 

@@ -9,13 +9,14 @@ increasing row, z out of the printed face (right-handed). OpenCV layout: pattern
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
 from .errors import InvalidInputError
 
 Polarity = Literal["dark_on_light", "light_on_dark"]
+POLARITIES: tuple[str, ...] = get_args(Polarity)
 CORNER_NAMES = ("A", "B", "C", "D")
 
 
@@ -148,7 +149,7 @@ def check_board(board: Board) -> Board:
             params={"diameter": str(board.diameter_mm), "spacing": str(board.spacing_mm)},
             hint_code="hint_board_overlap",
         )
-    if board.polarity not in ("dark_on_light", "light_on_dark"):
+    if board.polarity not in POLARITIES:
         raise InvalidInputError(
             field="polarity", message_code="err_board_polarity",
             params={"polarity": repr(board.polarity)}, hint_code="hint_board_polarity",

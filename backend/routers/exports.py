@@ -13,7 +13,7 @@ from typing import Literal
 from fastapi import APIRouter, Depends, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
-from calib_core.board import Board
+from calib_core.board import Board, Polarity
 from calib_core.board_print import board_pdf, board_svg
 from calib_core.catalog import normalize_lang
 from calib_core.exports import FILE_SUFFIXES, MEDIA_TYPES, ExportFormat, export_outcome
@@ -77,7 +77,7 @@ def printable_board(
     format: Literal["svg", "pdf"] = "svg", paper: Literal["A4", "A3"] = "A4",
     cols: int = Query(4, ge=2, le=64), rows: int = Query(11, ge=2, le=64),
     spacing_mm: float = Query(12.0, gt=0, le=1000), diameter_mm: float = Query(9.0, gt=0),
-    polarity: Literal["dark_on_light", "light_on_dark"] = "dark_on_light",
+    polarity: Polarity = "dark_on_light",
 ) -> Response:
     """The printable 1:1 board (A–D labels, origin, 100 mm ruler) as SVG or PDF."""
     board = Board(cols=cols, rows=rows, spacing_mm=spacing_mm, diameter_mm=diameter_mm,

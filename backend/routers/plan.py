@@ -9,6 +9,7 @@ from starlette.concurrency import run_in_threadpool
 
 from calib_core.errors import DegenerateDataError
 from calib_core.messages import sentence, untranslated
+from calib_core.options import LIFTS
 from calib_core.plan import PLANS, PlanKind, max_step_mm, paper_plan, recommended_plan
 
 from ..deps import plc, station_analysis
@@ -18,7 +19,7 @@ router = APIRouter(tags=["plan"])
 
 
 def _plan(analysed: Callable, session_id: str, kind: str) -> dict:
-    a, board, (w, h) = analysed(session_id, "P0", lift="plane")
+    a, board, (w, h) = analysed(session_id, "P0", lift=LIFTS[0])
     if a is None:
         raise DegenerateDataError(message_code="err_plan_needs_p0",
                                   hint_code="hint_plan_capture_p0")
