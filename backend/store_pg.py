@@ -25,6 +25,7 @@ import json
 import logging
 import threading
 import time
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import asdict
 from pathlib import Path
@@ -81,6 +82,24 @@ def safe_url(url: str) -> str:
 def _reason(e: BaseException) -> str:
     text = str(e).strip().splitlines()
     return (text[0] if text else type(e).__name__)[:300]
+
+
+@contextmanager
+def connection(url: str) -> Iterator[psycopg.Connection]:
+    """One autocommit connection to ``url`` with the store's libpq options (fail fast,
+    keepalives), for one-off work outside a store (``gantrycal db upgrade|status``).
+
+    Raises
+    ------
+    StoreUnavailable
+        The connection cannot be had or breaks inside the block (``where`` is the URL without
+        its password, ``reason`` the driver's first line), as :class:`PostgresStore` raises.
+    """
+    try:
+        with psycopg.connect(url, autocommit=True, **_CONNECT) as conn:
+            yield conn
+    except (psycopg.OperationalError, psycopg.InterfaceError) as e:
+        raise StoreUnavailable(f"cannot connect: {_reason(e)}", where=safe_url(url)) from None
 
 
 class PostgresStore(CalibrationLookups, BlobFiles, Store):

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from calib_core.errors import InvalidInputError
 
+from .say import say
+
 
 def add_parser(sub) -> None:
     from calib_core.board import Board
@@ -37,18 +39,17 @@ def run(args) -> int:
     if fmt is None:
         suffix = Path(args.out).suffix.lower().lstrip(".")
         if suffix not in ("pdf", "svg"):
-            raise InvalidInputError(
-                f"cannot tell the format from --out {args.out!r}",
-                hint="give --format pdf|svg or an --out ending in .pdf or .svg",
-                field="format")
+            raise InvalidInputError(message_code="cli_board_format_unknown",
+                                    params={"path": repr(args.out)},
+                                    hint_code="cli_hint_board_format", field="format")
         fmt = suffix
     board = Board(cols=args.cols, rows=args.rows, spacing_mm=args.spacing,
                   diameter_mm=args.diameter, polarity=args.polarity)
     sheet = board_sheet(board, paper=args.paper, orientation=args.orientation)
     if args.out == "-":
         if fmt != "svg":
-            raise InvalidInputError("a PDF cannot go to stdout", hint="give --out board.pdf",
-                                    field="out")
+            raise InvalidInputError(message_code="cli_board_pdf_stdout",
+                                    hint_code="cli_hint_board_pdf_out", field="out")
         sys.stdout.write(sheet.to_svg())
     else:
         p = Path(args.out)
@@ -57,7 +58,8 @@ def run(args) -> int:
             p.write_text(sheet.to_svg(), encoding="utf-8")
         else:
             p.write_bytes(sheet.to_pdf())
-        print(f"wrote {p} ({sheet.paper} {sheet.orientation}, 1:1)", file=sys.stderr)
-    for w in sheet.warnings:
-        print(f"warning: {w}", file=sys.stderr)
+        print(say("cli_board_wrote", path=str(p), paper=sheet.paper,
+                  orientation=say(f"cli_orientation_{sheet.orientation}")), file=sys.stderr)
+    for w in sheet.warnings:  # the core's sentence (printed on the sheet too)
+        print(say("cli_warning_line", text=w), file=sys.stderr)
     return 0

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 
 from .errors import EXIT_NEGATIVE, CommandError
+from .say import say
 
 
 def add_store_arguments(p) -> None:
@@ -30,17 +31,21 @@ def check_store_url(args) -> None:
     from backend.store import is_database_url
 
     if args.store and not is_database_url(args.store):
-        raise CommandError(f"--store takes a postgresql://user:pass@host/db URL, not "
-                           f"{args.store.split('://')[0]!r}; the SQLite store is --data-dir DIR")
+        raise store_url_refusal(args.store)
+
+
+def store_url_refusal(url: str) -> CommandError:
+    """The refusal of a ``--store`` that is not a PostgreSQL URL (also ``serve``'s)."""
+    return CommandError(message_code="cli_store_url", params={"scheme": repr(url.split("://")[0])})
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("db", help="schema migrations (gantrycal db upgrade|status)",
                        description="Schema migrations of the store.")
     dbsub = p.add_subparsers(dest="cmd", required=True)
-    for name, text in (("upgrade", "apply the missing migrations"),
-                       ("status", "show the schema version and the code's")):
-        add_store_arguments(dbsub.add_parser(name, help=text))
+    add_store_arguments(dbsub.add_parser("upgrade", help="apply the missing migrations"))
+    add_store_arguments(dbsub.add_parser("status", help="show the schema version and the "
+                                         "code's"))
     p.set_defaults(run=run)
 
 
@@ -54,15 +59,15 @@ def run(args) -> int:
         before = _db_version(args, dialect)
         _upgrade(args, dialect)
         after = _db_version(args, dialect)
-        print(f"{_where(args)}: schema {before} → {after} "
-              f"({after - before} migration(s) applied; code knows "
-              f"{migrations.code_version(dialect)})")
+        print(say("cli_db_upgraded", where=_where(args), before=str(before), after=str(after),
+                  n=str(after - before), know=str(migrations.code_version(dialect))))
         return 0
     have = _db_version(args, dialect)
     know = migrations.code_version(dialect)
-    state = ("current" if have == know else "behind: run `gantrycal db upgrade`"
-             if have < know else "NEWER than this gantrycal: upgrade gantrycal")
-    print(f"{_where(args)}: schema {have}, code {know} ({state})")
+    code = ("cli_db_current" if have == know else "cli_db_behind" if have < know
+            else "cli_db_newer")
+    print(say(code, where=_where(args), have=str(have), know=str(know),
+              command="gantrycal db upgrade"))
     return 0 if have == know else EXIT_NEGATIVE
 
 
@@ -78,41 +83,27 @@ def _where(args) -> str:
 
 def _upgrade(args, dialect: str) -> None:
     from backend import migrations
-    from backend.store import StoreUnavailable
 
     if dialect == "sqlite":
         from backend.store import SqliteStore
 
         SqliteStore(args.data_dir).close()  # opening migrates
         return
-    import psycopg
+    from backend.store_pg import connection, safe_url
 
-    from backend.store_pg import _CONNECT, _reason, safe_url
-
-    try:
-        with psycopg.connect(args.store, autocommit=True, **_CONNECT) as conn:
-            migrations.upgrade(conn, dialect, where=safe_url(args.store))
-    except (psycopg.OperationalError, psycopg.InterfaceError) as e:
-        raise StoreUnavailable(f"cannot connect: {_reason(e)}",
-                               where=safe_url(args.store)) from None
+    with connection(args.store) as conn:
+        migrations.upgrade(conn, dialect, where=safe_url(args.store))
 
 
 def _db_version(args, dialect: str) -> int:
     """The schema version without migrating anything."""
     from backend import migrations
-    from backend.store import StoreUnavailable
 
     if dialect == "postgresql":
-        import psycopg
+        from backend.store_pg import connection
 
-        from backend.store_pg import _CONNECT, _reason, safe_url
-
-        try:
-            with psycopg.connect(args.store, autocommit=True, **_CONNECT) as conn:
-                return migrations.db_version(conn, dialect)
-        except (psycopg.OperationalError, psycopg.InterfaceError) as e:
-            raise StoreUnavailable(f"cannot connect: {_reason(e)}",
-                                   where=safe_url(args.store)) from None
+        with connection(args.store) as conn:
+            return migrations.db_version(conn, dialect)
     import sqlite3
 
     path = args.data_dir / "gantrycal.sqlite3"

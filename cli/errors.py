@@ -13,8 +13,9 @@ Known errors: :class:`~calib_core.errors.CalibError` (``error:`` / ``hint:`` lin
 problems and the offered fix), :class:`OSError`, :class:`CommandError` (a refusal of the command
 line itself, ``PROG: message``), and the store's ``StoreUnavailable`` / ``SchemaError``. With
 ``--json`` a refusal is one ``{"error": {"code", "message", "params", "hint", "problems", ...}}``
-object on stdout: the API's error body (backend/errors.py) under "error". Anything else is a
-bug and propagates with its traceback.
+object on stdout: the API's error body (backend/errors.py) under "error", its ``message`` in
+English. The stderr lines are rendered from the catalog in the run's language (cli/say.py:
+``--lang``, ``$GANTRYCAL_LANG``). Anything else is a bug and propagates with its traceback.
 """
 
 from __future__ import annotations
@@ -23,8 +24,12 @@ import json
 import sys
 from typing import Any
 
+from calib_core import catalog
 from calib_core.errors import CalibError
 from calib_core.jsonable import jsonable
+from calib_core.messages import english
+
+from .say import lang, say, say_item
 
 EXIT_OK = 0
 EXIT_NEGATIVE = 1
@@ -35,14 +40,36 @@ EXIT_VERIFICATION_FAILED = 3
 class CommandError(Exception):
     """A refusal by the command line itself (bad flag combination, port taken, ...).
 
-    Printed as ``PROG: message`` on stderr (``message`` may carry indented hint lines), or
-    with ``--json`` as the error body with ``code``; the exit code is ``exit_code``.
+    A catalog sentence ``message_code`` + ``params`` (and ``hint_code`` + ``hint_params``),
+    printed in the run's language as ``PROG: message`` on stderr (the hint on an indented line
+    below), or with ``--json`` as the error body with ``code`` and the English ``message``;
+    the exit code is ``exit_code``. A text from outside (a library's error) goes in as
+    ``message_code="text", params={"text": ...}``.
     """
 
-    def __init__(self, message: str, *, code: str = "command_refused", hint: str = "",
-                 exit_code: int = EXIT_REFUSED) -> None:
-        super().__init__(message)
-        self.message, self.code, self.hint, self.exit_code = message, code, hint, exit_code
+    def __init__(self, *, message_code: str, params: dict[str, Any] | None = None,
+                 hint_code: str | None = None, hint_params: dict[str, Any] | None = None,
+                 code: str = "command_refused", exit_code: int = EXIT_REFUSED) -> None:
+        self.message_code, self.params = message_code, dict(params or {})
+        self.hint_code, self.hint_params = hint_code, dict(hint_params or {})
+        self.message = english(message_code, self.params)
+        self.hint = english(hint_code, self.hint_params) if hint_code else ""
+        super().__init__(self.message)
+        self.code, self.exit_code = code, exit_code
+
+    @classmethod
+    def wrapping(cls, e: BaseException, *, code: str = "command_refused") -> CommandError:
+        """The refusal saying what ``e`` (a library's error) says: its catalog sentence when
+        it carries one (``message_code`` + ``params``), else its text."""
+        mc, params = getattr(e, "message_code", None), getattr(e, "params", None)
+        if mc and catalog.has(mc) and isinstance(params, dict):
+            return cls(message_code=mc, params=params, code=code)
+        return cls(message_code="text", params={"text": str(e)}, code=code)
+
+    def lines(self, prog: str) -> list[str]:
+        """The stderr lines in the run's language."""
+        hint = [f"  {say(self.hint_code, **self.hint_params)}"] if self.hint_code else []
+        return [f"{prog}: {say(self.message_code, **self.params)}", *hint]
 
 
 def error_body(e: CalibError) -> dict[str, Any]:
@@ -62,37 +89,60 @@ def _store_errors() -> tuple[type, type] | None:
     return store.StoreUnavailable, migrations.SchemaError
 
 
+def _message_of(e: CalibError) -> str:
+    """A core error's message in the run's language (a bundle's problem lines, which its
+    English message carries, are printed one by one below it instead)."""
+    code = e.fields.get("message_code")
+    if code:
+        return say_item({"code": code, "params": e.fields.get("params") or {},
+                         "message": e.message.split("\n")[0]})
+    return e.message
+
+
+def _hint_of(e: CalibError) -> str:
+    items = e.fields.get("hint_items")
+    return catalog.render_all(items, lang()) if items else e.hint
+
+
+def _calib_lines(e: CalibError) -> list[str]:
+    lines = [say("cli_error_line", text=_message_of(e))]
+    hint = _hint_of(e)
+    if hint:
+        lines.append(say("cli_hint_line", text=hint))
+    lines += [f"  {p.get('path', '')}: {say_item(p)}"
+              for p in e.fields.get("problems", []) or []]
+    fix = e.fields.get("fix")
+    if fix:
+        lines.append(say("cli_fix_line", label=say_item(fix["label"])))
+    return lines
+
+
 def _describe(e: BaseException, prog: str, subject: str | None):
     """(error body, stderr lines, exit code) of a known error, or None."""
     if isinstance(e, CalibError):
-        lines = [f"error: {e.message}"]
-        if e.hint:
-            lines.append(f"hint: {e.hint}")
-        lines += [f"  {p.get('path', '')}: {p.get('message', '')}"
-                  for p in e.fields.get("problems", []) or []]
-        fix = e.fields.get("fix")
-        if fix:
-            lines.append(f"fix: {fix['label']['message']} — run again with --apply-fix to "
-                         "apply it")
-        return error_body(e), lines, EXIT_REFUSED
+        return error_body(e), _calib_lines(e), EXIT_REFUSED
     if isinstance(e, CommandError):
-        body = {"code": e.code, "message": e.message, "params": {}, "hint": e.hint,
-                "problems": []}
-        lines = [f"{prog}: {e.message}"] + ([f"  {e.hint}"] if e.hint else [])
-        return body, lines, e.exit_code
+        body = {"code": e.code, "message": e.message, "params": e.params, "hint": e.hint,
+                "problems": [], "message_code": e.message_code}
+        return body, e.lines(prog), e.exit_code
     store_errors = _store_errors()
     if store_errors and isinstance(e, store_errors[0]):
-        msg = f"cannot reach {e.where or 'the database'}: {e.reason}"
+        where = e.where or english("cli_the_database")
+        msg = english("cli_store_unreachable", {"where": where, "reason": e.reason})
+        line = say("cli_store_unreachable", where=e.where or say("cli_the_database"),
+                   reason=e.reason)
         return ({"code": "store_unavailable", "message": msg, "params": {}, "hint": "",
-                 "problems": [], "reason": e.reason}, [f"{prog}: {msg}"], EXIT_REFUSED)
+                 "problems": [], "reason": e.reason}, [f"{prog}: {line}"], EXIT_REFUSED)
     if store_errors and isinstance(e, store_errors[1]):
-        return ({"code": e.code, "message": str(e), "params": {}, "hint": "", "problems": [],
-                 "db_version": e.db_version, "code_version": e.code_version},
-                [f"{prog}: {e}"], EXIT_REFUSED)
+        said = CommandError.wrapping(e)
+        params = {} if said.message_code == "text" else said.params
+        return ({"code": e.code, "message": str(e), "params": params, "hint": "",
+                 "problems": [], "db_version": e.db_version, "code_version": e.code_version},
+                said.lines(prog), EXIT_REFUSED)
     if isinstance(e, OSError):
         msg = str(e) if e.filename or not subject else f"{subject}: {e}"
-        return error_body(CalibError(msg, hint="check the path")), [f"error: {msg}"], \
-            EXIT_REFUSED
+        err = CalibError(msg, hint_code="cli_hint_check_path")
+        return error_body(err), [say("cli_error_line", text=msg)], EXIT_REFUSED
     return None
 
 

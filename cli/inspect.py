@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 
 from .errors import EXIT_NEGATIVE
+from .say import pad, say, width
 
 
 def add_parser(sub) -> None:
@@ -21,41 +22,44 @@ def add_parser(sub) -> None:
     ap.set_defaults(run=run, refused_exit=EXIT_NEGATIVE)
 
 
+#: the table's rows: (key of inspect_file's dict, catalog code of its label)
 _LABELS = [
-    ("kind", "kind"), ("format", "format"), ("size", "size (W×H)"),
-    ("valid_fraction", "valid points"), ("depth_range_mm", "depth range"),
-    ("depth_range_file_units", "depth range"), ("units_detected", "units detected"),
-    ("units_read_as", "read as"), ("fields", "fields"), ("dtype", "dtype"),
-    ("channels", "channels"), ("viewpoint", "VIEWPOINT"), ("touches", "touches"),
-    ("stations", "stations"), ("verification_stations", "verification stations"),
-    ("note", "note"),
+    ("kind", "cli_inspect_kind"), ("format", "cli_inspect_format"),
+    ("size", "cli_inspect_size"), ("valid_fraction", "cli_inspect_valid"),
+    ("depth_range_mm", "cli_inspect_depth_range"),
+    ("depth_range_file_units", "cli_inspect_depth_range"),
+    ("units_detected", "cli_inspect_units_detected"), ("units_read_as", "cli_inspect_read_as"),
+    ("fields", "cli_inspect_fields"), ("dtype", "cli_inspect_dtype"),
+    ("channels", "cli_inspect_channels"), ("viewpoint", "cli_inspect_viewpoint"),
+    ("touches", "cli_inspect_touches"), ("stations", "cli_inspect_stations"),
+    ("verification_stations", "cli_inspect_verification_stations"),
+    ("note", "cli_inspect_note"),
 ]
 
 
+def _value(key: str, v) -> str:
+    if key == "valid_fraction":
+        return say("cli_inspect_percent", value=f"{100 * v:.1f}")
+    if key == "depth_range_mm":
+        return say("cli_inspect_depth_mm", lo=f"{v[0]:.1f}", hi=f"{v[1]:.1f}")
+    if key == "depth_range_file_units":
+        return say("cli_inspect_depth_file_units", lo=f"{v[0]:g}", hi=f"{v[1]:g}")
+    if key == "fields":
+        return " ".join(v)
+    if key == "stations":
+        return ", ".join(f"{s['name']} {s['size']}" for s in v)
+    if key == "viewpoint":
+        return say("cli_inspect_viewpoint_ignored", values=" ".join(f"{x:g}" for x in v))
+    return str(v)
+
+
 def format_table(info: dict) -> str:
-    """The readable two-column table printed by ``gantrycal inspect``."""
-    rows = [("file", info["file"])]
-    for key, label in _LABELS:
-        if key not in info:
-            continue
-        v = info[key]
-        if key == "valid_fraction":
-            v = f"{100 * v:.1f} %"
-        elif key == "depth_range_mm":
-            v = f"{v[0]:.1f}–{v[1]:.1f} mm (1st–99th percentile)"
-        elif key == "depth_range_file_units":
-            v = f"{v[0]:g}–{v[1]:g} (file units, 1st–99th percentile)"
-        elif key == "fields":
-            v = " ".join(v)
-        elif key == "stations":
-            v = ", ".join(f"{s['name']} {s['size']}" for s in v)
-        elif key == "viewpoint":
-            v = " ".join(f"{x:g}" for x in v) + " (ignored: clouds must be in the camera frame)"
-        rows.append((label, str(v)))
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
-
-
+    """The readable two-column table printed by ``gantrycal inspect`` (labels in the run's
+    language; the values inspect_file describes in words stay its English)."""
+    rows = [(say("cli_inspect_file"), info["file"])]
+    rows += [(say(code), _value(key, info[key])) for key, code in _LABELS if key in info]
+    columns = max(width(k) for k, _ in rows)
+    return "\n".join(f"{pad(k, columns)}  {v}" for k, v in rows)
 
 
 def run(args) -> int:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .db import add_store_arguments, check_store_url
 from .errors import EXIT_NEGATIVE, CommandError
+from .say import pad, say
 
 
 def add_parser(sub) -> None:
@@ -59,18 +60,28 @@ def run(args) -> int:
         st.close()
 
 
+#: the table's columns: (catalog code of the heading, width, alignment)
+_COLUMNS = (("cli_col_id", 5, ">"), ("cli_col_active", 1, "<"), ("cli_col_robot", 12, "<"),
+            ("cli_col_camera", 12, "<"), ("cli_col_name", 16, "<"),
+            ("cli_col_accepted", 18, "<"), ("cli_col_by", 10, "<"), ("cli_col_cell", 10, "<"),
+            ("cli_col_method", 5, "<"), ("cli_col_max", 7, ">"))
+
+
+def _row(cells: list[str]) -> str:
+    return " ".join(pad(c, w, a) for c, (_, w, a) in zip(cells, _COLUMNS, strict=True))
+
+
+def _head() -> str:
+    return _row([say(code) for code, _, _ in _COLUMNS])
+
+
 def _cal_line(c) -> str:
     v = c.verification or {}
     mx = v.get("max_mm")
-    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(c.accepted_at))
-    return (f"{c.id:>5} {'*' if c.active else ' '} {c.robot_id:<12} {c.camera_id:<12} "
-            f"{(c.name or '-'):<16} {when}Z  {(c.accepted_by or '-'):<10} "
-            f"{(c.cell_id or '-'):<10} {c.method:<5} "
-            f"{'-' if mx is None else f'{mx:.3f}':>7}")
-
-
-_HEAD = (f"{'id':>5} A {'robot':<12} {'camera':<12} {'name':<16} {'accepted (UTC)':<18} "
-         f"{'by':<10} {'cell':<10} {'meth':<5} {'max_mm':>7}")
+    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(c.accepted_at)) + "Z"
+    return _row([str(c.id), "*" if c.active else " ", c.robot_id, c.camera_id, c.name or "-",
+                 when, c.accepted_by or "-", c.cell_id or "-", c.method,
+                 "-" if mx is None else f"{mx:.3f}"])
 
 
 def _find(st, ref: str):
@@ -85,21 +96,23 @@ def _registry(st, args) -> int:
         if args.json:
             print(json.dumps([_summary(c) for c in cals], indent=2))
             return 0
-        print(_HEAD)
+        print(_head())
         for c in cals:
             print(_cal_line(c))
         if not cals:
-            print("(no calibrations)")
+            print(say("cli_registry_none"))
         return 0
     if args.cmd in ("show", "activate"):
         c = _find(st, args.calibration)
         if c is None:
-            raise CommandError(f"no calibration {args.calibration!r} (see `gantrycal registry "
-                               "list`)", code="not_found", exit_code=EXIT_NEGATIVE)
+            raise CommandError(message_code="cli_no_calibration",
+                               params={"ref": repr(args.calibration),
+                                       "command": "gantrycal registry list"},
+                               code="not_found", exit_code=EXIT_NEGATIVE)
         if args.cmd == "activate":
             c = st.activate_calibration(c.id, actor=args.by)
-            print(f"calibration {c.id} is now active for robot {c.robot_id!r} camera "
-                  f"{c.camera_id!r}")
+            print(say("cli_registry_activated", id=str(c.id), robot=repr(c.robot_id),
+                      camera=repr(c.camera_id)))
             return 0
         d = c.to_dict()
         d["audit"] = [a for a in st.list_audit(c.robot_id, c.camera_id, limit=1000)
@@ -109,9 +122,10 @@ def _registry(st, args) -> int:
     if args.cmd == "audit":
         for a in st.list_audit(args.robot, args.camera, args.limit):
             when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(a["at"]))
-            print(f"{when}Z  {a['action']:<9} calibration {a['calibration_id']:<5} "
-                  f"robot {a['robot_id']!r} camera {a['camera_id']!r} by {a['actor'] or '-'} "
-                  f"on cell {a['cell_id'] or '-'}")
+            print(say("cli_audit_line", when=when, action=f"{a['action']:<9}",
+                      id=f"{a['calibration_id']:<5}", robot=repr(a["robot_id"]),
+                      camera=repr(a["camera_id"]), by=a["actor"] or "-",
+                      cell=a["cell_id"] or "-"))
         return 0
     # export
     cals = (st.active_calibrations if args.active else st.list_calibrations)(
@@ -123,7 +137,7 @@ def _registry(st, args) -> int:
     text = json.dumps(doc, indent=2)
     if args.output:
         args.output.write_text(text + "\n")
-        print(f"wrote {len(cals)} calibration(s) to {args.output}")
+        print(say("cli_registry_wrote", n=str(len(cals)), path=str(args.output)))
     else:
         print(text)
     return 0

@@ -16,10 +16,9 @@ import socket
 import sys
 from pathlib import Path
 
+from .db import store_url_refusal
 from .errors import CommandError
-
-_NEEDS_TOKEN = ("\n  give --token T (or set GANTRYCAL_TOKEN), or --insecure if this network is "
-                "trusted.")
+from .say import say
 
 
 def add_parser(sub) -> None:
@@ -112,15 +111,14 @@ def opcua_url(args) -> str:
     try:
         opc_host, _ = parse_url(url)
     except ValueError as e:
-        raise CommandError(str(e)) from None
+        raise CommandError.wrapping(e) from None
     if not is_loopback_host(opc_host) and not args.token and not args.insecure:
-        raise CommandError(f"refusing to serve OPC UA on {opc_host} without a token: any "
-                           "OPC UA client on the network could change calibrations."
-                           + _NEEDS_TOKEN)
+        raise CommandError(message_code="cli_serve_opcua_needs_token", params={"host": opc_host},
+                           hint_code="cli_hint_token")
     return url
 
 
-def _data_dir_problem(data_dir: Path) -> str | None:
+def _data_dir_problem(data_dir: Path) -> CommandError | None:
     """Why the server cannot store anything in ``data_dir`` (read-only, full, ...), or None."""
     import errno
 
@@ -130,9 +128,11 @@ def _data_dir_problem(data_dir: Path) -> str | None:
         probe.write_bytes(b"x")
         probe.unlink()
     except OSError as e:
-        return {errno.EROFS: "is on a read-only file system", errno.ENOSPC: "is on a full disk",
-                errno.EACCES: "is not writable (permission denied)"}.get(
-                    e.errno, f"cannot be written ({e.strerror})")
+        code = {errno.EROFS: "cli_data_dir_read_only", errno.ENOSPC: "cli_data_dir_full",
+                errno.EACCES: "cli_data_dir_denied"}.get(e.errno, "cli_data_dir_unwritable")
+        return CommandError(message_code=code,
+                            params={"path": str(data_dir), "reason": e.strerror or str(e)},
+                            hint_code="cli_hint_data_dir")
     return None
 
 
@@ -148,15 +148,13 @@ def settings_from_args(args):
     from backend.config import MB, Settings, is_loopback_host
 
     if not is_loopback_host(args.host) and not args.token and not args.insecure:
-        raise CommandError(f"refusing to bind {args.host} without a token: anyone on the "
-                           "network could change calibrations." + _NEEDS_TOKEN)
+        raise CommandError(message_code="cli_serve_needs_token", params={"host": args.host},
+                           hint_code="cli_hint_token")
     if args.store and not args.store.startswith(("postgresql://", "postgres://")):
-        raise CommandError(f"--store takes a postgresql://user:pass@host/db URL, not "
-                           f"{args.store.split('://')[0]!r}; the local SQLite store is "
-                           "--data-dir DIR")
+        raise store_url_refusal(args.store)
     url = opcua_url(args)
     if args.source == "folder" and args.folder is None:
-        raise CommandError("--source folder needs --folder DIR")
+        raise CommandError(message_code="cli_serve_folder_needs_dir")
     settings = Settings(
         host=args.host, port=args.port, data_dir=args.data_dir, source=args.source,
         folder=args.folder, token=args.token or None, insecure=args.insecure,
@@ -171,16 +169,15 @@ def settings_from_args(args):
     )
     problem = _data_dir_problem(settings.data_dir)
     if problem:
-        raise CommandError(f"the data folder {settings.data_dir} {problem}.\n"
-                           "  give a writable --data-dir (sessions and calibrations are stored "
-                           "there).")
+        raise problem
     taken = _port_taken(args.host, args.port)
     if taken:
         raise CommandError(
-            f"port {args.port} on {args.host} is already in use ({taken}) — "
-            "another gantrycal (or another program) is running there.\n"
-            f"  stop it, or start on another port: make run PORT={args.port + 1}  "
-            f"(or gantrycal serve --port {args.port + 1})")
+            message_code="cli_serve_port_taken",
+            params={"port": str(args.port), "host": args.host, "reason": taken},
+            hint_code="cli_hint_port_taken",
+            hint_params={"make": f"make run PORT={args.port + 1}",
+                         "command": f"gantrycal serve --port {args.port + 1}"})
     return settings
 
 
@@ -199,28 +196,27 @@ def run(args) -> int:
     try:
         app = create_app(settings)
     except StoreUnavailable as e:
-        raise CommandError(
-            f"cannot open the calibration store {e.where}: {e.reason}\n"
-            "  check the URL, that the database server runs and accepts this host/user, "
-            "or start with --fallback-sqlite to run on this cell's local SQLite",
-            code="store_unavailable") from None
+        raise CommandError(message_code="cli_serve_store_unreachable",
+                           params={"where": e.where, "reason": e.reason},
+                           hint_code="cli_hint_store_unreachable",
+                           code="store_unavailable") from None
     except SchemaError as e:
-        raise CommandError(str(e), code=e.code) from None
+        raise CommandError.wrapping(e, code=e.code) from None
     store = app.state.store
     if store.fallback_reason:
-        print(f"gantrycal: WARNING running on the local SQLite store: {store.fallback_reason}",
-              file=sys.stderr, flush=True)
+        print(say("cli_serve_fallback", reason=store.fallback_reason), file=sys.stderr,
+              flush=True)
     shown = "127.0.0.1" if args.host in ("0.0.0.0", "") else args.host
     host = f"[{shown}]" if ":" in shown else shown
-    auth = "token required for writes" if settings.token else "no token"
+    url = f"http://{host}:{args.port}/"
+    auth = say("cli_serve_token_required" if settings.token else "cli_serve_no_token")
     where = store.describe().get("url") or "sqlite"
-    print(f"gantrycal: serving on http://{host}:{args.port}/  (API docs: /docs; source "
-          f"{settings.source}; data {settings.data_dir.resolve()}; store {where}; cell "
-          f"{settings.cell_id}; {auth})", flush=True)
-    print(f"\n  Open the wizard in a browser:  http://{host}:{args.port}/\n", flush=True)
+    print(say("cli_serve_serving", url=url, source=settings.source,
+              data=str(settings.data_dir.resolve()), store=where, cell=settings.cell_id,
+              auth=auth), flush=True)
+    print(f"\n  {say('cli_serve_open_wizard', url=url)}\n", flush=True)
     if settings.opcua_url:
-        print(f"gantrycal: OPC UA on {settings.opcua_url} (namespace urn:gantrycal, "
-              "docs/plc.md)", flush=True)
+        print(say("cli_serve_opcua", url=settings.opcua_url), flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,
                 timeout_graceful_shutdown=3, **uvicorn_options(settings))
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from calib_core.errors import CalibError
 
+from .say import say
+
 
 def add_parser(sub) -> None:
     from calib_core.simulate import MISTAKES
@@ -38,9 +40,8 @@ def _parse_gross(values) -> dict:
             corner, vec = v.split(":")
             out[corner.upper()] = tuple(float(x) for x in vec.split(","))
         except ValueError:
-            raise CalibError(
-                f"--gross-touch {v!r} is not CORNER:dx,dy,dz", hint="e.g. --gross-touch D:0,1,0"
-            ) from None
+            raise CalibError(message_code="cli_gross_touch_bad", params={"value": repr(v)},
+                             hint_code="cli_hint_gross_touch") from None
     return out
 
 
@@ -71,6 +72,6 @@ def run(args) -> int:
     session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
                          "operator": "simulator", "tolerance_mm": DEFAULT_TOLERANCE_MM})
     out = write_bundle(session, args.out, ground_truth=truth)
-    print(f"wrote {out} ({len(session.stations)} stations, "
-          f"{len(session.verification_stations)} verification stations, seed {args.seed})")
+    print(say("cli_simulate_wrote", path=str(out), n=str(len(session.stations)),
+              m=str(len(session.verification_stations)), seed=str(args.seed)))
     return 0

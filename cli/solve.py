@@ -16,6 +16,7 @@ from calib_core import __version__
 from calib_core.options import LIFTS, METHODS, SolveOptions
 
 from .errors import EXIT_VERIFICATION_FAILED
+from .say import pad, say, say_item
 
 MAX_FIXES = 3  # --apply-fix: one mistake at a time, a few at most
 
@@ -62,65 +63,82 @@ def _fmt_vec(v, digits=4) -> str:
     return "[" + ", ".join(f"{x:+.{digits}f}" for x in v) + "]"
 
 
+def _noise_group(n: dict, group: str) -> str:
+    source = n["source"][group]
+    word = say(f"cli_noise_{source}") if source in ("estimated", "prior") else source
+    return say("cli_solve_noise_group", group=say(f"cli_noise_{group}"),
+               sigma=f"{n[f'{group}_mm']:.4f}", source=word)
+
+
+def _diagnostic(dg) -> str:
+    """A solve diagnostic in the run's language (its catalog code; else its English)."""
+    return say_item({"code": dg.extra.get("message_code") or dg.code,
+                     "params": dg.extra.get("params") or {}, "message": dg.message})
+
+
 def print_table(outcome, path: str) -> None:
-    """The readable result of a solve (cam2tool in mm, 1σ, residuals, verification)."""
+    """The readable result of a solve (cam2tool in mm, 1σ, residuals, verification), in the
+    run's language."""
     d = outcome.to_dict()
     r = outcome.result
-    print(f"gantrycal {__version__} — {path}")
-    print(f"method {r.method}, lift {outcome.lift}, stations {', '.join(r.stations_used)}")
-    print("\ncam2tool (tool = cam2tool · cam, mm):")
+    print(say("cli_solve_title", version=__version__, path=path))
+    print(say("cli_solve_setup", method=r.method, lift=outcome.lift,
+              stations=list(r.stations_used)))
+    print("\n" + say("cli_solve_cam2tool"))
     for row in r.cam2tool:
         print("  " + "  ".join(f"{x:+12.6f}" for x in row))
     q = d["quaternion_wxyz"]
     e = d["euler_deg"]
     corr = r.options.get("corrections")
     if corr:
-        print(f"corrections applied: sensor scale {corr['sensor_scale_ppm']:+.0f} ppm, "
-              f"gantry axis matrix {np.round(corr['axis_matrix'], 6).tolist()}")
-    print(f"quaternion (w, x, y, z): {_fmt_vec(q, 6)}")
-    print(f"Euler {e['convention']}: {_fmt_vec(e['angles'], 4)} deg")
+        print(say("cli_solve_corrections", ppm=f"{corr['sensor_scale_ppm']:+.0f}",
+                  matrix=str(np.round(corr["axis_matrix"], 6).tolist())))
+    print(say("cli_solve_quaternion", q=_fmt_vec(q, 6)))
+    print(say("cli_solve_euler", convention=e["convention"], angles=_fmt_vec(e["angles"], 4)))
     if np.all(np.isfinite(r.rotation_sigma_deg)):
-        print(f"1σ rotation (deg, about tool x/y/z): {_fmt_vec(r.rotation_sigma_deg, 4)}")
-        print(f"1σ translation (mm): {_fmt_vec(r.translation_sigma_mm, 4)}")
+        print(say("cli_solve_sigma_rotation", sigma=_fmt_vec(r.rotation_sigma_deg, 4)))
+        print(say("cli_solve_sigma_translation", sigma=_fmt_vec(r.translation_sigma_mm, 4)))
     if r.noise:
-        n = r.noise
-        print("noise (1σ per axis, mm): " + ", ".join(
-            f"{g} {n[f'{g}_mm']:.4f} ({n['source'][g]})" for g in ("camera", "robot", "touch")))
-    print("\ntouches (residual = touch − solver's estimate, base mm):")
+        print(say("cli_solve_noise", groups=[_noise_group(r.noise, g)
+                                             for g in ("camera", "robot", "touch")]))
+    print("\n" + say("cli_solve_touches"))
     for t in r.touch_residuals:
-        print(
-            f"  {t.label:>8}  {_fmt_vec(t.residual_mm, 3)}  |{t.norm_mm:.3f}|"
-            f"  weight {t.weight:.2f}"
-        )
-    print("\nstations:")
+        print("  " + say("cli_solve_touch_line", label=pad(t.label, 8, ">"),
+                         residual=_fmt_vec(t.residual_mm, 3), norm=f"{t.norm_mm:.3f}",
+                         weight=f"{t.weight:.2f}"))
+    print("\n" + say("cli_solve_stations"))
     for s in outcome.stations:
-        print(
-            f"  {s.name:>4}  tcp {_fmt_vec(s.tcp, 2)}"
-            f"  circles {s.circles_found}/{len(s.centres_cam)}"
-            f"  valid {s.valid_fraction:.0%}"
-        )
-        for w in s.warnings:
-            print(f"        ! {w}")
-    print("\ndiagnostics:")
+        print("  " + say("cli_solve_station_line", name=pad(s.name, 4, ">"),
+                         tcp=_fmt_vec(s.tcp, 2), found=str(s.circles_found),
+                         expected=str(len(s.centres_cam)), valid=f"{s.valid_fraction:.0%}"))
+        for w in s.warning_items or s.warnings:
+            print(f"        ! {say_item(w)}")
+    print("\n" + say("cli_solve_diagnostics"))
     for dg in r.diagnostics:
         mark = {"info": " ", "warning": "!", "error": "X"}[dg.severity]
-        print(f"  {mark} {dg.message}")
+        print(f"  {mark} {_diagnostic(dg)}")
     for tc in outcome.touch_checks:
         if not tc["ok"]:
-            print(f"  ! {tc['message']}")
+            print(f"  ! {say_item(tc)}")
     v = outcome.verification
     if v is not None:
-        print(
-            f"\nverification (eq. 21, {len(v.points)} points): mean {v.mean_mm:.3f} mm, "
-            f"RMS {v.rms_mm:.3f} mm, max {v.max_mm:.3f} mm, tolerance {v.tolerance_mm:.3f} mm → "
-            f"{'PASS' if v.passed else 'FAIL'}"
-        )
+        print("\n" + say("cli_solve_verification", n=str(len(v.points)), mean=f"{v.mean_mm:.3f}",
+                         rms=f"{v.rms_mm:.3f}", max=f"{v.max_mm:.3f}",
+                         tolerance=f"{v.tolerance_mm:.3f}",
+                         verdict=say("cli_pass" if v.passed else "cli_fail")))
         for p in v.worst(3):
-            print(f"  worst: {p.station} {p.label} {_fmt_vec(p.error_mm, 3)} |{p.norm_mm:.3f}|")
+            print("  " + say("cli_solve_worst", station=p.station, label=p.label,
+                             error=_fmt_vec(p.error_mm, 3), norm=f"{p.norm_mm:.3f}"))
     else:
-        print("\nverification: none in this session")
-    print(f"\ntime: {outcome.timings_ms['total']:.0f} ms "
-          f"(solve {outcome.timings_ms['solve']:.1f} ms)")
+        print("\n" + say("cli_solve_no_verification"))
+    print("\n" + say("cli_solve_time", total=f"{outcome.timings_ms['total']:.0f}",
+                     solve=f"{outcome.timings_ms['solve']:.1f}"))
+
+
+def _fix_applied(applied: dict, label: dict) -> str:
+    """The line saying a fix was applied (the changes are the core's English)."""
+    return say("cli_fix_applied", mistake=str(applied["code"]), label=say_item(label),
+               changes="; ".join(applied["changes"]))
 
 
 def run(args) -> int:
@@ -135,7 +153,7 @@ def run(args) -> int:
         if value is not None:  # the flag overrides the bundle's setting
             session.meta[key] = value
     options = solve_options_from_args(args)
-    applied = []
+    applied, labels = [], []  # labels: the fixes' sentences, for the run's language
     while True:
         try:
             outcome = calibrate(session, options=options, tolerance_mm=args.tolerance)
@@ -145,11 +163,11 @@ def run(args) -> int:
             if not (args.apply_fix and fix) or len(applied) >= MAX_FIXES:
                 raise
             changes = apply_fix(session, fix)
+            labels.append(fix["label"])
             applied.append({"code": e.fields.get("mistake"), "action": fix["action"],
                             "label": fix["label"]["message"], "changes": changes})
             if not args.json:
-                print(f"fix applied ({e.fields.get('mistake')}): {fix['label']['message']}: "
-                      f"{'; '.join(changes)}", file=sys.stderr)
+                print(_fix_applied(applied[-1], fix["label"]), file=sys.stderr)
     if args.json:
         d = outcome.to_dict()
         d["warnings"] = d["warnings"] + [w for s in outcome.stations for w in s.warnings]
@@ -157,8 +175,8 @@ def run(args) -> int:
         print(json.dumps(jsonable(d), allow_nan=False))
     else:
         print_table(outcome, args.path)
-        for a in applied:
-            print(f"fix applied ({a['code']}): {a['label']}: {'; '.join(a['changes'])}")
+        for a, label in zip(applied, labels, strict=True):
+            print(_fix_applied(a, label))
     if outcome.verification is not None and not outcome.verification.passed:
         return EXIT_VERIFICATION_FAILED
     return 0

@@ -34,11 +34,16 @@ def test_os_errors_name_the_file(capsys):
 
 
 def test_command_errors_keep_their_exit_code_and_code(capsys):
-    e = CommandError("no calibration 'x'", code="not_found", exit_code=1)
+    e = CommandError(message_code="cli_no_calibration",
+                     params={"ref": "'x'", "command": "gantrycal registry list"},
+                     code="not_found", exit_code=1)
     assert report(e, prog="gantrycal registry show") == 1
-    assert capsys.readouterr().err.strip() == "gantrycal registry show: no calibration 'x'"
+    assert capsys.readouterr().err.strip() == ("gantrycal registry show: no calibration 'x' "
+                                               "(see `gantrycal registry list`)")
     assert report(e, prog="p", as_json=True) == 1
-    assert json.loads(capsys.readouterr().out)["error"]["code"] == "not_found"
+    body = json.loads(capsys.readouterr().out)["error"]
+    assert body["code"] == "not_found" and body["message_code"] == "cli_no_calibration"
+    assert body["params"]["ref"] == "'x'" and body["message"].startswith("no calibration 'x'")
 
 
 def test_store_errors(capsys):
