@@ -153,6 +153,26 @@ def test_serve_with_an_unreachable_database_is_a_clear_startup_error(tmp_path):
     assert "--fallback-sqlite" in r.stderr and "hunter2" not in r.stderr
 
 
+@pytest.mark.parametrize("cmd", ["status", "upgrade"])
+def test_db_commands_on_an_unreachable_database_say_where_and_why(cmd, capsys):
+    """``gantrycal db`` connects through store_pg.connection (the store's libpq options):
+    refused with the URL without its password and the driver's reason, exit 2."""
+    from backend.store import StoreUnavailable
+    from backend.store_pg import connection
+
+    url = _dead_url()
+    with pytest.raises(StoreUnavailable) as e, connection(url):
+        pass
+    assert e.value.where.startswith("postgresql://gantrycal@127.0.0.1:")
+    assert e.value.reason.startswith("cannot connect: ") and "hunter2" not in e.value.reason
+    assert main(["db", cmd, "--store", url]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"gantrycal db {cmd}: cannot reach {e.value.where}: cannot connect")
+    assert "hunter2" not in err
+    assert main(["db", cmd, "--store", url, "--lang", "zh-CN"]) == 2
+    assert f"无法连接 {e.value.where}：cannot connect" in capsys.readouterr().err
+
+
 def test_a_store_that_is_not_a_postgresql_url_is_refused(tmp_path, capsys):
     assert main(["serve", "--store", "mysql://db/x", "--data-dir", str(tmp_path)]) == 2
     assert "--store takes a postgresql://" in capsys.readouterr().err
