@@ -10,6 +10,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 REAL_DATA = Path(os.environ.get("GANTRYCAL_REAL_DATA", ROOT.parent / "shared" / "data" / "real"))
 ARTIFACTS = ROOT / "tests" / "artifacts"
+# the tests read the CLI's English: a shell's GANTRYCAL_LANG=zh-CN (cli/say.py) must not leak in
+os.environ.pop("GANTRYCAL_LANG", None)
 
 
 @pytest.fixture(scope="session")
