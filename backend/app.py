@@ -22,6 +22,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import calib_core
+from calib_core.messages import sentence
 
 from . import analysis, errors, upload_parsing
 from .config import Settings
@@ -92,8 +93,9 @@ class BodyLimit:
                 if seen > limit:
                     over = True
                     raise errors.PayloadTooLarge(
-                        f"request body over the {limit} byte limit", code="too_large",
-                        hint="send smaller files, or raise --max-upload-mb", limit_bytes=limit)
+                        code="too_large", message_code="err_request_body_over",
+                        params={"limit": str(limit)},
+                        hint_items=[sentence("hint_request_body_over")], limit_bytes=limit)
             return msg
 
         async def guarded_send(msg):

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
+from calib_core.errors import InvalidValueError
+
 Source = Literal["sim", "folder", "upload"]
 SOURCES: tuple[str, ...] = ("sim", "folder", "upload")
 
@@ -89,11 +91,14 @@ class Settings:
         if self.folder is not None:
             object.__setattr__(self, "folder", Path(self.folder))
         if self.source not in SOURCES:
-            raise ValueError(f"source must be one of {SOURCES}, got {self.source!r}")
+            raise InvalidValueError(message_code="err_setting_source",
+                                    params={"sources": list(SOURCES), "source": repr(self.source)},
+                                    field="source")
         if self.source == "folder" and self.folder is None:
-            raise ValueError("source 'folder' needs a folder (--folder DIR)")
+            raise InvalidValueError(message_code="err_setting_folder", field="folder")
         if not 0 <= int(self.port) <= 65535:
-            raise ValueError(f"port must be 0..65535, got {self.port}")
+            raise InvalidValueError(message_code="err_setting_port",
+                                    params={"port": str(self.port)}, field="port")
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from calib_core.detect import detect_grid
+from calib_core.errors import InternalError
 from calib_core.messages import sentence
 
 from .errors import Conflict
@@ -96,6 +97,8 @@ class CameraPreview:
                            cv2.LINE_AA)
         ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
         if not ok:  # pragma: no cover - OpenCV encodes any uint8 BGR image
-            raise RuntimeError("JPEG encoding failed")
+            # internal: bgr is the uint8 (H, W, 3) image built above from a checked capture,
+            # which cv2.imencode(".jpg") always encodes; no input reaches this line
+            raise InternalError("JPEG encoding failed")
         self.renders += 1
         return Frame(buf.tobytes(), etag, tcp, found, board.count, time.time())

@@ -11,6 +11,7 @@ import threading
 
 import numpy as np
 
+from calib_core.messages import sentence
 from calib_core.session import check_point3
 from calib_core.simulate import RigConfig, SimRig
 
@@ -53,9 +54,9 @@ class SimulatedRig:
         p = check_point3(tcp, name="tcp")
         if np.any(np.abs(p) > WORKSPACE_MM):
             raise Unprocessable(
-                f"TCP {p.tolist()} is outside the simulated gantry's travel "
-                f"(±{WORKSPACE_MM:g} mm per axis)",
-                code="out_of_reach", hint="jog to a TCP within the travel", tcp=p.tolist(),
+                code="out_of_reach", message_code="err_sim_out_of_reach",
+                params={"tcp": str(p.tolist()), "travel": f"{WORKSPACE_MM:g}"},
+                hint_items=[sentence("hint_sim_jog_within")], tcp=p.tolist(),
             )
         with self._lock:
             self.tcp = p
@@ -122,7 +123,6 @@ def _pose4(value) -> np.ndarray:
     except (TypeError, ValueError):
         a = None
     if a is None or a.shape != (4, 4) or not np.isfinite(a).all():
-        raise InvalidInputError("board2base must be a 4×4 matrix of finite numbers (rows of "
-                                "four)", field="board2base",
-                                hint="omit it for a random plausible new pose")
+        raise InvalidInputError(message_code="err_sim_board2base", field="board2base",
+                                hint_code="hint_sim_board2base")
     return a

@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from calib_core.errors import InvalidValueError
+
 from . import migrations, store_sql
 
 PHASES = ("calibration", "verification")
@@ -262,7 +264,8 @@ def open_store(url_or_dir: str | Path, *, data_dir: str | Path | None = None,
     from .store_pg import PostgresStore
 
     if data_dir is None:
-        raise ValueError("a PostgreSQL store needs a data dir for the capture files")
+        raise InvalidValueError(message_code="err_store_pg_data_dir",
+                                hint_code="hint_store_data_dir", field="data_dir")
     try:
         return PostgresStore(s, Path(data_dir), cell_id=cell_id, upgrade=upgrade)
     except StoreUnavailable as e:
@@ -367,7 +370,7 @@ class BlobFiles:
 
     def blob_path(self, name: str) -> Path:
         if not name or "/" in name or "\\" in name or name.startswith("."):
-            raise ValueError(f"bad blob name {name!r}")
+            raise InvalidValueError(message_code="err_blob_name", params={"name": repr(name)})
         return self.blob_dir / name[:2] / name
 
     def _committed(self) -> None:

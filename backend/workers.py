@@ -210,7 +210,10 @@ class WorkerPool:
             raise MultipartError(msg[1])
         if msg[0] == "died":
             raise WorkerDied(getattr(fn, "__name__", str(fn)))
-        raise RuntimeError(f"{getattr(fn, '__name__', fn)} failed in the worker: {msg[1]}")
+        # internal: an exception the job did not raise on purpose (CalibError, MultipartError,
+        # memory and death are answered above); the HTTP layer answers it as err_internal
+        raise core_errors.InternalError(
+            f"{getattr(fn, '__name__', fn)} failed in the worker: {msg[1]}")
 
     def warm(self) -> None:
         """Start one worker ahead of the first job (its imports take a second or two)."""

@@ -147,10 +147,16 @@ def board_sheet(board: Board, *, paper: Paper = "A4",
         Unknown paper or orientation.
     """
     if paper not in PAPER_MM:
-        raise InvalidInputError(f"unknown paper {paper!r}", hint="use A4 or A3", field="paper")
+        raise InvalidInputError(message_code="err_unknown_choice",
+                                params={"name": "paper", "value": repr(paper)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": ", ".join(PAPER_MM)}, field="paper")
     if orientation not in ("auto", "portrait", "landscape"):
-        raise InvalidInputError(f"unknown orientation {orientation!r}",
-                                hint="use auto, portrait or landscape", field="orientation")
+        raise InvalidInputError(message_code="err_unknown_choice",
+                                params={"name": "orientation", "value": repr(orientation)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": "auto, portrait, landscape"},
+                                field="orientation")
     orient, W, H, fits = _choose_orientation(board, paper, orientation)
     need_w, need_h, m = _layout_need(board)
     bw, bh = board.extent_mm()

@@ -214,16 +214,16 @@ def to_gray(image: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     if isinstance(image, np.ndarray) and image.size == 0:
         raise InvalidInputError(
-            f"image is empty, shape {image.shape}",
-            hint="pass the camera's brightness image as an (H, W) or (H, W, 3) array",
+            message_code="err_image_empty", params={"shape": str(image.shape)},
+            hint_code="hint_image_array",
             actual_shape=list(image.shape),
         )
     im = check_image(image)
     h, w = im.shape[:2]
     if h < _MIN_IMAGE_SIDE or w < _MIN_IMAGE_SIDE:
         raise InvalidInputError(
-            f"image of {w}×{h} px (W×H, shape {im.shape}) is too small to hold a circle grid",
-            hint=f"images must be at least {_MIN_IMAGE_SIDE}×{_MIN_IMAGE_SIDE} px",
+            message_code="err_image_too_small", params={"w": str(w), "h": str(h)},
+            hint_code="hint_image_min_size", hint_params={"min": str(_MIN_IMAGE_SIDE)},
             actual_shape=list(im.shape),
         )
     im = np.ascontiguousarray(im)
@@ -973,7 +973,10 @@ def _refine_and_correct(
 def _check_args(board: Board, expected_diameter_px: float | None) -> None:
     if not isinstance(board, Board):
         raise InvalidInputError(
-            f"board must be a calib_core.board.Board, got {type(board).__name__}", field="board"
+            message_code="err_wrong_type",
+            params={"name": "board", "expected": "calib_core.board.Board",
+                    "got": type(board).__name__},
+            field="board",
         )
     if expected_diameter_px is not None:
         ok = isinstance(expected_diameter_px, int | float) and not isinstance(
@@ -981,9 +984,9 @@ def _check_args(board: Board, expected_diameter_px: float | None) -> None:
         )
         if not ok or not np.isfinite(expected_diameter_px) or expected_diameter_px <= 0:
             raise InvalidInputError(
-                f"expected_diameter_px must be a positive number of px, got "
-                f"{expected_diameter_px!r}",
-                hint="leave it None to estimate circle sizes from the image",
+                message_code="err_expected_diameter",
+                params={"value": repr(expected_diameter_px)},
+                hint_code="hint_expected_diameter",
                 field="expected_diameter_px",
             )
 

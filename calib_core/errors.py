@@ -64,3 +64,14 @@ class TooLargeError(InvalidInputError):
     """Input larger than a configured limit (refused before allocating)."""
 
     code = "too_large"
+
+
+class InvalidValueError(InvalidInputError, ValueError):
+    """An invalid value (a setting, an address, a name) where callers catch ``ValueError``:
+    a catalog sentence like every :class:`InvalidInputError`, still a ``ValueError``."""
+
+
+class InternalError(RuntimeError):
+    """A broken invariant of the program itself, never a user's input: no catalog sentence
+    (the HTTP layer answers it as ``err_internal``). Each raise says in a comment why no
+    input can reach it; tests/core/test_catalog.py allows it only there."""

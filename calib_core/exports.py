@@ -173,7 +173,9 @@ def convention_values(R, key: str) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise InvalidInputError(f"rotation must be a finite 3×3, got shape {R.shape}")
+        raise InvalidInputError(message_code="err_matrix_finite_shape",
+                                params={"name": "rotation", "shape": "3×3",
+                                        "actual": str(R.shape)})
     R = nearest_rotation(R)
     if key in EULER_CONVENTIONS:
         return euler_from_rotation(R, EULER_CONVENTIONS[key])
@@ -199,7 +201,8 @@ def rotation_from_convention(values, key: str) -> np.ndarray:
     v = np.asarray(values, dtype=float).ravel()
     n = 4 if key.startswith("quaternion") else 3
     if v.size != n or not np.all(np.isfinite(v)):
-        raise InvalidInputError(f"{key} needs {n} finite values, got {v.tolist()}")
+        raise InvalidInputError(message_code="err_convention_values",
+                                params={"key": key, "n": str(n), "values": str(v.tolist())})
     if key == "euler_zyx_intrinsic":
         return rotation_from_euler(v, "ZYX_intrinsic")
     if key == "euler_xyz_fixed":
@@ -246,7 +249,9 @@ def robot_conventions(cam2tool) -> dict[str, Any]:
 def _check_matrix(cam2tool) -> np.ndarray:
     M = np.asarray(cam2tool, dtype=float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
-        raise InvalidInputError(f"cam2tool must be a finite 4×4, got shape {M.shape}",
+        raise InvalidInputError(message_code="err_matrix_finite_shape",
+                                params={"name": "cam2tool", "shape": "4×4",
+                                        "actual": str(M.shape)},
                                 actual_shape=list(M.shape))
     return M
 

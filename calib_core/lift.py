@@ -55,10 +55,12 @@ def _check(cloud, centres_px):
     checked = Cloud.trusted(cloud)  # checked where it entered: (H, W, 3) float32 mm
     cloud = np.asarray(cloud)
     if not checked and (cloud.ndim != 3 or cloud.shape[2] != 3):
-        raise InvalidInputError(f"cloud must be (H, W, 3), got {cloud.shape}")
+        raise InvalidInputError(message_code="err_cloud_shape",
+                                params={"name": "cloud", "shape": str(cloud.shape)})
     c = np.asarray(centres_px, dtype=float)
     if c.ndim != 2 or c.shape[1] != 2:
-        raise InvalidInputError(f"centres must be (N, 2) pixel (u, v), got {c.shape}")
+        raise InvalidInputError(message_code="err_lift_centres_shape",
+                                params={"shape": str(c.shape)})
     return cloud, c
 
 
@@ -197,7 +199,7 @@ def fit_board_model(points, board_points):
     B = np.asarray(board_points, dtype=float)
     ok = np.all(np.isfinite(P), axis=1)
     if ok.sum() < 4:
-        raise InvalidInputError(f"only {ok.sum()} lifted centres: cannot fit the board model")
+        raise InvalidInputError(message_code="err_lift_too_few", params={"n": str(int(ok.sum()))})
     w = ok.astype(float)
     for _ in range(4):
         R, t = _weighted_kabsch(B, P, w)

@@ -62,7 +62,8 @@ class SolveOptions:
         check_choice("lift", self.lift, LIFTS)
         for f in ("correct_sensor_scale", "correct_axes", "fit_board"):
             if type(getattr(self, f)) is not bool:
-                raise InvalidInputError(f"{f} must be true or false, got {getattr(self, f)!r}",
+                raise InvalidInputError(message_code="err_option_bool",
+                                        params={"name": f, "value": repr(getattr(self, f))},
                                         field=f)
 
     @property

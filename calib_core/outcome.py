@@ -63,8 +63,9 @@ def result_from_dict(d: dict[str, Any]) -> SolveResult:
             noise=d.get("noise"),  # absent in records from before the noise model
         )
     except (KeyError, TypeError, ValueError) as e:
-        raise InvalidInputError(f"not a stored solve result ({type(e).__name__}: {e})",
-                                hint="solve the session again") from None
+        raise InvalidInputError(message_code="err_stored_solve",
+                                params={"detail": f"{type(e).__name__}: {e}"},
+                                hint_code="hint_solve_again") from None
     # fields a newer SolveResult may carry beyond these (kept when the dict has them)
     known = {"method", "cam2tool", "rotation_sigma_deg", "translation_sigma_mm",
              "touch_residuals", "camera_rms_mm", "stations_used", "diagnostics", "warnings",
@@ -84,8 +85,9 @@ def verification_from_dict(d: dict[str, Any] | None) -> VerificationResult | Non
                                  _arr(p["error_mm"], (3,))) for p in d["points"]]
         return VerificationResult(pts, float(d["tolerance_mm"]))
     except (KeyError, TypeError, ValueError) as e:
-        raise InvalidInputError(f"not a stored verification ({type(e).__name__}: {e})",
-                                hint="verify the session again") from None
+        raise InvalidInputError(message_code="err_stored_verification",
+                                params={"detail": f"{type(e).__name__}: {e}"},
+                                hint_code="hint_verify_again") from None
 
 
 def stored_outcome(

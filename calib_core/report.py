@@ -157,7 +157,7 @@ def station_thumbnail(image: np.ndarray, centres_px: np.ndarray | None, board=No
                                 cv2.LINE_AA)
     ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 88])
     if not ok:  # pragma: no cover - OpenCV always encodes a uint8 BGR image
-        raise InvalidInputError("could not encode the station thumbnail")
+        raise InvalidInputError(message_code="err_thumbnail_encode")
     return buf.tobytes()
 
 
@@ -686,10 +686,11 @@ def html_to_pdf(html_text: str, *, chromium: str | None = None,
                                  hint_code="hint_pdf_write_html") from None
         if not out.is_file() or out.stat().st_size == 0:
             tail = proc.stderr.decode("utf-8", "replace").strip().splitlines()[-3:]
-            raise PdfRenderError(
-                f"Chromium exited with {proc.returncode} and wrote no PDF",
-                hint="; ".join(tail) or "run the command by hand to see why",
-            )
+            said = {"hint_code": "hint_pdf_chromium_said",
+                    "hint_params": {"output": "; ".join(tail)}} if tail else \
+                {"hint_code": "hint_pdf_run_by_hand"}
+            raise PdfRenderError(message_code="err_pdf_no_output",
+                                 params={"status": str(proc.returncode)}, **said)
         return pdf_dated(stable_node_ids(out.read_bytes()), created)
 
 

@@ -105,9 +105,11 @@ def centred_board2base(
 
 def _finite_number(v: Any, name: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float | np.integer | np.floating):
-        raise InvalidInputError(f"{name} must be a number, got {v!r}", field=name)
+        raise InvalidInputError(message_code="err_sim_number",
+                                params={"name": name, "value": repr(v)}, field=name)
     if not np.isfinite(v):
-        raise InvalidInputError(f"{name} must be finite, got {v!r}", field=name)
+        raise InvalidInputError(message_code="err_sim_finite",
+                                params={"name": name, "value": repr(v)}, field=name)
     return float(v)
 
 
@@ -115,7 +117,10 @@ def _in_range(v: Any, name: str, lo: float, hi: float, unit: str = "") -> float:
     x = _finite_number(v, name)
     if not lo <= x <= hi:
         raise InvalidInputError(
-            f"{name} must be in [{lo:g}, {hi:g}]{unit}, got {x:g}", field=name, value=x
+            message_code="err_sim_range",
+            params={"name": name, "lo": f"{lo:g}", "hi": f"{hi:g}", "unit": unit,
+                    "value": f"{x:g}"},
+            field=name, value=x,
         )
     return x
 
@@ -181,8 +186,8 @@ class RigConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 16 <= v <= hi:
                 raise InvalidInputError(
-                    f"{name} must be an integer number of pixels in [16, {hi}], got {v!r}",
-                    field=name,
+                    message_code="err_sim_pixels",
+                    params={"name": name, "hi": str(hi), "value": repr(v)}, field=name,
                 )
             setattr(self, name, int(v))
         for name in ("fx", "fy"):
@@ -195,7 +200,8 @@ class RigConfig:
             setattr(self, name, _in_range(getattr(self, name), name, -10.0, 10.0))
         if not isinstance(self.board, Board):
             raise InvalidInputError(
-                f"board must be a Board, got {type(self.board).__name__}", field="board"
+                message_code="err_sim_board", params={"got": type(self.board).__name__},
+                field="board",
             )
         self.cam2tool = check_transform(self.cam2tool, name="cam2tool")
         self.p0_tcp = check_point3(self.p0_tcp, name="p0_tcp")
@@ -211,18 +217,24 @@ class RigConfig:
         self.hole_fraction = _in_range(self.hole_fraction, "hole_fraction", 0.0, 0.9)
         if self.realism not in ("ideal", "real"):
             raise InvalidInputError(
-                f"realism must be 'ideal' or 'real', got {self.realism!r}", field="realism"
+                message_code="err_unknown_choice",
+                params={"name": "realism", "value": repr(self.realism)},
+                hint_code="hint_use_one_of", hint_params={"choices": "'ideal', 'real'"},
+                field="realism",
             )
         if self.depth_noise_growth not in ("constant", "quadratic"):
             raise InvalidInputError(
-                "depth_noise_growth must be 'constant' or 'quadratic', got "
-                f"{self.depth_noise_growth!r}",
+                message_code="err_unknown_choice",
+                params={"name": "depth_noise_growth", "value": repr(self.depth_noise_growth)},
+                hint_code="hint_use_one_of", hint_params={"choices": "'constant', 'quadratic'"},
                 field="depth_noise_growth",
             )
         v = self.supersample
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or not 1 <= v <= 16:
             raise InvalidInputError(
-                f"supersample must be an integer in [1, 16], got {v!r}", field="supersample"
+                message_code="err_sim_integer",
+                params={"name": "supersample", "lo": "1", "hi": "16", "value": repr(v)},
+                field="supersample",
             )
         self.supersample = int(v)
         for name, lo, hi in (
@@ -245,24 +257,21 @@ class RigConfig:
         scales = tuple(self.axis_scale_ppm) if np.ndim(self.axis_scale_ppm) == 1 else ()
         if len(scales) != 3:
             raise InvalidInputError(
-                f"axis_scale_ppm must be three numbers (X, Y, Z), got {self.axis_scale_ppm!r}",
+                message_code="err_sim_axis_scale", params={"value": repr(self.axis_scale_ppm)},
                 field="axis_scale_ppm",
             )
         self.axis_scale_ppm = tuple(
             _in_range(s, f"axis_scale_ppm[{i}]", -1e5, 1e5, " ppm") for i, s in enumerate(scales)
         )
         if not isinstance(self.gross_touch_errors, dict):
-            raise InvalidInputError(
-                "gross_touch_errors must map a corner (A–D) to an error vector [dx, dy, dz] mm",
-                field="gross_touch_errors",
-            )
+            raise InvalidInputError(message_code="err_sim_gross_map", field="gross_touch_errors")
         gross = {}
         for key, vec in self.gross_touch_errors.items():
             corner = str(key).upper()
             if corner not in CORNER_NAMES:
                 raise InvalidInputError(
-                    f"gross_touch_errors: unknown corner {key!r}",
-                    hint="corners are A, B, C, D",
+                    message_code="err_sim_gross_corner", params={"corner": repr(key)},
+                    hint_code="hint_corners",
                     field="gross_touch_errors",
                     corner=key,
                 )
@@ -342,13 +351,14 @@ class RigConfig:
             For unknown fields or invalid values.
         """
         if not isinstance(d, dict):
-            raise InvalidInputError(f"rig config must be a mapping, got {type(d).__name__}")
+            raise InvalidInputError(message_code="err_sim_config_mapping",
+                                    params={"got": type(d).__name__})
         allowed = set(cls.__dataclass_fields__)
         unknown = set(d) - allowed
         if unknown:
             raise InvalidInputError(
-                f"unknown rig config field(s): {sorted(unknown)}",
-                hint=f"allowed: {sorted(allowed)}",
+                message_code="err_sim_unknown_fields", params={"fields": sorted(unknown)},
+                hint_code="hint_sim_allowed_fields", hint_params={"allowed": sorted(allowed)},
                 fields=sorted(unknown),
             )
         kw = dict(d)
@@ -427,9 +437,8 @@ def _undistort(xd, yd, k1: float, k2: float, *, check: bool = False):
         fp = 1 + 3 * k1 * r2 + 5 * k2 * r2 * r2
         if resid > 1e-12 or np.any(fp <= 0):
             raise InvalidInputError(
-                f"lens distortion k1={k1:g}, k2={k2:g} is not invertible over the "
-                "image (the distortion folds over)",
-                hint="use a smaller |k1|, |k2|",
+                message_code="err_sim_distortion", params={"k1": f"{k1:g}", "k2": f"{k2:g}"},
+                hint_code="hint_sim_distortion",
                 field="k1",
             )
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -461,9 +470,11 @@ class SimRig:
 
     def __init__(self, config: RigConfig, seed: int) -> None:
         if not isinstance(config, RigConfig):
-            raise InvalidInputError(f"config must be a RigConfig, got {type(config).__name__}")
+            raise InvalidInputError(message_code="err_sim_config_type",
+                                    params={"got": type(config).__name__}, field="config")
         if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-            raise InvalidInputError(f"seed must be an integer, got {seed!r}", field="seed")
+            raise InvalidInputError(message_code="err_sim_seed", params={"value": repr(seed)},
+                                    field="seed")
         self.config = RigConfig.from_dict(config.to_dict())
         self.seed = int(seed)
         self.rng = np.random.default_rng(self.seed)
@@ -612,12 +623,13 @@ class SimRig:
             Unless exactly one of ``corner`` / ``circle`` names a circle of the board.
         """
         if (corner is None) == (circle is None):
-            raise InvalidInputError("touch needs exactly one of corner (A–D) or circle (row, col)")
+            raise InvalidInputError(message_code="err_sim_touch_target")
         if corner is not None:
             index = self.board.corner_index(corner)
         else:
             if len(circle) != 2:
-                raise InvalidInputError(f"circle must be (row, col), got {circle!r}")
+                raise InvalidInputError(message_code="err_sim_touch_circle",
+                                        params={"value": repr(circle)})
             index = self.board.index(int(circle[0]), int(circle[1]))
         true = self.true_centres_base()[index]
         reported = self._axis_inv @ true + self.rng.normal(0.0, 1.0, 3) * self.config.touch_noise_mm
@@ -963,7 +975,9 @@ def rig_config(
         return RigConfig(**kw)
     if realism != "real":
         raise InvalidInputError(
-            f"realism must be 'ideal' or 'real', got {realism!r}", field="realism"
+            message_code="err_unknown_choice", params={"name": "realism", "value": repr(realism)},
+            hint_code="hint_use_one_of", hint_params={"choices": "'ideal', 'real'"},
+            field="realism",
         )
     rng = np.random.default_rng([int(seed), 0x4EA1])
     draw = {k: float(rng.uniform(lo, hi)) for k, (lo, hi) in REAL_RANGES.items()}
@@ -1069,7 +1083,10 @@ def simulate_session(
         return _CAPTURE_NAMES[i] if i < len(_CAPTURE_NAMES) else f"S{i}"
 
     if mistake is not None and mistake not in MISTAKES:
-        raise InvalidInputError(f"unknown mistake {mistake!r}", hint=", ".join(MISTAKES))
+        raise InvalidInputError(message_code="err_unknown_choice",
+                                params={"name": "mistake", "value": repr(mistake)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": ", ".join(MISTAKES)}, field="mistake")
     touch_all(session.touches, mistakes=True)
     if station_tcps is None:
         p0 = rig.config.p0_tcp

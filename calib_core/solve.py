@@ -105,11 +105,13 @@ class StationObservation:
         self.centres_cam = np.asarray(self.centres_cam, dtype=float)
         if self.centres_cam.ndim != 2 or self.centres_cam.shape[1] != 3:
             raise InvalidInputError(
-                f"station {self.name}: centres must be (N, 3), got {self.centres_cam.shape}",
+                message_code="err_station_centres_shape",
+                params={"station": self.name, "shape": str(self.centres_cam.shape)},
                 station=self.name,
             )
         if not np.all(np.isfinite(self.tcp)):
-            raise InvalidInputError(f"station {self.name}: TCP is not finite", station=self.name)
+            raise InvalidInputError(message_code="err_station_tcp_not_finite",
+                                    params={"station": self.name}, station=self.name)
 
     @property
     def visible(self) -> np.ndarray:
@@ -281,7 +283,8 @@ def _check_inputs(
         )
     n = {s.centres_cam.shape[0] for s in stations}
     if len(n) != 1:
-        raise InvalidInputError(f"stations have different circle counts {sorted(n)}")
+        raise InvalidInputError(message_code="err_solve_circle_counts",
+                                params={"counts": str(sorted(n))})
     if not touches:
         raise DegenerateDataError(message_code="err_solve_no_touch",
                                   hint_code="hint_solve_touch_corner")
@@ -297,9 +300,11 @@ def _check_inputs(
             )
     for t in touches:
         if not 0 <= t.index < count:
-            raise InvalidInputError(f"touch {t.label}: circle index {t.index} not on the board")
+            raise InvalidInputError(message_code="err_touch_off_board",
+                                    params={"touch": t.label, "index": str(t.index)})
         if not np.all(np.isfinite(t.base)):
-            raise InvalidInputError(f"touch {t.label}: base coordinates are not finite")
+            raise InvalidInputError(message_code="err_touch_not_finite",
+                                    params={"touch": t.label})
         if not any(v[t.index] for v in vis):
             raise DegenerateDataError(
                 message_code="err_solve_touch_unseen", params={"touch": t.label},

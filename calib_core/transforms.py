@@ -26,14 +26,16 @@ def check_rotation(R, *, name: str = "R", tol: float = 1e-6) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3):
-        raise InvalidInputError(f"{name} must be 3×3, got shape {R.shape}", actual_shape=R.shape)
+        raise InvalidInputError(message_code="err_matrix_shape",
+                                params={"name": name, "shape": "3×3", "actual": str(R.shape)},
+                                actual_shape=R.shape)
     if not np.all(np.isfinite(R)):
-        raise InvalidInputError(f"{name} contains NaN or inf")
+        raise InvalidInputError(message_code="err_matrix_not_finite", params={"name": name})
     err = np.abs(R @ R.T - np.eye(3)).max()
     if err > tol or np.linalg.det(R) < 0:
         raise InvalidInputError(
-            f"{name} is not a proper rotation "
-            f"(|RRᵀ−I|max = {err:.2e}, det = {np.linalg.det(R):.6f})"
+            message_code="err_not_rotation",
+            params={"name": name, "err": f"{err:.2e}", "det": f"{np.linalg.det(R):.6f}"},
         )
     return R.copy()
 
@@ -42,10 +44,13 @@ def check_transform(a2b, *, name: str = "transform") -> np.ndarray:
     """Validate a rigid 4×4 transform; returns a float64 copy."""
     M = np.asarray(a2b, dtype=float)
     if M.shape != (4, 4):
-        raise InvalidInputError(f"{name} must be 4×4, got shape {M.shape}", actual_shape=M.shape)
+        raise InvalidInputError(message_code="err_matrix_shape",
+                                params={"name": name, "shape": "4×4", "actual": str(M.shape)},
+                                actual_shape=M.shape)
     check_rotation(M[:3, :3], name=f"{name} rotation")
     if not np.allclose(M[3], [0, 0, 0, 1]):
-        raise InvalidInputError(f"{name} last row must be [0, 0, 0, 1], got {M[3].tolist()}")
+        raise InvalidInputError(message_code="err_transform_last_row",
+                                params={"name": name, "row": str(M[3].tolist())})
     return M.copy()
 
 
@@ -209,8 +214,7 @@ def euler_from_rotation(R, convention: EulerConvention = "ZYX_intrinsic") -> np.
         # R = Rx(a)·Ry(b)·Rz(c)  ⇔  Rᵀ = Rz(−c)·Ry(−b)·Rx(−a)
         zc, yb, xa = _zyx_from_rotation(R.T)
         return -np.degrees([xa, yb, zc])
-    raise InvalidInputError(f"unknown Euler convention {convention!r}",
-                            hint="use ZYX_intrinsic, XYZ_fixed or XYZ_intrinsic")
+    raise _unknown_convention(convention)
 
 
 def rotation_from_euler(angles_deg, convention: EulerConvention = "ZYX_intrinsic") -> np.ndarray:
@@ -222,7 +226,15 @@ def rotation_from_euler(angles_deg, convention: EulerConvention = "ZYX_intrinsic
         return _rz(c) @ _ry(b) @ _rx(a)
     if convention == "XYZ_intrinsic":
         return _rx(a) @ _ry(b) @ _rz(c)
-    raise InvalidInputError(f"unknown Euler convention {convention!r}")
+    raise _unknown_convention(convention)
+
+
+def _unknown_convention(convention) -> InvalidInputError:
+    return InvalidInputError(message_code="err_euler_convention",
+                             params={"convention": repr(convention)},
+                             hint_code="hint_use_one_of",
+                             hint_params={"choices": "ZYX_intrinsic, XYZ_fixed, XYZ_intrinsic"},
+                             field="convention")
 
 
 def rotation_angle_deg(Ra, Rb) -> float:

@@ -16,6 +16,9 @@ import time
 from dataclasses import dataclass
 from importlib import resources
 
+from calib_core.errors import InternalError
+from calib_core.messages import english
+
 DIALECTS = ("sqlite", "postgresql")
 _FILE = re.compile(r"(\d{4})_([a-z0-9_]+)\.sql")
 # pg_advisory_xact_lock key of the upgrade ("gcal" in ASCII)
@@ -35,8 +38,12 @@ class Migration:
 class SchemaError(Exception):
     """The database's schema and this code do not fit; ``str()`` says what to do."""
 
-    def __init__(self, message: str, *, code: str, db_version: int, code_version: int):
-        super().__init__(message)
+    def __init__(self, message: str | None = None, *, code: str, db_version: int,
+                 code_version: int, message_code: str | None = None,
+                 params: dict[str, str] | None = None):
+        # the English of a catalog sentence; message_code + params for translated UIs
+        self.message_code, self.params = message_code, dict(params or {})
+        super().__init__(english(message_code, params, message) if message_code else message)
         self.code, self.db_version, self.code_version = code, db_version, code_version
 
 
@@ -51,7 +58,9 @@ class SchemaBehind(SchemaError):
 def migrations(dialect: str) -> list[Migration]:
     """The migration files of ``dialect``, in version order."""
     if dialect not in DIALECTS:
-        raise ValueError(f"unknown dialect {dialect!r}")
+        # internal: every caller passes the literal "sqlite" or "postgresql" (store.py,
+        # store_pg.py, cli/db.py picks one of the two from is_database_url)
+        raise InternalError(f"unknown dialect {dialect!r}")
     out = []
     for f in resources.files(__package__).joinpath(dialect).iterdir():
         m = _FILE.fullmatch(f.name)
@@ -59,8 +68,9 @@ def migrations(dialect: str) -> list[Migration]:
             out.append(Migration(int(m.group(1)), m.group(2), f.read_text("utf-8")))
     out.sort(key=lambda m: m.version)
     if [m.version for m in out] != list(range(1, len(out) + 1)):
-        raise RuntimeError(f"{dialect} migrations are not numbered 1..n: "
-                           f"{[m.version for m in out]}")
+        # internal: the migration files ship inside this package; a gap is a packaging bug
+        raise InternalError(f"{dialect} migrations are not numbered 1..n: "
+                            f"{[m.version for m in out]}")
     return out
 
 
@@ -93,14 +103,13 @@ def check(conn, dialect: str, *, where: str, allow_behind: bool = True) -> int:
     have, know = db_version(conn, dialect), code_version(dialect)
     if have > know:
         raise SchemaTooNew(
-            f"the database {where} has schema version {have}, newer than this gantrycal knows "
-            f"({know}): a newer gantrycal wrote it. Upgrade gantrycal on this cell; never run "
-            "an older one against it.",
+            message_code="err_schema_too_new",
+            params={"where": where, "have": str(have), "know": str(know)},
             code="schema_too_new", db_version=have, code_version=know)
     if have < know and not allow_behind:
         raise SchemaBehind(
-            f"the database {where} has schema version {have}; this gantrycal needs {know}. "
-            "Run `gantrycal db upgrade` (with the same --store) once, then start the servers.",
+            message_code="err_schema_behind",
+            params={"where": where, "have": str(have), "know": str(know)},
             code="schema_behind", db_version=have, code_version=know)
     return have
 

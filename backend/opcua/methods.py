@@ -199,13 +199,14 @@ def transform(ctx: OpcUaServer, points: list[float], tcp: list[float], robot_id:
     svc = ctx.svc
     flat = list(points)
     if len(flat) % 3:
-        raise InvalidInputError(f"Points must hold x, y, z triples: got {len(flat)} numbers",
-                                hint="send 3·N numbers x0, y0, z0, x1, ...", field="points")
+        raise InvalidInputError(message_code="err_opcua_points", params={"n": str(len(flat))},
+                                hint_code="hint_opcua_points", field="points")
     n = len(flat) // 3
     limit = svc.settings.max_transform_points
     if n > limit:
-        raise PayloadTooLarge(f"{n} points in one call; the limit is {limit}",
-                              code="too_large", hint="split the points over several calls",
+        raise PayloadTooLarge(code="too_large", message_code="err_transform_too_many",
+                              params={"n": str(n), "limit": str(limit)},
+                              hint_items=[sentence("hint_transform_split")],
                               points=n, limit=limit)
     body = TransformIn.model_validate({
         "points": [flat[3 * i:3 * i + 3] for i in range(n)], "tcp": list(tcp) or None,
@@ -319,29 +320,31 @@ def argument(a: Arg) -> ua.Argument:
 
 
 def _check_value(spec: MethodSpec, a: Arg, value: Any):
-    def bad(what: str):
-        raise ArgumentError(f"{spec.name}: argument {a.name} must be {what}, got {value!r}",
-                            hint=f"see docs/plc.md, method {spec.name}", field=a.name)
+    def bad(vtype: str, array: bool = False):
+        raise ArgumentError(
+            message_code="err_opcua_argument_array" if array else "err_opcua_argument",
+            params={"method": spec.name, "arg": a.name, "type": vtype, "value": repr(value)},
+            hint_code="hint_opcua_method_docs", hint_params={"method": spec.name}, field=a.name)
 
     if a.array:
         if value is None:
             return []
         if not isinstance(value, list | tuple):
-            bad("an array of Double")
+            bad("Double", array=True)
         return [_check_value(spec, Arg(a.name, a.vtype, a.doc), v) for v in value]
     if a.vtype == "String":
         if value is None:
             return ""
         if not isinstance(value, str):
-            bad("a String")
+            bad("String")
         return value
     if a.vtype == "Boolean":
         if not isinstance(value, bool):
-            bad("a Boolean")
+            bad("Boolean")
         return value
     if a.vtype == "Double":
         if isinstance(value, bool) or not isinstance(value, int | float):
-            bad("a Double")
+            bad("Double")
         return float(value)
     return value
 
@@ -350,8 +353,11 @@ def _check_args(spec: MethodSpec, values: list) -> list:
     if len(values) != len(spec.inputs):
         names = ", ".join(a.name for a in spec.inputs) or "none"
         raise ArgumentError(
-            f"{spec.name} takes {len(spec.inputs)} arguments ({names}), got {len(values)}",
-            hint=f"see docs/plc.md, method {spec.name}", field="arguments")
+            message_code="err_opcua_argument_count",
+            params={"method": spec.name, "n": str(len(spec.inputs)), "names": names,
+                    "got": str(len(values))},
+            hint_code="hint_opcua_method_docs", hint_params={"method": spec.name},
+            field="arguments")
     return [_check_value(spec, a, v) for a, v in zip(spec.inputs, values, strict=True)]
 
 

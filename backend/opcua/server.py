@@ -42,6 +42,7 @@ from cryptography.hazmat.primitives.serialization import Encoding
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 import calib_core
+from calib_core.errors import CalibError, InvalidValueError
 
 from ..config import Settings
 from ..errors import NotFound
@@ -172,11 +173,19 @@ def client_certificate_check(folder: Path):
     return validate
 
 
+class OpcUaListenError(CalibError, RuntimeError):
+    """The OPC UA server cannot open its port (in use, no permission): a catalog sentence,
+    still the ``RuntimeError`` the start-up path raised before."""
+
+    code = "opcua_listen"
+
+
 def parse_url(url: str) -> tuple[str, int]:
     """``opc.tcp://HOST:PORT`` → (host, port); raises ValueError with the reason."""
     u = urlparse(url)
     if u.scheme != "opc.tcp" or not u.hostname:
-        raise ValueError(f"the OPC UA address must be opc.tcp://HOST:PORT, got {url!r}")
+        raise InvalidValueError(message_code="err_opcua_url", params={"url": repr(url)},
+                                field="opcua")
     return u.hostname, u.port or DEFAULT_PORT
 
 
@@ -298,9 +307,9 @@ class OpcUaServer:
         try:
             await server.start()
         except OSError as e:
-            raise RuntimeError(f"the OPC UA server cannot listen on {self.url}: {e.strerror or e}"
-                               " — is another server on that port? give another with "
-                               "--opcua opc.tcp://HOST:PORT") from None
+            raise OpcUaListenError(message_code="err_opcua_listen",
+                                   params={"url": self.url, "reason": str(e.strerror or e)},
+                                   hint_code="hint_opcua_listen") from None
         self._queue = self.svc.events.subscribe(None)
         self._tasks = [asyncio.create_task(self._follow_events()),
                        asyncio.create_task(self._refresher())]

@@ -387,7 +387,7 @@ def _parse_stations(lst, path: str, ctx: dict, src, probs: _Problems) -> list[St
         if "camera" in s:
             cam_probs = intrinsics_problems(s["camera"], f"{p}.camera")
             for cp, cm in cam_probs:
-                probs.add(cp, cm)
+                probs.add(cp, code=cm["code"], params=cm["params"])
             camera = None if cam_probs else intrinsics_from(s["camera"])
         for key in ("image", "cloud"):
             if key in s:
@@ -485,7 +485,7 @@ def parse_session(doc: Any, src, *, label: str = "session.json") -> Session:
     if "camera" in doc:
         cam_probs = intrinsics_problems(doc["camera"], "camera")
         for cp, cm in cam_probs:
-            probs.add(cp, cm)
+            probs.add(cp, code=cm["code"], params=cm["params"])
         camera = None if cam_probs else intrinsics_from(doc["camera"])
     ctx = {"units": units, "camera": camera}
     session = Session(board=board, meta=dict(meta)) if board is not None else None
@@ -612,8 +612,11 @@ def bundle_files(
 ) -> dict[str, bytes]:
     """Every file of the bundle of ``session``: relative path → bytes (session.json first)."""
     if cloud_format not in ("npy", "npz"):
-        raise InvalidInputError(f"cloud_format {cloud_format!r} is not supported",
-                                hint="use 'npy' (fast) or 'npz'")
+        raise InvalidInputError(message_code="err_format_unsupported",
+                                params={"what": "cloud_format", "value": repr(cloud_format)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": "npy (fast), npz"},
+                                field="cloud_format")
     files: dict[str, bytes] = {}
 
     def stations(lst: list[Station], folder: str) -> list[dict]:
@@ -621,8 +624,8 @@ def bundle_files(
         for st in lst:
             if st.image is None:
                 raise InvalidInputError(
-                    f"station {st.name} has no image; a bundle stores one per station",
-                    hint="set Station.image (e.g. image_from_intensity of the cloud)",
+                    message_code="err_bundle_station_no_image", params={"station": st.name},
+                    hint_code="hint_bundle_station_image",
                     station=st.name,
                 )
             stem = _safe_stem(st.name, used)

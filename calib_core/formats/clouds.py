@@ -140,7 +140,8 @@ def read_npz(data: bytes, *, name: str, units: str = "mm", image_shape=None) -> 
     intensity = arrays.get("intensity")
     if intensity is not None and intensity.ndim != 2:
         raise InvalidInputError(
-            f"{name}: 'intensity' must be (H, W), got shape {intensity.shape}", file=name
+            message_code="err_intensity_shape",
+            params={"name": name, "shape": str(intensity.shape)}, file=name,
         )
     return finish_cloud(
         arrays["xyz"],

@@ -179,7 +179,8 @@ def image_from_intensity(cloud_or_intensity, *, name: str = "cloud") -> np.ndarr
     if a.ndim == 3 and a.shape[2] == 1:
         a = a[:, :, 0]
     if a.ndim != 2:
-        raise InvalidInputError(f"{name}: intensity must be (H, W), got shape {a.shape}")
+        raise InvalidInputError(message_code="err_intensity_shape",
+                                params={"name": name, "shape": str(a.shape)}, file=name)
     if a.dtype in (np.uint8, np.uint16):
         return a
     f = a.astype(np.float64)
@@ -202,5 +203,5 @@ def encode_png(image: np.ndarray) -> bytes:
     """Lossless PNG bytes of a uint8/uint16 gray or BGR(A) image."""
     ok, buf = cv2.imencode(".png", check_image(image))
     if not ok:  # pragma: no cover - OpenCV encodes every check_image-valid array
-        raise InvalidInputError("could not encode the image as PNG")
+        raise InvalidInputError(message_code="err_png_encode")
     return buf.tobytes()

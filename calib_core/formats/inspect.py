@@ -119,8 +119,9 @@ def inspect_file(path: str | Path, *, units: str | None = None, intrinsics=None)
                 "width": w, "height": h, "size": f"{w}×{h}", "dtype": str(img.dtype),
                 "channels": 1 if img.ndim == 2 else img.shape[2]}
     raise InvalidInputError(
-        f"{p.name}: unknown file type {ext or '(no extension)'!r}",
-        hint=f"clouds: {', '.join(CLOUD_EXTENSIONS)}; images: {', '.join(IMAGE_EXTENSIONS)}; "
-             "bundles: a folder or .zip with session.json",
+        message_code="err_inspect_unknown_type",
+        params={"name": p.name, "ext": repr(ext or "(no extension)")},
+        hint_code="hint_inspect_types",
+        hint_params={"clouds": list(CLOUD_EXTENSIONS), "images": list(IMAGE_EXTENSIONS)},
         file=str(p),
     )

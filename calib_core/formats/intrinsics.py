@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..messages import sentence
 from ._io import plain_detail
 
 #: Distortion vector lengths OpenCV accepts: (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [τx τy]]]]).
@@ -39,30 +40,31 @@ def _number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
 
 
-def intrinsics_problems(d, path: str = "camera") -> list[tuple[str, str]]:
-    """Every problem of a camera dict as ``(json_path, message)``; empty when valid."""
+def intrinsics_problems(d, path: str = "camera") -> list[tuple[str, dict]]:
+    """Every problem of a camera dict as ``(json_path, sentence)`` (a catalog sentence
+    ``{code, params, message}``, :func:`calib_core.messages.sentence`); empty when valid."""
     if not isinstance(d, dict):
-        return [(path, f"must be an object {{fx, fy, cx, cy, distortion}}, got {d!r}")]
+        return [(path, sentence("camera_not_object", value=repr(d)))]
     out = []
     for key in sorted(set(d) - set(CAMERA_KEYS)):
-        out.append((f"{path}.{key}", f"unknown key; allowed: {', '.join(CAMERA_KEYS)}"))
+        out.append((f"{path}.{key}", sentence("camera_unknown_key", allowed=list(CAMERA_KEYS))))
     for key in ("fx", "fy", "cx", "cy"):
         if key not in d:
-            out.append((f"{path}.{key}", "missing (pixels)"))
+            out.append((f"{path}.{key}", sentence("camera_missing")))
         elif not _number(d[key]) or (key in ("fx", "fy") and d[key] <= 0):
-            what = "a positive number" if key in ("fx", "fy") else "a number"
-            out.append((f"{path}.{key}", f"must be {what} (pixels), got {d[key]!r}"))
+            code = "camera_positive" if key in ("fx", "fy") else "camera_number"
+            out.append((f"{path}.{key}", sentence(code, value=repr(d[key]))))
     dist = d.get("distortion", [])
     if not isinstance(dist, list) or not all(_number(v) for v in dist):
-        out.append((f"{path}.distortion", f"must be a list of numbers (k1, k2, p1, p2, k3), "
-                                          f"got {dist!r}"))
+        out.append((f"{path}.distortion", sentence("camera_distortion_list", value=repr(dist))))
     elif len(dist) not in DISTORTION_LENGTHS:
-        out.append((f"{path}.distortion", f"must have {DISTORTION_LENGTHS} coefficients "
-                                          f"(OpenCV order k1 k2 p1 p2 k3 …), got {len(dist)}"))
+        out.append((f"{path}.distortion",
+                    sentence("camera_distortion_length", lengths=str(DISTORTION_LENGTHS),
+                             n=str(len(dist)))))
     for key in ("width", "height"):
         if key in d and not (isinstance(d[key], int) and not isinstance(d[key], bool)
                              and d[key] > 0):
-            out.append((f"{path}.{key}", f"must be a positive integer (pixels), got {d[key]!r}"))
+            out.append((f"{path}.{key}", sentence("camera_positive_int", value=repr(d[key]))))
     return out
 
 
@@ -82,9 +84,11 @@ def intrinsics_from(value, *, name: str = "camera") -> Intrinsics:
     problems = intrinsics_problems(value, name)
     if problems:
         raise InvalidInputError(
-            "; ".join(f"{p}: {m}" for p, m in problems),
-            hint='give "camera": {"fx": .., "fy": .., "cx": .., "cy": .., "distortion": [..]}',
-            problems=[{"path": p, "message": m} for p, m in problems],
+            message_code="err_camera_invalid",
+            params={"problems": [sentence("camera_problem_at", path=p, problem=m)
+                                 for p, m in problems]},
+            hint_code="hint_camera_dict",
+            problems=[{"path": p, **m} for p, m in problems],
         )
     return Intrinsics(float(value["fx"]), float(value["fy"]), float(value["cx"]),
                       float(value["cy"]), tuple(float(v) for v in value.get("distortion", [])))
@@ -101,11 +105,10 @@ def read_param_txt(path_or_text) -> Intrinsics:
     try:
         v = [float(t) for t in text.split()]
     except ValueError as e:
-        raise InvalidInputError(f"param.txt: not a list of numbers ({plain_detail(e)})") from None
+        raise InvalidInputError(message_code="err_param_txt_numbers",
+                                params={"detail": plain_detail(e)}) from None
     if len(v) < 14:
-        raise InvalidInputError(
-            f"param.txt: needs 14 numbers (3×3 K row-major + 5 distortion), got {len(v)}"
-        )
+        raise InvalidInputError(message_code="err_param_txt_count", params={"n": str(len(v))})
     k = np.array(v[:9]).reshape(3, 3)
     return Intrinsics(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
                       tuple(v[9:14]))

@@ -315,5 +315,7 @@ def write_pcd(
         table = np.concatenate([v.astype(np.float64) for _, v in arrays], axis=1)
         np.savetxt(lines, table, fmt=fmts, delimiter=" ")
         return head + lines.getvalue().encode("ascii")
-    raise InvalidInputError(f"PCD DATA {data!r} is not supported",
-                            hint="use ascii, binary or binary_compressed")
+    raise InvalidInputError(message_code="err_format_unsupported",
+                            params={"what": "PCD DATA", "value": repr(data)},
+                            hint_code="hint_use_one_of",
+                            hint_params={"choices": "ascii, binary, binary_compressed"})

@@ -194,8 +194,11 @@ def write_ply(
     None writes no size (the reader then needs ``image_shape``).
     """
     if fmt not in _FORMATS:
-        raise InvalidInputError(f"PLY format {fmt!r} is not supported",
-                                hint="use ascii, binary_little_endian or binary_big_endian")
+        raise InvalidInputError(message_code="err_format_unsupported",
+                                params={"what": "PLY format", "value": repr(fmt)},
+                                hint_code="hint_use_one_of",
+                                hint_params={"choices": "ascii, binary_little_endian, "
+                                                        "binary_big_endian"})
     xyz = np.asarray(xyz, np.float32)
     h, w = xyz.shape[:2]
     n = h * w

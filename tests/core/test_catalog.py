@@ -10,6 +10,7 @@ text beside a catalog code (the catalog renders it).
 from __future__ import annotations
 
 import ast
+import builtins
 import re
 from pathlib import Path
 
@@ -144,3 +145,98 @@ def test_no_control_flow_on_our_own_english():
             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
             if pattern.search(line)]
     assert not hits, hits
+
+
+# ----------------------------------------------------------------- no English error without a code
+
+#: Raise sites allowed to build an error from an English text, each with why (file, class):
+#: the text is not ours to translate. ``InternalError`` (calib_core/errors.py) is allowed
+#: everywhere, but only under a ``# internal:`` comment saying why no input reaches it.
+_ENGLISH_ALLOWED = {
+    # the reason is the database driver's own text (psycopg); the HTTP layer and the CLI show
+    # it as the {reason} param of err_store_unavailable
+    ("backend/store_pg.py", "StoreUnavailable"),
+}
+
+
+def _exception_names() -> set[str]:
+    """Builtin exceptions, every class of calib_core/backend deriving from one (by name), and
+    third-party names that end in Error/Exception."""
+    names = {n for n, v in vars(builtins).items()
+             if isinstance(v, type) and issubclass(v, BaseException)}
+    bases: dict[str, set[str]] = {}
+    for path in SOURCES:
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ClassDef):
+                bases.setdefault(node.name, set()).update(
+                    b.id if isinstance(b, ast.Name) else b.attr if isinstance(b, ast.Attribute)
+                    else "" for b in node.bases)
+    grew = True
+    while grew:
+        new = {c for c, bs in bases.items() if c not in names and bs & names}
+        names |= new
+        grew = bool(new)
+    return names
+
+
+def _english(node: ast.AST) -> bool:
+    """A text written here: a string literal, an f-string, a concatenation or .format of one."""
+    if isinstance(node, ast.JoinedStr):
+        return True
+    if isinstance(node, ast.Constant):
+        return isinstance(node.value, str)
+    if isinstance(node, ast.BinOp):
+        return _english(node.left) or _english(node.right)
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) \
+            and node.func.attr in ("format", "join"):
+        return _english(node.func.value) or node.func.attr == "join"
+    return False
+
+
+def _english_errors():
+    """(file:line, class) of every error built from an English text without a catalog code,
+    and (file:line) of each InternalError without its ``# internal:`` reason above it."""
+    names = _exception_names() | {"InternalError"}
+    english, unexplained = [], []
+    for path in SOURCES:
+        text = path.read_text(encoding="utf-8")
+        lines = text.splitlines()
+        rel = path.relative_to(ROOT).as_posix()
+        for node in ast.walk(ast.parse(text)):
+            if not isinstance(node, ast.Call):
+                continue
+            f = node.func
+            name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) \
+                else ""
+            if not (name in names or name.endswith(("Error", "Exception"))):
+                continue
+            kw = {k.arg: k.value for k in node.keywords if k.arg}
+            texts = [*node.args, *(kw[k] for k in ("message", "detail", "msg") if k in kw)]
+            if "message_code" in kw or not any(_english(t) for t in texts):
+                continue
+            if name == "InternalError":
+                above = "\n".join(lines[max(0, node.lineno - 5):node.lineno - 1])
+                if "# internal:" not in above:
+                    unexplained.append(f"{rel}:{node.lineno}")
+            elif (rel, name) not in _ENGLISH_ALLOWED:
+                english.append(f"{rel}:{node.lineno} {name}")
+    return english, unexplained
+
+
+def test_no_error_is_built_from_english_without_a_catalog_code():
+    """Every error a user can meet carries a code + params (its English from the catalog, its
+    Chinese too); a programming error is an InternalError that says why no input reaches it."""
+    english, unexplained = _english_errors()
+    assert not english, english
+    assert not unexplained, unexplained
+
+
+def test_the_english_error_check_finds_what_it_should():
+    tree = ast.parse('raise ValueError(f"port {p} is bad")\n'
+                     'raise InvalidInputError("bad" + x, hint="h")\n'
+                     'raise InvalidInputError(message_code="err_x", params={})\n'
+                     'raise KeyError(name)\n')
+    calls = [n.exc for n in tree.body]
+    assert [any(_english(a) for a in c.args) for c in calls] == [True, True, False, False]
+    assert {"ValueError", "InvalidInputError", "PayloadTooLarge", "SchemaTooNew",
+            "StoreUnavailable"} <= _exception_names()
