@@ -49,15 +49,16 @@ def test_real_draws_meet_the_brief(seed):
 
 
 def test_bad_realism_and_fields():
-    with pytest.raises(InvalidInputError, match="realism must be 'ideal' or 'real'"):
+    with pytest.raises(InvalidInputError,
+                       match=r"unknown realism 'harsh' \(use one of 'ideal', 'real'\)"):
         rig_config("harsh")
-    with pytest.raises(InvalidInputError, match="realism must be"):
+    with pytest.raises(InvalidInputError, match="unknown realism 'nope'"):
         RigConfig(realism="nope")
     with pytest.raises(InvalidInputError, match="supersample must be an integer"):
         RigConfig(supersample=0)
     with pytest.raises(InvalidInputError, match="vignetting must be in"):
         RigConfig(vignetting=1.5)
-    with pytest.raises(InvalidInputError, match="depth_noise_growth must be"):
+    with pytest.raises(InvalidInputError, match="unknown depth_noise_growth 'cubic'"):
         RigConfig(depth_noise_growth="cubic")
     cfg = rig_config("real", seed=1)
     assert RigConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
