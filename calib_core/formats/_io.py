@@ -41,9 +41,8 @@ def read_source(path_or_bytes: Source, name: str | None) -> tuple[bytes, str, st
 _HINT_PATH = "check the path; paths in session.json are relative to session.json"
 
 
-def _path_error(code: str, shown: str, file_path: str, message: str,
-                **params) -> InvalidInputError:
-    return InvalidInputError(message, message_code=code,
+def _path_error(code: str, shown: str, file_path: str, **params) -> InvalidInputError:
+    return InvalidInputError(message_code=code,
                              params={"name": shown, **params}, hint_code="hint_check_path",
                              file=file_path)
 
@@ -53,36 +52,29 @@ def _read_regular_file(path: Path, shown: str) -> bytes:
     text = str(path)
     if "\x00" in text:
         shown = shown.replace("\x00", "\\0")
-        raise _path_error("err_path_nul", shown, text.replace("\x00", "\\0"),
-                          f"{shown}: the path contains a NUL byte")
+        raise _path_error("err_path_nul", shown, text.replace("\x00", "\\0"))
     try:
         st = path.stat()
     except OSError as e:
         if e.errno == errno.ENAMETOOLONG:
             shown = shown[:60] + "…" if len(shown) > 60 else shown
             raise _path_error("err_path_too_long", shown, text[:60] + "…",
-                              f"{shown}: the path is longer than the system allows "
-                              f"({len(text)} characters)", n=str(len(text))) from None
+                              n=str(len(text))) from None
         if e.errno in (errno.ENOENT, errno.ENOTDIR):
             raise InvalidInputError(
                 message_code="err_file_not_found", params={"name": shown, "path": text},
                 hint_code="hint_check_path", file=text,
             ) from None
         raise _path_error("err_path_unreadable", shown, text,
-                          f"{shown}: cannot be read ({e.strerror or 'error'})",
                           reason=e.strerror or "error") from None
     if stat.S_ISDIR(st.st_mode):
-        raise _path_error("err_path_is_dir", shown, text,
-                          f"{shown}: is a folder, not a file ({path})", path=text)
+        raise _path_error("err_path_is_dir", shown, text, path=text)
     if not stat.S_ISREG(st.st_mode):
-        raise _path_error("err_path_not_regular", shown, text,
-                          f"{shown}: is not a regular file (a device, pipe or socket: {path})",
-                          path=text)
+        raise _path_error("err_path_not_regular", shown, text, path=text)
     try:
         return path.read_bytes()
     except OSError as e:
         raise _path_error("err_path_unreadable", shown, text,
-                          f"{shown}: cannot be read ({e.strerror or 'error'})",
                           reason=e.strerror or "error") from None
 
 

@@ -240,3 +240,40 @@ def test_the_english_error_check_finds_what_it_should():
     assert [any(_english(a) for a in c.args) for c in calls] == [True, True, False, False]
     assert {"ValueError", "InvalidInputError", "PayloadTooLarge", "SchemaTooNew",
             "StoreUnavailable"} <= _exception_names()
+
+
+def _refusals():
+    """One converted raise site per area, each with the code it must carry."""
+    import numpy as np
+
+    from backend.config import Settings
+    from calib_core.formats.intrinsics import intrinsics_from, read_param_txt
+    from calib_core.options import SolveOptions
+    from calib_core.simulate import RigConfig
+    from calib_core.transforms import check_transform, euler_from_rotation
+
+    return [
+        (lambda: RigConfig(fx=-5.0), "err_sim_range"),
+        (lambda: RigConfig.from_dict({"widht": 3}), "err_sim_unknown_fields"),
+        (lambda: check_transform(np.eye(3)), "err_matrix_shape"),
+        (lambda: euler_from_rotation(np.eye(3), "ZXZ"), "err_euler_convention"),
+        (lambda: intrinsics_from({"fx": -1}), "err_camera_invalid"),
+        (lambda: read_param_txt("1 2 3\n"), "err_param_txt_count"),
+        (lambda: SolveOptions(fit_board=1), "err_option_bool"),
+        (lambda: Settings(source="usb"), "err_setting_source"),
+        (lambda: Settings(port=70000), "err_setting_port"),
+    ]
+
+
+def test_converted_refusals_carry_a_code_and_read_in_both_languages():
+    for make, code in _refusals():
+        with pytest.raises(InvalidInputError) as info:
+            make()
+        e = info.value
+        assert e.fields["message_code"] == code, (code, e.message)
+        body = e.to_dict()
+        en, zh = catalog.render_item(body, "en"), catalog.render_item(body, "zh-CN")
+        assert en == e.message and not re.search(r"\{\w+\}", en + zh), (en, zh)
+        assert re.search(r"[\u4e00-\u9fff]", zh) and zh != en, zh
+    with pytest.raises(ValueError):  # still a ValueError for callers that catch one
+        _refusals()[-1][0]()

@@ -122,7 +122,7 @@ def test_npz_problems(xyz):
         load_cloud(b"PK\x03\x04junk", name="c.npz")
     buf = io.BytesIO()
     np.savez(buf, xyz=xyz, intensity=np.zeros((30, 40, 2)))
-    with pytest.raises(InvalidInputError, match=r"'intensity' must be \(H, W\)"):
+    with pytest.raises(InvalidInputError, match=r"c.npz: the intensity must be \(H, W\)"):
         load_cloud(buf.getvalue(), name="c.npz")
     buf = io.BytesIO()
     np.savez(buf, xyz=xyz, intensity=np.zeros((30, 41)))
