@@ -370,7 +370,10 @@ def _move_checks(c):
     assert "expected 44" in body["detection"]["reason"] and "in view" in body["hint"]
     assert c.put(f"{API}/sessions/{sid}/stations/PX",  # and the worker is back
                  json={"capture": True, "tcp": (p0 + [40, 0, 0]).tolist()}).status_code == 200
-    assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1e5, 0, 0]}), 422, "out_of_reach")
+    body = assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1e5, 0, 0]}), 422, "out_of_reach")
+    assert body["message_code"] == "err_sim_out_of_reach"  # a catalog sentence, en + zh-CN
+    assert body["message"].startswith("TCP [100000.0, 0.0, 0.0] is outside the simulated")
+    assert [h["code"] for h in body["hint_items"]] == ["hint_sim_jog_within"]
     assert_error(c.post(f"{API}/sim/jog", json={"tcp": [1, 2, 3], "delta": [1, 0, 0]}), 422,
                  "invalid_input")
 
