@@ -40,6 +40,16 @@ class CalibError(Exception):
                                      "message": hint}]
         self.fields = fields
 
+    @property
+    def message_code(self) -> str | None:
+        """The catalog code of ``message`` (None for an error without one)."""
+        return self.fields.get("message_code")
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The params of ``message_code`` ({} without one)."""
+        return self.fields.get("params", {})
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly body: ``{"code", "message", "hint", ...fields}``."""
         return {"code": self.code, "message": self.message, "hint": self.hint, **self.fields}
