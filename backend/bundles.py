@@ -9,9 +9,11 @@ from __future__ import annotations
 import io
 import zipfile
 
+from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.bundle import upload_name
+from calib_core.messages import sentence
 from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS
 from calib_core.session import Session
 
@@ -82,10 +84,12 @@ class Bundles:
                 for s in session.verification_stations:
                     self._import_station(sid, "verification", s)
                 return self.calibration.verify(sid, {}, None)
-        except BaseException:
+        except BaseException as e:
             self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
             self.events.publish("session", sid, what="deleted", state=None, revision=None)
             self.records.collect_blobs()
+            if isinstance(e, InconsistentDataError):
+                _fix_not_here(e, overrides.get("filename"))
             raise
         return self.sessions.get_session(sid)
 
@@ -100,6 +104,19 @@ class Bundles:
                 self.sessions.check_move(rec, phase, s.name, s.tcp)
             self.sessions.record_station(rec, rec.revision, phase, s.name, s.image, s.cloud, s.tcp,
                                  "bundle")
+
+
+def _fix_not_here(e: InconsistentDataError, name: str | None) -> None:
+    """The solve offered its fix on the session it was importing into, which is gone now: no
+    dead apply route; say where the fix can be made instead."""
+    fix = e.fields.get("fix")
+    if not fix:
+        return
+    e.fields["fix"] = {k: v for k, v in fix.items() if k != "apply"}
+    item = sentence("bundle_fix_not_stored", name=upload_name(name),
+                    command="`gantrycal solve BUNDLE --apply-fix`")
+    e.fields["hint_items"] = [*e.fields.get("hint_items", []), item]
+    e.hint = "; ".join(i["message"] for i in e.fields["hint_items"] if i.get("message"))
 
 
 def _check_import_stations(session: Session) -> None:

@@ -181,7 +181,7 @@ function showError(err) {
       // an invalid bundle: the first line from its code, then one "- path: problem" line per
       // problem from the problem's own code + params (its English message when it has none)
       if (Array.isArray(body.problems) && body.message_code && I18n.has(`msg.${body.message_code}`)) {
-        text += "\n" + body.problems.map((p) => `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`).join("\n");
+        text += "\n" + body.problems.map((p) => (p.item ? `- ${say(p.item)}` : `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`)).join("\n");
       }
       message = translated ? `${translated} — ${text}` : text;
       if (body.image_url) { // a refused capture: show what the camera saw

@@ -72,6 +72,28 @@ def test_mirrored_names_refused_at_solve_then_fixed_in_one_call(upload_client, s
         "rename_corners"
 
 
+
+def test_a_refused_bundle_offers_no_dead_route_and_says_where_to_fix(client, sim_files):
+    """A bundle whose solve names a fixable mistake is not stored: its 422 carries the fix
+    without an apply route (the session it would apply to is gone) and says where to fix it."""
+    from dataclasses import replace
+
+    from calib_core.formats import bundle_to_zip_bytes
+
+    s = sim_files.session
+    mirrored = replace(s, touches=[replace(t, corner=MIRROR[t.corner]) for t in s.touches])
+    r = client.post(f"{API}/bundles", params={"filename": "line3.zip"},
+                    content=bundle_to_zip_bytes(mirrored),
+                    headers={"content-type": "application/zip"})
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["mistake"] == "corners_mirrored"
+    assert body["fix"]["action"] == "rename_corners" and "apply" not in body["fix"]
+    codes = [i["code"] for i in body["hint_items"]]
+    assert codes == ["hint_rename_corners", "bundle_fix_not_stored"]
+    assert "line3.zip was not stored" in body["hint"] and "--apply-fix" in body["hint"]
+    assert client.get(f"{API}/sessions").json() == []
+
 def test_swapped_px_py_fixed_by_the_api(upload_client, sim_files):
     c = upload_client
     sid = new_session(c, board=sim_files.board)["id"]
