@@ -70,6 +70,7 @@ class Bundles:
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         _check_import_stations(session)
+        _check_import_corners(session)
         created = self.sessions.create_session(body, from_bundle=True)
         sid = created["id"]
         try:
@@ -132,6 +133,24 @@ def _check_import_stations(session: Session) -> None:
             message_code="err_import_station_roles",
             params={"names": shown, "missing": ", ".join(missing)},
             hint_code="hint_import_station_roles")
+
+
+def _check_import_corners(session: Session) -> None:
+    """The wizard's corners A–D in each phase it imports, before anything is stored (else a
+    station would be refused with a misleading "waiting for the corner touches")."""
+    phases = [("calibration.touches", session.touches)]
+    if session.verification_touches and session.verification_stations:
+        phases.append(("verification.touches", session.verification_touches))
+    for field, touches in phases:
+        have = [t.corner for t in touches]
+        missing = [c for c in wf.CORNERS if c not in have]
+        if missing:
+            raise InvalidInputError(
+                field=field, missing=missing, message_code="bundle_import_corners",
+                params={"field": field, "have": ", ".join(have) or "-",
+                        "missing": ", ".join(missing)},
+                hint_code="bundle_import_corners_hint",
+                hint_params={"command": "`gantrycal solve`"})
 
 
 def _check_zip(data: bytes, settings: Settings, name: str | None = None) -> None:
