@@ -76,7 +76,7 @@ function instructionText(s) {
   if (currentStep(s) === "capture" && flagged.length && !freshStations(s.stations).length) return t("na.retouch", { corner: flagged[0] });
   if (planPending(s)) {
     const p = S.plan;
-    return t(p.tcp ? "na.plan_station" : "na.plan_p0", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });
+    return t(!p.tcp ? "na.plan_p0" : p.auto_capture === false ? "na.plan_station_upload" : "na.plan_station", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });
   }
   const step = currentStep(s);
   if (step === "touch" || step === "capture") {

@@ -10,7 +10,9 @@ import urllib.request
 from dataclasses import replace
 from pathlib import Path
 
+import httpx
 import pytest
+from server import LiveServer
 from shop_floor import check_all_sizes, check_step
 from wizard import TIMEOUT_MS, idle, shot
 
@@ -94,3 +96,35 @@ def test_one_line_header_and_verdict_and_a_translated_refusal(live_server, make_
     hint = page.locator("#error-hint").inner_text()
     assert "未被保存" in hint and "--apply-fix" in hint, hint
     shot(page, shots, "31-zh-refused-mirrored-bundle")
+
+
+def test_with_an_upload_source_the_next_sentence_asks_for_the_upload(make_page, tmp_path):
+    """No camera to trigger: the plan's next station is not 'captured by itself', it is
+    uploaded (the sentence the PLC-driven plan shows would leave the operator waiting)."""
+    nominal = HARD.parent / "nominal"
+    if not (nominal / "session.json").is_file():
+        pytest.skip("sample_sessions/nominal is absent (python scripts/make_samples.py)")
+    doc = json.loads((nominal / "session.json").read_text())
+    srv = LiveServer(tmp_path / "data", source="upload").start()
+    try:
+        api = f"{srv.url}/api/v1"
+        with httpx.Client(timeout=60) as c:
+            sid = c.post(f"{api}/sessions", json={"operator": "QA", "plan": "paper",
+                                                  "board": doc["board"]}).json()["id"]
+            for t in doc["calibration"]["touches"]:
+                assert c.put(f"{api}/sessions/{sid}/touches/{t['corner']}",
+                             json={"base": t["base"]}).status_code == 200
+            p0 = doc["calibration"]["stations"][0]
+            r = c.put(f"{api}/sessions/{sid}/stations/P0", data={"tcp": str(p0["tcp"])},
+                      files={"image": ("P0.png", (nominal / p0["image"]).read_bytes()),
+                             "cloud": ("P0.npz", (nominal / p0["cloud"]).read_bytes())})
+            assert r.status_code == 200, r.text
+        page = make_page()
+        page.goto(f"{srv.url}/?session={sid}")
+        page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+        page.wait_for_function("() => S.plan && S.plan.station === 'PX'", polling=100)
+        text = page.locator("#instruction-text").inner_text()
+        assert "Station PX (2/3)" in text and "upload its image and cloud" in text, text
+        assert "by itself" not in text
+    finally:
+        srv.stop()
