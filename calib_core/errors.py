@@ -40,6 +40,16 @@ class CalibError(Exception):
                                      "message": hint}]
         self.fields = fields
 
+    @property
+    def message_code(self) -> str | None:
+        """The catalog code of ``message`` (None for an error without one)."""
+        return self.fields.get("message_code")
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """The params of ``message_code`` ({} without one)."""
+        return self.fields.get("params", {})
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly body: ``{"code", "message", "hint", ...fields}``."""
         return {"code": self.code, "message": self.message, "hint": self.hint, **self.fields}
@@ -64,3 +74,14 @@ class TooLargeError(InvalidInputError):
     """Input larger than a configured limit (refused before allocating)."""
 
     code = "too_large"
+
+
+class InvalidValueError(InvalidInputError, ValueError):
+    """An invalid value (a setting, an address, a name) where callers catch ``ValueError``:
+    a catalog sentence like every :class:`InvalidInputError`, still a ``ValueError``."""
+
+
+class InternalError(RuntimeError):
+    """A broken invariant of the program itself, never a user's input: no catalog sentence
+    (the HTTP layer answers it as ``err_internal``). Each raise says in a comment why no
+    input can reach it; tests/core/test_catalog.py allows it only there."""

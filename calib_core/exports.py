@@ -33,7 +33,7 @@ import json
 import math
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import cv2
 import numpy as np
@@ -55,7 +55,7 @@ from .transforms import (
 from .verify import VerificationResult
 
 ExportFormat = Literal["json", "yaml-opencv", "csv", "matrix", "ros2", "conventions"]
-EXPORT_FORMATS: tuple[str, ...] = ("json", "yaml-opencv", "csv", "matrix", "ros2", "conventions")
+EXPORT_FORMATS: tuple[str, ...] = get_args(ExportFormat)
 JSON_SCHEMA = "gantrycal.calibration"
 JSON_SCHEMA_VERSION = 1
 
@@ -128,30 +128,39 @@ def check_rigid_export(result: SolveResult, fmt: str) -> None:
 
 @dataclass(frozen=True)
 class Convention:
-    """One way of writing a rotation: ``key``, value ``labels``, ``unit``, formula, who uses it."""
+    """One way of writing a rotation: ``key``, value ``labels``, ``unit``; its title, formula
+    and who uses it are catalog texts (``convention_<key>_title|formula|used_by``: English in
+    the export files, the operator's language in the report)."""
 
     key: str
-    title: str
     labels: tuple[str, ...]
     unit: str
-    formula: str
-    used_by: str
+
+    def text(self, part: str, lang: str = catalog.DEFAULT_LANG) -> str:
+        """``part`` (``title``, ``formula``, ``used_by``) in ``lang``."""
+        return catalog.render(f"convention_{self.key}_{part}", lang=lang)
+
+    @property
+    def title(self) -> str:
+        return self.text("title")
+
+    @property
+    def formula(self) -> str:
+        return self.text("formula")
+
+    @property
+    def used_by(self) -> str:
+        return self.text("used_by")
 
 
+#: the robot-controller conventions, in the order the files list them
 CONVENTIONS: tuple[Convention, ...] = (
-    Convention("euler_zyx_intrinsic", "Euler ZYX intrinsic (\"ABC\")", ("A", "B", "C"), "deg",
-               "R = Rz(A)·Ry(B)·Rx(C)", "KUKA-style A, B, C"),
-    Convention("euler_xyz_fixed", "Euler XYZ fixed axes (\"WPR\")", ("W", "P", "R"), "deg",
-               "R = Rz(R)·Ry(P)·Rx(W)",
-               "FANUC-style W, P, R; ROS/URDF roll, pitch, yaw (in rad there)"),
-    Convention("euler_xyz_intrinsic", "Euler XYZ intrinsic", ("Rx", "Ry", "Rz"), "deg",
-               "R = Rx(Rx)·Ry(Ry)·Rz(Rz)", "Stäubli-style Rx, Ry, Rz"),
-    Convention("quaternion_wxyz", "Quaternion, scalar first", ("w", "x", "y", "z"), "1",
-               "q = w + x·i + y·j + z·k, w ≥ 0", "ABB-style q1..q4, Eigen's constructor order"),
-    Convention("quaternion_xyzw", "Quaternion, scalar last", ("x", "y", "z", "w"), "1",
-               "same q, w last, w ≥ 0", "ROS geometry_msgs, tf2, SciPy as_quat()"),
-    Convention("axis_angle", "Axis-angle (rotation vector)", ("rx", "ry", "rz"), "rad",
-               "R = exp([r]×), |r| = angle ≤ π", "UR-style pose rotation (rx, ry, rz)"),
+    Convention("euler_zyx_intrinsic", ("A", "B", "C"), "deg"),
+    Convention("euler_xyz_fixed", ("W", "P", "R"), "deg"),
+    Convention("euler_xyz_intrinsic", ("Rx", "Ry", "Rz"), "deg"),
+    Convention("quaternion_wxyz", ("w", "x", "y", "z"), "1"),
+    Convention("quaternion_xyzw", ("x", "y", "z", "w"), "1"),
+    Convention("axis_angle", ("rx", "ry", "rz"), "rad"),
 )
 CONVENTION_KEYS = tuple(c.key for c in CONVENTIONS)
 
@@ -173,7 +182,9 @@ def convention_values(R, key: str) -> np.ndarray:
     """
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise InvalidInputError(f"rotation must be a finite 3×3, got shape {R.shape}")
+        raise InvalidInputError(message_code="err_matrix_finite_shape",
+                                params={"name": "rotation", "shape": "3×3",
+                                        "actual": str(R.shape)})
     R = nearest_rotation(R)
     if key in EULER_CONVENTIONS:
         return euler_from_rotation(R, EULER_CONVENTIONS[key])
@@ -199,7 +210,8 @@ def rotation_from_convention(values, key: str) -> np.ndarray:
     v = np.asarray(values, dtype=float).ravel()
     n = 4 if key.startswith("quaternion") else 3
     if v.size != n or not np.all(np.isfinite(v)):
-        raise InvalidInputError(f"{key} needs {n} finite values, got {v.tolist()}")
+        raise InvalidInputError(message_code="err_convention_values",
+                                params={"key": key, "n": str(n), "values": str(v.tolist())})
     if key == "euler_zyx_intrinsic":
         return rotation_from_euler(v, "ZYX_intrinsic")
     if key == "euler_xyz_fixed":
@@ -246,7 +258,9 @@ def robot_conventions(cam2tool) -> dict[str, Any]:
 def _check_matrix(cam2tool) -> np.ndarray:
     M = np.asarray(cam2tool, dtype=float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
-        raise InvalidInputError(f"cam2tool must be a finite 4×4, got shape {M.shape}",
+        raise InvalidInputError(message_code="err_matrix_finite_shape",
+                                params={"name": "cam2tool", "shape": "4×4",
+                                        "actual": str(M.shape)},
                                 actual_shape=list(M.shape))
     return M
 
@@ -476,8 +490,8 @@ def to_conventions(result: SolveResult, *, lang: str = "en") -> str:
         v = conv[c.key]["values"]
         fmt = "{:.9f}" if c.unit == "deg" else "{:.12f}"
         vals = " ".join(fmt.format(x) for x in v)
-        lines.append(f"{c.key} = {vals}  # {', '.join(c.labels)} [{c.unit}]: {c.formula}; "
-                     f"{c.used_by}")
+        lines.append(f"{c.key} = {vals}  # {', '.join(c.labels)} [{c.unit}]: "
+                     f"{c.text('formula', lang)}; {c.text('used_by', lang)}")
     aa = conv["axis_angle"]
     ax = " ".join(f"{x:.12f}" for x in aa["axis"])
     lines.append(f"axis_angle_deg = {aa['angle_deg']:.9f} {ax}  "
