@@ -76,7 +76,7 @@ function instructionText(s) {
   if (currentStep(s) === "capture" && flagged.length && !freshStations(s.stations).length) return t("na.retouch", { corner: flagged[0] });
   if (planPending(s)) {
     const p = S.plan;
-    return t(p.tcp ? "na.plan_station" : "na.plan_p0", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });
+    return t(!p.tcp ? "na.plan_p0" : p.auto_capture === false ? "na.plan_station_upload" : "na.plan_station", { station: p.station, i: p.index, n: p.total, tcp: vec(p.tcp, 1) });
   }
   const step = currentStep(s);
   if (step === "touch" || step === "capture") {
@@ -181,7 +181,7 @@ function showError(err) {
       // an invalid bundle: the first line from its code, then one "- path: problem" line per
       // problem from the problem's own code + params (its English message when it has none)
       if (Array.isArray(body.problems) && body.message_code && I18n.has(`msg.${body.message_code}`)) {
-        text += "\n" + body.problems.map((p) => `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`).join("\n");
+        text += "\n" + body.problems.map((p) => (p.item ? `- ${say(p.item)}` : `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`)).join("\n");
       }
       message = translated ? `${translated} — ${text}` : text;
       if (body.image_url) { // a refused capture: show what the camera saw
