@@ -94,21 +94,32 @@ def intrinsics_from(value, *, name: str = "camera") -> Intrinsics:
                       float(value["cy"]), tuple(float(v) for v in value.get("distortion", [])))
 
 
-def read_param_txt(path_or_text) -> Intrinsics:
+def read_param_txt(path_or_text, *, name: str | None = None) -> Intrinsics:
     """Open3DV/Xema ``param.txt``: 3×3 K row-major, then 5 distortion numbers (k1 k2 p1 p2 k3).
 
-    Further numbers (a second camera, stereo R/T) are ignored.
+    Further numbers (a second camera, stereo R/T) are ignored. ``name`` is the file name the
+    errors show (default: the path's name; "param.txt" for text).
+
+    Raises
+    ------
+    InvalidInputError
+        When the file holds something other than numbers, or fewer than 14 (the error names
+        the file).
     """
-    text = Path(path_or_text).read_text() if isinstance(path_or_text, Path) or (
+    is_path = isinstance(path_or_text, Path) or (
         isinstance(path_or_text, str) and "\n" not in path_or_text
-    ) else str(path_or_text)
+    )
+    text = Path(path_or_text).read_text() if is_path else str(path_or_text)
+    shown = name or (Path(path_or_text).name if is_path else "param.txt")
     try:
         v = [float(t) for t in text.split()]
     except ValueError as e:
         raise InvalidInputError(message_code="err_param_txt_numbers",
-                                params={"detail": plain_detail(e)}) from None
+                                params={"file": shown, "detail": plain_detail(e)},
+                                file=shown) from None
     if len(v) < 14:
-        raise InvalidInputError(message_code="err_param_txt_count", params={"n": str(len(v))})
+        raise InvalidInputError(message_code="err_param_txt_count",
+                                params={"file": shown, "n": str(len(v))}, file=shown)
     k = np.array(v[:9]).reshape(3, 3)
     return Intrinsics(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2]),
                       tuple(v[9:14]))
