@@ -9,10 +9,10 @@ import numpy as np
 
 from .board import Board
 from .lift import _weighted_kabsch
-from .messages import mm
-from .moves import moves_from_first
+from .messages import mm, sentence
+from .move_length import move_length_ratio
 from .session import Touch
-from .solve import Diagnostic, SolveResult, StationObservation
+from .solve import DEFAULT_ROBOT_MM, Diagnostic, SolveResult, StationObservation
 
 TOUCH_TOLERANCE_MM = 0.2
 RIGIDITY_WARN_MM = 0.1
@@ -171,7 +171,7 @@ def solve_diagnostics(
     tol_mm: float = TOUCH_TOLERANCE_MM,
     rigidity: list[dict | None] | None = None,
 ) -> list[Diagnostic]:
-    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio.
+    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio (± 1σ).
 
     ``rigidity`` may give each station's :func:`board_rigidity` of the measured centres (when the
     observations hold board-model-fitted centres, whose rigidity is 0 by construction).
@@ -212,20 +212,36 @@ def solve_diagnostics(
                        "action": f"recapture:{s.name}" if sev == "warning" else None,
                        "message_code": f"board_rigidity_{sev}", "params": params})
         )
-    # camera-vs-robot move length ratio over all pairs with the first station
-    mv = moves_from_first(stations)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratios = np.linalg.norm(mv.seen_mm, axis=1) / np.linalg.norm(mv.commanded_mm, axis=1)
-    if len(ratios):
-        ppm = (float(np.mean(ratios)) - 1.0) * 1e6
-        sev = "warning" if abs(ppm) > 2000 else "info"
-        msg = (
-            f"The camera saw the moves {abs(ppm):.0f} ppm "
-            f"{'longer' if ppm > 0 else 'shorter'} than the robot commanded them."
-        )
-        if abs(ppm) > 2000:
-            msg += " Check the cloud units and the sensor's own calibration."
-        variant = ("longer" if ppm > 0 else "shorter") + ("_check" if abs(ppm) > 2000 else "")
-        out.append(Diagnostic("move_length_ratio", sev, msg, ppm, {
-            "message_code": f"move_length_ratio_{variant}", "params": {"ppm": f"{abs(ppm):.0f}"}}))
+    ratio = _move_length_finding(stations, result.noise)
+    if ratio is not None:
+        out.append(ratio)
     return out
+
+
+#: a significant move-length deviation beyond this (ppm) asks to check units and sensor
+MOVE_RATIO_CHECK_PPM = 2000.0
+
+
+def _move_length_finding(stations: list[StationObservation], noise: dict | None):
+    """The camera-vs-commanded move length (calib_core.move_length) as one sentence with its 1σ
+    from the solve's noise (``noise``: ``SolveResult.noise``; the default robot prior when
+    the method estimates none). A deviation is named only beyond SIGNIFICANT_SIGMA·σ."""
+    noise = noise or {}
+    robot = noise.get("robot_mm", DEFAULT_ROBOT_MM)
+    r = move_length_ratio(stations, robot_mm=robot, camera_mm=noise.get("camera_mm"))
+    if r is None:
+        return None
+    ppm = r.ppm
+    shown = {"ppm": f"{abs(ppm):.0f}", "signed": f"{ppm:+.0f}", "sigma": f"{r.sigma_ppm:.0f}",
+             "n": str(r.moves), "length": f"{r.length_mm:.0f}"}
+    check = r.significant and abs(ppm) > MOVE_RATIO_CHECK_PPM
+    if not np.isfinite(r.sigma_ppm):
+        variant = "unknown"
+    elif r.significant:
+        variant = ("longer" if ppm > 0 else "shorter") + ("_check" if check else "")
+    else:
+        variant = "noise"
+    said = sentence(f"move_ratio_{variant}", **shown)
+    return Diagnostic("move_length_ratio", "warning" if check else "info", said["message"], ppm, {
+        "sigma_ppm": r.sigma_ppm, "significant": r.significant, "moves": r.moves,
+        "length_mm": r.length_mm, "message_code": said["code"], "params": said["params"]})
