@@ -134,6 +134,23 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
     return out
 
 
+def mark_reported_touches(touch_checks: list[dict], diagnostics) -> list[dict]:
+    """``touch_checks`` (:func:`check_touches`) with ``"reported_as": "touch_outlier"`` on each
+    failed check whose corner a solve finding (``touch_outlier``) already names, so one bad
+    touch is one finding: the solve's, which weighs it against camera and touches and carries
+    the retouch action. New dicts; the checks themselves (deviation, ok) are unchanged."""
+    named = {d.extra.get("corner") for d in diagnostics if d.code == "touch_outlier"}
+    return [{**c, "reported_as": "touch_outlier"} if not c.get("ok", True)
+            and c.get("corner") in named else dict(c) for c in touch_checks]
+
+
+def touch_check_findings(touch_checks: list[dict], diagnostics) -> list[dict]:
+    """The failed touch checks to list beside the solve's findings: those whose corner no
+    ``touch_outlier`` finding names (works on stored records without ``reported_as``)."""
+    marked = mark_reported_touches(touch_checks, diagnostics)
+    return [c for c in marked if not c.get("ok", True) and "reported_as" not in c]
+
+
 def board_rigidity(points_cam, board: Board):
     """Similarity fit of the board model to lifted centres (N, 3) camera mm, NaN allowed.
 

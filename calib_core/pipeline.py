@@ -21,7 +21,13 @@ import numpy as np
 from .board import Board
 from .consistency import check_consistency
 from .detect import Detection, detect_grid
-from .diagnostics import board_rigidity, check_touches, solve_diagnostics
+from .diagnostics import (
+    board_rigidity,
+    check_touches,
+    mark_reported_touches,
+    solve_diagnostics,
+    touch_check_findings,
+)
 from .errors import DegenerateDataError, InvalidInputError
 from .lift import LIFT_METHODS, LiftMethod, fit_board_model, lift_centres
 from .messages import sentence as _sentence
@@ -211,6 +217,10 @@ class CalibrationOutcome:
             "timings_ms": self.timings_ms,
         }
 
+    def touch_check_findings(self) -> list[dict]:
+        """Failed touch checks no solve finding already names (one finding per bad touch)."""
+        return touch_check_findings(self.touch_checks, self.result.diagnostics)
+
 
 #: session ``meta`` keys of the noise settings (1σ per axis, mm) and their accepted range
 NOISE_SETTINGS = {"robot_repeatability_mm": "robot_mm", "touch_sigma_mm": "touch_mm"}
@@ -399,7 +409,8 @@ def calibrate(
         stations=analyses,
         verification=verification,
         verification_stations=v_analyses,
-        touch_checks=check_touches(board, session.touches),
+        touch_checks=mark_reported_touches(check_touches(board, session.touches),
+                                           result.diagnostics),
         lift=lift,
         systematics=systematics,
         consistency=next((d.extra["consistency"] for d in result.diagnostics

@@ -527,9 +527,8 @@ def _diagnostics_section(result, outcome) -> str:
         for w in s.warning_items or s.warnings:
             items.append(f"<li><span class='sev sev-warning'>!</span>{_e(s.name)}: "
                          f"{_say(w)}</li>")
-    for c in outcome.touch_checks:
-        if not c.get("ok", True):
-            items.append(f"<li><span class='sev sev-warning'>!</span>{_say(c)}</li>")
+    for c in outcome.touch_check_findings():
+        items.append(f"<li><span class='sev sev-warning'>!</span>{_say(c)}</li>")
     if not items:
         items.append(f"<li>{_t('report_no_findings')}</li>")
     return (f"<h2>{_t('report_diagnostics_title')}</h2><ul class='diag'>" + "".join(items) +

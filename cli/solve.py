@@ -117,9 +117,8 @@ def print_table(outcome, path: str) -> None:
     for dg in r.diagnostics:
         mark = {"info": " ", "warning": "!", "error": "X"}[dg.severity]
         print(f"  {mark} {_diagnostic(dg)}")
-    for tc in outcome.touch_checks:
-        if not tc["ok"]:
-            print(f"  ! {say_item(tc)}")
+    for tc in outcome.touch_check_findings():
+        print(f"  ! {say_item(tc)}")
     v = outcome.verification
     if v is not None:
         print("\n" + say("cli_solve_verification", n=str(len(v.points)), mean=f"{v.mean_mm:.3f}",
