@@ -12,7 +12,7 @@ from .lift import _weighted_kabsch
 from .messages import mm, sentence
 from .move_length import move_length_ratio
 from .session import Touch
-from .solve import DEFAULT_ROBOT_MM, Diagnostic, SolveResult, StationObservation
+from .solve import Diagnostic, NoiseModel, SolveResult, StationObservation
 
 TOUCH_TOLERANCE_MM = 0.2
 RIGIDITY_WARN_MM = 0.1
@@ -187,11 +187,14 @@ def solve_diagnostics(
     *,
     tol_mm: float = TOUCH_TOLERANCE_MM,
     rigidity: list[dict | None] | None = None,
+    prior: NoiseModel | None = None,
 ) -> list[Diagnostic]:
     """Sentences about the solved calibration: bad touches, rigidity, move-length ratio (± 1σ).
 
     ``rigidity`` may give each station's :func:`board_rigidity` of the measured centres (when the
     observations hold board-model-fitted centres, whose rigidity is 0 by construction).
+    ``prior``: the session's noise prior, for the move-length σ of a method that estimates no
+    noise (``result.noise`` None; default :class:`NoiseModel`).
     """
     out: list[Diagnostic] = []
     for tr in result.touch_residuals:
@@ -229,7 +232,7 @@ def solve_diagnostics(
                        "action": f"recapture:{s.name}" if sev == "warning" else None,
                        "message_code": f"board_rigidity_{sev}", "params": params})
         )
-    ratio = _move_length_finding(stations, result.noise)
+    ratio = _move_length_finding(stations, result.noise, prior or NoiseModel())
     if ratio is not None:
         out.append(ratio)
     return out
@@ -239,13 +242,16 @@ def solve_diagnostics(
 MOVE_RATIO_CHECK_PPM = 2000.0
 
 
-def _move_length_finding(stations: list[StationObservation], noise: dict | None):
+def _move_length_finding(stations: list[StationObservation], noise: dict | None,
+                         prior: NoiseModel):
     """The camera-vs-commanded move length (calib_core.move_length) as one sentence with its 1σ
-    from the solve's noise (``noise``: ``SolveResult.noise``; the default robot prior when
-    the method estimates none). A deviation is named only beyond SIGNIFICANT_SIGMA·σ."""
-    noise = noise or {}
-    robot = noise.get("robot_mm", DEFAULT_ROBOT_MM)
-    r = move_length_ratio(stations, robot_mm=robot, camera_mm=noise.get("camera_mm"))
+    from the solve's noise (``noise``: ``SolveResult.noise``; ``prior`` when the method
+    estimates none). A deviation is named only beyond SIGNIFICANT_SIGMA·σ."""
+    if noise:
+        robot, camera = noise.get("robot_mm"), noise.get("camera_mm")
+    else:
+        robot, camera = prior.robot_mm, prior.camera_mm
+    r = move_length_ratio(stations, robot_mm=robot, camera_mm=camera)
     if r is None:
         return None
     ppm = r.ppm

@@ -324,7 +324,7 @@ def solve_analyses(
             **params, "message_code": said["code"], "params": said["params"]}))
     result.diagnostics.extend(solve_diagnostics(
         result, [a.observation() for a in analyses], board,
-        rigidity=[a.rigidity for a in analyses]))
+        rigidity=[a.rigidity for a in analyses], prior=noise))
     if consistency.checked:
         result.diagnostics.append(Diagnostic(
             "data_consistent", "info", consistency_item["message"], consistency.worst_mm,
