@@ -8,6 +8,7 @@ from .say import say
 
 
 def add_parser(sub) -> None:
+    from calib_core.plan import PLANS
     from calib_core.simulate import MISTAKES
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")
@@ -21,7 +22,7 @@ def add_parser(sub) -> None:
                    "noise ∝ z², holes on dark circles, specular spot, tilts, robot/touch σ "
                    "unlike the solver's prior (none of it in the session meta)")
     m.add_argument("--gross-touch", action="append", metavar="CORNER:dx,dy,dz")
-    m.add_argument("--plan", choices=["paper", "recommended"], default="paper")
+    m.add_argument("--plan", choices=PLANS, default="paper")
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
     m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
     m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
