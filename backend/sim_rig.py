@@ -13,7 +13,12 @@ import numpy as np
 
 from calib_core.messages import sentence
 from calib_core.session import check_point3
-from calib_core.simulate import RigConfig, SimRig
+from calib_core.simulate import (
+    RigConfig,
+    SimRig,
+    calibration_station_offsets_mm,
+    verification_station_tcps,
+)
 
 from .errors import Unprocessable
 from .store import Store
@@ -98,6 +103,11 @@ class SimulatedRig:
                 "tcp": self.tcp.tolist(),
                 "suggested_tcp": self.rig.tcp_centred().tolist(),
                 "p0_tcp": self.rig.config.p0_tcp.tolist(),
+                # the simulator's station targets (calib_core.simulate, the wizard's jog
+                # buttons): calibration offsets from P0, verification TCPs around the board
+                "station_offsets_mm": calibration_station_offsets_mm(),
+                "verification_tcps": {k: v.tolist() for k, v in
+                                      verification_station_tcps(self.rig.tcp_centred()).items()},
                 "board_moves": self.board_moves,
                 "board": self.rig.board.to_dict(),
                 "image_size": [self.rig.config.width, self.rig.config.height],

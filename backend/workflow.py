@@ -18,15 +18,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import StrEnum
 
+from calib_core.board import CORNER_NAMES
 from calib_core.messages import english, sentence
-from calib_core.verify import DEFAULT_TOLERANCE_MM
+from calib_core.plan import DEFAULT_STEP_MM, PAPER_STATIONS
+from calib_core.verify import DEFAULT_TOLERANCE_MM, VERIFICATION_STATIONS
 
-CORNERS = ("A", "B", "C", "D")
-REQUIRED_STATIONS = ("P0", "PX", "PY")
+CORNERS = CORNER_NAMES
+REQUIRED_STATIONS = PAPER_STATIONS
 #: stations whose TCP move from P0 is expected along one base axis (index into xyz)
 STATION_AXIS = {"PX": 0, "PY": 1}
-SUGGESTED_MOVE_MM = 40.0
-RECOMMENDED_VERIFICATION_STATIONS = 4
+SUGGESTED_MOVE_MM = DEFAULT_STEP_MM
+RECOMMENDED_VERIFICATION_STATIONS = len(VERIFICATION_STATIONS)
 
 
 class State(StrEnum):

@@ -21,6 +21,8 @@ import numpy as np
 from .errors import DegenerateDataError
 
 DEFAULT_STEP_MM = 40.0
+#: the paper's three calibration stations: P0, then moved along base X (PX) and Y (PY)
+PAPER_STATIONS: tuple[str, ...] = ("P0", "PX", "PY")
 
 #: the station plans a session walks, the default first (API, wizard, PLC planner)
 PlanKind = Literal["recommended", "paper"]
@@ -50,7 +52,7 @@ def paper_plan(p0_tcp, *, step_mm: float | None = None) -> StationPlan:
     s = float(step_mm or DEFAULT_STEP_MM)
     p0 = np.asarray(p0_tcp, dtype=float)
     return StationPlan(
-        "paper", ["P0", "PX", "PY"], [p0, p0 + [s, 0, 0], p0 + [0, s, 0]], s
+        "paper", list(PAPER_STATIONS), [p0, p0 + [s, 0, 0], p0 + [0, s, 0]], s
     )
 
 

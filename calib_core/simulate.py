@@ -53,6 +53,7 @@ import numpy as np
 
 from .board import CORNER_NAMES, Board
 from .errors import InvalidInputError
+from .plan import PAPER_STATIONS, paper_plan
 from .session import Session, Station, check_point3
 from .transforms import (
     check_transform,
@@ -61,6 +62,7 @@ from .transforms import (
     rotation_from_rotvec,
     transform_from,
 )
+from .verify import VERIFICATION_STATIONS
 
 PAPER_GRAY = 200.0  # printed paper under the projector's white light
 INK_GRAY = 40.0  # printed circles
@@ -69,7 +71,28 @@ DEFAULT_WORKING_DISTANCE_MM = 470.0  # "~450 mm class": keeps the +40 mm Y stati
 DEFAULT_P0_TCP = (300.0, 200.0, 100.0)
 DEFAULT_MAX_RANGE_MM = 1500.0
 
-_CAPTURE_NAMES = ("P0", "PX", "PY")
+_CAPTURE_NAMES = PAPER_STATIONS
+#: the simulator's verification stations V1..V4 around the TCP centring the moved board (base, mm)
+VERIFICATION_OFFSETS_MM = ((-25.0, -15.0, 0.0), (25.0, -15.0, 0.0), (20.0, 15.0, 0.0),
+                           (-10.0, 10.0, 60.0))
+#: where the simulated wizard puts an extra calibration station (S3, ...): from P0, base mm
+EXTRA_STATION_OFFSET_MM = (20.0, 20.0, 30.0)
+
+
+def verification_station_tcps(centred_tcp) -> dict[str, np.ndarray]:
+    """The simulator's verification stations: name → commanded TCP (base, mm) around
+    ``centred_tcp`` (the TCP centring the moved board in view)."""
+    c = check_point3(centred_tcp, name="centred tcp")
+    return {name: c + np.array(d) for name, d in
+            zip(VERIFICATION_STATIONS, VERIFICATION_OFFSETS_MM, strict=True)}
+
+
+def calibration_station_offsets_mm() -> dict[str, list[float]]:
+    """Where the simulator puts the calibration stations, from P0 (base, mm): the paper's
+    stations (calib_core.plan.paper_plan) and ``extra`` for S3, ..."""
+    plan = paper_plan(np.zeros(3))
+    return {**{n: t.tolist() for n, t in zip(plan.names, plan.tcps, strict=True)},
+            "extra": list(EXTRA_STATION_OFFSET_MM)}
 
 
 def _default_cam2tool() -> np.ndarray:
@@ -1090,7 +1113,7 @@ def simulate_session(
     touch_all(session.touches, mistakes=True)
     if station_tcps is None:
         p0 = rig.config.p0_tcp
-        station_tcps = [p0, p0 + [40.0, 0.0, 0.0], p0 + [0.0, 40.0, 0.0]]
+        station_tcps = paper_plan(p0).tcps
     truth["stations"] = []
     truth["mistake"] = mistake
     for i, tcp in enumerate(station_tcps):
@@ -1131,8 +1154,7 @@ def simulate_session(
         truth["verification_tcp_centred"] = centred.tolist()
         touch_all(session.verification_touches)
         if verification_tcps is None:
-            offsets = [(-25.0, -15.0, 0.0), (25.0, -15.0, 0.0), (20.0, 15.0, 0.0), (-10, 10, 60)]
-            verification_tcps = [centred + np.array(d) for d in offsets]
+            verification_tcps = list(verification_station_tcps(centred).values())
         truth["verification_stations"] = []
         for i, tcp in enumerate(verification_tcps):
             name = f"V{i + 1}"

@@ -16,6 +16,8 @@ from .solve import StationObservation, TouchObservation
 
 #: the verification tolerance when none is set, mm: the one default (API, CLI, bundle, wizard)
 DEFAULT_TOLERANCE_MM = 0.2
+#: the verification stations a session normally captures (the wizard's names; V5, ... extra)
+VERIFICATION_STATIONS: tuple[str, ...] = ("V1", "V2", "V3", "V4")
 #: the largest tolerance accepted, mm: beyond it a verification checks nothing
 MAX_TOLERANCE_MM = 100.0
 

@@ -2,15 +2,15 @@
  * (/events); every render is a function of that state. No build step, no outside requests. */
 "use strict";
 
-const CORNERS = ["A", "B", "C", "D"];
-const REQUIRED = ["P0", "PX", "PY"];
-const VERIFY_NAMES = ["V1", "V2", "V3", "V4"];
-const SUGGESTED_MOVE_MM = 40;
-// where the simulator goes for the verification stations, around the TCP centring the moved
-// board (the same pattern as calib_core.simulate.simulate_session)
-const SIM_VERIFY_OFFSETS = [[-25, -15, 0], [25, -15, 0], [20, 15, 0], [-10, 10, 60]];
-const SIM_EXTRA_OFFSET = [20, 20, 30];
-const STEPS = ["setup", "touch", "capture", "solve", "vtouch", "vcapture", "verify", "accept"];
+/* The corner and station names, the suggested move and the step list are the server's
+ * (GET /options: calib_core.board/plan/verify, backend/workflow); not mirrored here. */
+const serverList = (key) => (S.options && S.options[key]) || [];
+const corners = () => serverList("corners");
+const requiredStations = () => serverList("required_stations");
+const verifyStations = () => serverList("verification_stations");
+const suggestedMoveMm = () => S.options && S.options.suggested_move_mm;
+/** The step bar's steps: the session's (steps_view), else the server's list. */
+const wizardSteps = (s) => (s && s.steps ? s.steps.map((x) => x.step) : serverList("steps"));
 
 const S = {
   health: null, options: null, sim: null, session: null, sessionId: null, view: "wizard",
@@ -35,7 +35,7 @@ const isSim = () => S.health && S.health.source === "sim";
 // ------------------------------------------------------------------ session facts
 
 function freshCorners(touches) {
-  return CORNERS.filter((c) => touches && touches[c] && !touches[c].stale);
+  return corners().filter((c) => touches && touches[c] && !touches[c].stale);
 }
 function freshStations(list) { return (list || []).filter((s) => !s.stale); }
 function stationByName(list, name) { return (list || []).find((s) => s.name === name); }
@@ -101,8 +101,8 @@ function nextAction(s, shown) {
   const touchNext = (phase, step) => {
     const fresh = freshCorners(touchSet(phase));
     const bad = flaggedCorners(phase);
-    const picked = S.corner && CORNERS.includes(S.corner) && shown === step ? S.corner : null;
-    const corner = picked || CORNERS.find((c) => !fresh.includes(c)) || bad[0];
+    const picked = S.corner && corners().includes(S.corner) && shown === step ? S.corner : null;
+    const corner = picked || corners().find((c) => !fresh.includes(c)) || bad[0];
     if (!corner) return null;
     return { key: `touch-${corner}`, label: t(fresh.includes(corner) ? "touch.again_corner" : "touch.record_corner", { corner }), action: "touch-robot", data: { phase, corner } };
   };
@@ -134,11 +134,11 @@ function nextAction(s, shown) {
 
 function nextRequired() {
   const have = freshStations(S.session.stations).map((x) => x.name);
-  return REQUIRED.find((n) => !have.includes(n)) || nextExtraName("calibration");
+  return requiredStations().find((n) => !have.includes(n)) || nextExtraName("calibration");
 }
 function nextVerifyName() {
   const have = freshStations(verif(S.session).stations).map((x) => x.name);
-  return VERIFY_NAMES.find((n) => !have.includes(n)) || nextExtraName("verification");
+  return verifyStations().find((n) => !have.includes(n)) || nextExtraName("verification");
 }
 
 /** Capturing ``name``: on the simulator the gantry goes there first (for a plan station by
@@ -356,7 +356,7 @@ function render() {
 function renderWizard() {
   const s = S.session;
   const shown = shownStep();
-  $("#stepper").innerHTML = STEPS.map((st, i) => {
+  $("#stepper").innerHTML = wizardSteps(s).map((st, i) => {
     const status = stepStatus(st, s);
     const reason = stepReason(st, s);
     const icon = { done: "✓", current: "▶", stale: "!", warn: "!", blocked: "○", failed: "✗", todo: String(i + 1) }[status];
@@ -487,17 +487,17 @@ function renderTouch(phase) {
   const fresh = freshCorners(touches);
   const flagged = checks.filter((c) => !c.ok).map((c) => c.corner);
   // the selected corner, else the next untouched one, else a flagged one; none when all are good
-  const corner = S.corner && CORNERS.includes(S.corner) ? S.corner : (CORNERS.find((c) => !fresh.includes(c)) || flagged[0] || null);
+  const corner = S.corner && corners().includes(S.corner) ? S.corner : (corners().find((c) => !fresh.includes(c)) || flagged[0] || null);
   const provisional = fresh.length < 4;
   const marks = {};
-  for (const c of CORNERS) {
+  for (const c of corners()) {
     marks[c] = flagged.includes(c) ? "warn" : fresh.includes(c) ? "ok" : (touches[c] && touches[c].stale ? "stale" : "todo");
   }
   const prefix = phase === "calibration" ? "" : "v";
   const title = phase === "calibration" ? t("step.touch") : t("step.vtouch");
   const intro = phase === "verification" ? `<p class="note">${h(t("vtouch.intro"))}</p>` : "";
   const t0 = corner ? touches[corner] : null;
-  const cornerBtns = CORNERS.map((c) => `<button class="btn corner-btn ${marks[c]}${c === corner ? " selected" : ""}" data-action="corner" data-corner="${c}">
+  const cornerBtns = corners().map((c) => `<button class="btn corner-btn ${marks[c]}${c === corner ? " selected" : ""}" data-action="corner" data-corner="${c}">
       <span class="corner-letter">${c}</span><span class="corner-state">${h(t(`mark.${marks[c]}`))}</span></button>`).join("");
   const live = `<div class="live-tcp"><span>${h(t("touch.live_tcp"))}</span> <b class="live-tcp-value"></b> <small>mm</small></div>`;
   const simBtn = isSim() && corner ? `<button class="btn sim" data-action="touch-sim" data-phase="${phase}" data-corner="${corner}">${h(t("sim.touch", { corner }))}</button>` : "";
@@ -531,7 +531,7 @@ function stationList(phase) { const s = S.session; return phase === "calibration
 
 function stationNames(phase) {
   const have = stationList(phase).map((x) => x.name);
-  const base = phase === "calibration" ? REQUIRED : VERIFY_NAMES;
+  const base = phase === "calibration" ? requiredStations() : verifyStations();
   const extra = have.filter((n) => !base.includes(n));
   return [...base, ...extra];
 }
@@ -552,18 +552,18 @@ function simTarget(phase, name) {
     const p0 = stationByName(freshStations(stationList("calibration")), "P0");
     const ref = p0 ? p0.tcp : sim.p0_tcp;
     if (name === "P0") return sim.suggested_tcp; // where the board is (also after it moved)
-    if (name === "PX") return add(ref, [SUGGESTED_MOVE_MM, 0, 0]);
-    if (name === "PY") return add(ref, [0, SUGGESTED_MOVE_MM, 0]);
-    return add(ref, SIM_EXTRA_OFFSET);
+    const offsets = sim.station_offsets_mm || {}; // calib_core.simulate: from P0
+    const d = offsets[name] || offsets.extra;
+    return d ? add(ref, d) : null;
   }
-  const i = VERIFY_NAMES.indexOf(name);
-  return add(sim.suggested_tcp, SIM_VERIFY_OFFSETS[i >= 0 ? i : 0]);
+  const vt = sim.verification_tcps || {}; // calib_core.simulate, around the moved board
+  return vt[name] || Object.values(vt)[0] || null;
 }
 
 function stationInstruction(phase, name) {
   if (phase === "verification") return t("capture.instr_verify", { station: name });
   if (name === "P0") return t("capture.instr_p0");
-  if (name === "PX" || name === "PY") return t("capture.instr_axis", { station: name, axis: name[1], mm: SUGGESTED_MOVE_MM });
+  if (name === "PX" || name === "PY") return t("capture.instr_axis", { station: name, axis: name[1], mm: suggestedMoveMm() });
   return t("capture.instr_extra", { station: name });
 }
 
@@ -575,7 +575,7 @@ function renderCapture(phase) {
   const fresh = freshStations(list).map((x) => x.name);
   const plan = phase === "calibration" ? planStations() : [];
   const planNames = plan.map((x) => x.name);
-  const base = phase === "calibration" ? (planNames.length ? planNames : REQUIRED) : VERIFY_NAMES;
+  const base = phase === "calibration" ? (planNames.length ? planNames : requiredStations()) : verifyStations();
   const names = [...base, ...list.map((x) => x.name).filter((n) => !base.includes(n))];
   const key = phase === "calibration" ? "station" : "vstation";
   let name = S[key];
@@ -597,7 +597,7 @@ function renderCapture(phase) {
     : t("step.vcapture");
   // one count: the shown station's place in the plan ("7/14" = the 7th of 14), as the
   // instruction says it; the station buttons below show which are captured
-  const total = phase === "calibration" ? plan.length || names.length : VERIFY_NAMES.length;
+  const total = phase === "calibration" ? plan.length || names.length : verifyStations().length;
   const idx = names.indexOf(name) + 1;
   const progress = `<span class="progress-pill" data-testid="plan-progress" title="${h(t("capture.captured_n", { n: fresh.length }))}">${idx}/${Math.max(total, idx)}</span>`;
   const head = `<div class="plan-head">${progress}<div class="plan-target"><b>${h(t("capture.station", { station: name }))}</b>
@@ -632,7 +632,7 @@ function renderCapture(phase) {
   if (shownSt) result += (shownSt !== st ? `<h3 class="last-title">${h(t("capture.last", { station: shownSt.name }))}</h3>` : "") + stationResult(s, shownSt, phase);
   if (!result && !failed) result = `<p class="muted">${h(t("capture.none_yet", { station: name }))}</p>`;
   let cont = "";
-  if (phase === "calibration" && REQUIRED.every((n) => fresh.includes(n)) && planPending(s)) {
+  if (phase === "calibration" && requiredStations().every((n) => fresh.includes(n)) && planPending(s)) {
     cont = `<button class="btn" data-action="goto" data-step="solve">${h(t("capture.solve_now", { n: fresh.length }))}</button>`;
   }
   if (phase === "verification" && fresh.length > 0) cont = `<button class="btn" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: fresh.length }))} →</button>`;

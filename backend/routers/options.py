@@ -7,6 +7,7 @@ from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
 from calib_core import catalog
+from calib_core.board import CORNER_NAMES
 from calib_core.exports import EXPORT_FORMATS, RIGID_ONLY_FORMATS
 from calib_core.options import (
     CHOICES,
@@ -16,6 +17,10 @@ from calib_core.options import (
     choice_label_code,
     flag_label_code,
 )
+from calib_core.plan import DEFAULT_STEP_MM, PAPER_STATIONS
+from calib_core.verify import VERIFICATION_STATIONS
+
+from ..workflow import STEPS
 
 router = APIRouter(tags=["options"])
 
@@ -49,6 +54,14 @@ class OptionsOut(BaseModel):
     export_formats: list[str] = Field(description="GET /sessions/{id}/export?format=")
     rigid_only_formats: list[str] = Field(
         description="the formats that refuse a solve with corrections (affine map)")
+    corners: list[str] = Field(description="the board corners touched, in order (calib_core.board)")
+    required_stations: list[str] = Field(
+        description="the calibration stations a solve needs: P0, PX (moved along base X), PY")
+    verification_stations: list[str] = Field(
+        description="the verification stations a session normally captures")
+    suggested_move_mm: float = Field(description="the paper's PX/PY move from P0, mm")
+    steps: list[str] = Field(
+        description="the wizard's steps in order (status per session: GET /sessions/{id} steps)")
 
 
 def _label(code: str, lang: str) -> str:
@@ -70,4 +83,7 @@ def options(lang: str = Query("en", description="en or zh-CN (others: en)")) -> 
                        label=_label(flag_label_code(f), lang)) for f in FLAGS],
         tolerance_mm=DEFAULT_TOLERANCE_MM,
         export_formats=list(EXPORT_FORMATS), rigid_only_formats=list(RIGID_ONLY_FORMATS),
+        corners=list(CORNER_NAMES), required_stations=list(PAPER_STATIONS),
+        verification_stations=list(VERIFICATION_STATIONS), suggested_move_mm=DEFAULT_STEP_MM,
+        steps=list(STEPS),
     )
