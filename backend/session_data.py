@@ -231,7 +231,7 @@ class SessionData:
         core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
-        rec.setup.setdefault("_touch_checks", {})[phase] = checks
+        rec.touch_checks[phase] = checks
         items = [_item(c) for c in checks if not c.get("ok", True)]
         for k, t in fresh(touches).items():  # every touch: a new one can clear another
             t.warning_items = [_item(c) for c in checks if c["corner"] == k

@@ -25,7 +25,7 @@ def plan_names(kind: str) -> tuple[str, ...]:
 
 
 def _flagged(rec, phase: str) -> frozenset[str]:
-    checks = rec.setup.get("_touch_checks", {}).get(phase, [])
+    checks = rec.touch_checks.get(phase, [])
     return frozenset(c["corner"] for c in checks if not c.get("ok", True))
 
 

@@ -107,7 +107,7 @@ class SessionView:
             "updated_at": rec.updated_at,
             "setup": {k: v for k, v in rec.setup.items() if not k.startswith("_")},
             "touches": touches(rec.touches),
-            "touch_checks": rec.setup.get("_touch_checks", {}).get("calibration", []),
+            "touch_checks": rec.touch_checks.get("calibration", []),
             "stations": stations(rec.stations, "calibration"),
             "result": rec.result,
             "result_info": rec.result_info,
@@ -117,7 +117,7 @@ class SessionView:
             "verification": {
                 "started": rec.verification_started,
                 "touches": touches(rec.verification_touches),
-                "touch_checks": rec.setup.get("_touch_checks", {}).get("verification", []),
+                "touch_checks": rec.touch_checks.get("verification", []),
                 "stations": stations(rec.verification_stations, "verification"),
                 "result": rec.verification,
                 "result_stale": rec.verification_stale,

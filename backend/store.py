@@ -122,6 +122,9 @@ class SessionRec:
     verification_started: bool = False
     stale: list[dict[str, str]] = field(default_factory=list)
     calibration_id: int | None = None
+    #: phase ("calibration", "verification") → the touches checked against the board geometry
+    #: (calib_core.diagnostics.check_touches as JSON, one entry per corner), from two corners on
+    touch_checks: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
 
     def touches_of(self, phase: str) -> dict[str, TouchRec]:
         return self.touches if phase == "calibration" else self.verification_touches
@@ -291,7 +294,7 @@ _BLOB_REFERENCES = (
 
 _SESSION_BODY_FIELDS = (
     "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
-    "verification_started", "stale", "calibration_id",
+    "verification_started", "stale", "calibration_id", "touch_checks",
 )
 
 

@@ -122,6 +122,10 @@ def session_from_rows(row, touches, stations):
         id=row[0], created_at=row[1], updated_at=row[2], revision=row[3], state=row[4],
         **{k: body[k] for k in _SESSION_BODY_FIELDS if k in body},
     )
+    # sessions stored before touch_checks was a field kept them in setup["_touch_checks"]
+    legacy = rec.setup.pop("_touch_checks", None)
+    if legacy and not rec.touch_checks:
+        rec.touch_checks = legacy
     for phase, tb in touches:
         t = TouchRec(**json.loads(tb))
         rec.touches_of(phase)[t.corner] = t
