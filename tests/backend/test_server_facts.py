@@ -58,3 +58,12 @@ def test_simulate_session_uses_the_same_definitions():
                                atol=0.5)  # commanded = reported, with the robot's σ
     for s in truth["verification_stations"]:
         np.testing.assert_allclose(s["tcp_commanded"], planned[s["name"]], atol=0.5)
+
+
+def test_the_wizard_does_not_mirror_them():
+    from pathlib import Path
+
+    app = (Path(__file__).resolve().parents[2] / "frontend" / "app.js").read_text("utf-8")
+    for copy in ('["A", "B", "C", "D"]', '["P0", "PX", "PY"]', '"V1"', "[-25, -15, 0]",
+                 "[20, 20, 30]", '"vtouch", "vcapture"', "= 40;"):
+        assert copy not in app, copy
