@@ -3,8 +3,8 @@
 The analysis runs on what the session already holds: the fresh calibration touches and the
 camera-frame centres each station's capture stored (``summary["centres_cam"]``), so it is
 there as soon as P0 and three corners exist, before PX/PY. A fix is applied to the records
-(touch names, station TCPs, cloud blobs), recorded in ``setup["_fixes"]`` (the session's fix
-history, shown as ``fixes_applied``) and makes an earlier result stale.
+(touch names, station TCPs, cloud blobs), recorded in ``SessionRec.fixes_applied`` (the
+session's fix history, shown as ``fixes_applied``) and makes an earlier result stale.
 """
 
 from __future__ import annotations
@@ -136,7 +136,7 @@ def apply(rec: SessionRec, fix: dict[str, Any], store) -> list[str]:
         raise Conflict(code="fix_not_applicable", message_code="err_fix_not_applicable",
                        params={"action": repr(action)},
                        hint_items=[sentence("hint_fix_measure_again")])
-    rec.setup.setdefault("_fixes", []).append({
+    rec.fixes_applied.append({
         "code": fix.get("code"), "action": action, "changes": ch, "applied_at": time.time(),
         "revision": rec.revision, "label": fix.get("label"), "done": done})
     return done

@@ -164,7 +164,7 @@ class SessionData:
             became = mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
                                       sentence("stale_fix_applied", mistake=code))
             view, _ = self.records.save(rec, expected, "fix_applied", code=code)
-            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
+            return {**view, "fix_applied": rec.fixes_applied[-1], "became_stale": became}
 
     # ------------------------------------------------------------------ touches
     def put_touch(self, session_id: str, phase: str, corner: str, body: dict,

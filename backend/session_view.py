@@ -134,7 +134,7 @@ class SessionView:
     def consistency_view(self, rec: SessionRec) -> dict[str, Any]:
         """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes
         applied so far and, while the data disagree, ``next_action`` = fix the mistake."""
-        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.setup.get("_fixes", [])}
+        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.fixes_applied}
         if rec.state == wf.State.ACCEPTED.value:
             return out
         c = fixes.view(rec, self.consistency.report(rec, board_of(rec)))

@@ -125,6 +125,9 @@ class SessionRec:
     #: phase ("calibration", "verification") → the touches checked against the board geometry
     #: (calib_core.diagnostics.check_touches as JSON, one entry per corner), from two corners on
     touch_checks: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    #: the one-click fixes applied to this session, oldest first (backend.fixes.apply: code,
+    #: action, changes, applied_at (s since the epoch), revision, label, done)
+    fixes_applied: list[dict[str, Any]] = field(default_factory=list)
 
     def touches_of(self, phase: str) -> dict[str, TouchRec]:
         return self.touches if phase == "calibration" else self.verification_touches
@@ -294,7 +297,7 @@ _BLOB_REFERENCES = (
 
 _SESSION_BODY_FIELDS = (
     "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
-    "verification_started", "stale", "calibration_id", "touch_checks",
+    "verification_started", "stale", "calibration_id", "touch_checks", "fixes_applied",
 )
 
 

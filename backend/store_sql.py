@@ -126,6 +126,9 @@ def session_from_rows(row, touches, stations):
     legacy = rec.setup.pop("_touch_checks", None)
     if legacy and not rec.touch_checks:
         rec.touch_checks = legacy
+    legacy_fixes = rec.setup.pop("_fixes", None)  # likewise the fixes, in setup["_fixes"]
+    if legacy_fixes and not rec.fixes_applied:
+        rec.fixes_applied = legacy_fixes
     for phase, tb in touches:
         t = TouchRec(**json.loads(tb))
         rec.touches_of(phase)[t.corner] = t

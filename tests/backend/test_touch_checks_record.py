@@ -50,3 +50,17 @@ def test_checks_are_a_record_field_and_legacy_setup_key_is_migrated(tmp_path, si
     db.close()
     assert "_touch_checks" not in body["setup"]
     assert all(x["ok"] for x in body["touch_checks"]["calibration"])
+
+
+def test_legacy_fix_history_in_setup_is_migrated_to_its_field():
+    """``setup["_fixes"]`` (stored before ``SessionRec.fixes_applied``) becomes the field."""
+    from backend.store_sql import session_from_rows
+
+    fix = {"code": "swap_corners", "action": {"swap": ["A", "B"]}, "changes": {},
+           "applied_at": 1.0, "revision": 7, "label": None, "done": ["A ↔ B"]}
+    body = {"setup": {"board": {"rows": 4}, "_fixes": [fix]}}
+    rec = session_from_rows(("s1", 0.0, 0.0, 8, "touching", json.dumps(body)), [], [])
+    assert rec.fixes_applied == [fix] and "_fixes" not in rec.setup
+    body = {"setup": {}, "fixes_applied": [fix]}
+    rec = session_from_rows(("s1", 0.0, 0.0, 8, "touching", json.dumps(body)), [], [])
+    assert rec.fixes_applied == [fix]
