@@ -28,7 +28,7 @@ from .config import Settings
 from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
-from .http_limits import BodyDeadline, UploadSlots
+from .http_limits import BodyDeadline, SlotCounter, UploadSlots
 from .models import ERROR_RESPONSES
 from .preview import CameraPreview
 from .routers import (
@@ -207,8 +207,10 @@ def create_app(settings: Settings) -> FastAPI:
               transform, sim, events, exports, plan, fixes, catalog, preview):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
-    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
-    app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
+    # shared with the station routes, which take their slot after their own checks
+    app.state.upload_slots = SlotCounter(max_uploads=settings.max_concurrent_uploads)
+    app.add_middleware(UploadSlots, slots=app.state.upload_slots)
+    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too; 413 before 503
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
                        min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:

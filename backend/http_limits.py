@@ -13,7 +13,13 @@ a cap on header size, and a cap on concurrent large uploads.
 - :class:`UploadSlots` — ASGI: at most ``max_concurrent_uploads`` request bodies over 1 MB
   (or chunked) in flight, and one bundle import; one more is answered 503 ``busy_uploads``
   with ``Retry-After`` at once, before its body is read. Memory for uploads is then bounded
-  by slots × the body caps (docs/reliability.md).
+  by slots × the body caps (docs/reliability.md). The counts are a :class:`SlotCounter`
+  shared with the station routes, which take their slot themselves after the checks that
+  need no body (session, revision, state: backend/routers/stations.py), so that an upload
+  to an unknown session is a 404, not a 503 to retry.
+- A response sent before a large request body was read (any refusal at the headers) carries
+  ``Connection: close`` and the connection is closed after it (:class:`BodyDeadline`): the
+  server does not go on receiving a body nobody will read.
 """
 
 from __future__ import annotations
@@ -21,13 +27,35 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import re
+from contextlib import contextmanager
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+
+from calib_core.messages import sentence
+
+from .errors import ApiError
 
 log = logging.getLogger("gantrycal.backend.limits")
 
 LARGE_BODY_BYTES = 1024 * 1024
 BUNDLES_PATH = "/api/v1/bundles"
+#: the station upload routes: they take their upload slot themselves (after their checks)
+STATION_UPLOAD_PATH = re.compile(r"^/api/v1/sessions/[^/]+/(?:verification/)?stations/[^/]+$")
+
+
+def large_body(scope) -> bool:
+    """A request body over :data:`LARGE_BODY_BYTES` by its Content-Length, or chunked."""
+    chunked = False
+    for k, v in scope.get("headers", ()):
+        if k == b"content-length":
+            try:
+                return int(v) > LARGE_BODY_BYTES
+            except ValueError:
+                return True
+        if k == b"transfer-encoding" and b"chunked" in v.lower():
+            chunked = True
+    return chunked
 
 
 def _error_bytes(code: str, message: str, hint: str) -> bytes:
@@ -140,6 +168,7 @@ class BodyDeadline:
         loop = asyncio.get_running_loop()
         deadline = loop.time() + self.body_timeout_s(length)
         done = timed_out = started = False
+        large = large_body(scope)
 
         async def timed_receive():
             nonlocal done, timed_out
@@ -179,6 +208,12 @@ class BodyDeadline:
                 return
             if msg["type"] == "http.response.start":
                 started = True
+                if large and not done and not any(k.lower() == b"connection"
+                                                  for k, _ in msg.get("headers", ())):
+                    # answered before its large body was read (a refusal at the headers):
+                    # close after the answer rather than receive a body nobody reads
+                    msg = {**msg, "headers": [*msg.get("headers", ()),
+                                              (b"connection", b"close")]}
             await send(msg)
 
         try:
@@ -188,52 +223,92 @@ class BodyDeadline:
                 await send_408()
 
 
-class UploadSlots:
-    """At most N large request bodies at once, and one bundle import (503 beyond)."""
+class BusyUploads(Exception):
+    """No upload slot free (answered 503 ``busy_uploads``, see :func:`busy_uploads`)."""
 
-    def __init__(self, app, *, max_uploads: int = 2, max_bundles: int = 1) -> None:
-        self.app = app
-        self.max_uploads = max_uploads
-        self.max_bundles = max_bundles
+    def __init__(self, kind: str, limit: int) -> None:
+        super().__init__(f"{kind}: {limit} in flight")
+        self.kind, self.limit = kind, limit
+
+
+class UploadsBusy(ApiError):
+    status = 503
+    code = "busy_uploads"
+
+
+def busy_uploads(e: BusyUploads) -> UploadsBusy:
+    """The 503 refusal (the handler adds ``Retry-After``): its sentence names the limit."""
+    return UploadsBusy(limit=e.limit, params={"limit": str(e.limit)},
+                       message_code="err_busy_bundles" if e.kind == "bundles"
+                       else "err_busy_uploads", hint_items=[sentence("hint_retry_seconds")])
+
+
+class SlotCounter:
+    """Large request bodies in flight by kind (``uploads``, ``bundles``) against their caps.
+
+    :meth:`take` checks and counts in one step with no ``await`` between: on the one event
+    loop no other request can take the same slot in between.
+    """
+
+    def __init__(self, max_uploads: int = 2, max_bundles: int = 1) -> None:
+        self.caps = {"uploads": max_uploads, "bundles": max_bundles}
         self.in_flight = {"uploads": 0, "bundles": 0}
 
-    @staticmethod
-    def _large(scope) -> bool:
-        chunked = False
-        for k, v in scope.get("headers", ()):
-            if k == b"content-length":
-                try:
-                    return int(v) > LARGE_BODY_BYTES
-                except ValueError:
-                    return True
-            if k == b"transfer-encoding" and b"chunked" in v.lower():
-                chunked = True
-        return chunked
+    def take(self, kind: str) -> None:
+        """Count one more ``kind`` body in flight, or raise :class:`BusyUploads`."""
+        if self.in_flight[kind] >= self.caps[kind]:
+            raise BusyUploads(kind, self.caps[kind])
+        self.in_flight[kind] += 1
+
+    def release(self, kind: str) -> None:
+        self.in_flight[kind] -= 1
+
+    @contextmanager
+    def held(self, scope, kind: str = "uploads"):
+        """A slot for the request of ``scope`` while the block runs, if its body is large;
+        raises the 503 ``busy_uploads`` :class:`~backend.errors.ApiError` when none is free."""
+        if not large_body(scope):
+            yield
+            return
+        try:
+            self.take(kind)
+        except BusyUploads as e:
+            raise busy_uploads(e) from None
+        try:
+            yield
+        finally:
+            self.release(kind)
+
+
+class UploadSlots:
+    """At most N large request bodies at once, and one bundle import (503 beyond); the
+    station upload routes take their slot themselves (:data:`STATION_UPLOAD_PATH`)."""
+
+    def __init__(self, app, *, slots: SlotCounter) -> None:
+        self.app = app
+        self.slots = slots
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope.get("method") not in ("POST", "PUT"):
             return await self.app(scope, receive, send)
         kind = "bundles" if scope["path"] == BUNDLES_PATH else "uploads"
-        if kind == "uploads" and not self._large(scope):
+        if kind == "uploads" and (not large_body(scope) or (
+                scope["method"] == "PUT" and STATION_UPLOAD_PATH.match(scope["path"]))):
             return await self.app(scope, receive, send)
-        cap = self.max_bundles if kind == "bundles" else self.max_uploads
-        if self.in_flight[kind] >= cap:  # one event loop: no lock needed
-            what = "bundle import" if kind == "bundles" else "large upload"
-            body = json.dumps({
-                "code": "busy_uploads", "message": f"the server is busy with {cap} {what}"
-                f"{'s' if cap > 1 else ''} already; this one was not read",
-                "hint": "retry in a few seconds (see Retry-After)", "limit": cap}).encode()
+        try:
+            self.slots.take(kind)
+        except BusyUploads as e:
+            body = json.dumps(busy_uploads(e).to_dict()).encode()
             await send({"type": "http.response.start", "status": 503,
                         "headers": [(b"content-type", b"application/json"),
                                     (b"content-length", str(len(body)).encode()),
                                     (b"retry-after", b"2"), (b"connection", b"close")]})
             await send({"type": "http.response.body", "body": body})
             return
-        self.in_flight[kind] += 1
         try:
             await self.app(scope, receive, send)
         finally:
-            self.in_flight[kind] -= 1
+            self.slots.release(kind)
 
 
 def uvicorn_options(settings) -> dict:

@@ -63,20 +63,28 @@ class SessionRecords:
             with self._locks_guard:  # locks only for sessions that exist
                 lock = self._locks.setdefault(session_id, threading.Lock())
         with lock or threading.Lock():
-            rec = self.store.load_session(session_id)
-            if rec is None:
-                raise NotFound(code="session_not_found", session_id=session_id,
-                    **no_session(session_id),
-                )
-            if if_match is not None and if_match != rec.revision:
-                raise StaleRevision(
-                    session_id=session_id, revision=rec.revision, if_match=if_match,
-                    message_code="err_stale_revision",
-                    params={"session_id": str(session_id), "revision": str(rec.revision),
-                            "if_match": str(if_match)},
-                    hint_items=[sentence("hint_reload_redo")],
-                )
-            yield rec
+            yield self._checked(self.store.load_session(session_id), session_id, if_match)
+
+    def peek(self, session_id: str, if_match: int | None) -> SessionRec:
+        """The session as :meth:`session` checks it, without its lock (an early refusal: the
+        write itself checks again under the lock)."""
+        return self._checked(self.store.load_session(session_id), session_id, if_match)
+
+    @staticmethod
+    def _checked(rec: SessionRec | None, session_id: str, if_match: int | None) -> SessionRec:
+        if rec is None:
+            raise NotFound(code="session_not_found", session_id=session_id,
+                **no_session(session_id),
+            )
+        if if_match is not None and if_match != rec.revision:
+            raise StaleRevision(
+                session_id=session_id, revision=rec.revision, if_match=if_match,
+                message_code="err_stale_revision",
+                params={"session_id": str(session_id), "revision": str(rec.revision),
+                        "if_match": str(if_match)},
+                hint_items=[sentence("hint_reload_redo")],
+            )
+        return rec
 
     def save(self, rec: SessionRec, expected: int, what: str, calibration=None, **extra):
         try:

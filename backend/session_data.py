@@ -305,6 +305,14 @@ class SessionData:
             return self.record_station(rec, expected, phase, name, img, cld, tcp_used,
                                         tcp_source)
 
+    def precheck_station_upload(self, session_id: str, phase: str, name: str,
+                                if_match: int | None) -> None:
+        """The checks of :meth:`put_station_upload` that need no body (name, session,
+        revision, state), so that a refused upload is answered before its body is read."""
+        _check_station_name(name)
+        rec = self.records.peek(session_id, if_match)
+        self._precheck_station(rec, phase)
+
     def _precheck_station(self, rec: SessionRec, phase: str) -> None:
         if phase == "calibration":
             state = wf.State(rec.state)

@@ -86,6 +86,11 @@ class Stats:
         self.lat: dict[str, list[float]] = {}
         self.errors: dict[str, int] = {}
         self.refused: dict[str, int] = {}
+        self.answers: dict[str, dict[str, int]] = {}  # hostile: "status code" -> count
+
+    def answer(self, name, what):
+        d = self.answers.setdefault(name, {})
+        d[what] = d.get(what, 0) + 1
 
     def add(self, name, dt, ok=True, refused=False):
         self.lat.setdefault(name, []).append(dt)
@@ -145,12 +150,23 @@ async def hostile_uploads(port, stats, stop, station_body, station_ctype, bundle
                                        "bundle (hostile)")
         t0 = time.perf_counter()
         try:
-            status, _ = await c.call("PUT" if "stations" in path else "POST", path, body, ctype)
+            status, data = await c.call("PUT" if "stations" in path else "POST", path, body,
+                                        ctype)
             stats.add(name, time.perf_counter() - t0, ok=status < 500 or status == 503,
                       refused=status == 503)
+            try:
+                code = json.loads(data).get("code", "")
+            except (ValueError, AttributeError):
+                code = ""
+            stats.answer(name, f"{status} {code}".strip())
         except (OSError, asyncio.IncompleteReadError):
+            stats.answer(name, "connection reset before an answer")
             c.close()
-            c = await Http(port).open()
+            try:
+                c = await Http(port).open()
+            except OSError:
+                await asyncio.sleep(0.05)
+                c = await Http(port).open()
     c.close()
 
 
@@ -225,6 +241,7 @@ def run_phase(server, sid, seconds, flood, files):
             stats.lat[name] = lat
             stats.errors[name] = h_stats.errors[name]
             stats.refused[name] = h_stats.refused.get(name, 0)
+        stats.answers = h_stats.answers
     return stats, sse, rss, held[0]
 
 
@@ -267,11 +284,14 @@ def main(argv=None) -> int:
                            {"accepted_by": "bench"})[0] == 200
             print(f"gantrycal PLC load — {os.cpu_count()} CPU(s), loopback, real uvicorn, "
                   f"{args.seconds:.0f} s per phase, one asyncio client process")
+            summary = []
             for phase in args.phases.split(","):
+                load0 = os.getloadavg()[0]
                 stats, sse, rss, held = run_phase(server, sid, args.seconds, phase == "flood",
                                                   (station_body, station_ctype, bundle))
-                print(f"\nphase {phase}" + (f" (slow-loris connections opened: {held})"
-                                            if phase == "flood" else ""))
+                load1 = os.getloadavg()[0]
+                print(f"\nphase {phase}, load average (1 min) {load0:.1f} → {load1:.1f}" +
+                      (f" (slow-loris connections opened: {held})" if phase == "flood" else ""))
                 print(f"{'route':44} {'req':>6} {'req/s':>6} {'p50 ms':>7} {'p99 ms':>7} "
                       f"{'max ms':>7} {'errors':>6} {'503':>5}")
                 for name, lat in stats.lat.items():
@@ -283,6 +303,13 @@ def main(argv=None) -> int:
                         ok = False
                     if name.startswith("POST /transform") and pct(lat, 99) * 1e3 >= 20:
                         ok = False
+                for name, answers in stats.answers.items():
+                    print(f"  {name} answers: " + ", ".join(
+                        f"{k} ×{v}" for k, v in sorted(answers.items(), key=lambda kv: -kv[1])))
+                tf = [stats.lat[n] for n in stats.lat if n.startswith("POST /transform")]
+                summary.append((phase, f"{load0:.1f}–{load1:.1f}", *(
+                    f"{pct(lat, 50) * 1e3:.1f} / {pct(lat, 99) * 1e3:.1f}" for lat in tf),
+                    f"{sum(len(lat) for lat in tf) / len(tf) / args.seconds:.1f}"))
                 print("SSE events received: " + ", ".join(f"{k} {v}" for k, v in sse.items()))
                 mem = [m for _, m in rss]
                 tail = mem[len(mem) // 5:]  # after the first fifth (warm-up)
@@ -291,6 +318,10 @@ def main(argv=None) -> int:
                       f"{max(mem):.0f} MB; growth after warm-up {growth:+.1f} MB")
                 if phase == "calm" and growth > 30:
                     ok = False
+    print(f"\n{'phase':6} {'load avg':>10} {'/transform PLC 1 p50 / p99 ms':>30} "
+          f"{'PLC 2 p50 / p99 ms':>20} {'req/s':>6}")
+    for phase, load, *tf, rate in summary:
+        print(f"{phase:6} {load:>10} {tf[0]:>30} {tf[-1]:>20} {rate:>6}")
     print("\nresult:", "PASS" if ok else "FAIL")
     return 0 if ok else 1
 

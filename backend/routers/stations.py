@@ -45,18 +45,22 @@ async def _put_station(phase: str, session_id: str, name: str, request: Request,
                        rev: int | None, data: SessionData, cfg: Settings) -> dict:
     ctype = request.headers.get("content-type", "")
     if ctype.startswith("multipart/form-data"):
-        # the raw body here; multipart, image and cloud are parsed in a worker process
-        body = await request.body()
-        up = await run_in_threadpool(upload_parsing.run, upload_parsing.station_upload_job,
-                                     (body, ctype), cfg.upload_parse_timeout_s,
-                                     "station upload")
-        del body
-        return await run_in_threadpool(
-            data.put_station_upload, session_id, phase, name, image=up["image"],
-            image_name=up["image_name"] or "image.png", cloud=up["cloud"],
-            cloud_name=up["cloud_name"] or "cloud.npy", tcp=up["tcp"], if_match=rev,
-            units="mm",  # the worker converted the cloud to mm
-        )
+        # refused before its body is read (no session, stale revision, wrong state, no slot):
+        # the answer then closes the connection (backend/http_limits.py)
+        await run_in_threadpool(data.precheck_station_upload, session_id, phase, name, rev)
+        with request.app.state.upload_slots.held(request.scope):
+            # the raw body here; multipart, image and cloud are parsed in a worker process
+            body = await request.body()
+            up = await run_in_threadpool(upload_parsing.run, upload_parsing.station_upload_job,
+                                         (body, ctype), cfg.upload_parse_timeout_s,
+                                         "station upload")
+            del body
+            return await run_in_threadpool(
+                data.put_station_upload, session_id, phase, name, image=up["image"],
+                image_name=up["image_name"] or "image.png", cloud=up["cloud"],
+                cloud_name=up["cloud_name"] or "cloud.npy", tcp=up["tcp"], if_match=rev,
+                units="mm",  # the worker converted the cloud to mm
+            )
     if ctype.startswith("application/json") or not ctype:
         raw = await request.body()
         try:

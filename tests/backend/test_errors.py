@@ -428,3 +428,45 @@ def test_unexpected_error_is_a_logged_generic_500(tmp_path, caplog):
         assert "secret" not in r.text and body["hint"]
     assert any("secret internals" in (rec.exc_text or "") or rec.exc_info
                for rec in caplog.records)
+
+
+# ------------------------------------------------------------------ refused before the body
+
+
+def test_station_upload_refusals_come_before_its_body_is_parsed(upload_client, sim_files,
+                                                                monkeypatch):
+    """No session, a bad name, a stale revision, the wrong state, no free slot: each is the
+    same error as before, decided at the headers (the worker that parses bodies never runs)."""
+    from backend import upload_parsing
+
+    def parse(*a, **k):
+        raise AssertionError("the body was parsed")
+
+    c = upload_client
+    f = sim_files.stations["P0"]
+    monkeypatch.setattr(upload_parsing, "run", parse)
+    body = assert_error(upload_station(c, "nope", "P0", f), 404, "session_not_found")
+    assert body["message_code"] == "err_no_session" and body["session_id"] == "nope"
+    sid = new_session(c, board=sim_files.board)["id"]
+    assert_error(upload_station(c, sid, "P0", f), 409, "invalid_transition")
+    assert_error(upload_station(c, sid, "P 0", f), 422, "invalid_input")
+    assert_error(upload_station(c, sid, "P0", f, headers={"If-Match": "7"}), 412,
+                 "stale_revision")
+    assert_error(upload_station(c, sid, "V1", f, phase="verification"), 409,
+                 "invalid_transition")
+    touch_all(c, sid, sim_files.touches)
+    slots = c.app.state.upload_slots
+    slots.in_flight["uploads"] = slots.caps["uploads"]  # every slot taken
+    try:
+        r = upload_station(c, sid, "P0", f)
+        body = assert_error(r, 503, "busy_uploads")
+        assert r.headers["retry-after"] == "2" and body["limit"] == 2
+        assert body["message_code"] == "err_busy_uploads" and "2 large uploads" in body["message"]
+        # a permanent refusal wins over the busy one (no retry would help)
+        assert_error(upload_station(c, "nope", "P0", f), 404, "session_not_found")
+    finally:
+        slots.in_flight["uploads"] = 0
+    monkeypatch.undo()
+    r = upload_station(c, sid, "P0", f)
+    assert r.status_code == 200, r.text
+    assert slots.in_flight == {"uploads": 0, "bundles": 0}

@@ -75,15 +75,77 @@ def test_oversized_headers_are_431(server):
     s.close()
 
 
-def test_second_large_upload_is_503_while_one_is_in_flight(server):
+def _capturing_session(server, sim_files) -> str:
+    """A session whose four corners are touched: it takes station uploads."""
+    conn = server.conn(30)
+    status, body = request(conn, "POST", f"{API}/sessions",
+                           {"operator": "ada", "board": sim_files.board})
+    assert status == 201, body
+    sid = json.loads(body)["id"]
+    for corner, base in sim_files.touches.items():
+        status, body = request(conn, "PUT", f"{API}/sessions/{sid}/touches/{corner}",
+                               {"base": base})
+        assert status == 200, body
+    return sid
+
+
+def _head_only(port: int, path: str, length: int, extra: bytes = b"") -> tuple[bytes, float]:
+    """Send only the head of a multipart upload of ``length`` bytes; the whole answer (up to
+    the server's close) and how long it took."""
+    s = _open(port)
+    t0 = time.monotonic()
+    s.sendall(b"PUT " + path.encode() + b" HTTP/1.1\r\nHost: x\r\n"
+              b"Content-Type: multipart/form-data; boundary=b\r\n" + extra +
+              b"Content-Length: " + str(length).encode() + b"\r\n\r\n")
+    data = _read_all(s)  # to EOF: the server closes after its answer
+    s.close()
+    return data, time.monotonic() - t0
+
+
+def _answer(data: bytes) -> tuple[int, dict, dict]:
+    head, _, body = data.partition(b"\r\n\r\n")
+    lines = head.decode().split("\r\n")
+    headers = dict(line.lower().split(": ", 1) for line in lines[1:])
+    return int(lines[0].split()[1]), headers, json.loads(body)
+
+
+def test_refused_uploads_are_answered_before_their_body_is_sent(server, sim_files):
+    """No session, wrong state, over the cap, stale revision: answered at the headers (the
+    body never sent; the body idle timeout is 2 s, so a server waiting for it would answer
+    408 late) and the connection closed."""
+    new = json.loads(request(server.conn(10), "POST", f"{API}/sessions",
+                             {"operator": "ada", "board": sim_files.board})[1])["id"]
+    cases = [
+        (f"{API}/sessions/nosuch/stations/P0", 50_000_000, b"", 404, "session_not_found"),
+        (f"{API}/sessions/{new}/stations/P0", 50_000_000, b"", 409, "invalid_transition"),
+        (f"{API}/sessions/{new}/verification/stations/V1", 50_000_000, b"", 409,
+         "invalid_transition"),
+        (f"{API}/sessions/{new}/stations/P0", 50_000_000, b"If-Match: 9\r\n", 412,
+         "stale_revision"),
+        (f"{API}/sessions/{new}/stations/P0", 500_000_000, b"", 413, "too_large"),
+    ]
+    for path, length, extra, status, code in cases:
+        data, took = _head_only(server.port, path, length, extra)
+        got, headers, body = _answer(data)
+        assert (got, body["code"]) == (status, code), (path, data[:300])
+        assert headers.get("connection") == "close" and took < 1.5, (path, headers, took)
+
+
+def test_second_large_upload_is_503_while_one_is_in_flight(server, sim_files):
+    sid = _capturing_session(server, sim_files)
     first = _open(server.port)
-    first.sendall(b"PUT /api/v1/sessions/x/stations/P0 HTTP/1.1\r\nHost: x\r\n"
+    first.sendall(f"PUT {API}/sessions/{sid}/stations/P0 HTTP/1.1\r\nHost: x\r\n".encode() +
                   b"Content-Type: multipart/form-data; boundary=b\r\n"
                   b"Content-Length: 5000000\r\n\r\n--b\r\n")  # holds the one slot
     time.sleep(0.3)
-    status, body = request(server.conn(10), "PUT", f"{API}/sessions/x/stations/P0",
-                           b"x" * 2_000_000, {"Content-Type": "multipart/form-data; boundary=b"})
-    assert status == 503 and json.loads(body)["code"] == "busy_uploads"
+    data, took = _head_only(server.port, f"{API}/sessions/{sid}/stations/PX", 2_000_000)
+    status, headers, body = _answer(data)
+    assert status == 503 and body["code"] == "busy_uploads", data[:300]
+    assert body["message_code"] == "err_busy_uploads" and body["limit"] == 1
+    assert headers["retry-after"] == "2" and headers["connection"] == "close" and took < 1.5
+    # an unknown session is a 404 even then (no retry would help)
+    data, _ = _head_only(server.port, f"{API}/sessions/nosuch/stations/P0", 2_000_000)
+    assert _answer(data)[0] == 404
     # small requests are not counted
     assert request(server.conn(5), "POST", f"{API}/sessions", {"operator": "ada"})[0] == 201
     first.close()
@@ -91,7 +153,7 @@ def test_second_large_upload_is_503_while_one_is_in_flight(server):
     while True:
         time.sleep(0.3)
         try:
-            status, _ = request(server.conn(10), "PUT", f"{API}/sessions/x/stations/P0",
+            status, _ = request(server.conn(10), "PUT", f"{API}/sessions/{sid}/stations/PX",
                                 b"x" * 2_000_000,
                                 {"Content-Type": "multipart/form-data; boundary=b"})
         except OSError:  # a 503 answered before the body was sent: the pipe broke
