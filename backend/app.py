@@ -53,6 +53,7 @@ from .service import Service
 from .sim_rig import SimulatedRig
 from .sources import RobotTcp, make_camera
 from .store import open_store
+from .upload_rate import UploadRate
 
 log = logging.getLogger("gantrycal.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
@@ -150,6 +151,14 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        import os
+        import sys
+        if os.environ.get("GX_SWITCH_MS"):  # EXPERIMENT
+            sys.setswitchinterval(float(os.environ["GX_SWITCH_MS"]) / 1000)
+        if os.environ.get("GX_PIN") == "both":  # EXPERIMENT
+            cpus = sorted(os.sched_getaffinity(0))
+            if len(cpus) >= 2:
+                os.sched_setaffinity(0, set(cpus[:-1]))
         if settings.analysis_timeout_s is not None:
             analysis.warm()
         if settings.upload_parse_timeout_s is not None:
@@ -211,6 +220,8 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.upload_slots = SlotCounter(max_uploads=settings.max_concurrent_uploads)
     app.add_middleware(UploadSlots, slots=app.state.upload_slots)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too; 413 before 503
+    app.add_middleware(UploadRate, rate_per_s=settings.upload_rate_per_s,
+                       burst=settings.upload_burst)  # a flooding client: 429 at the headers
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
                        min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:

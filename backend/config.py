@@ -45,6 +45,10 @@ class Settings:
     body_min_rate_bps: float = 256 * 1024
     #: large request bodies (> 1 MB) in flight at once (one more: 503); bundle imports: 1
     max_concurrent_uploads: int = 2
+    #: large request bodies per client: this many per second after a burst (one more: 429,
+    #: backend/upload_rate.py); 0: no limit
+    upload_rate_per_s: float = 2.0
+    upload_burst: int = 10
     #: largest number of points in one /transform call
     max_transform_points: int = 100_000
     #: browser origins allowed by CORS (empty = CORS closed)

@@ -75,13 +75,20 @@ class MultipartError(Exception):
     """Starlette's MultiPartException, carried back (the route answers it as a 400 would)."""
 
 
-def _serve(conn, memory_limit: int, nice: int) -> None:  # runs in the worker process
+def _serve(conn, memory_limit: int, nice: int, cpus=None) -> None:  # in the worker process
     try:
         resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
     except (ValueError, OSError):  # a lower hard limit already: keep it
         pass
     if nice:
+        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # never real-time
         os.nice(nice)
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except OSError:
+            pass
     while True:
         try:
             fn, args = conn.recv()
@@ -107,10 +114,11 @@ def _serve(conn, memory_limit: int, nice: int) -> None:  # runs in the worker pr
 
 
 class _Worker:
-    def __init__(self, memory_limit: int, nice: int) -> None:
+    def __init__(self, memory_limit: int, nice: int, cpus=None) -> None:
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()
-        self.proc = ctx.Process(target=_serve, args=(child, memory_limit, nice), daemon=True,
+        self.proc = ctx.Process(target=_serve, args=(child, memory_limit, nice, cpus),
+                                daemon=True,
                                 name="gantrycal-worker")
         self.proc.start()
         child.close()
@@ -130,6 +138,7 @@ class WorkerPool:
                  memory_limit: int = MEMORY_LIMIT_BYTES, nice: int = 0) -> None:
         self.size, self.max_waiting, self.memory_limit = size, max_waiting, memory_limit
         self.nice = nice
+        self.cpus = _upload_cpus() if nice else None  # EXPERIMENT
         self._cond = threading.Condition()
         self._idle: list[_Worker] = []
         self._running = 0  # workers in use (or being started)
@@ -157,7 +166,7 @@ class WorkerPool:
         if w is not None:
             w.kill()
         try:
-            return _Worker(self.memory_limit, self.nice)
+            return _Worker(self.memory_limit, self.nice, self.cpus)
         except BaseException:
             self._release(None)
             raise
@@ -239,6 +248,14 @@ class WorkerPool:
         with self._cond:
             return {"running": self._running, "waiting": self._waiting,
                     "idle": len(self._idle), "size": self.size}
+
+
+def _upload_cpus():  # EXPERIMENT
+    mode = os.environ.get("GX_PIN", "off")
+    cpus = sorted(os.sched_getaffinity(0))
+    if mode == "off" or len(cpus) < 2:
+        return None
+    return {cpus[-1]}
 
 
 def _ping() -> bool:

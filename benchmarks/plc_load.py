@@ -87,13 +87,16 @@ class Stats:
         self.errors: dict[str, int] = {}
         self.refused: dict[str, int] = {}
         self.answers: dict[str, dict[str, int]] = {}  # hostile: "status code" -> count
+        self.spans: dict[str, list[tuple[float, float, int]]] = {}  # (start, end, status)
 
     def answer(self, name, what):
         d = self.answers.setdefault(name, {})
         d[what] = d.get(what, 0) + 1
 
-    def add(self, name, dt, ok=True, refused=False):
+    def add(self, name, dt, ok=True, refused=False, status=0):
         self.lat.setdefault(name, []).append(dt)
+        end = time.perf_counter()  # CLOCK_MONOTONIC: comparable between the two processes
+        self.spans.setdefault(name, []).append((end - dt, end, status))
         self.errors.setdefault(name, 0)
         if refused:
             self.refused[name] = self.refused.get(name, 0) + 1
@@ -137,12 +140,12 @@ async def sse_follower(port, counts, key, stop):
     writer.close()
 
 
-async def hostile_uploads(port, stats, stop, station_body, station_ctype, bundle):
+async def hostile_uploads(port, stats, stop, station_body, station_ctype, bundle, kinds):
     c = await Http(port).open()
     k = 0
     while time.perf_counter() < stop:
         k += 1
-        if k % 4:
+        if (k % 4 and "stations" in kinds) or "bundles" not in kinds:
             path, body, ctype, name = (f"{API}/sessions/nosuch/stations/P0", station_body,
                                        station_ctype, "upload (hostile)")
         else:
@@ -153,7 +156,7 @@ async def hostile_uploads(port, stats, stop, station_body, station_ctype, bundle
             status, data = await c.call("PUT" if "stations" in path else "POST", path, body,
                                         ctype)
             stats.add(name, time.perf_counter() - t0, ok=status < 500 or status == 503,
-                      refused=status == 503)
+                      refused=status == 503, status=status)
             try:
                 code = json.loads(data).get("code", "")
             except (ValueError, AttributeError):
@@ -193,7 +196,7 @@ async def slow_loris(port, stop, n, held):
     await asyncio.gather(*(one() for _ in range(n)))
 
 
-def run_phase(server, sid, seconds, flood, files):
+def run_phase(server, sid, seconds, flood, files, kinds=("stations", "bundles")):
     stats = Stats()
     sse: dict = {}
     held = [0]
@@ -231,7 +234,8 @@ def run_phase(server, sid, seconds, flood, files):
     if flood:  # its own process (another machine, in a real cell): its CPU is not the PLC's
         ctx = multiprocessing.get_context("fork")
         out = ctx.Queue()
-        hostile = ctx.Process(target=_hostile_process, args=(server.port, seconds, files, out))
+        hostile = ctx.Process(target=_hostile_process,
+                              args=(server.port, seconds, files, out, kinds))
         hostile.start()
     asyncio.run(main())
     if hostile is not None:
@@ -242,11 +246,14 @@ def run_phase(server, sid, seconds, flood, files):
             stats.errors[name] = h_stats.errors[name]
             stats.refused[name] = h_stats.refused.get(name, 0)
         stats.answers = h_stats.answers
+        stats.spans.update(h_stats.spans)
     return stats, sse, rss, held[0]
 
 
-def _hostile_process(port, seconds, files, out) -> None:
+def _hostile_process(port, seconds, files, out, kinds) -> None:
     """The hostile client: 4 connections flooding uploads and bundles, 300 slow-loris."""
+    if os.sched_getscheduler(0) != os.SCHED_OTHER:  # --realtime: the hostile client is not
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     os.nice(10)  # on a real cell another machine: its own CPU should not be the server's
     stats, held = Stats(), [0]
     station_body, station_ctype, bundle = files
@@ -254,17 +261,72 @@ def _hostile_process(port, seconds, files, out) -> None:
     async def main():
         stop = time.perf_counter() + seconds
         await asyncio.gather(*[hostile_uploads(port, stats, stop, station_body, station_ctype,
-                                               bundle) for _ in range(4)],
+                                               bundle, kinds) for _ in range(4)],
                              slow_loris(port, stop, 300, held))
 
     asyncio.run(main())
     out.put((stats, held[0]))
 
 
+def realtime(pid: int) -> None:
+    """SCHED_FIFO for every thread of ``pid`` (0: this process); the threads and processes
+    they start inherit it, except the upload workers and the hostile client, which drop it."""
+    tids = [0] if pid == 0 else [int(t.name) for t in Path(f"/proc/{pid}/task").iterdir()]
+    for tid in tids:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(10))
+
+
+def cpu_seconds(pid: int) -> tuple[float, float]:
+    """CPU time (user + system, s) of the server process and of its children (the workers)
+    alive now; a child that ended is not counted."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def one(p):
+        try:
+            f = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+            return (int(f[11]) + int(f[12])) / tick
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    kids = set()
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            kids.update(int(k) for k in (task / "children").read_text().split())
+        except OSError:
+            pass
+    return one(pid), sum(one(k) for k in kids)
+
+
+def _attribution(stats: Stats) -> None:
+    """The PLC's /transform calls split by what the hostile client was doing meanwhile: a
+    bundle being imported (answered 201), or not (the rest of the flood)."""
+    imports = sorted((a, b) for a, b, st in stats.spans.get("bundle (hostile)", ()) if st == 201)
+    if not imports:
+        return
+    during, other = [], []
+    for name, spans in stats.spans.items():
+        if not name.startswith("POST /transform"):
+            continue
+        for a, b, _ in spans:
+            (during if any(a < y and b > x for x, y in imports) else other).append(b - a)
+    busy = sum(y - x for x, y in imports)
+    print(f"  /transform while a bundle import ran ({busy:.1f} s of the phase): "
+          f"{len(during)} calls, p99 {pct(during, 99) * 1e3:.1f} ms; the rest: {len(other)} "
+          f"calls, p99 {pct(other, 99) * 1e3:.1f} ms")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--phases", default="calm,flood")
+    ap.add_argument("--hostile", default="stations,bundles",
+                    help="what the flood sends: stations (to an unknown session), bundles")
+    ap.add_argument("--serve-arg", action="append", default=[],
+                    help="one more argument for gantrycal serve (repeatable)")
+    ap.add_argument("--realtime", action="store_true",
+                    help="run the server and the PLC clients SCHED_FIFO (root): on a shared "
+                    "machine, the other jobs then take no time from them (the upload workers "
+                    "and the hostile client stay ordinary processes)")
     args = ap.parse_args(argv)
     session, _ = simulate_session(3)
     st = session.stations[0]
@@ -274,7 +336,7 @@ def main(argv=None) -> int:
     bundle = bundle_to_zip_bytes(session)
     ok = True
     with tempfile.TemporaryDirectory() as data_dir:
-        with Server(data_dir, "--source", "upload") as server:
+        with Server(data_dir, "--source", "upload", *args.serve_arg) as server:
             conn = server.conn(120)
             status, data = request(conn, "POST", f"{API}/bundles", bundle,
                                    {"Content-Type": "application/zip"})
@@ -282,14 +344,21 @@ def main(argv=None) -> int:
             sid = json.loads(data)["id"]
             assert request(conn, "POST", f"{API}/sessions/{sid}/accept",
                            {"accepted_by": "bench"})[0] == 200
+            if args.realtime:
+                realtime(server.proc.pid)
+                realtime(0)
             print(f"gantrycal PLC load — {os.cpu_count()} CPU(s), loopback, real uvicorn, "
-                  f"{args.seconds:.0f} s per phase, one asyncio client process")
+                  f"{args.seconds:.0f} s per phase, one asyncio client process"
+                  + (", server and PLC clients SCHED_FIFO" if args.realtime else ""))
             summary = []
             for phase in args.phases.split(","):
                 load0 = os.getloadavg()[0]
+                cpu0 = cpu_seconds(server.proc.pid)
                 stats, sse, rss, held = run_phase(server, sid, args.seconds, phase == "flood",
-                                                  (station_body, station_ctype, bundle))
+                                                  (station_body, station_ctype, bundle),
+                                                  tuple(args.hostile.split(",")))
                 load1 = os.getloadavg()[0]
+                cpu1 = cpu_seconds(server.proc.pid)
                 print(f"\nphase {phase}, load average (1 min) {load0:.1f} → {load1:.1f}" +
                       (f" (slow-loris connections opened: {held})" if phase == "flood" else ""))
                 print(f"{'route':44} {'req':>6} {'req/s':>6} {'p50 ms':>7} {'p99 ms':>7} "
@@ -306,10 +375,16 @@ def main(argv=None) -> int:
                 for name, answers in stats.answers.items():
                     print(f"  {name} answers: " + ", ".join(
                         f"{k} ×{v}" for k, v in sorted(answers.items(), key=lambda kv: -kv[1])))
+                _attribution(stats)
+                cpu = (cpu1[0] - cpu0[0], cpu1[1] - cpu0[1])
                 tf = [stats.lat[n] for n in stats.lat if n.startswith("POST /transform")]
                 summary.append((phase, f"{load0:.1f}–{load1:.1f}", *(
                     f"{pct(lat, 50) * 1e3:.1f} / {pct(lat, 99) * 1e3:.1f}" for lat in tf),
-                    f"{sum(len(lat) for lat in tf) / len(tf) / args.seconds:.1f}"))
+                    f"{sum(len(lat) for lat in tf) / len(tf) / args.seconds:.1f}",
+                    f"{cpu[0]:.1f} / {cpu[1]:.1f}"))
+                print(f"CPU used: server {cpu[0]:.1f} s, its workers {cpu[1]:.1f} s "
+                      f"({cpu[0] / args.seconds * 100:.0f} % and "
+                      f"{cpu[1] / args.seconds * 100:.0f} % of one core)")
                 print("SSE events received: " + ", ".join(f"{k} {v}" for k, v in sse.items()))
                 mem = [m for _, m in rss]
                 tail = mem[len(mem) // 5:]  # after the first fifth (warm-up)
@@ -319,9 +394,9 @@ def main(argv=None) -> int:
                 if phase == "calm" and growth > 30:
                     ok = False
     print(f"\n{'phase':6} {'load avg':>10} {'/transform PLC 1 p50 / p99 ms':>30} "
-          f"{'PLC 2 p50 / p99 ms':>20} {'req/s':>6}")
-    for phase, load, *tf, rate in summary:
-        print(f"{phase:6} {load:>10} {tf[0]:>30} {tf[-1]:>20} {rate:>6}")
+          f"{'PLC 2 p50 / p99 ms':>20} {'req/s':>6} {'CPU s server / workers':>23}")
+    for phase, load, *tf, rate, cpu in summary:
+        print(f"{phase:6} {load:>10} {tf[0]:>30} {tf[-1]:>20} {rate:>6} {cpu:>23}")
     print("\nresult:", "PASS" if ok else "FAIL")
     return 0 if ok else 1
 

@@ -65,6 +65,9 @@ def add_parser(sub) -> None:
                    help="seconds between two parts of a request body before it is dropped")
     p.add_argument("--max-concurrent-uploads", type=int, default=2,
                    help="large uploads (> 1 MB) read at once; one more is answered 503")
+    p.add_argument("--upload-rate", type=float, default=2.0,
+                   help="large uploads per second from one client, after 10 at once; one "
+                   "more is answered 429 (0: no limit)")
     p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
                    help="postgresql://user:pass@host/db: the plant's calibration registry "
                    "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
@@ -164,7 +167,7 @@ def settings_from_args(args):
         sim_seed=args.sim_seed, viewer=not args.no_viewer, viewer_port=args.viewer_port,
         log_level=args.log_level, opcua_url=url or None,
         header_timeout_s=args.header_timeout,
-        max_concurrent_uploads=args.max_concurrent_uploads,
+        max_concurrent_uploads=args.max_concurrent_uploads, upload_rate_per_s=args.upload_rate,
         body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
         store=args.store or None,
         cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,

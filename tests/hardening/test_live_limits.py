@@ -160,4 +160,16 @@ def test_second_large_upload_is_503_while_one_is_in_flight(server, sim_files):
             status = 503
         if status != 503 or time.time() > deadline:
             break
-    assert status != 503
+    assert status not in (503, 429), status
+
+
+def test_a_client_flooding_uploads_gets_429_at_the_headers(server):
+    """Last in the module: it spends this client's upload tokens (10 at once, then 2 / s)."""
+    answers = []
+    for _ in range(14):
+        data, took = _head_only(server.port, f"{API}/sessions/nosuch/stations/P0", 5_000_000)
+        status, headers, body = _answer(data)
+        answers.append(status)
+        assert headers["connection"] == "close" and took < 1.5
+    assert answers[0] == 404 and answers[-1] == 429, answers
+    assert body["code"] == "upload_rate_limited" and int(headers["retry-after"]) >= 1

@@ -1,0 +1,53 @@
+"""The per-client token bucket for large uploads (backend/upload_rate.py)."""
+
+from __future__ import annotations
+
+from backend.upload_rate import MAX_CLIENTS, UploadRate
+from tests.backend.conftest import API, make_client, new_session
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_bucket_gives_a_burst_then_the_rate_per_client():
+    clock = Clock()
+    rate = UploadRate(None, rate_per_s=2.0, burst=3, clock=clock)
+    assert [rate.take("a") for _ in range(3)] == [0.0, 0.0, 0.0]
+    assert rate.take("a") == 0.5  # one token comes back in 1 / 2 s
+    assert rate.take("b") == 0.0  # another client has its own bucket
+    clock.t += 0.5
+    assert rate.take("a") == 0.0 and rate.take("a") == 0.5
+    clock.t += 60  # refills up to the burst, not beyond
+    assert [rate.take("a") for _ in range(4)][-1] == 0.5
+
+
+def test_bucket_table_stays_bounded():
+    clock = Clock()
+    rate = UploadRate(None, rate_per_s=1.0, burst=1, clock=clock)
+    for i in range(MAX_CLIENTS + 10):
+        rate.take(f"10.0.{i // 256}.{i % 256}")
+        clock.t += 0.001
+    assert len(rate.buckets) <= MAX_CLIENTS
+
+
+def test_large_uploads_past_the_rate_are_429_small_requests_never(tmp_path):
+    with make_client(tmp_path, source="upload", upload_rate_per_s=0.01, upload_burst=2) as c:
+        big = b"x" * 1_100_000
+        headers = {"content-type": "multipart/form-data; boundary=b"}
+        for _ in range(2):  # the burst: refused by the route (no such session), not the bucket
+            r = c.put(f"{API}/sessions/nope/stations/P0", content=big, headers=headers)
+            assert r.status_code == 404, r.text
+        r = c.post(f"{API}/bundles", content=big, headers={"content-type": "application/zip"})
+        assert r.status_code == 429, r.text
+        body = r.json()
+        assert body["code"] == "upload_rate_limited" and body["message_code"] == "err_upload_rate"
+        assert r.headers["retry-after"] == str(body["retry_after_s"]) == "100"
+        assert r.headers["connection"] == "close" and "wait 100 s" in body["hint"]
+        assert body["hint_items"][0]["code"] == "hint_upload_rate"
+        for _ in range(5):  # small bodies are not counted
+            assert new_session(c)["id"]
