@@ -151,14 +151,6 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
-        import os
-        import sys
-        if os.environ.get("GX_SWITCH_MS"):  # EXPERIMENT
-            sys.setswitchinterval(float(os.environ["GX_SWITCH_MS"]) / 1000)
-        if os.environ.get("GX_PIN") == "both":  # EXPERIMENT
-            cpus = sorted(os.sched_getaffinity(0))
-            if len(cpus) >= 2:
-                os.sched_setaffinity(0, set(cpus[:-1]))
         if settings.analysis_timeout_s is not None:
             analysis.warm()
         if settings.upload_parse_timeout_s is not None:

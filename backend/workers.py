@@ -13,7 +13,10 @@ worker's CPU, not the PLC's ``/transform`` latency, and whatever runs away is st
   to ``max_waiting`` more wait, each at most its own time limit, for a free worker; beyond
   that :class:`PoolBusy` at once (queued, never unbounded);
 - **priority**: the upload workers run niced (:data:`UPLOAD_NICE`): under a flood of
-  uploads the server process, which answers the PLC, gets the CPU first.
+  uploads the server process, which answers the PLC, gets the CPU first; and (2 CPUs or
+  more) every worker runs on the last CPU only (:func:`worker_cpus`), so the server's event
+  loop does not have to win its CPU back from a parse or an analysis. A worker never runs
+  real-time, whatever the server does.
 
 Workers are started with ``spawn`` (no fork of a threaded server) and shared by every app in
 the process. Jobs are our own module-level functions; their arguments and results (bytes,
@@ -80,9 +83,9 @@ def _serve(conn, memory_limit: int, nice: int, cpus=None) -> None:  # in the wor
         resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
     except (ValueError, OSError):  # a lower hard limit already: keep it
         pass
+    if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # never real-time
     if nice:
-        if hasattr(os, "sched_setscheduler") and os.sched_getscheduler(0) != os.SCHED_OTHER:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # never real-time
         os.nice(nice)
     if cpus:
         try:
@@ -135,10 +138,11 @@ class _Worker:
 
 class WorkerPool:
     def __init__(self, size: int = POOL_SIZE, max_waiting: int = MAX_WAITING,
-                 memory_limit: int = MEMORY_LIMIT_BYTES, nice: int = 0) -> None:
+                 memory_limit: int = MEMORY_LIMIT_BYTES, nice: int = 0,
+                 cpus: set[int] | None = None) -> None:
         self.size, self.max_waiting, self.memory_limit = size, max_waiting, memory_limit
         self.nice = nice
-        self.cpus = _upload_cpus() if nice else None  # EXPERIMENT
+        self.cpus = cpus
         self._cond = threading.Condition()
         self._idle: list[_Worker] = []
         self._running = 0  # workers in use (or being started)
@@ -250,12 +254,27 @@ class WorkerPool:
                     "idle": len(self._idle), "size": self.size}
 
 
-def _upload_cpus():  # EXPERIMENT
-    mode = os.environ.get("GX_PIN", "off")
-    cpus = sorted(os.sched_getaffinity(0))
-    if mode == "off" or len(cpus) < 2:
+def worker_cpus(spec: str | None = None) -> set[int] | None:
+    """The CPUs the worker processes run on: ``GANTRYCAL_WORKER_CPUS`` = ``last`` (default:
+    the last CPU this process may use, when it may use 2 or more), ``all`` (no pinning), or
+    a list such as ``2,3``. The server itself is not pinned: its event loop finds the other
+    CPUs free of upload parsing and analysis."""
+    if spec is None:
+        spec = os.environ.get("GANTRYCAL_WORKER_CPUS", "")
+    spec = spec.strip().lower() or "last"
+    allowed = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if spec == "all" or len(allowed) < 2:
         return None
-    return {cpus[-1]}
+    if spec == "last":
+        return {allowed[-1]}
+    try:
+        cpus = {int(c) for c in spec.split(",") if c.strip()} & set(allowed)
+    except ValueError:
+        cpus = set()
+    if not cpus:
+        log.warning("GANTRYCAL_WORKER_CPUS=%r names none of the CPUs %s: workers not pinned",
+                    spec, allowed)
+    return cpus or None
 
 
 def _ping() -> bool:
@@ -267,6 +286,6 @@ def _ping() -> bool:
 
 #: upload parsing: niced, so that a flood of uploads yields the CPU to the PLC's requests
 #: (its jobs have a 60 s limit: a slower parse under load is fine)
-POOL = WorkerPool(nice=UPLOAD_NICE)
+POOL = WorkerPool(nice=UPLOAD_NICE, cpus=worker_cpus())
 #: station analysis: one worker at normal priority (its 5 s limit must hold on a busy cell)
-ANALYSIS_POOL = WorkerPool(size=1, max_waiting=8)
+ANALYSIS_POOL = WorkerPool(size=1, max_waiting=8, cpus=worker_cpus())

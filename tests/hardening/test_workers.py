@@ -4,6 +4,7 @@ pool recovers after each; and through the API a malformed upload keeps its docum
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -11,8 +12,8 @@ import pytest
 
 from backend import upload_parsing, workers
 from calib_core.errors import InvalidInputError
-from tests.backend.conftest import API, new_session
-from tests.hardening.worker_jobs import _allocate, _refuse, _sleep
+from tests.backend.conftest import API, new_session, touch_all
+from tests.hardening.worker_jobs import _allocate, _placement, _refuse, _sleep
 
 
 @pytest.fixture(scope="module")
@@ -20,6 +21,30 @@ def pool():
     p = workers.WorkerPool(size=1, max_waiting=1, memory_limit=1 << 30)
     yield p
     p.close()
+
+
+def test_worker_cpus_spec(monkeypatch):
+    monkeypatch.setattr(workers.os, "sched_getaffinity", lambda pid: {0, 1, 2, 3})
+    assert workers.worker_cpus("last") == {3}
+    assert workers.worker_cpus("all") is None
+    assert workers.worker_cpus("1, 2") == {1, 2}
+    assert workers.worker_cpus("7") is None and workers.worker_cpus("x") is None
+    monkeypatch.setattr(workers.os, "sched_getaffinity", lambda pid: {0})
+    assert workers.worker_cpus("last") is None  # one CPU: nothing to keep free
+
+
+def test_workers_run_niced_on_their_cpus_and_never_real_time():
+    cpus = sorted(os.sched_getaffinity(0))
+    p = workers.WorkerPool(size=1, nice=workers.UPLOAD_NICE, cpus={cpus[-1]})
+    try:
+        where, nice, policy = p.run(_placement, (), timeout_s=30)
+    finally:
+        p.close()
+    assert where == [cpus[-1]] and nice == os.nice(0) + workers.UPLOAD_NICE
+    assert policy == os.SCHED_OTHER
+    expected = {cpus[-1]} if len(cpus) >= 2 else None
+    assert workers.POOL.cpus == workers.ANALYSIS_POOL.cpus == workers.worker_cpus("last") \
+        == expected
 
 
 def test_time_limit_kills_and_the_pool_recovers(pool):
@@ -78,6 +103,7 @@ def test_busy_and_timeout_as_api_errors(monkeypatch, pool):
 def test_malformed_uploads_keep_their_bodies(upload_client, sim_files):
     c = upload_client
     sid = new_session(c, board=sim_files.board)["id"]
+    touch_all(c, sid, sim_files.touches)  # a state that takes stations: the body is parsed
     url = f"{API}/sessions/{sid}/stations/P0"
     r = c.put(url, content=b"--x\r\nnot a part", headers={
         "Content-Type": "multipart/form-data; boundary=x"})

@@ -21,3 +21,8 @@ def _allocate(mb: int) -> int:
 
 def _refuse() -> None:
     raise InvalidInputError("bad file", hint="fix it", message_code="err_x", params={"a": "1"})
+
+
+def _placement() -> tuple[list[int], int, int]:
+    """Where this worker runs: its CPUs, niceness and scheduling policy."""
+    return sorted(os.sched_getaffinity(0)), os.nice(0), os.sched_getscheduler(0)
