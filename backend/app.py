@@ -13,6 +13,7 @@ import importlib
 import importlib.util
 import json
 import logging
+import sys
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -58,6 +59,8 @@ from .upload_rate import UploadRate
 log = logging.getLogger("gantrycal.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
 API = "/api/v1"
+#: the interpreter's switch interval while the app runs (Python's default: 5 ms)
+GIL_SWITCH_INTERVAL_S = 0.001
 
 
 class BodyLimit:
@@ -151,6 +154,10 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        # the event loop (the PLC's /transform) gets the GIL back from a busy request thread
+        # (a bundle import) within 1 ms instead of 5 (docs/reliability.md §4)
+        switch_s = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_s, GIL_SWITCH_INTERVAL_S))
         if settings.analysis_timeout_s is not None:
             analysis.warm()
         if settings.upload_parse_timeout_s is not None:
@@ -188,6 +195,7 @@ def create_app(settings: Settings) -> FastAPI:
                     break
             if store.kind != "sqlite":  # its pool and listener thread (SQLite: one handle)
                 store.close()
+            sys.setswitchinterval(switch_s)
 
     app = FastAPI(
         title="gantrycal",

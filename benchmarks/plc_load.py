@@ -10,7 +10,15 @@ would be another machine): 4 connections uploading
 refusal there, counted apart) and 300 slow-loris connections re-opened as they are closed.
 Server memory (RSS, with its analysis worker) is sampled every second.
 
-Usage: ``python benchmarks/plc_load.py [--seconds 60] [--phases calm,flood]``
+Per phase it prints each route's p50/p99, the hostile client's answers by status and code,
+the CPU seconds of the server and of its workers, and the ``/transform`` calls made while a
+bundle import ran apart from the rest; at the end one table (phase, load average, p50/p99 of
+both PLC clients, req/s, CPU). ``--realtime`` (root) runs the server and the PLC clients
+SCHED_FIFO, so that other jobs on a shared machine do not show in their latency (it also
+hides the competition with the server's own workers: not a real cell's conditions).
+
+Usage: ``python benchmarks/plc_load.py [--seconds 60] [--phases calm,flood]
+[--hostile stations,bundles] [--serve-arg=--upload-rate --serve-arg=0] [--realtime]``
 Targets: 0 errors on the PLC routes, memory flat (≤ 30 MB growth over the calm phase), and
 ``/transform`` p99 < 20 ms in both phases.
 """
