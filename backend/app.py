@@ -9,8 +9,6 @@ through ``app.state.service`` and follows changes with ``app.state.events.add_li
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import json
 import logging
 import sys
@@ -23,8 +21,9 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import calib_core
+from calib_core.messages import sentence
 
-from . import analysis, errors, upload_parsing
+from . import analysis, errors, upload_parsing, viser_relay
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
@@ -40,6 +39,7 @@ from .routers import (
     exports,
     fixes,
     health,
+    options,
     plan,
     preview,
     robot,
@@ -96,8 +96,9 @@ class BodyLimit:
                 if seen > limit:
                     over = True
                     raise errors.PayloadTooLarge(
-                        f"request body over the {limit} byte limit", code="too_large",
-                        hint="send smaller files, or raise --max-upload-mb", limit_bytes=limit)
+                        code="too_large", message_code="err_request_body_over",
+                        params={"limit": str(limit)},
+                        hint_items=[sentence("hint_request_body_over")], limit_bytes=limit)
             return msg
 
         async def guarded_send(msg):
@@ -213,7 +214,8 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.service = svc
     errors.install(app)
     for r in (health, sessions, touches, stations, solve, bundles, calibrations, robot,
-              transform, sim, events, exports, plan, fixes, catalog, preview):
+              transform, sim, events, exports, plan, fixes, catalog, preview,
+              options):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
     # shared with the station routes, which take their slot after their own checks
@@ -229,13 +231,10 @@ def create_app(settings: Settings) -> FastAPI:
                            allow_methods=["*"], allow_headers=["*"],
                            expose_headers=["ETag"])
 
-    if importlib.util.find_spec("backend.viser_relay") is not None:
-        # the 3D view's page and websocket, ahead of the static mount (503 while it is off)
-        from . import viser_relay
-
-        app.include_router(viser_relay.make_router(
-            lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
-            lambda sid: app.state.viewer and app.state.viewer.focus(sid)))
+    # the 3D view's page and websocket, ahead of the static mount (503 while it is off)
+    app.include_router(viser_relay.make_router(
+        lambda: app.state.viewer.port if getattr(app.state, "viewer", None) else None,
+        lambda sid: app.state.viewer and app.state.viewer.focus(sid)))
 
     if (FRONTEND_DIR / "index.html").is_file():
         app.mount("/", StaticFiles(directory=FRONTEND_DIR, html=True), name="frontend")

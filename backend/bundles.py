@@ -9,9 +9,11 @@ from __future__ import annotations
 import io
 import zipfile
 
+from calib_core.consistency import InconsistentDataError
 from calib_core.errors import InvalidInputError
 from calib_core.formats import bundle_to_zip_bytes, read_bundle
 from calib_core.formats.bundle import upload_name
+from calib_core.messages import sentence
 from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS
 from calib_core.session import Session
 
@@ -68,6 +70,7 @@ class Bundles:
                 message_code="err_import_inner_circles", hint_code="hint_solve_offline",
             )
         _check_import_stations(session)
+        _check_import_corners(session)
         created = self.sessions.create_session(body, from_bundle=True)
         sid = created["id"]
         try:
@@ -82,10 +85,12 @@ class Bundles:
                 for s in session.verification_stations:
                     self._import_station(sid, "verification", s)
                 return self.calibration.verify(sid, {}, None)
-        except BaseException:
+        except BaseException as e:
             self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
             self.events.publish("session", sid, what="deleted", state=None, revision=None)
             self.records.collect_blobs()
+            if isinstance(e, InconsistentDataError):
+                _fix_not_here(e, overrides.get("filename"))
             raise
         return self.sessions.get_session(sid)
 
@@ -102,6 +107,19 @@ class Bundles:
                                  "bundle")
 
 
+def _fix_not_here(e: InconsistentDataError, name: str | None) -> None:
+    """The solve offered its fix on the session it was importing into, which is gone now: no
+    dead apply route; say where the fix can be made instead."""
+    fix = e.fields.get("fix")
+    if not fix:
+        return
+    e.fields["fix"] = {k: v for k, v in fix.items() if k != "apply"}
+    item = sentence("bundle_fix_not_stored", name=upload_name(name),
+                    command="`gantrycal solve BUNDLE --apply-fix`")
+    e.fields["hint_items"] = [*e.fields.get("hint_items", []), item]
+    e.hint = "; ".join(i["message"] for i in e.fields["hint_items"] if i.get("message"))
+
+
 def _check_import_stations(session: Session) -> None:
     """The station route's name rule, and the wizard's P0/PX/PY, before anything is stored."""
     for s in session.stations + session.verification_stations:
@@ -115,6 +133,24 @@ def _check_import_stations(session: Session) -> None:
             message_code="err_import_station_roles",
             params={"names": shown, "missing": ", ".join(missing)},
             hint_code="hint_import_station_roles")
+
+
+def _check_import_corners(session: Session) -> None:
+    """The wizard's corners A–D in each phase it imports, before anything is stored (else a
+    station would be refused with a misleading "waiting for the corner touches")."""
+    phases = [("calibration.touches", session.touches)]
+    if session.verification_touches and session.verification_stations:
+        phases.append(("verification.touches", session.verification_touches))
+    for field, touches in phases:
+        have = [t.corner for t in touches]
+        missing = [c for c in wf.CORNERS if c not in have]
+        if missing:
+            raise InvalidInputError(
+                field=field, missing=missing, message_code="bundle_import_corners",
+                params={"field": field, "have": ", ".join(have) or "-",
+                        "missing": ", ".join(missing)},
+                hint_code="bundle_import_corners_hint",
+                hint_params={"command": "`gantrycal solve`"})
 
 
 def _check_zip(data: bytes, settings: Settings, name: str | None = None) -> None:

@@ -18,7 +18,7 @@ from calib_core.errors import InvalidInputError
 from calib_core.formats.images import encode_png
 from calib_core.jsonable import jsonable
 from calib_core.messages import sentence, untranslated
-from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, check_choice
+from calib_core.options import DEFAULT_TOLERANCE_MM, LIFTS, METHODS, PLANS, check_choice
 from calib_core.pipeline import NOISE_SETTINGS, check_touches
 from calib_core.session import Session, Station
 from calib_core.values import Point3, check_point3
@@ -97,8 +97,8 @@ class SessionData:
         lift = body.get("lift") or LIFTS[0]
         _check_choice("method", method, METHODS)
         _check_choice("lift", lift, LIFTS)
-        plan = body.get("plan") or "recommended"
-        _check_choice("plan", plan, ("recommended", "paper"))
+        plan = body.get("plan") or PLANS[0]
+        _check_choice("plan", plan, PLANS)
         tol = check_tolerance_mm(body.get("tolerance_mm") or DEFAULT_TOLERANCE_MM)
         if (self.settings.require_operator and not from_bundle
                 and not (body.get("operator") or "").strip()):
@@ -164,7 +164,7 @@ class SessionData:
             became = mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
                                       sentence("stale_fix_applied", mistake=code))
             view, _ = self.records.save(rec, expected, "fix_applied", code=code)
-            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
+            return {**view, "fix_applied": rec.fixes_applied[-1], "became_stale": became}
 
     # ------------------------------------------------------------------ touches
     def put_touch(self, session_id: str, phase: str, corner: str, body: dict,
@@ -231,7 +231,7 @@ class SessionData:
         core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
-        rec.setup.setdefault("_touch_checks", {})[phase] = checks
+        rec.touch_checks[phase] = checks
         items = [_item(c) for c in checks if not c.get("ok", True)]
         for k, t in fresh(touches).items():  # every touch: a new one can clear another
             t.warning_items = [_item(c) for c in checks if c["corner"] == k

@@ -107,7 +107,7 @@ class SessionView:
             "updated_at": rec.updated_at,
             "setup": {k: v for k, v in rec.setup.items() if not k.startswith("_")},
             "touches": touches(rec.touches),
-            "touch_checks": rec.setup.get("_touch_checks", {}).get("calibration", []),
+            "touch_checks": rec.touch_checks.get("calibration", []),
             "stations": stations(rec.stations, "calibration"),
             "result": rec.result,
             "result_info": rec.result_info,
@@ -117,7 +117,7 @@ class SessionView:
             "verification": {
                 "started": rec.verification_started,
                 "touches": touches(rec.verification_touches),
-                "touch_checks": rec.setup.get("_touch_checks", {}).get("verification", []),
+                "touch_checks": rec.touch_checks.get("verification", []),
                 "stations": stations(rec.verification_stations, "verification"),
                 "result": rec.verification,
                 "result_stale": rec.verification_stale,
@@ -134,7 +134,7 @@ class SessionView:
     def consistency_view(self, rec: SessionRec) -> dict[str, Any]:
         """``consistency`` (gross-mistake analysis, from P0 + three corners on), the fixes
         applied so far and, while the data disagree, ``next_action`` = fix the mistake."""
-        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.setup.get("_fixes", [])}
+        out: dict[str, Any] = {"consistency": None, "fixes_applied": rec.fixes_applied}
         if rec.state == wf.State.ACCEPTED.value:
             return out
         c = fixes.view(rec, self.consistency.report(rec, board_of(rec)))

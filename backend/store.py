@@ -32,6 +32,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from calib_core.errors import InvalidValueError
+
 from . import migrations, store_sql
 
 PHASES = ("calibration", "verification")
@@ -120,6 +122,12 @@ class SessionRec:
     verification_started: bool = False
     stale: list[dict[str, str]] = field(default_factory=list)
     calibration_id: int | None = None
+    #: phase ("calibration", "verification") → the touches checked against the board geometry
+    #: (calib_core.diagnostics.check_touches as JSON, one entry per corner), from two corners on
+    touch_checks: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    #: the one-click fixes applied to this session, oldest first (backend.fixes.apply: code,
+    #: action, changes, applied_at (s since the epoch), revision, label, done)
+    fixes_applied: list[dict[str, Any]] = field(default_factory=list)
 
     def touches_of(self, phase: str) -> dict[str, TouchRec]:
         return self.touches if phase == "calibration" else self.verification_touches
@@ -262,7 +270,8 @@ def open_store(url_or_dir: str | Path, *, data_dir: str | Path | None = None,
     from .store_pg import PostgresStore
 
     if data_dir is None:
-        raise ValueError("a PostgreSQL store needs a data dir for the capture files")
+        raise InvalidValueError(message_code="err_store_pg_data_dir",
+                                hint_code="hint_store_data_dir", field="data_dir")
     try:
         return PostgresStore(s, Path(data_dir), cell_id=cell_id, upgrade=upgrade)
     except StoreUnavailable as e:
@@ -288,7 +297,7 @@ _BLOB_REFERENCES = (
 
 _SESSION_BODY_FIELDS = (
     "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
-    "verification_started", "stale", "calibration_id",
+    "verification_started", "stale", "calibration_id", "touch_checks", "fixes_applied",
 )
 
 
@@ -367,7 +376,7 @@ class BlobFiles:
 
     def blob_path(self, name: str) -> Path:
         if not name or "/" in name or "\\" in name or name.startswith("."):
-            raise ValueError(f"bad blob name {name!r}")
+            raise InvalidValueError(message_code="err_blob_name", params={"name": repr(name)})
         return self.blob_dir / name[:2] / name
 
     def _committed(self) -> None:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 from calib_core.errors import CalibError
 
+from .say import say
+
 
 def add_parser(sub) -> None:
+    from calib_core.plan import PLANS
     from calib_core.simulate import MISTAKES
 
     m = sub.add_parser("simulate", help="write a simulated session bundle with ground truth")
@@ -19,7 +22,7 @@ def add_parser(sub) -> None:
                    "noise ∝ z², holes on dark circles, specular spot, tilts, robot/touch σ "
                    "unlike the solver's prior (none of it in the session meta)")
     m.add_argument("--gross-touch", action="append", metavar="CORNER:dx,dy,dz")
-    m.add_argument("--plan", choices=["paper", "recommended"], default="paper")
+    m.add_argument("--plan", choices=PLANS, default="paper")
     m.add_argument("--step", type=float, default=None, help="station move length, mm")
     m.add_argument("--squareness", type=float, default=0.0, help="gantry Y out of square, deg")
     m.add_argument("--sensor-scale", type=float, default=0.0, help="cloud scale error, ppm")
@@ -38,9 +41,8 @@ def _parse_gross(values) -> dict:
             corner, vec = v.split(":")
             out[corner.upper()] = tuple(float(x) for x in vec.split(","))
         except ValueError:
-            raise CalibError(
-                f"--gross-touch {v!r} is not CORNER:dx,dy,dz", hint="e.g. --gross-touch D:0,1,0"
-            ) from None
+            raise CalibError(message_code="cli_gross_touch_bad", params={"value": repr(v)},
+                             hint_code="cli_hint_gross_touch") from None
     return out
 
 
@@ -71,6 +73,6 @@ def run(args) -> int:
     session.meta.update({"robot_id": "sim-gantry", "camera_id": "sim-camera",
                          "operator": "simulator", "tolerance_mm": DEFAULT_TOLERANCE_MM})
     out = write_bundle(session, args.out, ground_truth=truth)
-    print(f"wrote {out} ({len(session.stations)} stations, "
-          f"{len(session.verification_stations)} verification stations, seed {args.seed})")
+    print(say("cli_simulate_wrote", path=str(out), n=str(len(session.stations)),
+              m=str(len(session.verification_stations)), seed=str(args.seed)))
     return 0
