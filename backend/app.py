@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sys
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -27,7 +28,7 @@ from .config import Settings
 from .deps import require_token
 from .events import EventBroker
 from .fastpath import TransformFastPath
-from .http_limits import BodyDeadline, UploadSlots
+from .http_limits import BodyDeadline, SlotCounter, UploadSlots
 from .models import ERROR_RESPONSES
 from .preview import CameraPreview
 from .routers import (
@@ -53,10 +54,13 @@ from .service import Service
 from .sim_rig import SimulatedRig
 from .sources import RobotTcp, make_camera
 from .store import open_store
+from .upload_rate import UploadRate
 
 log = logging.getLogger("gantrycal.backend")
 FRONTEND_DIR = Path(__file__).resolve().parents[1] / "frontend"
 API = "/api/v1"
+#: the interpreter's switch interval while the app runs (Python's default: 5 ms)
+GIL_SWITCH_INTERVAL_S = 0.001
 
 
 class BodyLimit:
@@ -151,6 +155,10 @@ def create_app(settings: Settings) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        # the event loop (the PLC's /transform) gets the GIL back from a busy request thread
+        # (a bundle import) within 1 ms instead of 5 (docs/reliability.md §4)
+        switch_s = sys.getswitchinterval()
+        sys.setswitchinterval(min(switch_s, GIL_SWITCH_INTERVAL_S))
         if settings.analysis_timeout_s is not None:
             analysis.warm()
         if settings.upload_parse_timeout_s is not None:
@@ -188,6 +196,7 @@ def create_app(settings: Settings) -> FastAPI:
                     break
             if store.kind != "sqlite":  # its pool and listener thread (SQLite: one handle)
                 store.close()
+            sys.setswitchinterval(switch_s)
 
     app = FastAPI(
         title="gantrycal",
@@ -209,8 +218,12 @@ def create_app(settings: Settings) -> FastAPI:
               options):
         app.include_router(r.router, prefix=API, responses=ERROR_RESPONSES)
     app.add_middleware(TransformFastPath, service=svc.registry, settings=settings)
-    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too
-    app.add_middleware(UploadSlots, max_uploads=settings.max_concurrent_uploads)
+    # shared with the station routes, which take their slot after their own checks
+    app.state.upload_slots = SlotCounter(max_uploads=settings.max_concurrent_uploads)
+    app.add_middleware(UploadSlots, slots=app.state.upload_slots)
+    app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too; 413 before 503
+    app.add_middleware(UploadRate, rate_per_s=settings.upload_rate_per_s,
+                       burst=settings.upload_burst)  # a flooding client: 429 at the headers
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
                        min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:
