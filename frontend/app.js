@@ -964,15 +964,6 @@ function stayOnCapture(phase, name) {
   if (phase === "calibration") S.station = null; else S.vstation = null;
 }
 
-function downloadText(name, text, type = "text/plain") {
-  const a = document.createElement("a");
-  a.href = URL.createObjectURL(new Blob([text], { type }));
-  a.download = name;
-  document.body.appendChild(a);
-  a.click();
-  setTimeout(() => { URL.revokeObjectURL(a.href); a.remove(); }, 1000);
-}
-
 const actions = {
   goto: (d) => { S.step = d.step; if (S.session && d.step === currentStep(S.session)) S.step = null; render(); $("#panel").scrollTop = 0; },
   corner: (d) => { S.corner = d.corner; render(); },
@@ -1075,16 +1066,6 @@ const actions = {
     if (!body.accepted_by) { showError(new Error(t("accept.by_required"))); $("#accepted_by").focus(); return; }
     const reply = await run(() => Api.post(`/sessions/${S.sessionId}/accept`, body, { ifMatch: S.session.revision }), b);
     if (reply) { S.step = "accept"; afterWrite(reply); }
-  },
-  "export-csv": () => {
-    const r = S.session.result;
-    const lines = ["row,c0,c1,c2,c3", ...r.cam2tool.map((row, i) => [i, ...row].join(","))];
-    downloadText(`cam2tool-${S.sessionId}.csv`, lines.join("\n") + "\n", "text/csv");
-  },
-  "export-matrix": () => {
-    const r = S.session.result;
-    const txt = `# cam2tool (tool = cam2tool · cam), mm; session ${S.sessionId}\n` + r.cam2tool.map((row) => row.map((x) => x.toFixed(9)).join(" ")).join("\n") + "\n";
-    downloadText(`cam2tool-${S.sessionId}.txt`, txt);
   },
   "new-session": () => { setSession(null); S.view = "wizard"; render(); },
   resume: async (d, b) => {
