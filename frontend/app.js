@@ -269,7 +269,8 @@ function focusViewer(id) {
 async function refreshLive() {
   if (!S.health) return;
   const robot = (S.session && S.session.setup && S.session.setup.robot_id) || "default";
-  try { S.robotTcp = await Api.get(`/robot/tcp?robot_id=${encodeURIComponent(robot)}`); } catch (e) { S.robotTcp = null; }
+  // before the gateway's first push the server answers tcp: null (not an error)
+  try { const r = await Api.get(`/robot/tcp?robot_id=${encodeURIComponent(robot)}`); S.robotTcp = r && r.tcp ? r : null; } catch (e) { S.robotTcp = null; }
   if (isSim()) { try { S.sim = await Api.get("/sim"); } catch (e) { /* shown when used */ } }
   updateLiveTcp();
 }

@@ -8,7 +8,6 @@ from calib_core.messages import sentence
 
 from ..deps import camera as camera_source
 from ..deps import events, plc, robot_tcp
-from ..errors import NotFound
 from ..events import EventBroker
 from ..models import RobotTcpIn
 from ..plc_plan import PlcPlanner
@@ -42,10 +41,12 @@ def camera(cam: CameraSource = Depends(camera_source)) -> dict:
 
 @router.get("/robot/tcp")
 def get_tcp(robot_id: str = "default", robot: RobotTcp = Depends(robot_tcp)) -> dict:
-    """The latest TCP of a robot (the simulated rig's TCP on --source sim)."""
+    """The latest TCP of a robot (the simulated rig's TCP on --source sim). Before the gateway
+    pushed one: 200 with ``tcp: null`` and the ``reason`` (a state, not an error)."""
     e = robot.latest(robot_id)
     if e is None:
-        raise NotFound(code="no_robot_tcp", message_code="err_no_robot_tcp",
-                       params={"robot_id": robot_id},
-                       hint_items=[sentence("hint_robot_tcp_gateway")])
+        said = sentence("err_no_robot_tcp", robot_id=robot_id)
+        reason = {**said, "code": "no_robot_tcp", "message_code": "err_no_robot_tcp"}
+        return {"robot_id": robot_id, "tcp": None, "source": "robot", "reason": reason,
+                "hint_items": [sentence("hint_robot_tcp_gateway")]}
     return jsonable(e)

@@ -73,7 +73,6 @@ def test_not_found(upload_client):
                                                   "calibration_id": 3}),
                  404, "calibration_not_found")
     assert_error(c.get(f"{API}/no/such/endpoint"), 404, "not_found")
-    assert_error(c.get(f"{API}/robot/tcp", params={"robot_id": "r9"}), 404, "no_robot_tcp")
     sid = new_session(c)["id"]
     assert_error(c.get(f"{API}/sessions/{sid}/stations/P0/image.png"), 404, "station_not_found")
 

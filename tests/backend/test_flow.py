@@ -247,6 +247,14 @@ def test_station_image_served_as_png(upload_client, sim_files):
 def test_robot_tcp_push_feeds_touches_and_uploads(upload_client, sim_files):
     c = upload_client
     sid = new_session(c, board=sim_files.board, robot_id="r1")["id"]
+    # before the first push: a state (200, tcp null, the reason), not an error status
+    r = c.get(f"{API}/robot/tcp", params={"robot_id": "r1"})
+    assert r.status_code == 200, r.text
+    assert r.json()["tcp"] is None and r.json()["reason"]["code"] == "no_robot_tcp"
+    assert "r1" in r.json()["reason"]["message"]
+    # ... and what would use it is still refused
+    r = c.put(f"{API}/sessions/{sid}/touches/A", json={"from_robot": True})
+    assert r.status_code == 409 and r.json()["code"] == "no_robot_tcp", r.text
     for k, base in sim_files.touches.items():
         assert c.post(f"{API}/robot/tcp", json={"tcp": base, "robot_id": "r1"}).status_code == 200
         r = c.put(f"{API}/sessions/{sid}/touches/{k}", json={"from_robot": True})
