@@ -64,6 +64,7 @@ class Bundles:
             "camera_id": overrides.get("camera_id") or meta.get("camera_id"),
             "operator": overrides.get("operator") or meta.get("operator"),
             "notes": "imported from a bundle",
+            "bundle_name": overrides.get("bundle_name"),  # shown in the session list
         }
         if any(t.corner is None for t in session.touches + session.verification_touches):
             raise InvalidInputError(

@@ -119,6 +119,8 @@ class SessionData:
                 **{k: float(body[k]) for k in NOISE_SETTINGS if body.get(k) is not None},
             },
         )
+        if from_bundle and body.get("bundle_name"):  # the uploaded zip/folder, for the list
+            rec.setup["bundle_name"] = str(body["bundle_name"])
         self.store.create_session(rec)
         view = self.views.view(rec)
         items = []

@@ -138,7 +138,7 @@ def session_summary(row) -> dict[str, Any]:
     return {"id": row[0], "created_at": row[1], "updated_at": row[2], "revision": row[3],
             "state": row[4], "robot_id": setup.get("robot_id"),
             "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
-            "cell_id": row[6]}
+            "bundle_name": setup.get("bundle_name"), "cell_id": row[6]}
 
 
 def calibration_args(c: dict, now: float, cell_id: str | None) -> tuple:

@@ -909,7 +909,7 @@ async function renderSessions() {
   try { list = await Api.get("/sessions"); } catch (e) { showError(e); return; }
   if (!list.length) { table.innerHTML = `<tr><td>${h(t("sessions.none"))}</td></tr>`; return; }
   table.innerHTML = `<thead><tr><th>${h(t("sessions.id"))}</th><th>${h(t("sessions.created"))}</th><th>${h(t("setup.robot_id"))} / ${h(t("setup.camera_id"))}</th><th>${h(t("setup.operator"))}</th><th>${h(t("sessions.state"))}</th><th></th></tr></thead><tbody>`
-    + list.map((x) => `<tr class="${x.id === S.sessionId ? "selected" : ""}" data-session="${h(x.id)}"><td class="mono">${h(x.id)}</td><td>${h(new Date(x.created_at * 1000).toLocaleString(I18n.lang))}</td>
+    + list.map((x) => `<tr class="${x.id === S.sessionId ? "selected" : ""}" data-session="${h(x.id)}"><td class="mono">${h(x.id)}${x.bundle_name ? `<div class="bundle-name" data-testid="bundle-name">⇪ ${h(x.bundle_name)}</div>` : ""}</td><td>${h(new Date(x.created_at * 1000).toLocaleString(I18n.lang))}</td>
       <td>${h(x.robot_id)} / ${h(x.camera_id)}</td><td>${h(x.operator || "—")}</td><td><span class="badge state-${h(x.state)}">${h(t(`state.${x.state}`))}</span></td>
       <td class="row-actions"><button class="btn primary" data-action="resume" data-id="${h(x.id)}">${h(t("sessions.resume"))}</button>
       <button class="btn danger" data-action="delete" data-id="${h(x.id)}">${h(t("sessions.delete"))}</button></td></tr>`).join("") + "</tbody>";
@@ -1130,11 +1130,11 @@ function takeStationFiles(files) {
   render();
 }
 
-async function uploadBundle(file) {
+async function uploadBundle(file, name = file.name) {
   const prog = $("#bundle-progress");
   const out = $("#bundle-result");
   out.innerHTML = "";
-  const reply = await run(() => Api.uploadRaw("POST", `/bundles?filename=${encodeURIComponent(file.name || "")}`, file, "application/zip", (f) => setProgress(prog, f)));
+  const reply = await run(() => Api.uploadRaw("POST", `/bundles?filename=${encodeURIComponent(name || "")}`, file, "application/zip", (f) => setProgress(prog, f)));
   setProgress(prog, null);
   if (reply && reply.id) {
     out.innerHTML = `<div class="verdict pass"><span class="verdict-word">✓</span><span>${h(t("offline.done", { id: reply.id }))}</span></div>`;
@@ -1145,10 +1145,16 @@ async function uploadBundle(file) {
   }
 }
 
+// a session folder (picked or dropped) is packed as a zip here and sent like one (bundle_zip.js)
+async function uploadBundleFolder(folder) {
+  if (!folder.entries.length) { showError(new Error(t("offline.folder_empty", { name: folder.name }))); return; }
+  uploadBundle(await BundleZip.pack(folder.entries), folder.name);
+}
+
 function wireDropzone(el, onFiles) {
   el.addEventListener("dragover", (e) => { e.preventDefault(); el.classList.add("over"); });
   el.addEventListener("dragleave", () => el.classList.remove("over"));
-  el.addEventListener("drop", (e) => { e.preventDefault(); el.classList.remove("over"); onFiles(Array.from(e.dataTransfer.files)); });
+  el.addEventListener("drop", (e) => { e.preventDefault(); el.classList.remove("over"); onFiles(Array.from(e.dataTransfer.files), e.dataTransfer); });
 }
 
 // ------------------------------------------------------------------ start
@@ -1177,6 +1183,7 @@ function wire() {
     if (el.dataset && el.dataset.switch) S.inputs[el.dataset.switch] = el.checked ? "1" : "0";
     if (el.id === "station-files") takeStationFiles(Array.from(el.files));
     if (el.id === "bundle-file" && el.files[0]) uploadBundle(el.files[0]);
+    if (el.id === "bundle-folder" && el.files.length) { uploadBundleFolder(BundleZip.fromPicked(Array.from(el.files))); el.value = ""; }
   });
   // the station drop zone is re-rendered: delegate its drag events
   document.addEventListener("dragover", (e) => { const z = e.target.closest && e.target.closest("#station-drop"); if (z) { e.preventDefault(); z.classList.add("over"); } });
@@ -1184,7 +1191,9 @@ function wire() {
     const z = e.target.closest && e.target.closest("#station-drop");
     if (z) { e.preventDefault(); takeStationFiles(Array.from(e.dataTransfer.files)); }
   });
-  wireDropzone($("#bundle-drop"), (files) => { if (files[0]) uploadBundle(files[0]); });
+  wireDropzone($("#bundle-drop"), (files, dt) => {
+    BundleZip.fromDrop(dt).then((folder) => (folder ? uploadBundleFolder(folder) : files[0] && uploadBundle(files[0])));
+  });
   // a drop outside a zone must not navigate away from the wizard
   window.addEventListener("dragover", (e) => e.preventDefault());
   window.addEventListener("drop", (e) => e.preventDefault());

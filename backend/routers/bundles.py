@@ -41,5 +41,6 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
                                       "bundle")
     del body
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id,
-                 "filename": upload_name(filename)}
+                 "filename": upload_name(filename),
+                 "bundle_name": upload_name(filename) if filename else None}
     return await run_in_threadpool(parts.import_bundle, session, overrides)

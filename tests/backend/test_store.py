@@ -273,11 +273,14 @@ def test_delete_session_removes_its_capture_files_but_not_shared_ones(tmp_path):
     zipped = bundle_to_zip_bytes(simulate_session(3)[0])
     with make_client(tmp_path, source="upload") as c:
         ids = []
-        for _ in range(2):  # the same captures twice: the sessions share every blob
-            r = c.post("/api/v1/bundles", content=zipped,
-                       headers={"content-type": "application/zip"})
+        for name in ("line 3/cell2.zip", None):  # the same captures twice: shared blobs
+            r = c.post("/api/v1/bundles", content=zipped, params={"filename": name} if name
+                       else {}, headers={"content-type": "application/zip"})
             assert r.status_code == 201, r.text
             ids.append(r.json()["id"])
+        # the list tells the imports apart by the uploaded file's name (none sent: null)
+        names = {s["id"]: s["bundle_name"] for s in c.get("/api/v1/sessions").json()}
+        assert names == {ids[0]: "cell2.zip", ids[1]: None}
         blobs = _blob_files(tmp_path / "data")
         assert len(blobs) >= 8
         assert c.delete(f"/api/v1/sessions/{ids[0]}").status_code == 200
