@@ -40,23 +40,34 @@ VERIFY_TOUCH_COLOUR = (20, 20, 230)
 CENTRE_COLOUR = (255, 215, 0)
 
 
-# the scene's few words, in the wizard's language (PUT /viser/focus {"lang": ...})
+# the scene's few words, in the wizard's language (PUT /viser/focus {"lang": ...}); the notes
+# are wrapped ("\n", viser stacks the lines) to at most CAPTION_COLUMNS columns (a CJK character
+# counts two): a label runs to the right of its anchor and the view is ~470 px wide in the wizard
+CAPTION_COLUMNS = 44
 LABELS = {
     "en": {
         "base": "base", "gantry": "gantry {axis}", "stale": " (stale)",
-        "uncal": "not solved yet: clouds drawn as if the camera looked straight down",
-        "solved": "solved: all station clouds in the base frame (they should overlap)",
-        "verification": "verification: error vectors drawn ×{scale}; green ≤ {half} mm, "
-                        "red ≥ {tol} mm (tolerance)",
+        "uncal": "not solved yet: clouds drawn as if\nthe camera looked straight down",
+        "solved": "solved: all station clouds in the\nbase frame (they should overlap)",
+        "verification": "verification: error vectors drawn ×{scale}\n"
+                        "green ≤ {half} mm, red ≥ {tol} mm (tolerance)",
     },
     "zh-CN": {
         "base": "基坐标系", "gantry": "龙门 {axis}", "stale": "（已过期）",
-        "uncal": "尚未求解：点云按相机竖直向下绘制",
-        "solved": "已求解：所有工位点云均在基坐标系中（应当重合）",
-        "verification": "验证：误差向量放大 ×{scale} 绘制；绿色 ≤ {half} mm，"
-                        "红色 ≥ {tol} mm（容差）",
+        "uncal": "尚未求解：\n点云按相机竖直向下绘制",
+        "solved": "已求解：所有工位点云均在基坐标系中\n（应当重合）",
+        "verification": "验证：误差向量放大 ×{scale} 绘制\n"
+                        "绿色 ≤ {half} mm，红色 ≥ {tol} mm（容差）",
     },
 }
+
+
+def caption_columns(text: str) -> int:
+    """The widest line of a label in columns (a wide, i.e. CJK, character counts two)."""
+    import unicodedata
+
+    return max(sum(2 if unicodedata.east_asian_width(ch) in "WF" else 1 for ch in line)
+               for line in text.split("\n"))
 
 
 def _colour(i: int) -> tuple[int, int, int]:
@@ -444,8 +455,9 @@ class Viewer:
         if note_mm is not None:  # stacked above the solved note, clear of the clouds
             pos = np.asarray(note_mm, float)
         txt = self._txt("verification", scale=f"{scale:g}", half=f"{tol / 2:g}", tol=f"{tol:g}")
+        # anchored at its bottom: its lines grow upwards, clear of the solved note below it
         self._put(names, "/verification/scale", ("vs", txt, tuple(pos)), lambda nm: sc.add_label(
-            nm, txt, position=pos * MM))
+            nm, txt, position=pos * MM, anchor="bottom-left"))
 
 
 def _station_centres(st) -> np.ndarray | None:

@@ -657,6 +657,10 @@ def _keep_two_per_axis(w, res):
     return w
 
 
+#: the setting each noise group's warning asks to correct (session meta / API field name)
+NOISE_FIELDS = {"touch": "touch_sigma_mm", "robot": "robot_repeatability_mm"}
+
+
 def _noise_findings(noise: dict) -> list[Diagnostic]:
     """A warning per component whose estimate and setting differ by more than 2×."""
     out = []
@@ -674,7 +678,9 @@ def _noise_findings(noise: dict) -> list[Diagnostic]:
                 f"The {words[g]} scatter {m} mm (1σ per axis), the setting says {p} mm: the "
                 f"solve uses the measured value; correct the setting ({setting}) if it is wrong.",
                 est, {"params": {"measured": m, "setting": p, "flag": setting},
-                      "setting_mm": prior}))
+                      # the setting's field name (session meta / API / wizard set-up): the
+                      # wizard names its set-up field instead of the CLI flag
+                      "setting_mm": prior, "setting_field": NOISE_FIELDS[g]}))
     return out
 
 

@@ -822,7 +822,12 @@ function solveResult(s, r) {
 
 // a diagnostic is a catalog sentence (message_code + params, calib_core/catalog/); results
 // stored before systematics carried display params show their English message
+// a noise warning names the setting to correct: the CLI its flag (--touch-sigma), the wizard
+// its set-up field (the server's setting_field: the field's name, as in field() below)
+const SETTING_FIELD_LABELS = { touch_sigma_mm: "setup.touch_sigma", robot_repeatability_mm: "setup.robot_repeatability" };
 function diagnosticText(d) {
+  const label = d.setting_field && SETTING_FIELD_LABELS[d.setting_field];
+  if (label && d.params) return say({ ...d, params: { ...d.params, flag: t("solve.setting_field", { label: t(label) }) } });
   return say(d);
 }
 

@@ -130,3 +130,17 @@ def test_scene_labels_follow_the_wizard_language():
     assert v._txt("solved").startswith("已求解") and v._dirty.is_set()
     v.set_language("fr")  # unknown: English
     assert v._txt("base") == "base"
+
+
+def test_scene_notes_are_wrapped_to_fit_the_view():
+    """The walkthrough saw the verification note cut off at the view's right edge ("(tole"):
+    every note, filled with the widest numbers it shows, stays within CAPTION_COLUMNS."""
+    from backend.viewer import CAPTION_COLUMNS, LABELS, Viewer, caption_columns
+
+    assert caption_columns("ab\n验证") == 4  # the widest line; a CJK character is two columns
+    v = Viewer(store=None)
+    for lang in LABELS:
+        v.set_language(lang)
+        for key in ("uncal", "solved", "verification"):
+            text = v._txt(key, scale="1000", half="0.25", tol="0.5")
+            assert caption_columns(text) <= CAPTION_COLUMNS, (lang, key, text)
