@@ -50,24 +50,73 @@ def bundle_zip(tmp_path_factory) -> Path:
     return write_bundle(session, out, ground_truth=truth)
 
 
-def test_offline_bundle_opens_solved_session(live_server, make_page, shots, bundle_zip):
-    page = make_page()
-    open_wizard(page, live_server.url)
-    page.click("#nav-offline")
-    assert page.locator("#bundle-drop").is_visible()
-    shot(page, shots, "09-offline")
-    page.set_input_files("#bundle-file", str(bundle_zip))
-    page.wait_for_selector("#panel[data-step=verify] [data-testid=verdict]", timeout=60_000)
-    idle(page)
-    no_error(page)
-    assert "PASS" in page.locator("[data-testid=verdict]").inner_text()
-    # the same views as the live flow: all data steps done, the solve view has the matrix
-    for step in ("touch", "capture", "solve", "vtouch", "vcapture", "verify"):
-        assert page.locator(f".step[data-step={step}]").get_attribute("data-status") == "done"
-    shot(page, shots, "10-offline-solved", viewer_wait_ms=3000)
-    # the stepper takes the operator back to any done step
-    page.click(".step[data-step=solve]")
-    page.wait_for_selector("#panel[data-step=solve] [data-testid=matrix]")
+def test_offline_bundle_opens_solved_session(tmp_path, make_page, shots, bundle_zip):
+    # an offline PC: no simulator, no gateway (so no robot TCP either)
+    srv = LiveServer(tmp_path / "data", source="upload").start()
+    try:
+        page = make_page()
+        failed = []  # the walkthrough saw a 404 of GET /robot/tcp before any TCP existed
+        page.on("response", lambda r: failed.append(f"{r.status} {r.url}")
+                if r.status >= 400 else None)
+        page.on("console", lambda m: failed.append(m.text) if m.type == "error" else None)
+        open_wizard(page, srv.url)
+        page.click("#nav-offline")
+        assert page.locator("#bundle-drop").is_visible()
+        shot(page, shots, "09-offline")
+        page.set_input_files("#bundle-file", str(bundle_zip))
+        page.wait_for_selector("#panel[data-step=verify] [data-testid=verdict]", timeout=60_000)
+        idle(page)
+        no_error(page)
+        assert "PASS" in page.locator("[data-testid=verdict]").inner_text()
+        # the same views as the live flow: all data steps done, the solve view has the matrix
+        for step in ("touch", "capture", "solve", "vtouch", "vcapture", "verify"):
+            assert page.locator(f".step[data-step={step}]").get_attribute("data-status") == "done"
+        shot(page, shots, "10-offline-solved", viewer_wait_ms=3000)
+        # the stepper takes the operator back to any done step
+        page.click(".step[data-step=solve]")
+        page.wait_for_selector("#panel[data-step=solve] [data-testid=matrix]")
+        _noise_warning_names_the_setup_field(page)
+
+        # the same session as a folder (README: "folder or zip"): packed in the page
+        if (SAMPLE / "session.json").is_file():
+            first = page.evaluate("S.sessionId")
+            page.click("#nav-offline")
+            page.set_input_files("#bundle-folder", str(SAMPLE))
+            page.wait_for_function("id => S.sessionId && S.sessionId !== id", arg=first,
+                                   timeout=60_000)
+            page.wait_for_selector("#panel[data-step=verify] [data-testid=verdict]")
+            no_error(page)
+            assert "PASS" in page.locator("[data-testid=verdict]").inner_text()
+            # the session list tells the two imports apart by what was uploaded
+            page.click("#nav-sessions")
+            for sid, name in ((first, bundle_zip.name), (page.evaluate("S.sessionId"),
+                                                         SAMPLE.name)):
+                cell = page.locator(f"tr[data-session='{sid}'] [data-testid=bundle-name]")
+                assert cell.inner_text().strip() == f"⇪ {name}"
+            shot(page, shots, "10b-sessions-bundle-names")
+        assert not failed, failed
+    finally:
+        srv.stop()
+
+
+def _noise_warning_names_the_setup_field(page) -> None:
+    """The solver's noise warning as the server sends it: the wizard names its set-up field
+    (in both languages), not the CLI's flag."""
+    from calib_core.jsonable import jsonable
+    from calib_core.solve import _noise_findings
+
+    noise = {"prior": {"touch_mm": 0.02, "robot_mm": 0.005}, "touch_mm": 0.09,
+             "robot_mm": 0.005, "source": {"touch": "estimated", "robot": "estimated"}}
+    (d,) = [x.to_dict() for x in _noise_findings(noise)]
+    assert "--touch-sigma" in d["message"]  # the CLI's wording stays
+    text = page.evaluate("d => diagnosticText(d)", jsonable(d))
+    assert "Touch accuracy, 1σ per axis (mm)" in text and "--" not in text, text
+    page.click("#lang-toggle")
+    page.wait_for_function("document.documentElement.lang === 'zh-CN'")
+    text = page.evaluate("d => diagnosticText(d)", jsonable(d))
+    assert "触碰精度" in text and "--" not in text, text
+    page.click("#lang-toggle")
+    page.wait_for_function("document.documentElement.lang === 'en'")
 
 
 def test_bad_files_show_the_error_and_keep_the_session(live_server, make_page, shots,
