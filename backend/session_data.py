@@ -166,7 +166,7 @@ class SessionData:
             became = mark_stale(rec, wf.Event.STATIONS_DONE, f"fix {code} applied",
                                       sentence("stale_fix_applied", mistake=code))
             view, _ = self.records.save(rec, expected, "fix_applied", code=code)
-            return {**view, "fix_applied": rec.setup["_fixes"][-1], "became_stale": became}
+            return {**view, "fix_applied": rec.fixes_applied[-1], "became_stale": became}
 
     # ------------------------------------------------------------------ touches
     def put_touch(self, session_id: str, phase: str, corner: str, body: dict,
@@ -233,7 +233,7 @@ class SessionData:
         core_touches = [Session(board=board).make_touch(Point3.restore(t.base), corner=t.corner)
                         for t in fresh(touches).values()]
         checks = jsonable(check_touches(board, core_touches))
-        rec.setup.setdefault("_touch_checks", {})[phase] = checks
+        rec.touch_checks[phase] = checks
         items = [_item(c) for c in checks if not c.get("ok", True)]
         for k, t in fresh(touches).items():  # every touch: a new one can clear another
             t.warning_items = [_item(c) for c in checks if c["corner"] == k
