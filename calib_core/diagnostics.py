@@ -9,10 +9,10 @@ import numpy as np
 
 from .board import Board
 from .lift import _weighted_kabsch
-from .messages import mm
-from .moves import moves_from_first
+from .messages import mm, sentence
+from .move_length import move_length_ratio
 from .session import Touch
-from .solve import Diagnostic, SolveResult, StationObservation
+from .solve import Diagnostic, NoiseModel, SolveResult, StationObservation
 
 TOUCH_TOLERANCE_MM = 0.2
 RIGIDITY_WARN_MM = 0.1
@@ -134,6 +134,23 @@ def check_touches(board: Board, touches: list[Touch], *, tol_mm: float = TOUCH_T
     return out
 
 
+def mark_reported_touches(touch_checks: list[dict], diagnostics) -> list[dict]:
+    """``touch_checks`` (:func:`check_touches`) with ``"reported_as": "touch_outlier"`` on each
+    failed check whose corner a solve finding (``touch_outlier``) already names, so one bad
+    touch is one finding: the solve's, which weighs it against camera and touches and carries
+    the retouch action. New dicts; the checks themselves (deviation, ok) are unchanged."""
+    named = {d.extra.get("corner") for d in diagnostics if d.code == "touch_outlier"}
+    return [{**c, "reported_as": "touch_outlier"} if not c.get("ok", True)
+            and c.get("corner") in named else dict(c) for c in touch_checks]
+
+
+def touch_check_findings(touch_checks: list[dict], diagnostics) -> list[dict]:
+    """The failed touch checks to list beside the solve's findings: those whose corner no
+    ``touch_outlier`` finding names (works on stored records without ``reported_as``)."""
+    marked = mark_reported_touches(touch_checks, diagnostics)
+    return [c for c in marked if not c.get("ok", True) and "reported_as" not in c]
+
+
 def board_rigidity(points_cam, board: Board):
     """Similarity fit of the board model to lifted centres (N, 3) camera mm, NaN allowed.
 
@@ -170,11 +187,14 @@ def solve_diagnostics(
     *,
     tol_mm: float = TOUCH_TOLERANCE_MM,
     rigidity: list[dict | None] | None = None,
+    prior: NoiseModel | None = None,
 ) -> list[Diagnostic]:
-    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio.
+    """Sentences about the solved calibration: bad touches, rigidity, move-length ratio (± 1σ).
 
     ``rigidity`` may give each station's :func:`board_rigidity` of the measured centres (when the
     observations hold board-model-fitted centres, whose rigidity is 0 by construction).
+    ``prior``: the session's noise prior, for the move-length σ of a method that estimates no
+    noise (``result.noise`` None; default :class:`NoiseModel`).
     """
     out: list[Diagnostic] = []
     for tr in result.touch_residuals:
@@ -212,20 +232,39 @@ def solve_diagnostics(
                        "action": f"recapture:{s.name}" if sev == "warning" else None,
                        "message_code": f"board_rigidity_{sev}", "params": params})
         )
-    # camera-vs-robot move length ratio over all pairs with the first station
-    mv = moves_from_first(stations)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratios = np.linalg.norm(mv.seen_mm, axis=1) / np.linalg.norm(mv.commanded_mm, axis=1)
-    if len(ratios):
-        ppm = (float(np.mean(ratios)) - 1.0) * 1e6
-        sev = "warning" if abs(ppm) > 2000 else "info"
-        msg = (
-            f"The camera saw the moves {abs(ppm):.0f} ppm "
-            f"{'longer' if ppm > 0 else 'shorter'} than the robot commanded them."
-        )
-        if abs(ppm) > 2000:
-            msg += " Check the cloud units and the sensor's own calibration."
-        variant = ("longer" if ppm > 0 else "shorter") + ("_check" if abs(ppm) > 2000 else "")
-        out.append(Diagnostic("move_length_ratio", sev, msg, ppm, {
-            "message_code": f"move_length_ratio_{variant}", "params": {"ppm": f"{abs(ppm):.0f}"}}))
+    ratio = _move_length_finding(stations, result.noise, prior or NoiseModel())
+    if ratio is not None:
+        out.append(ratio)
     return out
+
+
+#: a significant move-length deviation beyond this (ppm) asks to check units and sensor
+MOVE_RATIO_CHECK_PPM = 2000.0
+
+
+def _move_length_finding(stations: list[StationObservation], noise: dict | None,
+                         prior: NoiseModel):
+    """The camera-vs-commanded move length (calib_core.move_length) as one sentence with its 1σ
+    from the solve's noise (``noise``: ``SolveResult.noise``; ``prior`` when the method
+    estimates none). A deviation is named only beyond SIGNIFICANT_SIGMA·σ."""
+    if noise:
+        robot, camera = noise.get("robot_mm"), noise.get("camera_mm")
+    else:
+        robot, camera = prior.robot_mm, prior.camera_mm
+    r = move_length_ratio(stations, robot_mm=robot, camera_mm=camera)
+    if r is None:
+        return None
+    ppm = r.ppm
+    shown = {"ppm": f"{abs(ppm):.0f}", "signed": f"{ppm:+.0f}", "sigma": f"{r.sigma_ppm:.0f}",
+             "n": str(r.moves), "length": f"{r.length_mm:.0f}"}
+    check = r.significant and abs(ppm) > MOVE_RATIO_CHECK_PPM
+    if not np.isfinite(r.sigma_ppm):
+        variant = "unknown"
+    elif r.significant:
+        variant = ("longer" if ppm > 0 else "shorter") + ("_check" if check else "")
+    else:
+        variant = "noise"
+    said = sentence(f"move_ratio_{variant}", **shown)
+    return Diagnostic("move_length_ratio", "warning" if check else "info", said["message"], ppm, {
+        "sigma_ppm": r.sigma_ppm, "significant": r.significant, "moves": r.moves,
+        "length_mm": r.length_mm, "message_code": said["code"], "params": said["params"]})
