@@ -269,7 +269,8 @@ function focusViewer(id) {
 async function refreshLive() {
   if (!S.health) return;
   const robot = (S.session && S.session.setup && S.session.setup.robot_id) || "default";
-  try { S.robotTcp = await Api.get(`/robot/tcp?robot_id=${encodeURIComponent(robot)}`); } catch (e) { S.robotTcp = null; }
+  // before the gateway's first push the server answers tcp: null (not an error)
+  try { const r = await Api.get(`/robot/tcp?robot_id=${encodeURIComponent(robot)}`); S.robotTcp = r && r.tcp ? r : null; } catch (e) { S.robotTcp = null; }
   if (isSim()) { try { S.sim = await Api.get("/sim"); } catch (e) { /* shown when used */ } }
   updateLiveTcp();
 }
@@ -821,7 +822,12 @@ function solveResult(s, r) {
 
 // a diagnostic is a catalog sentence (message_code + params, calib_core/catalog/); results
 // stored before systematics carried display params show their English message
+// a noise warning names the setting to correct: the CLI its flag (--touch-sigma), the wizard
+// its set-up field (the server's setting_field: the field's name, as in field() below)
+const SETTING_FIELD_LABELS = { touch_sigma_mm: "setup.touch_sigma", robot_repeatability_mm: "setup.robot_repeatability" };
 function diagnosticText(d) {
+  const label = d.setting_field && SETTING_FIELD_LABELS[d.setting_field];
+  if (label && d.params) return say({ ...d, params: { ...d.params, flag: t("solve.setting_field", { label: t(label) }) } });
   return say(d);
 }
 
@@ -908,7 +914,7 @@ async function renderSessions() {
   try { list = await Api.get("/sessions"); } catch (e) { showError(e); return; }
   if (!list.length) { table.innerHTML = `<tr><td>${h(t("sessions.none"))}</td></tr>`; return; }
   table.innerHTML = `<thead><tr><th>${h(t("sessions.id"))}</th><th>${h(t("sessions.created"))}</th><th>${h(t("setup.robot_id"))} / ${h(t("setup.camera_id"))}</th><th>${h(t("setup.operator"))}</th><th>${h(t("sessions.state"))}</th><th></th></tr></thead><tbody>`
-    + list.map((x) => `<tr class="${x.id === S.sessionId ? "selected" : ""}" data-session="${h(x.id)}"><td class="mono">${h(x.id)}</td><td>${h(new Date(x.created_at * 1000).toLocaleString(I18n.lang))}</td>
+    + list.map((x) => `<tr class="${x.id === S.sessionId ? "selected" : ""}" data-session="${h(x.id)}"><td class="mono">${h(x.id)}${x.bundle_name ? `<div class="bundle-name" data-testid="bundle-name">⇪ ${h(x.bundle_name)}</div>` : ""}</td><td>${h(new Date(x.created_at * 1000).toLocaleString(I18n.lang))}</td>
       <td>${h(x.robot_id)} / ${h(x.camera_id)}</td><td>${h(x.operator || "—")}</td><td><span class="badge state-${h(x.state)}">${h(t(`state.${x.state}`))}</span></td>
       <td class="row-actions"><button class="btn primary" data-action="resume" data-id="${h(x.id)}">${h(t("sessions.resume"))}</button>
       <button class="btn danger" data-action="delete" data-id="${h(x.id)}">${h(t("sessions.delete"))}</button></td></tr>`).join("") + "</tbody>";
@@ -962,15 +968,6 @@ function stayOnCapture(phase, name) {
   S.failed[phase] = null;
   S.step = null;
   if (phase === "calibration") S.station = null; else S.vstation = null;
-}
-
-function downloadText(name, text, type = "text/plain") {
-  const a = document.createElement("a");
-  a.href = URL.createObjectURL(new Blob([text], { type }));
-  a.download = name;
-  document.body.appendChild(a);
-  a.click();
-  setTimeout(() => { URL.revokeObjectURL(a.href); a.remove(); }, 1000);
 }
 
 const actions = {
@@ -1076,16 +1073,6 @@ const actions = {
     const reply = await run(() => Api.post(`/sessions/${S.sessionId}/accept`, body, { ifMatch: S.session.revision }), b);
     if (reply) { S.step = "accept"; afterWrite(reply); }
   },
-  "export-csv": () => {
-    const r = S.session.result;
-    const lines = ["row,c0,c1,c2,c3", ...r.cam2tool.map((row, i) => [i, ...row].join(","))];
-    downloadText(`cam2tool-${S.sessionId}.csv`, lines.join("\n") + "\n", "text/csv");
-  },
-  "export-matrix": () => {
-    const r = S.session.result;
-    const txt = `# cam2tool (tool = cam2tool · cam), mm; session ${S.sessionId}\n` + r.cam2tool.map((row) => row.map((x) => x.toFixed(9)).join(" ")).join("\n") + "\n";
-    downloadText(`cam2tool-${S.sessionId}.txt`, txt);
-  },
   "new-session": () => { setSession(null); S.view = "wizard"; render(); },
   resume: async (d, b) => {
     const s = await run(() => Api.get(`/sessions/${d.id}`), b);
@@ -1148,11 +1135,11 @@ function takeStationFiles(files) {
   render();
 }
 
-async function uploadBundle(file) {
+async function uploadBundle(file, name = file.name) {
   const prog = $("#bundle-progress");
   const out = $("#bundle-result");
   out.innerHTML = "";
-  const reply = await run(() => Api.uploadRaw("POST", `/bundles?filename=${encodeURIComponent(file.name || "")}`, file, "application/zip", (f) => setProgress(prog, f)));
+  const reply = await run(() => Api.uploadRaw("POST", `/bundles?filename=${encodeURIComponent(name || "")}`, file, "application/zip", (f) => setProgress(prog, f)));
   setProgress(prog, null);
   if (reply && reply.id) {
     out.innerHTML = `<div class="verdict pass"><span class="verdict-word">✓</span><span>${h(t("offline.done", { id: reply.id }))}</span></div>`;
@@ -1163,10 +1150,16 @@ async function uploadBundle(file) {
   }
 }
 
+// a session folder (picked or dropped) is packed as a zip here and sent like one (bundle_zip.js)
+async function uploadBundleFolder(folder) {
+  if (!folder.entries.length) { showError(new Error(t("offline.folder_empty", { name: folder.name }))); return; }
+  uploadBundle(await BundleZip.pack(folder.entries), folder.name);
+}
+
 function wireDropzone(el, onFiles) {
   el.addEventListener("dragover", (e) => { e.preventDefault(); el.classList.add("over"); });
   el.addEventListener("dragleave", () => el.classList.remove("over"));
-  el.addEventListener("drop", (e) => { e.preventDefault(); el.classList.remove("over"); onFiles(Array.from(e.dataTransfer.files)); });
+  el.addEventListener("drop", (e) => { e.preventDefault(); el.classList.remove("over"); onFiles(Array.from(e.dataTransfer.files), e.dataTransfer); });
 }
 
 // ------------------------------------------------------------------ start
@@ -1195,6 +1188,7 @@ function wire() {
     if (el.dataset && el.dataset.switch) S.inputs[el.dataset.switch] = el.checked ? "1" : "0";
     if (el.id === "station-files") takeStationFiles(Array.from(el.files));
     if (el.id === "bundle-file" && el.files[0]) uploadBundle(el.files[0]);
+    if (el.id === "bundle-folder" && el.files.length) { uploadBundleFolder(BundleZip.fromPicked(Array.from(el.files))); el.value = ""; }
   });
   // the station drop zone is re-rendered: delegate its drag events
   document.addEventListener("dragover", (e) => { const z = e.target.closest && e.target.closest("#station-drop"); if (z) { e.preventDefault(); z.classList.add("over"); } });
@@ -1202,7 +1196,9 @@ function wire() {
     const z = e.target.closest && e.target.closest("#station-drop");
     if (z) { e.preventDefault(); takeStationFiles(Array.from(e.dataTransfer.files)); }
   });
-  wireDropzone($("#bundle-drop"), (files) => { if (files[0]) uploadBundle(files[0]); });
+  wireDropzone($("#bundle-drop"), (files, dt) => {
+    BundleZip.fromDrop(dt).then((folder) => (folder ? uploadBundleFolder(folder) : files[0] && uploadBundle(files[0])));
+  });
   // a drop outside a zone must not navigate away from the wizard
   window.addEventListener("dragover", (e) => e.preventDefault());
   window.addEventListener("drop", (e) => e.preventDefault());
