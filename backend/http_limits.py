@@ -18,8 +18,13 @@ a cap on header size, and a cap on concurrent large uploads.
   need no body (session, revision, state: backend/routers/stations.py), so that an upload
   to an unknown session is a 404, not a 503 to retry.
 - A response sent before a large request body was read (any refusal at the headers) carries
-  ``Connection: close`` and the connection is closed after it (:class:`BodyDeadline`): the
-  server does not go on receiving a body nobody will read.
+  ``Connection: close`` (:class:`BodyDeadline`), and the connection is then closed
+  *lingering* (:class:`_LingeringTransport`): the server half-closes after the answer and
+  discards what is still coming of the body for at most ``linger_s`` (``linger_idle_s``
+  without a byte), without parsing or storing it, then closes. A plain close with unread
+  bytes would make the kernel reset the connection, and a client that sends its whole body
+  before reading (Python's http.client, most gateways) would get "connection reset" instead
+  of the answer; the time bound keeps a client from holding the connection with it.
 """
 
 from __future__ import annotations
@@ -62,17 +67,66 @@ def _error_bytes(code: str, message: str, hint: str) -> bytes:
     return json.dumps({"code": code, "message": message, "hint": hint}).encode()
 
 
+class _LingeringTransport:
+    """The connection's transport as uvicorn sees it. ``close()`` while a large request body
+    is still arriving closes lingering (see the module docstring); everything else is the
+    real transport's."""
+
+    def __init__(self, transport, protocol: GuardedHttpToolsProtocol) -> None:
+        self._transport = transport
+        self._protocol = protocol
+
+    def close(self) -> None:
+        if not self._protocol._linger():
+            self._transport.close()
+
+    def is_closing(self) -> bool:
+        return self._protocol._lingering or self._transport.is_closing()
+
+    def __getattr__(self, name):
+        return getattr(self._transport, name)
+
+
 class GuardedHttpToolsProtocol(HttpToolsProtocol):
-    """uvicorn's httptools protocol with a deadline and a size cap on the request head."""
+    """uvicorn's httptools protocol with a deadline and a size cap on the request head, and a
+    lingering close after an answer given before the request's body was read."""
 
     header_timeout_s = 10.0
     max_header_bytes = 64 * 1024
+    linger_s = 10.0
+    linger_idle_s = 2.0
 
     def connection_made(self, transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
+        self._raw_transport = transport
+        self.transport = _LingeringTransport(transport, self)
         self._head_timer = None
         self._head_bytes = 0
+        self._lingering = False
+        self._linger_timers: list = []
         self._arm_head()
+
+    def _linger(self) -> bool:
+        """Start a lingering close if a large request body is still arriving; False if the
+        connection should simply close."""
+        cycle = getattr(self, "cycle", None)
+        raw = self._raw_transport
+        if (self._lingering or cycle is None or not cycle.more_body
+                or not large_body(cycle.scope) or raw.is_closing() or not raw.can_write_eof()):
+            return self._lingering
+        self._lingering = True
+        self._disarm_head()
+        raw.write_eof()  # the answer, then FIN: the client reads it to EOF
+        raw.resume_reading()  # uvicorn may have paused reading at its high-water mark
+        self._linger_timers = [self.loop.call_later(self.linger_s, raw.close),
+                               self.loop.call_later(self.linger_idle_s, raw.close)]
+        return True
+
+    def eof_received(self) -> bool | None:
+        if self._lingering:  # the client is done sending: nothing left to discard
+            self._raw_transport.close()
+            return None
+        return super().eof_received()
 
     def _arm_head(self) -> None:
         if getattr(self, "_head_timer", None) is None:
@@ -102,6 +156,11 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
             f"{self.header_timeout_s:g} s", "send the whole request head at once"))
 
     def data_received(self, data: bytes) -> None:
+        if self._lingering:  # the rest of a refused body: discarded, the idle timer re-armed
+            self._linger_timers[1].cancel()
+            self._linger_timers[1] = self.loop.call_later(self.linger_idle_s,
+                                                          self._raw_transport.close)
+            return
         if self._head_timer is not None:
             self._head_bytes += len(data)
             if self._head_bytes > self.max_header_bytes + 1024 * 1024:
@@ -132,6 +191,8 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
 
     def connection_lost(self, exc) -> None:
         self._disarm_head()
+        for t in getattr(self, "_linger_timers", ()):
+            t.cancel()
         super().connection_lost(exc)
 
 

@@ -163,6 +163,42 @@ def test_second_large_upload_is_503_while_one_is_in_flight(server, sim_files):
     assert status not in (503, 429), status
 
 
+def test_a_client_sending_its_whole_body_first_reads_the_refusal(server):
+    """Like Python's http.client or a gateway that writes the body before reading: the server
+    answered at the headers, then discards the 20 MB instead of resetting the connection
+    (a lingering close), so the client reads the 404, not "connection reset"."""
+    import http.client
+
+    conn = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+    t0 = time.monotonic()
+    conn.request("PUT", f"{API}/sessions/nosuch/stations/P0", body=b"\0" * 20_000_000,
+                 headers={"Content-Type": "multipart/form-data; boundary=b"})
+    r = conn.getresponse()
+    body = json.loads(r.read())
+    conn.close()
+    assert (r.status, body["code"]) == (404, "session_not_found"), body
+    assert r.getheader("connection") == "close" and time.monotonic() - t0 < 10
+
+
+def test_a_lingering_close_is_bounded_in_time(server):
+    """A client that keeps sending after the refusal is cut off within linger_idle_s of its
+    last byte at the latest or linger_s in all (here: the server's defaults, 2 s / 10 s)."""
+    s = _open(server.port)
+    s.sendall(f"PUT {API}/sessions/nosuch/stations/P0 HTTP/1.1\r\nHost: x\r\n".encode() +
+              b"Content-Type: multipart/form-data; boundary=b\r\n"
+              b"Content-Length: 900000000\r\n\r\n")
+    t0 = time.monotonic()
+    sent, cut = 0, False
+    while time.monotonic() - t0 < 20:
+        try:
+            sent += s.send(b"\0" * 65536)
+        except OSError:
+            cut = True
+            break
+    s.close()
+    assert cut and time.monotonic() - t0 < 13, (sent, time.monotonic() - t0)
+
+
 def test_a_client_flooding_uploads_gets_429_at_the_headers(server):
     """Last in the module: it spends this client's upload tokens (10 at once, then 2 / s)."""
     answers = []
