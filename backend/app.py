@@ -222,8 +222,10 @@ def create_app(settings: Settings) -> FastAPI:
     app.state.upload_slots = SlotCounter(max_uploads=settings.max_concurrent_uploads)
     app.add_middleware(UploadSlots, slots=app.state.upload_slots)
     app.add_middleware(BodyLimit, settings=settings)  # caps the fast path too; 413 before 503
+    # a flooding client, or one importing bundles all the time: 429 at the headers
     app.add_middleware(UploadRate, rate_per_s=settings.upload_rate_per_s,
-                       burst=settings.upload_burst)  # a flooding client: 429 at the headers
+                       burst=settings.upload_burst, import_share=settings.import_share,
+                       import_burst_s=settings.import_burst_s)
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
                        min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:

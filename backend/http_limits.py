@@ -21,7 +21,10 @@ a cap on header size, and a cap on concurrent large uploads.
   ``Connection: close`` (:class:`BodyDeadline`), and the connection is then closed
   *lingering* (:class:`_LingeringTransport`): the server half-closes after the answer and
   discards what is still coming of the body for at most ``linger_s`` (``linger_idle_s``
-  without a byte), without parsing or storing it, then closes. A plain close with unread
+  without a byte), without parsing or storing it, then closes. All lingering connections of
+  the process share one drain budget (:class:`_DrainBudget`, ``drain_bytes_per_s``): a
+  flood of refused bodies costs the event loop a bounded, small share of a core (reading
+  stops when the budget is spent and resumes at the next 0.1 s window). A plain close with unread
   bytes would make the kernel reset the connection, and a client that sends its whole body
   before reading (Python's http.client, most gateways) would get "connection reset" instead
   of the answer; the time bound keeps a client from holding the connection with it.
@@ -44,6 +47,9 @@ from .errors import ApiError
 log = logging.getLogger("gantrycal.backend.limits")
 
 LARGE_BODY_BYTES = 1024 * 1024
+#: set in a request's ASGI scope to close its connection at once after the answer, without a
+#: lingering drain of the unread body (the per-client upload rate limit sets it)
+HARD_CLOSE = "gantrycal.hard_close"
 BUNDLES_PATH = "/api/v1/bundles"
 #: the station upload routes: they take their upload slot themselves (after their checks)
 STATION_UPLOAD_PATH = re.compile(r"^/api/v1/sessions/[^/]+/(?:verification/)?stations/[^/]+$")
@@ -65,6 +71,24 @@ def large_body(scope) -> bool:
 
 def _error_bytes(code: str, message: str, hint: str) -> bytes:
     return json.dumps({"code": code, "message": message, "hint": hint}).encode()
+
+
+class _DrainBudget:
+    """Bytes the lingering connections of one process may discard per 0.1 s window."""
+
+    window_s = 0.1
+
+    def __init__(self, bytes_per_s: float) -> None:
+        self.per_window = bytes_per_s * self.window_s
+        self.window_end = 0.0
+        self.used = 0
+
+    def spend(self, now: float, n: int) -> float:
+        """Count ``n`` discarded bytes; 0, or the seconds to pause reading (budget spent)."""
+        if now >= self.window_end:
+            self.window_end, self.used = now + self.window_s, 0
+        self.used += n
+        return 0.0 if self.used < self.per_window else self.window_end - now
 
 
 class _LingeringTransport:
@@ -95,6 +119,8 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
     max_header_bytes = 64 * 1024
     linger_s = 10.0
     linger_idle_s = 2.0
+    drain_bytes_per_s = 32 * 1024 * 1024
+    _drain: _DrainBudget | None = None  # shared by every connection of the process
 
     def connection_made(self, transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -112,7 +138,8 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         cycle = getattr(self, "cycle", None)
         raw = self._raw_transport
         if (self._lingering or cycle is None or not cycle.more_body
-                or not large_body(cycle.scope) or raw.is_closing() or not raw.can_write_eof()):
+                or not large_body(cycle.scope) or cycle.scope.get(HARD_CLOSE)
+                or raw.is_closing() or not raw.can_write_eof()):
             return self._lingering
         self._lingering = True
         self._disarm_head()
@@ -121,6 +148,12 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         self._linger_timers = [self.loop.call_later(self.linger_s, raw.close),
                                self.loop.call_later(self.linger_idle_s, raw.close)]
         return True
+
+    def _drain_resume(self) -> None:
+        raw = self._raw_transport
+        if not raw.is_closing():
+            raw.resume_reading()
+            self._linger_timers[1] = self.loop.call_later(self.linger_idle_s, raw.close)
 
     def eof_received(self) -> bool | None:
         if self._lingering:  # the client is done sending: nothing left to discard
@@ -158,8 +191,16 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
     def data_received(self, data: bytes) -> None:
         if self._lingering:  # the rest of a refused body: discarded, the idle timer re-armed
             self._linger_timers[1].cancel()
-            self._linger_timers[1] = self.loop.call_later(self.linger_idle_s,
-                                                          self._raw_transport.close)
+            cls = type(self)
+            if cls._drain is None:
+                cls._drain = _DrainBudget(cls.drain_bytes_per_s)
+            pause = cls._drain.spend(self.loop.time(), len(data))
+            if pause:
+                self._raw_transport.pause_reading()
+                self._linger_timers[1] = self.loop.call_later(pause, self._drain_resume)
+            else:
+                self._linger_timers[1] = self.loop.call_later(self.linger_idle_s,
+                                                              self._raw_transport.close)
             return
         if self._head_timer is not None:
             self._head_bytes += len(data)

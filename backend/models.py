@@ -155,7 +155,8 @@ ERROR_RESPONSES = {
         (409, "the session is not in a state to do this"),
         (412, "If-Match revision is stale"), (413, "too large"),
         (422, "bad or unusable data (the message says what and where)"),
-        (429, "too many large uploads from this client (header Retry-After)"),
+        (429, "too many large uploads, or too much bundle-import time, from this client "
+              "(header Retry-After)"),
         (507, "the server's data folder is full (nothing was saved)"),
         (503, "busy with uploads, a read-only data folder, or a part (viewer, PDF "
                "renderer) is unavailable"))

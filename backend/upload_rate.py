@@ -1,6 +1,7 @@
 """A token bucket per client for large uploads: a client that sends large bodies faster than
 ``rate_per_s`` (after a burst of ``burst``) is answered 429 ``upload_rate_limited`` with
-``Retry-After`` at the headers — its body not read, the connection closed.
+``Retry-After`` at the headers — its body not read, the connection closed at once (no
+lingering drain: a client sending the whole body first may see a reset after the answer).
 
 Large = over 1 MB by its Content-Length, or chunked (:func:`backend.http_limits.large_body`):
 station uploads, bundle imports. A person in the wizard, or the CLI sending a folder one
@@ -9,6 +10,14 @@ client flooding uploads gets at most that many requests per second through to th
 whatever they are (refused 404s included): their cost for the server stays bounded and the
 PLC's ``/transform`` keeps its CPU (docs/reliability.md §4). The client is its address
 (``scope["client"]``): behind a reverse proxy every client shares the proxy's.
+
+Bundle imports (``POST /bundles``) are the most expensive request — a few seconds of
+parsing, analysis, storage and solve each — so a client's imports also draw on a second
+bucket, of *time*: it holds ``import_burst_s`` seconds, refills at ``import_share`` seconds
+per second, and each import takes its own duration from it when it ends. An import is
+refused (429 ``import_rate_limited``, ``Retry-After``) while the client's bucket is empty: one
+client cannot keep the server importing all the time (with the defaults, after 5 s of
+imports, at most a fifth of the time), and the PLC's ``/transform`` keeps its CPU.
 """
 
 from __future__ import annotations
@@ -20,7 +29,7 @@ import time
 from calib_core.messages import sentence
 
 from .errors import ApiError
-from .http_limits import large_body
+from .http_limits import BUNDLES_PATH, HARD_CLOSE, large_body
 
 #: buckets kept at most (the full ones are dropped first: they hold no debt)
 MAX_CLIENTS = 4096
@@ -29,6 +38,18 @@ MAX_CLIENTS = 4096
 class UploadRateLimited(ApiError):
     status = 429
     code = "upload_rate_limited"
+
+
+class ImportRateLimited(ApiError):
+    status = 429
+    code = "import_rate_limited"
+
+
+def import_limited(retry_after_s: int, share: float) -> ImportRateLimited:
+    return ImportRateLimited(
+        message_code="err_import_rate", params={"pct": f"{share * 100:.0f}"},
+        hint_items=[sentence("hint_upload_rate", s=str(retry_after_s))],
+        retry_after_s=retry_after_s, import_share=share)
 
 
 def rate_limited(retry_after_s: int, rate_per_s: float, burst: int) -> UploadRateLimited:
@@ -43,12 +64,35 @@ class UploadRate:
     """ASGI: the per-client token bucket (see the module docstring); ``rate_per_s`` 0: off."""
 
     def __init__(self, app, *, rate_per_s: float = 2.0, burst: int = 10,
+                 import_share: float = 0.2, import_burst_s: float = 5.0,
                  clock=time.monotonic) -> None:
         self.app = app
         self.rate = rate_per_s
         self.burst = burst
         self.clock = clock
         self.buckets: dict[str, tuple[float, float]] = {}  # client → (tokens, at)
+        self.import_share = import_share
+        self.import_burst_s = import_burst_s
+        self.import_buckets: dict[str, tuple[float, float]] = {}  # client → (seconds, at)
+
+    def import_wait(self, client: str) -> float:
+        """0 if ``client``'s import-time bucket has time left, else the seconds until it has."""
+        now = self.clock()
+        left, at = self.import_buckets.get(client, (self.import_burst_s, now))
+        left = min(self.import_burst_s, left + (now - at) * self.import_share)
+        self.import_buckets[client] = (left, now)
+        return 0.0 if left > 0 else -left / self.import_share + 0.5
+
+    def charge_import(self, client: str, seconds: float) -> None:
+        """Take an import's duration from ``client``'s import-time bucket (it may go below 0)."""
+        now = self.clock()
+        left, at = self.import_buckets.get(client, (self.import_burst_s, now))
+        left = min(self.import_burst_s, left + (now - at) * self.import_share)
+        self.import_buckets[client] = (left - seconds, now)
+        if len(self.import_buckets) > MAX_CLIENTS:  # drop the full ones: they hold no debt
+            for c in [c for c, (t, a) in self.import_buckets.items()
+                      if t + (now - a) * self.import_share >= self.import_burst_s]:
+                del self.import_buckets[c]
 
     def take(self, client: str) -> float:
         """Spend a token of ``client``; 0 if it had one, else the seconds until it will."""
@@ -70,15 +114,34 @@ class UploadRate:
             del self.buckets[c]
 
     async def __call__(self, scope, receive, send):
-        if (self.rate <= 0 or scope["type"] != "http"
-                or scope.get("method") not in ("POST", "PUT") or not large_body(scope)):
+        if scope["type"] != "http" or scope.get("method") not in ("POST", "PUT"):
             return await self.app(scope, receive, send)
         client = (scope.get("client") or ("?", 0))[0]
-        wait_s = self.take(client)
-        if not wait_s:
+        if self.rate > 0 and large_body(scope):
+            wait_s = self.take(client)
+            if wait_s:
+                return await self._refuse(scope, send, rate_limited(
+                    max(1, math.ceil(wait_s)), self.rate, self.burst))
+        if (self.import_share <= 0 or scope.get("method") != "POST"
+                or scope.get("path") != BUNDLES_PATH):
             return await self.app(scope, receive, send)
-        retry = max(1, math.ceil(wait_s))
-        body = json.dumps(rate_limited(retry, self.rate, self.burst).to_dict()).encode()
+        import_wait_s = self.import_wait(client)  # a bundle import, whatever its size
+        if import_wait_s:
+            return await self._refuse(scope, send, import_limited(
+                max(1, math.ceil(import_wait_s)), self.import_share))
+        t0 = self.clock()
+        try:
+            return await self.app(scope, receive, send)
+        finally:
+            self.charge_import(client, self.clock() - t0)
+
+    async def _refuse(self, scope, send, error: ApiError) -> None:
+        """The 429 of ``error`` at the headers, the connection closed at once after it."""
+        retry = error.fields.get("retry_after_s", 1)
+        # over its rate: closed at once after the answer, no lingering drain of the body
+        # (backend.http_limits.HARD_CLOSE): a flood must not buy itself a graceful close
+        scope[HARD_CLOSE] = True
+        body = json.dumps(error.to_dict()).encode()
         await send({"type": "http.response.start", "status": 429,
                     "headers": [(b"content-type", b"application/json"),
                                 (b"content-length", str(len(body)).encode()),

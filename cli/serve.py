@@ -67,6 +67,10 @@ def add_parser(sub) -> None:
     p.add_argument("--upload-rate", type=float, default=2.0,
                    help="large uploads per second from one client, after 10 at once; one "
                    "more is answered 429 (0: no limit)")
+    p.add_argument("--import-share", type=float, default=0.2,
+                   help="share of the time one client's bundle imports may keep the server "
+                   "busy, after 5 s of imports at once; one more is answered 429 (0: no "
+                   "limit)")
     p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
                    help="postgresql://user:pass@host/db: the plant's calibration registry "
                    "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
@@ -166,6 +170,7 @@ def settings_from_args(args):
         log_level=args.log_level, opcua_url=url or None,
         header_timeout_s=args.header_timeout,
         max_concurrent_uploads=args.max_concurrent_uploads, upload_rate_per_s=args.upload_rate,
+        import_share=args.import_share,
         body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
         store=args.store or None,
         cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,

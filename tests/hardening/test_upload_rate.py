@@ -2,8 +2,18 @@
 
 from __future__ import annotations
 
+import pytest
+
 from backend.upload_rate import MAX_CLIENTS, UploadRate
+from calib_core.formats.bundle import bundle_to_zip_bytes
+from calib_core.simulate import simulate_session
 from tests.backend.conftest import API, make_client, new_session
+
+
+@pytest.fixture(scope="module")
+def sim_bundle() -> bytes:
+    session, _ = simulate_session(3)
+    return bundle_to_zip_bytes(session)
 
 
 class Clock:
@@ -51,3 +61,37 @@ def test_large_uploads_past_the_rate_are_429_small_requests_never(tmp_path):
         assert body["hint_items"][0]["code"] == "hint_upload_rate"
         for _ in range(5):  # small bodies are not counted
             assert new_session(c)["id"]
+
+
+def test_import_time_bucket_gives_a_burst_then_a_share_of_the_time():
+    """Bundle imports draw on a bucket of seconds: 5 s at once, then 0.2 s per second."""
+    clock = Clock()
+    rate = UploadRate(None, import_share=0.2, import_burst_s=5.0, clock=clock)
+    assert rate.import_wait("a") == 0.0
+    rate.charge_import("a", 6.0)  # a long import may overdraw the bucket (by 1 s)...
+    wait = rate.import_wait("a")
+    assert 5.0 <= wait <= 6.0  # ...which refills at 0.2 s/s: 5 s, plus half a second margin
+    assert rate.import_wait("b") == 0.0  # per client
+    clock.t += wait
+    assert rate.import_wait("a") == 0.0
+    clock.t += 3600  # refills to the burst, not beyond
+    rate.charge_import("a", 5.0)
+    assert rate.import_wait("a") > 0
+
+
+def test_a_client_importing_all_the_time_gets_429_import_rate_limited(tmp_path, sim_bundle):
+    """After its import-time burst a client's next bundle is refused at the headers, with a
+    sentence, a Retry-After, and the session list unchanged; another client is not."""
+    with make_client(tmp_path, source="upload", import_share=0.01, import_burst_s=0.001) as c:
+        r = c.post(f"{API}/bundles", content=sim_bundle,
+                   headers={"content-type": "application/zip"})
+        assert r.status_code in (200, 201), r.text[:300]
+        n = len(c.get(f"{API}/sessions").json())
+        r = c.post(f"{API}/bundles", content=sim_bundle,
+                   headers={"content-type": "application/zip"})
+        assert r.status_code == 429, r.text[:300]
+        body = r.json()
+        assert body["code"] == "import_rate_limited" and body["message_code"] == "err_import_rate"
+        assert int(r.headers["retry-after"]) >= 1 and r.headers["connection"] == "close"
+        assert "1 %" in body["message"] and body["hint_items"][0]["code"] == "hint_upload_rate"
+        assert len(c.get(f"{API}/sessions").json()) == n
