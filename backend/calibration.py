@@ -152,7 +152,7 @@ class Calibration:
                     (body.get("accepted_by") or rec.setup.get("operator") or "").strip()):
                 raise InvalidInputError(
                     field="accepted_by", message_code="err_accepted_by_required",
-                    hint="type the name of who accepts it")
+                    hint_items=[sentence("hint_accepted_by_type")])
             v = rec.verification or {}
             cal = {
                 "session_id": rec.id,

@@ -252,7 +252,7 @@ class PlcPlanner:
             raise Conflict(
                 code="capture_not_ready", message_code="err_plc_no_new_pair",
                 params={"folder": str(self.svc.camera.folder)},
-                hint="trigger the camera on arrival, then push the TCP again")
+                hint_items=[sentence("hint_plc_trigger_on_arrival")])
         return pairs[0]["stem"]
 
     def _disarm(self, sid: str) -> None:

@@ -104,7 +104,7 @@ class SessionData:
                 and not (body.get("operator") or "").strip()):
             raise InvalidInputError(
                 field="operator", message_code="err_operator_required",
-                hint="type the operator's name in the set-up")
+                hint_items=[sentence("hint_operator_type")])
         now = time.time()
         rec = SessionRec(
             id=uuid.uuid4().hex[:12], created_at=now, updated_at=now, revision=1,

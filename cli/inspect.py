@@ -37,7 +37,11 @@ _LABELS = [
 ]
 
 
-def _value(key: str, v) -> str:
+def _value(key: str, v, info: dict) -> str:
+    if key == "kind":  # the machine value, shown as a word of the run's language
+        return say("cli_inspect_kind_" + str(v).replace(" ", "_"))
+    if key == "note" and info.get("note_code"):
+        return say(info["note_code"])
     if key == "valid_fraction":
         return say("cli_inspect_percent", value=f"{100 * v:.1f}")
     if key == "depth_range_mm":
@@ -54,10 +58,10 @@ def _value(key: str, v) -> str:
 
 
 def format_table(info: dict) -> str:
-    """The readable two-column table printed by ``gantrycal inspect`` (labels in the run's
-    language; the values inspect_file describes in words stay its English)."""
+    """The readable two-column table printed by ``gantrycal inspect``: labels, the kind and
+    the note in the run's language; formats, units and field names as the file has them."""
     rows = [(say("cli_inspect_file"), info["file"])]
-    rows += [(say(code), _value(key, info[key])) for key, code in _LABELS if key in info]
+    rows += [(say(code), _value(key, info[key], info)) for key, code in _LABELS if key in info]
     columns = max(width(k) for k, _ in rows)
     return "\n".join(f"{pad(k, columns)}  {v}" for k, v in rows)
 

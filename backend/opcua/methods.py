@@ -144,7 +144,7 @@ def capture(ctx: OpcUaServer, station: str) -> dict:
     if not name:
         raise Conflict(
             code="no_station_due",
-            hint="follow Service.NextActionCode, or name the station",
+            hint_items=[sentence("hint_opcua_follow_next")],
             message_code="err_opcua_no_station_due",
             params={"next": sentence(view["next_action"]["message_code"],
                                      view["next_action"]["message"],

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InvalidInputError
+from ..messages import sentence
 from ._io import is_dir, read_source
 from .clouds import CLOUD_EXTENSIONS, depth_stats, detect_units, load_cloud
 from .images import IMAGE_EXTENSIONS, load_image
@@ -57,7 +58,8 @@ def _depth_only_summary(path: Path) -> dict:
         "size": f"{w}×{h}", "points": w * h, "valid_fraction": round(float(valid.mean()), 4),
         "depth_range_file_units": [round(lo, 4), round(hi, 4)],
         "units_detected": detect_units(med), "fields": ["depth"],
-        "note": "a depth map: XYZ needs the camera intrinsics (--intrinsics)",
+        "note": sentence("inspect_depth_needs_intrinsics")["message"],
+        "note_code": "inspect_depth_needs_intrinsics",
     }
 
 

@@ -83,3 +83,23 @@ def test_the_solve_table_in_chinese_and_its_json_in_english(tmp_path, capsys):
 
 def test_tables_pad_by_terminal_columns():
     assert width("机器人") == 6 and pad("机器人", 8) == "机器人  " and pad("ab", 4, ">") == "  ab"
+
+
+def test_inspect_table_says_the_kind_and_the_note_in_the_run_language(tmp_path, capsys):
+    """The kind and the depth-map note come from the catalog; the JSON keeps the machine
+    value and names the note's code."""
+    import json
+
+    import numpy as np
+    import tifffile
+
+    from cli.main import main
+
+    path = tmp_path / "depth.tiff"
+    tifffile.imwrite(path, np.full((8, 10), 0.5, dtype=np.float32))
+    main(["inspect", str(path), "--lang", "zh-CN"])
+    out = capsys.readouterr().out
+    assert "深度图" in out and "相机内参" in out and "depth map" not in out
+    main(["inspect", str(path), "--json"])
+    info = json.loads(capsys.readouterr().out)
+    assert info["kind"] == "depth map" and info["note_code"] == "inspect_depth_needs_intrinsics"

@@ -277,3 +277,25 @@ def test_converted_refusals_carry_a_code_and_read_in_both_languages():
         assert re.search(r"[\u4e00-\u9fff]", zh) and zh != en, zh
     with pytest.raises(ValueError):  # still a ValueError for callers that catch one
         _refusals()[-1][0]()
+
+
+def _english_hints(tree: ast.AST) -> list[int]:
+    """Lines where a call passes ``hint=`` a non-empty string literal or an f-string."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            for k in node.keywords:
+                v = k.value
+                if k.arg == "hint" and (isinstance(v, ast.JoinedStr) or (
+                        isinstance(v, ast.Constant) and isinstance(v.value, str) and v.value)):
+                    out.append(node.lineno)
+    return out
+
+
+def test_no_hint_is_written_in_english_beside_the_catalog():
+    """A hint is a sentence too: ``hint_items=[sentence(code)]`` or ``hint_code=``, never
+    ``hint="…English…"`` (the browser and the zh-CN report could not translate it)."""
+    found = [f"{p.relative_to(ROOT)}:{line}" for p in SOURCES
+             for line in _english_hints(ast.parse(p.read_text(encoding="utf-8")))]
+    assert not found, f"English hints without a code: {found}"
+    assert _english_hints(ast.parse('raise X(message_code="a", hint="do this")')) == [1]
