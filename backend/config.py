@@ -54,7 +54,7 @@ class Settings:
     #: share of wall time one client's bundle imports may take the server, after a first
     #: ``import_burst_s`` (one more: 429 ``import_rate_limited``, backend/upload_rate.py); 0: off
     import_share: float = 0.2
-    import_burst_s: float = 5.0
+    import_burst_s: float = 30.0
     #: largest number of points in one /transform call
     max_transform_points: int = 100_000
     #: browser origins allowed by CORS (empty = CORS closed)

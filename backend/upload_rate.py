@@ -16,7 +16,7 @@ parsing, analysis, storage and solve each — so a client's imports also draw on
 bucket, of *time*: it holds ``import_burst_s`` seconds, refills at ``import_share`` seconds
 per second, and each import takes its own duration from it when it ends. An import is
 refused (429 ``import_rate_limited``, ``Retry-After``) while the client's bucket is empty: one
-client cannot keep the server importing all the time (with the defaults, after 5 s of
+client cannot keep the server importing all the time (with the defaults, after 30 s of
 imports, at most a fifth of the time), and the PLC's ``/transform`` keeps its CPU.
 """
 
@@ -64,7 +64,7 @@ class UploadRate:
     """ASGI: the per-client token bucket (see the module docstring); ``rate_per_s`` 0: off."""
 
     def __init__(self, app, *, rate_per_s: float = 2.0, burst: int = 10,
-                 import_share: float = 0.2, import_burst_s: float = 5.0,
+                 import_share: float = 0.2, import_burst_s: float = 30.0,
                  clock=time.monotonic) -> None:
         self.app = app
         self.rate = rate_per_s

@@ -69,7 +69,7 @@ def add_parser(sub) -> None:
                    "more is answered 429 (0: no limit)")
     p.add_argument("--import-share", type=float, default=0.2,
                    help="share of the time one client's bundle imports may keep the server "
-                   "busy, after 5 s of imports at once; one more is answered 429 (0: no "
+                   "busy, after 30 s of imports at once; one more is answered 429 (0: no "
                    "limit)")
     p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
                    help="postgresql://user:pass@host/db: the plant's calibration registry "

@@ -12,7 +12,8 @@ from ..deps import store_description
 router = APIRouter(tags=["health"])
 
 
-@router.api_route("/health", methods=["GET", "HEAD"])
+@router.head("/health", include_in_schema=False)  # a monitor's probe; GET documents it
+@router.get("/health")
 def health(request: Request, store: dict = Depends(store_description)) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed,
     the store (kind, cell, fallback to SQLite and why, database reachable)."""
