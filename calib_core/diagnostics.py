@@ -204,9 +204,7 @@ def solve_diagnostics(
                 Diagnostic(
                     "touch_outlier",
                     "warning",
-                    f"corner {tr.label} is {phrase} from where the camera "
-                    f"and the other touches put it (weight {tr.weight:.2f}) — touch {tr.label} "
-                    "again",
+                    "",  # rendered from the catalog (message_code below)
                     tr.norm_mm,
                     {"corner": tr.label, "residual_mm": tr.residual_mm.tolist(), "action":
                      f"retouch:{tr.label}", "message_code": f"touch_outlier_{variant}",

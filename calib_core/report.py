@@ -77,9 +77,14 @@ def _t(code: str, **params: Any) -> str:
 
 
 def _diagnostic_text(d) -> str:
-    """A solve diagnostic in the report's language (its catalog code), HTML-escaped."""
-    return _say({"code": d.extra.get("message_code") or d.code,
-                 "params": d.extra.get("params") or {}, "message": d.message})
+    """A solve diagnostic in the report's language (its catalog code), HTML-escaped. A finding
+    that asks to correct a setting names it for every surface (session field, CLI flag,
+    wizard field), not the CLI flag alone: the report is read by whoever made the session."""
+    params = dict(d.extra.get("params") or {})
+    if d.extra.get("setting_field") and "flag" in params:
+        params["flag"] = {"code": f"report_setting_{d.extra['setting_field']}", "params": {}}
+    return _say({"code": d.extra.get("message_code") or d.code, "params": params,
+                 "message": d.message})
 
 
 def _say(item: dict | str | None) -> str:

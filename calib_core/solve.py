@@ -341,7 +341,7 @@ def _check_moves(stations: list[StationObservation]) -> list[Diagnostic]:
         Diagnostic(
             "move_angle",
             "info",
-            f"The largest angle between two moves is {best:.1f}° (90° is best).",
+            "",  # rendered from the catalog
             best,
             {"params": {"deg": f"{best:.1f}"}},
         )
@@ -405,7 +405,7 @@ def solve_paper(
         Diagnostic(
             "rotation_orthogonality",
             "info",
-            f"The paper's R is not forced to be a rotation: |R·Rᵀ − I| = {orth:.1e}.",
+            "",  # rendered from the catalog
             orth,
             {"params": {"value": f"{orth:.1e}"}},
         )
@@ -664,7 +664,6 @@ NOISE_FIELDS = {"touch": "touch_sigma_mm", "robot": "robot_repeatability_mm"}
 def _noise_findings(noise: dict) -> list[Diagnostic]:
     """A warning per component whose estimate and setting differ by more than 2×."""
     out = []
-    words = {"touch": "touches", "robot": "robot positions"}
     for g in ("touch", "robot"):
         prior = noise["prior"][f"{g}_mm"]
         est = noise[f"{g}_mm"]
@@ -674,10 +673,8 @@ def _noise_findings(noise: dict) -> list[Diagnostic]:
             m, p = f"{est:.3f}", f"{prior:.3f}"
             setting = "--touch-sigma" if g == "touch" else "--robot-repeatability"
             out.append(Diagnostic(
-                f"noise_{g}_mismatch", "warning",
-                f"The {words[g]} scatter {m} mm (1σ per axis), the setting says {p} mm: the "
-                f"solve uses the measured value; correct the setting ({setting}) if it is wrong.",
-                est, {"params": {"measured": m, "setting": p, "flag": setting},
+                f"noise_{g}_mismatch", "warning", "", est,  # rendered from the catalog
+                {"params": {"measured": m, "setting": p, "flag": setting},
                       # the setting's field name (session meta / API / wizard set-up): the
                       # wizard names its set-up field instead of the CLI flag
                       "setting_mm": prior, "setting_field": NOISE_FIELDS[g]}))

@@ -299,3 +299,20 @@ def test_no_hint_is_written_in_english_beside_the_catalog():
              for line in _english_hints(ast.parse(p.read_text(encoding="utf-8")))]
     assert not found, f"English hints without a code: {found}"
     assert _english_hints(ast.parse('raise X(message_code="a", hint="do this")')) == [1]
+
+
+def test_no_finding_writes_its_english_beside_the_catalog():
+    """A ``Diagnostic`` (a solve finding) is rendered from its code and params: its message
+    argument stays empty, so the English is written once, in the catalog."""
+    found = []
+    for p in SOURCES:
+        for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
+            f = node.func if isinstance(node, ast.Call) else None
+            if getattr(f, "id", getattr(f, "attr", None)) != "Diagnostic":
+                continue
+            msg = node.args[2] if len(node.args) > 2 else next(
+                (k.value for k in node.keywords if k.arg == "message"), None)
+            if isinstance(msg, ast.JoinedStr) or (
+                    isinstance(msg, ast.Constant) and isinstance(msg.value, str) and msg.value):
+                found.append(f"{p.relative_to(ROOT)}:{node.lineno}")
+    assert not found, f"findings with their English beside the catalog code: {found}"

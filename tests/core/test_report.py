@@ -324,3 +324,23 @@ def test_report_in_chinese_has_no_english_words_left(solved, report_html, report
         assert "estimated" not in text and "prior" not in text
     assert catalog.render("report_noise_source_prior", lang="zh-CN") in zh_mixed
     assert "机器人 0.01 mm" in zh_mixed
+
+
+def test_a_noise_setting_finding_names_the_setting_for_every_surface():
+    """In the report the noise warning names the session field, the CLI flag and the wizard's
+    field, in the report's language — not the CLI flag alone."""
+    from calib_core import report
+    from calib_core.solve import _noise_findings
+
+    noise = {"prior": {"touch_mm": 0.02, "robot_mm": 0.01}, "touch_mm": 0.09, "robot_mm": 0.01,
+             "source": {"touch": "estimated", "robot": "estimated"}}
+    (d,) = _noise_findings(noise)
+    assert "--touch-sigma" in d.message  # the CLI's sentence
+    en = report._diagnostic_text(d)
+    assert "touch_sigma_mm" in en and "--touch-sigma" in en and "Touch accuracy" in en
+    token = report._LANG.set("zh-CN")
+    try:
+        zh = report._diagnostic_text(d)
+    finally:
+        report._LANG.reset(token)
+    assert "触碰精度" in zh and "setting" not in zh
