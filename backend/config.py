@@ -22,6 +22,15 @@ SOURCES: tuple[str, ...] = ("sim", "folder", "upload")
 MB = 1024 * 1024
 
 
+
+#: the numeric limits a server may be started with: (lowest, highest) allowed, inclusive (NaN
+#: fails both comparisons, so it is refused too); units as in the field names (s, bytes/s)
+_RANGES = {
+    "header_timeout_s": (0.1, 3600.0), "body_idle_timeout_s": (0.1, 3600.0),
+    "body_min_rate_bps": (1.0, 1e12), "max_concurrent_uploads": (1, 1024),
+    "upload_rate_per_s": (0.0, 1e6), "upload_burst": (1, 1_000_000),
+    "import_share": (0.0, 1.0), "import_burst_s": (0.0, 86400.0),
+}
 @dataclass(frozen=True)
 class Settings:
     """Everything the app needs to start. Sizes in bytes, lengths in mm."""
@@ -107,6 +116,11 @@ class Settings:
         if not 0 <= int(self.port) <= 65535:
             raise InvalidValueError(message_code="err_setting_port",
                                     params={"port": str(self.port)}, field="port")
+        for name, (lo, hi) in _RANGES.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
+                raise InvalidValueError(message_code="err_setting_range", field=name, params={
+                    "name": name, "lo": f"{lo:g}", "hi": f"{hi:g}", "value": repr(v)})
 
     @classmethod
     def from_env(cls, **overrides) -> Settings:

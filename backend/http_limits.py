@@ -129,7 +129,8 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         self._head_timer = None
         self._head_bytes = 0
         self._lingering = False
-        self._linger_timers: list = []
+        self._linger_deadline = None  # closes after linger_s in all
+        self._linger_idle = None  # closes after linger_idle_s without a byte (or resumes)
         self._arm_head()
 
     def _linger(self) -> bool:
@@ -137,23 +138,27 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
         connection should simply close."""
         cycle = getattr(self, "cycle", None)
         raw = self._raw_transport
-        if (self._lingering or cycle is None or not cycle.more_body
-                or not large_body(cycle.scope) or cycle.scope.get(HARD_CLOSE)
-                or raw.is_closing() or not raw.can_write_eof()):
-            return self._lingering
+        if self._lingering:
+            return True
+        if (cycle is None or not cycle.more_body or not large_body(cycle.scope)
+                or cycle.scope.get(HARD_CLOSE) or raw.is_closing() or not raw.can_write_eof()):
+            return False
+        cls = type(self)
+        if cls._drain is None:
+            cls._drain = _DrainBudget(cls.drain_bytes_per_s)
         self._lingering = True
         self._disarm_head()
         raw.write_eof()  # the answer, then FIN: the client reads it to EOF
         raw.resume_reading()  # uvicorn may have paused reading at its high-water mark
-        self._linger_timers = [self.loop.call_later(self.linger_s, raw.close),
-                               self.loop.call_later(self.linger_idle_s, raw.close)]
+        self._linger_deadline = self.loop.call_later(self.linger_s, raw.close)
+        self._linger_idle = self.loop.call_later(self.linger_idle_s, raw.close)
         return True
 
     def _drain_resume(self) -> None:
         raw = self._raw_transport
         if not raw.is_closing():
             raw.resume_reading()
-            self._linger_timers[1] = self.loop.call_later(self.linger_idle_s, raw.close)
+            self._linger_idle = self.loop.call_later(self.linger_idle_s, raw.close)
 
     def eof_received(self) -> bool | None:
         if self._lingering:  # the client is done sending: nothing left to discard
@@ -190,17 +195,14 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
 
     def data_received(self, data: bytes) -> None:
         if self._lingering:  # the rest of a refused body: discarded, the idle timer re-armed
-            self._linger_timers[1].cancel()
-            cls = type(self)
-            if cls._drain is None:
-                cls._drain = _DrainBudget(cls.drain_bytes_per_s)
-            pause = cls._drain.spend(self.loop.time(), len(data))
+            self._linger_idle.cancel()
+            pause = type(self)._drain.spend(self.loop.time(), len(data))
             if pause:
                 self._raw_transport.pause_reading()
-                self._linger_timers[1] = self.loop.call_later(pause, self._drain_resume)
+                self._linger_idle = self.loop.call_later(pause, self._drain_resume)
             else:
-                self._linger_timers[1] = self.loop.call_later(self.linger_idle_s,
-                                                              self._raw_transport.close)
+                self._linger_idle = self.loop.call_later(self.linger_idle_s,
+                                                         self._raw_transport.close)
             return
         if self._head_timer is not None:
             self._head_bytes += len(data)
@@ -232,8 +234,9 @@ class GuardedHttpToolsProtocol(HttpToolsProtocol):
 
     def connection_lost(self, exc) -> None:
         self._disarm_head()
-        for t in getattr(self, "_linger_timers", ()):
-            t.cancel()
+        for t in (getattr(self, "_linger_deadline", None), getattr(self, "_linger_idle", None)):
+            if t is not None:
+                t.cancel()
         super().connection_lost(exc)
 
 

@@ -60,8 +60,40 @@ def rate_limited(retry_after_s: int, rate_per_s: float, burst: int) -> UploadRat
         retry_after_s=retry_after_s, rate_per_s=rate_per_s, burst=burst)
 
 
+class Buckets:
+    """One bucket per client: it holds up to ``capacity`` and refills at ``rate_per_s``
+    (tokens for the upload rate, seconds for the import time). At most :data:`MAX_CLIENTS`
+    are kept; the full ones (no debt) are dropped first."""
+
+    def __init__(self, capacity: float, rate_per_s: float) -> None:
+        self.capacity = float(capacity)
+        self.rate = rate_per_s
+        self._level: dict[str, tuple[float, float]] = {}  # client → (level, at monotonic s)
+
+    def __len__(self) -> int:
+        return len(self._level)
+
+    def level(self, client: str, now: float) -> float:
+        """What ``client``'s bucket holds at ``now`` (full for a client not seen yet)."""
+        value, at = self._level.get(client, (self.capacity, now))
+        return min(self.capacity, value + (now - at) * self.rate)
+
+    def set(self, client: str, value: float, now: float) -> None:
+        if len(self._level) >= MAX_CLIENTS and client not in self._level:
+            full = [c for c in self._level if self.level(c, now) >= self.capacity]
+            for c in full or list(self._level)[: len(self._level) // 2]:
+                del self._level[c]
+        self._level[client] = (value, now)
+
+
+#: margin added to an import's Retry-After, s: the bucket is just above 0 when the client
+#: comes back, not just below it
+RETRY_MARGIN_S = 0.5
+
+
 class UploadRate:
-    """ASGI: the per-client token bucket (see the module docstring); ``rate_per_s`` 0: off."""
+    """ASGI: the per-client buckets (see the module docstring); ``rate_per_s`` 0 / ``import_share``
+    0: that limit off."""
 
     def __init__(self, app, *, rate_per_s: float = 2.0, burst: int = 10,
                  import_share: float = 0.2, import_burst_s: float = 30.0,
@@ -70,48 +102,29 @@ class UploadRate:
         self.rate = rate_per_s
         self.burst = burst
         self.clock = clock
-        self.buckets: dict[str, tuple[float, float]] = {}  # client → (tokens, at)
+        self.buckets = Buckets(burst, rate_per_s)  # large bodies, tokens
         self.import_share = import_share
-        self.import_burst_s = import_burst_s
-        self.import_buckets: dict[str, tuple[float, float]] = {}  # client → (seconds, at)
+        self.import_buckets = Buckets(import_burst_s, import_share)  # import time, s
 
     def import_wait(self, client: str) -> float:
         """0 if ``client``'s import-time bucket has time left, else the seconds until it has."""
-        now = self.clock()
-        left, at = self.import_buckets.get(client, (self.import_burst_s, now))
-        left = min(self.import_burst_s, left + (now - at) * self.import_share)
-        self.import_buckets[client] = (left, now)
-        return 0.0 if left > 0 else -left / self.import_share + 0.5
+        left = self.import_buckets.level(client, self.clock())
+        return 0.0 if left > 0 else -left / self.import_share + RETRY_MARGIN_S
 
     def charge_import(self, client: str, seconds: float) -> None:
         """Take an import's duration from ``client``'s import-time bucket (it may go below 0)."""
         now = self.clock()
-        left, at = self.import_buckets.get(client, (self.import_burst_s, now))
-        left = min(self.import_burst_s, left + (now - at) * self.import_share)
-        self.import_buckets[client] = (left - seconds, now)
-        if len(self.import_buckets) > MAX_CLIENTS:  # drop the full ones: they hold no debt
-            for c in [c for c, (t, a) in self.import_buckets.items()
-                      if t + (now - a) * self.import_share >= self.import_burst_s]:
-                del self.import_buckets[c]
+        self.import_buckets.set(client, self.import_buckets.level(client, now) - seconds, now)
 
     def take(self, client: str) -> float:
         """Spend a token of ``client``; 0 if it had one, else the seconds until it will."""
         now = self.clock()
-        tokens, at = self.buckets.get(client, (float(self.burst), now))
-        tokens = min(float(self.burst), tokens + (now - at) * self.rate)
+        tokens = self.buckets.level(client, now)
         if tokens < 1.0:
-            self.buckets[client] = (tokens, now)
+            self.buckets.set(client, tokens, now)
             return (1.0 - tokens) / self.rate
-        if len(self.buckets) >= MAX_CLIENTS and client not in self.buckets:
-            self._prune(now)
-        self.buckets[client] = (tokens - 1.0, now)
+        self.buckets.set(client, tokens - 1.0, now)
         return 0.0
-
-    def _prune(self, now: float) -> None:
-        full = [c for c, (t, at) in self.buckets.items()
-                if t + (now - at) * self.rate >= self.burst]
-        for c in full or list(self.buckets)[: len(self.buckets) // 2]:
-            del self.buckets[c]
 
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope.get("method") not in ("POST", "PUT"):

@@ -95,3 +95,15 @@ def test_a_client_importing_all_the_time_gets_429_import_rate_limited(tmp_path, 
         assert int(r.headers["retry-after"]) >= 1 and r.headers["connection"] == "close"
         assert "1 %" in body["message"] and body["hint_items"][0]["code"] == "hint_upload_rate"
         assert len(c.get(f"{API}/sessions").json()) == n
+
+
+@pytest.mark.parametrize("field,value", [
+    ("import_share", float("nan")), ("import_share", 1.5), ("upload_rate_per_s", -1.0),
+    ("upload_burst", True), ("header_timeout_s", float("inf")), ("max_concurrent_uploads", 0)])
+def test_server_limits_out_of_range_are_refused_with_the_setting_named(tmp_path, field, value):
+    from backend.config import Settings
+    from calib_core.errors import InvalidValueError
+
+    with pytest.raises(InvalidValueError) as e:
+        Settings(data_dir=tmp_path, **{field: value})
+    assert e.value.message_code == "err_setting_range" and field in str(e.value)
