@@ -5,10 +5,14 @@ touching the capture's random stream, calib_core.simulate.SimRig.preview_image);
 upload source has no live image, and :meth:`CameraPreview.frame` says so with a coded refusal.
 
 CPU is bounded: one render at a time (a lock), the last frame cached per (TCP, board pose), and
-at most one new render per :data:`MIN_INTERVAL_S` — a poll that comes sooner gets the cached
-frame, whatever the TCP. One render + detection takes ~0.19 s of CPU (728×544, measured), so the
-preview costs at most ~20 % of a core while the gantry moves, and nothing while it stands
-still (however many pages poll).
+after a render of d CPU seconds the next one starts no sooner than d·(1/:data:`CPU_SHARE` − 1)
+later (at least :data:`MIN_GAP_S`): rendering takes at most that share of one core while the
+gantry moves, and nothing while it stands still (however many pages poll). One render + detection is ~0.19 s of CPU
+(728×544, measured), so a moving gantry gets a new frame every ~0.5 s.
+
+A poll that comes sooner gets the cached frame; :meth:`CameraPreview.due_in_s` says how long
+until a fresh one may be rendered, so the route can hold the poll until then (no second round
+trip, and the frame it answers shows the latest TCP: benchmarks/preview_lag.py).
 """
 
 from __future__ import annotations
@@ -27,8 +31,10 @@ from calib_core.messages import sentence
 
 from .errors import Conflict
 
-#: a new render at most this often (s); sooner polls get the cached frame
-MIN_INTERVAL_S = 1.0
+#: the share of one core the preview may render with while the gantry moves
+CPU_SHARE = 0.4
+#: the shortest pause between two renders (s), however fast a render was
+MIN_GAP_S = 0.1
 JPEG_QUALITY = 80
 
 
@@ -47,13 +53,15 @@ class Frame:
 class CameraPreview:
     """Preview frames of the server's camera source (``sim`` only)."""
 
-    def __init__(self, rig, source: str, min_interval_s: float = MIN_INTERVAL_S) -> None:
+    def __init__(self, rig, source: str, cpu_share: float = CPU_SHARE,
+                 min_gap_s: float = MIN_GAP_S) -> None:
         self.rig = rig  # backend.sim_rig.SimulatedRig, or None
         self.source = source
-        self.min_interval_s = float(min_interval_s)
+        self.cpu_share = float(cpu_share)
+        self.min_gap_s = float(min_gap_s)
         self._lock = threading.Lock()
         self._frame: Frame | None = None
-        self._last_render = 0.0  # time.monotonic()
+        self._next_render = 0.0  # time.monotonic() from which a new render may start
         self.renders = 0  # how many images were rendered (tests, /health)
 
     @property
@@ -66,21 +74,37 @@ class CameraPreview:
         digest = hashlib.sha1(repr(tcp).encode() + pose).hexdigest()[:16]
         return digest, tcp
 
-    def frame(self) -> Frame:
-        """The frame for the gantry's current TCP (rendered now, or cached; see the module)."""
+    def _check_available(self) -> None:
         if not self.available:
             raise Conflict(
                 code="preview_unavailable", source=self.source,
                 message_code="err_preview_unavailable", params={"source": self.source},
                 hint_items=[sentence("hint_preview_capture")])
+
+    def due_in_s(self) -> float:
+        """Seconds until :meth:`frame` would render the current TCP: 0 when the cached frame
+        shows it already, or a render may start now (no lock: a hint, never a wait on one)."""
+        self._check_available()
+        f = self._frame
+        if f is None or f.etag == self._key()[0]:
+            return 0.0
+        return max(0.0, self._next_render - time.monotonic())
+
+    def frame(self) -> Frame:
+        """The frame for the gantry's current TCP (rendered now, or cached; see the module)."""
+        self._check_available()
         with self._lock:  # one render at a time; the others wait and take its frame
             etag, tcp = self._key()
             f = self._frame
-            if f is not None and (f.etag == etag or
-                                  time.monotonic() - self._last_render < self.min_interval_s):
+            if f is not None and (f.etag == etag or time.monotonic() < self._next_render):
                 return f
+            cpu0 = time.thread_time()
             self._frame = self._render(etag, tcp)
-            self._last_render = time.monotonic()
+            # the pause that keeps rendering at cpu_share of a core: d·(1/share − 1), d in CPU
+            # seconds (on a busy machine the render's wall time also counts others' work)
+            d = time.thread_time() - cpu0
+            gap = d * (1.0 / self.cpu_share - 1.0) if self.cpu_share > 0 else 0.0
+            self._next_render = time.monotonic() + max(self.min_gap_s, gap)
             return self._frame
 
     def _render(self, etag: str, tcp) -> Frame:

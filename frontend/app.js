@@ -311,8 +311,8 @@ function connectEvents() {
   };
   es.addEventListener("session", onSession);
   es.addEventListener("calibration", (e) => { onSession(e); if (S.view === "history") History.render(); });
-  es.addEventListener("robot_tcp", (e) => { const ev = JSON.parse(e.data); S.robotTcp = ev; updateLiveTcp(); });
-  es.addEventListener("sim", () => refreshLive());
+  es.addEventListener("robot_tcp", (e) => { const ev = JSON.parse(e.data); S.robotTcp = ev; updateLiveTcp(); previewMoved(); });
+  es.addEventListener("sim", () => { previewMoved(); refreshLive(); });
   // the PLC path: a station captured on arrival (or refused) while the operator watches
   es.addEventListener("plc", (e) => {
     const ev = JSON.parse(e.data);
@@ -643,10 +643,21 @@ function renderCapture(phase) {
 }
 
 // ------------------------------------------------------------------ live preview
-// GET /camera/preview.jpg while a capture step is on screen, ~1 Hz, one request at a time,
-// If-None-Match so a still gantry costs a 304 (the server renders at most 2/s, backend/preview.py)
+// GET /camera/preview.jpg while a capture step is on screen, one request at a time. A TCP push
+// or a simulator move (the event stream) sends the next request at once — the server holds it
+// until its paced renderer may draw the new TCP (backend/preview.py) — so the view follows a
+// moving gantry within ~0.5 s; standing still, a poll every PREVIEW_MS with If-None-Match
+// costs a 304.
 const PREVIEW_MS = 1000;
-S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, loop: false };
+const PREVIEW_MIN_GAP_MS = 50; // between two requests, whatever wakes the loop
+S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, loop: false, inflight: false, moved: false, timer: null };
+
+/** The gantry moved (a robot_tcp or sim event): fetch the view now if the loop is waiting. */
+function previewMoved() {
+  const p = S.preview;
+  p.moved = true;
+  if (p.loop && !p.inflight && p.timer) { clearTimeout(p.timer); p.timer = setTimeout(tickPreview, PREVIEW_MIN_GAP_MS); }
+}
 
 function previewHtml() {
   if (!S.health) return "";
@@ -676,7 +687,10 @@ function schedulePreview() {
 
 async function tickPreview() {
   const p = S.preview;
+  p.timer = null;
   if (!previewWanted()) { p.loop = false; return; }
+  p.inflight = true;
+  p.moved = false; // a move reported from now on asks for one more frame
   try {
     const r = await fetch(`${Api.base}/camera/preview.jpg`, { cache: "no-store", headers: p.etag ? { "If-None-Match": p.etag } : {} });
     if (r.status === 200) {
@@ -695,7 +709,8 @@ async function tickPreview() {
     const txt = $("#preview-text");
     if (txt) txt.textContent = previewText();
   } catch (e) { /* the live dot shows a lost server; the preview just pauses */ }
-  setTimeout(tickPreview, PREVIEW_MS);
+  p.inflight = false;
+  p.timer = setTimeout(tickPreview, p.moved ? PREVIEW_MIN_GAP_MS : PREVIEW_MS);
 }
 
 /** The simulator's own controls: jog the gantry, put the rig back. */

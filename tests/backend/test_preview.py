@@ -4,6 +4,8 @@ rig's capture stream untouched; other sources say they have none."""
 
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 
@@ -33,7 +35,7 @@ def test_sim_preview_shows_the_board_and_follows_the_gantry(tmp_path):
         etag = r.headers["etag"]
         assert c.get(URL, headers={"If-None-Match": etag}).status_code == 304
         preview = c.app.state.preview
-        preview.min_interval_s = 0.0
+        preview.min_gap_s, preview.cpu_share = 0.0, 1.0
         # far away: the board is out of view, nothing found, a new frame
         c.post(f"{API}/sim/jog", json={"tcp": [centre[0] + 400, centre[1], centre[2]]})
         r2 = c.get(URL, headers={"If-None-Match": etag})
@@ -44,11 +46,13 @@ def test_sim_preview_shows_the_board_and_follows_the_gantry(tmp_path):
 def test_renders_are_bounded_and_captures_unchanged(tmp_path):
     rig = SimulatedRig(seed=3)
     twin = SimulatedRig(seed=3)
-    preview = CameraPreview(rig, "sim", min_interval_s=60.0)
+    preview = CameraPreview(rig, "sim", min_gap_s=60.0)
     f1 = preview.frame()
-    rig.jog(rig.tcp + np.array([5.0, 0, 0]))  # moved, but within the interval: the cached frame
+    rig.jog(rig.tcp + np.array([5.0, 0, 0]))  # moved, but within the gap: the cached frame
     assert preview.frame() is f1 and preview.renders == 1
-    preview.min_interval_s = 0.0
+    assert 59.0 < preview.due_in_s() <= 60.0  # ... and when the fresh one may be rendered
+    preview.min_gap_s, preview.cpu_share = 0.0, 1.0
+    preview._next_render = 0.0
     assert preview.frame().tcp != f1.tcp and preview.renders == 2
     assert preview.frame() is preview.frame() and preview.renders == 2  # still: no render
     # the preview draws no number from the rig's stream: the next capture is the twin's
@@ -64,3 +68,34 @@ def test_other_sources_have_no_preview(tmp_path):
         body = r.json()
         assert body["code"] == "preview_unavailable" and body["source"] == "upload"
         assert body["message_code"] == "err_preview_unavailable"
+
+
+def test_renders_are_paced_to_a_share_of_a_core():
+    """After a render of d s the next waits d·(1/share − 1): at share 0.05, 19·d."""
+    rig = SimulatedRig(seed=1)
+    preview = CameraPreview(rig, "sim", cpu_share=0.05, min_gap_s=0.0)
+    t0 = time.thread_time()
+    preview.frame()
+    d = time.thread_time() - t0  # CPU seconds, as the pacing counts them
+    assert preview.due_in_s() == 0.0  # standing still: the cached frame is the current one
+    rig.jog(rig.tcp + np.array([1.0, 0, 0]))
+    due = preview.due_in_s()
+    assert due <= 19 * d + 1e-3
+    assert due > 19 * 0.05  # a render takes ≥ 0.05 s of CPU (~0.19 s measured)
+
+
+def test_a_poll_while_moving_is_held_for_the_fresh_frame(tmp_path):
+    """The route waits for the paced render instead of answering the old TCP's frame."""
+    with make_client(tmp_path) as c:
+        preview = c.app.state.preview
+        preview.min_gap_s = 1.0
+        centre = c.get(f"{API}/sim").json()["suggested_tcp"]
+        c.post(f"{API}/sim/jog", json={"tcp": centre})
+        c.get(URL)
+        moved = [centre[0] + 2.0, centre[1], centre[2]]
+        c.post(f"{API}/sim/jog", json={"tcp": moved})
+        assert preview.due_in_s() > 0.0  # too soon for a new render ...
+        r = c.get(URL)  # ... yet the answer is the frame at the new TCP
+        assert r.status_code == 200 and preview.renders == 2
+        tcp = [float(x) for x in r.headers["x-preview-tcp"].split(",")]
+        assert np.allclose(tcp, moved, atol=1e-3)
