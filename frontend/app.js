@@ -650,7 +650,7 @@ function renderCapture(phase) {
 // costs a 304.
 const PREVIEW_MS = 1000;
 const PREVIEW_MIN_GAP_MS = 50; // between two requests, whatever wakes the loop
-S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, loop: false, inflight: false, moved: false, timer: null };
+S.preview = { url: null, etag: null, found: null, expected: null, tcp: null, loop: false, inflight: false, moved: false, timer: null, idleMs: PREVIEW_MS };
 
 /** The gantry moved (a robot_tcp or sim event): fetch the view now if the loop is waiting. */
 function previewMoved() {
@@ -710,7 +710,7 @@ async function tickPreview() {
     if (txt) txt.textContent = previewText();
   } catch (e) { /* the live dot shows a lost server; the preview just pauses */ }
   p.inflight = false;
-  p.timer = setTimeout(tickPreview, p.moved ? PREVIEW_MIN_GAP_MS : PREVIEW_MS);
+  p.timer = setTimeout(tickPreview, p.moved ? PREVIEW_MIN_GAP_MS : p.idleMs);
 }
 
 /** The simulator's own controls: jog the gantry, put the rig back. */
