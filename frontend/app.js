@@ -71,6 +71,15 @@ function flaggedCorners(phase) {
 
 function instructionText(s) {
   if (!s) return t("na.setup");
+  // the numbers disagree and the server offers the fix: the action bar's button applies it
+  if (s.next_action && s.next_action.code === "fix_mistake" && s.consistency && s.consistency.fix) return t("na.fix_mistake_first", { fix: say(s.consistency.fix.label) });
+  // a touch step on screen with a flagged corner: the button re-touches it, the sentence says so
+  const shown = shownStep();
+  if (shown === "touch" || shown === "vtouch") {
+    const a = nextAction(s, shown);
+    const bad = flaggedCorners(shown === "touch" ? "calibration" : "verification");
+    if (a.data && bad.includes(a.data.corner)) return t("na.retouch", { corner: a.data.corner });
+  }
   // a flagged corner before the first capture: the action bar's button re-touches it
   const flagged = flaggedCorners("calibration");
   if (currentStep(s) === "capture" && flagged.length && !freshStations(s.stations).length) return t("na.retouch", { corner: flagged[0] });
@@ -183,7 +192,8 @@ function showError(err) {
       if (Array.isArray(body.problems) && body.message_code && I18n.has(`msg.${body.message_code}`)) {
         text += "\n" + body.problems.map((p) => (p.item ? `- ${say(p.item)}` : `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`)).join("\n");
       }
-      message = translated ? `${translated} — ${text}` : text;
+      // the code's title before the sentence, unless the sentence already says it
+      message = translated && !text.includes(translated) ? `${translated} — ${text}` : text;
       if (body.image_url) { // a refused capture: show what the camera saw
         const phase = body.image_url.includes("phase=verification") ? "verification" : "calibration";
         S.failed[phase] = { name: body.station, url: `${body.image_url}&t=${Date.now()}`, body };
@@ -637,7 +647,10 @@ function renderCapture(phase) {
     cont = `<button class="btn" data-action="goto" data-step="solve">${h(t("capture.solve_now", { n: fresh.length }))}</button>`;
   }
   if (phase === "verification" && fresh.length > 0) cont = `<button class="btn" data-action="goto" data-step="verify">${h(t("vcapture.to_verify", { n: fresh.length }))} →</button>`;
-  return `<h2>${h(title)}</h2>${head}${plc}${planErr}
+  // a corner flagged after stations were captured: the touch step asks for it again; say it here
+  const bad = phase === "calibration" ? flaggedCorners("calibration") : [];
+  const badNote = bad.length ? `<div class="note fail-note" data-testid="capture-bad-corner">${h(t("na.retouch", { corner: bad[0] }))} ${actionButton(`retouch:${bad[0]}`)}</div>` : "";
+  return `<h2>${h(title)}</h2>${head}${badNote}${plc}${planErr}
     <div class="actions">${manual}${cont}</div>${live}${failedHtml}${previewHtml()}
     ${result}<div class="station-btns">${btns}</div>${isSim() ? simControls(jog) : ""}${upload}`;
 }
@@ -936,6 +949,7 @@ async function renderSessions() {
 }
 
 function showView(v) {
+  if (v !== S.view) clearError(); // an error of one page is not the next page's
   S.view = v;
   if (v === "sessions") renderSessions();
   if (v === "history") History.render();

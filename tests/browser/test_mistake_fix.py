@@ -25,7 +25,7 @@ def call(url: str, method: str = "GET", body=None):
 def test_mirrored_names_are_named_and_fixed_in_one_click(live_server, make_page, shots):
     page = make_page()
     open_wizard(page, live_server.url)
-    create_session(page)
+    create_session(page, plan="recommended")  # the plan's next station waits behind the fix
     touch_all_on_sim(page)
     sid = page.evaluate("localStorage.getItem('gantrycal.session')")
     api = f"{live_server.url}/api/v1/sessions/{sid}"
@@ -49,6 +49,11 @@ def test_mirrored_names_are_named_and_fixed_in_one_click(live_server, make_page,
     page.wait_for_selector("#mistake-apply")
     assert "Use the corrected names" in page.locator("#mistake-apply").inner_text()
     assert "circle touched as A is the board's C" in page.locator("#mistake-sentence").inner_text()
+    # the instruction says what the next button does (it applies the fix), not the plan's
+    # next station
+    instr = page.locator("#instruction-text").inner_text()
+    assert instr.startswith("The numbers disagree") and "Use the corrected names" in instr, instr
+    assert page.locator("#next-btn").get_attribute("data-next-action") == "fix-mistake"
     shot(page, shots, "mistake-2-fix-offered")
     page.locator("#mistake-apply").click()
     idle(page)
