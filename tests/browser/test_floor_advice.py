@@ -79,3 +79,17 @@ def test_bad_touch_and_board_out_of_view_advice_zh(live_server, make_page, shots
     shot(page, shots, "floor-3-out-of-view")
     page.locator("#nav-offline").click()
     assert box.is_hidden()  # the wizard's refusal is not the offline page's
+
+    # the step bar at 800 px in English: "A–D" is not broken after its dash
+    page.locator("#nav-wizard").click()
+    page.locator("#lang-toggle").click()
+    page.wait_for_function("document.documentElement.lang === 'en'", timeout=TIMEOUT_MS)
+    lines = page.evaluate("""() => ['touch', 'vtouch'].map((st) => {
+        const node = document.querySelector(`.step[data-step=${st}] .step-title`).firstChild;
+        const i = node.textContent.indexOf('A');
+        const r = document.createRange();
+        r.setStart(node, i);
+        r.setEnd(node, node.textContent.length);
+        return new Set(Array.from(r.getClientRects()).map((x) => Math.round(x.top))).size;
+    })""")
+    assert lines == [1, 1], lines
