@@ -58,11 +58,16 @@ def api(base: str, path: str, body=None):
 class PlcPlayer(threading.Thread):
     """Plays the PLC against the server: ask next_move, push its TCP, wait for the capture."""
 
-    def __init__(self, base: str, session_id: str, timeout_s: float = 120.0) -> None:
+    def __init__(self, base: str, session_id: str, timeout_s: float = 120.0,
+                 hold_after: int | None = None) -> None:
         super().__init__(daemon=True)
         self.base, self.sid, self.timeout_s = base, session_id, timeout_s
         self.captured: list[str] = []
         self.error: str | None = None
+        #: after ``hold_after`` captures the PLC waits for ``resume`` (a screenshot of the plan
+        #: half done, however fast the walk is against a loaded test machine)
+        self.hold_after = hold_after
+        self.resume = threading.Event()
 
     def run(self) -> None:
         t0 = time.monotonic()
@@ -82,5 +87,7 @@ class PlcPlayer(threading.Thread):
                         break
                 if not m.get("last_error"):
                     self.captured.append(name)
+                    if len(self.captured) == self.hold_after:
+                        self.resume.wait(self.timeout_s)
         except Exception as e:  # reported by the test
             self.error = repr(e)

@@ -43,6 +43,8 @@ def test_preview_follows_tcp_pushes_without_the_timer(live_server, make_page):
         api(live_server.url, "/robot/tcp", {"tcp": b})  # while a's frame may be on its way
         page.wait_for_function(SHOWN, arg=b, timeout=TIMEOUT_MS)
         assert f"{b[0]:.1f}, {b[1]:.1f}, {b[2]:.1f}" in page.locator("#preview-text").inner_text()
+    # the last push may have come while b's frame was on its way: one more request (a 304)
+    page.wait_for_function("!S.preview.inflight && !S.preview.moved", timeout=TIMEOUT_MS)
     n = page.evaluate(REQUESTS)
     page.wait_for_timeout(1500)  # standing still: no request
     assert page.evaluate(REQUESTS) == n

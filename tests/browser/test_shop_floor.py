@@ -120,7 +120,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
 
     # the PLC plays the plan; the operator only watches
     sid = page.evaluate("S.sessionId")
-    plc = PlcPlayer(plc_server.url, sid, timeout_s=400)
+    plc = PlcPlayer(plc_server.url, sid, timeout_s=400, hold_after=8)  # held for the shot
     plc.start()
     seen, previews = set(), set()
     shot_taken = False
@@ -142,6 +142,7 @@ def test_recommended_plan_driven_by_the_plc(plc_server, make_page, shots, lang):
                 page.wait_for_selector("[data-testid=station-result]", timeout=TIMEOUT_MS)
                 sizes("capture 8/14")
                 save(page, shots, f"22-capture-plan-{tag}", True)
+                plc.resume.set()  # (the PLC waits after 8 captures: the plan is not done yet)
         time.sleep(0.3)
     plc.join()
     assert plc.error is None, plc.error
