@@ -106,6 +106,8 @@ class SessionView:
             "created_at": rec.created_at,
             "updated_at": rec.updated_at,
             "setup": {k: v for k, v in rec.setup.items() if not k.startswith("_")},
+            # what the wizard draws the board from (calib_core.board; not mirrored in JS)
+            "board_geometry": board_of(rec).drawing_geometry(),
             "touches": touches(rec.touches),
             "touch_checks": rec.touch_checks.get("calibration", []),
             "stations": stations(rec.stations, "calibration"),

@@ -1,9 +1,10 @@
-"""Asymmetric circle-grid board: (row, col) → board-frame millimetres, corner names, SVG.
+"""Asymmetric circle-grid board: (row, col) → board-frame millimetres, corner names, outline.
 
 Board frame: origin at circle A = (row 0, col 0), x along a row (increasing col), y along
 increasing row, z out of the printed face (right-handed). OpenCV layout: pattern size
 ``(cols, rows)``, centre (r, c) at ``((2c + r mod 2)·spacing, r·spacing, 0)``, point index
-``r·cols + c`` (the order ``cv2.findCirclesGrid`` returns).
+``r·cols + c`` (the order ``cv2.findCirclesGrid`` returns). :meth:`Board.drawing_geometry`
+is everything a client needs to draw the board (the wizard has no copy of these formulas).
 """
 
 from __future__ import annotations
@@ -106,6 +107,42 @@ class Board:
             float(p[:, 0].max() - p[:, 0].min() + self.diameter_mm),
             float(p[:, 1].max() - p[:, 1].min() + self.diameter_mm),
         )
+
+    @property
+    def quiet_zone_mm(self) -> float:
+        """Blank margin between the circles' edge and the printed outline (one spacing), mm."""
+        return self.spacing_mm
+
+    def outline_mm(self) -> tuple[float, float, float, float]:
+        """The printed sheet's outline (cut line) in the board frame: x_min, y_min, x_max,
+        y_max, mm: the circles' bounding box plus the quiet zone (calib_core/board_print.py)."""
+        p = self.points_mm()
+        m = self.diameter_mm / 2.0 + self.quiet_zone_mm
+        return (float(p[:, 0].min() - m), float(p[:, 1].min() - m),
+                float(p[:, 0].max() + m), float(p[:, 1].max() + m))
+
+    def drawing_geometry(self) -> dict:
+        """What a client draws, in board-frame mm (x along a row, y along the rows, seen from
+        the printed face with z towards the viewer; origin = circle A's centre):
+        ``centres_mm`` [[x, y], ...] in point-index order (the detector's, r·cols + c),
+        ``diameter_mm``, ``corners`` [{name, index, row, col, centre_mm}] in A–D order,
+        ``outline_mm`` {x_min, y_min, x_max, y_max} and ``polarity`` (which of dots and sheet is
+        dark). The solve, the detector and the print use these same numbers."""
+        p = self.points_mm()
+        x0, y0, x1, y1 = self.outline_mm()
+        corners = []
+        for name in CORNER_NAMES:
+            row, col = self.corner_row_col(name)
+            i = self.index(row, col)
+            corners.append({"name": name, "index": i, "row": row, "col": col,
+                            "centre_mm": [float(p[i, 0]), float(p[i, 1])]})
+        return {
+            "centres_mm": [[float(x), float(y)] for x, y in p[:, :2]],
+            "diameter_mm": float(self.diameter_mm),
+            "corners": corners,
+            "outline_mm": {"x_min": x0, "y_min": y0, "x_max": x1, "y_max": y1},
+            "polarity": self.polarity,
+        }
 
     def to_dict(self) -> dict:
         return asdict(self)

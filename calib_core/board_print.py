@@ -108,7 +108,7 @@ class BoardSheet:
 def _layout_need(board: Board) -> tuple[float, float, dict]:
     """Width and height (mm) of board outline plus labels and arrows, and the margins used."""
     w, h = board.extent_mm()
-    q = board.spacing_mm  # quiet zone around the circles (inside the outline)
+    q = board.quiet_zone_mm  # around the circles, inside the outline (Board.outline_mm)
     m = {"quiet": q, "left": 18.0, "right": 10.0, "bottom": 14.0, "top": 4.0}
     return w + 2 * q + m["left"] + m["right"], h + 2 * q + m["top"] + m["bottom"], m
 

@@ -394,14 +394,17 @@ function scrollBox() {
   return work && getComputedStyle(work).overflowY === "auto" ? work : $("#panel");
 }
 
+/** The board a new session takes: the simulated rig's, else the server's default (GET /options). */
+const defaultBoard = () => (S.sim && S.sim.board) || (S.options && S.options.board) || {};
+
 /** The set-up step's "printable board" links follow the board typed in (GET /board). */
 function updateBoardLinks() {
   const links = $$("[data-board-dl]");
   if (!links.length) return;
   const v = (id, d) => { const el = $(`#${id}`); return el && el.value !== "" ? el.value : d; };
-  const board = (S.sim && S.sim.board) || {};
-  const q = { paper: v("board_paper", "A4"), cols: v("board_cols", 4), rows: v("board_rows", 11),
-    spacing_mm: v("board_spacing", 12), diameter_mm: v("board_diameter", 9), polarity: board.polarity || "dark_on_light" };
+  const board = defaultBoard();
+  const q = { paper: v("board_paper", "A4"), cols: v("board_cols", board.cols), rows: v("board_rows", board.rows),
+    spacing_mm: v("board_spacing", board.spacing_mm), diameter_mm: v("board_diameter", board.diameter_mm), polarity: board.polarity };
   links.forEach((a) => {
     const params = new URLSearchParams({ format: a.dataset.boardDl, ...q });
     a.href = `/api/v1/board?${params}`;
@@ -445,7 +448,7 @@ const solveFlag = (name) => ((S.options && S.options.flags) || []).find((f) => f
 // --- set up
 function renderSetup() {
   const s = S.session;
-  const board = (S.sim && S.sim.board) || { cols: 4, rows: 11, spacing_mm: 12, diameter_mm: 9 };
+  const board = defaultBoard();
   const summary = s ? `<div class="card"><h3>${h(t("setup.current"))}</h3><dl class="kv">
       <dt>${h(t("setup.robot_id"))}</dt><dd>${h(s.setup.robot_id)}</dd><dt>${h(t("setup.camera_id"))}</dt><dd>${h(s.setup.camera_id)}</dd>
       <dt>${h(t("setup.operator"))}</dt><dd>${h(s.setup.operator || "—")}</dd><dt>${h(t("setup.tolerance"))}</dt><dd>${num(s.setup.tolerance_mm, 3)} mm</dd>
@@ -520,7 +523,7 @@ function renderTouch(phase) {
         <div class="actions">${simBtn}<button class="btn" data-action="touch-robot" data-phase="${phase}" data-corner="${corner}">${h(t("touch.use_robot"))}</button></div>
         ${typed}` : `<p class="ok-text">✓ ${h(t("touch.all_recorded"))}</p>`;
   return `<h2>${h(title)}</h2>${verdict}${intro}<div class="touch-layout">
-      <div class="board-box">${Board.svg(s.setup.board, { highlight: corner, marks, title: t("touch.board_alt") })}
+      <div class="board-box">${Board.svg(s.board_geometry, { highlight: corner, marks, title: t("touch.board_alt") })}
         ${corner ? `<div class="board-caption">${h(t("touch.board_caption", { corner }))}</div>` : ""}</div>
       <div class="touch-side"><div class="corner-btns">${cornerBtns}</div>
         ${target}${rec}
@@ -716,7 +719,7 @@ function failedResult(s, f) {
   const [w, hgt] = b.image_size || det.image_size || [4, 3];
   const reason = b.params && b.params.reason ? say(b.params.reason) : (det.reason || b.message || "");
   return `<div class="station-result failed" data-testid="failed-capture">
-    <div class="shot" style="aspect-ratio:${w}/${hgt}"><img src="${h(f.url)}" alt="${h(f.name || "")}">${Board.detectionSvg(s.setup.board, det, w, hgt)}</div>
+    <div class="shot" style="aspect-ratio:${w}/${hgt}"><img src="${h(f.url)}" alt="${h(f.name || "")}">${Board.detectionSvg(s.board_geometry, det, w, hgt)}</div>
     <div class="stats"><div class="verdict fail"><span class="verdict-word">✗</span><span>${h(t("capture.refused", { station: f.name || "" }))}</span></div>
       <p>${h(reason)}</p>${det.blob_count != null ? `<p class="muted">${h(t("capture.blobs", { n: det.blob_count }))}</p>` : ""}
       <p class="muted">${h(I18n.sayAll(b.hint_items) || b.hint || "")}</p></div></div>`;
@@ -737,7 +740,7 @@ function stationResult(s, st, phase) {
   const warnings = items.filter((w) => !(w && w.code === "board_near_edge")).map((w) => `<li>⚠ ${h(say(w))}</li>`).join("");
   const url = `${st.image_url}?t=${encodeURIComponent(st.recorded_at)}`;
   return `<div class="station-result ${st.stale ? "stale" : ""}" data-testid="station-result" data-station="${h(st.name)}">
-    <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.setup.board, det, st.width, st.height, holes)}</div>
+    <div class="shot" style="aspect-ratio:${st.width}/${st.height}"><img src="${url}" alt="${h(st.name)}">${Board.detectionSvg(s.board_geometry, det, st.width, st.height, holes)}</div>
     <div class="stats">
       <div class="verdict ${good ? "pass" : "warnv"}" data-testid="capture-verdict"><span class="verdict-word">${good ? "✓" : "⚠"}</span><span>${h(t(good ? "capture.v_good" : "capture.v_check", { station: st.name }))}</span></div>
       <ul class="vchecks">${checks.map(([ok, text]) => `<li class="${ok ? "ok" : "warn"}">${ok ? "✓" : "⚠"} ${h(text)}</li>`).join("")}</ul>
@@ -982,7 +985,7 @@ const actions = {
     const body = {
       robot_id: val("robot_id") || null, camera_id: val("camera_id") || null, operator: val("operator") || null,
       tolerance_mm: Number(val("tolerance_mm")) || null, method: checked("method"), lift: checked("lift"), plan: checked("plan"),
-      board: { cols: Number(val("board_cols")), rows: Number(val("board_rows")), spacing_mm: Number(val("board_spacing")), diameter_mm: Number(val("board_diameter")) },
+      board: { cols: Number(val("board_cols")), rows: Number(val("board_rows")), spacing_mm: Number(val("board_spacing")), diameter_mm: Number(val("board_diameter")), polarity: defaultBoard().polarity },
     };
     for (const k of ["robot_repeatability_mm", "touch_sigma_mm"]) { const v = val(k); if (v !== "") body[k] = Number(v); }
     if (!body.operator) { showError(new Error(t("setup.operator_required"))); $("#operator").focus(); return; }

@@ -1,62 +1,54 @@
 /* Board drawings as inline SVG: the printed circle grid with corners A–D, and detected
- * centres over a captured image. Board frame as in calib_core/board.py: origin at circle A
- * (row 0, col 0), x along a row, y along increasing rows, z out of the printed face — so,
- * looking at the face, x points right and y up. */
+ * centres over a captured image. Everything about the board comes from the server's
+ * ``board_geometry`` (session view; calib_core/board.py Board.drawing_geometry): circle
+ * centres in board-frame mm (point-index order), diameter, which index is each corner, the
+ * printed outline, polarity. No position, corner or spacing formula here. Looking at the
+ * printed face (z towards the viewer), board x points right and board y up. */
 "use strict";
 
 const Board = (() => {
   const NS = "http://www.w3.org/2000/svg";
-
-  function cornerRowCol(board, corner) {
-    return { A: [0, 0], B: [0, board.cols - 1], C: [board.rows - 1, 0],
-             D: [board.rows - 1, board.cols - 1] }[corner];
-  }
-
-  function cornerIndex(board, corner) {
-    const [r, c] = cornerRowCol(board, corner);
-    return r * board.cols + c;
-  }
-
-  function pointMm(board, r, c) {
-    return [(2 * c + (r % 2)) * board.spacing_mm, r * board.spacing_mm];
-  }
+  // the outline's longer side in SVG units: the CSS sizes labels, rings and strokes in these
+  // units, so every board (2×2 to 64×64, any spacing) draws at the same visual scale
+  const VIEW = 150;
+  const LABEL_GAP = 10; // corner letter beside its circle, outside the outline (SVG units)
+  const PAD = 22; // room around the outline for the letters and the axis labels
 
   function esc(s) {
     return String(s).replace(/[&<>"]/g, (ch) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[ch]);
   }
 
-  /** SVG markup of the board; ``marks`` = {A: "ok"|"warn"|"stale"|"todo"}, ``highlight`` a corner. */
-  function svg(board, { highlight = null, marks = {}, title = "" } = {}) {
-    const s = board.spacing_mm, d = board.diameter_mm;
-    const w = (2 * (board.cols - 1) + 1) * s, h = (board.rows - 1) * s;
-    const pad = 3 * s;
-    // y up on the face: screen y = h − board y
-    const X = (x) => x + pad, Y = (y) => h - y + pad;
-    const dark = board.polarity !== "light_on_dark";
+  /** SVG markup of the board ``g`` (board_geometry); ``marks`` = {A: "ok"|"warn"|"stale"|"todo"},
+   * ``highlight`` a corner. */
+  function svg(g, { highlight = null, marks = {}, title = "" } = {}) {
+    const o = g.outline_mm;
+    const k = VIEW / Math.max(o.x_max - o.x_min, o.y_max - o.y_min); // SVG units per mm
+    const w = (o.x_max - o.x_min) * k, hgt = (o.y_max - o.y_min) * k;
+    // board mm → SVG: x right, y up on the face (screen y down)
+    const X = (x) => PAD + (x - o.x_min) * k, Y = (y) => PAD + (o.y_max - y) * k;
+    const r = (g.diameter_mm / 2) * k;
+    const dark = g.polarity !== "light_on_dark";
+    const inv = dark ? "" : " inverse";
     const parts = [];
-    parts.push(`<svg xmlns="${NS}" class="board-svg" viewBox="0 0 ${w + 2 * pad} ${h + 2 * pad}" role="img" aria-label="${esc(title)}">`);
-    parts.push(`<rect x="${pad - 1.2 * s}" y="${pad - 1.2 * s}" width="${w + 2.4 * s}" height="${h + 2.4 * s}" rx="3" class="board-sheet ${dark ? "" : "inverse"}"/>`);
-    for (let r = 0; r < board.rows; r++) {
-      for (let c = 0; c < board.cols; c++) {
-        const [x, y] = pointMm(board, r, c);
-        parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${d / 2}" class="board-dot ${dark ? "" : "inverse"}"/>`);
-      }
+    parts.push(`<svg xmlns="${NS}" class="board-svg" viewBox="0 0 ${w + 2 * PAD} ${hgt + 2 * PAD}" role="img" aria-label="${esc(title)}">`);
+    parts.push(`<rect x="${PAD}" y="${PAD}" width="${w}" height="${hgt}" rx="3" class="board-sheet${inv}"/>`);
+    g.centres_mm.forEach(([x, y], i) => {
+      parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${r}" class="board-dot${inv}" data-index="${i}"/>`);
+    });
+    const midX = (o.x_min + o.x_max) / 2;
+    for (const c of g.corners) {
+      const [x, y] = c.centre_mm;
+      const k0 = c.name, mark = marks[k0] || "todo", hi = highlight === k0;
+      // the letter beside its circle's row, outside the outline on the corner's side
+      const left = x < midX;
+      const lx = left ? PAD - LABEL_GAP : PAD + w + LABEL_GAP;
+      if (hi) parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${Math.max(2 * r, 7)}" class="corner-pulse"/>`);
+      parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${r + 1.6}" class="corner-ring ${mark}${hi ? " hi" : ""}" data-corner="${k0}" data-index="${c.index}"/>`);
+      parts.push(`<text x="${lx}" y="${Y(y)}" class="corner-label ${mark}${hi ? " hi" : ""}" text-anchor="middle" dominant-baseline="middle" data-corner-label="${k0}">${k0}</text>`);
     }
-    for (const k of ["A", "B", "C", "D"]) {
-      const [r, c] = cornerRowCol(board, k);
-      const [x, y] = pointMm(board, r, c);
-      const mark = marks[k] || "todo";
-      const hi = highlight === k;
-      // label outside the grid, on the side of its corner
-      const lx = X(x) + (c === 0 ? -1.9 * s : 1.9 * s);
-      const ly = Y(y) + (r === 0 ? 1.9 * s : -1.6 * s);
-      if (hi) parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${d}" class="corner-pulse"/>`);
-      parts.push(`<circle cx="${X(x)}" cy="${Y(y)}" r="${d / 2 + 1.6}" class="corner-ring ${mark}${hi ? " hi" : ""}" data-corner="${k}"/>`);
-      parts.push(`<text x="${lx}" y="${ly}" class="corner-label ${mark}${hi ? " hi" : ""}" text-anchor="middle" dominant-baseline="middle">${k}</text>`);
-    }
-    // origin arrows at A: +x right, +y up
+    // the board frame's origin (circle A's centre): +x right, +y up
     const [ax, ay] = [X(0), Y(0)];
-    const L = 2.2 * s;
+    const L = Math.min(26, 0.45 * Math.min(w, hgt));
     parts.push(`<g class="axis"><line x1="${ax}" y1="${ay}" x2="${ax + L}" y2="${ay}"/><path d="M${ax + L} ${ay} l-3 -2 v4 z"/>`
       + `<text x="${ax + L + 3}" y="${ay + 1}" dominant-baseline="middle">x</text></g>`);
     parts.push(`<g class="axis"><line x1="${ax}" y1="${ay}" x2="${ax}" y2="${ay - L}"/><path d="M${ax} ${ay - L} l-2 3 h4 z"/>`
@@ -65,13 +57,14 @@ const Board = (() => {
     return parts.join("");
   }
 
-  /** SVG overlay (image pixel coordinates) of detected centres, corners labelled; ``holes``
-   * (indices) are circles found in the image without a valid 3D point: drawn red, dashed. */
-  function detectionSvg(board, detection, width, height, holes = []) {
+  /** SVG overlay (image pixel coordinates) of detected centres, corners labelled from ``g``
+   * (board_geometry); ``holes`` (indices) are circles found in the image without a valid 3D
+   * point: drawn red, dashed. */
+  function detectionSvg(g, detection, width, height, holes = []) {
     const parts = [`<svg xmlns="${NS}" class="det-svg" viewBox="0 0 ${width} ${height}" preserveAspectRatio="none">`];
     const pts = (detection && detection.centres_px) || [];
     const corner = {};
-    for (const k of ["A", "B", "C", "D"]) corner[cornerIndex(board, k)] = k;
+    for (const c of (g && g.corners) || []) corner[c.index] = c.name;
     const r = Math.max(3, (detection && detection.diameter_px ? detection.diameter_px / 2 : 6));
     const hole = new Set(holes || []);
     pts.forEach((p, i) => {
@@ -86,5 +79,5 @@ const Board = (() => {
     return parts.join("");
   }
 
-  return { svg, detectionSvg, cornerIndex, cornerRowCol };
+  return { svg, detectionSvg };
 })();

@@ -7,7 +7,7 @@ from fastapi import APIRouter, Query
 from pydantic import BaseModel, Field
 
 from calib_core import catalog
-from calib_core.board import CORNER_NAMES
+from calib_core.board import CORNER_NAMES, Board
 from calib_core.exports import EXPORT_FORMATS, RIGID_ONLY_FORMATS
 from calib_core.options import (
     CHOICES,
@@ -62,6 +62,8 @@ class OptionsOut(BaseModel):
     suggested_move_mm: float = Field(description="the paper's PX/PY move from P0, mm")
     steps: list[str] = Field(
         description="the wizard's steps in order (status per session: GET /sessions/{id} steps)")
+    board: dict = Field(description="the board a session takes when none is given and no "
+                        "simulated rig names one (calib_core.board.Board())")
 
 
 def _label(code: str, lang: str) -> str:
@@ -85,5 +87,5 @@ def options(lang: str = Query("en", description="en or zh-CN (others: en)")) -> 
         export_formats=list(EXPORT_FORMATS), rigid_only_formats=list(RIGID_ONLY_FORMATS),
         corners=list(CORNER_NAMES), required_stations=list(PAPER_STATIONS),
         verification_stations=list(VERIFICATION_STATIONS), suggested_move_mm=DEFAULT_STEP_MM,
-        steps=list(STEPS),
+        steps=list(STEPS), board=Board().to_dict(),
     )
