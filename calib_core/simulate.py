@@ -509,8 +509,8 @@ class SimRig:
         self._centres_board = self.board.points_mm()
         self._centre_board = _board_centre_mm(self.board)
         ext_x, ext_y = self.board.extent_mm()
-        # finite board: circles' bounding box plus one spacing of margin
-        self._half_rect = 0.5 * np.array([ext_x, ext_y]) + self.board.spacing_mm
+        # finite board: circles' bounding box plus the quiet zone (the printed outline)
+        self._half_rect = 0.5 * np.array([ext_x, ext_y]) + self.board.quiet_zone_mm
         self._scale = 1.0 + self.config.sensor_scale_ppm * 1e-6
         self._rays()
         # working distance kept by tcp_centred(): that of the start TCP to the start board
