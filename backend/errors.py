@@ -149,16 +149,7 @@ def install(app: FastAPI) -> None:
     async def _store_unavailable(request: Request, exc: StoreUnavailable):
         log.warning("store unavailable on %s %s: %s", request.method, request.url.path,
                     exc.reason)
-        where = exc.where or "the database"
-        code, hint_code = (
-            ("err_store_outcome_unknown", "hint_store_reload_check") if exc.outcome_unknown
-            else ("err_store_unavailable", "hint_store_retry"))
-        body = error_body("store_unavailable", reason=exc.reason, store=where,
-                          outcome_unknown=exc.outcome_unknown,
-                          retry_after_s=exc.retry_after_s, message_code=code,
-                          params={"store": where, "reason": exc.reason},
-                          hint_items=[sentence(hint_code, seconds=str(exc.retry_after_s))])
-        return _json(503, body, {"Retry-After": str(exc.retry_after_s)})
+        return _json(503, store_unavailable_body(exc), {"Retry-After": str(exc.retry_after_s)})
 
     @app.exception_handler(BlobMissing)
     async def _blob_missing(request: Request, exc: BlobMissing):
@@ -299,6 +290,19 @@ def _jsonable(d: dict) -> dict:
     return jsonable(d)
 
 
+def store_unavailable_body(exc: StoreUnavailable) -> dict[str, Any]:
+    """The 503 ``store_unavailable`` body (REST and the OPC UA methods answer the same)."""
+    where = exc.where or "the database"
+    code, hint_code = (
+        ("err_store_outcome_unknown", "hint_store_reload_check") if exc.outcome_unknown
+        else ("err_store_unavailable", "hint_store_retry"))
+    return error_body("store_unavailable", reason=exc.reason, store=where,
+                      outcome_unknown=exc.outcome_unknown,
+                      retry_after_s=exc.retry_after_s, message_code=code,
+                      params={"store": where, "reason": exc.reason},
+                      hint_items=[sentence(hint_code, seconds=str(exc.retry_after_s))])
+
+
 def describe(exc: BaseException) -> tuple[int, dict[str, Any]] | None:
     """(HTTP status, body) the handlers above answer for an expected refusal; None for
     anything else (a 500). For callers outside HTTP that answer the same code and sentence
@@ -307,6 +311,8 @@ def describe(exc: BaseException) -> tuple[int, dict[str, Any]] | None:
 
     if isinstance(exc, ApiError):
         return exc.status, exc.to_dict()
+    if isinstance(exc, StoreUnavailable):
+        return 503, store_unavailable_body(exc)
     if isinstance(exc, InvalidTransition):
         body = exc.to_dict()
         body.update(getattr(exc, "session_fields", None) or {})

@@ -62,7 +62,7 @@ class MethodSpec:
 COMMON_OUTPUTS = (
     Arg("Status", "StatusCode", "Good, or BadInvalidArgument (422), BadInvalidState (409, "
         "412), BadNotFound (404), BadRequestTooLarge (413), BadUserAccessDenied (401/403), "
-        "BadInternalError (500)"),
+        "BadResourceUnavailable (503), BadInternalError (500)"),
     Arg("HttpStatus", "Int32", "the status the REST API answers for the same request"),
     Arg("Code", "String", "ok, or the REST error code (invalid_transition, invalid_input, "
         "invalid_request, grid_not_found, ...)"),

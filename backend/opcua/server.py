@@ -47,6 +47,7 @@ from calib_core.errors import CalibError, InvalidValueError
 from ..config import Settings
 from ..errors import NotFound
 from ..service import Service
+from ..store import StoreUnavailable
 from . import methods, moves, nodes
 
 log = logging.getLogger("gantrycal.backend.opcua")
@@ -436,6 +437,8 @@ class OpcUaServer:
             self._dirty.clear()
             try:
                 await self.sync()
+            except StoreUnavailable as e:  # the next change retries
+                log.warning("OPC UA: variables not refreshed, the store is down: %s", e.reason)
             except Exception:  # the next change retries; never take the server down
                 log.exception("OPC UA: refreshing the variables failed")
 
@@ -458,8 +461,21 @@ class OpcUaServer:
                 for c in svc.store.active_calibrations()}
         return values, cals
 
+    def _store_free_values(self) -> dict[str, Any]:
+        """The variables that need no store read: written while the database is down, so a
+        PLC still sees the refusal (``store_unavailable``) in Service.LastErrorCode."""
+        values = nodes.service_values(
+            None, busy=self._busy > 0 or self._capturing, change_count=self._change_count,
+            last_error=self._last_error, auth_required=bool(self.settings.token), tcp=None,
+            robot_id="", station="", stations_planned=0)
+        return {k: values[k] for k in _STORE_FREE}
+
     async def _refresh(self) -> None:
-        values, cals = await asyncio.to_thread(self._read)
+        try:
+            values, cals = await asyncio.to_thread(self._read)
+        except StoreUnavailable:  # keep the last values read; say why the calls are refused
+            await self._write(self._store_free_values())
+            raise
         for pair in cals:
             if pair not in self._pairs:
                 await self._add_pair(*pair)
@@ -467,6 +483,13 @@ class OpcUaServer:
             prefix = nodes.pair_prefix(*pair)
             for k, v in nodes.calibration_values(cals.get(pair)).items():
                 values[f"{prefix}.{k}"] = v
+        changed = await self._write(values)
+        if changed and self._evgen is not None:
+            self._evgen.event.Severity = 100
+            await self._evgen.trigger(message=values["Service.NextActionMessage"])
+
+    async def _write(self, values: dict[str, Any]) -> bool:
+        """Write the values that changed; True if one other than the TCP time or Busy did."""
         changed = False
         for name, value in values.items():
             key = _key(value)
@@ -476,9 +499,12 @@ class OpcUaServer:
             await var.write_value(_variant(spec, value))
             self._written[name] = key
             changed = changed or name not in ("Robot.LastTcpTime", "Service.Busy")
-        if changed and self._evgen is not None:
-            self._evgen.event.Severity = 100
-            await self._evgen.trigger(message=values["Service.NextActionMessage"])
+        return changed
+
+
+#: the variables :meth:`OpcUaServer._store_free_values` writes while the database is down
+_STORE_FREE = ("Service.Busy", "Service.ChangeCount", "Service.LastErrorCode",
+               "Service.LastErrorMessage", "Service.AuthRequired")
 
 
 def _now():

@@ -397,3 +397,38 @@ def test_opcua_sentences_have_both_templates():
         cat = wizard_keys(lang)
         assert not [c for c in codes if f"msg.{c}" not in cat], lang
         assert "na.start_session" in cat
+
+
+def test_store_down_answers_503_store_unavailable_and_says_so(tmp_path, monkeypatch):
+    """The database gone mid-run (PostgreSQL store, here simulated on SQLite's reads): a
+    method answers what REST answers — 503 store_unavailable, BadResourceUnavailable — not
+    500 internal_error, and Service.LastErrorCode says it although no session can be read."""
+    from backend.store import StoreUnavailable
+
+    with opcua_app(tmp_path) as (c, url):
+        store = c.app.state.opcua.svc.store
+
+        def down(*a, **k):
+            raise StoreUnavailable("connection refused", where="postgresql://db/gantrycal")
+
+        async def calls():
+            client, plc = await connect(url)
+            try:
+                sid = (await plc.ok("StartSession", "", "", "bo", 0.0, ""))["SessionId"]
+                monkeypatch.setattr(store, "load_session", down)
+                out = await plc.call("NextMove")
+                assert (out["Status"], out["HttpStatus"], out["Code"]) == (
+                    ua.StatusCodes.BadResourceUnavailable, 503, "store_unavailable")
+                rest = c.get(f"{API}/sessions/{sid}")
+                assert rest.status_code == 503 and out["Message"] == rest.json()["message"]
+                assert json.loads(out["Detail"])["retry_after_s"] == 2
+                assert await plc.read("Service.LastErrorCode") == "store_unavailable"
+                assert await plc.read("Session.Id") == sid  # the last values read are kept
+                monkeypatch.undo()  # the database is back: the calls and variables work
+                await plc.ok("RecordTouch", "A", True, ua.Variant([], ua.VariantType.Double))
+                assert await plc.read("Service.LastErrorCode") == ""
+                assert await plc.read("Session.Corner") == "B"
+            finally:
+                await client.disconnect()
+
+        asyncio.run(calls())
