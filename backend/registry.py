@@ -19,7 +19,7 @@ from calib_core.messages import sentence
 from calib_core.outcome import StoredCalibration, stored_outcome
 from calib_core.session import Session
 
-from .errors import Conflict, NotFound
+from .errors import Conflict, NotFound, Unprocessable
 from .events import EventBroker
 from .store import Store
 
@@ -112,6 +112,7 @@ class Registry:
         else:
             d = self.active_calibration(robot_id, camera_id)
             c = self.store.get_calibration(d["id"])
+        _check_pinned_pair(c, robot_id, camera_id)
         m = np.asarray((c.result or {}).get("camera_to_commanded", c.cam2tool), float)
         hit = (c.id, c.robot_id, c.camera_id, m)
         with self._cal_lock:
@@ -154,6 +155,22 @@ def _no_calibration(cal_id, hint: bool = True) -> dict:
     if hint:
         out["hint_items"] = [_HINT_LIST_CALIBRATIONS]
     return out
+
+
+def _check_pinned_pair(c, robot_id, camera_id) -> None:
+    """A pinned calibration (id or name) of another pair than the one named: refused (its map
+    and that robot's TCP would give base points of the wrong camera, with no sign of it)."""
+    if (robot_id is None or robot_id == c.robot_id) and (
+            camera_id is None or camera_id == c.camera_id):
+        return
+    asked_robot = c.robot_id if robot_id is None else robot_id
+    asked_camera = c.camera_id if camera_id is None else camera_id
+    raise Unprocessable(
+        code="calibration_other_pair", calibration_id=c.id, robot_id=c.robot_id,
+        camera_id=c.camera_id, message_code="err_calibration_other_pair",
+        params={"id": str(c.id), "robot": repr(c.robot_id), "camera": repr(c.camera_id),
+                "asked_robot": repr(asked_robot), "asked_camera": repr(asked_camera)},
+        hint_items=[sentence("hint_calibration_other_pair")])
 
 
 def _no_active(robot_id, camera_id) -> dict:

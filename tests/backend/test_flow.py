@@ -106,6 +106,15 @@ def test_whole_flow_on_the_sim_rig(client):
     assert np.allclose(via_route["points_base"], got, rtol=0, atol=1e-9)
     assert {k: v for k, v in via_route.items() if k != "points_base"} == {
         k: v for k, v in by_name.items() if k != "points_base"}
+    # a pinned calibration of another pair than the one named is refused, never applied
+    for pin in ({"calibration_name": "cell-1"}, {"calibration_id": active["id"]}):
+        r = c.post(f"{API}/transform", json={"points": pts_cam.tolist(), "tcp": cap_tcp.tolist(),
+                                             "robot_id": "gantry2", "camera_id": "cam1", **pin})
+        assert r.status_code == 422 and r.json()["code"] == "calibration_other_pair", r.text
+        assert r.json()["robot_id"] == "gantry1" and "'gantry2'" in r.json()["message"]
+    r = c.post(f"{API}/transform", json={"points": pts_cam.tolist(), "tcp": cap_tcp.tolist(),
+                                         "robot_id": "gantry1", "calibration_name": "cell-1"})
+    assert r.status_code == 200 and np.allclose(r.json()["points_base"], got)
 
 
 def test_redo_marks_dependents_stale_and_says_so(upload_client, sim_files):
