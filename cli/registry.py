@@ -15,7 +15,7 @@ from pathlib import Path
 
 from .db import add_store_arguments, check_store_url
 from .errors import EXIT_NEGATIVE, CommandError
-from .say import pad, say
+from .say import pad, say, width
 
 
 def add_parser(sub) -> None:
@@ -52,6 +52,11 @@ def run(args) -> int:
     from backend.store import open_store
 
     check_store_url(args)
+    if not args.store and not (args.data_dir / "gantrycal.sqlite3").is_file():
+        # a typo in --data-dir would otherwise create an empty store and list nothing
+        raise CommandError(message_code="cli_registry_no_store",
+                           params={"path": str(args.data_dir / "gantrycal.sqlite3")},
+                           hint_code="cli_registry_no_store_hint", code="store_not_found")
     target = args.store if args.store else args.data_dir
     st = open_store(target, data_dir=args.data_dir, cell_id=args.cell_id)
     try:
@@ -60,28 +65,29 @@ def run(args) -> int:
         st.close()
 
 
-#: the table's columns: (catalog code of the heading, width, alignment)
+#: the table's columns: (catalog code of the heading, least width, alignment); a column
+#: widens to its longest cell so a long name or id never shifts the columns after it
 _COLUMNS = (("cli_col_id", 5, ">"), ("cli_col_active", 1, "<"), ("cli_col_robot", 12, "<"),
             ("cli_col_camera", 12, "<"), ("cli_col_name", 16, "<"),
             ("cli_col_accepted", 18, "<"), ("cli_col_by", 10, "<"), ("cli_col_cell", 10, "<"),
             ("cli_col_method", 5, "<"), ("cli_col_max", 7, ">"))
 
 
-def _row(cells: list[str]) -> str:
-    return " ".join(pad(c, w, a) for c, (_, w, a) in zip(cells, _COLUMNS, strict=True))
+def _table(rows: list[list[str]]) -> list[str]:
+    """The heading and ``rows`` as aligned lines."""
+    rows = [[say(code) for code, _, _ in _COLUMNS], *rows]
+    widths = [max(w, *(width(r[i]) for r in rows)) for i, (_, w, _) in enumerate(_COLUMNS)]
+    return [" ".join(pad(c, w, a) for c, w, (_, _, a) in zip(r, widths, _COLUMNS, strict=True))
+            .rstrip() for r in rows]
 
 
-def _head() -> str:
-    return _row([say(code) for code, _, _ in _COLUMNS])
-
-
-def _cal_line(c) -> str:
+def _cal_cells(c) -> list[str]:
     v = c.verification or {}
     mx = v.get("max_mm")
     when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(c.accepted_at)) + "Z"
-    return _row([str(c.id), "*" if c.active else " ", c.robot_id, c.camera_id, c.name or "-",
-                 when, c.accepted_by or "-", c.cell_id or "-", c.method,
-                 "-" if mx is None else f"{mx:.3f}"])
+    return [str(c.id), "*" if c.active else " ", c.robot_id, c.camera_id, c.name or "-",
+            when, c.accepted_by or "-", c.cell_id or "-", c.method,
+            "-" if mx is None else f"{mx:.3f}"]
 
 
 def _find(st, ref: str):
@@ -96,9 +102,7 @@ def _registry(st, args) -> int:
         if args.json:
             print(json.dumps([_summary(c) for c in cals], indent=2))
             return 0
-        print(_head())
-        for c in cals:
-            print(_cal_line(c))
+        print("\n".join(_table([_cal_cells(c) for c in cals])))
         if not cals:
             print(say("cli_registry_none"))
         return 0

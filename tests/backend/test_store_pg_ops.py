@@ -138,6 +138,25 @@ def test_registry_commands(kind, tmp_path, request, capsys):
     assert "no calibration 'nope'" in capsys.readouterr().err
 
 
+def test_registry_list_aligns_long_names_and_refuses_a_missing_data_dir(tmp_path, capsys,
+                                                                         monkeypatch):
+    monkeypatch.delenv("GANTRYCAL_STORE", raising=False)
+    st = SqliteStore(tmp_path, cell_id="cell-7")
+    rec = st.create_session(session())
+    st.save_session(rec, 1, {**CAL, "name": "gantry-07-after-the-crash-2026-12"})
+    st.close()
+    capsys.readouterr()
+    assert main(["registry", "list", "--data-dir", str(tmp_path)]) == 0
+    head, line = capsys.readouterr().out.splitlines()
+    # the column after the long name starts where its heading does
+    assert line.index("Z ") - len("2026-12-15 03:00") == head.index("accepted")
+    missing = tmp_path / "typo"
+    assert main(["registry", "list", "--data-dir", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert f"no calibration store at {missing / 'gantrycal.sqlite3'}" in err and "--store" in err
+    assert not missing.exists()  # nothing created
+
+
 # ---------------------------------------------------------------- the database goes away
 def _dead_url() -> str:
     return f"postgresql://gantrycal:hunter2@127.0.0.1:{free_port()}/gantrycal"
