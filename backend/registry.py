@@ -84,14 +84,21 @@ class Registry:
             self._cal_gen += 1
             self._cal_cache.clear()
 
+    def poll_elsewhere(self) -> bool:
+        """True (and the cache dropped) if another process committed to a store without change
+        notifications since the last poll (e.g. `gantrycal registry activate` on SQLite)."""
+        if self.store.changed_elsewhere():
+            self.invalidate()
+            return True
+        return False
+
     def transform_calibration(self, robot_id, camera_id, calibration_id, calibration_name):
         """(id, robot_id, camera_id, camera_to_commanded (4, 4)) for /transform, cached (only
         while the store reports every change: :attr:`Store.caching_safe`).
 
         The stored run-time map of the calibration (cam2tool without corrections)."""
         key = (robot_id, camera_id, calibration_id, calibration_name)
-        if self.store.changed_elsewhere():  # e.g. `gantrycal registry activate` on SQLite
-            self.invalidate()
+        self.poll_elsewhere()
         with self._cal_lock:
             hit = self._cal_cache.get(key)
             gen = self._cal_gen

@@ -313,7 +313,10 @@ class OpcUaServer:
                                    hint_code="hint_opcua_listen") from None
         self._queue = self.svc.events.subscribe(None)
         self._tasks = [asyncio.create_task(self._follow_events()),
-                       asyncio.create_task(self._refresher())]
+                       asyncio.create_task(self._refresher()),
+                       asyncio.create_task(self._poll_elsewhere())]
+        # an accept or activation by another cell or the desk: the Calibrations.* follow
+        self.svc.store.watch_calibrations(self._changed_elsewhere)
         await self.sync()
         log.info("OPC UA server on %s (namespace %s = ns=%d; %s)", self.url, NAMESPACE,
                  self.ns, "username/password + Basic256Sha256 for methods" if token
@@ -416,6 +419,29 @@ class OpcUaServer:
                     self._initial_session()
             else:
                 self._session_id = ev["session_id"]
+
+    def _changed_elsewhere(self) -> None:
+        """The active calibrations may have changed in another process (PostgreSQL NOTIFY;
+        called from the store's listening thread): count it as a change and refresh."""
+        loop = self._loop
+        if loop is None or self.server is None:
+            return
+        with contextlib.suppress(RuntimeError):  # the loop is closed: the server is gone
+            loop.call_soon_threadsafe(self._count_change)
+
+    def _count_change(self) -> None:
+        self._change_count += 1
+        if self._dirty is not None:
+            self._dirty.set()
+
+    async def _poll_elsewhere(self, every_s: float = 1.0) -> None:
+        """A store without notifications (SQLite, `gantrycal registry activate` on its data
+        dir): ask it every ``every_s`` whether another process committed."""
+        while True:
+            await asyncio.sleep(every_s)
+            with contextlib.suppress(Exception):  # a store that is down: asked again later
+                if await asyncio.to_thread(self.svc.registry.poll_elsewhere):
+                    self._count_change()
 
     async def _follow_events(self) -> None:
         while True:

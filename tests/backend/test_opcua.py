@@ -432,3 +432,56 @@ def test_store_down_answers_503_store_unavailable_and_says_so(tmp_path, monkeypa
                 await client.disconnect()
 
         asyncio.run(calls())
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_calibration_variables_follow_another_process(kind, tmp_path, request):
+    """An accept or activation by another cell or `gantrycal registry activate` (another
+    store object on the same database): the Calibrations.* variables follow, as /transform
+    does (PostgreSQL: NOTIFY; SQLite: its data_version, polled every second)."""
+    from backend.store import SessionRec, open_store
+
+    from .test_store_pg_ops import CAL
+
+    store = request.getfixturevalue("pg_url") if kind == "postgresql" else None
+    extra = {"store": store, "cell_id": "cell-1"} if store else {}
+    if store:
+        open_store(store, data_dir=tmp_path / "desk", upgrade=True).close()
+    with opcua_app(tmp_path, **extra) as (c, url):
+        desk = open_store(store or tmp_path / "data", data_dir=tmp_path / "desk",
+                          cell_id="desk")
+        now = 1.0e9
+        rec = desk.create_session(SessionRec(id="s1", created_at=now, updated_at=now,
+                                             revision=1, state="touching",
+                                             setup={"board": {}, "robot_id": "r",
+                                                    "camera_id": "c"}))
+        _, first = desk.save_session(rec, 1, {**CAL, "name": "first", "accepted_by": "ada"})
+
+        async def calls():
+            client, plc = await connect(url)
+            try:
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", first),
+                               what="the other process's accept")
+                _, second = desk.save_session(rec, 2, {**CAL, "accepted_by": "bob"})
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", second),
+                               what="the second accept")
+                before = await plc.read("Service.ChangeCount")
+                desk.activate_calibration(first, actor="carol")
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", first),
+                               what="the activation from the desk")
+                assert await plc.read("Service.ChangeCount") > before
+                assert await plc.read("Calibrations.r.c.AcceptedBy") == "ada"
+            finally:
+                await client.disconnect()
+
+        try:
+            asyncio.run(calls())
+        finally:
+            desk.close()
+
+
+async def _has(plc: Plc, name: str, value) -> bool:
+    try:
+        return await plc.read(name) == value
+    except ua.UaError:  # the node is made when the pair first has an active calibration
+        return False
