@@ -23,12 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib_core.errors import CalibError
 from calib_core.messages import sentence
 from calib_core.plan import PLANS, StationPlan, max_step_mm, paper_plan, recommended_plan
 
 from . import workflow as wf
-from .errors import ApiError, Conflict, NotFound, Unprocessable
+from .errors import Conflict, NotFound, Unprocessable, describe
 
 log = logging.getLogger("gantrycal.backend.plc")
 
@@ -222,10 +221,10 @@ class PlcPlanner:
                 body["file"] = self._new_pair_since(t.arrived_wall)
             self.svc.sessions.put_station_capture(sid, "calibration", t.station, body, None)
         except Exception as e:  # reported to the PLC (next_move) and the wizard (event)
-            known = isinstance(e, ApiError | wf.InvalidTransition | CalibError)
-            body = e.to_dict() if known and hasattr(e, "to_dict") else {
-                "code": "capture_failed", "message": str(e) if known else
-                "the capture failed (see the server log)"}
+            described = describe(e)  # the REST answer's body (e.g. 503 store_unavailable)
+            known = described is not None
+            body = described[1] if known else {
+                "code": "capture_failed", "message": "the capture failed (see the server log)"}
             if not known:
                 log.exception("PLC capture of %s in session %s failed", t.station, sid)
             with self._lock:

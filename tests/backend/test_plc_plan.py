@@ -134,6 +134,30 @@ def test_failed_capture_is_reported_and_retried(plc_client, monkeypatch):
     assert m3["last_error"] is None
 
 
+def test_capture_refused_by_a_store_that_went_away_says_so(plc_client, monkeypatch):
+    """The database gone during the settle: last_error is REST's 503 store_unavailable with
+    the reason (was a generic capture_failed), and a push once it is back captures."""
+    from backend.store import StoreUnavailable
+
+    c = plc_client
+    sid = touched_session(c)
+    m = c.get(f"{API}/sessions/{sid}/next_move").json()
+    sessions = c.app.state.service.sessions
+    real = sessions.put_station_capture
+
+    def down(*a, **k):
+        monkeypatch.setattr(sessions, "put_station_capture", real)
+        raise StoreUnavailable("connection refused", where="postgresql://db/gantrycal")
+
+    monkeypatch.setattr(sessions, "put_station_capture", down)
+    c.post(f"{API}/robot/tcp", json={"tcp": m["tcp"]})
+    err = wait_for(c, sid, lambda x: x["last_error"] is not None)["last_error"]
+    assert (err["code"], err["reason"], err["station"]) == (
+        "store_unavailable", "connection refused", "P0")
+    c.post(f"{API}/robot/tcp", json={"tcp": m["tcp"]})
+    assert wait_for(c, sid, lambda x: x["station"] == "PX")["last_error"] is None
+
+
 def test_next_move_refusals(plc_client, tmp_path):
     c = plc_client
     sid = new_session(c)["id"]
