@@ -112,6 +112,11 @@ class AcceptIn(_Body):
     accepted_by: str | None = Field(None, max_length=128)
 
 
+class ActivateIn(_Body):
+    activated_by: str | None = Field(None, max_length=128, description="who rolls back (the "
+                                     "audit's actor)")
+
+
 class RobotTcpIn(_Body):
     tcp: Point3
     robot_id: str = Field("default", max_length=64)

@@ -70,8 +70,8 @@ class Registry:
             )
         return jsonable(cals[0].to_dict())
 
-    def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
+    def activate(self, cal_id: int, actor: str | None = None) -> dict:
+        c = self.store.activate_calibration(cal_id, actor=actor) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))

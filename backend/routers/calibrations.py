@@ -3,6 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Depends
 
 from ..deps import registry
+from ..models import ActivateIn
 from ..registry import Registry
 
 router = APIRouter(tags=["calibrations"])
@@ -36,6 +37,8 @@ def get_calibration(calibration_id: int, reg: Registry = Depends(registry)) -> d
 
 
 @router.post("/calibrations/{calibration_id}/activate")
-def activate(calibration_id: int, reg: Registry = Depends(registry)) -> dict:
-    """Make an older calibration the active one of its pair again (roll back)."""
-    return reg.activate(calibration_id)
+def activate(calibration_id: int, body: ActivateIn | None = None,
+             reg: Registry = Depends(registry)) -> dict:
+    """Make an older calibration the active one of its pair again (roll back); optional
+    ``{"activated_by": ...}`` is the audit's actor."""
+    return reg.activate(calibration_id, actor=body.activated_by if body else None)

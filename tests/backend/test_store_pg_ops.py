@@ -138,6 +138,22 @@ def test_registry_commands(kind, tmp_path, request, capsys):
     assert "no calibration 'nope'" in capsys.readouterr().err
 
 
+def test_rest_activation_records_who_in_the_audit(tmp_path):
+    with make_client(tmp_path) as c:
+        st = c.app.state.service.store
+        rec = st.create_session(session())
+        _, first = st.save_session(rec, 1, {**CAL, "name": "first", "accepted_by": "ada"})
+        _, second = st.save_session(rec, 2, CAL)
+        r = c.post(f"{API}/calibrations/{first}/activate", json={"activated_by": "carol"})
+        assert r.status_code == 200 and r.json()["active"]
+        assert c.post(f"{API}/calibrations/{second}/activate").status_code == 200  # no body
+        assert c.post(f"{API}/calibrations/{first}/activate",
+                      json={"by": "x"}).json()["code"] == "invalid_request"
+        audit = c.get(f"{API}/calibrations/audit").json()
+        assert [(a["action"], a["calibration_id"], a["actor"]) for a in audit[:2]] == [
+            ("activated", second, None), ("activated", first, "carol")]
+
+
 def test_registry_list_aligns_long_names_and_refuses_a_missing_data_dir(tmp_path, capsys,
                                                                          monkeypatch):
     monkeypatch.delenv("GANTRYCAL_STORE", raising=False)
