@@ -15,21 +15,27 @@ from .say import say
 
 
 def add_store_arguments(p) -> None:
-    """``--store``, ``--data-dir``, ``--cell-id`` (defaults from the GANTRYCAL_* environment)."""
-    p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
-                   help="postgresql://user:pass@host/db (default $GANTRYCAL_STORE; "
-                   "else the SQLite of --data-dir)")
-    p.add_argument("--data-dir", type=Path,
-                   default=Path(os.environ.get("GANTRYCAL_DATA_DIR", "data")),
-                   help="the cell's data dir (default ./data)")
+    """``--store``, ``--data-dir``, ``--cell-id`` (defaults from the GANTRYCAL_* environment,
+    applied by :func:`check_store_url`: an explicit ``--data-dir`` is not overridden by
+    ``$GANTRYCAL_STORE``)."""
+    p.add_argument("--store", default=None,
+                   help="postgresql://user:pass@host/db (default $GANTRYCAL_STORE unless "
+                   "--data-dir is given; else the SQLite of --data-dir)")
+    p.add_argument("--data-dir", type=Path, default=None,
+                   help="the cell's data dir (default $GANTRYCAL_DATA_DIR, else ./data)")
     p.add_argument("--cell-id", default=os.environ.get("GANTRYCAL_CELL_ID") or "desk",
                    help="written into the audit of an activation (default 'desk')")
 
 
 def check_store_url(args) -> None:
-    """Refuse a ``--store`` that is not a PostgreSQL URL (:class:`CommandError`)."""
+    """Fill in the environment's defaults, then refuse a ``--store`` that is not a PostgreSQL
+    URL (:class:`CommandError`)."""
     from backend.store import is_database_url
 
+    if args.store is None and args.data_dir is None:
+        args.store = os.environ.get("GANTRYCAL_STORE") or None
+    if args.data_dir is None:
+        args.data_dir = Path(os.environ.get("GANTRYCAL_DATA_DIR", "data"))
     if args.store and not is_database_url(args.store):
         raise store_url_refusal(args.store)
 
@@ -53,8 +59,8 @@ def run(args) -> int:
     from backend import migrations
     from backend.store import is_database_url
 
-    dialect = "postgresql" if is_database_url(args.store) else "sqlite"
     check_store_url(args)
+    dialect = "postgresql" if is_database_url(args.store) else "sqlite"
     if args.cmd == "upgrade":
         before = _db_version(args, dialect)
         _upgrade(args, dialect)

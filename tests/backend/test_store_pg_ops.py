@@ -171,6 +171,12 @@ def test_registry_list_aligns_long_names_and_refuses_a_missing_data_dir(tmp_path
     err = capsys.readouterr().err
     assert f"no calibration store at {missing / 'gantrycal.sqlite3'}" in err and "--store" in err
     assert not missing.exists()  # nothing created
+    # $GANTRYCAL_STORE is the default, not an override of an explicit --data-dir
+    monkeypatch.setenv("GANTRYCAL_STORE", _dead_url())
+    assert main(["registry", "list", "--data-dir", str(tmp_path)]) == 0
+    assert "gantry-07-after-the-crash" in capsys.readouterr().out
+    assert main(["registry", "list"]) == 2
+    assert "cannot reach postgresql://" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------- the database goes away
