@@ -37,7 +37,7 @@ def add_parser(sub) -> None:
     q = rsub.add_parser("audit", help="accepts and activations, newest first")
     q.add_argument("--robot")
     q.add_argument("--camera")
-    q.add_argument("--limit", type=int, default=50)
+    q.add_argument("--limit", type=_at_least_one, default=50, help="at most this many lines")
     q = rsub.add_parser("export", help="the registry as one JSON document")
     q.add_argument("--robot")
     q.add_argument("--camera")
@@ -46,6 +46,19 @@ def add_parser(sub) -> None:
     for q in rsub.choices.values():
         add_store_arguments(q)
     p.set_defaults(run=run)
+
+
+def _at_least_one(text: str) -> int:
+    """argparse type of ``--limit``: an integer ≥ 1 (a negative LIMIT is a database error)."""
+    import argparse
+
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(say("cli_limit_range", value=repr(text)))
+    return n
 
 
 def run(args) -> int:

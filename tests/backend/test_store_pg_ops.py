@@ -136,6 +136,8 @@ def test_registry_commands(kind, tmp_path, request, capsys):
     assert len(doc["audit"]) == 3
     assert main(["registry", "show", "nope", *where]) == 1
     assert "no calibration 'nope'" in capsys.readouterr().err
+    assert main(["registry", "audit", "--limit", "-1", *where]) == 2  # a usage error
+    assert "--limit: must be a whole number of at least 1" in capsys.readouterr().err
 
 
 def test_rest_activation_records_who_in_the_audit(tmp_path):
