@@ -18,8 +18,10 @@ def health(request: Request, store: dict = Depends(store_description)) -> dict:
     """Liveness and what this server is: version, camera source, whether a token is needed,
     the store (kind, cell, fallback to SQLite and why, database reachable)."""
     s = request.app.state.settings
-    # still 200 (the process lives); "degraded" while the database cannot be reached
-    status = "ok" if store.get("reachable", True) else "degraded"
+    # still 200 (the process lives); "degraded" while the database cannot be reached, and on
+    # the SQLite fallback (this cell's accepts are not in the plant's registry)
+    status = ("ok" if store.get("reachable", True) and not store.get("fallback")
+              else "degraded")
     return {"status": status, "version": calib_core.__version__, "source": s.source,
             "auth_required": bool(s.token), "operator_required": bool(s.require_operator),
             "preview": request.app.state.preview.available,

@@ -226,8 +226,10 @@ def test_a_store_that_is_not_a_postgresql_url_is_refused(tmp_path, capsys):
 
 def test_fallback_to_the_local_sqlite_is_said_in_health(tmp_path):
     with make_client(tmp_path, store=_dead_url(), store_fallback=True, cell_id="c9") as c:
-        h = c.get(f"{API}/health").json()["store"]
+        health = c.get(f"{API}/health").json()
+        h = health["store"]
         assert h["kind"] == "sqlite" and h["fallback"] is True and h["cell_id"] == "c9"
+        assert health["status"] == "degraded"  # a plant's monitor sees the isolated cell
         assert "unreachable at start-up" in h["reason"] and "hunter2" not in h["reason"]
         # it works, locally
         assert c.post(f"{API}/sessions", json={"operator": "ada"}).status_code == 201
