@@ -84,13 +84,7 @@ class Analyzer:
         except analysis_worker.AnalysisTimeout:
             # the detector bounds its own search (calib_core.detect), so this is a safety net:
             # something in detection or lifting took unexpectedly long on this capture
-            raise Unprocessable(
-                code="analysis_timeout",
-                message_code="err_analysis_timeout",
-                params={"station": name, "s": f"{limit:g}"},
-                hint_items=[sentence("hint_analysis_timeout")],
-                station=name, timeout_s=limit,
-            ) from None
+            raise analysis_timeout(name, limit) from None
 
     def station_analysis(self, session_id: str, name: str, *,
                          lift: str = "plane") -> tuple[StationAnalysis, Board, tuple[int, int]]:
@@ -107,3 +101,11 @@ class Analyzer:
             return None, board, (0, 0)
         a = self.station_analyses(rec, {name: s}, SolveOptions(lift=lift))[0]
         return a, board, (s.width, s.height)
+
+
+def analysis_timeout(station: str, limit_s: float) -> Unprocessable:
+    """422 ``analysis_timeout``: ``station``'s detect + lift ran past ``limit_s`` s."""
+    return Unprocessable(
+        code="analysis_timeout", message_code="err_analysis_timeout",
+        params={"station": station, "s": f"{limit_s:g}"},
+        hint_items=[sentence("hint_analysis_timeout")], station=station, timeout_s=limit_s)

@@ -29,12 +29,6 @@ from .store import NameTaken, RevisionConflict, SessionRec, Store, StoreUnavaila
 log = logging.getLogger("gantrycal.backend.service")
 
 
-def npy_bytes(a: np.ndarray) -> bytes:
-    buf = io.BytesIO()
-    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
-    return buf.getvalue()
-
-
 def no_session(session_id, hint: bool = True) -> dict:
     """message_code/params (and the hint's sentence) of "no session 'x'"."""
     out = {"message_code": "err_no_session", "params": {"session_id": repr(session_id)}}

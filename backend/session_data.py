@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 import time
 import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,11 +32,15 @@ from .analyzer import Analyzer
 from .config import Settings
 from .errors import Conflict, NotFound, Unprocessable
 from .failed_captures import FailedCaptures
-from .records import SessionRecords, no_session, npy_bytes
+from .records import SessionRecords, no_session
 from .session_view import SessionView, board_of, fresh, station_view, touch_view
 from .sim_rig import SimulatedRig
 from .sources import CameraSource, RobotTcp
+from .staging import npy_bytes
 from .store import SessionRec, StationRec, TouchRec
+
+if TYPE_CHECKING:
+    from .bundle_prep import StagedCapture
 
 
 def mark_stale(rec: SessionRec, event: wf.Event, reason: str,
@@ -362,6 +368,12 @@ class SessionData:
     def _analyse(self, rec, phase, name, image, cloud, tcp):
         station = Station(name, tcp, cloud, image)
         analysis = self.analyzer.timed(station, board_of(rec), rec.setup["lift"])
+        return station, analysis, self._accept_analysis(rec, phase, name, analysis,
+                                                        cloud.shape[:2])
+
+    def _accept_analysis(self, rec, phase, name, analysis, shape) -> list[dict]:
+        """A capture's analysis as the wizard accepts it (grid found, enough valid 3D points)
+        or refuses it (coded 422 with what to redo); its warnings. ``shape``: (h, w) px."""
         det = analysis.detection
         if not det.found:
             hint_items = [sentence(p["code"], **p["params"])
@@ -395,7 +407,7 @@ class SessionData:
         warnings = list(getattr(analysis, "warning_items", None)
                         or [untranslated(w) for w in analysis.warnings])
         c = det.centres_px
-        h, w = cloud.shape[:2]
+        h, w = shape
         margin = float(np.min(np.concatenate([c[:, 0], c[:, 1], w - 1 - c[:, 0],
                                               h - 1 - c[:, 1]])))
         edge = self.settings.edge_margin_px + 0.5 * float(det.diameter_px or 0.0)
@@ -403,18 +415,30 @@ class SessionData:
             warnings.append(sentence(
                 "board_near_edge",
                 station=name, px=f"{margin:.0f}"))
-        return station, analysis, warnings
+        return warnings
 
-    def record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source):
+    def record_station(self, rec, expected, phase, name, image, cloud, tcp, tcp_source, *,
+                       staged: StagedCapture | None = None):
+        """A capture recorded: checked, analysed, its blobs stored, the row saved. ``staged``:
+        a bundle station a worker analysed and wrote as blob files (``image``/``cloud`` None)."""
         tcp = check_point3(tcp, name=f"station {name} tcp")
         move_warnings = self.check_move(rec, phase, name, tcp)
-        try:
-            station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
-        except Unprocessable as e:  # show the operator what the camera saw
-            e.fields["image_url"] = self.failed_captures.remember(rec.id, phase, name, image)
-            e.fields["image_size"] = [int(cloud.shape[1]), int(cloud.shape[0])]
-            raise
-        self.failed_captures.forget(rec.id, phase)
+        if staged is not None:
+            staged.raise_error()
+            analysis = staged.analysis
+            warnings = self._accept_analysis(rec, phase, name, analysis,
+                                             (staged.height, staged.width))
+            height, width = staged.height, staged.width
+        else:
+            try:
+                station, analysis, warnings = self._analyse(rec, phase, name, image, cloud, tcp)
+            except Unprocessable as e:  # show the operator what the camera saw
+                e.fields["image_url"] = self.failed_captures.remember(rec.id, phase, name,
+                                                                      image)
+                e.fields["image_size"] = [int(cloud.shape[1]), int(cloud.shape[0])]
+                raise
+            self.failed_captures.forget(rec.id, phase)
+            height, width = cloud.shape[:2]
         stations = rec.stations_of(phase)
         redone = name in stations
         fresh_names = set(fresh(stations)) | {name}
@@ -425,9 +449,16 @@ class SessionData:
                                           len(fresh_names))
         new_state = self.records.advance(rec, event)
         # blobs first (fsynced), then the row that names them
-        image_blob = self.store.put_blob(npy_bytes(station.image)) \
-            if station.image is not None else None
-        cloud_blob = self.store.put_blob(npy_bytes(station.cloud))
+        if staged is not None:
+            image_blob = (self.store.adopt_blob(Path(staged.staging, staged.image_blob),
+                                                staged.image_blob)
+                          if staged.image_blob else None)
+            cloud_blob = self.store.adopt_blob(Path(staged.staging, staged.cloud_blob),
+                                               staged.cloud_blob)
+        else:
+            image_blob = self.store.put_blob(npy_bytes(station.image)) \
+                if station.image is not None else None
+            cloud_blob = self.store.put_blob(npy_bytes(station.cloud))
         summary = analysis.to_dict()
         summary.pop("centres_cam", None)
         summary["centres_cam"] = jsonable(analysis.centres_cam)
@@ -436,8 +467,8 @@ class SessionData:
         seq = max([s.seq for s in stations.values()], default=0) + 1
         stations[name] = StationRec(
             name=name, tcp=[float(v) for v in tcp], tcp_source=tcp_source,
-            image_blob=image_blob, cloud_blob=cloud_blob, height=int(cloud.shape[0]),
-            width=int(cloud.shape[1]), summary=jsonable(summary), recorded_at=time.time(),
+            image_blob=image_blob, cloud_blob=cloud_blob, height=int(height),
+            width=int(width), summary=jsonable(summary), recorded_at=time.time(),
             seq=seq,
         )
         self.analyzer.remember(self.analyzer.key(rec, stations[name], rec.setup["lift"]), analysis)

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from calib_core.errors import InvalidValueError
+from calib_core.errors import InternalError, InvalidValueError
 
 from . import migrations, store_sql
 
@@ -348,16 +348,21 @@ class BlobFiles:
             raise BlobMissing(name, self.blob_dir, self.cell_id) from None
 
     # blobs ------------------------------------------------------------------------------
-    def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
-        digest = hashlib.sha256(data).hexdigest()
-        name = digest + suffix
-        path = self.blob_path(name)
-        with self._lock:  # before the exists() check: collect_blobs skips it from now on
+    def _pin(self, name: str) -> None:
+        """``name`` is this thread's until its row commits (before any exists() check:
+        collect_blobs skips it from now on)."""
+        with self._lock:
             t = time.monotonic()
             self._in_flight.setdefault(name, []).append(t)
             if not hasattr(self._mine, "pins"):
                 self._mine.pins = []
             self._mine.pins.append((name, t))
+
+    def put_blob(self, data: bytes, suffix: str = ".npy") -> str:
+        digest = hashlib.sha256(data).hexdigest()
+        name = digest + suffix
+        path = self.blob_path(name)
+        self._pin(name)
         if path.exists() and path.stat().st_size == len(data):
             return name
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -378,6 +383,28 @@ class BlobFiles:
         if not name or "/" in name or "\\" in name or name.startswith("."):
             raise InvalidValueError(message_code="err_blob_name", params={"name": repr(name)})
         return self.blob_dir / name[:2] / name
+
+    @property
+    def staging_root(self) -> Path:
+        """Where workers prepare blob files for this store (backend/staging.py): on the blobs'
+        file system, so that :meth:`adopt_blob` is a rename."""
+        return self.blob_dir.parent / "staging"
+
+    def adopt_blob(self, staged: Path, name: str) -> str:
+        """A blob file a worker wrote and fsynced (``staging.stage_blob``, ``name`` = its
+        sha256 + suffix) moved into the store, as :meth:`put_blob` would have stored its bytes
+        (the server's threads never copy the bytes)."""
+        if not _BLOB_NAME.fullmatch(name) or staged.name != name:
+            # internal: the names come from our own worker's stage_blob
+            raise InternalError(f"staged blob {staged.name!r} is not {name!r}")
+        path = self.blob_path(name)
+        self._pin(name)
+        if path.exists() and path.stat().st_size == staged.stat().st_size:
+            return name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(staged, path)
+        _fsync_dir(path.parent)
+        return name
 
     def _committed(self) -> None:
         """This thread's row is committed: the blobs it wrote are named there now."""

@@ -1,14 +1,16 @@
-"""Upload bodies parsed in a worker process: a station's multipart (image + cloud + tcp) and
-a bundle zip (raw or multipart) become arrays / a core Session there, never on the server's
-event loop or in its threads (backend/workers.py says why and how it is bounded).
+"""Upload bodies parsed in a worker process: a station's multipart (image + cloud + tcp)
+becomes arrays there, never on the server's event loop or in its threads (backend/workers.py
+says why and how it is bounded); a bundle goes further (backend/bundle_prep.py). :func:`run`
+runs either job and answers its failures.
 
-The route reads the raw body (its size capped by ``BodyLimit``, its pace by ``BodyDeadline``)
-and hands it over as bytes; the worker runs Starlette's own multipart parser with the route's
-limits (files, fields, 1 MB per field), then the core readers. Errors come back as the same
-documented bodies as before: a malformed multipart is the framework's 400 (answered 422
-``invalid_request``), a bad file the core's ``InvalidInputError``/``TooLargeError`` (422/413),
-plus ``upload_timeout`` (422) past ``Settings.parse_timeout_s``, ``too_large`` (413) past the
-worker's memory cap and ``busy_workers`` (503) when the pool's queue is full.
+The station route reads the raw body (its size capped by ``BodyLimit``, its pace by
+``BodyDeadline``) and hands it over as bytes; the worker runs Starlette's own multipart parser
+with the route's limits (files, fields, 1 MB per field), then the core readers. Errors come
+back as the same documented bodies as before: a malformed multipart is the framework's 400
+(answered 422 ``invalid_request``), a bad file the core's ``InvalidInputError``/``TooLargeError``
+(422/413), plus ``upload_timeout`` (422) past ``Settings.parse_timeout_s`` (a named step of a
+job past its own limit: ``analysis_timeout``), ``too_large`` (413) past the worker's memory cap
+and ``busy_workers`` (503) when the pool's queue is full.
 With ``parse_timeout_s`` None the same jobs run in the calling thread (tests, CLI-like use).
 """
 
@@ -45,7 +47,7 @@ def parse_tcp(value) -> list[float] | None:
     return v
 
 
-def _form(body: bytes, content_type: str, *, max_files: int, max_fields: int):
+def parse_form(body: bytes, content_type: str, *, max_files: int, max_fields: int):
     """Starlette's multipart parser on an in-memory body (in the worker)."""
     from starlette.datastructures import Headers
     from starlette.formparsers import MultiPartParser
@@ -63,7 +65,7 @@ def _form(body: bytes, content_type: str, *, max_files: int, max_fields: int):
     return asyncio.run(parse())
 
 
-def _read_file(form, key: str):
+def form_file(form, key: str):
     from starlette.datastructures import UploadFile
 
     f = form.get(key)
@@ -79,9 +81,9 @@ def station_upload_job(body: bytes, content_type: str) -> dict[str, Any]:
     """A station's multipart body → ``{image, cloud (mm), tcp, image_name, cloud_name}``."""
     from calib_core.formats import load_cloud, load_image
 
-    form = _form(body, content_type, max_files=4, max_fields=16)
-    image, image_name = _read_file(form, "image")
-    cloud, cloud_name = _read_file(form, "cloud")
+    form = parse_form(body, content_type, max_files=4, max_fields=16)
+    image, image_name = form_file(form, "image")
+    cloud, cloud_name = form_file(form, "cloud")
     if image is None or cloud is None:
         raise InvalidInputError(message_code="err_station_two_files",
                                 hint_code="hint_station_two_files")
@@ -92,29 +94,6 @@ def station_upload_job(body: bytes, content_type: str) -> dict[str, Any]:
                      image_shape=img.shape[:2]).xyz
     return {"image": img, "cloud": cld, "tcp": tcp, "units": units,
             "image_name": image_name, "cloud_name": cloud_name}
-
-
-def bundle_job(body: bytes, content_type: str, settings, filename: str | None = None) -> Any:
-    """A bundle upload (raw zip + ``?filename=``, or multipart field ``bundle``) → the core
-    Session; errors name the uploaded file (multipart filename, else ``filename``)."""
-    from calib_core.formats import read_bundle
-    from calib_core.formats.bundle import upload_name
-
-    from .bundles import _check_zip
-
-    data = body
-    if content_type.startswith("multipart/form-data"):
-        data, sent_name = _read_file(_form(body, content_type, max_files=1, max_fields=8),
-                                     "bundle")
-        if data is None:
-            raise InvalidInputError(message_code="err_upload_no_bundle_field",
-                                    hint_code="hint_upload_bundle_field")
-        filename = sent_name or filename
-    if not data:
-        raise InvalidInputError(message_code="err_upload_empty", hint_code="hint_upload_empty")
-    name = upload_name(filename)
-    _check_zip(data, settings, name)
-    return read_bundle(data, name=name)
 
 
 #: what was being read (the sentences' ``what`` param): its sentence code
@@ -136,7 +115,11 @@ def run(job, args: tuple, timeout_s: float | None, what: str) -> Any:
         return workers.POOL.run(job, args, timeout_s=timeout_s)
     except workers.MultipartError as e:
         raise HTTPException(400, detail=str(e)) from None
-    except workers.JobTimeout:
+    except workers.JobTimeout as e:
+        if e.step is not None:  # a step the job named: a station's analysis (bundle_prep)
+            from .analyzer import analysis_timeout
+
+            raise analysis_timeout(e.step, e.timeout_s) from None
         raise Unprocessable(
             code="upload_timeout", message_code="err_upload_timeout",
             params={"what": what_item, "s": f"{timeout_s:g}"},

@@ -5,8 +5,9 @@ Station analysis (backend/analysis.py, :data:`ANALYSIS_POOL`) and upload parsing
 here, never on the server's event loop or in its threads, so a hostile or huge upload costs a
 worker's CPU, not the PLC's ``/transform`` latency, and whatever runs away is stopped:
 
-- **time**: each job has a limit; past it the worker is killed (SIGKILL) and restarted, and
-  the caller gets :class:`JobTimeout`;
+- **time**: each job has a limit, or each of its steps (:func:`next_step`: a bundle's
+  stations); past it the worker is killed (SIGKILL) and restarted, and the caller gets
+  :class:`JobTimeout` (naming the step);
 - **memory**: each worker's address space is capped (``RLIMIT_AS``, :data:`MEMORY_LIMIT_BYTES`);
   a job that hits it gets :class:`JobOutOfMemory` and the worker is replaced;
 - **concurrency**: at most ``size`` jobs run at once (one per worker, started on demand); up
@@ -26,6 +27,7 @@ pickles). A job's first call on a new worker also waits for the worker's imports
 
 from __future__ import annotations
 
+import errno
 import logging
 import multiprocessing as mp
 import os
@@ -53,9 +55,13 @@ COLD_START_S = 10.0
 
 
 class JobTimeout(Exception):
-    def __init__(self, timeout_s: float) -> None:
+    """Past the job's limit; ``step`` is the label of the last :func:`next_step` (None: the
+    job's first step) and ``timeout_s`` that step's limit."""
+
+    def __init__(self, timeout_s: float, step: str | None = None) -> None:
         super().__init__(f"the job took longer than {timeout_s:g} s")
         self.timeout_s = timeout_s
+        self.step = step
 
 
 class JobOutOfMemory(Exception):
@@ -78,6 +84,22 @@ class MultipartError(Exception):
     """Starlette's MultiPartException, carried back (the route answers it as a 400 would)."""
 
 
+#: the errno values of a full or read-only data folder: a job's OSError with one of them comes
+#: back as that OSError (the app answers 507 ``storage_full`` / 503 ``storage_read_only``)
+STORAGE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
+
+_job_conn = None  # in a worker process: the pipe of the running job (for next_step)
+
+
+def next_step(limit_s: float, label: str) -> None:
+    """From inside a job: the job's next step starts now and has ``limit_s`` seconds (its time
+    limit is reset; past it the worker is killed and the caller's :class:`JobTimeout` names
+    ``label``). A job of many steps (a bundle's stations) is bounded per step, not by one
+    guess of the whole. Outside a worker (a job run in the calling thread) it does nothing."""
+    if _job_conn is not None:
+        _job_conn.send(("step", float(limit_s), str(label)))
+
+
 def _serve(conn, memory_limit: int, nice: int, cpus=None) -> None:  # in the worker process
     try:
         resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
@@ -92,6 +114,8 @@ def _serve(conn, memory_limit: int, nice: int, cpus=None) -> None:  # in the wor
             os.sched_setaffinity(0, cpus)
         except OSError:
             pass
+    global _job_conn
+    _job_conn = conn
     while True:
         try:
             fn, args = conn.recv()
@@ -109,6 +133,11 @@ def _serve(conn, memory_limit: int, nice: int, cpus=None) -> None:  # in the wor
         except MemoryError:
             conn.send(("memory",))
             return  # a fresh worker for the next job
+        except OSError as e:
+            if e.errno not in STORAGE_ERRNOS:
+                conn.send(("exc", repr(e)))
+            else:  # the errno and text only: no server path crosses back
+                conn.send(("storage", e.errno, os.strerror(e.errno)))
         except Exception as e:  # noqa: BLE001 - starlette's multipart error, or a bug (500)
             if type(e).__name__ == "MultiPartException":
                 conn.send(("multipart", getattr(e, "message", str(e))))
@@ -185,24 +214,31 @@ class WorkerPool:
     def run(self, fn, args: tuple, *, timeout_s: float) -> Any:
         """``fn(*args)`` in a worker, within ``timeout_s`` (plus the worker's start, if cold).
 
-        Raises what ``fn`` raised for the core's errors (CalibError subclasses) and the
-        backend's (ApiError), or
+        Raises what ``fn`` raised for the core's errors (CalibError subclasses), the
+        backend's (ApiError) and a full or read-only disk (OSError, :data:`STORAGE_ERRNOS`), or
         JobTimeout, JobOutOfMemory, PoolBusy, MultipartError, WorkerDied; RuntimeError for
         anything else (a bug).
         """
         w = self._acquire(timeout_s)
         keep = None
         try:
+            limit_s, step = timeout_s, None
             try:
                 w.conn.send((fn, args))
-                ready = w.conn.poll(timeout_s + (COLD_START_S if w.cold else 0.0))
-                msg = w.conn.recv() if ready else None
+                deadline = time.monotonic() + timeout_s + (COLD_START_S if w.cold else 0.0)
+                while True:
+                    ready = w.conn.poll(max(0.0, deadline - time.monotonic()))
+                    msg = w.conn.recv() if ready else None
+                    if msg is None or msg[0] != "step":
+                        break
+                    _, limit_s, step = msg  # next_step(): the job's next step, its own limit
+                    deadline = time.monotonic() + limit_s
             except (BrokenPipeError, EOFError, OSError):
                 msg = ("died",)  # killed (the OOM killer) or crashed in a C library
             if msg is None:
-                log.warning("%s: over %.1f s, worker killed", getattr(fn, "__name__", fn),
-                            timeout_s)
-                raise JobTimeout(timeout_s)
+                log.warning("%s: over %.1f s%s, worker killed", getattr(fn, "__name__", fn),
+                            limit_s, f" at {step}" if step else "")
+                raise JobTimeout(limit_s, step)
             w.cold = False
             if msg[0] not in ("memory", "died"):
                 keep = w
@@ -221,6 +257,8 @@ class WorkerPool:
             raise JobOutOfMemory(self.memory_limit)
         if msg[0] == "multipart":
             raise MultipartError(msg[1])
+        if msg[0] == "storage":
+            raise OSError(msg[1], msg[2])
         if msg[0] == "died":
             raise WorkerDied(getattr(fn, "__name__", str(fn)))
         # internal: an exception the job did not raise on purpose (CalibError, MultipartError,

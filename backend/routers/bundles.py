@@ -5,7 +5,7 @@ from starlette.concurrency import run_in_threadpool
 
 from calib_core.formats.bundle import upload_name
 
-from .. import upload_parsing
+from .. import bundle_prep, staging, upload_parsing
 from ..bundles import Bundles
 from ..config import Settings
 from ..deps import bundles, settings
@@ -34,13 +34,39 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
     """Upload a bundle zip (raw body + ?filename= or multipart 'bundle'); answers with the
     solved session."""
     ctype = request.headers.get("content-type", "")
-    # the raw body here; multipart and the zip are read in a worker process
-    body = await request.body()
-    session = await run_in_threadpool(upload_parsing.run, upload_parsing.bundle_job,
-                                      (body, ctype, cfg, filename), cfg.upload_parse_timeout_s,
-                                      "bundle")
-    del body
     overrides = {"method": method, "lift": lift, "robot_id": robot_id, "camera_id": camera_id,
                  "filename": upload_name(filename),
                  "bundle_name": upload_name(filename) if filename else None}
-    return await run_in_threadpool(parts.import_bundle, session, overrides)
+    # the body goes to a staging file, a worker reads and prepares it there (checks, analyses,
+    # blob files): this process never holds the bundle's bytes (backend/bundle_prep.py)
+    stage = await run_in_threadpool(parts.new_staging)
+    try:
+        body_path = stage / "body"
+        await _receive_to(request, body_path)
+        prepared = await run_in_threadpool(
+            upload_parsing.run, bundle_prep.prepare_bundle_job,
+            (str(body_path), ctype, cfg, overrides, str(stage)), cfg.upload_parse_timeout_s,
+            "bundle")
+        return await run_in_threadpool(parts.import_bundle, prepared)
+    finally:
+        await run_in_threadpool(staging.remove, stage)
+
+
+#: the body is written to its staging file in pieces of this size, each in a thread (a write
+#: can wait for the disk; the event loop must not)
+RECEIVE_PIECE_BYTES = 1 << 20
+
+
+async def _receive_to(request: Request, path) -> None:
+    """The request's body into the file ``path`` (its size and pace capped by the app's
+    BodyLimit and BodyDeadline, as for ``request.body()``)."""
+    with open(path, "wb") as f:
+        pending, size = [], 0
+        async for chunk in request.stream():
+            pending.append(chunk)
+            size += len(chunk)
+            if size >= RECEIVE_PIECE_BYTES:
+                await run_in_threadpool(f.writelines, pending)
+                pending, size = [], 0
+        if pending:
+            await run_in_threadpool(f.writelines, pending)

@@ -237,7 +237,7 @@ def test_service_input_checks_render(client):
 
 
 def test_service_helper_checks_render():
-    from backend.bundles import _check_zip
+    from backend.bundle_prep import check_zip as _check_zip
     from backend.config import Settings
     from backend.errors import ApiError
     from backend.session_data import _check_choice, _check_station_name

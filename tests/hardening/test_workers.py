@@ -4,6 +4,7 @@ pool recovers after each; and through the API a malformed upload keeps its docum
 
 from __future__ import annotations
 
+import errno
 import os
 import threading
 import time
@@ -11,9 +12,9 @@ import time
 import pytest
 
 from backend import upload_parsing, workers
-from calib_core.errors import InvalidInputError
+from calib_core.errors import InternalError, InvalidInputError
 from tests.backend.conftest import API, new_session, touch_all
-from tests.hardening.worker_jobs import _allocate, _placement, _refuse, _sleep
+from tests.hardening.worker_jobs import _allocate, _disk_error, _placement, _refuse, _sleep, _steps
 
 
 @pytest.fixture(scope="module")
@@ -53,6 +54,28 @@ def test_time_limit_kills_and_the_pool_recovers(pool):
         pool.run(_sleep, (30,), timeout_s=0.5)
     assert pool.run(_sleep, (0,), timeout_s=30) != pid  # a new worker
     assert pool.stats()["running"] == 0
+
+
+def test_each_step_has_its_own_limit(pool):
+    # 4 steps of 0.4 s under a 1 s job limit: each step is within its own 1 s
+    assert pool.run(_steps, ([1.0] * 4, 0.4), timeout_s=1.0) == 4
+    with pytest.raises(workers.JobTimeout) as e:  # the third step's 0.2 s is too short
+        pool.run(_steps, ([1.0, 1.0, 0.2], 0.4), timeout_s=1.0)
+    assert e.value.step == "step 2" and e.value.timeout_s == 0.2
+    assert pool.run(_sleep, (0,), timeout_s=30) and pool.stats()["running"] == 0
+
+
+def test_next_step_outside_a_worker_does_nothing():
+    assert _steps([0.001], 0.01) == 1  # run in this thread: no pipe, no limit
+
+
+def test_a_full_or_read_only_disk_comes_back_as_its_oserror(pool):
+    for code in (errno.ENOSPC, errno.EROFS):
+        with pytest.raises(OSError) as e:
+            pool.run(_disk_error, (code,), timeout_s=30)
+        assert e.value.errno == code and "secret-path" not in str(e.value)
+    with pytest.raises(InternalError):  # any other OSError is a bug in a job: err_internal
+        pool.run(_disk_error, (errno.EIO,), timeout_s=30)
 
 
 def test_memory_cap_refuses_and_the_pool_recovers(pool):

@@ -26,3 +26,17 @@ def _refuse() -> None:
 def _placement() -> tuple[list[int], int, int]:
     """Where this worker runs: its CPUs, niceness and scheduling policy."""
     return sorted(os.sched_getaffinity(0)), os.nice(0), os.sched_getscheduler(0)
+
+
+def _steps(limits_s: list[float], sleep_s: float) -> int:
+    """One step per limit (``workers.next_step``), each sleeping ``sleep_s``."""
+    from backend import workers
+
+    for k, limit in enumerate(limits_s):
+        workers.next_step(limit, f"step {k}")
+        time.sleep(sleep_s)
+    return len(limits_s)
+
+
+def _disk_error(code: int) -> None:
+    raise OSError(code, os.strerror(code), "/srv/gantrycal/data/staging/x/secret-path")

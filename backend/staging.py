@@ -1,0 +1,70 @@
+"""Staging directories: files a worker process prepares for the store, so that large bytes
+never pass through the server process (its event loop answers the PLC; a 30 MB copy there
+holds the GIL for ~20 ms: docs/reliability.md §4).
+
+A bundle import streams the uploaded body into a staging directory, the worker reads it from
+there and writes each station's image and cloud as finished blob files (``stage_blob``:
+hashed, fsynced); the server then only renames them into the blob store
+(``BlobFiles.adopt_blob``). The staging root is on the blobs' file system. A directory is
+removed by whoever made it when its request ends; one left by a killed server is removed by
+the next :func:`new_dir` after :data:`LEFTOVER_S`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import shutil
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+#: a staging directory older than this belongs to no running request (a killed server's)
+LEFTOVER_S = 3600.0
+
+
+def npy_bytes(a: np.ndarray) -> bytes:
+    """An array as .npy bytes (no pickle): the blob format of every stored capture."""
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def new_dir(root: Path) -> Path:
+    """A fresh, empty staging directory under ``root`` (made if need be); leftovers of a
+    killed server older than :data:`LEFTOVER_S` are removed first."""
+    root.mkdir(parents=True, exist_ok=True)
+    now = time.time()
+    for old in root.iterdir():
+        try:
+            if now - old.stat().st_mtime > LEFTOVER_S:
+                remove(old)
+        except FileNotFoundError:
+            continue
+    path = root / uuid.uuid4().hex
+    path.mkdir()
+    return path
+
+
+def remove(path: Path) -> None:
+    """A staging directory and what is left in it (adopted blobs were renamed out)."""
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def stage_blob(directory: Path, a: np.ndarray, suffix: str = ".npy") -> str:
+    """``a`` as a finished blob file in ``directory`` (in a worker): .npy bytes, named by their
+    sha256 + ``suffix`` as ``put_blob`` names them, written and fsynced; returns the name."""
+    data = npy_bytes(a)
+    name = hashlib.sha256(data).hexdigest() + suffix
+    path = Path(directory) / name
+    if not path.exists():
+        tmp = path.with_name(f".tmp-{uuid.uuid4().hex}")
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    return name
