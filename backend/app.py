@@ -54,6 +54,7 @@ from .service import Service
 from .sim_rig import SimulatedRig
 from .sources import RobotTcp, make_camera
 from .store import open_store
+from .trusted_proxies import TrustedProxies
 from .upload_rate import UploadRate
 
 log = logging.getLogger("gantrycal.backend")
@@ -225,7 +226,8 @@ def create_app(settings: Settings) -> FastAPI:
     # a flooding client, or one importing bundles all the time: 429 at the headers
     app.add_middleware(UploadRate, rate_per_s=settings.upload_rate_per_s,
                        burst=settings.upload_burst, import_share=settings.import_share,
-                       import_burst_s=settings.import_burst_s)
+                       import_burst_s=settings.import_burst_s,
+                       trusted=TrustedProxies.of(settings))
     app.add_middleware(BodyDeadline, idle_timeout_s=settings.body_idle_timeout_s,
                        min_rate_bps=settings.body_min_rate_bps)  # times every body read
     if settings.cors_origins:

@@ -3,7 +3,9 @@
 Environment variables (all optional) mirror the ``gantrycal serve`` flags:
 ``GANTRYCAL_TOKEN``, ``GANTRYCAL_DATA_DIR``, ``GANTRYCAL_SOURCE``, ``GANTRYCAL_FOLDER``,
 ``GANTRYCAL_STORE`` (a ``postgresql://`` URL), ``GANTRYCAL_CELL_ID``,
-``GANTRYCAL_REQUIRE_OPERATOR`` (``0`` = ``--no-require-operator``).
+``GANTRYCAL_REQUIRE_OPERATOR`` (``0`` = ``--no-require-operator``),
+``GANTRYCAL_TRUSTED_PROXIES`` (addresses / CIDR networks, comma-separated: the
+``--trusted-proxy`` list), ``GANTRYCAL_PROXY_HEADER`` (``x-forwarded-for`` or ``forwarded``).
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ from pathlib import Path
 from typing import Literal
 
 from calib_core.errors import InvalidValueError
+
+from .trusted_proxies import HEADERS as PROXY_HEADERS
+from .trusted_proxies import parse_trusted
 
 Source = Literal["sim", "folder", "upload"]
 SOURCES: tuple[str, ...] = ("sim", "folder", "upload")
@@ -64,6 +69,12 @@ class Settings:
     #: ``import_burst_s`` (one more: 429 ``import_rate_limited``, backend/upload_rate.py); 0: off
     import_share: float = 0.2
     import_burst_s: float = 30.0
+    #: reverse proxies / PLC gateways whose forwarding header names the client of those
+    #: buckets (addresses or CIDR networks; a string: comma-separated); empty: the client is
+    #: the TCP peer (backend/trusted_proxies.py)
+    trusted_proxies: tuple[str, ...] = ()
+    #: the one forwarding header believed from them: "x-forwarded-for" or "forwarded"
+    proxy_header: str = "x-forwarded-for"
     #: largest number of points in one /transform call
     max_transform_points: int = 100_000
     #: browser origins allowed by CORS (empty = CORS closed)
@@ -116,6 +127,13 @@ class Settings:
         if not 0 <= int(self.port) <= 65535:
             raise InvalidValueError(message_code="err_setting_port",
                                     params={"port": str(self.port)}, field="port")
+        if self.proxy_header not in PROXY_HEADERS:
+            raise InvalidValueError(message_code="err_setting_proxy_header", field="proxy_header",
+                                    params={"choices": ", ".join(PROXY_HEADERS),
+                                            "value": repr(self.proxy_header)[:80]})
+        # canonical networks ("10.0.0.5/32"), refused with the entry named (exit 2 at start)
+        object.__setattr__(self, "trusted_proxies",
+                           tuple(str(n) for n in parse_trusted(self.trusted_proxies)))
         for name, (lo, hi) in _RANGES.items():
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not lo <= v <= hi:
@@ -138,6 +156,10 @@ class Settings:
             env["store"] = os.environ["GANTRYCAL_STORE"]
         if os.environ.get("GANTRYCAL_CELL_ID"):
             env["cell_id"] = os.environ["GANTRYCAL_CELL_ID"]
+        if os.environ.get("GANTRYCAL_TRUSTED_PROXIES"):
+            env["trusted_proxies"] = os.environ["GANTRYCAL_TRUSTED_PROXIES"]
+        if os.environ.get("GANTRYCAL_PROXY_HEADER"):
+            env["proxy_header"] = os.environ["GANTRYCAL_PROXY_HEADER"].strip().lower()
         if os.environ.get("GANTRYCAL_REQUIRE_OPERATOR"):
             env["require_operator"] = env_flag("GANTRYCAL_REQUIRE_OPERATOR", True)
         env.update({k: v for k, v in overrides.items() if v is not None})

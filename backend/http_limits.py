@@ -419,5 +419,7 @@ class UploadSlots:
 def uvicorn_options(settings) -> dict:
     """Keyword arguments for ``uvicorn.run``/``uvicorn.Config`` that apply these limits."""
     GuardedHttpToolsProtocol.header_timeout_s = settings.header_timeout_s
-    return {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": 5,
+    # uvicorn's own X-Forwarded-For handling is off: it believes 127.0.0.1 and ::1 by
+    # default, so any local process could pick its bucket; backend/trusted_proxies.py decides
+    return {"http": GuardedHttpToolsProtocol, "timeout_keep_alive": 5, "proxy_headers": False,
             "h11_max_incomplete_event_size": GuardedHttpToolsProtocol.max_header_bytes}

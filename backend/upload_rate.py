@@ -8,8 +8,9 @@ station uploads, bundle imports. A person in the wizard, or the CLI sending a fo
 station after another, stays far below the default (2 per second after 10 at once); a
 client flooding uploads gets at most that many requests per second through to the routes,
 whatever they are (refused 404s included): their cost for the server stays bounded and the
-PLC's ``/transform`` keeps its CPU (docs/reliability.md §4). The client is its address
-(``scope["client"]``): behind a reverse proxy every client shares the proxy's.
+PLC's ``/transform`` keeps its CPU (docs/reliability.md §4). The client is the TCP peer's
+address; behind a reverse proxy or PLC gateway listed in ``--trusted-proxy``, the address its
+forwarding header names (:mod:`backend.trusted_proxies`: only a trusted peer is believed).
 
 Bundle imports (``POST /bundles``) are the most expensive request — a few seconds of
 parsing, analysis, storage and solve each — so a client's imports also draw on a second
@@ -30,6 +31,7 @@ from calib_core.messages import sentence
 
 from .errors import ApiError
 from .http_limits import BUNDLES_PATH, HARD_CLOSE, large_body
+from .trusted_proxies import TrustedProxies
 
 #: buckets kept at most (the full ones are dropped first: they hold no debt)
 MAX_CLIENTS = 4096
@@ -97,8 +99,9 @@ class UploadRate:
 
     def __init__(self, app, *, rate_per_s: float = 2.0, burst: int = 10,
                  import_share: float = 0.2, import_burst_s: float = 30.0,
-                 clock=time.monotonic) -> None:
+                 trusted: TrustedProxies | None = None, clock=time.monotonic) -> None:
         self.app = app
+        self.trusted = trusted or TrustedProxies()
         self.rate = rate_per_s
         self.burst = burst
         self.clock = clock
@@ -129,14 +132,18 @@ class UploadRate:
     async def __call__(self, scope, receive, send):
         if scope["type"] != "http" or scope.get("method") not in ("POST", "PUT"):
             return await self.app(scope, receive, send)
-        client = (scope.get("client") or ("?", 0))[0]
-        if self.rate > 0 and large_body(scope):
+        large = self.rate > 0 and large_body(scope)
+        is_import = (self.import_share > 0 and scope.get("method") == "POST"
+                     and scope.get("path") == BUNDLES_PATH)
+        if not (large or is_import):  # /transform and the like: no key to work out
+            return await self.app(scope, receive, send)
+        client = self.client_of(scope)
+        if large:
             wait_s = self.take(client)
             if wait_s:
                 return await self._refuse(scope, send, rate_limited(
                     max(1, math.ceil(wait_s)), self.rate, self.burst))
-        if (self.import_share <= 0 or scope.get("method") != "POST"
-                or scope.get("path") != BUNDLES_PATH):
+        if not is_import:
             return await self.app(scope, receive, send)
         import_wait_s = self.import_wait(client)  # a bundle import, whatever its size
         if import_wait_s:
@@ -147,6 +154,11 @@ class UploadRate:
             return await self.app(scope, receive, send)
         finally:
             self.charge_import(client, self.clock() - t0)
+
+    def client_of(self, scope) -> str:
+        """The bucket key of a request: its client's address (module docstring)."""
+        peer = (scope.get("client") or (None, 0))[0]
+        return self.trusted.client_key(peer, scope.get("headers") or ())
 
     async def _refuse(self, scope, send, error: ApiError) -> None:
         """The 429 of ``error`` at the headers, the connection closed at once after it."""

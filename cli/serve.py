@@ -2,7 +2,8 @@
 
 ``gantrycal serve [--host --port --data-dir --source sim|folder|upload --folder DIR --token T
 --insecure --opcua [opc.tcp://HOST:PORT] --store postgresql://… --cell-id C
---fallback-sqlite]``; binding to a non-loopback address needs a token (``--token`` or
+--fallback-sqlite --trusted-proxy ADDR_OR_CIDR … --proxy-header x-forwarded-for|forwarded]``;
+binding to a non-loopback address needs a token (``--token`` or
 ``GANTRYCAL_TOKEN``) unless ``--insecure`` is given (docs/api.md, docs/plc.md). Every refusal
 is checked before anything starts and exits 2 with the fix.
 """
@@ -71,6 +72,17 @@ def add_parser(sub) -> None:
                    help="share of the time one client's bundle imports may keep the server "
                    "busy, after 30 s of imports at once; one more is answered 429 (0: no "
                    "limit)")
+    from backend.trusted_proxies import HEADERS
+
+    p.add_argument("--trusted-proxy", action="append", default=None, metavar="ADDR_OR_CIDR",
+                   help="a reverse proxy or PLC gateway (address or CIDR network) whose "
+                   "forwarding header names the client of the per-client upload/import "
+                   "limits; repeatable (default $GANTRYCAL_TRUSTED_PROXIES, comma-separated; "
+                   "none: the client is the connection's address)")
+    p.add_argument("--proxy-header", choices=HEADERS,
+                   default=os.environ.get("GANTRYCAL_PROXY_HEADER", HEADERS[0]).strip().lower(),
+                   help="the one forwarding header believed from a trusted proxy (default "
+                   "x-forwarded-for; forwarded: RFC 7239 'Forwarded: for=')")
     p.add_argument("--store", default=os.environ.get("GANTRYCAL_STORE"),
                    help="postgresql://user:pass@host/db: the plant's calibration registry "
                    "(default $GANTRYCAL_STORE; else SQLite in --data-dir)")
@@ -171,6 +183,9 @@ def settings_from_args(args):
         header_timeout_s=args.header_timeout,
         max_concurrent_uploads=args.max_concurrent_uploads, upload_rate_per_s=args.upload_rate,
         import_share=args.import_share,
+        trusted_proxies=(args.trusted_proxy if args.trusted_proxy is not None
+                         else os.environ.get("GANTRYCAL_TRUSTED_PROXIES", "")),
+        proxy_header=args.proxy_header,
         body_idle_timeout_s=args.body_idle_timeout, require_operator=args.require_operator,
         store=args.store or None,
         cell_id=args.cell_id or socket.gethostname(), store_fallback=args.fallback_sqlite,
