@@ -33,10 +33,10 @@ Network = IPv4Network | IPv6Network
 
 #: the forwarding headers a server may be told to believe (``Settings.proxy_header``)
 HEADERS: tuple[str, ...] = ("x-forwarded-for", "forwarded")
-#: the header's tail looked at, bytes (a 64-hop chain of IPv6 addresses with ports fits)
+#: the header's tail looked at, bytes (16 IPv6 addresses with zones and ports fit many times)
 MAX_HEADER_BYTES = 4096
-#: entries of the chain looked at, from the right (proxies in a row)
-MAX_HOPS = 64
+#: entries of the chain looked at, from the right (trusted proxies in a row; real chains: 1–3)
+MAX_HOPS = 16
 #: longest entry read as an address: ``"[v6 with a zone]:port"``
 MAX_ENTRY_CHARS = 80
 #: most entries ``trusted_proxies`` may list (a plant gives its proxies' subnets beyond that)
