@@ -56,8 +56,11 @@ def test_large_uploads_past_the_rate_are_429_small_requests_never(tmp_path):
         assert r.status_code == 429, r.text
         body = r.json()
         assert body["code"] == "upload_rate_limited" and body["message_code"] == "err_upload_rate"
-        assert r.headers["retry-after"] == str(body["retry_after_s"]) == "100"
-        assert r.headers["connection"] == "close" and "wait 100 s" in body["hint"]
+        # one token per 100 s, less what came back while the burst was sent (a loaded
+        # machine: seconds)
+        wait_s = body["retry_after_s"]
+        assert r.headers["retry-after"] == str(wait_s) and 80 <= wait_s <= 100
+        assert r.headers["connection"] == "close" and f"wait {wait_s} s" in body["hint"]
         assert body["hint_items"][0]["code"] == "hint_upload_rate"
         for _ in range(5):  # small bodies are not counted
             assert new_session(c)["id"]
