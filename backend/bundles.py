@@ -18,7 +18,7 @@ from . import staging
 from .bundle_prep import PreparedBundle, StagedCapture
 from .calibration import Calibration
 from .config import Settings
-from .errors import NotFound
+from .errors import NotFound, StorageLow
 from .records import SessionRecords, no_session
 from .session_data import SessionData
 from .session_view import board_of
@@ -44,10 +44,23 @@ class Bundles:
         session = self.records.core_session(rec, verification=True)
         return bundle_to_zip_bytes(session)
 
-    def new_staging(self) -> Path:
-        """A fresh staging directory for one import's body and blob files (backend/staging.py);
-        the caller removes it when the request ends."""
-        return staging.new_dir(self.store.staging_root)
+    def new_staging(self, body_bytes: int | None) -> Path:
+        """A fresh staging directory for one import's body (``body_bytes`` as announced, None
+        when not: the size cap) and blob files (backend/staging.py); the caller removes it
+        when the request ends. Refused (507, nothing read) when the data folder could not
+        hold the body and still keep :data:`staging.RESERVE_BYTES` free for the server's own
+        writes."""
+        need = body_bytes if body_bytes is not None else self.settings.max_bundle_bytes
+        root = self.store.staging_root
+        free = staging.free_bytes(root)
+        if free is not None and free < need + staging.RESERVE_BYTES:
+            raise StorageLow(
+                message_code="err_storage_low",
+                params={"free_mb": f"{free / 2**20:.0f}", "need_mb": f"{need / 2**20:.0f}",
+                        "reserve_mb": f"{staging.RESERVE_BYTES / 2**20:.0f}"},
+                hint_items=[sentence("hint_storage_full")], free_bytes=free,
+                needed_bytes=need)
+        return staging.new_dir(root)
 
     def import_bundle(self, prepared: PreparedBundle) -> dict:
         """A bundle a worker prepared (backend/bundle_prep.py) through the wizard's operations:

@@ -99,6 +99,14 @@ class PayloadTooLarge(ApiError):
     code = "too_large"
 
 
+class StorageLow(ApiError):
+    """Too little free space in the data folder for an upload's body (refused before it is
+    read); a full disk met while writing is the OSError handler's 507 ``storage_full``."""
+
+    status = 507
+    code = "storage_full"
+
+
 class Unprocessable(ApiError):
     """Well-formed request whose data cannot be used (grid not found, move too short...)."""
 

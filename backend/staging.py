@@ -24,6 +24,20 @@ import numpy as np
 
 #: a staging directory older than this belongs to no running request (a killed server's)
 LEFTOVER_S = 3600.0
+#: free space an upload's body may not take: the server's own writes (captures, TCP, results)
+RESERVE_BYTES = 64 * 2**20
+
+
+def free_bytes(root: Path) -> int | None:
+    """Free bytes for an unprivileged writer on ``root``'s file system (its nearest existing
+    folder); None when it cannot be told."""
+    p = Path(root)
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    try:
+        return shutil.disk_usage(p).free
+    except OSError:
+        return None
 
 
 def npy_bytes(a: np.ndarray) -> bytes:

@@ -80,22 +80,19 @@ class Server:
         return http.client.HTTPConnection("127.0.0.1", self.port, timeout=timeout)
 
     def rss_mb(self) -> float:
-        """Resident memory of the server process and its children (the analysis worker)."""
-        total = 0
-        pids = [self.proc.pid]
+        """Resident memory of the server process and its children (the worker processes)."""
+        return sum(self.rss_parts_mb())
+
+    def rss_parts_mb(self) -> tuple[float, float]:
+        """Resident memory (MB) of the server process alone, and of its worker processes
+        together (each bounded by its address-space cap, their heaps vary with their last
+        job)."""
         try:
             kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text()
-            pids += [int(p) for p in kids.split()]
+            kid_pids = [int(p) for p in kids.split()]
         except OSError:
-            pass
-        for pid in pids:
-            try:
-                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                    if line.startswith("VmRSS:"):
-                        total += int(line.split()[1])
-            except OSError:
-                pass
-        return total / 1024
+            kid_pids = []
+        return _rss_kb(self.proc.pid) / 1024, sum(_rss_kb(p) for p in kid_pids) / 1024
 
     def kill(self) -> None:
         """SIGKILL the server and its process group (the analysis worker too)."""
@@ -119,3 +116,13 @@ class Server:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _rss_kb(pid: int) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0

@@ -8,7 +8,7 @@ Phase "calm" is that alone; phase "flood" adds a hostile client (its own process
 would be another machine): 4 connections uploading
 5 MB station files and 20 MB bundles back to back (503 ``busy_uploads`` is the expected
 refusal there, counted apart) and 300 slow-loris connections re-opened as they are closed.
-Server memory (RSS, with its analysis worker) is sampled every second.
+Server memory (RSS of the server process, and of its workers apart) is sampled every second.
 
 Per phase it prints each route's p50/p99, the hostile client's answers by status and code,
 the CPU seconds of the server and of its workers, and the ``/transform`` calls made while a
@@ -19,7 +19,8 @@ hides the competition with the server's own workers: not a real cell's condition
 
 Usage: ``python benchmarks/plc_load.py [--seconds 60] [--phases calm,flood]
 [--hostile stations,bundles] [--serve-arg=--upload-rate --serve-arg=0] [--realtime]``
-Targets: 0 errors on the PLC routes, memory flat (≤ 30 MB growth over the calm phase), and
+Targets: 0 errors on the PLC routes, the server process's memory flat (≤ 30 MB growth after
+the first fifth of each phase), and
 ``/transform`` p99 < 20 ms in both phases.
 """
 
@@ -216,7 +217,7 @@ def run_phase(server, sid, seconds, flood, files, kinds=("stations", "bundles"))
     async def sampler(stop):
         t0 = time.perf_counter()
         while time.perf_counter() < stop:
-            rss.append((time.perf_counter() - t0, server.rss_mb()))
+            rss.append((time.perf_counter() - t0, *server.rss_parts_mb()))
             await asyncio.sleep(1.0)
 
     async def main():
@@ -394,12 +395,14 @@ def main(argv=None) -> int:
                       f"({cpu[0] / args.seconds * 100:.0f} % and "
                       f"{cpu[1] / args.seconds * 100:.0f} % of one core)")
                 print("SSE events received: " + ", ".join(f"{k} {v}" for k, v in sse.items()))
-                mem = [m for _, m in rss]
+                mem = [m for _, m, _ in rss]
+                kids = [k for _, _, k in rss]
                 tail = mem[len(mem) // 5:]  # after the first fifth (warm-up)
                 growth = tail[-1] - tail[0] if tail else float("nan")
-                print(f"server RSS: start {mem[0]:.0f} MB, end {mem[-1]:.0f} MB, max "
-                      f"{max(mem):.0f} MB; growth after warm-up {growth:+.1f} MB")
-                if phase == "calm" and growth > 30:
+                print(f"server process RSS: start {mem[0]:.0f} MB, end {mem[-1]:.0f} MB, max "
+                      f"{max(mem):.0f} MB; growth after warm-up {growth:+.1f} MB; its workers "
+                      f"{min(kids):.0f}–{max(kids):.0f} MB (each capped, heaps vary by job)")
+                if growth > 30:
                     ok = False
     print(f"\n{'phase':6} {'load avg':>10} {'/transform PLC 1 p50 / p99 ms':>30} "
           f"{'PLC 2 p50 / p99 ms':>20} {'req/s':>6} {'CPU s server / workers':>23}")

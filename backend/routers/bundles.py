@@ -39,7 +39,9 @@ async def import_bundle(request: Request, method: str | None = None, lift: str |
                  "bundle_name": upload_name(filename) if filename else None}
     # the body goes to a staging file, a worker reads and prepares it there (checks, analyses,
     # blob files): this process never holds the bundle's bytes (backend/bundle_prep.py)
-    stage = await run_in_threadpool(parts.new_staging)
+    length = request.headers.get("content-length", "")
+    stage = await run_in_threadpool(parts.new_staging,
+                                    int(length) if length.isdigit() else None)
     try:
         body_path = stage / "body"
         await _receive_to(request, body_path)

@@ -127,6 +127,7 @@ def test_leftovers_of_a_killed_server_are_swept(tmp_path):
     assert not old.exists() and fresh.exists()
     young = staging.new_dir(root)  # a running request's directory is kept
     assert fresh.exists() and young.exists()
+    assert staging.free_bytes(tmp_path / "not" / "made") > 0  # its nearest existing folder
 
 
 @pytest.fixture
@@ -150,15 +151,24 @@ def small_fs(tmp_path):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
-@pytest.mark.parametrize("size_mb, where", [(4, "the body"), (13, "the staged blobs")])
+@pytest.mark.parametrize("size_mb, reserve, message_code", [
+    (4, None, "err_storage_low"),  # too little room for the 8.7 MB body: refused unread
+    (13, 0, "err_storage_full"),   # the body fits, its staged blobs do not (in the worker)
+])
 def test_a_full_disk_during_an_import_is_507_and_leaves_nothing(small_fs, bundle, size_mb,
-                                                                where):
-    mnt = small_fs(size_mb)  # 4 MB: the 8.7 MB body does not fit; 13: it does, its blobs not
+                                                                reserve, message_code,
+                                                                monkeypatch):
+    mnt = small_fs(size_mb)
+    if reserve is not None:
+        monkeypatch.setattr(staging, "RESERVE_BYTES", reserve)
     with make_client(mnt, source="upload", raise_server_exceptions=False) as c:
         r = _post(c, bundle)
-        assert r.status_code == 507, (where, r.text)
-        assert r.json()["code"] == "storage_full" and str(mnt) not in r.text
+        assert r.status_code == 507, r.text
+        body = r.json()
+        assert body["code"] == "storage_full" and body["message_code"] == message_code, body
+        assert str(mnt) not in r.text
         assert c.get(f"{API}/sessions").json() == []
+        assert c.get(f"{API}/health").status_code == 200
     assert _staging_left(mnt / "data") == []
     for p in (mnt / "data" / "blobs").rglob("*"):
         if p.is_file():  # whatever is there is whole
