@@ -84,6 +84,12 @@ class Registry:
             self._cal_gen += 1
             self._cal_cache.clear()
 
+    @property
+    def generation(self) -> int:
+        """Counts the cache invalidations (every change of the active calibrations seen by
+        this process, whoever polled or was notified): compare it to follow them."""
+        return self._cal_gen
+
     def poll_elsewhere(self) -> bool:
         """True (and the cache dropped) if another process committed to a store without change
         notifications since the last poll (e.g. `gantrycal registry activate` on SQLite)."""

@@ -437,11 +437,15 @@ class OpcUaServer:
     async def _poll_elsewhere(self, every_s: float = 1.0) -> None:
         """A store without notifications (SQLite, `gantrycal registry activate` on its data
         dir): ask it every ``every_s`` whether another process committed."""
+        reg = self.svc.registry
+        seen = reg.generation
         while True:
             await asyncio.sleep(every_s)
             with contextlib.suppress(Exception):  # a store that is down: asked again later
-                if await asyncio.to_thread(self.svc.registry.poll_elsewhere):
-                    self._count_change()
+                await asyncio.to_thread(reg.poll_elsewhere)
+            if reg.generation != seen:  # also when /transform's poll saw it first
+                seen = reg.generation
+                self._count_change()
 
     async def _follow_events(self) -> None:
         while True:

@@ -8,6 +8,7 @@ calls are made only to compare with, or to show that both interfaces share one s
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import shutil
@@ -467,6 +468,10 @@ def test_calibration_variables_follow_another_process(kind, tmp_path, request):
                                what="the second accept")
                 before = await plc.read("Service.ChangeCount")
                 desk.activate_calibration(first, actor="carol")
+                if kind == "sqlite":  # /transform's poll may see the commit first
+                    with contextlib.suppress(Exception):
+                        c.post(f"{API}/transform", json={"points": [[1.0, 2.0, 3.0]],
+                                                         "tcp": [0.0, 0.0, 0.0]})
                 await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", first),
                                what="the activation from the desk")
                 assert await plc.read("Service.ChangeCount") > before
