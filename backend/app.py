@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import sqlite3
 import sys
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -23,7 +24,7 @@ from fastapi.staticfiles import StaticFiles
 import calib_core
 from calib_core.messages import sentence
 
-from . import analysis, errors, upload_parsing, viser_relay
+from . import analysis, errors, staging, upload_parsing, viser_relay
 from .config import Settings
 from .deps import require_token
 from .events import EventBroker
@@ -53,7 +54,7 @@ from .routers import (
 from .service import Service
 from .sim_rig import SimulatedRig
 from .sources import RobotTcp, make_camera
-from .store import open_store
+from .store import StoreUnavailable, open_store
 from .trusted_proxies import TrustedProxies
 from .upload_rate import UploadRate
 
@@ -166,6 +167,7 @@ def create_app(settings: Settings) -> FastAPI:
             upload_parsing.warm()  # the first upload does not wait for a worker's imports
         if hasattr(camera, "watch"):
             camera.watch(lambda pair: broker.publish("camera", None, what="pair_ready", **pair))
+        _drop_cut_off_work(svc)
         factory = _load_viewer_factory() if settings.viewer else None
         app.state.viewer = None
         if factory is not None:
@@ -252,3 +254,13 @@ def create_app(settings: Settings) -> FastAPI:
                 f"(base path <code>{API}</code>).</p>"
             )
     return app
+
+
+def _drop_cut_off_work(svc: Service) -> None:
+    """What a killed server left unfinished: bundle imports still marked importing, and
+    staging folders of processes that are gone (backend/staging.py)."""
+    try:
+        svc.bundles.drop_cut_off_imports()
+        staging.sweep(svc.store.staging_root)
+    except (OSError, StoreUnavailable, sqlite3.Error) as e:  # a read-only or absent store:
+        log.warning("could not drop unfinished imports at start: %s", e)  # the writes say it

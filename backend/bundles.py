@@ -7,6 +7,7 @@ files); a bundle that does not go through leaves nothing behind.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 from calib_core.consistency import InconsistentDataError
@@ -22,6 +23,8 @@ from .errors import NotFound, StorageLow
 from .records import SessionRecords, no_session
 from .session_data import SessionData
 from .session_view import board_of
+
+log = logging.getLogger("gantrycal.backend.bundles")
 
 
 class Bundles:
@@ -78,7 +81,11 @@ class Bundles:
                     self._import_touch(sid, "verification", t)
                 for s in prepared.verification_stations:
                     self._import_station(sid, "verification", s)
-                return self.calibration.verify(sid, {}, None)
+                self.calibration.verify(sid, {}, None)
+            with self.records.session(sid, None) as rec:  # done: no longer cut off by a kill
+                rec.importing = False
+                view, _ = self.records.save(rec, rec.revision, "imported")
+            return view
         except BaseException as e:
             self.store.delete_session(sid)  # a bundle that does not go through leaves nothing
             self.events.publish("session", sid, what="deleted", state=None, revision=None)
@@ -86,7 +93,20 @@ class Bundles:
             if isinstance(e, InconsistentDataError):
                 _fix_not_here(e, prepared.filename)
             raise
-        return self.sessions.get_session(sid)
+
+    def drop_cut_off_imports(self) -> list[str]:
+        """At start-up: this cell's sessions whose import a kill cut off (still ``importing``)
+        deleted, their blobs collected; returns their ids."""
+        cell = getattr(self.store, "cell_id", None)
+        cut = [s["id"] for s in self.store.list_sessions()
+               if s.get("importing") and s.get("cell_id") == cell]
+        for sid in cut:
+            self.store.delete_session(sid)
+        if cut:
+            log.warning("dropped %d bundle import(s) cut off by a stop: %s", len(cut),
+                        ", ".join(cut))
+            self.records.collect_blobs()
+        return cut
 
     def _import_touch(self, sid, phase, t):
         with self.records.session(sid, None) as rec:

@@ -127,6 +127,7 @@ class SessionData:
         )
         if from_bundle and body.get("bundle_name"):  # the uploaded zip/folder, for the list
             rec.setup["bundle_name"] = str(body["bundle_name"])
+        rec.importing = from_bundle  # until the import's last write (backend/bundles.py)
         self.store.create_session(rec)
         view = self.views.view(rec)
         items = []

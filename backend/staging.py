@@ -6,8 +6,9 @@ A bundle import streams the uploaded body into a staging directory, the worker r
 there and writes each station's image and cloud as finished blob files (``stage_blob``:
 hashed, fsynced); the server then only renames them into the blob store
 (``BlobFiles.adopt_blob``). The staging root is on the blobs' file system. A directory is
-removed by whoever made it when its request ends; one left by a killed server is removed by
-the next :func:`new_dir` after :data:`LEFTOVER_S`.
+removed by whoever made it when its request ends; one left by a killed server is removed at
+the next start or :func:`new_dir` (:func:`sweep`: by its process id, or after
+:data:`LEFTOVER_S`).
 """
 
 from __future__ import annotations
@@ -48,19 +49,41 @@ def npy_bytes(a: np.ndarray) -> bytes:
 
 
 def new_dir(root: Path) -> Path:
-    """A fresh, empty staging directory under ``root`` (made if need be); leftovers of a
-    killed server older than :data:`LEFTOVER_S` are removed first."""
+    """A fresh, empty staging directory under ``root`` (made if need be), named by this
+    process (``<pid>-<random>``); leftovers of dead processes are removed first."""
     root.mkdir(parents=True, exist_ok=True)
-    now = time.time()
-    for old in root.iterdir():
-        try:
-            if now - old.stat().st_mtime > LEFTOVER_S:
-                remove(old)
-        except FileNotFoundError:
-            continue
-    path = root / uuid.uuid4().hex
+    sweep(root)
+    path = root / f"{os.getpid()}-{uuid.uuid4().hex}"
     path.mkdir()
     return path
+
+
+def sweep(root: Path) -> int:
+    """Remove the staging directories under ``root`` whose process is gone (a killed
+    server's), and any older than :data:`LEFTOVER_S`; returns how many."""
+    if not root.is_dir():
+        return 0
+    removed, now = 0, time.time()
+    for old in root.iterdir():
+        pid = old.name.split("-", 1)[0]
+        try:
+            gone = not pid.isdigit() or not _alive(int(pid))
+            if gone or now - old.stat().st_mtime > LEFTOVER_S:
+                remove(old)
+                removed += 1
+        except FileNotFoundError:
+            continue
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process: alive
+        return True
+    return True
 
 
 def remove(path: Path) -> None:

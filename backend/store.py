@@ -128,6 +128,10 @@ class SessionRec:
     #: the one-click fixes applied to this session, oldest first (backend.fixes.apply: code,
     #: action, changes, applied_at (s since the epoch), revision, label, done)
     fixes_applied: list[dict[str, Any]] = field(default_factory=list)
+    #: a bundle import in progress (backend/bundles.py): set at its creation, cleared by its
+    #: last write; a session still importing when the server starts was cut off by a kill
+    #: and is dropped (a bundle that does not go through leaves nothing)
+    importing: bool = False
 
     def touches_of(self, phase: str) -> dict[str, TouchRec]:
         return self.touches if phase == "calibration" else self.verification_touches
@@ -298,6 +302,7 @@ _BLOB_REFERENCES = (
 _SESSION_BODY_FIELDS = (
     "setup", "result", "result_info", "result_stale", "verification", "verification_stale",
     "verification_started", "stale", "calibration_id", "touch_checks", "fixes_applied",
+    "importing",
 )
 
 

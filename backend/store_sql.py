@@ -141,11 +141,13 @@ def session_from_rows(row, touches, stations):
 
 def session_summary(row) -> dict[str, Any]:
     """A ``sessions`` row (columns :data:`SESSION_LIST_COLS`) as the session list shows it."""
-    setup = json.loads(row[5]).get("setup", {})
+    body = json.loads(row[5])
+    setup = body.get("setup", {})
     return {"id": row[0], "created_at": row[1], "updated_at": row[2], "revision": row[3],
             "state": row[4], "robot_id": setup.get("robot_id"),
             "camera_id": setup.get("camera_id"), "operator": setup.get("operator"),
-            "bundle_name": setup.get("bundle_name"), "cell_id": row[6]}
+            "bundle_name": setup.get("bundle_name"), "cell_id": row[6],
+            "importing": bool(body.get("importing", False))}
 
 
 def calibration_args(c: dict, now: float, cell_id: str | None) -> tuple:

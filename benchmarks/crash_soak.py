@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks._live import API, Server, multipart, request  # noqa: E402
-from calib_core.formats import write_npy  # noqa: E402
+from calib_core.formats import bundle_to_zip_bytes, write_npy  # noqa: E402
 from calib_core.formats.images import encode_png  # noqa: E402
 from calib_core.simulate import simulate_session  # noqa: E402
 
@@ -54,6 +54,7 @@ def flow_steps(session) -> list[tuple]:
                                             {"image": (f"{s.name}.png", encode_png(s.image)),
                                              "cloud": (f"{s.name}.npy", write_npy(s.cloud))}))))
     steps += [("verify", None), ("accept", None)]
+    steps.append(("import", bundle_to_zip_bytes(session)))  # the same session as a bundle
     return steps
 
 
@@ -63,8 +64,19 @@ class Ledger:
     def __init__(self) -> None:
         self.sessions: dict[str, dict] = {}
 
-    def check(self, conn) -> list[str]:
+    def check(self, conn, data_dir: str | None = None) -> list[str]:
         problems = []
+        status, data = request(conn, "GET", f"{API}/sessions")
+        cut_off = [s["id"] for s in json.loads(data) if s.get("importing")] if status == 200 \
+            else []
+        if cut_off:  # a bundle import a kill cut off must not survive the restart
+            problems.append(f"imports cut off by a kill left behind: {cut_off}")
+        stage = Path(data_dir or "", "staging")
+        if data_dir and stage.is_dir():  # named <server pid>-…: a dead one's must be gone
+            pids = [p.name.split("-")[0] for p in stage.iterdir()]
+            left = [p for p in pids if not (p.isdigit() and Path(f"/proc/{p}").exists())]
+            if left:
+                problems.append(f"staging folders of dead servers left: {left}")
         for sid, ack in self.sessions.items():
             status, data = request(conn, "GET", f"{API}/sessions/{sid}")
             if status != 200:
@@ -89,6 +101,10 @@ class Ledger:
             if ack.get("verification") is not None and v["verification"]["result"] != ack[
                     "verification"]:
                 problems.append(f"{sid}: verification result lost or changed")
+            for imported, result in ack.get("imports", {}).items():
+                st, got = request(conn, "GET", f"{API}/sessions/{imported}")
+                if st != 200 or json.loads(got)["result"] != result:
+                    problems.append(f"{sid}: imported session {imported} lost ({st})")
             if ack.get("calibration_id") is not None:
                 st, cal = request(conn, "GET", f"{API}/calibrations/{ack['calibration_id']}")
                 if st != 200:
@@ -124,6 +140,13 @@ def run_step(conn, step, ack: dict, sid: str | None):
         got = next(s for s in (v["stations"] if phase == "calibration"
                                else v["verification"]["stations"]) if s["name"] == name)
         ack["stations"][(phase, name)] = (tcp, got["width"])
+    elif kind == "import":
+        status, data = request(conn, "POST", f"{API}/bundles?filename=soak.zip", arg,
+                               {"Content-Type": "application/zip"})
+        assert status == 201, data[:300]
+        v = json.loads(data)
+        assert not v.get("importing"), "an acknowledged import still marked importing"
+        ack.setdefault("imports", {})[v["id"]] = v["result"]
     else:  # solve / verify / accept
         body = {"name": f"cell-{sid}"} if kind == "accept" else {}
         status, data = request(conn, "POST", f"{prefix}/{kind}", body)
@@ -169,7 +192,7 @@ def main(argv=None) -> int:
         while kills < args.kills:
             server.start()
             conn = server.conn(60)
-            problems = ledger.check(conn)
+            problems = ledger.check(conn, data_dir)
             checked += sum(len(a["touches"]) + len(a["stations"]) + 1
                            for a in ledger.sessions.values())
             if problems:
@@ -204,7 +227,7 @@ def main(argv=None) -> int:
         # the last restart: check, then finish the flow
         server.start()
         conn = server.conn(60)
-        problems = ledger.check(conn)
+        problems = ledger.check(conn, data_dir)
         if problems:
             print("LOST WRITES after restart:", *problems, sep="\n  ")
             return 1
@@ -212,7 +235,7 @@ def main(argv=None) -> int:
             run_step(conn, steps[i], ledger.sessions[sid], sid)
             i += 1
         flows += sid is not None
-        problems = ledger.check(conn)
+        problems = ledger.check(conn, data_dir)
         if problems:
             print("LOST WRITES at the end:", *problems, sep="\n  ")
             return 1

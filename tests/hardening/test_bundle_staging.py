@@ -127,6 +127,10 @@ def test_leftovers_of_a_killed_server_are_swept(tmp_path):
     assert not old.exists() and fresh.exists()
     young = staging.new_dir(root)  # a running request's directory is kept
     assert fresh.exists() and young.exists()
+    dead = root / "999999999-0123"  # a killed server's (no such process)
+    dead.mkdir()
+    (root / "junk").mkdir()  # not ours
+    assert staging.sweep(root) == 2 and not dead.exists() and fresh.exists()
     assert staging.free_bytes(tmp_path / "not" / "made") > 0  # its nearest existing folder
 
 
@@ -173,3 +177,20 @@ def test_a_full_disk_during_an_import_is_507_and_leaves_nothing(small_fs, bundle
     for p in (mnt / "data" / "blobs").rglob("*"):
         if p.is_file():  # whatever is there is whole
             assert hashlib.sha256(p.read_bytes()).hexdigest() == p.name.split(".")[0]
+
+
+def test_an_import_cut_off_by_a_kill_is_dropped_at_the_next_start(tmp_path):
+    from backend.store import SessionRec, open_store
+    from backend.workflow import INITIAL_STATE
+
+    store = open_store(tmp_path / "data")
+    now = time.time()
+    for sid, importing in (("cutoff", True), ("kept", False)):
+        store.create_session(SessionRec(id=sid, created_at=now, updated_at=now, revision=1,
+                                        state=INITIAL_STATE.value, setup={"board": {}},
+                                        importing=importing))
+    (store.staging_root / "999999999-dead").mkdir(parents=True)
+    with make_client(tmp_path, source="upload") as c:
+        ids = [s["id"] for s in c.get(f"{API}/sessions").json()]
+    assert ids == ["kept"]
+    assert _staging_left(tmp_path / "data") == []
