@@ -11,6 +11,7 @@ never import the web stack (a test checks it). Each command module adds its pars
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from calib_core import __version__
@@ -62,7 +63,24 @@ def main(argv: list[str] | None = None) -> int:
     args.lang = resolve_lang(getattr(args, "lang", None))
     args.prog = " ".join(["gantrycal", args.command, *([args.cmd] if "cmd" in args else [])])
     with use_lang(args.lang):
-        return run(args)
+        try:
+            code = run(args)
+            sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        except BrokenPipeError:  # `gantrycal registry list --json | head -2`: the reader left
+            return _reader_left()
+        return code
+
+
+#: the exit code of a command whose output's reader left (as SIGPIPE's 128 + 13 in a shell)
+EXIT_READER_LEFT = 141
+
+
+def _reader_left() -> int:
+    """Quiet end when stdout's pipe is closed: the rest of the output goes nowhere (Python's
+    own recipe), with no traceback at exit."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    return EXIT_READER_LEFT
 
 
 if __name__ == "__main__":  # pragma: no cover

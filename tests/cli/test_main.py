@@ -87,3 +87,19 @@ def test_offline_commands_never_load_the_web_stack():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                        cwd=ROOT)
     assert r.stdout.split() == ["2", "[]"], r.stdout + r.stderr
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    """``gantrycal solve … --json | head -c 10``: a quiet exit 141 (SIGPIPE's), no
+    BrokenPipeError traceback on stderr."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    sample = next(p for p in sorted((root / "sample_sessions").iterdir()) if p.is_dir())
+    proc = subprocess.Popen([sys.executable, "-m", "cli", "solve", str(sample), "--json"],
+                            cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # before the command writes (it is still importing): the reader left
+    err = proc.stderr.read().decode()
+    assert proc.wait(60) == 141 and "Traceback" not in err and "BrokenPipe" not in err, err
