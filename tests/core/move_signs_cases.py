@@ -175,4 +175,13 @@ def cases() -> list[tuple[str, list[StationObservation]]]:
     out.append(("12, 2 mm moves, flipped 5", _flip(_session(19, small, cam=0.001), [5])))
     out.append(("12, 2 mm moves, noise 0.3 mm, flipped 5",
                 _flip(_session(19, small, cam=0.3), [5])))
+    # reversing S3's move leaves the moves between co-seen stations along one line: that
+    # refit refuses (one direction), the base fit does not
+    x, y = np.array([30.0, 0, 0]), np.array([0, 25.0, 0])
+    tc = [P0, P0 + y, P0 + y + x, P0 - y + 0.5 * x]
+    rng = np.random.default_rng(20)
+    st = [StationObservation(f"S{i}", t, np.full((2, 3), np.nan)) for i, t in enumerate(tc)]
+    for i, k in ((1, 0), (2, 0), (1, 1), (3, 1)):  # circle 0 seen by S1, S2; 1 by S1, S3
+        st[i].centres_cam[k] = rng.normal(size=3) * 20 + [0, 0, 400]
+    out.append(("4, circles seen in pairs, S3 reversed is one-directional", st))
     return out
