@@ -23,6 +23,7 @@ import numpy as np
 from .board import Board
 from .errors import DegenerateDataError
 from .messages import sentence
+from .move_signs import displacement_fit_rms, reversed_fits, reversed_move
 from .moves import moves_from_first
 from .solve import StationObservation
 
@@ -262,32 +263,33 @@ def check_protocol(stations: list[StationObservation]) -> None:
 def check_move_signs(stations: list[StationObservation]) -> None:
     """A move recorded with the wrong sign: flipping it makes the displacements fit far better.
 
+    The fit with each station's move reversed comes in closed form for all stations at once
+    (:func:`calib_core.move_signs.reversed_fits`, linear in stations); the stations a decision
+    hangs on (within the closed form's bounds of the best one, or whose reversed fit may be
+    one-directional) are refit exactly, in station order, so the same station is named with
+    the same factor as by one refit per station.
+
     Raises
     ------
     DegenerateDataError
         Naming the station whose recorded TCP move looks sign-flipped.
     """
-    from .solve import _displacement_residuals, procrustes_rotation
-
-    def rms(obs):
-        C = np.array([s.centres_cam for s in obs])
-        vis = np.all(np.isfinite(C), axis=2)
-        tcps = np.array([s.tcp for s in obs])
-        R = procrustes_rotation(obs)
-        r = _displacement_residuals(C, tcps, R, vis)
-        return float(np.sqrt(np.mean(r[vis] ** 2)))
-
-    base = rms(stations)
+    base = displacement_fit_rms(stations)
     if base < 0.5:  # mm: a sign error of a ≥ 10 mm move leaves residuals of several mm
         return
+    fits = reversed_fits(stations)
+    exact = set(np.flatnonzero(fits.maybe_one_direction).tolist())
+    lo, hi = fits.lo_mm[1:], fits.hi_mm[1:]
+    unknown = ~(np.isfinite(lo) & np.isfinite(hi))
+    exact |= set((np.flatnonzero(unknown) + 1).tolist())
+    if np.any(lo[~unknown] < 0.1 * base):  # a station could be named: refit the contenders
+        best_hi = float(hi[~unknown].min())
+        exact |= set((np.flatnonzero(~unknown & (lo <= best_hi)) + 1).tolist())
     best, best_name = base, None
-    for i in range(1, len(stations)):
-        flipped = list(stations)
-        s = stations[i]
-        flipped[i] = StationObservation(s.name, 2 * stations[0].tcp - s.tcp, s.centres_cam)
-        r = rms(flipped)
+    for i in sorted(exact):
+        r = displacement_fit_rms(reversed_move(stations, i))
         if r < best:
-            best, best_name = r, s.name
+            best, best_name = r, stations[i].name
     if best_name is not None and best < 0.1 * base:
         raise DegenerateDataError(
             message_code="err_move_sign_recorded",
