@@ -3,8 +3,9 @@
 :func:`cases` builds the inputs of tests/core/signs_reference.json from fixed seeds (exact-model
 stations of tests/core/synthetic.py: 44 circles, camera and robot noise, some circles unseen):
 3…200 stations, clean, one / two / a quarter / all moves sign-flipped, a mirrored camera, a
-mirrored X axis in the TCPs, noise from 0 to 2 mm, partial and missing views, a station that
-did not move, moves along one line, no moves at all, a session 5 m from the origin.
+mirrored X axis in the TCPs, PX and PY named the wrong way round, X and Y swapped in the TCPs,
+noise from 0 to 2 mm, partial and missing views, a station that did not move, moves along one
+line, no moves at all, a session 5 m from the origin.
 
 :func:`refit_flipped_rms` and :func:`check_move_signs_refit` are the straightforward method the
 fast one replaces (calib_core/systematics.py before issue 10's follow-up, its loop copied
@@ -142,6 +143,17 @@ def cases() -> list[tuple[str, list[StationObservation]]]:
         for s in xm:
             s.tcp = P0 + (s.tcp - P0) * [-1.0, 1.0, 1.0]
         out.append((f"{n} X mirrored in the TCPs", xm))
+        # names mirrored: the TCPs of PX and PY recorded under each other's name; X and Y
+        # swapped in every TCP (axes named the wrong way round: a mirror image of the moves)
+        sw = _session(n, tcps)
+        if n >= 3:
+            sw[1].tcp, sw[2].tcp = sw[2].tcp.copy(), sw[1].tcp.copy()
+            out.append((f"{n} PX and PY names swapped", sw))
+        xy = _session(n, tcps)
+        for s in xy:
+            s.tcp = P0 + (s.tcp - P0)[[1, 0, 2]]
+        out.append((f"{n} X and Y swapped in the TCPs", xy))
+        out.append((f"{n} X and Y swapped, flipped last", _flip(xy, [last])))
     # names as an operator types them (the sentence names the station)
     names = ["P0", "PX", "PY", "站点 4", "PX−", "move 6"]
     rng = np.random.default_rng(7)
