@@ -12,9 +12,15 @@ slows caches, so the load is printed) of
 - the parts of step 2, each timed alone with the arguments ``solve_analyses`` gives it
   (:data:`PARTS`), in a second table with their sum and the ratio 50 ÷ 5 stations;
 
-and the ratio of each to its 5-station time. Per session the median over ``--repeats`` runs,
-per row the median over the sessions. Before every timed run the consistency check's memo of
-station poses is emptied, so each run costs what a first solve of that session costs.
+and the ratio of each to its 5-station time. A third table times the move-sign check on its
+refusal path (:data:`REFUSALS`): the same stations with the last one's recorded move reversed
+(the check refits and names it), with two moves reversed, and with the last move recorded twice
+its length (the fit is bad, no single reversal mends it, nobody is named), with the fit's rms
+and what the check said (at 3 stations a rotation absorbs any reversal: no refusal path).
+
+Per session the median over ``--repeats`` runs, per row the median over the sessions. Before
+every timed run the consistency check's memo of station poses is emptied, so each run costs
+what a first solve of that session costs.
 
 Data (``--data rendered``, default): each seed is its own harsh rig (``rig_config("real",
 seed)``, the simulator of accuracy.py, nothing of its truth handed over); stations P0, PX, PY
@@ -61,6 +67,7 @@ from calib_core import consistency as _consistency  # noqa: E402
 from calib_core.board import CORNER_NAMES  # noqa: E402
 from calib_core.consistency import check_consistency  # noqa: E402
 from calib_core.diagnostics import solve_diagnostics  # noqa: E402
+from calib_core.errors import CalibError  # noqa: E402
 from calib_core.options import SolveOptions  # noqa: E402
 from calib_core.pipeline import (  # noqa: E402
     analyse_station,
@@ -70,7 +77,12 @@ from calib_core.pipeline import (  # noqa: E402
 )
 from calib_core.session import Session, Station  # noqa: E402
 from calib_core.simulate import SimRig, rig_config  # noqa: E402
-from calib_core.solve import solve  # noqa: E402
+from calib_core.solve import (  # noqa: E402
+    StationObservation,
+    _displacement_residuals,
+    procrustes_rotation,
+    solve,
+)
 from calib_core.systematics import (  # noqa: E402
     check_move_signs,
     check_protocol,
@@ -176,6 +188,42 @@ def _parts(session, analyses):
     }
 
 
+#: the move-sign check's refusal path: stations → the same with recorded moves gone wrong
+REFUSALS = {
+    "last move reversed": lambda obs: _recorded(obs, [len(obs) - 1], -1.0),
+    "two moves reversed": lambda obs: _recorded(obs, [len(obs) // 2, len(obs) - 1], -1.0),
+    "last move recorded 2× long": lambda obs: _recorded(obs, [len(obs) - 1], 2.0),
+}
+
+
+def _recorded(obs, idx, factor):
+    """The stations with the recorded moves (from station 0) of ``idx`` times ``factor``."""
+    out = list(obs)
+    for i in idx:
+        s = out[i]
+        out[i] = StationObservation(s.name, out[0].tcp + factor * (s.tcp - out[0].tcp),
+                                    s.centres_cam)
+    return out
+
+
+def _fit_rms_mm(obs):
+    """Rms of the displacement fit the check starts from (it refits only from 0.5 mm)."""
+    C = np.array([s.centres_cam for s in obs])
+    vis = np.all(np.isfinite(C), axis=2)
+    tcps = np.array([s.tcp for s in obs])
+    r = _displacement_residuals(C, tcps, procrustes_rotation(obs), vis)
+    return float(np.sqrt(np.mean(r[vis] ** 2)))
+
+
+def _said(obs):
+    """What check_move_signs says: the station it names, "–", or the refusal's code."""
+    try:
+        check_move_signs(obs)
+    except CalibError as e:
+        return e.fields.get("station") or e.message_code
+    return "–"
+
+
 def times(args, sessions, counts):
     """{n: {"solve": ms, "step2": ms, "parts": {part: ms}, "sessions": k}} (medians over
     sessions)."""
@@ -183,6 +231,7 @@ def times(args, sessions, counts):
     options = SolveOptions()
     for n in counts:
         solve_ms, step_ms, part_ms = [], [], {p: [] for p in PARTS}
+        refusal_ms, said, fit = ({k: [] for k in REFUSALS} for _ in range(3))
         if args.data == "synthetic":
             for seed in range(args.seeds):
                 st, tc = synthetic(n, seed)
@@ -199,10 +248,19 @@ def times(args, sessions, counts):
                 for p in PARTS:
                     part_ms[p].append(solve_ms[-1] if p == "solve"
                                       else _cpu_ms(fns[p], args.repeats))
+                obs = [a.observation() for a in part]
+                for k, make in REFUSALS.items():
+                    bad = make(obs)
+                    refusal_ms[k].append(_cpu_ms(lambda b=bad: _said(b), args.repeats))
+                    said[k].append(_said(bad))
+                    fit[k].append(_fit_rms_mm(bad))
         if solve_ms:
             rows[n] = {"solve": statistics.median(solve_ms),
                        "step2": statistics.median(step_ms) if step_ms else None,
                        "parts": {p: statistics.median(v) for p, v in part_ms.items() if v},
+                       "refusal": {k: {"ms": statistics.median(v), "said": said[k],
+                                       "fit_mm": statistics.median(fit[k])}
+                                   for k, v in refusal_ms.items() if v},
                        "sessions": len(solve_ms)}
     return rows
 
@@ -296,6 +354,8 @@ def main(argv=None):
         _parts_table(rows, "this code")
         if base:
             _parts_table(base, args.baseline_rev)
+    if any(r.get("refusal") for r in rows.values()):
+        _refusal_table(rows, base, args.baseline_rev)
 
 
 def _parts_table(rows, who):
@@ -316,6 +376,26 @@ def _parts_table(rows, who):
         ratio = [f"{x / y:.1f}×" if x is not None and y else "–"
                  for x, y in zip(values(rows[50]), values(rows[5]), strict=True)]
         print("| 50 ÷ 5 | " + " | ".join(ratio) + " |")
+
+
+def _refusal_table(rows, base, rev):
+    """check_move_signs on its refusal path (median CPU ms), with what it said per session."""
+    print("\n### check_move_signs on its refusal path (median CPU ms)\n")
+    print("fit rms: median over the sessions of the displacement fit's rms; below 0.5 mm the "
+          "check stops before refitting (no refusal path)\n")
+    hdr = "| stations | recorded moves | fit rms mm | this code | " + \
+        (f"{rev} | " if base else "") + "named (per session) |"
+    print(hdr)
+    print("|" + "---|" * (hdr.count("|") - 1))
+    for n, r in rows.items():
+        for k, v in (r.get("refusal") or {}).items():
+            line = f"| {n} | {k} | {v['fit_mm']:.2f} | {_ms(v['ms'])} | "
+            if base:
+                b = (base.get(n, {}).get("refusal") or {}).get(k)
+                line += f"{_ms(b['ms']) if b else '–'} | "
+                if b and b["said"] != v["said"]:
+                    line += f"**{rev} said {', '.join(b['said'])}**; "
+            print(line + ", ".join(v["said"]) + " |")
 
 if __name__ == "__main__":
     main()
