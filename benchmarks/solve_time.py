@@ -43,6 +43,7 @@ columns.
 from __future__ import annotations
 
 import argparse
+import collections
 import hashlib
 import json
 import os
@@ -384,7 +385,7 @@ def _refusal_table(rows, base, rev):
     print("fit rms: median over the sessions of the displacement fit's rms; below 0.5 mm the "
           "check stops before refitting (no refusal path)\n")
     hdr = "| stations | recorded moves | fit rms mm | this code | " + \
-        (f"{rev} | " if base else "") + "named (per session) |"
+        (f"{rev} | " if base else "") + "named (sessions) |"
     print(hdr)
     print("|" + "---|" * (hdr.count("|") - 1))
     for n, r in rows.items():
@@ -394,8 +395,13 @@ def _refusal_table(rows, base, rev):
                 b = (base.get(n, {}).get("refusal") or {}).get(k)
                 line += f"{_ms(b['ms']) if b else '–'} | "
                 if b and b["said"] != v["said"]:
-                    line += f"**{rev} said {', '.join(b['said'])}**; "
-            print(line + ", ".join(v["said"]) + " |")
+                    line += f"**{rev}: {_tally(b['said'])}**; "
+            print(line + _tally(v["said"]) + " |")
+
+
+def _tally(said):
+    """``S4 ×16`` / ``– ×2, S9 ×1``: what the check said, counted over the sessions."""
+    return ", ".join(f"{k} ×{n}" for k, n in collections.Counter(said).items())
 
 if __name__ == "__main__":
     main()
