@@ -99,9 +99,9 @@ def reversed_fits(stations: list[StationObservation]) -> ReversedFits:
 
     delta = 2.0 * (tcps[0] - tcps)  # (S, 3)
     alpha = a.sum(axis=1)
-    eps_ = e.sum(axis=1)
+    e_sum = e.sum(axis=1)
     q = W @ (1.0 - 1.0 / n_safe)
-    B2_i = B2 + 2.0 * np.einsum("si,si->s", delta, eps_) + (delta**2).sum(axis=1) * q
+    B2_i = B2 + 2.0 * np.einsum("si,si->s", delta, e_sum) + (delta**2).sum(axis=1) * q
     M_i = M[None] - delta[:, :, None] * alpha[:, None, :]  # (S, 3, 3)
     with np.errstate(invalid="ignore", over="ignore"):
         finite = np.isfinite(M_i).all(axis=(1, 2)) & np.isfinite(B2_i)
@@ -111,7 +111,7 @@ def reversed_fits(stations: list[StationObservation]) -> ReversedFits:
         rss = A2 + B2_i - 2.0 * trace
 
         # margins: the sums the closed form cancels, and what the coordinates' size costs
-        dn, an, en = (np.linalg.norm(v, axis=1) for v in (delta, alpha, eps_))
+        dn, an, en = (np.linalg.norm(v, axis=1) for v in (delta, alpha, e_sum))
         c_max = float(np.abs(Cz).max()) if Cz.size else 0.0
         t_max = float(np.abs(tcps).max()) if tcps.size else 0.0
         coord = 1e-12 * n_vis * (c_max + t_max) ** 2

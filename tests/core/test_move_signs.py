@@ -1,4 +1,4 @@
-"""The linear move-sign check against one refit per station, on random sessions (hypothesis).
+"""calib_core/move_signs.py and the linear move-sign check against one refit per station.
 
 Random rigs (4–12 circles, random pose), 3–12 stations with random moves (some along one
 line, repeated or zero), noise 0–3 mm, unseen circles, some moves reversed, sometimes a
@@ -81,3 +81,26 @@ def test_linear_check_equals_per_station_refit(seed, n, n_circles, noise, kind, 
             continue  # refit exactly by the check; the closed form need not be close
         assert math.isclose(fits.rms_mm[i], w, rel_tol=RTOL, abs_tol=ATOL_MM), (i, w)
         assert fits.lo_mm[i] <= w <= fits.hi_mm[i], (i, w, fits.lo_mm[i], fits.hi_mm[i])
+
+
+def test_reversing_the_wrong_move_back_fits_exactly():
+    """Ground truth: a noiseless session with S5's move recorded reversed. Reversing S5 again
+    fits to rounding (closed form < 1e-5 mm, see tests/core/test_signs_reference.py); every
+    other reversal leaves millimetres, and the check names S5."""
+    from calib_core.systematics import check_move_signs
+
+    from .move_signs_cases import _session, _tcps
+
+    stations = flipped(_session(3, _tcps(np.random.default_rng(3), 12), cam=0, rob=0), 5)
+    fits = reversed_fits(stations)
+    assert fits.rms_mm[5] < 1e-5
+    assert fits.lo_mm[5] == 0.0 <= fits.hi_mm[5] < 0.05  # bounds: 1e-8 of the sums
+    others = np.delete(fits.rms_mm, [0, 5])
+    assert others.min() > 1.0
+    assert np.isnan(fits.rms_mm[0]) and not fits.maybe_one_direction.any()
+    try:
+        check_move_signs(stations)
+    except CalibError as e:
+        assert e.fields["station"] == "S5"
+    else:
+        raise AssertionError("S5 not named")
