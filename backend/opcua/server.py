@@ -47,6 +47,7 @@ from calib_core.errors import CalibError, InvalidValueError
 from ..config import Settings
 from ..errors import NotFound
 from ..service import Service
+from ..store import StoreUnavailable
 from . import methods, moves, nodes
 
 log = logging.getLogger("gantrycal.backend.opcua")
@@ -312,7 +313,10 @@ class OpcUaServer:
                                    hint_code="hint_opcua_listen") from None
         self._queue = self.svc.events.subscribe(None)
         self._tasks = [asyncio.create_task(self._follow_events()),
-                       asyncio.create_task(self._refresher())]
+                       asyncio.create_task(self._refresher()),
+                       asyncio.create_task(self._poll_elsewhere())]
+        # an accept or activation by another cell or the desk: the Calibrations.* follow
+        self.svc.store.watch_calibrations(self._changed_elsewhere)
         await self.sync()
         log.info("OPC UA server on %s (namespace %s = ns=%d; %s)", self.url, NAMESPACE,
                  self.ns, "username/password + Basic256Sha256 for methods" if token
@@ -416,6 +420,33 @@ class OpcUaServer:
             else:
                 self._session_id = ev["session_id"]
 
+    def _changed_elsewhere(self) -> None:
+        """The active calibrations may have changed in another process (PostgreSQL NOTIFY;
+        called from the store's listening thread): count it as a change and refresh."""
+        loop = self._loop
+        if loop is None or self.server is None:
+            return
+        with contextlib.suppress(RuntimeError):  # the loop is closed: the server is gone
+            loop.call_soon_threadsafe(self._count_change)
+
+    def _count_change(self) -> None:
+        self._change_count += 1
+        if self._dirty is not None:
+            self._dirty.set()
+
+    async def _poll_elsewhere(self, every_s: float = 1.0) -> None:
+        """A store without notifications (SQLite, `gantrycal registry activate` on its data
+        dir): ask it every ``every_s`` whether another process committed."""
+        reg = self.svc.registry
+        seen = reg.generation
+        while True:
+            await asyncio.sleep(every_s)
+            with contextlib.suppress(Exception):  # a store that is down: asked again later
+                await asyncio.to_thread(reg.poll_elsewhere)
+            if reg.generation != seen:  # also when /transform's poll saw it first
+                seen = reg.generation
+                self._count_change()
+
     async def _follow_events(self) -> None:
         while True:
             self._apply(await self._queue.get())
@@ -436,6 +467,8 @@ class OpcUaServer:
             self._dirty.clear()
             try:
                 await self.sync()
+            except StoreUnavailable as e:  # the next change retries
+                log.warning("OPC UA: variables not refreshed, the store is down: %s", e.reason)
             except Exception:  # the next change retries; never take the server down
                 log.exception("OPC UA: refreshing the variables failed")
 
@@ -458,8 +491,21 @@ class OpcUaServer:
                 for c in svc.store.active_calibrations()}
         return values, cals
 
+    def _store_free_values(self) -> dict[str, Any]:
+        """The variables that need no store read: written while the database is down, so a
+        PLC still sees the refusal (``store_unavailable``) in Service.LastErrorCode."""
+        values = nodes.service_values(
+            None, busy=self._busy > 0 or self._capturing, change_count=self._change_count,
+            last_error=self._last_error, auth_required=bool(self.settings.token), tcp=None,
+            robot_id="", station="", stations_planned=0)
+        return {k: values[k] for k in _STORE_FREE}
+
     async def _refresh(self) -> None:
-        values, cals = await asyncio.to_thread(self._read)
+        try:
+            values, cals = await asyncio.to_thread(self._read)
+        except StoreUnavailable:  # keep the last values read; say why the calls are refused
+            await self._write(self._store_free_values())
+            raise
         for pair in cals:
             if pair not in self._pairs:
                 await self._add_pair(*pair)
@@ -467,6 +513,13 @@ class OpcUaServer:
             prefix = nodes.pair_prefix(*pair)
             for k, v in nodes.calibration_values(cals.get(pair)).items():
                 values[f"{prefix}.{k}"] = v
+        changed = await self._write(values)
+        if changed and self._evgen is not None:
+            self._evgen.event.Severity = 100
+            await self._evgen.trigger(message=values["Service.NextActionMessage"])
+
+    async def _write(self, values: dict[str, Any]) -> bool:
+        """Write the values that changed; True if one other than the TCP time or Busy did."""
         changed = False
         for name, value in values.items():
             key = _key(value)
@@ -476,9 +529,12 @@ class OpcUaServer:
             await var.write_value(_variant(spec, value))
             self._written[name] = key
             changed = changed or name not in ("Robot.LastTcpTime", "Service.Busy")
-        if changed and self._evgen is not None:
-            self._evgen.event.Severity = 100
-            await self._evgen.trigger(message=values["Service.NextActionMessage"])
+        return changed
+
+
+#: the variables :meth:`OpcUaServer._store_free_values` writes while the database is down
+_STORE_FREE = ("Service.Busy", "Service.ChangeCount", "Service.LastErrorCode",
+               "Service.LastErrorMessage", "Service.AuthRequired")
 
 
 def _now():

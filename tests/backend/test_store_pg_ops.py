@@ -136,6 +136,49 @@ def test_registry_commands(kind, tmp_path, request, capsys):
     assert len(doc["audit"]) == 3
     assert main(["registry", "show", "nope", *where]) == 1
     assert "no calibration 'nope'" in capsys.readouterr().err
+    assert main(["registry", "audit", "--limit", "-1", *where]) == 2  # a usage error
+    assert "--limit: must be a whole number of at least 1" in capsys.readouterr().err
+
+
+def test_rest_activation_records_who_in_the_audit(tmp_path):
+    with make_client(tmp_path) as c:
+        st = c.app.state.service.store
+        rec = st.create_session(session())
+        _, first = st.save_session(rec, 1, {**CAL, "name": "first", "accepted_by": "ada"})
+        _, second = st.save_session(rec, 2, CAL)
+        r = c.post(f"{API}/calibrations/{first}/activate", json={"activated_by": "carol"})
+        assert r.status_code == 200 and r.json()["active"]
+        assert c.post(f"{API}/calibrations/{second}/activate").status_code == 200  # no body
+        assert c.post(f"{API}/calibrations/{first}/activate",
+                      json={"by": "x"}).json()["code"] == "invalid_request"
+        audit = c.get(f"{API}/calibrations/audit").json()
+        assert [(a["action"], a["calibration_id"], a["actor"]) for a in audit[:2]] == [
+            ("activated", second, None), ("activated", first, "carol")]
+
+
+def test_registry_list_aligns_long_names_and_refuses_a_missing_data_dir(tmp_path, capsys,
+                                                                         monkeypatch):
+    monkeypatch.delenv("GANTRYCAL_STORE", raising=False)
+    st = SqliteStore(tmp_path, cell_id="cell-7")
+    rec = st.create_session(session())
+    st.save_session(rec, 1, {**CAL, "name": "gantry-07-after-the-crash-2026-12"})
+    st.close()
+    capsys.readouterr()
+    assert main(["registry", "list", "--data-dir", str(tmp_path)]) == 0
+    head, line = capsys.readouterr().out.splitlines()
+    # the column after the long name starts where its heading does
+    assert line.index("Z ") - len("2026-12-15 03:00") == head.index("accepted")
+    missing = tmp_path / "typo"
+    assert main(["registry", "list", "--data-dir", str(missing)]) == 2
+    err = capsys.readouterr().err
+    assert f"no calibration store at {missing / 'gantrycal.sqlite3'}" in err and "--store" in err
+    assert not missing.exists()  # nothing created
+    # $GANTRYCAL_STORE is the default, not an override of an explicit --data-dir
+    monkeypatch.setenv("GANTRYCAL_STORE", _dead_url())
+    assert main(["registry", "list", "--data-dir", str(tmp_path)]) == 0
+    assert "gantry-07-after-the-crash" in capsys.readouterr().out
+    assert main(["registry", "list"]) == 2
+    assert "cannot reach postgresql://" in capsys.readouterr().err
 
 
 # ---------------------------------------------------------------- the database goes away
@@ -183,8 +226,10 @@ def test_a_store_that_is_not_a_postgresql_url_is_refused(tmp_path, capsys):
 
 def test_fallback_to_the_local_sqlite_is_said_in_health(tmp_path):
     with make_client(tmp_path, store=_dead_url(), store_fallback=True, cell_id="c9") as c:
-        h = c.get(f"{API}/health").json()["store"]
+        health = c.get(f"{API}/health").json()
+        h = health["store"]
         assert h["kind"] == "sqlite" and h["fallback"] is True and h["cell_id"] == "c9"
+        assert health["status"] == "degraded"  # a plant's monitor sees the isolated cell
         assert "unreachable at start-up" in h["reason"] and "hunter2" not in h["reason"]
         # it works, locally
         assert c.post(f"{API}/sessions", json={"operator": "ada"}).status_code == 201
