@@ -38,6 +38,10 @@ class CalibError(Exception):
         if hint_code:
             fields["hint_items"] = [{"code": hint_code, "params": dict(hint_params or {}),
                                      "message": hint}]
+        elif fields.get("hint_items") and not hint:  # sentences given whole: their English
+            hint = "; ".join(i.get("message", "") for i in fields["hint_items"]
+                             if isinstance(i, dict) and i.get("message"))
+        self.hint = hint
         self.fields = fields
 
     @property

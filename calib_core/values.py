@@ -135,11 +135,13 @@ def _validate_point3(value, name: str, label: dict | None) -> Point3:
         raise InvalidInputError(
             field=name,
             message_code="err_point3", params={"name": nm, "value": shown},
+            hint_code="hint_point3", hint_params={"name": nm},
         ) from None
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise InvalidInputError(
             field=name,
             message_code="err_point3_finite", params={"name": nm, "value": shown},
+            hint_code="hint_point3", hint_params={"name": nm},
         )
     if np.abs(p).max() > MAX_COORD_MM:
         raise InvalidInputError(

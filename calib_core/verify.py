@@ -37,7 +37,8 @@ def check_tolerance_mm(value) -> float:
     if not (0 < tol <= MAX_TOLERANCE_MM):
         shown = str(tol) if tol == tol else repr(value)
         raise InvalidInputError(
-            field="tolerance_mm", message_code="err_tolerance_range", params={"tol": shown})
+            field="tolerance_mm", message_code="err_tolerance_range", params={"tol": shown},
+            hint_code="hint_tolerance_range", hint_params={"max": f"{MAX_TOLERANCE_MM:g}"})
     return tol
 
 
