@@ -8,6 +8,7 @@ calls are made only to compare with, or to show that both interfaces share one s
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
 import shutil
@@ -397,3 +398,95 @@ def test_opcua_sentences_have_both_templates():
         cat = wizard_keys(lang)
         assert not [c for c in codes if f"msg.{c}" not in cat], lang
         assert "na.start_session" in cat
+
+
+def test_store_down_answers_503_store_unavailable_and_says_so(tmp_path, monkeypatch):
+    """The database gone mid-run (PostgreSQL store, here simulated on SQLite's reads): a
+    method answers what REST answers — 503 store_unavailable, BadResourceUnavailable — not
+    500 internal_error, and Service.LastErrorCode says it although no session can be read."""
+    from backend.store import StoreUnavailable
+
+    with opcua_app(tmp_path) as (c, url):
+        store = c.app.state.opcua.svc.store
+
+        def down(*a, **k):
+            raise StoreUnavailable("connection refused", where="postgresql://db/gantrycal")
+
+        async def calls():
+            client, plc = await connect(url)
+            try:
+                sid = (await plc.ok("StartSession", "", "", "bo", 0.0, ""))["SessionId"]
+                monkeypatch.setattr(store, "load_session", down)
+                out = await plc.call("NextMove")
+                assert (out["Status"], out["HttpStatus"], out["Code"]) == (
+                    ua.StatusCodes.BadResourceUnavailable, 503, "store_unavailable")
+                rest = c.get(f"{API}/sessions/{sid}")
+                assert rest.status_code == 503 and out["Message"] == rest.json()["message"]
+                assert json.loads(out["Detail"])["retry_after_s"] == 2
+                assert await plc.read("Service.LastErrorCode") == "store_unavailable"
+                assert await plc.read("Session.Id") == sid  # the last values read are kept
+                monkeypatch.undo()  # the database is back: the calls and variables work
+                await plc.ok("RecordTouch", "A", True, ua.Variant([], ua.VariantType.Double))
+                assert await plc.read("Service.LastErrorCode") == ""
+                assert await plc.read("Session.Corner") == "B"
+            finally:
+                await client.disconnect()
+
+        asyncio.run(calls())
+
+
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_calibration_variables_follow_another_process(kind, tmp_path, request):
+    """An accept or activation by another cell or `gantrycal registry activate` (another
+    store object on the same database): the Calibrations.* variables follow, as /transform
+    does (PostgreSQL: NOTIFY; SQLite: its data_version, polled every second)."""
+    from backend.store import SessionRec, open_store
+
+    from .test_store_pg_ops import CAL
+
+    store = request.getfixturevalue("pg_url") if kind == "postgresql" else None
+    extra = {"store": store, "cell_id": "cell-1"} if store else {}
+    if store:
+        open_store(store, data_dir=tmp_path / "desk", upgrade=True).close()
+    with opcua_app(tmp_path, **extra) as (c, url):
+        desk = open_store(store or tmp_path / "data", data_dir=tmp_path / "desk",
+                          cell_id="desk")
+        now = 1.0e9
+        rec = desk.create_session(SessionRec(id="s1", created_at=now, updated_at=now,
+                                             revision=1, state="touching",
+                                             setup={"board": {}, "robot_id": "r",
+                                                    "camera_id": "c"}))
+        _, first = desk.save_session(rec, 1, {**CAL, "name": "first", "accepted_by": "ada"})
+
+        async def calls():
+            client, plc = await connect(url)
+            try:
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", first),
+                               what="the other process's accept")
+                _, second = desk.save_session(rec, 2, {**CAL, "accepted_by": "bob"})
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", second),
+                               what="the second accept")
+                before = await plc.read("Service.ChangeCount")
+                desk.activate_calibration(first, actor="carol")
+                if kind == "sqlite":  # /transform's poll may see the commit first
+                    with contextlib.suppress(Exception):
+                        c.post(f"{API}/transform", json={"points": [[1.0, 2.0, 3.0]],
+                                                         "tcp": [0.0, 0.0, 0.0]})
+                await wait_for(lambda: _has(plc, "Calibrations.r.c.Id", first),
+                               what="the activation from the desk")
+                assert await plc.read("Service.ChangeCount") > before
+                assert await plc.read("Calibrations.r.c.AcceptedBy") == "ada"
+            finally:
+                await client.disconnect()
+
+        try:
+            asyncio.run(calls())
+        finally:
+            desk.close()
+
+
+async def _has(plc: Plc, name: str, value) -> bool:
+    try:
+        return await plc.read(name) == value
+    except ua.UaError:  # the node is made when the pair first has an active calibration
+        return False
