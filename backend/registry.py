@@ -19,7 +19,7 @@ from calib_core.messages import sentence
 from calib_core.outcome import StoredCalibration, stored_outcome
 from calib_core.session import Session
 
-from .errors import Conflict, NotFound
+from .errors import Conflict, NotFound, Unprocessable
 from .events import EventBroker
 from .store import Store
 
@@ -70,8 +70,8 @@ class Registry:
             )
         return jsonable(cals[0].to_dict())
 
-    def activate(self, cal_id: int) -> dict:
-        c = self.store.activate_calibration(cal_id) if _db_id(cal_id) else None
+    def activate(self, cal_id: int, actor: str | None = None) -> dict:
+        c = self.store.activate_calibration(cal_id, actor=actor) if _db_id(cal_id) else None
         if c is None:
             raise NotFound(code="calibration_not_found",
                            **_no_calibration(cal_id, hint=False))
@@ -84,14 +84,27 @@ class Registry:
             self._cal_gen += 1
             self._cal_cache.clear()
 
+    @property
+    def generation(self) -> int:
+        """Counts the cache invalidations (every change of the active calibrations seen by
+        this process, whoever polled or was notified): compare it to follow them."""
+        return self._cal_gen
+
+    def poll_elsewhere(self) -> bool:
+        """True (and the cache dropped) if another process committed to a store without change
+        notifications since the last poll (e.g. `gantrycal registry activate` on SQLite)."""
+        if self.store.changed_elsewhere():
+            self.invalidate()
+            return True
+        return False
+
     def transform_calibration(self, robot_id, camera_id, calibration_id, calibration_name):
         """(id, robot_id, camera_id, camera_to_commanded (4, 4)) for /transform, cached (only
         while the store reports every change: :attr:`Store.caching_safe`).
 
         The stored run-time map of the calibration (cam2tool without corrections)."""
         key = (robot_id, camera_id, calibration_id, calibration_name)
-        if self.store.changed_elsewhere():  # e.g. `gantrycal registry activate` on SQLite
-            self.invalidate()
+        self.poll_elsewhere()
         with self._cal_lock:
             hit = self._cal_cache.get(key)
             gen = self._cal_gen
@@ -112,6 +125,7 @@ class Registry:
         else:
             d = self.active_calibration(robot_id, camera_id)
             c = self.store.get_calibration(d["id"])
+        _check_pinned_pair(c, robot_id, camera_id)
         m = np.asarray((c.result or {}).get("camera_to_commanded", c.cam2tool), float)
         hit = (c.id, c.robot_id, c.camera_id, m)
         with self._cal_lock:
@@ -154,6 +168,22 @@ def _no_calibration(cal_id, hint: bool = True) -> dict:
     if hint:
         out["hint_items"] = [_HINT_LIST_CALIBRATIONS]
     return out
+
+
+def _check_pinned_pair(c, robot_id, camera_id) -> None:
+    """A pinned calibration (id or name) of another pair than the one named: refused (its map
+    and that robot's TCP would give base points of the wrong camera, with no sign of it)."""
+    if (robot_id is None or robot_id == c.robot_id) and (
+            camera_id is None or camera_id == c.camera_id):
+        return
+    asked_robot = c.robot_id if robot_id is None else robot_id
+    asked_camera = c.camera_id if camera_id is None else camera_id
+    raise Unprocessable(
+        code="calibration_other_pair", calibration_id=c.id, robot_id=c.robot_id,
+        camera_id=c.camera_id, message_code="err_calibration_other_pair",
+        params={"id": str(c.id), "robot": repr(c.robot_id), "camera": repr(c.camera_id),
+                "asked_robot": repr(asked_robot), "asked_camera": repr(asked_camera)},
+        hint_items=[sentence("hint_calibration_other_pair")])
 
 
 def _no_active(robot_id, camera_id) -> dict:
