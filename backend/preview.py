@@ -7,8 +7,9 @@ upload source has no live image, and :meth:`CameraPreview.frame` says so with a 
 CPU is bounded: one render at a time (a lock), the last frame cached per (TCP, board pose), and
 after a render of d CPU seconds the next one starts no sooner than d·(1/:data:`CPU_SHARE` − 1)
 later (at least :data:`MIN_GAP_S`): rendering takes at most that share of one core while the
-gantry moves, and nothing while it stands still (however many pages poll). One render + detection is ~0.19 s of CPU
-(728×544, measured), so a moving gantry gets a new frame every ~0.5 s.
+gantry moves, and nothing while it stands still (however many pages poll). One render +
+detection is ~0.19 s of CPU (728×544, measured), so a moving gantry gets a new frame every
+~0.5 s.
 
 A poll that comes sooner gets the cached frame; :meth:`CameraPreview.due_in_s` says how long
 until a fresh one may be rendered, so the route can hold the poll until then (no second round
