@@ -49,7 +49,17 @@ const I18n = (() => {
    * current language: the template ``<prefix>.<message_code || code>`` filled with ``params``
    * (lists joined, sub-sentences rendered), or the server's English ``message`` when there is
    * no template or a placeholder has no param (records from before params existed). */
+  // the catalog marks commands and names as `code` (plain text for the CLI); on the page
+  // they read as quoted words, not backticks
+  function unticked(text) {
+    return typeof text === "string" ? text.replace(/`([^`]+)`/g, "“$1”") : text;
+  }
+
   function say(o, prefix = "msg") {
+    return unticked(sayRaw(o, prefix));
+  }
+
+  function sayRaw(o, prefix) {
     if (o == null) return "";
     if (typeof o === "string") return o;
     const code = o.message_code || o.code;

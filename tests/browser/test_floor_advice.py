@@ -93,3 +93,15 @@ def test_bad_touch_and_board_out_of_view_advice_zh(live_server, make_page, shots
         return new Set(Array.from(r.getClientRects()).map((x) => Math.round(x.top))).size;
     })""")
     assert lines == [1, 1], lines
+
+
+def test_commands_in_sentences_read_as_quoted_words(live_server, make_page):
+    """The catalog marks commands as `code` (plain text for the CLI); the page shows them
+    quoted, never with backticks (was: "print the board with `gantrycal board`")."""
+    page = make_page(viewport={"width": 800, "height": 600})
+    page.goto(live_server.url + "/")
+    page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+    for lang in ("en", "zh-CN"):
+        text = page.evaluate("""async lang => { await I18n.set(lang);
+            return I18n.say({message_code: 'corners_mirrored', params: {}}); }""", lang)
+        assert "`" not in text and "“gantrycal board”" in text, (lang, text)
