@@ -190,7 +190,7 @@ function showError(err) {
       // an invalid bundle: the first line from its code, then one "- path: problem" line per
       // problem from the problem's own code + params (its English message when it has none)
       if (Array.isArray(body.problems) && body.message_code && I18n.has(`msg.${body.message_code}`)) {
-        text += "\n" + body.problems.map((p) => (p.item ? `- ${say(p.item)}` : `- ${p.path || t("msg.bundle_top_level")}: ${say(p)}`)).join("\n");
+        text += "\n" + body.problems.map((p) => (p.item ? `- ${say(p.item)}` : `- ${p.path || t("msg.bundle_top_level")}${I18n.colon()}${say(p)}`)).join("\n");
       }
       // the code's title before the sentence, unless the sentence already says it
       message = translated && !text.includes(translated) ? `${translated} — ${text}` : text;
@@ -202,7 +202,7 @@ function showError(err) {
       hint = (body.hint_items && I18n.sayAll(body.hint_items))
         || say({ message_code: `hint_${err.code}`, params: body, message: err.hint || "" });
       const na = body.next_action;
-      if (err.status === 409 && na && na.message) hint = [hint, `${t("common.next")}: ${say(na, "na")}`].filter(Boolean).join(" · ");
+      if (err.status === 409 && na && na.message) hint = [hint, `${t("common.next")}${I18n.colon()}${say(na, "na")}`].filter(Boolean).join(" · ");
     }
     box.dataset.code = err.code;
   } else {

@@ -44,6 +44,9 @@ const I18n = (() => {
   }
 
   const LIST_SEP = { en: ", ", "zh-CN": "、" };
+  // "label: text" in the page's language (Chinese uses the full-width colon, no space)
+  const COLON = { en: ": ", "zh-CN": "：" };
+  function colon() { return COLON[lang] || ": "; }
 
   /** A sentence written by the server — ``{code | message_code, params, message}`` — in the
    * current language: the template ``<prefix>.<message_code || code>`` filled with ``params``
@@ -89,7 +92,7 @@ const I18n = (() => {
     });
   }
 
-  return { init, set, t, has, say, sayAll, apply, get lang() { return lang; }, LANGS };
+  return { init, set, t, has, say, sayAll, apply, colon, get lang() { return lang; }, LANGS };
 })();
 const t = I18n.t;
 const say = I18n.say;

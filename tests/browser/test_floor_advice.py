@@ -105,3 +105,28 @@ def test_commands_in_sentences_read_as_quoted_words(live_server, make_page):
         text = page.evaluate("""async lang => { await I18n.set(lang);
             return I18n.say({message_code: 'corners_mirrored', params: {}}); }""", lang)
         assert "`" not in text and "“gantrycal board”" in text, (lang, text)
+        colon = page.evaluate("() => I18n.colon()")
+        assert colon == {"en": ": ", "zh-CN": "："}[lang]
+
+
+def test_a_bad_bundles_problem_lines_use_the_pages_colon(live_server, make_page, tmp_path):
+    """zh-CN: "- board.rows：…" with the full-width colon (was ": " inside Chinese text)."""
+    import zipfile
+
+    bad = tmp_path / "bad.zip"
+    with zipfile.ZipFile(bad, "w") as z:
+        z.writestr("session.json", json.dumps({"format": "gantrycal-session", "version": 1,
+                                                "board": {"cols": "x"}, "touches": 5}))
+    page = make_page(viewport={"width": 1280, "height": 800})
+    page.add_init_script("localStorage.setItem('gantrycal.lang', 'zh-CN')")
+    page.goto(live_server.url + "/")
+    page.wait_for_selector("body[data-ready='1']", timeout=TIMEOUT_MS)
+    page.click("#nav-offline")
+    page.set_input_files("#bundle-file", str(bad))
+    idle(page)
+    page.locator("#error-box").wait_for(timeout=TIMEOUT_MS)
+    lines = [ln for ln in page.locator("#error-message").inner_text().splitlines()
+             if ln.startswith("- ")]
+    import re
+
+    assert lines and all(re.match(r"- [\w.\[\]]+：", ln) for ln in lines), lines
