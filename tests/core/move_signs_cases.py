@@ -19,26 +19,15 @@ import hashlib
 import numpy as np
 
 from calib_core.errors import DegenerateDataError
-from calib_core.solve import StationObservation, _displacement_residuals, procrustes_rotation
+from calib_core.move_signs import displacement_fit_rms, reversed_move
+from calib_core.solve import StationObservation
 
 from .synthetic import P0, PAPER_TCPS, observe, random_rig
 
-
-def _rms(obs: list[StationObservation]) -> float:
-    C = np.array([s.centres_cam for s in obs])
-    vis = np.all(np.isfinite(C), axis=2)
-    tcps = np.array([s.tcp for s in obs])
-    R = procrustes_rotation(obs)
-    r = _displacement_residuals(C, tcps, R, vis)
-    return float(np.sqrt(np.mean(r[vis] ** 2)))
-
-
-def flipped(stations: list[StationObservation], i: int) -> list[StationObservation]:
-    """The stations with station i's move from station 0 reversed."""
-    out = list(stations)
-    s = stations[i]
-    out[i] = StationObservation(s.name, 2 * stations[0].tcp - s.tcp, s.centres_cam)
-    return out
+# the exact refit and the reversal are the library's own (calib_core.move_signs): the oracle
+# below differs from the fast path only in refitting every station
+_rms = displacement_fit_rms
+flipped = reversed_move
 
 
 def refit_flipped_rms(stations: list[StationObservation]):
