@@ -101,7 +101,7 @@ function instructionText(s) {
 /** The one next step as a button: ``{key, label, action, data, disabled}``; ``key`` goes to
  * ``data-next-action`` (tests and kiosk scripts press it). */
 function nextAction(s, shown) {
-  const go = (step, label) => ({ key: `goto-${step}`, label: label || `${t("common.continue")}: ${t(`step.${step}`)} →`, action: "goto", data: { step } });
+  const go = (step, label) => ({ key: `goto-${step}`, label: label || `${t("common.continue")}${I18n.colon()}${t(`step.${step}`)} →`, action: "goto", data: { step } });
   if (!s) return shown === "setup" ? { key: "create", label: t("setup.start"), action: "create" } : go("setup");
   if (s.state === "accepted") {
     return shown === "accept" ? { key: "new-session", label: t("sessions.new"), action: "new-session" } : go("accept");
@@ -211,7 +211,7 @@ function showError(err) {
     console.error(err);
   }
   $("#error-message").textContent = message;
-  $("#error-hint").textContent = hint ? `${t("common.hint")}: ${hint}` : "";
+  $("#error-hint").textContent = hint ? `${t("common.hint")}${I18n.colon()}${hint}` : "";
   box.hidden = false;
 }
 function clearError() { $("#error-box").hidden = true; $("#error-box").dataset.code = ""; }

@@ -130,3 +130,5 @@ def test_a_bad_bundles_problem_lines_use_the_pages_colon(live_server, make_page,
     import re
 
     assert lines and all(re.match(r"- [\w.\[\]]+：", ln) for ln in lines), lines
+    hint = page.locator("#error-hint").inner_text()
+    assert hint.startswith("处理方法："), hint  # "What to do:" with the page's colon too
