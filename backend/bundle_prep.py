@@ -56,6 +56,10 @@ class StagedCapture:
     width: int
     staging: str
 
+    def staged_file(self, blob: str) -> Path:
+        """Where the worker left the blob file ``blob`` (one of this capture's)."""
+        return Path(self.staging, blob)
+
     def raise_error(self) -> None:
         """The analysis's own error, raised as the wizard's capture would have raised it."""
         if self.error is not None:

@@ -114,9 +114,7 @@ class Bundles:
                                "bundle")
 
     def _import_station(self, sid, phase, s: StagedCapture):
-        with self.records.session(sid, None) as rec:
-            if phase == "calibration":
-                self.sessions.check_move(rec, phase, s.name, s.tcp)
+        with self.records.session(sid, None) as rec:  # record_station checks the move first
             self.sessions.record_station(rec, rec.revision, phase, s.name, None, None, s.tcp,
                                          "bundle", staged=s)
 

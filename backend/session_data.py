@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import time
 import uuid
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -451,11 +450,9 @@ class SessionData:
         new_state = self.records.advance(rec, event)
         # blobs first (fsynced), then the row that names them
         if staged is not None:
-            image_blob = (self.store.adopt_blob(Path(staged.staging, staged.image_blob),
-                                                staged.image_blob)
+            image_blob = (self.store.adopt_blob(staged.staged_file(staged.image_blob))
                           if staged.image_blob else None)
-            cloud_blob = self.store.adopt_blob(Path(staged.staging, staged.cloud_blob),
-                                               staged.cloud_blob)
+            cloud_blob = self.store.adopt_blob(staged.staged_file(staged.cloud_blob))
         else:
             image_blob = self.store.put_blob(npy_bytes(station.image)) \
                 if station.image is not None else None

@@ -395,13 +395,14 @@ class BlobFiles:
         file system, so that :meth:`adopt_blob` is a rename."""
         return self.blob_dir.parent / "staging"
 
-    def adopt_blob(self, staged: Path, name: str) -> str:
-        """A blob file a worker wrote and fsynced (``staging.stage_blob``, ``name`` = its
-        sha256 + suffix) moved into the store, as :meth:`put_blob` would have stored its bytes
-        (the server's threads never copy the bytes)."""
-        if not _BLOB_NAME.fullmatch(name) or staged.name != name:
+    def adopt_blob(self, staged: Path) -> str:
+        """A blob file a worker wrote and fsynced (``staging.stage_blob``: named by its sha256 +
+        suffix) moved into the store, as :meth:`put_blob` would have stored its bytes (the
+        server's threads never copy the bytes); returns its name."""
+        name = staged.name
+        if not _BLOB_NAME.fullmatch(name):
             # internal: the names come from our own worker's stage_blob
-            raise InternalError(f"staged blob {staged.name!r} is not {name!r}")
+            raise InternalError(f"staged file {name!r} is not named as a blob")
         path = self.blob_path(name)
         self._pin(name)
         if path.exists() and path.stat().st_size == staged.stat().st_size:

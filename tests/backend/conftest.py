@@ -13,7 +13,7 @@ from backend.app import create_app
 from backend.config import Settings
 from calib_core.formats import write_npy
 from calib_core.formats.images import encode_png
-from calib_core.simulate import simulate_session
+from calib_core.simulate import RigConfig, simulate_session
 
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
@@ -21,6 +21,14 @@ with warnings.catch_warnings():
 
 API = "/api/v1"
 SEED = 7
+
+
+def small_sim_session(seed: int):
+    """A simulated session on a small camera (364×272 px), tolerance 5 mm: fast to upload."""
+    cfg = RigConfig(width=364, height=272, fx=700.0, fy=700.0)
+    session, _ = simulate_session(seed, config=cfg)
+    session.meta["tolerance_mm"] = 5.0
+    return session
 
 
 def make_client(tmp_path, **overrides) -> TestClient:

@@ -15,17 +15,13 @@ import pytest
 from calib_core import values
 from calib_core.formats import bundle_to_zip_bytes, write_npy
 from calib_core.formats.images import encode_png
-from calib_core.simulate import RigConfig, simulate_session
 
-from .conftest import API, make_client, new_session, upload_station
+from .conftest import API, make_client, new_session, small_sim_session, upload_station
 
 
 @pytest.fixture(scope="module")
 def small():
-    cfg = RigConfig(width=364, height=272, fx=700.0, fy=700.0)
-    session, _ = simulate_session(5, config=cfg)
-    session.meta["tolerance_mm"] = 5.0
-    return session
+    return small_sim_session(5)
 
 
 @pytest.fixture

@@ -17,16 +17,12 @@ from backend import staging
 from backend.bundle_prep import prepare_bundle_job
 from backend.config import Settings
 from calib_core.formats import bundle_to_zip_bytes
-from calib_core.simulate import RigConfig, simulate_session
-from tests.backend.conftest import API, make_client
+from tests.backend.conftest import API, make_client, small_sim_session
 
 
 @pytest.fixture(scope="module")
 def small():
-    cfg = RigConfig(width=364, height=272, fx=700.0, fy=700.0)
-    session, _ = simulate_session(3, config=cfg)
-    session.meta["tolerance_mm"] = 5.0
-    return session
+    return small_sim_session(3)
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +93,7 @@ def test_import_equals_the_in_thread_path(tmp_path, bundle):
 
 
 def test_a_refused_import_leaves_nothing(tmp_path, small):
-    bad, _ = simulate_session(3, config=RigConfig(width=364, height=272, fx=700.0, fy=700.0))
+    bad = small_sim_session(3)
     bad.stations[1].image[:] = 0  # PX: the board out of view
     with make_client(tmp_path, source="upload") as c:
         r = _post(c, bundle_to_zip_bytes(bad))
