@@ -87,11 +87,7 @@ class Server:
         """Resident memory (MB) of the server process alone, and of its worker processes
         together (each bounded by its address-space cap, their heaps vary with their last
         job)."""
-        try:
-            kids = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text()
-            kid_pids = [int(p) for p in kids.split()]
-        except OSError:
-            kid_pids = []
+        kid_pids = children(self.proc.pid)
         return _rss_kb(self.proc.pid) / 1024, sum(_rss_kb(p) for p in kid_pids) / 1024
 
     def kill(self) -> None:
@@ -126,3 +122,19 @@ def _rss_kb(pid: int) -> int:
     except OSError:
         pass
     return 0
+
+
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid``, whichever of its threads started them (a worker pool
+    spawns from a request thread: /proc lists it under that thread, not the main one)."""
+    kids: list[int] = []
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return kids
+    for tid in tids:
+        try:
+            kids += [int(p) for p in Path(f"/proc/{pid}/task/{tid}/children").read_text().split()]
+        except OSError:
+            continue
+    return sorted(set(kids))
